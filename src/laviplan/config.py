@@ -1,0 +1,280 @@
+"""Strict configs: pydantic models, YAML files, dotted CLI overrides, run directories.
+
+Every config model derives from :class:`StrictModel` (``extra="forbid"``), so a misspelt key is an
+error, never a silently ignored setting. :func:`load_config` reads a YAML file, applies dotted
+overrides such as ``train.lr=1e-5`` (values parsed with ``yaml.safe_load``), validates, and raises
+:class:`ConfigError` with one line that names the key. The CLI turns that into exit code 2.
+
+Example (``tests/test_config.py`` runs the same)::
+
+    class Train(StrictModel):
+        lr: float = 1e-4
+
+    class Cfg(StrictModel):
+        train: Train = Field(default_factory=Train)
+
+    load_config(Cfg, "run.yaml", ["train.lr=3e-5"]).train.lr    # 3e-05
+    load_config(Cfg, "run.yaml", ["train.lrr=1"])
+    # ConfigError: unknown key 'train.lrr' (did you mean 'train.lr'?)
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import difflib
+import importlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+__all__ = [
+    "ConfigError",
+    "StrictModel",
+    "load_config",
+    "apply_overrides",
+    "config_class_for",
+    "dump_config",
+    "make_run_dir",
+    "write_json_atomic",
+    "write_text_atomic",
+    "MetricsLogger",
+    "STAGE_CONFIGS",
+]
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class ConfigError(ValueError):
+    """A configuration mistake: unknown key, wrong type, missing file. One line, names the key."""
+
+
+class StrictModel(BaseModel):
+    """Base for every config section: unknown keys are errors, assignments are validated."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, protected_namespaces=())
+
+
+# Stage name (the last ``_token`` of a shipped config file name) -> "module:Class". Lazy strings,
+# so that importing this module never imports torch. Issues that add a stage add a line here.
+STAGE_CONFIGS: dict[str, str] = {
+    "rewards": "laviplan.rewards.config:RewardsConfig",
+}
+
+
+def config_class_for(path: str | os.PathLike) -> type[StrictModel]:
+    """The config model for a shipped YAML, from its file name ``<model>_<stage>.yaml``."""
+    stem = Path(path).stem
+    stage = stem.rsplit("_", 1)[-1]
+    if stage not in STAGE_CONFIGS:
+        raise ConfigError(
+            f"{path}: cannot tell the stage from the file name (expected '<name>_<stage>.yaml' "
+            f"with stage in {sorted(STAGE_CONFIGS)})"
+        )
+    module, _, cls = STAGE_CONFIGS[stage].partition(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def _read_yaml(path: str | os.PathLike) -> dict[str, Any]:
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file not found: {p}")
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}: invalid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: top level must be a mapping, got {type(data).__name__}")
+    return data
+
+
+def _known_fields(model: type[BaseModel], parts: list[str]) -> list[str] | None:
+    """Field names valid at the dotted location ``parts`` of ``model`` (None if unknowable)."""
+    cls: Any = model
+    for part in parts:
+        fields = getattr(cls, "model_fields", None)
+        if fields is None or part not in fields:
+            return None
+        ann = fields[part].annotation
+        # Optional[Sub] / Sub | None: take the BaseModel member.
+        args = getattr(ann, "__args__", None)
+        if args:
+            subs = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
+            ann = subs[0] if subs else ann
+        cls = ann
+    fields = getattr(cls, "model_fields", None)
+    return list(fields) if fields is not None else None
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str] | None) -> dict[str, Any]:
+    """Apply ``a.b.c=value`` overrides to a nested dict (values parsed by ``yaml.safe_load``)."""
+    out = json.loads(json.dumps(data, default=str)) if data else {}
+    for item in overrides or []:
+        if "=" not in item:
+            raise ConfigError(f"override '{item}' must look like key.path=value")
+        key, _, raw = item.partition("=")
+        key = key.strip()
+        if not key or any(not p for p in key.split(".")):
+            raise ConfigError(f"override '{item}' has an empty key")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else None
+        except yaml.YAMLError:
+            value = raw
+        node = out
+        parts = key.split(".")
+        for part in parts[:-1]:
+            nxt = node.get(part)
+            if nxt is None:
+                nxt = node[part] = {}
+            elif not isinstance(nxt, dict):
+                raise ConfigError(f"override '{key}': '{part}' is a value, not a section")
+            node = nxt
+        node[parts[-1]] = value
+    return out
+
+
+def _format_validation_error(exc: ValidationError, model: type[BaseModel], source: str) -> str:
+    err = exc.errors()[0]
+    loc = [str(p) for p in err.get("loc", ())]
+    key = ".".join(loc) or "<root>"
+    prefix = f"{source}: " if source else ""
+    if err.get("type") == "extra_forbidden":
+        known = _known_fields(model, loc[:-1]) or []
+        hint = difflib.get_close_matches(loc[-1], known, n=1)
+        parent = ".".join(loc[:-1])
+        suggestion = f" (did you mean '{parent + '.' if parent else ''}{hint[0]}'?)" if hint else ""
+        if not hint and known:
+            suggestion = f" (known keys: {', '.join(known)})"
+        return f"{prefix}unknown key '{key}'{suggestion}"
+    if err.get("type") == "missing":
+        return f"{prefix}missing required key '{key}'"
+    value = err.get("input")
+    shown = repr(value)
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    more = f" (+{len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
+    return f"{prefix}{key}: {err.get('msg')} (got {shown}){more}"
+
+
+def load_config(
+    model: type[M], path: str | os.PathLike | None, overrides: list[str] | None = None
+) -> M:
+    """Read ``path`` (YAML; may be None for defaults), apply dotted ``overrides``, validate."""
+    data = _read_yaml(path) if path is not None else {}
+    data = apply_overrides(data, overrides)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_validation_error(exc, model, str(path) if path else "")) from None
+
+
+def dump_config(cfg: BaseModel) -> str:
+    """The resolved config as YAML (what gets written to ``run_dir/config.yaml``)."""
+    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)
+
+
+# --------------------------------------------------------------------------- files
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace`` (never half-written)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
+    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
+
+
+def make_run_dir(
+    command: str,
+    name: str,
+    output_dir: str | os.PathLike | None = None,
+    resume: bool = False,
+    root: str | os.PathLike = "outputs",
+) -> Path:
+    """Create (or, with ``resume``, find) the run directory.
+
+    Default layout: ``<root>/<command>/<timestamp>_<name>/``. An existing ``output_dir`` is refused
+    unless ``resume`` is set; ``resume`` without an explicit ``output_dir`` picks the newest
+    ``*_<name>`` run of that command, and is an error when there is none.
+    """
+    if output_dir is not None:
+        run = Path(output_dir)
+        if run.exists() and any(run.iterdir()) and not resume:
+            raise ConfigError(
+                f"output_dir '{run}' already exists; set resume=true to continue it "
+                "or choose another output_dir"
+            )
+        if resume and not run.exists():
+            raise ConfigError(f"resume=true but output_dir '{run}' does not exist")
+        run.mkdir(parents=True, exist_ok=True)
+        return run
+    base = Path(root) / command
+    if resume:
+        runs = sorted(base.glob(f"*_{name}")) if base.exists() else []
+        if not runs:
+            raise ConfigError(f"resume=true but no earlier run named '{name}' under {base}")
+        return runs[-1]
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    run = base / f"{stamp}_{name}"
+    suffix = 1
+    while run.exists():
+        suffix += 1
+        run = base / f"{stamp}-{suffix}_{name}"
+    run.mkdir(parents=True)
+    return run
+
+
+class MetricsLogger:
+    """Append-only JSONL metrics (one flushed line per record), written by rank 0 only."""
+
+    def __init__(self, path: str | os.PathLike, enabled: bool = True):
+        self.path = Path(path)
+        self.enabled = enabled
+        if enabled:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def log(self, record: dict[str, Any]) -> None:
+        if not self.enabled:
+            return
+        with open(self.path, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(record, default=_json_default) + "\n")
+
+    @staticmethod
+    def read(path: str | os.PathLike) -> list[dict[str, Any]]:
+        rows = []
+        with open(path, encoding="utf-8") as fh:
+            for line in fh:
+                line = line.strip()
+                if line:
+                    rows.append(json.loads(line))
+        return rows
+
+
+def _json_default(obj: Any) -> Any:
+    if hasattr(obj, "item"):
+        return obj.item()
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    return str(obj)

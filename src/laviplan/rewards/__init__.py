@@ -1,0 +1,30 @@
+"""Reward functions with trl's signature. Pure numpy: no torch or transformers import.
+
+>>> from laviplan.rewards import format_reward, planning_reward
+"""
+
+from laviplan.rewards.registry import available_rewards, get_reward, register_reward
+from laviplan.rewards.trajectory import (
+    DEFAULT_FLOOR_ERROR_PX,
+    DEFAULT_NUM_POINTS,
+    completion_text,
+    format_reward,
+    make_format_reward,
+    make_planning_reward,
+    parse_trajectory,
+    planning_reward,
+)
+
+__all__ = [
+    "DEFAULT_FLOOR_ERROR_PX",
+    "DEFAULT_NUM_POINTS",
+    "available_rewards",
+    "completion_text",
+    "format_reward",
+    "get_reward",
+    "make_format_reward",
+    "make_planning_reward",
+    "parse_trajectory",
+    "planning_reward",
+    "register_reward",
+]

@@ -1,0 +1,278 @@
+"""LaViPlan's verifiable rewards: trajectory parsing, the format reward, the planning reward.
+
+All functions follow trl's reward signature: ``f(completions, <dataset columns>, **kwargs)``.
+``completions`` are strings or chat-message lists (``[{"role": "assistant", "content": ...}]``);
+other columns arrive as keyword arguments and unknown ones are ignored. They never raise on
+model output and never return NaN.
+
+>>> c = "<think>lane clear</think><answer>[[10, 100], [10, 50]]</answer>"
+>>> parse_trajectory(c).tolist()
+[[10.0, 100.0], [10.0, 50.0]]
+>>> format_reward([c], num_points=2)
+[1.0]
+>>> [round(r, 4) for r in planning_reward([c], trajectory=[[[10, 100], [13, 54]]])]
+[-3.0445]
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = [
+    "completion_text",
+    "parse_trajectory",
+    "format_reward",
+    "planning_reward",
+    "make_format_reward",
+    "make_planning_reward",
+    "DEFAULT_NUM_POINTS",
+    "DEFAULT_FLOOR_ERROR_PX",
+]
+
+DEFAULT_NUM_POINTS = 20
+#: Error used for an unusable answer when the image size is unknown: the diagonal of 1920x1080.
+DEFAULT_FLOOR_ERROR_PX = math.hypot(1920.0, 1080.0)
+
+_THINK_OPEN, _THINK_CLOSE = "<think>", "</think>"
+_ANSWER_OPEN, _ANSWER_CLOSE = "<answer>", "</answer>"
+
+
+def _reject_constant(name: str):
+    raise ValueError(name)  # NaN / Infinity literals
+
+
+def completion_text(completion: Any) -> str:
+    """The text of a completion: a string, or the last message of a chat-message list."""
+    if isinstance(completion, str):
+        return completion
+    if isinstance(completion, dict):
+        content = completion.get("content", "")
+    elif isinstance(completion, (list, tuple)) and completion:
+        return completion_text(completion[-1])
+    else:
+        return ""
+    if isinstance(content, str):
+        return content
+    if isinstance(content, (list, tuple)):  # content parts: [{"type": "text", "text": ...}]
+        return "".join(
+            p.get("text", "") for p in content if isinstance(p, dict) and p.get("type") == "text"
+        )
+    return ""
+
+
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
+_REAL = {int, float}
+
+
+@functools.lru_cache(maxsize=8192)
+def _parse_body(body: str) -> tuple[tuple[float, ...], bool] | None:
+    """``(flat (x0, y0, x1, y1, ...), is_json_style)`` of an answer body, or None.
+
+    ``json.loads`` does the tokenising (C speed); tuple-style pairs are read by mapping ``( )`` to
+    ``[ ]`` first. The structure is then checked strictly: a non-empty list of 2-element lists of
+    real numbers (no strings, no bools, no nesting), all finite. Cached, because trl calls each
+    reward function on the same completions: they parse once.
+    """
+    text = body.strip()
+    json_style = True
+    try:
+        obj = _DECODER.decode(text)
+    except (ValueError, RecursionError):
+        if "(" not in text:
+            return None
+        json_style = False
+        try:
+            obj = _DECODER.decode(text.replace("(", "[").replace(")", "]"))
+        except (ValueError, RecursionError):
+            return None
+    if type(obj) is not list or not obj:
+        return None
+    for pair in obj:
+        if type(pair) is not list or len(pair) != 2:
+            return None
+    flat = [v for pair in obj for v in pair]
+    if not set(map(type, flat)) <= _REAL:
+        return None
+    try:
+        vals = tuple(map(float, flat))
+    except OverflowError:  # a huge integer literal
+        return None
+    if not all(map(math.isfinite, vals)):  # 1e309 parses as inf
+        return None
+    return vals, json_style
+
+
+def _answer_body(text: str) -> str | None:
+    """The body of the single ``<answer>`` block; None if missing, repeated or nested."""
+    if text.count(_ANSWER_OPEN) != 1 or text.count(_ANSWER_CLOSE) != 1:
+        return None
+    i = text.index(_ANSWER_OPEN) + len(_ANSWER_OPEN)
+    j = text.index(_ANSWER_CLOSE)
+    return text[i:j] if j >= i else None
+
+
+def parse_trajectory(text: Any) -> np.ndarray | None:
+    """The ``<answer>`` block of a completion as an (N, 2) float array, or None.
+
+    Accepts JSON-style ``[[x, y], ...]`` and tuple-style ``[(x, y), ...]``. Returns None for a
+    missing or repeated answer block, anything that is not a flat list of pairs (ragged lists,
+    strings, nesting), and NaN or inf values (``1e309`` overflows to inf).
+
+    >>> parse_trajectory("<answer>[(1, 2), (3.5, -4e1)]</answer>").tolist()
+    [[1.0, 2.0], [3.5, -40.0]]
+    >>> parse_trajectory("<answer>[[1, 2], [3]]</answer>") is None
+    True
+    """
+    body = _answer_body(completion_text(text))
+    if body is None:
+        return None
+    parsed = _parse_body(body)
+    if parsed is None:
+        return None
+    return np.array(parsed[0], dtype=np.float64).reshape(-1, 2)
+
+
+def _format_ok(text: str, num_points: int) -> bool:
+    t = text.strip()
+    if not (t.startswith(_THINK_OPEN) and t.endswith(_ANSWER_CLOSE)):
+        return False
+    for tag in (_THINK_OPEN, _THINK_CLOSE, _ANSWER_OPEN, _ANSWER_CLOSE):
+        if t.count(tag) != 1:
+            return False
+    i = t.index(_THINK_CLOSE)
+    j = t.index(_ANSWER_OPEN)
+    if j < i or t[i + len(_THINK_CLOSE) : j].strip():
+        return False
+    parsed = _parse_body(t[j + len(_ANSWER_OPEN) : -len(_ANSWER_CLOSE)])
+    return parsed is not None and parsed[1] and len(parsed[0]) == 2 * num_points
+
+
+def make_format_reward(num_points: int = DEFAULT_NUM_POINTS) -> Callable[..., list[float]]:
+    """A format reward for ``num_points`` points (see :func:`format_reward`)."""
+
+    def format_reward(completions, **kwargs) -> list[float]:
+        n = kwargs.get("num_points", num_points)
+        return [1.0 if _format_ok(completion_text(c), n) else 0.0 for c in completions]
+
+    return format_reward
+
+
+def _column(values: Any, i: int) -> Any:
+    if values is None:
+        return None
+    if isinstance(values, (list, tuple, np.ndarray)):
+        return values[i] if i < len(values) else None
+    return values  # a scalar applies to every row
+
+
+def _positive(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v) and v > 0
+
+
+def _ground_truth(value: Any) -> tuple[float, ...] | None:
+    """A ground-truth (N, 2) trajectory as a flat tuple, or None if absent or invalid."""
+    if value is None:
+        return None
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    try:
+        if not value or not all(len(pair) == 2 for pair in value):
+            return None
+        flat = tuple(map(float, [v for pair in value for v in pair]))
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if not all(map(math.isfinite, flat)):
+        return None
+    return flat
+
+
+def make_planning_reward(
+    units: str = "px",
+    num_points: int | None = None,
+    floor_error: float | None = None,
+) -> Callable[..., list[float | None]]:
+    """A planning reward ``-log(1 + ADE) - log(1 + FDE)``.
+
+    ``units``: ``"px"`` (distances in the answer's coordinate space, the default) or ``"pct"``
+    (per-axis % of resolution, needs ``width`` / ``height`` columns).
+    ``num_points``: required point count; None means "as many as the ground truth".
+    ``floor_error``: the error used for ADE and FDE when an answer is unusable (missing, malformed,
+    wrong point count). None means the image diagonal when ``width`` / ``height`` are known (100 *
+    sqrt(2) in pct units), else the 1920x1080 diagonal. With ground truth inside the image, a
+    parseable prediction inside the image always scores at least this floor.
+    A row whose ground truth is missing gets None (trl: "does not apply").
+    """
+    if units not in ("px", "pct"):
+        raise ValueError(f"units must be 'px' or 'pct', got {units!r}")
+
+    def planning_reward(completions, trajectory=None, **kwargs) -> list[float | None]:
+        widths, heights = kwargs.get("width"), kwargs.get("height")
+        out: list[float | None] = []
+        for i, completion in enumerate(completions):
+            gt = _ground_truth(_column(trajectory, i))
+            if gt is None:
+                out.append(None)
+                continue
+            w, h = _column(widths, i), _column(heights, i)
+            size_known = _positive(w) and _positive(h)
+            if units == "pct" and not size_known:
+                out.append(None)
+                continue
+            if floor_error is not None:
+                floor = float(floor_error)
+            elif units == "pct":
+                floor = 100.0 * math.sqrt(2.0)
+            else:
+                floor = math.hypot(w, h) if size_known else DEFAULT_FLOOR_ERROR_PX
+            body = _answer_body(completion_text(completion))
+            parsed = _parse_body(body) if body is not None else None
+            pred = parsed[0] if parsed is not None else None
+            need = 2 * (num_points if num_points is not None else len(gt) // 2)
+            if pred is None or len(pred) != need or len(pred) != len(gt):
+                a = f = floor
+            else:
+                sx, sy = (100.0 / w, 100.0 / h) if units == "pct" else (1.0, 1.0)
+                errs = [
+                    math.hypot((pred[k] - gt[k]) * sx, (pred[k + 1] - gt[k + 1]) * sy)
+                    for k in range(0, len(gt), 2)
+                ]
+                a, f = sum(errs) / len(errs), errs[-1]
+                if not (math.isfinite(a) and math.isfinite(f)):
+                    a = f = floor
+            out.append(0.0 - math.log1p(a) - math.log1p(f))
+        return out
+
+    return planning_reward
+
+
+format_reward = make_format_reward()
+format_reward.__doc__ = """1.0 iff the completion is exactly ``<think>...</think><answer>...</answer>``.
+
+Whitespace around the blocks is allowed, nothing else; neither block may contain think/answer
+tags; the answer must be a JSON list of exactly ``num_points`` (default 20; a ``num_points``
+keyword overrides it) finite ``[x, y]`` pairs. Else 0.0.
+
+>>> format_reward(["<think>ok</think> <answer>[[1, 2]]</answer>"], num_points=1)
+[1.0]
+>>> format_reward(["<answer>[[1, 2]]</answer>", "<think>a</think><answer>[(1, 2)]</answer>"], num_points=1)
+[0.0, 0.0]
+"""
+
+planning_reward = make_planning_reward()
+planning_reward.__doc__ = """``-log(1 + ADE) - log(1 + FDE)`` in pixels against the ``trajectory`` column.
+
+An unusable answer (unparseable, or a point count that differs from the ground truth) scores the
+floor ``-2 log(1 + D)`` with ``D`` the image diagonal from the ``width`` / ``height`` columns
+(1920x1080's diagonal when unknown). Rows without ground truth get None. Never raises, never NaN.
+
+>>> planning_reward(["<answer>[[0, 0], [3, 4]]</answer>"], trajectory=[[[0, 0], [3, 4]]])
+[0.0]
+>>> [round(r, 4) for r in planning_reward(["no answer"], trajectory=[[[0, 0]]], width=[3], height=[4])]
+[-3.5835]
+"""
+

@@ -1,0 +1,18 @@
+"""Test isolation: every cache goes to a temporary folder and nothing touches the network."""
+
+import os
+import tempfile
+
+_CACHE = tempfile.mkdtemp(prefix="laviplan-test-cache-")
+for _key, _val in {
+    "HF_HOME": os.path.join(_CACHE, "hf"),
+    "HF_DATASETS_CACHE": os.path.join(_CACHE, "hf", "datasets"),
+    "TRANSFORMERS_CACHE": os.path.join(_CACHE, "hf", "transformers"),
+    "XDG_CACHE_HOME": os.path.join(_CACHE, "xdg"),
+    "HF_HUB_OFFLINE": "1",
+    "HF_DATASETS_OFFLINE": "1",
+    "TRANSFORMERS_OFFLINE": "1",
+    "WANDB_MODE": "disabled",
+    "TOKENIZERS_PARALLELISM": "false",
+}.items():
+    os.environ[_key] = _val

@@ -1,0 +1,82 @@
+import numpy as np
+import pytest
+
+from laviplan.actions import (
+    ALL_ACTIONS,
+    Action,
+    ClassifyRules,
+    Direction,
+    Speed,
+    classify_trajectory,
+    format_action,
+    parse_action,
+)
+
+T = np.arange(1, 9) * 0.5
+
+
+def poses(x, y, h):
+    return np.stack([np.broadcast_to(x, T.shape), np.broadcast_to(y, T.shape), np.broadcast_to(h, T.shape)], 1)
+
+
+def test_format_parse_roundtrip_all_actions():
+    assert len(ALL_ACTIONS) == 20
+    for a in ALL_ACTIONS:
+        assert parse_action(format_action(a)) == a
+        assert parse_action(format_action(a).lower().replace(",", " ,  ")) == a
+    assert [a.index for a in ALL_ACTIONS] == list(range(20))
+
+
+def test_parse_tolerance_and_garbage():
+    assert parse_action("<LEFT_CHANGE, dec>") == Action(Direction.LEFT_CHANGE, Speed.DECELERATE)
+    assert parse_action("<think>maybe <Left, Acc></think><answer><Right, Stop></answer>") == Action(
+        Direction.RIGHT, Speed.STOP
+    )
+    for bad in ["", "<Left>", "<Up, Acc>", "<Left, Fast>", None, 3, "<answer></answer>"]:
+        assert parse_action(bad) is None
+
+
+def test_classify_direction_rules():
+    v = 8.0
+    assert classify_trajectory(poses(v * T, 0, 0), v0=v).direction is Direction.STRAIGHT
+    # turn left: heading 30 deg at the end
+    h = np.radians(30) * T / 4.0
+    assert classify_trajectory(poses(v * T, 0.3 * T**2, h)).direction is Direction.LEFT
+    assert classify_trajectory(poses(v * T, -0.3 * T**2, -h)).direction is Direction.RIGHT
+    # lane change: 3.5 m to the right, heading back near 0
+    y = -3.5 * (T / 4.0)
+    assert classify_trajectory(poses(v * T, y, 0.0)).direction is Direction.RIGHT_CHANGE
+    assert classify_trajectory(poses(v * T, -y, 0.0)).direction is Direction.LEFT_CHANGE
+    # 1.9 m lateral is still straight; heading 19 deg is not a turn
+    assert classify_trajectory(poses(v * T, 1.9 * T / 4, np.radians(19))).direction is Direction.STRAIGHT
+    # barely moving: straight whatever the heading
+    assert classify_trajectory(poses(0.05 * T, 0, 1.0)).direction is Direction.STRAIGHT
+
+
+def test_classify_speed_rules():
+    # constant 10 m/s -> keep
+    assert classify_trajectory(poses(10 * T, 0, 0), v0=10).speed is Speed.KEEP
+    # 5 m/s accelerating at 1 m/s^2: segment speeds 5.25 .. 8.75 -> v_end - v0 = 3.75 -> acc
+    assert classify_trajectory(poses(5 * T + 0.5 * T**2, 0, 0), v0=5).speed is Speed.ACCELERATE
+    # stopped
+    assert classify_trajectory(poses(np.zeros_like(T), 0, 0), v0=0).speed is Speed.STOP
+    # v0 unknown: v_start = first segment speed; constant-speed path keeps
+    assert classify_trajectory(poses(6 * T, 0, 0)).speed is Speed.KEEP
+    # delta of exactly 1.5 m/s counts as accelerate (>=)
+    assert classify_trajectory(poses(10 * T, 0, 0), v0=8.5).speed is Speed.ACCELERATE
+    assert classify_trajectory(poses(10 * T, 0, 0), v0=8.6).speed is Speed.KEEP
+
+
+def test_classify_rules_configurable_and_2d_input():
+    p = poses(10 * T, 1.0 * T / 4, 0)
+    assert classify_trajectory(p).direction is Direction.STRAIGHT
+    assert classify_trajectory(p, rules=ClassifyRules(lane_change_lateral=0.5)).direction is Direction.LEFT_CHANGE
+    xy = np.stack([10 * T, 0.5 * T**2], 1)  # last segment (5, 1.875): heading 20.6 deg
+    assert classify_trajectory(xy).direction is Direction.LEFT
+
+
+def test_classify_bad_input():
+    with pytest.raises(ValueError, match="shape"):
+        classify_trajectory(np.zeros((8, 4)))
+    with pytest.raises(ValueError, match="NaN"):
+        classify_trajectory(np.full((8, 3), np.nan))
