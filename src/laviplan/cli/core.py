@@ -54,6 +54,6 @@ def demo(
     run_demo(out, seed=seed)
 
 
-def register(app: typer.Typer) -> None:
+def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     app.command("env")(env)
     app.command("demo")(demo)

@@ -1,0 +1,1 @@
+"""Evaluation: ROADWork ADE/FDE, NAVSIM-style PDMS, advice accuracy."""
