@@ -1,8 +1,4 @@
-"""``laviplan demo``: the whole pipeline on embedded synthetic data, on the CPU.
-
-Each stage adds a top-level key to ``<out>/summary.json`` and prints its table. The stages grow as
-the library does; the first scores a built-in set of completions with the LaViPlan rewards.
-"""
+"""Demo stage ``rewards``: the LaViPlan rewards on a built-in set of near-miss completions."""
 
 from __future__ import annotations
 
@@ -13,7 +9,6 @@ from typing import Any
 
 import numpy as np
 
-from laviplan.config import write_json_atomic
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +36,7 @@ def _demo_completions(width: int, height: int) -> tuple[np.ndarray, list[tuple[s
     return gt, cases
 
 
-def stage_rewards(out: Path) -> dict[str, Any]:
+def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     from laviplan.rewards import format_reward, parse_trajectory, planning_reward
 
     width, height = 320, 192
@@ -60,13 +55,3 @@ def stage_rewards(out: Path) -> dict[str, Any]:
         ade_s = f"{ade:8.2f}" if ade is not None else f"{'-':>8}"
         print(f"{name:<14} {f:6.1f} {p:9.3f} {f + p:8.3f} {ade_s}")
     return {"cases": rows}
-
-
-def run_demo(out: Path, seed: int = 0) -> dict[str, Any]:
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    summary: dict[str, Any] = {"seed": seed}
-    summary["rewards"] = stage_rewards(out)
-    write_json_atomic(out / "summary.json", summary)
-    print(f"\nsummary: {out / 'summary.json'}")
-    return summary
