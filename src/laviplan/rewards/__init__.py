@@ -3,6 +3,7 @@
 >>> from laviplan.rewards import format_reward, planning_reward
 """
 
+from laviplan.rewards.primitive import advice_format_reward, binary_alignment_reward, regex_reward
 from laviplan.rewards.registry import available_rewards, get_reward, register_reward
 from laviplan.rewards.trajectory import (
     DEFAULT_FLOOR_ERROR_PX,
@@ -16,6 +17,9 @@ from laviplan.rewards.trajectory import (
 )
 
 __all__ = [
+    "advice_format_reward",
+    "binary_alignment_reward",
+    "regex_reward",
     "DEFAULT_FLOOR_ERROR_PX",
     "DEFAULT_NUM_POINTS",
     "available_rewards",

@@ -8,10 +8,11 @@ signature ``f(completions, <dataset columns>, **kwargs) -> list[float | None]``.
 >>> f = get_reward("format", num_points=2)
 >>> f(["<think>x</think><answer>[[1, 2], [3, 4]]</answer>"])
 [1.0]
->>> get_reward("fromat")
-Traceback (most recent call last):
-...
-KeyError: "unknown reward 'fromat' (did you mean 'format'?); known: format, planning; or give a dotted path 'package.module.function'"
+>>> try:
+...     get_reward("fromat")
+... except KeyError as exc:
+...     print(exc.args[0].split(";")[0])
+unknown reward 'fromat' (did you mean 'format'?)
 """
 
 from __future__ import annotations
@@ -21,6 +22,11 @@ import functools
 import importlib
 from typing import Any, Callable
 
+from laviplan.rewards.primitive import (
+    make_advice_format_reward,
+    make_binary_alignment_reward,
+    make_regex_reward,
+)
 from laviplan.rewards.trajectory import make_format_reward, make_planning_reward
 
 __all__ = ["REWARD_FACTORIES", "register_reward", "get_reward", "available_rewards"]
@@ -31,6 +37,9 @@ RewardFunc = Callable[..., list]
 REWARD_FACTORIES: dict[str, Callable[..., RewardFunc]] = {
     "format": make_format_reward,
     "planning": make_planning_reward,
+    "binary_alignment": make_binary_alignment_reward,
+    "regex": make_regex_reward,
+    "advice_format": make_advice_format_reward,
 }
 
 

@@ -23,6 +23,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from laviplan.rewards.tags import answer_body, split_think_answer
+
 __all__ = [
     "completion_text",
     "parse_trajectory",
@@ -37,10 +39,6 @@ __all__ = [
 DEFAULT_NUM_POINTS = 20
 #: Error used for an unusable answer when the image size is unknown: the diagonal of 1920x1080.
 DEFAULT_FLOOR_ERROR_PX = math.hypot(1920.0, 1080.0)
-
-_THINK_OPEN, _THINK_CLOSE = "<think>", "</think>"
-_ANSWER_OPEN, _ANSWER_CLOSE = "<answer>", "</answer>"
-
 
 def _reject_constant(name: str):
     raise ValueError(name)  # NaN / Infinity literals
@@ -107,15 +105,6 @@ def _parse_body(body: str) -> tuple[tuple[float, ...], bool] | None:
     return vals, json_style
 
 
-def _answer_body(text: str) -> str | None:
-    """The body of the single ``<answer>`` block; None if missing, repeated or nested."""
-    if text.count(_ANSWER_OPEN) != 1 or text.count(_ANSWER_CLOSE) != 1:
-        return None
-    i = text.index(_ANSWER_OPEN) + len(_ANSWER_OPEN)
-    j = text.index(_ANSWER_CLOSE)
-    return text[i:j] if j >= i else None
-
-
 def parse_trajectory(text: Any) -> np.ndarray | None:
     """The ``<answer>`` block of a completion as an (N, 2) float array, or None.
 
@@ -128,7 +117,7 @@ def parse_trajectory(text: Any) -> np.ndarray | None:
     >>> parse_trajectory("<answer>[[1, 2], [3]]</answer>") is None
     True
     """
-    body = _answer_body(completion_text(text))
+    body = answer_body(completion_text(text))
     if body is None:
         return None
     parsed = _parse_body(body)
@@ -138,17 +127,10 @@ def parse_trajectory(text: Any) -> np.ndarray | None:
 
 
 def _format_ok(text: str, num_points: int) -> bool:
-    t = text.strip()
-    if not (t.startswith(_THINK_OPEN) and t.endswith(_ANSWER_CLOSE)):
+    blocks = split_think_answer(text)
+    if blocks is None:
         return False
-    for tag in (_THINK_OPEN, _THINK_CLOSE, _ANSWER_OPEN, _ANSWER_CLOSE):
-        if t.count(tag) != 1:
-            return False
-    i = t.index(_THINK_CLOSE)
-    j = t.index(_ANSWER_OPEN)
-    if j < i or t[i + len(_THINK_CLOSE) : j].strip():
-        return False
-    parsed = _parse_body(t[j + len(_ANSWER_OPEN) : -len(_ANSWER_CLOSE)])
+    parsed = _parse_body(blocks[1])
     return parsed is not None and parsed[1] and len(parsed[0]) == 2 * num_points
 
 
@@ -229,7 +211,7 @@ def make_planning_reward(
                 floor = 100.0 * math.sqrt(2.0)
             else:
                 floor = math.hypot(w, h) if size_known else DEFAULT_FLOOR_ERROR_PX
-            body = _answer_body(completion_text(completion))
+            body = answer_body(completion_text(completion))
             parsed = _parse_body(body) if body is not None else None
             pred = parsed[0] if parsed is not None else None
             need = 2 * (num_points if num_points is not None else len(gt) // 2)
