@@ -1,0 +1,118 @@
+import json
+import threading
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from types import SimpleNamespace
+
+import pytest
+
+from laviplan.config import ConfigError
+from laviplan.data.teacher import (
+    EndpointTeacher,
+    Question,
+    TeacherConfig,
+    label_scenes,
+    parse_teacher_spec,
+    read_qa,
+)
+
+QS = [Question(id="a", family="semantic", text="What is ahead?"), Question(id="b", family="driving", text="Turn?")]
+
+
+class FakeChat(BaseHTTPRequestHandler):
+    """OpenAI-compatible fake: fails the first `fail_first` requests with 503, then answers."""
+
+    calls: list = []
+    fail_first = 0
+
+    def do_POST(self):  # noqa: N802
+        body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+        FakeChat.calls.append(body)
+        if len(FakeChat.calls) <= FakeChat.fail_first:
+            self.send_response(503)
+            self.end_headers()
+            return
+        text = body["messages"][0]["content"][-1]["text"]
+        out = json.dumps({"choices": [{"message": {"role": "assistant", "content": f"echo: {text}"}}]}).encode()
+        self.send_response(200)
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(out)))
+        self.end_headers()
+        self.wfile.write(out)
+
+    def log_message(self, *args):
+        pass
+
+
+@pytest.fixture
+def server():
+    FakeChat.calls = []
+    FakeChat.fail_first = 0
+    srv = ThreadingHTTPServer(("127.0.0.1", 0), FakeChat)
+    th = threading.Thread(target=srv.serve_forever, daemon=True)
+    th.start()
+    yield f"http://127.0.0.1:{srv.server_address[1]}/v1"
+    srv.shutdown()
+    srv.server_close()
+
+
+def scenes(n):
+    return [SimpleNamespace(token=f"t{i}", speed=float(i)) for i in range(n)]
+
+
+def template(scene, q):
+    return f"{q.id}:{scene.speed}"
+
+
+def test_template_teacher_and_resume(tmp_path):
+    out = tmp_path / "qa.jsonl"
+    cfg = TeacherConfig(questions=QS)
+    stats = label_scenes(scenes(3), cfg, out, lambda s: None, lambda s: "", template_answer=template)
+    assert stats == {"answered": 6, "skipped": 0}
+    rows = read_qa(out)
+    assert rows[0] == {"token": "t0", "question_id": "a", "family": "semantic", "question": "What is ahead?",
+                       "answer": "a:0.0", "teacher": "template"}
+    # a killed run leaves a truncated last line; resuming drops it and answers only the rest
+    text = out.read_text().splitlines()
+    out.write_text("\n".join(text[:3]) + "\n" + text[3][:10])
+    calls = []
+    stats = label_scenes(scenes(4), cfg, out, lambda s: None, lambda s: "",
+                         template_answer=lambda s, q: calls.append((s.token, q.id)) or template(s, q))
+    assert stats == {"answered": 5, "skipped": 3}
+    assert ("t0", "a") not in calls and ("t1", "b") in calls
+    rows = read_qa(out)
+    assert len(rows) == 8 and len({(r["token"], r["question_id"]) for r in rows}) == 8
+
+
+def test_endpoint_teacher_against_local_server(server, tmp_path):
+    FakeChat.fail_first = 2  # two 503s, then success: retries with back-off
+    img = tmp_path / "x.png"
+    img.write_bytes(b"\x89PNG fake")
+    cfg = parse_teacher_spec(f"endpoint:{server}@internvl3-78b", ["max_retries=3"])
+    cfg.questions = QS
+    sleeps = []
+    teacher = EndpointTeacher(cfg, sleep=sleeps.append)
+    assert teacher.ask("Turn?", img, "Ego speed 5 m/s.") == "echo: Ego speed 5 m/s.\nTurn?"
+    assert sleeps == [1.0, 2.0]
+    body = FakeChat.calls[-1]
+    assert body["model"] == "internvl3-78b"
+    assert body["messages"][0]["content"][0]["image_url"]["url"].startswith("data:image/png;base64,")
+    out = tmp_path / "qa.jsonl"
+    stats = label_scenes(scenes(2), cfg, out, lambda s: img, lambda s: f"speed {s.speed}")
+    assert stats["answered"] == 4
+    assert {r["teacher"] for r in read_qa(out)} == {"endpoint:internvl3-78b"}
+
+
+def test_endpoint_gives_up_with_clear_error(server):
+    FakeChat.fail_first = 100
+    cfg = parse_teacher_spec(f"endpoint:{server}@m", ["max_retries=1"])
+    with pytest.raises(RuntimeError, match="failed after 2 tries"):
+        EndpointTeacher(cfg, sleep=lambda s: None).ask("q", None, "")
+
+
+def test_spec_errors():
+    with pytest.raises(ConfigError, match="endpoint:<base_url>@<model>"):
+        parse_teacher_spec("endpoint:http://x")
+    with pytest.raises(ConfigError, match="expected template"):
+        parse_teacher_spec("gpt")
+    with pytest.raises(ConfigError, match="unique"):
+        parse_teacher_spec("template", ["questions=[{id: a, family: semantic, text: x}, {id: a, family: driving, text: y}]"])
