@@ -37,6 +37,7 @@ __all__ = [
     "make_binary_alignment_reward",
     "make_regex_reward",
     "make_advice_format_reward",
+    "predicted_action",
 ]
 
 _ONE_ACTION = re.compile(r"\s*<[^<>]*>\s*")
@@ -48,7 +49,7 @@ def _target(value: Any) -> Action | None:
     return parse_action(value) if isinstance(value, str) else None
 
 
-def _predicted(completion: Any) -> Action | None:
+def predicted_action(completion: Any) -> Action | None:
     """The answer's primitive; None when absent or ambiguous (several ``<...>`` in the answer)."""
     body = answer_body(completion_text(completion))
     if body is None or body.count("<") != 1:
@@ -66,7 +67,7 @@ def _scores(completions, primitive, score) -> list[float | None]:
         if target is None:
             out.append(None)
             continue
-        pred = _predicted(c)
+        pred = predicted_action(c)
         out.append(0.0 if pred is None else score(pred, target))
     return out
 
