@@ -1,0 +1,1 @@
+"""Procedural generators that write datasets in the real datasets' formats."""
