@@ -1,0 +1,1 @@
+"""Datasets: readers, writers, converters and synthetic generators."""

@@ -1,0 +1,480 @@
+"""BEV scenes: the JSONL schema of DESIGN.md section 3.3 as strict pydantic models.
+
+All coordinates are metres in the ego rear-axle frame at t=0 (x forward, y left, heading in
+radians, counter-clockwise). One scene per line::
+
+    {"token": "synth-000001", "dt": 0.1, "horizon": 4.0,
+     "ego": {"velocity": [8.0, 0.0], "acceleration": [0.0, 0.0]},
+     "command": "straight",
+     "drivable_area": [[[-20, -5], [80, -5], [80, 5], [-20, 5]]],
+     "lanes": [{"id": "l0", "polygon": [...], "centerline": [[-20, 0], [80, 0]]}],
+     "route": [[-20, 0], [80, 0]],
+     "agents": [{"id": "a0", "type": "vehicle", "length": 4.5, "width": 1.9,
+                 "poses": [[20, 0, 0], ... 41 rows at t = 0, 0.1, ..., 4.0]}],
+     "expert": [[4, 0, 0], ... 8 rows at t = 0.5, ..., 4.0],
+     "reference": null}
+
+Validation: finite numbers; 41 agent poses at 0.1 s; 8 expert (and reference) poses; polygons with
+at least 3 points that are valid (shapely) and non-degenerate; polylines of at least 2 points;
+unique agent and lane ids. Generator extras are optional typed fields (``image``, ``primitive``,
+``qa``, ``split``); other unknown keys are kept as they are (readers ignore what they do not use).
+
+>>> s = Scene.model_validate(example_scene_dict())
+>>> s.agents_at(0.05)[0]["x"]  # half way between the first two poses
+20.25
+>>> [lane.id for lane in s.lanes_at(10.0, 0.0)]
+['l0']
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from laviplan.config import write_text_atomic
+
+__all__ = [
+    "AGENT_TYPES",
+    "COMMANDS",
+    "N_AGENT_POSES",
+    "N_TRAJ_POSES",
+    "SceneError",
+    "EgoStatus",
+    "Lane",
+    "Agent",
+    "QAPair",
+    "Scene",
+    "read_scenes",
+    "write_scenes",
+    "iter_scene_lines",
+    "example_scene_dict",
+    "render_bev",
+    "world_to_pixels",
+]
+
+AGENT_TYPES = ("vehicle", "pedestrian", "bicycle", "static")
+COMMANDS = ("left", "straight", "right", "unknown")
+N_AGENT_POSES = 41  # t = 0, 0.1, ..., 4.0
+N_TRAJ_POSES = 8  # t = 0.5, ..., 4.0
+SCENE_DT = 0.1
+SCENE_HORIZON = 4.0
+TRAJ_DT = 0.5
+
+
+class SceneError(ValueError):
+    """A scene file or record that does not follow the schema; the message names line and token."""
+
+
+class _Model(BaseModel):
+    # Readers ignore what they do not use: unknown keys of nested records are dropped, not errors.
+    model_config = ConfigDict(extra="ignore", protected_namespaces=())
+
+
+def _finite_array(value: Any, name: str, cols: int | None = None) -> list:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 2 or (cols is not None and arr.shape[1] != cols):
+        want = f"(N, {cols})" if cols else "(N, D)"
+        raise ValueError(f"{name} must be a list of {want} numbers, got shape {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains NaN or inf")
+    return arr.tolist()
+
+
+def _polygon(value: Any, name: str) -> list:
+    pts = _finite_array(value, name, 2)
+    if len(pts) < 3:
+        raise ValueError(f"{name} needs at least 3 points, got {len(pts)}")
+    import shapely
+
+    poly = shapely.Polygon(pts)
+    if not poly.is_valid:
+        raise ValueError(f"{name} is not a valid polygon ({shapely.is_valid_reason(poly)})")
+    if poly.area <= 1e-9:
+        raise ValueError(f"{name} has zero area")
+    return pts
+
+
+def _polyline(value: Any, name: str) -> list:
+    pts = _finite_array(value, name, 2)
+    if len(pts) < 2:
+        raise ValueError(f"{name} needs at least 2 points, got {len(pts)}")
+    if np.hypot(*np.diff(np.asarray(pts), axis=0).T).sum() <= 1e-9:
+        raise ValueError(f"{name} has zero length")
+    return pts
+
+
+class EgoStatus(_Model):
+    """Ego state at t=0 in its own frame: velocity and acceleration (m/s, m/s^2)."""
+
+    velocity: tuple[float, float] = Field(description="[vx, vy] in m/s")
+    acceleration: tuple[float, float] = Field((0.0, 0.0), description="[ax, ay] in m/s^2")
+
+    @field_validator("velocity", "acceleration")
+    @classmethod
+    def _finite(cls, v):
+        if not all(math.isfinite(x) for x in v):
+            raise ValueError("must be finite")
+        return v
+
+    @property
+    def speed(self) -> float:
+        return float(math.hypot(*self.velocity))
+
+
+class Lane(_Model):
+    """A lane: its area (for 'ego in several lanes') and centerline."""
+
+    id: str = Field(min_length=1)
+    polygon: list[list[float]]
+    centerline: list[list[float]]
+
+    @field_validator("polygon")
+    @classmethod
+    def _poly(cls, v):
+        return _polygon(v, "polygon")
+
+    @field_validator("centerline")
+    @classmethod
+    def _line(cls, v):
+        return _polyline(v, "centerline")
+
+
+class Agent(_Model):
+    """Another road user or a static object: a box (centre pose) at t = 0, 0.1, ..., 4.0 s."""
+
+    id: str = Field(min_length=1)
+    type: Literal["vehicle", "pedestrian", "bicycle", "static"]
+    length: float = Field(gt=0)
+    width: float = Field(gt=0)
+    poses: list[list[float]]
+
+    @field_validator("poses")
+    @classmethod
+    def _poses(cls, v):
+        v = _finite_array(v, "poses", 3)
+        if len(v) != N_AGENT_POSES:
+            raise ValueError(f"expected {N_AGENT_POSES} poses (t = 0 .. 4 s at 0.1 s), got {len(v)}")
+        return v
+
+
+class QAPair(_Model):
+    """A templated question/answer pair for SIP."""
+
+    family: Literal["semantic", "driving"]
+    question: str = Field(min_length=1)
+    answer: str = Field(min_length=1)
+
+
+def _traj(v, name):
+    v = _finite_array(v, name, 3)
+    if len(v) != N_TRAJ_POSES:
+        raise ValueError(f"expected {N_TRAJ_POSES} poses (t = 0.5 .. 4 s), got {len(v)}")
+    return v
+
+
+class Scene(BaseModel):
+    """One BEV scene. See the module docstring for the schema."""
+
+    model_config = ConfigDict(extra="allow", protected_namespaces=())
+
+    token: str = Field(min_length=1)
+    dt: float = SCENE_DT
+    horizon: float = SCENE_HORIZON
+    ego: EgoStatus
+    command: Literal["left", "straight", "right", "unknown"] = "unknown"
+    drivable_area: list[list[list[float]]] = Field(min_length=1)
+    lanes: list[Lane] = Field(default_factory=list)
+    route: list[list[float]]
+    agents: list[Agent] = Field(default_factory=list)
+    expert: list[list[float]]
+    reference: list[list[float]] | None = None
+    # Generator extras (optional).
+    image: str | None = None
+    primitive: str | None = None
+    qa: list[QAPair] | None = None
+    split: Literal["train", "val", "test"] | None = None
+
+    @field_validator("dt")
+    @classmethod
+    def _dt(cls, v):
+        if abs(v - SCENE_DT) > 1e-9:
+            raise ValueError(f"dt must be {SCENE_DT} (agent poses at 10 Hz), got {v}")
+        return v
+
+    @field_validator("horizon")
+    @classmethod
+    def _horizon(cls, v):
+        if abs(v - SCENE_HORIZON) > 1e-9:
+            raise ValueError(f"horizon must be {SCENE_HORIZON} s, got {v}")
+        return v
+
+    @field_validator("drivable_area")
+    @classmethod
+    def _area(cls, v):
+        return [_polygon(p, f"polygon {i}") for i, p in enumerate(v)]
+
+    @field_validator("route")
+    @classmethod
+    def _route(cls, v):
+        return _polyline(v, "route")
+
+    @field_validator("expert")
+    @classmethod
+    def _expert(cls, v):
+        return _traj(v, "expert")
+
+    @field_validator("reference")
+    @classmethod
+    def _reference(cls, v):
+        return None if v is None else _traj(v, "reference")
+
+    @model_validator(mode="after")
+    def _unique_ids(self):
+        for what, items in (("agent", self.agents), ("lane", self.lanes)):
+            seen = set()
+            for it in items:
+                if it.id in seen:
+                    raise ValueError(f"duplicate {what} id '{it.id}'")
+                seen.add(it.id)
+        return self
+
+    # ----------------------------------------------------------------- arrays (cached)
+
+    @cached_property
+    def agent_poses(self) -> np.ndarray:
+        """(N, 41, 3) agent box-centre poses."""
+        if not self.agents:
+            return np.zeros((0, N_AGENT_POSES, 3))
+        return np.asarray([a.poses for a in self.agents], dtype=np.float64)
+
+    @cached_property
+    def agent_sizes(self) -> np.ndarray:
+        """(N, 2) agent length and width."""
+        return np.asarray([[a.length, a.width] for a in self.agents], dtype=np.float64).reshape(-1, 2)
+
+    @cached_property
+    def agent_types(self) -> np.ndarray:
+        """(N,) agent type strings."""
+        return np.asarray([a.type for a in self.agents], dtype=object)
+
+    @cached_property
+    def expert_array(self) -> np.ndarray:
+        """(8, 3) expert poses."""
+        return np.asarray(self.expert, dtype=np.float64)
+
+    @cached_property
+    def reference_array(self) -> np.ndarray:
+        """(8, 3) ego-progress reference: ``reference`` or, when null, the expert."""
+        return np.asarray(self.reference if self.reference is not None else self.expert)
+
+    @cached_property
+    def route_array(self) -> np.ndarray:
+        return np.asarray(self.route, dtype=np.float64)
+
+    @cached_property
+    def drivable_union(self):
+        """The drivable area as one prepared shapely geometry."""
+        import shapely
+
+        geom = shapely.union_all([shapely.Polygon(p) for p in self.drivable_area])
+        shapely.prepare(geom)
+        return geom
+
+    @cached_property
+    def lane_polygons(self) -> list:
+        """Prepared shapely polygons of ``lanes``, in order."""
+        import shapely
+
+        polys = [shapely.Polygon(lane.polygon) for lane in self.lanes]
+        for p in polys:
+            shapely.prepare(p)
+        return polys
+
+    # ----------------------------------------------------------------- queries
+
+    def agents_at(self, t: float) -> list[dict[str, Any]]:
+        """Agent boxes at time ``t`` (s; linear interpolation, constant velocity past 4 s).
+
+        Each item: ``{"id", "type", "x", "y", "heading", "length", "width"}``.
+        """
+        from laviplan.metrics.geometry import agent_states_at
+
+        if not self.agents:
+            return []
+        st = agent_states_at(self.agent_poses, np.asarray([t]))[:, 0]
+        return [
+            {"id": a.id, "type": a.type, "x": float(s[0]), "y": float(s[1]), "heading": float(s[2]),
+             "length": a.length, "width": a.width}
+            for a, s in zip(self.agents, st)
+        ]
+
+    def lanes_at(self, x: float, y: float) -> list[Lane]:
+        """Lanes whose polygon contains the point (boundary included)."""
+        import shapely
+
+        return [lane for lane, p in zip(self.lanes, self.lane_polygons) if shapely.intersects_xy(p, x, y)]
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The scene as a JSON-ready dict (unset optional extras left out)."""
+        return self.model_dump(mode="json", exclude_none=True, exclude={"reference"}) | {
+            "reference": self.reference
+        }
+
+
+def _describe(exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err.get("loc", ())) or "<root>"
+    more = f" (+{len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
+    msg = err.get("msg", "").removeprefix("Value error, ")
+    return f"{loc}: {msg}{more}"
+
+
+def iter_scene_lines(path: str | os.PathLike):
+    """Yield ``(line_number, dict)`` for each non-empty line of a scenes JSONL file."""
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(f"scenes file not found: {path}")
+    with open(path, encoding="utf-8") as fh:
+        for no, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise SceneError(f"{path} line {no}: invalid JSON ({exc.msg})") from None
+            if not isinstance(obj, dict):
+                raise SceneError(f"{path} line {no}: expected a JSON object")
+            yield no, obj
+
+
+def read_scenes(path: str | os.PathLike) -> list[Scene]:
+    """Read and validate a scenes JSONL file. Errors name the file, line and token."""
+    scenes: list[Scene] = []
+    tokens: dict[str, int] = {}
+    for no, obj in iter_scene_lines(path):
+        token = obj.get("token")
+        where = f"{path} line {no}" + (f" (token '{token}')" if token else "")
+        try:
+            scene = Scene.model_validate(obj)
+        except ValidationError as exc:
+            raise SceneError(f"{where}: {_describe(exc)}") from None
+        if scene.token in tokens:
+            raise SceneError(f"{where}: duplicate token (first on line {tokens[scene.token]})")
+        tokens[scene.token] = no
+        scenes.append(scene)
+    return scenes
+
+
+def write_scenes(path: str | os.PathLike, scenes) -> Path:
+    """Write scenes (``Scene`` objects or dicts, validated) as JSONL, atomically."""
+    lines = []
+    for s in scenes:
+        scene = s if isinstance(s, Scene) else Scene.model_validate(s)
+        lines.append(json.dumps(scene.to_json_dict(), separators=(",", ":")))
+    return write_text_atomic(path, "\n".join(lines) + ("\n" if lines else ""))
+
+
+def example_scene_dict() -> dict[str, Any]:
+    """A small valid scene: a straight 2-lane road, a lead car at 20 m doing 5 m/s, ego at 5 m/s."""
+    t = np.arange(N_AGENT_POSES) * SCENE_DT
+    lead = np.stack([20 + 5 * t, 0 * t, 0 * t], 1)
+    te = np.arange(1, N_TRAJ_POSES + 1) * TRAJ_DT
+    expert = np.stack([5 * te, 0 * te, 0 * te], 1)
+    return {
+        "token": "example",
+        "ego": {"velocity": [5.0, 0.0], "acceleration": [0.0, 0.0]},
+        "command": "straight",
+        "drivable_area": [[[-20, -1.75], [100, -1.75], [100, 5.25], [-20, 5.25]]],
+        "lanes": [
+            {"id": "l0", "polygon": [[-20, -1.75], [100, -1.75], [100, 1.75], [-20, 1.75]],
+             "centerline": [[-20, 0], [100, 0]]},
+            {"id": "l1", "polygon": [[-20, 1.75], [100, 1.75], [100, 5.25], [-20, 5.25]],
+             "centerline": [[-20, 3.5], [100, 3.5]]},
+        ],
+        "route": [[-20, 0], [100, 0]],
+        "agents": [{"id": "lead", "type": "vehicle", "length": 4.5, "width": 1.9, "poses": lead.tolist()}],
+        "expert": expert.tolist(),
+        "reference": None,
+    }
+
+
+# --------------------------------------------------------------------------- BEV raster
+
+EGO_LENGTH_FRONT, EGO_LENGTH_REAR, EGO_WIDTH = 4.049, 1.127, 2.297
+
+
+def world_to_pixels(xy, size: int = 224, meters: float = 64.0, ego_row: float = 0.75):
+    """Ego-frame metres (..., 2) -> pixel (col, row) floats of :func:`render_bev`'s raster.
+
+    Forward (x) points up, left (y) points left; the ego rear axle sits at column ``size/2`` and
+    row ``ego_row * size``.
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    ppm = size / meters
+    col = size / 2 - xy[..., 1] * ppm
+    row = ego_row * size - xy[..., 0] * ppm
+    return np.stack([col, row], axis=-1)
+
+
+def render_bev(
+    scene: Scene,
+    size: int = 224,
+    meters: float = 64.0,
+    ego_row: float = 0.75,
+    expert: bool = False,
+    t: float = 0.0,
+) -> np.ndarray:
+    """Rasterise a scene around the ego: ``uint8`` array (size, size, 3), RGB.
+
+    ``meters`` is the side of the square; forward is up, the ego rear axle at column ``size/2`` and
+    row ``ego_row * size`` (so 0.75 shows 48 m ahead, 16 m behind). The channels are separable for
+    an encoder and still readable by eye:
+
+    - red: agents at time ``t`` (vehicles 255, bicycles 200, pedestrians 160, static objects 110);
+    - green: drivable area 70, lane boundaries 140, route centerline 255;
+    - blue: the ego box at t=0 255, and with ``expert=True`` the expert's 8 poses as dots (150).
+    """
+    import cv2
+
+    img = np.zeros((size, size, 3), dtype=np.uint8)
+    ppm = size / meters
+
+    def px(pts):
+        return np.round(world_to_pixels(pts, size, meters, ego_row) * 4).astype(np.int32)  # 2 fractional bits
+
+    g = np.zeros((size, size), np.uint8)
+    cv2.fillPoly(g, [px(np.asarray(p)) for p in scene.drivable_area], 70, lineType=cv2.LINE_AA, shift=2)
+    for lane in scene.lanes:
+        cv2.polylines(g, [px(np.asarray(lane.polygon))], True, 140, 1, lineType=cv2.LINE_AA, shift=2)
+    cv2.polylines(g, [px(scene.route_array)], False, 255, max(1, int(round(0.6 * ppm))), lineType=cv2.LINE_AA, shift=2)
+    img[..., 1] = g
+
+    r = np.zeros((size, size), np.uint8)
+    if scene.agents:
+        from laviplan.metrics.geometry import agent_states_at, box_corners
+
+        st = agent_states_at(scene.agent_poses, np.asarray([t]))[:, 0]
+        corners = box_corners(st, scene.agent_sizes[:, 0] / 2, scene.agent_sizes[:, 1] / 2)
+        value = {"vehicle": 255, "bicycle": 200, "pedestrian": 160, "static": 110}
+        for c, kind in zip(corners, scene.agent_types):
+            cv2.fillPoly(r, [px(c)], value[kind], lineType=cv2.LINE_AA, shift=2)
+    img[..., 0] = r
+
+    b = np.zeros((size, size), np.uint8)
+    from laviplan.metrics.geometry import box_corners
+
+    half_l = (EGO_LENGTH_FRONT + EGO_LENGTH_REAR) / 2
+    ego = box_corners(np.zeros(3), half_l, EGO_WIDTH / 2, EGO_LENGTH_FRONT - half_l)
+    cv2.fillPoly(b, [px(ego)], 255, lineType=cv2.LINE_AA, shift=2)
+    if expert:
+        for p in px(scene.expert_array[:, :2]):
+            cv2.circle(b, (int(p[0]), int(p[1])), max(4, int(4 * 0.5 * ppm)), 150, -1, lineType=cv2.LINE_AA, shift=2)
+    img[..., 2] = b
+    return img

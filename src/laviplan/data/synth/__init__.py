@@ -1,0 +1,1 @@
+"""Procedural generators of the embedded synthetic datasets."""

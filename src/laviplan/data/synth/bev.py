@@ -1,0 +1,715 @@
+"""Procedural BEV scenes for Driving with Advice (``laviplan data synth-bev``).
+
+Layouts (right-hand traffic, lanes 3.5 m wide, everything in the ego rear-axle frame at t=0):
+
+- ``straight``: 1-3 lanes in the ego direction, 0-2 oncoming lanes, optional parking strip;
+- ``curve``: the same road bending left or right (radius 30-120 m) after a short straight;
+- ``intersection``: a 4-way crossing 12-40 m ahead; the route turns left, right or goes straight
+  (the driving ``command``), sometimes behind a stop line with cross traffic.
+
+Agents: lead vehicles (moving or stopped), vehicles in the other lanes, oncoming traffic, parked
+cars, crossing pedestrians, and work-zone objects (cones, a barrier) blocking the ego lane. Their
+4 s futures are sampled at 0.1 s.
+
+The expert is a rule-based driver along a planned path (lane keeping, a lane change around a
+blocker or towards the route, or the turn of the command): an IDM speed controller (jerk-limited,
+braking capped at 3.8 m/s^2) that follows leads, stops for stopped leads, pedestrians in its
+corridor and stop lines, and slows for curvature (lateral acceleration <= 2.5 m/s^2). A scene
+whose expert ends up touching an agent or leaving the drivable area is re-drawn (the
+``rejected`` count in the summary says how often).
+
+Every scene carries the generator extras of the schema: ``image`` (BEV raster PNG), ``primitive``
+(``format_action(classify_trajectory(expert, dt=0.5, v0=speed))``), ``qa`` (templated semantic and
+driving questions answered from the ground truth) and ``split``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from laviplan.actions import classify_trajectory, format_action
+from laviplan.data.scenes import N_AGENT_POSES, Scene, render_bev, write_scenes
+from laviplan.metrics.geometry import polyline_project, wrap_angle
+
+__all__ = ["generate_scene", "generate_scenes", "synth_bev", "render_bev", "EGO_FRONT", "EGO_REAR"]
+
+log = logging.getLogger(__name__)
+
+LANE_W = 3.5
+DT = 0.1
+T_AGENT = np.arange(N_AGENT_POSES) * DT
+EGO_FRONT, EGO_REAR, EGO_HALF_W = 4.049, 1.127, 2.297 / 2
+DS = 0.5  # path sampling (m)
+
+
+# --------------------------------------------------------------------------- paths
+
+
+class Path2D:
+    """A dense polyline with arc length; ``at(s)`` gives points and headings (clamped ends)."""
+
+    def __init__(self, pts: np.ndarray):
+        self.pts = np.asarray(pts, dtype=np.float64)
+        seg = np.hypot(*np.diff(self.pts, axis=0).T)
+        self.cum = np.concatenate([[0.0], np.cumsum(seg)])
+        d = np.diff(self.pts, axis=0)
+        h = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        self.h = np.append(h, h[-1])
+        self.length = float(self.cum[-1])
+
+    def at(self, s):
+        s = np.asarray(s, dtype=np.float64)
+        x = np.interp(s, self.cum, self.pts[:, 0])
+        y = np.interp(s, self.cum, self.pts[:, 1])
+        h = np.interp(s, self.cum, self.h)
+        # Linear extension past either end along the end headings.
+        over = np.clip(s - self.cum[-1], 0, None)
+        under = np.clip(s, None, 0.0)
+        x = x + over * np.cos(self.h[-1]) + under * np.cos(self.h[0])
+        y = y + over * np.sin(self.h[-1]) + under * np.sin(self.h[0])
+        return x, y, h
+
+    def offset(self, o) -> np.ndarray:
+        """Points shifted by ``o`` (scalar or per point) to the left of the direction of travel."""
+        n = np.stack([-np.sin(self.h), np.cos(self.h)], 1)
+        return self.pts + np.asarray(o, dtype=np.float64).reshape(-1, 1) * n
+
+    def polygon(self, left: float, right: float) -> np.ndarray:
+        """Band between lateral offsets ``right`` < ``left`` as a polygon ring."""
+        return np.vstack([self.offset(left), self.offset(right)[::-1]])
+
+
+def _road_reference(d0: float, curvature: float, back: float = 40.0, ahead: float = 160.0) -> Path2D:
+    """Ego-lane centreline through the origin (heading 0): straight to ``d0``, then an arc."""
+    s = np.arange(-back, ahead + DS / 2, DS)
+    h = curvature * np.clip(s - d0, 0, None)
+    hm = (h[1:] + h[:-1]) / 2
+    x = np.concatenate([[0.0], np.cumsum(np.cos(hm) * DS)])
+    y = np.concatenate([[0.0], np.cumsum(np.sin(hm) * DS)])
+    i0 = int(round(back / DS))
+    return Path2D(np.stack([x - x[i0], y - y[i0]], 1))
+
+
+def _shift(path: Path2D, s_origin: float) -> float:
+    """Arc length of the ego (origin) on ``path``."""
+    return float(polyline_project(path.pts, np.zeros((1, 2)))[0])
+
+
+# --------------------------------------------------------------------------- agents
+
+
+@dataclass
+class _Agent:
+    id: str
+    type: str
+    length: float
+    width: float
+    poses: np.ndarray  # (41, 3)
+    role: str = ""
+
+
+def _along(path: Path2D, s0: float, v: float, a: float = 0.0) -> np.ndarray:
+    """Poses on a path from arc ``s0`` at speed ``v`` (accel ``a``, never reversing)."""
+    vt = np.clip(v + a * T_AGENT, 0, None)
+    s = s0 + np.concatenate([[0.0], np.cumsum((vt[1:] + vt[:-1]) / 2 * DT)])
+    x, y, h = path.at(s)
+    return np.stack([x, y, wrap_angle(h)], 1)
+
+
+def _static(x: float, y: float, h: float) -> np.ndarray:
+    return np.tile([x, y, h], (N_AGENT_POSES, 1)).astype(np.float64)
+
+
+# --------------------------------------------------------------------------- layouts
+
+
+@dataclass
+class _Layout:
+    kind: str
+    drivable: list[np.ndarray]
+    lanes: list[dict[str, Any]]
+    ego_path: Path2D  # the ego lane (or the route through the intersection)
+    lane_paths: dict[str, Path2D] = field(default_factory=dict)  # same-direction lanes by offset key
+    oncoming: list[Path2D] = field(default_factory=list)
+    parking: Path2D | None = None
+    cross: list[Path2D] = field(default_factory=list)  # cross-road lanes (intersection)
+    stop_s: float | None = None  # stop line arc on ego_path
+    box_s: float | None = None  # intersection entry arc on ego_path
+    command: str = "straight"
+    n_same: int = 1
+    ego_lane: int = 0
+    curve: float = 0.0
+    x0: float = 0.0  # intersection centre distance
+
+
+def _lane_dict(lid: str, path: Path2D, lo: float, hi: float) -> dict[str, Any]:
+    keep = (path.cum >= lo) & (path.cum <= hi)
+    band = Path2D(path.pts[keep])
+    band.h = path.h[keep]
+    step = max(1, len(band.pts) // 40)
+    idx = np.unique(np.append(np.arange(0, len(band.pts), step), len(band.pts) - 1))
+    return {
+        "id": lid,
+        "polygon": np.round(_decimate_ring(band), 3).tolist(),
+        "centerline": np.round(band.pts[idx], 3).tolist(),
+    }
+
+
+def _decimate_ring(band: Path2D) -> np.ndarray:
+    step = max(1, len(band.pts) // 40)
+    idx = np.unique(np.append(np.arange(0, len(band.pts), step), len(band.pts) - 1))
+    sub = Path2D(band.pts[idx])
+    sub.h = band.h[idx]
+    return sub.polygon(LANE_W / 2, -LANE_W / 2)
+
+
+def _road_layout(rng: np.random.Generator, kind: str) -> _Layout:
+    n_same = int(rng.choice([1, 2, 2, 3]))
+    n_opp = int(rng.choice([0, 1, 1, 2]))
+    e = int(rng.integers(n_same))
+    curvature = 0.0
+    d0 = 0.0
+    if kind == "curve":
+        curvature = float(rng.choice([-1, 1]) / rng.uniform(30, 120))
+        d0 = float(rng.uniform(0, 25))
+    ref = _road_reference(d0, curvature)
+    parking = n_same == 1 or rng.random() < 0.35
+    right = -LANE_W * e - LANE_W / 2 - (2.5 if parking else 0.0)
+    left = LANE_W * (n_same + n_opp - 1 - e) + LANE_W / 2
+    drivable = [ref.polygon(left, right)[::2]]
+    lanes, lane_paths, oncoming = [], {}, []
+    for j in range(n_same):
+        p = Path2D(ref.offset(LANE_W * (j - e)))
+        p.h = ref.h
+        lane_paths[j - e] = p
+        lanes.append(_lane_dict(f"lane_{j}", p, 0, p.length))
+    for i in range(n_opp):
+        p = Path2D(ref.offset(LANE_W * (n_same - e + i))[::-1])
+        oncoming.append(p)
+        lanes.append(_lane_dict(f"oncoming_{i}", p, 0, p.length))
+    park = None
+    if parking:
+        park = Path2D(ref.offset(-LANE_W * e - LANE_W / 2 - 1.25))
+        park.h = ref.h
+    ego = lane_paths[0]
+    return _Layout(kind, drivable, lanes, ego, lane_paths, oncoming, park, n_same=n_same, ego_lane=e,
+                   curve=curvature)
+
+
+def _box(x0, x1, y0, y1):
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=np.float64)
+
+
+def _straight_path(p0, p1) -> Path2D:
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    n = max(2, int(np.hypot(*(p1 - p0)) / DS) + 1)
+    return Path2D(np.linspace(p0, p1, n))
+
+
+def _arc(center, radius, a0, a1) -> np.ndarray:
+    n = max(3, int(abs(a1 - a0) * radius / DS) + 1)
+    a = np.linspace(a0, a1, n)
+    return np.stack([center[0] + radius * np.cos(a), center[1] + radius * np.sin(a)], 1)
+
+
+def _intersection_layout(rng: np.random.Generator, stop: bool = False) -> _Layout:
+    import shapely
+
+    n_same = int(rng.choice([1, 1, 2]))
+    n_cross = int(rng.choice([1, 1, 2]))
+    a_ego, a_cross, c = LANE_W * n_same, LANE_W * n_cross, 6.0
+    command = str(rng.choice(["left", "straight", "right"]))
+    e = n_same - 1 if command == "left" else 0 if command == "right" else int(rng.integers(n_same))
+    yc = LANE_W * (n_same - 1 - e) + LANE_W / 2  # road centre line
+    x0 = float(rng.uniform(8, 25) if stop else rng.uniform(1, 16)) + a_cross  # crossing-road centre
+    back, far = -40.0, 70.0
+    xe = x0 - a_cross  # box entry
+    # Drivable area: both roads, plus the four corner fillets.
+    geoms = [shapely.box(back, yc - a_ego, x0 + a_cross + far, yc + a_ego),
+             shapely.box(x0 - a_cross, yc - a_ego - far, x0 + a_cross, yc + a_ego + far)]
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            cx, cy = x0 + sx * (a_cross + c), yc + sy * (a_ego + c)
+            sq = shapely.box(min(cx, cx - sx * c), min(cy, cy - sy * c), max(cx, cx - sx * c), max(cy, cy - sy * c))
+            geoms.append(sq.difference(shapely.Point(cx, cy).buffer(c, quad_segs=8)))
+    area = shapely.set_precision(shapely.union_all(geoms).simplify(0.01), 0.001)
+    if area.geom_type != "Polygon":
+        area = max(area.geoms, key=lambda g: g.area)
+    drivable = [np.asarray(area.exterior.coords)[:-1]]
+    # Lanes outside the box (ego direction, oncoming, both cross directions).
+    lanes, lane_paths, oncoming, cross = [], {}, [], []
+    for j in range(n_same):
+        y = LANE_W * (j - e)
+        lane_paths[j - e] = _straight_path((back, y), (xe, y))
+        lanes.append(_lane_dict(f"in_{j}", lane_paths[j - e], 0, 1e9))
+        lanes.append(_lane_dict(f"out_{j}", _straight_path((x0 + a_cross, y), (x0 + a_cross + far, y)), 0, 1e9))
+        yo = yc + LANE_W / 2 + LANE_W * j
+        p = _straight_path((x0 + a_cross + far, yo), (x0 + a_cross, yo))
+        oncoming.append(_straight_path((x0 + a_cross + far, yo), (back, yo)))
+        lanes.append(_lane_dict(f"oncoming_{j}", p, 0, 1e9))
+        lanes.append(_lane_dict(f"oncoming_out_{j}", _straight_path((xe, yo), (back, yo)), 0, 1e9))
+    for j in range(n_cross):
+        xu = x0 + LANE_W / 2 + LANE_W * j  # heading +y
+        xd = x0 - LANE_W / 2 - LANE_W * j  # heading -y
+        lo, hi = yc - a_ego, yc + a_ego
+        for name, p in ((f"north_in_{j}", _straight_path((xu, lo - far), (xu, lo))),
+                        (f"north_out_{j}", _straight_path((xu, hi), (xu, hi + far))),
+                        (f"south_in_{j}", _straight_path((xd, hi + far), (xd, hi))),
+                        (f"south_out_{j}", _straight_path((xd, lo), (xd, lo - far)))):
+            lanes.append(_lane_dict(name, p, 0, 1e9))
+        cross.append(_straight_path((xu, lo - far), (xu, hi + far)))
+        cross.append(_straight_path((xd, hi + far), (xd, lo - far)))
+    # The route through the box, and its connector lane.
+    y0 = 0.0
+    if command == "straight":
+        pts = np.array([[back, y0], [x0 + a_cross + far, y0]])
+        ego = _straight_path(*pts)
+        conn = _straight_path((xe, y0), (x0 + a_cross, y0))
+    elif command == "left":
+        r = a_cross + LANE_W / 2 + LANE_W * 0  # into the nearest +y lane
+        arc = _arc((xe, y0 + r), r, -np.pi / 2, 0.0)
+        pts = np.vstack([_straight_path((back, y0), (xe, y0)).pts[:-1], arc,
+                         _straight_path(arc[-1], (arc[-1][0], yc + a_ego + far)).pts[1:]])
+        ego = Path2D(pts)
+        conn = Path2D(arc)
+    else:
+        r = c + LANE_W / 2
+        xs = xe - c
+        arc = _arc((xs, y0 - r), r, np.pi / 2, 0.0)
+        pts = np.vstack([_straight_path((back, y0), (xs, y0)).pts[:-1], arc,
+                         _straight_path(arc[-1], (arc[-1][0], yc - a_ego - far)).pts[1:]])
+        ego = Path2D(pts)
+        conn = Path2D(arc)
+    lanes.append(_lane_dict("connector", conn, 0, 1e9))
+    s0 = _shift(ego, 0)
+    lay = _Layout("intersection", drivable, lanes, ego, lane_paths, oncoming, None, cross, command=command,
+                  n_same=n_same, ego_lane=e, x0=x0)
+    lay.box_s = xe - back  # the route starts at x = back
+    lay.stop_s = lay.box_s - 1.0
+    lay._s0 = s0  # type: ignore[attr-defined]
+    return lay
+
+
+# --------------------------------------------------------------------------- expert
+
+
+def _lane_change_path(lay: _Layout, side: int, s_start: float, length: float) -> Path2D:
+    """From the ego lane to the neighbour (``side`` +1 left, -1 right) with a cosine blend."""
+    base = lay.lane_paths[0]
+    s = base.cum - _shift(base, 0)
+    w = np.clip((s - s_start) / length, 0, 1)
+    o = side * LANE_W * (1 - np.cos(np.pi * w)) / 2
+    p = Path2D(base.offset(o))
+    return p
+
+
+def _speed_limit_profile(path: Path2D, s_ego: float, v_max: float, a_lat: float = 2.5, b: float = 1.5):
+    """Speed cap along the path from curvature, as a braking envelope (arc grid, caps)."""
+    s = path.cum
+    k = np.abs(np.gradient(path.h, s, edge_order=1)) if len(s) > 2 else np.zeros_like(s)
+    k = np.convolve(k, np.ones(5) / 5, mode="same")
+    cap = np.minimum(v_max, np.sqrt(a_lat / np.maximum(k, 1e-6)))
+    return s, cap
+
+
+def _drive(path: Path2D, v0: float, v_des: float, obst_s: np.ndarray, obst_active: np.ndarray,
+           rng: np.random.Generator):
+    """IDM along ``path`` from the origin; obstacles: arc of their rear end (N, 41), active mask.
+
+    Returns (s(t) at 0.1 s for t = 0..4 s, accelerations (41,)).
+    """
+    a_max, b_cmf, s_min, t_head, j_max, b_max = 1.6, 2.0, 3.0, 1.2, 3.0, 3.8
+    s_ego0 = _shift(path, 0)
+    grid, cap = _speed_limit_profile(path, s_ego0, v_des)
+    s = s_ego0
+    v = v0
+    a = 0.0
+    ss, aa = [s], []
+    for t in range(N_AGENT_POSES):
+        # Desired speed: curvature caps ahead, reachable with comfortable braking.
+        ahead = grid >= s
+        env = np.sqrt(cap[ahead] ** 2 + 2 * 1.2 * np.clip(grid[ahead] - s - 3.0, 0, None))
+        vd = max(0.3, min(v_des, float(env.min()) if env.size else v_des))
+        acc = a_max * (1 - (v / vd) ** 4)
+        if obst_s.size:
+            gaps = obst_s[:, t] - (s + EGO_FRONT)
+            act = obst_active[:, t] & (gaps > -2.0)
+            if act.any():
+                i = int(np.argmin(np.where(act, gaps, np.inf)))
+                gap = max(float(gaps[i]), 0.1)
+                v_l = 0.0 if t == 0 else max(0.0, (obst_s[i, t] - obst_s[i, t - 1]) / DT)
+                s_star = s_min + max(0.0, v * t_head + v * (v - v_l) / (2 * math.sqrt(a_max * b_cmf)))
+                acc = a_max * (1 - (v / vd) ** 4 - (s_star / gap) ** 2)
+        acc = float(np.clip(acc, -b_max, a_max))
+        if t == 0:
+            a = acc
+        else:
+            a = a + float(np.clip(acc - a, -j_max * DT, j_max * DT))
+        if v <= 0.0 and a < 0:
+            a = 0.0
+        aa.append(a)
+        if t == N_AGENT_POSES - 1:
+            break
+        v_new = max(0.0, v + a * DT)
+        s += (v + v_new) / 2 * DT
+        v = v_new
+        ss.append(s)
+    return np.asarray(ss), np.asarray(aa)
+
+
+def _obstacles(path: Path2D, agents: list[_Agent]):
+    """Project agents onto the ego path: arc of the agent's near end and 'in corridor' masks."""
+    if not agents:
+        return np.zeros((0, N_AGENT_POSES)), np.zeros((0, N_AGENT_POSES), bool)
+    P = np.stack([a.poses for a in agents])  # (N, 41, 3)
+    flat = P[..., :2].reshape(-1, 2)
+    s = polyline_project(path.pts, flat).reshape(len(agents), -1)
+    x, y, h = path.at(s)
+    lat = (-(np.sin(h)) * (P[..., 0] - x) + np.cos(h) * (P[..., 1] - y))
+    rel = wrap_angle(P[..., 2] - h)
+    L = np.array([a.length for a in agents])[:, None]
+    W = np.array([a.width for a in agents])[:, None]
+    half_along = np.abs(np.cos(rel)) * L / 2 + np.abs(np.sin(rel)) * W / 2
+    half_lat = np.abs(np.sin(rel)) * L / 2 + np.abs(np.cos(rel)) * W / 2
+    margin = np.array([1.6 if a.type == "pedestrian" else 0.4 for a in agents])[:, None]
+    active = np.abs(lat) < EGO_HALF_W + half_lat + margin
+    # A pedestrian walking towards the corridor counts as soon as it is within 4 m of it.
+    for i, a in enumerate(agents):
+        if a.type == "pedestrian":
+            active[i] |= np.abs(lat[i]) < EGO_HALF_W + 4.0
+    return s - half_along, active
+
+
+# --------------------------------------------------------------------------- scene assembly
+
+
+_VEH = [(4.6, 1.9), (4.9, 2.0), (4.3, 1.8), (5.2, 2.1)]
+
+
+def _vehicle_size(rng):
+    length, width = _VEH[int(rng.integers(len(_VEH)))]
+    return length + float(rng.uniform(-0.2, 0.2)), width
+
+
+def _populate(rng: np.random.Generator, lay: _Layout, v0: float, scenario: str) -> tuple[list[_Agent], dict]:
+    """Agents for a scenario; returns them and facts for the expert and the QA."""
+    agents: list[_Agent] = []
+    facts: dict[str, Any] = {"scenario": scenario}
+    base = lay.lane_paths.get(0, lay.ego_path)
+    s_ego = _shift(base, 0)
+    n = 0
+
+    def add(type_, length, width, poses, role):
+        nonlocal n
+        agents.append(_Agent(f"{role}_{n}", type_, length, width, poses, role))
+        n += 1
+
+    stop_dist = v0 * v0 / (2 * 2.2) + 3.5 + float(rng.uniform(0, 4))
+    if scenario == "stopped_lead":
+        g = stop_dist
+        length, width = _vehicle_size(rng)
+        add("vehicle", length, width, _along(base, s_ego + g + EGO_FRONT + length / 2, 0.0), "lead")
+        facts["lead"] = ("stopped", g)
+    elif scenario == "lead":
+        g = float(rng.uniform(max(8.0, v0 * 1.2), 45))
+        vl = float(rng.uniform(0.4, 1.2) * max(v0, 3.0))
+        length, width = _vehicle_size(rng)
+        add("vehicle", length, width, _along(base, s_ego + g + EGO_FRONT + length / 2, vl), "lead")
+        facts["lead"] = ("moving", g)
+    elif scenario == "pedestrian":
+        g = stop_dist + 1.0
+        x, y, h = base.at(s_ego + g + EGO_FRONT + 1.5)
+        side = float(rng.choice([-1, 1]))
+        off = side * float(rng.uniform(2.5, 4.5))
+        px, py = x - off * np.sin(h), y + off * np.cos(h)
+        vp = float(rng.uniform(0.9, 1.5))
+        hd = float(h) + (np.pi / 2 if side < 0 else -np.pi / 2)
+        poses = np.stack([px + vp * T_AGENT * np.cos(hd), py + vp * T_AGENT * np.sin(hd),
+                          np.full_like(T_AGENT, wrap_angle(hd))], 1)
+        add("pedestrian", 0.6, 0.6, poses, "pedestrian")
+        facts["pedestrian"] = g
+    elif scenario in ("workzone", "workzone_stop"):
+        g = stop_dist if scenario == "workzone_stop" else float(
+            rng.uniform(max(25.0, v0 * 3.2 + 8), max(30.0, v0 * 3.2 + 25)))
+        length = float(rng.uniform(8, 16))
+        for k, d in enumerate(np.arange(0.0, length, 2.5)):
+            x, y, h = base.at(s_ego + g + EGO_FRONT + d)
+            lat = (k % 2 - 0.5) * 1.6
+            add("static", 0.5, 0.5, _static(x - lat * np.sin(h), y + lat * np.cos(h), float(h)), "cone")
+        x, y, h = base.at(s_ego + g + EGO_FRONT - 0.5)
+        add("static", 0.6, 3.0, _static(float(x), float(y), float(h) + np.pi / 2), "barrier")
+        facts["workzone"] = g
+
+    # Background traffic in other lanes, oncoming, parked, cross traffic (never in the ego's way).
+    for off, p in lay.lane_paths.items():
+        if off == 0 or facts.get("change") == off:
+            continue
+        if rng.random() < 0.5:
+            sp = _shift(p, 0) + float(rng.choice([-1, 1])) * float(rng.uniform(8, 40))
+            length, width = _vehicle_size(rng)
+            add("vehicle", length, width, _along(p, sp, max(0.0, v0 + float(rng.uniform(-2, 2)))), "neighbour")
+    for p in lay.oncoming:
+        for _ in range(int(rng.integers(0, 3))):
+            sp = float(rng.uniform(0, p.length - 20))
+            length, width = _vehicle_size(rng)
+            add("vehicle", length, width, _along(p, sp, float(rng.uniform(5, 14))), "oncoming")
+    if lay.parking is not None:
+        for _ in range(int(rng.integers(0, 4))):
+            sp = _shift(lay.parking, 0) + float(rng.uniform(-15, 70))
+            x, y, h = lay.parking.at(sp)
+            add("vehicle", 4.5, 1.9, _static(float(x), float(y), float(h)), "parked")
+    if lay.cross and scenario == "stop_line":
+        for p in lay.cross:
+            if rng.random() < 0.7:
+                add("vehicle", *_vehicle_size(rng), _along(p, float(rng.uniform(20, 70)), float(rng.uniform(6, 12))),
+                    "cross")
+    return agents, facts
+
+
+def _agents_hit(path_poses: np.ndarray, agents: list[_Agent]) -> bool:
+    from laviplan.metrics.geometry import boxes_overlap
+
+    if not agents:
+        return False
+    P = np.stack([a.poses for a in agents])  # (N, 41, 3)
+    half = np.array([[a.length / 2, a.width / 2] for a in agents])[:, None, :]
+    c = path_poses.copy()
+    off = (EGO_FRONT - EGO_REAR) / 2
+    c[:, 0] += off * np.cos(c[:, 2])
+    c[:, 1] += off * np.sin(c[:, 2])
+    ego_half = np.array([(EGO_FRONT + EGO_REAR) / 2 + 0.3, EGO_HALF_W + 0.2])
+    return bool(boxes_overlap(c[None], ego_half, P, half).any())
+
+
+def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """One scene dict (schema of :mod:`laviplan.data.scenes`, no image yet) and its facts, or None
+    when the rule-based expert failed on this draw (collision or leaving the road)."""
+    import shapely
+
+    kind = str(rng.choice(["straight", "straight", "curve", "intersection", "intersection"]))
+    if kind == "intersection":
+        scenario = str(rng.choice(["free", "free", "lead", "stop_line", "pedestrian"]))
+        lay = _intersection_layout(rng, stop=scenario == "stop_line")
+    else:
+        lay = _road_layout(rng, kind)
+        scenario = str(rng.choice(["free", "free", "lead", "stopped_lead", "pedestrian", "workzone",
+                                   "workzone_stop", "change", "change"]))
+    v0 = float(rng.choice([0.0, rng.uniform(1, 5), rng.uniform(5, 10), rng.uniform(8, 15)], p=[0.1, 0.2, 0.35, 0.35]))
+    if kind == "intersection":
+        v0 = min(v0, 10.0)
+    if scenario in ("stopped_lead", "pedestrian", "workzone_stop", "stop_line"):
+        v0 = min(v0, float(rng.uniform(3, 9)))
+    speed_mode = str(rng.choice(["acc", "keep", "dec"]))
+    v_des = {"acc": v0 + rng.uniform(3, 7), "keep": v0 + rng.uniform(-0.5, 0.5), "dec": v0 - rng.uniform(3, 6)}[speed_mode]
+    v_des = float(np.clip(v_des, 2.0, 16.0))
+    path = lay.ego_path
+    facts_extra: dict[str, Any] = {}
+    # Lane change: around a work zone, towards the route, never into a missing lane.
+    side = 0
+    if kind != "intersection" and scenario in ("workzone", "change"):
+        sides = [sd for sd in (1, -1) if sd in lay.lane_paths]
+        if sides:
+            side = int(rng.choice(sides))
+        elif scenario == "workzone":
+            scenario = "workzone_stop"
+        else:
+            scenario = "free"
+    agents, facts = _populate(rng, lay, v0, scenario if scenario != "change" else "free")
+    if side:
+        # The target lane is kept clear of background traffic near the ego.
+        agents = [a for a in agents if not (a.role == "neighbour" and abs(_lane_offset(lay, a) - side) < 0.5)]
+        v_lc = max(v0, 4.0)
+        path = _lane_change_path(lay, side, float(rng.uniform(0, 3)), float(np.clip(v_lc * 2.6, 12, 35)))
+        facts_extra["change"] = "left" if side > 0 else "right"
+        if scenario == "workzone":
+            v_des = max(v_des, 4.0)
+    if scenario == "stop_line":
+        # A stop line at the box entry: a virtual stopped obstacle for the whole horizon.
+        s_stop = lay.stop_s
+        v0 = float(min(v0, math.sqrt(max(0.0, 2 * 2.0 * (s_stop - _shift(path, 0) - EGO_FRONT - 3.0)))))
+    v_des = max(v_des, 2.0)
+    obst_s, obst_act = _obstacles(path, agents)
+    if scenario == "stop_line":
+        obst_s = np.vstack([obst_s, np.full((1, N_AGENT_POSES), lay.stop_s)])
+        obst_act = np.vstack([obst_act, np.ones((1, N_AGENT_POSES), bool)])
+    s_t, acc = _drive(path, v0, v_des, obst_s, obst_act, rng)
+    x, y, h = path.at(s_t)
+    poses = np.stack([x, y, wrap_angle(h)], 1)  # (41, 3) rear-axle states of the expert
+    if _agents_hit(poses, agents):
+        return None
+    # Stay on the road: every corner inside the drivable area.
+    from laviplan.metrics.geometry import box_corners
+
+    area = shapely.Polygon(lay.drivable[0])
+    corners = box_corners(poses, (EGO_FRONT + EGO_REAR) / 2, EGO_HALF_W, (EGO_FRONT - EGO_REAR) / 2).reshape(-1, 2)
+    if not shapely.intersects_xy(area, corners[:, 0], corners[:, 1]).all():
+        return None
+    expert = poses[5::5]
+    primitive = format_action(classify_trajectory(expert, dt=0.5, v0=v0))
+    command = lay.command
+    if kind != "intersection":
+        turn = expert[-1, 2]
+        command = "left" if turn > np.radians(20) else "right" if turn < -np.radians(20) else "straight"
+    route = path.pts[path.cum >= _shift(path, 0) - 30.0]
+    route = route[:: max(1, len(route) // 80)]
+    if len(route) < 2:
+        return None
+    scene = {
+        "token": token,
+        "dt": 0.1,
+        "horizon": 4.0,
+        "ego": {"velocity": [round(v0, 4), 0.0], "acceleration": [round(float(acc[0]), 4), 0.0]},
+        "command": command,
+        "drivable_area": [np.round(p, 3).tolist() for p in lay.drivable],
+        "lanes": lay.lanes,
+        "route": np.round(route, 3).tolist(),
+        "agents": [{"id": a.id, "type": a.type, "length": round(a.length, 3), "width": round(a.width, 3),
+                    "poses": np.round(a.poses, 4).tolist()} for a in agents],
+        "expert": np.round(expert, 4).tolist(),
+        "reference": None,
+        "primitive": primitive,
+    }
+    facts.update(facts_extra)
+    facts.update({"kind": kind, "scenario": scenario, "command": command, "n_same": lay.n_same,
+                  "v0": v0, "v_end": float((s_t[-1] - s_t[-2]) / DT), "agents": agents,
+                  "box": (lay.x0 - 0.0) if kind == "intersection" else None, "curve": lay.curve})
+    scene["qa"] = _qa(facts, primitive)
+    return scene, facts
+
+
+def _lane_offset(lay: _Layout, agent: _Agent) -> float:
+    base = lay.lane_paths[0]
+    s = polyline_project(base.pts, agent.poses[:1, :2])
+    x, y, h = base.at(s)
+    return float((-(np.sin(h)) * (agent.poses[0, 0] - x) + np.cos(h) * (agent.poses[0, 1] - y))[0] / LANE_W)
+
+
+# --------------------------------------------------------------------------- QA
+
+
+def _qa(f: dict[str, Any], primitive: str) -> list[dict[str, str]]:
+    ahead = []
+    if "lead" in f:
+        state, g = f["lead"]
+        ahead.append(f"a {state} vehicle {g:.0f} m ahead in the ego lane")
+    if "pedestrian" in f:
+        ahead.append(f"a pedestrian crossing about {f['pedestrian']:.0f} m ahead")
+    if "workzone" in f:
+        ahead.append(f"work-zone cones and a barrier blocking the ego lane {f['workzone']:.0f} m ahead")
+    if f["scenario"] == "stop_line":
+        ahead.append("a stop line at the intersection with cross traffic")
+    roles = Counter(a.role for a in f["agents"])
+    if roles.get("oncoming"):
+        ahead.append(f"{roles['oncoming']} oncoming vehicle(s)")
+    if roles.get("parked"):
+        ahead.append(f"{roles['parked']} parked car(s) on the right")
+    condition = ("The traffic ahead: " + "; ".join(ahead) + ".") if ahead else "The road ahead is clear."
+    if f["kind"] == "intersection":
+        road = f"A four-way intersection about {f['box']:.0f} m ahead; the route goes {f['command']}."
+    elif f["kind"] == "curve":
+        road = f"A road curving to the {'left' if f['curve'] > 0 else 'right'} with {f['n_same']} lane(s) in the ego direction."
+    else:
+        road = f"A straight road with {f['n_same']} lane(s) in the ego direction."
+    qa = [
+        {"family": "semantic", "question": "What is the traffic condition ahead?", "answer": condition},
+        {"family": "semantic", "question": "What kind of road is the ego vehicle on?", "answer": road},
+    ]
+    for turn in ("left", "right"):
+        if f["command"] == turn:
+            why = "the route turns " + turn + (" at the intersection ahead." if f["kind"] == "intersection" else " along the road.")
+            ans = f"Yes, {why}"
+        else:
+            ans = f"No, the route goes {f['command']}" + (", not " + turn + "." if f["command"] != "unknown" else ".")
+        qa.append({"family": "driving", "question": f"Should the ego vehicle prepare for a {turn} turn? Why?", "answer": ans})
+    if "change" in f:
+        reason = "to pass the work zone blocking its lane" if "workzone" in f else "to follow the route"
+        qa.append({"family": "driving", "question": "Should the ego vehicle change lanes? Why?",
+                   "answer": f"Yes, to the {f['change']}, {reason}."})
+    else:
+        reason = ("the neighbouring lanes cannot be used" if "workzone" in f else "its lane leads along the route")
+        qa.append({"family": "driving", "question": "Should the ego vehicle change lanes? Why?",
+                   "answer": f"No, {reason}."})
+    stopping = f["v_end"] < 0.5
+    if stopping:
+        cause = ("the stopped vehicle ahead" if f.get("lead", ("",))[0] == "stopped" else "the crossing pedestrian"
+                 if "pedestrian" in f else "the work zone" if "workzone" in f else "the stop line")
+        qa.append({"family": "driving", "question": "Should the ego vehicle stop? Why?", "answer": f"Yes, for {cause}."})
+    else:
+        qa.append({"family": "driving", "question": "Should the ego vehicle stop? Why?",
+                   "answer": "No, its path is free to proceed."})
+    qa.append({"family": "driving", "question": "What should the ego vehicle do next?",
+               "answer": f"{primitive}"})
+    return qa
+
+
+# --------------------------------------------------------------------------- driver
+
+
+def _split(i: int) -> str:
+    r = i % 10
+    return "train" if r < 8 else "val" if r == 8 else "test"
+
+
+def generate_scenes(n: int, seed: int = 0, max_tries: int = 20) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """``n`` scene dicts (no images) and generation stats. Deterministic in ``seed``."""
+    scenes, rejected = [], 0
+    kinds: Counter = Counter()
+    for i in range(n):
+        rng = np.random.default_rng([seed, i])
+        for _ in range(max_tries):
+            out = generate_scene(rng, f"synth-bev-{seed}-{i:06d}")
+            if out is not None:
+                break
+            rejected += 1
+        else:
+            raise RuntimeError(f"scene {i}: the expert failed {max_tries} draws in a row")
+        scene, facts = out
+        scene["split"] = _split(i)
+        kinds[f"{facts['kind']}/{facts['scenario']}"] += 1
+        scenes.append(scene)
+    return scenes, {"rejected": rejected, "layouts": dict(sorted(kinds.items()))}
+
+
+def synth_bev(out: str | Path, n: int = 2000, seed: int = 0, image_size: int = 224, meters: float = 64.0,
+              progress: bool = True) -> dict[str, Any]:
+    """Write ``out/scenes.jsonl``, ``out/images/<token>.png`` and ``out/summary.json``.
+
+    Returns the summary: counts per split, layout/scenario and primitive, and rejected draws.
+    """
+    import cv2
+    from tqdm import tqdm
+
+    from laviplan.config import write_json_atomic
+
+    out = Path(out)
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    scenes, stats = generate_scenes(n, seed)
+    validated = []
+    for d in tqdm(scenes, desc="synth-bev", disable=not progress):
+        d["image"] = f"images/{d['token']}.png"
+        sc = Scene.model_validate(d)
+        img = render_bev(sc, size=image_size, meters=meters)
+        cv2.imwrite(str(out / d["image"]), img[..., ::-1])
+        validated.append(sc)
+    write_scenes(out / "scenes.jsonl", validated)
+    prim = Counter(s.primitive for s in validated)
+    summary = {
+        "n": n,
+        "seed": seed,
+        "image_size": image_size,
+        "meters": meters,
+        "splits": dict(Counter(s.split for s in validated)),
+        "primitives": dict(sorted(prim.items(), key=lambda kv: -kv[1])),
+        "directions": dict(Counter(p.split(",")[0].strip("<") for p in prim.elements())),
+        "speeds": dict(Counter(p.split(",")[1].strip(" >") for p in prim.elements())),
+        **stats,
+    }
+    write_json_atomic(out / "summary.json", summary)
+    return summary
