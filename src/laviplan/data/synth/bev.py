@@ -224,7 +224,7 @@ def _intersection_layout(rng: np.random.Generator, stop: bool = False) -> _Layou
 
     n_same = int(rng.choice([1, 1, 2]))
     n_cross = int(rng.choice([1, 1, 2]))
-    a_ego, a_cross, c = LANE_W * n_same, LANE_W * n_cross, 6.0
+    a_ego, a_cross, c = LANE_W * n_same, LANE_W * n_cross, 9.0
     command = str(rng.choice(["left", "straight", "right"]))
     e = n_same - 1 if command == "left" else 0 if command == "right" else int(rng.integers(n_same))
     yc = LANE_W * (n_same - 1 - e) + LANE_W / 2  # road centre line
@@ -273,9 +273,10 @@ def _intersection_layout(rng: np.random.Generator, stop: bool = False) -> _Layou
         ego = _straight_path(*pts)
         conn = _straight_path((xe, y0), (x0 + a_cross, y0))
     elif command == "left":
-        r = a_cross + LANE_W / 2 + LANE_W * 0  # into the nearest +y lane
-        arc = _arc((xe, y0 + r), r, -np.pi / 2, 0.0)
-        pts = np.vstack([_straight_path((back, y0), (xe, y0)).pts[:-1], arc,
+        c_l = 4.0  # the arc starts a little before the box, for a wider radius
+        r = a_cross + LANE_W / 2 + c_l  # into the nearest +y lane
+        arc = _arc((xe - c_l, y0 + r), r, -np.pi / 2, 0.0)
+        pts = np.vstack([_straight_path((back, y0), (xe - c_l, y0)).pts[:-1], arc,
                          _straight_path(arc[-1], (arc[-1][0], yc + a_ego + far)).pts[1:]])
         ego = Path2D(pts)
         conn = Path2D(arc)
@@ -581,6 +582,13 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
                   "v0": v0, "v_end": float((s_t[-1] - s_t[-2]) / DT), "agents": agents,
                   "box": (lay.x0 - 0.0) if kind == "intersection" else None, "curve": lay.curve})
     scene["qa"] = _qa(facts, primitive)
+    # The expert must drive well under the scorer's own tracker: re-draw when it would not score
+    # PDMS 1 (a tight turn tracked off the road, a lane change with a vehicle ahead in the target).
+    from laviplan.metrics.pdms import score_scene
+
+    checked = Scene.model_validate(scene)
+    if score_scene(checked, [checked.expert_array])["pdms"][0] < 1.0 - 1e-9:
+        return None
     return scene, facts
 
 
