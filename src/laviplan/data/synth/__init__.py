@@ -1,1 +1,1 @@
-"""Procedural generators that write datasets in the real datasets' formats."""
+"""Procedural generators of the embedded synthetic datasets."""
