@@ -63,6 +63,7 @@ class StrictModel(BaseModel):
 # so that importing this module never imports torch. Issues that add a stage add a line here.
 STAGE_CONFIGS: dict[str, str] = {
     "rewards": "laviplan.rewards.config:RewardsConfig",
+    "sft": "laviplan.train.sft_config:SFTRunConfig",
 }
 
 

@@ -1,0 +1,450 @@
+"""Machinery shared by the trl-based stages (``sft``, ``rft``): written once, used by both.
+
+* config sections: :class:`ModelSection`, :class:`LoraSection`, :class:`DataSection`,
+  :class:`RunSection` fields, and :func:`trainer_args` for the arguments every trl config shares;
+* the run directory on rank 0 only, shared with the other ranks (:func:`prepare_run`), the resolved
+  config written next to it, one seed for everything, and resume detection that refuses a resume
+  request without a checkpoint (:func:`find_resume_checkpoint`);
+* :class:`JsonlMetricsCallback`: a ``TrainerCallback`` writing namespaced metrics
+  (``train/loss``, ``train/rewards/format/mean``) to ``metrics.jsonl``, rank 0 only;
+* :func:`build_dataset`: the ``data`` section -> a ``datasets.Dataset`` of trl rows, with every
+  filter checked (zero rows is a :class:`ConfigError` naming the filter) *before* a model loads;
+* :func:`write_model_card` and :func:`save_final`.
+
+The task-specific part of a stage (which rows, which prompt) is the ``data.builder``: a registry
+name (``roadwork``) or a dotted path ``package.module:function`` taking the :class:`DataSection`
+and returning a list of rows, so the advisor's QA SFT reuses ``laviplan sft`` unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import logging
+import os
+import re
+from pathlib import Path
+from typing import Any, Callable, Literal
+
+from pydantic import Field
+
+from laviplan.config import ConfigError, StrictModel, dump_config, make_run_dir, write_json_atomic, write_text_atomic
+from laviplan.data.prompts import PromptConfig
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "ModelSection",
+    "LoraSection",
+    "DataSection",
+    "TrainSection",
+    "prepare_run",
+    "find_resume_checkpoint",
+    "last_complete_checkpoint",
+    "seed_everything",
+    "JsonlMetricsCallback",
+    "namespace_metrics",
+    "build_dataset",
+    "register_data_builder",
+    "DATA_BUILDERS",
+    "peft_config_from",
+    "trainer_args",
+    "write_model_card",
+    "save_final",
+    "is_main_process",
+]
+
+
+# ----------------------------------------------------------------------------- config sections
+
+
+class ModelSection(StrictModel):
+    """Which model to fine-tune and how to load it."""
+
+    name_or_path: str = Field(..., description="HF hub id or a local save_pretrained folder")
+    dtype: Literal["auto", "float32", "bfloat16", "float16"] = Field(
+        "auto", description="weights dtype when loading"
+    )
+    attn_implementation: str | None = Field(
+        None, description="attention kernel: sdpa, eager, flash_attention_2 (None: transformers' default)"
+    )
+    gradient_checkpointing: bool = Field(False, description="recompute activations to save memory")
+    trust_remote_code: bool = Field(False, description="run model code from the hub (must be set explicitly)")
+
+
+class LoraSection(StrictModel):
+    """LoRA through peft. The default targets are the language model's projections (vision frozen)."""
+
+    enabled: bool = Field(True, description="train a LoRA adapter (false: full fine-tuning)")
+    r: int = Field(64, gt=0, description="LoRA rank")
+    alpha: int = Field(16, gt=0, description="LoRA alpha")
+    dropout: float = Field(0.05, ge=0, lt=1, description="LoRA dropout")
+    target_modules: list[str] | str | None = Field(
+        None, description="module names or a regex; None: language-model q/k/v/o/gate/up/down projections"
+    )
+    modules_to_save: list[str] | None = Field(None, description="extra modules trained in full and saved")
+    merge_on_save: bool = Field(False, description="also save the adapter merged into the base model")
+
+
+class DataSection(StrictModel):
+    """Where rows come from. ``builder`` picks the task; the rest are its inputs and filters."""
+
+    builder: str = Field(
+        "roadwork", description="registry name (roadwork) or 'package.module:function' returning rows"
+    )
+    annotations: str = Field(..., description="annotations file (ROADWork pathways JSON for 'roadwork')")
+    images_root: str | None = Field(None, description="folder that image paths are relative to")
+    split: Literal["all", "sft", "rft"] = Field(
+        "sft", description="LaViPlan re-split part: sft (80%), rft (20%) or all"
+    )
+    sft_fraction: float = Field(0.8, gt=0, lt=1, description="share of samples in the sft part")
+    subset: Literal["all", "easy", "hard"] = Field("all", description="keep only easy or hard samples")
+    max_samples: int | None = Field(None, gt=0, description="keep at most this many rows (after the filters)")
+    on_bad_record: Literal["fail", "skip"] = Field("fail", description="a malformed annotation: stop or skip it")
+    prompt: PromptConfig = Field(default_factory=PromptConfig, description="prompt and answer format")
+    seed: int | None = Field(None, description="split seed (None: the run's seed)")
+
+
+class TrainSection(StrictModel):
+    """Optimisation and logging; mapped onto trl's config (see :func:`trainer_args`)."""
+
+    epochs: float = Field(1.0, gt=0, description="passes over the data (ignored when max_steps > 0)")
+    max_steps: int = Field(-1, description="stop after this many optimizer steps (-1: use epochs)")
+    per_device_batch_size: int = Field(4, gt=0, description="rows per device per micro-step")
+    gradient_accumulation_steps: int = Field(1, gt=0, description="micro-steps per optimizer step")
+    lr: float = Field(1e-5, gt=0, description="peak learning rate")
+    weight_decay: float = Field(0.0, ge=0, description="AdamW weight decay")
+    warmup_ratio: float = Field(0.0, ge=0, lt=1, description="share of steps with linear warm-up")
+    lr_scheduler: str = Field("cosine", description="transformers scheduler name (linear, cosine, constant, ...)")
+    max_grad_norm: float = Field(1.0, gt=0, description="gradient clipping")
+    optim: str = Field("adamw_torch", description="transformers optimizer name")
+    precision: Literal["auto", "fp32", "bf16", "fp16"] = Field(
+        "auto", description="mixed precision; auto = bf16 on a CUDA GPU that supports it, else fp32"
+    )
+    logging_steps: int = Field(10, gt=0, description="log every N optimizer steps")
+    save_steps: int = Field(500, gt=0, description="write a checkpoint every N optimizer steps")
+    save_total_limit: int | None = Field(2, description="keep at most this many checkpoints")
+    report_to: list[Literal["tensorboard", "wandb"]] = Field(
+        default_factory=list, description="extra loggers (metrics.jsonl is always written)"
+    )
+    dataloader_num_workers: int = Field(0, ge=0, description="data loading worker processes")
+    progress_bar: bool = Field(True, description="show a tqdm progress bar on rank 0")
+
+
+# ----------------------------------------------------------------------------- run dir, seed, resume
+
+
+def is_main_process() -> bool:
+    """True on rank 0 (or without a distributed launch)."""
+    return int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", "0"))) == 0
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python, numpy and torch (``transformers.set_seed``)."""
+    from transformers import set_seed
+
+    set_seed(seed)
+
+
+def prepare_run(command: str, cfg: Any) -> Path:
+    """Create (rank 0) or find the run directory and share its path with every rank.
+
+    Writes ``config.yaml`` (the resolved config) on rank 0. ``cfg`` needs ``name``, ``output_dir``,
+    ``output_root`` and ``resume``. Under ``accelerate launch`` the path is broadcast so all ranks
+    agree on one timestamped folder.
+    """
+    from accelerate import PartialState
+    from accelerate.utils import broadcast_object_list
+
+    state = PartialState()
+    holder: list[Any] = [None]
+    if state.is_main_process:
+        try:
+            holder[0] = str(make_run_dir(command, cfg.name, cfg.output_dir, cfg.resume, cfg.output_root))
+        except ConfigError as exc:
+            holder[0] = exc
+    if state.num_processes > 1:
+        broadcast_object_list(holder, from_process=0)
+    if isinstance(holder[0], ConfigError):
+        raise holder[0]
+    run = Path(holder[0])
+    if state.is_main_process:
+        write_text_atomic(run / "config.yaml", dump_config(cfg))
+    return run
+
+
+_CKPT = re.compile(r"^checkpoint-(\d+)$")
+
+
+def last_complete_checkpoint(run_dir: str | os.PathLike) -> Path | None:
+    """The newest ``checkpoint-N`` folder that was fully written (has ``trainer_state.json``,
+    which the Trainer writes last), so a run killed mid-save resumes from the previous one."""
+    run = Path(run_dir)
+    if not run.is_dir():
+        return None
+    found = []
+    for p in run.iterdir():
+        m = _CKPT.match(p.name)
+        if m and p.is_dir() and (p / "trainer_state.json").is_file():
+            found.append((int(m.group(1)), p))
+    return max(found)[1] if found else None
+
+
+def find_resume_checkpoint(run_dir: str | os.PathLike, resume: bool) -> Path | None:
+    """The checkpoint to resume from, or None for a fresh run.
+
+    ``resume=True`` without a complete checkpoint is a :class:`ConfigError`, never a silent
+    restart from scratch.
+    """
+    if not resume:
+        return None
+    ckpt = last_complete_checkpoint(run_dir)
+    if ckpt is None:
+        raise ConfigError(f"resume requested but no checkpoint found in {run_dir}")
+    return ckpt
+
+
+# ----------------------------------------------------------------------------- metrics
+
+
+_PREFIXES = ("train/", "eval/", "test/")
+
+
+def namespace_metrics(logs: dict[str, Any]) -> dict[str, Any]:
+    """Trainer log keys -> namespaced keys.
+
+    >>> namespace_metrics({"loss": 1.0, "eval_loss": 2.0, "rewards/format/mean": 0.5, "epoch": 1})
+    {'train/loss': 1.0, 'eval/loss': 2.0, 'train/rewards/format/mean': 0.5, 'epoch': 1}
+    >>> namespace_metrics({"train_runtime": 4.1})
+    {'train/runtime': 4.1}
+    """
+    out: dict[str, Any] = {}
+    for key, value in logs.items():
+        if key in ("epoch", "step"):
+            out[key] = value
+        elif key.startswith(_PREFIXES):
+            out[key] = value
+        elif key.startswith("train_"):
+            out["train/" + key[6:]] = value
+        elif key.startswith("eval_"):
+            out["eval/" + key[5:]] = value
+        elif key.startswith("test_"):
+            out["test/" + key[5:]] = value
+        else:
+            out["train/" + key] = value
+    return out
+
+
+def _callback_base():
+    from transformers import TrainerCallback
+
+    return TrainerCallback
+
+
+class JsonlMetricsCallback(_callback_base()):  # type: ignore[misc]
+    """Append every Trainer log as one namespaced JSON line to ``path`` (rank 0 only)."""
+
+    def __init__(self, path: str | os.PathLike):
+        from laviplan.config import MetricsLogger
+
+        self.path = Path(path)
+        self._logger: MetricsLogger | None = None
+        self._factory = MetricsLogger
+        self.last: dict[str, Any] = {}
+
+    def on_log(self, args, state, control, logs=None, **kwargs):
+        if not state.is_world_process_zero or not logs:
+            return
+        if self._logger is None:
+            self._logger = self._factory(self.path)
+        record = {"step": state.global_step, **namespace_metrics(logs)}
+        self.last.update(record)
+        self._logger.log(record)
+
+
+# ----------------------------------------------------------------------------- data
+
+
+DATA_BUILDERS: dict[str, str] = {
+    "roadwork": "laviplan.train.common:roadwork_rows",
+}
+
+
+def register_data_builder(name: str, target: str) -> None:
+    """Register a row builder ``name -> 'package.module:function'``."""
+    DATA_BUILDERS[name] = target
+
+
+def _resolve_builder(name: str) -> Callable[..., list[dict[str, Any]]]:
+    target = DATA_BUILDERS.get(name, name)
+    module, sep, attr = target.partition(":")
+    if not sep:
+        module, _, attr = target.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError, ValueError):
+        raise ConfigError(
+            f"data.builder: unknown builder '{name}' (known: {', '.join(sorted(DATA_BUILDERS))}, "
+            "or 'package.module:function')"
+        ) from None
+
+
+def roadwork_rows(data: DataSection, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
+    """ROADWork pathways -> trl rows: load, LaViPlan split, easy/hard filter, cap, prompts."""
+    from laviplan.data.prompts import sample_to_row
+
+    ann = Path(data.annotations)
+    if not ann.is_file():
+        raise ConfigError(f"data.annotations: file not found: {ann}")
+    if data.images_root is not None and not Path(data.images_root).is_dir():
+        raise ConfigError(f"data.images_root: folder not found: {data.images_root}")
+    from laviplan.data.roadwork import load_roadwork
+
+    try:
+        samples = load_roadwork(ann, images_root=data.images_root, num_points=data.prompt.num_points,
+                                on_bad_record=data.on_bad_record)
+    except (ValueError, FileNotFoundError) as exc:
+        raise ConfigError(f"data.annotations: {exc}") from None
+    where = [f"data.annotations={ann} ({len(samples)} samples)"]
+    if data.split != "all":
+        from laviplan.data.splits import laviplan_split
+
+        samples = laviplan_split(samples, sft_fraction=data.sft_fraction, seed=seed)[data.split]
+        where.append(f"data.split={data.split} ({len(samples)})")
+    if data.subset != "all":
+        from laviplan.metrics import is_hard
+
+        samples = [s for s in samples if bool(is_hard(s.trajectory, s.width)) == (data.subset == "hard")]
+        where.append(f"data.subset={data.subset} ({len(samples)})")
+    if data.max_samples is not None:
+        samples = samples[: data.max_samples]
+    if not samples:
+        raise ConfigError("0 rows after filtering: " + " -> ".join(where))
+    return [sample_to_row(s, data.prompt, with_completion=with_completion) for s in samples]
+
+
+def build_dataset(data: DataSection, seed: int, with_completion: bool = True):
+    """The ``data`` section -> ``datasets.Dataset`` of trl rows (images decode to PIL on access).
+
+    Raises :class:`ConfigError` naming the file or filter when nothing is left.
+    """
+    import datasets
+
+    builder = _resolve_builder(data.builder)
+    rows = builder(data, seed if data.seed is None else data.seed, with_completion=with_completion)
+    if not rows:
+        raise ConfigError(f"data.builder '{data.builder}' returned 0 rows from {data.annotations}")
+    if data.max_samples is not None:
+        rows = rows[: data.max_samples]
+    ds = datasets.Dataset.from_list(rows)
+    if "images" in ds.column_names:
+        ds = ds.cast_column("images", datasets.List(datasets.Image()))
+    elif "image" in ds.column_names:
+        ds = ds.cast_column("image", datasets.Image())
+    return ds
+
+
+# ----------------------------------------------------------------------------- trainer pieces
+
+
+def peft_config_from(lora: LoraSection, model_type: str = ""):
+    """A ``peft.LoraConfig`` from the ``lora`` section (None when LoRA is off)."""
+    if not lora.enabled:
+        return None
+    from laviplan.models.vlm import lora_config
+
+    return lora_config(lora.r, lora.alpha, lora.dropout, lora.target_modules, lora.modules_to_save, model_type)
+
+
+def _precision_flags(precision: str) -> dict[str, bool]:
+    import torch
+
+    if precision == "auto":
+        cuda_bf16 = torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+        precision = "bf16" if cuda_bf16 else "fp32"
+    return {"bf16": precision == "bf16", "fp16": precision == "fp16"}
+
+
+def trainer_args(config_cls: type, run_dir: Path, train: TrainSection, model: ModelSection, seed: int,
+                 **extra: Any):
+    """Build a trl config (``SFTConfig``/``GRPOConfig``) with the fields every stage shares.
+
+    Version differences (``activation_checkpointing`` from transformers 5.23) are handled here
+    and nowhere else.
+    """
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    kwargs: dict[str, Any] = dict(
+        output_dir=str(run_dir),
+        num_train_epochs=train.epochs,
+        max_steps=train.max_steps,
+        per_device_train_batch_size=train.per_device_batch_size,
+        gradient_accumulation_steps=train.gradient_accumulation_steps,
+        learning_rate=train.lr,
+        weight_decay=train.weight_decay,
+        warmup_ratio=train.warmup_ratio,
+        lr_scheduler_type=train.lr_scheduler,
+        max_grad_norm=train.max_grad_norm,
+        optim=train.optim,
+        logging_steps=train.logging_steps,
+        save_strategy="steps",
+        save_steps=train.save_steps,
+        save_total_limit=train.save_total_limit,
+        report_to=list(train.report_to) or "none",
+        dataloader_num_workers=train.dataloader_num_workers,
+        disable_tqdm=not train.progress_bar,
+        seed=seed,
+        data_seed=seed,
+        remove_unused_columns=False,
+        **_precision_flags(train.precision),
+    )
+    key = "activation_checkpointing" if "activation_checkpointing" in names else "gradient_checkpointing"
+    kwargs[key] = model.gradient_checkpointing
+    if model.gradient_checkpointing:
+        kwargs["gradient_checkpointing_kwargs"] = {"use_reentrant": False}
+    if "warmup_ratio" not in names:
+        kwargs.pop("warmup_ratio")
+    kwargs.update(extra)
+    unknown = sorted(k for k in kwargs if k not in names)
+    if unknown:
+        raise ConfigError(f"{config_cls.__name__} has no field(s) {unknown} in this trl version")
+    return config_cls(**kwargs)
+
+
+def write_model_card(folder: Path, *, stage: str, base_model: str, data: DataSection, cfg: Any,
+                     metrics: dict[str, Any], adapter: bool) -> Path:
+    """A short README.md: base model, data, resolved config, final metrics."""
+    shown = {k: v for k, v in metrics.items() if isinstance(v, (int, float, str))}
+    text = (
+        f"---\nlibrary_name: {'peft' if adapter else 'transformers'}\nbase_model: {base_model}\n"
+        f"tags: [laviplan, {stage}]\n---\n\n"
+        f"# laviplan {stage}: {getattr(cfg, 'name', '')}\n\n"
+        f"- base model: `{base_model}`\n"
+        f"- weights: {'LoRA adapter' if adapter else 'full model'}\n"
+        f"- data: `{data.builder}` from `{data.annotations}` (split {data.split}, subset {data.subset})\n"
+        f"- command: `laviplan {stage} --config config.yaml`\n\n"
+        f"## Final metrics\n\n```json\n{json.dumps(shown, indent=2)}\n```\n\n"
+        f"## Config\n\n```yaml\n{dump_config(cfg)}```\n"
+    )
+    return write_text_atomic(folder / "README.md", text)
+
+
+def save_final(trainer, processor, run_dir: Path, lora: LoraSection) -> Path:
+    """Save the adapter (or full model) + processor to ``run_dir/final``; with
+    ``lora.merge_on_save`` also ``run_dir/final_merged``. Rank 0 writes; others wait."""
+    final = run_dir / "final"
+    trainer.save_model(str(final))
+    if trainer.is_world_process_zero():
+        processor.save_pretrained(str(final))
+        if lora.enabled and lora.merge_on_save:
+            merged = trainer.model.merge_and_unload()
+            merged.save_pretrained(str(run_dir / "final_merged"))
+            processor.save_pretrained(str(run_dir / "final_merged"))
+    trainer.accelerator.wait_for_everyone()
+    return final
+
+
+def write_metrics(run_dir: Path, metrics: dict[str, Any]) -> None:
+    """``metrics.json`` on rank 0."""
+    if is_main_process():
+        write_json_atomic(run_dir / "metrics.json", metrics)

@@ -1,0 +1,129 @@
+"""``laviplan sft``: supervised fine-tuning of a VLM through ``trl.SFTTrainer``'s public API.
+
+The recipe reads top to bottom: check the model path and build the rows (both fail before a model
+loads), run directory + resolved config, resume detection, seed, load, train, save the adapter (or
+model) + processor, model card, metrics. Rows are trl's conversational prompt/completion format
+with an ``images`` column (see :mod:`laviplan.data.prompts`); which rows and which prompt is the
+``data`` section's business, so the same trainer serves LaViPlan phase 1 and the advisor's QA SFT.
+
+The loss covers completion tokens only; ``sft.max_length`` is None by default (trl's default of
+1024 would silently cut sequences), and when set, a prompt that does not fit is an error, so image
+tokens are never truncated.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from laviplan.config import ConfigError, dump_config
+from laviplan.train.common import (
+    JsonlMetricsCallback,
+    build_dataset,
+    find_resume_checkpoint,
+    peft_config_from,
+    prepare_run,
+    save_final,
+    seed_everything,
+    trainer_args,
+    write_metrics,
+    write_model_card,
+)
+from laviplan.train.sft_config import SFTRunConfig
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["run_sft", "check_prompt_fits"]
+
+
+def check_prompt_fits(dataset, processor, max_length: int | None, n: int = 8) -> int:
+    """Longest prompt (with its image tokens) among the first ``n`` rows; a :class:`ConfigError`
+    if it does not fit in ``max_length`` with room for the completion."""
+    from trl.data_utils import apply_chat_template, prepare_multimodal_messages
+
+    longest = 0
+    for i in range(min(n, len(dataset))):
+        row = dataset[i]
+        images = row.get("images") or ([row["image"]] if row.get("image") is not None else [])
+        prompt = prepare_multimodal_messages(row["prompt"], images=images)
+        text = apply_chat_template({"prompt": prompt}, processor)["prompt"]
+        enc = processor(images=[images] if images else None, text=[text], add_special_tokens=False)
+        longest = max(longest, len(enc["input_ids"][0]))
+    if max_length is not None and longest >= max_length:
+        raise ConfigError(
+            f"sft.max_length={max_length} is too short: a prompt takes {longest} tokens with its image "
+            "tokens, which must never be truncated (raise sft.max_length or set it to null)"
+        )
+    return longest
+
+
+def run_sft(cfg: SFTRunConfig) -> Path:
+    """Run one SFT stage from a validated config; returns the run directory."""
+    from trl import SFTConfig, SFTTrainer
+
+    from laviplan.models.vlm import load_processor, load_vlm, model_family, resolve_model_path
+
+    # 1. inputs: fail fast, before any model loads
+    model_path = resolve_model_path(cfg.model.name_or_path)
+    train_ds = build_dataset(cfg.data, cfg.seed, with_completion=True)
+
+    # 2. run dir, resolved config, resume, seed
+    run_dir = prepare_run("sft", cfg)
+    ckpt = find_resume_checkpoint(run_dir, cfg.resume)
+    logger.info("run dir %s%s\n%s", run_dir, f" (resuming {ckpt.name})" if ckpt else "", dump_config(cfg))
+    seed_everything(cfg.seed)
+
+    # 3. model + processor
+    processor = load_processor(model_path, trust_remote_code=cfg.model.trust_remote_code)
+    longest_prompt = check_prompt_fits(train_ds, processor, cfg.sft.max_length)
+    model = load_vlm(
+        model_path,
+        dtype=cfg.model.dtype,
+        attn_implementation=cfg.model.attn_implementation,
+        trust_remote_code=cfg.model.trust_remote_code,
+    )
+    args = trainer_args(
+        SFTConfig,
+        run_dir,
+        cfg.train,
+        cfg.model,
+        cfg.seed,
+        max_length=cfg.sft.max_length,
+        completion_only_loss=cfg.sft.completion_only_loss,
+        truncation_mode="keep_start",
+        packing=False,
+        padding_free=False,
+    )
+    metrics_cb = JsonlMetricsCallback(run_dir / "metrics.jsonl")
+    trainer = SFTTrainer(
+        model=model,
+        args=args,
+        train_dataset=train_ds,
+        processing_class=processor,
+        peft_config=peft_config_from(cfg.lora, model_family(model_path)),
+        callbacks=[metrics_cb],
+    )
+
+    # 4. train (Ctrl-C: the last complete checkpoint stays loadable; resume=true continues it)
+    t0 = time.perf_counter()
+    result = trainer.train(resume_from_checkpoint=str(ckpt) if ckpt else None)
+    elapsed = time.perf_counter() - t0
+
+    # 5. save, model card, metrics
+    final = save_final(trainer, processor, run_dir, cfg.lora)
+    metrics: dict[str, Any] = {
+        "train/loss": result.training_loss,
+        "train/steps": result.global_step,
+        "train/rows": len(train_ds),
+        "train/seconds": round(elapsed, 2),
+        "train/longest_prompt_tokens": longest_prompt,
+        **{k: v for k, v in metrics_cb.last.items() if k.startswith("train/")},
+    }
+    if trainer.is_world_process_zero():
+        write_model_card(final, stage="sft", base_model=cfg.model.name_or_path, data=cfg.data, cfg=cfg,
+                         metrics=metrics, adapter=cfg.lora.enabled)
+        write_metrics(run_dir, metrics)
+    logger.info("saved %s (%d steps, %.1f s)", final, result.global_step, elapsed)
+    return run_dir
