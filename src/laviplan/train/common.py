@@ -52,6 +52,7 @@ __all__ = [
     "trainer_args",
     "write_model_card",
     "save_final",
+    "read_data_section",
     "is_main_process",
 ]
 
@@ -216,8 +217,8 @@ def namespace_metrics(logs: dict[str, Any]) -> dict[str, Any]:
 
     >>> namespace_metrics({"loss": 1.0, "eval_loss": 2.0, "rewards/format/mean": 0.5, "epoch": 1})
     {'train/loss': 1.0, 'eval/loss': 2.0, 'train/rewards/format/mean': 0.5, 'epoch': 1}
-    >>> namespace_metrics({"train_runtime": 4.1})
-    {'train/runtime': 4.1}
+    >>> namespace_metrics({"train_runtime": 4.1, "train_loss": 3.0})
+    {'train/runtime': 4.1, 'train/loss_mean': 3.0}
     """
     out: dict[str, Any] = {}
     for key, value in logs.items():
@@ -225,6 +226,8 @@ def namespace_metrics(logs: dict[str, Any]) -> dict[str, Any]:
             out[key] = value
         elif key.startswith(_PREFIXES):
             out[key] = value
+        elif key == "train_loss":  # the Trainer's run-average, not the last step's loss
+            out["train/loss_mean"] = value
         elif key.startswith("train_"):
             out["train/" + key[6:]] = value
         elif key.startswith("eval_"):
@@ -429,17 +432,35 @@ def write_model_card(folder: Path, *, stage: str, base_model: str, data: DataSec
     return write_text_atomic(folder / "README.md", text)
 
 
-def save_final(trainer, processor, run_dir: Path, lora: LoraSection) -> Path:
+DATA_CARD_FILE = "laviplan_data.json"
+
+
+def read_data_section(model_dir: str | os.PathLike) -> DataSection | None:
+    """The ``data`` section a saved model was trained with (its prompt config), if recorded."""
+    p = Path(model_dir) / DATA_CARD_FILE
+    if not p.is_file():
+        return None
+    return DataSection.model_validate(json.loads(p.read_text()))
+
+
+def save_final(trainer, processor, run_dir: Path, lora: LoraSection, data: DataSection | None = None) -> Path:
     """Save the adapter (or full model) + processor to ``run_dir/final``; with
-    ``lora.merge_on_save`` also ``run_dir/final_merged``. Rank 0 writes; others wait."""
+    ``lora.merge_on_save`` also ``run_dir/final_merged``. The ``data`` section (prompt and answer
+    frame) goes to ``laviplan_data.json``, so evaluation rebuilds the training prompt. Rank 0
+    writes; the other ranks wait."""
     final = run_dir / "final"
     trainer.save_model(str(final))
     if trainer.is_world_process_zero():
+        folders = [final]
         processor.save_pretrained(str(final))
         if lora.enabled and lora.merge_on_save:
             merged = trainer.model.merge_and_unload()
             merged.save_pretrained(str(run_dir / "final_merged"))
             processor.save_pretrained(str(run_dir / "final_merged"))
+            folders.append(run_dir / "final_merged")
+        if data is not None:
+            for folder in folders:
+                write_json_atomic(folder / DATA_CARD_FILE, data.model_dump(mode="json"))
     trainer.accelerator.wait_for_everyone()
     return final
 

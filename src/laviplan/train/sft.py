@@ -78,8 +78,11 @@ def run_sft(cfg: SFTRunConfig) -> Path:
     # 3. model + processor
     processor = load_processor(model_path, trust_remote_code=cfg.model.trust_remote_code)
     longest_prompt = check_prompt_fits(train_ds, processor, cfg.sft.max_length)
+    # Full fine-tuning resumes its weights through from_pretrained on the checkpoint: the Trainer's
+    # own state-dict reload misses renamed keys in transformers 5 (Qwen2-VL saves legacy names).
+    weights = str(ckpt) if ckpt is not None and not cfg.lora.enabled else model_path
     model = load_vlm(
-        model_path,
+        weights,
         dtype=cfg.model.dtype,
         attn_implementation=cfg.model.attn_implementation,
         trust_remote_code=cfg.model.trust_remote_code,
@@ -112,7 +115,7 @@ def run_sft(cfg: SFTRunConfig) -> Path:
     elapsed = time.perf_counter() - t0
 
     # 5. save, model card, metrics
-    final = save_final(trainer, processor, run_dir, cfg.lora)
+    final = save_final(trainer, processor, run_dir, cfg.lora, cfg.data)
     metrics: dict[str, Any] = {
         "train/loss": result.training_loss,
         "train/steps": result.global_step,

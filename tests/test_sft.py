@@ -1,0 +1,156 @@
+"""laviplan sft on the tiny model: learning, saving, resume equivalence, eval from the folder, errors."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("trl")
+
+from laviplan.config import ConfigError, load_config  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+from sft_helpers import make_samples  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+
+    out = tmp_path_factory.mktemp("tiny") / "model"
+    build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128), out)
+    return out
+
+
+def sft_cfg(model, tmp_path, *overrides):
+    from laviplan.train.sft_config import SFTRunConfig
+
+    base = [
+        f"model.name_or_path={model}",
+        "data.builder=sft_helpers:rows",
+        f"data.annotations={tmp_path / 'images'}",
+        "data.max_samples=8",
+        "train.per_device_batch_size=4",
+        "train.lr=2e-3",
+        "train.lr_scheduler=constant",
+        "train.logging_steps=1",
+        "train.progress_bar=false",
+        "lora.enabled=false",
+        f"output_dir={tmp_path / 'run'}",
+    ]
+    return load_config(SFTRunConfig, None, base + list(overrides))
+
+
+def _params(folder):
+    from safetensors.torch import load_file
+
+    return load_file(str(Path(folder) / "model.safetensors"))
+
+
+def test_sft_learns_and_saves(tiny_model, tmp_path):
+    from laviplan.train.sft import run_sft
+
+    run = run_sft(sft_cfg(tiny_model, tmp_path, "train.max_steps=12", "train.save_steps=6"))
+    logs = [r for r in map(json.loads, (run / "metrics.jsonl").read_text().splitlines()) if "train/loss" in r]
+    losses = [r["train/loss"] for r in logs]
+    assert len(losses) == 12 and sum(losses[-3:]) / 3 < 0.8 * sum(losses[:3]) / 3, losses
+    before, after = _params(tiny_model), _params(run / "final")
+    changed = [k for k in before if k in after and not (before[k] == after[k]).all()]
+    assert len(changed) > len(before) // 2
+    for name in ("config.yaml", "metrics.json", "checkpoint-6", "checkpoint-12"):
+        assert (run / name).exists(), name
+    for name in ("README.md", "processor_config.json", "tokenizer.json", "laviplan_data.json"):
+        assert (run / "final" / name).is_file(), name
+    assert "base_model:" in (run / "final" / "README.md").read_text()
+
+
+def test_lora_adapter_then_generate_from_folder(tiny_model, tmp_path):
+    from laviplan.data.prompts import PromptConfig, samples_to_dataset
+    from laviplan.eval.generate import GenerationConfig, generate_completions, load_for_generation
+    from laviplan.train.common import read_data_section
+    from laviplan.train.sft import run_sft
+
+    run = run_sft(sft_cfg(tiny_model, tmp_path, "train.max_steps=3", "lora.enabled=true", "lora.r=4",
+                          "lora.alpha=8", "lora.merge_on_save=true"))
+    final = run / "final"
+    assert (final / "adapter_config.json").is_file() and not (final / "model.safetensors").exists()
+    assert (run / "final_merged" / "model.safetensors").is_file()
+    assert read_data_section(final).prompt == PromptConfig()
+    ds = samples_to_dataset(make_samples(tmp_path / "eval", n=3), with_completion=False)
+    for folder in (final, run / "final_merged"):
+        model, proc = load_for_generation(str(folder))
+        outs = generate_completions(model, proc, ds, GenerationConfig(batch_size=2, max_new_tokens=6),
+                                    progress=False)
+        assert len(outs) == 3 and all(isinstance(o, str) for o in outs)
+
+
+def test_resume_equivalence(tiny_model, tmp_path):
+    """2 steps, a (simulated) kill, 2 resumed steps == 4 straight steps."""
+    import shutil
+
+    from laviplan.train.sft import run_sft
+
+    common = ["train.max_steps=4", "train.save_steps=2", "train.lr_scheduler=cosine", "seed=3",
+              "data.max_samples=12"]
+    straight = run_sft(sft_cfg(tiny_model, tmp_path / "a", *common))
+    resumed_dir = tmp_path / "b"
+    run = run_sft(sft_cfg(tiny_model, resumed_dir, *common))
+    shutil.rmtree(run / "checkpoint-4")
+    shutil.rmtree(run / "final")
+    (run / "checkpoint-3").mkdir()  # an incomplete checkpoint (no trainer_state.json) is skipped
+    run = run_sft(sft_cfg(tiny_model, resumed_dir, *common, "resume=true"))
+    a, b = _params(straight / "final"), _params(run / "final")
+    import torch
+
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-6, msg=k)
+    assert not all((a[k] == _params(tiny_model)[k]).all() for k in a)
+
+
+def test_resume_without_checkpoint_is_an_error(tiny_model, tmp_path):
+    from laviplan.train.sft import run_sft
+
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "config.yaml").write_text("x: 1\n")
+    with pytest.raises(ConfigError, match="resume requested but no checkpoint"):
+        run_sft(sft_cfg(tiny_model, tmp_path, "resume=true", "train.max_steps=1"))
+
+
+def test_config_errors_fail_before_model_loads(tiny_model, tmp_path, monkeypatch):
+    import laviplan.models.vlm as vlm
+    from laviplan.train.sft import run_sft
+
+    def boom(*a, **k):
+        raise AssertionError("model loaded before the config was checked")
+
+    monkeypatch.setattr(vlm, "load_vlm", boom)
+    monkeypatch.setattr(vlm, "load_processor", boom)
+    with pytest.raises(ConfigError, match=r"model path '.*no_such_model' does not exist"):
+        run_sft(sft_cfg(tmp_path / "no_such_model", tmp_path))
+    with pytest.raises(ConfigError, match="data.builder: unknown builder 'nope'"):
+        run_sft(sft_cfg(tiny_model, tmp_path, "data.builder=nope"))
+    with pytest.raises(ConfigError, match="data.annotations: file not found"):
+        run_sft(sft_cfg(tiny_model, tmp_path, "data.builder=roadwork"))
+    assert not (tmp_path / "run").exists()  # nothing was written either
+
+
+def test_max_length_never_cuts_image_tokens(tiny_model, tmp_path):
+    from laviplan.train.sft import run_sft
+
+    with pytest.raises(ConfigError, match=r"sft.max_length=16 is too short: a prompt takes \d+ tokens"):
+        run_sft(sft_cfg(tiny_model, tmp_path, "sft.max_length=16", "train.max_steps=1"))
+
+
+def test_cli_sft_config_error_exit_2(tmp_path):
+    from typer.testing import CliRunner
+
+    from laviplan.cli import app
+
+    cfg = tmp_path / "tiny_sft.yaml"
+    cfg.write_text(f"model:\n  name_or_path: {tmp_path / 'missing'}\ndata:\n  annotations: x.json\n")
+    res = CliRunner().invoke(app, ["sft", "--config", str(cfg)])
+    assert res.exit_code == 2 and "does not exist" in res.output
+    res = CliRunner().invoke(app, ["sft", "--config", str(cfg), "train.lrr=1"])
+    assert res.exit_code == 2 and "did you mean 'train.lr'" in res.output
