@@ -94,7 +94,9 @@ class DataSection(StrictModel):
     builder: str = Field(
         "roadwork", description="registry name (roadwork) or 'package.module:function' returning rows"
     )
-    annotations: str = Field(..., description="annotations file (ROADWork pathways JSON for 'roadwork')")
+    annotations: str | list[str] = Field(
+        ..., description="annotations file, or a list pooled in order (ROADWork pathways JSON for 'roadwork')"
+    )
     images_root: str | None = Field(None, description="folder that image paths are relative to")
     split: Literal["all", "sft", "rft"] = Field(
         "sft", description="LaViPlan re-split part: sft (80%), rft (20%) or all"
@@ -297,18 +299,22 @@ def roadwork_rows(data: DataSection, seed: int, with_completion: bool = True) ->
     """ROADWork pathways -> trl rows: load, LaViPlan split, easy/hard filter, cap, prompts."""
     from laviplan.data.prompts import sample_to_row
 
-    ann = Path(data.annotations)
-    if not ann.is_file():
-        raise ConfigError(f"data.annotations: file not found: {ann}")
+    files = [data.annotations] if isinstance(data.annotations, str) else list(data.annotations)
+    for f in files:
+        if not Path(f).is_file():
+            raise ConfigError(f"data.annotations: file not found: {f}")
     if data.images_root is not None and not Path(data.images_root).is_dir():
         raise ConfigError(f"data.images_root: folder not found: {data.images_root}")
     from laviplan.data.roadwork import load_roadwork
 
-    try:
-        samples = load_roadwork(ann, images_root=data.images_root, num_points=data.prompt.num_points,
-                                on_bad_record=data.on_bad_record)
-    except (ValueError, FileNotFoundError) as exc:
-        raise ConfigError(f"data.annotations: {exc}") from None
+    samples = []
+    for f in files:
+        try:
+            samples += load_roadwork(f, images_root=data.images_root, num_points=data.prompt.num_points,
+                                     on_bad_record=data.on_bad_record)
+        except (ValueError, FileNotFoundError) as exc:
+            raise ConfigError(f"data.annotations: {exc}") from None
+    ann = ", ".join(files)
     where = [f"data.annotations={ann} ({len(samples)} samples)"]
     if data.split != "all":
         from laviplan.data.splits import laviplan_split

@@ -1,0 +1,37 @@
+# LaViPlan phase 1 (SFT) on Llama-3.2-11B-Vision-Instruct, the paper's recipe (REFERENCES.md section 1).
+# 8 GPUs, ZeRO-3:  accelerate launch --config_file configs/accelerate/deepspeed_zero3.yaml -m laviplan.cli sft --config configs/laviplan/llama32v_11b_sft.yaml
+# Global batch 128 = per_device_batch_size 4 x gradient_accumulation_steps 4 x 8 processes.
+name: llama32v_11b_sft
+seed: 0
+model:
+  name_or_path: meta-llama/Llama-3.2-11B-Vision-Instruct
+  dtype: bfloat16
+  attn_implementation: sdpa
+  gradient_checkpointing: true
+lora:
+  enabled: true
+  r: 64
+  alpha: 16
+  dropout: 0.05
+data:
+  builder: roadwork
+  annotations:
+    - data/roadwork/pathways/annotations/trajectories_train_equidistant.json
+    - data/roadwork/pathways/annotations/trajectories_val_equidistant.json
+  images_root: data/roadwork/pathways
+  split: sft
+train:
+  epochs: 1
+  per_device_batch_size: 4
+  gradient_accumulation_steps: 4
+  lr: 1.0e-5
+  weight_decay: 0.1
+  warmup_ratio: 0.03
+  lr_scheduler: cosine
+  precision: auto
+  logging_steps: 5
+  save_steps: 10
+  report_to: [tensorboard]
+  dataloader_num_workers: 4
+sft:
+  max_length: null

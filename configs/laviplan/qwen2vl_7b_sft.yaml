@@ -1,0 +1,42 @@
+# LaViPlan phase 1 (SFT) on Qwen2-VL-7B-Instruct, the paper's recipe (REFERENCES.md section 1).
+# 8 GPUs:  accelerate launch --config_file configs/accelerate/multi_gpu_ddp.yaml -m laviplan.cli sft --config configs/laviplan/qwen2vl_7b_sft.yaml
+# 1 GPU:   laviplan sft --config configs/laviplan/qwen2vl_7b_sft.yaml train.gradient_accumulation_steps=32
+# Global batch 128 = per_device_batch_size 4 x gradient_accumulation_steps 4 x 8 processes.
+name: qwen2vl_7b_sft
+seed: 0
+model:
+  name_or_path: Qwen/Qwen2-VL-7B-Instruct
+  dtype: bfloat16
+  attn_implementation: sdpa
+  gradient_checkpointing: true
+lora:
+  enabled: true
+  r: 64
+  alpha: 16
+  dropout: 0.05
+data:
+  builder: roadwork
+  # LaViPlan pools the official train + val and re-splits 80/20 (sft 4,344 / rft 1,086).
+  annotations:
+    - data/roadwork/pathways/annotations/trajectories_train_equidistant.json
+    - data/roadwork/pathways/annotations/trajectories_val_equidistant.json
+  images_root: data/roadwork/pathways
+  split: sft
+  prompt:
+    answer_frame: original
+train:
+  epochs: 1
+  per_device_batch_size: 4
+  gradient_accumulation_steps: 4
+  lr: 1.0e-5
+  weight_decay: 0.1
+  warmup_ratio: 0.03
+  lr_scheduler: cosine
+  precision: auto
+  logging_steps: 5
+  save_steps: 10
+  save_total_limit: 2
+  report_to: [tensorboard]
+  dataloader_num_workers: 4
+sft:
+  max_length: null   # never truncate: image tokens must survive
