@@ -1,0 +1,1 @@
+"""Synthetic datasets written in the real formats (ROADWork pathways, BEV scenes)."""
