@@ -199,7 +199,7 @@ def make_scene(rng: np.random.Generator, width: int, height: int, weather_p: flo
         yaw=float(rng.normal(0, 0.01)),
         lateral=float(rng.normal(0, 0.15)),
         closed_lane=None,
-        zone_start=float(rng.uniform(9, 20)),
+        zone_start=float(rng.uniform(10, 22)),
         zone_end=0.0,
         target_lane=ego,
         shift_start=1e9,
@@ -214,7 +214,7 @@ def make_scene(rng: np.random.Generator, width: int, height: int, weather_p: flo
         options = [lane for lane in (ego - 1, ego + 1) if 0 <= lane < n_lanes]
         scene.target_lane = int(rng.choice(options))
         scene.shift_end = scene.zone_start - float(rng.uniform(0, 3))
-        scene.shift_start = max(scene.z_near + 0.5, scene.shift_end - float(rng.uniform(6, 10)))
+        scene.shift_start = max(scene.z_near + 0.5, scene.shift_end - float(rng.uniform(8, 14)))
     _place_objects(scene, rng, shoulder_only=(kind == "shoulder"), clear=(kind == "clear"))
     if rng.random() < weather_p:
         scene.weather, scene.daytime = _weather(rng)

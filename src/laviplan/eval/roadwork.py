@@ -1,0 +1,223 @@
+"""Score trajectory predictions against ROADWork ground truth: ADE/FDE in pixels and in %.
+
+Predictions are JSONL, one object per line (DESIGN.md section 3.3)::
+
+    {"id": "...", "completion": "<think>...</think><answer>[[x, y], ...]</answer>"}
+    {"id": "...", "trajectory": [[x, y], ...]}
+
+A completion is parsed by :func:`laviplan.rewards.parse_trajectory`; errors are computed by
+:mod:`laviplan.metrics` (``ade``, ``fde``, ``ade_pct``, ``fde_pct``, ``is_hard``). A prediction
+that does not parse, or has a point count other than ``num_points``, counts as unparsed: it
+lowers ``parse_rate`` and is left out of the error means.
+
+The constant baseline ``baseline_straight`` drives straight up the middle: ``x = W / 2`` and ``y``
+from ``1.0 * H`` (the bottom edge, where a forward camera's path starts) to ``0.45 * H`` (just
+under a level camera's horizon), equally spaced; the same normalised path for every image.
+
+>>> import numpy as np
+>>> from pathlib import Path
+>>> from laviplan.data.roadwork import RoadworkSample
+>>> gt = RoadworkSample("a", Path("a.jpg"), 100, 100, np.array([[50.0, 100.0], [50.0, 0.0]]))
+>>> m = score_predictions([gt], {"a": np.array([[53.0, 96.0], [50.0, 0.0]])}, num_points=2)
+>>> m["all"]["ade_px"], m["all"]["fde_px"], m["easy"]["n"], m["hard"]["n"]
+(2.5, 0.0, 1, 0)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from laviplan.config import ConfigError
+from laviplan.data.roadwork import RoadworkSample
+from laviplan.metrics import HARD_THRESHOLD, ade, ade_pct, fde, fde_pct, is_hard
+from laviplan.rewards import parse_trajectory
+
+__all__ = [
+    "load_predictions",
+    "score_predictions",
+    "score_rows",
+    "straight_baseline",
+    "format_table",
+    "BASELINE_Y_NEAR",
+    "BASELINE_Y_FAR",
+    "SUBSETS",
+]
+
+#: The straight baseline's first and last point, as fractions of the image height.
+BASELINE_Y_NEAR = 1.0
+BASELINE_Y_FAR = 0.45
+SUBSETS = ("all", "easy", "hard")
+_MAX_LISTED = 10
+
+
+def _trajectory_field(value: Any) -> np.ndarray | None:
+    """A ``trajectory`` field as (N, 2) floats, or None when it is not a list of finite pairs."""
+    if not isinstance(value, list) or not value:
+        return None
+    pts = []
+    for pt in value:
+        if isinstance(pt, dict):
+            pt = [pt.get("x"), pt.get("y")]
+        if not isinstance(pt, (list, tuple)) or len(pt) != 2:
+            return None
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pt):
+            return None
+        pts.append((float(pt[0]), float(pt[1])))
+    arr = np.asarray(pts, dtype=np.float64)
+    return arr if np.isfinite(arr).all() else None
+
+
+def load_predictions(path: str | os.PathLike) -> dict[str, np.ndarray | None]:
+    """Read a predictions JSONL file: ``id -> (N, 2) array``, or None when it does not parse.
+
+    File errors (invalid JSON, a line that is not an object, a missing ``id``, neither or both of
+    ``completion`` / ``trajectory``, a repeated id) raise :class:`~laviplan.config.ConfigError`
+    naming the file and the line number. Model output that does not parse is not an error.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"predictions file not found: {p}")
+    out: dict[str, np.ndarray | None] = {}
+    first_line: dict[str, int] = {}
+    with open(p, encoding="utf-8") as fh:
+        for lineno, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            where = f"{p}:{lineno}"
+            try:
+                obj = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise ConfigError(f"{where}: invalid JSON ({exc.msg} at column {exc.colno})") from None
+            if not isinstance(obj, dict):
+                raise ConfigError(f"{where}: expected an object with 'id', got {type(obj).__name__}")
+            rid = obj.get("id")
+            if rid is None or isinstance(rid, (dict, list, bool)):
+                raise ConfigError(f"{where}: missing or invalid 'id'")
+            rid = str(rid)
+            has_c, has_t = "completion" in obj, "trajectory" in obj
+            if has_c == has_t:
+                raise ConfigError(f"{where}: id {rid}: give exactly one of 'completion' or 'trajectory'")
+            if rid in out:
+                raise ConfigError(f"{where}: id {rid} repeated (first on line {first_line[rid]})")
+            first_line[rid] = lineno
+            out[rid] = parse_trajectory(obj["completion"]) if has_c else _trajectory_field(obj["trajectory"])
+    return out
+
+
+def straight_baseline(samples: Sequence[RoadworkSample], num_points: int = 20) -> dict[str, np.ndarray]:
+    """The drive-straight-up-the-middle prediction for each sample (see the module docstring)."""
+    t = np.linspace(0.0, 1.0, num_points)
+    ys = BASELINE_Y_NEAR + t * (BASELINE_Y_FAR - BASELINE_Y_NEAR)
+    return {
+        s.id: np.stack([np.full(num_points, s.width / 2.0), ys * s.height], axis=1) for s in samples
+    }
+
+
+def _listed(ids: list[str]) -> str:
+    more = f" (+{len(ids) - _MAX_LISTED} more)" if len(ids) > _MAX_LISTED else ""
+    return ", ".join(ids[:_MAX_LISTED]) + more
+
+
+def _check_ids(samples, predictions, allow_missing: bool) -> list[RoadworkSample]:
+    known = {s.id for s in samples}
+    unknown = [i for i in predictions if i not in known]
+    if unknown:
+        raise ConfigError(f"{len(unknown)} prediction id(s) not in the dataset: {_listed(unknown)}")
+    missing = [s.id for s in samples if s.id not in predictions]
+    if missing and not allow_missing:
+        raise ConfigError(
+            f"{len(missing)} dataset id(s) have no prediction: {_listed(missing)} "
+            "(pass --allow-missing to score the others)"
+        )
+    return [s for s in samples if s.id in predictions]
+
+
+def score_rows(
+    samples: Sequence[RoadworkSample],
+    predictions: dict[str, np.ndarray | None],
+    hard_threshold: float = HARD_THRESHOLD,
+    num_points: int = 20,
+) -> list[dict[str, Any]]:
+    """One row per sample that has a prediction: id, subset, parsed and its four errors."""
+    rows = []
+    for s in samples:
+        if s.id not in predictions:
+            continue
+        gt = np.asarray(s.trajectory, dtype=np.float64)
+        if gt.shape != (num_points, 2):
+            raise ConfigError(
+                f"ground truth of {s.id} has {len(gt)} points, expected num_points={num_points}"
+            )
+        pred = predictions[s.id]
+        ok = pred is not None and np.shape(pred) == (num_points, 2)
+        row = {"id": s.id, "subset": "hard" if is_hard(gt, s.width, hard_threshold) else "easy",
+               "parsed": bool(ok), "ade_px": None, "fde_px": None, "ade_pct": None, "fde_pct": None}
+        if ok:
+            row.update(
+                ade_px=float(ade(pred, gt)),
+                fde_px=float(fde(pred, gt)),
+                ade_pct=float(ade_pct(pred, gt, s.width, s.height)),
+                fde_pct=float(fde_pct(pred, gt, s.width, s.height)),
+            )
+        rows.append(row)
+    return rows
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    parsed = [r for r in rows if r["parsed"]]
+    out: dict[str, Any] = {
+        "n": len(rows),
+        "n_parsed": len(parsed),
+        "parse_rate": len(parsed) / len(rows) if rows else None,
+    }
+    for key in ("ade_px", "fde_px", "ade_pct", "fde_pct"):
+        out[key] = float(np.mean([r[key] for r in parsed])) if parsed else None
+    return out
+
+
+def score_predictions(
+    samples: Sequence[RoadworkSample],
+    predictions: dict[str, np.ndarray | None],
+    hard_threshold: float = HARD_THRESHOLD,
+    allow_missing: bool = False,
+    num_points: int = 20,
+) -> dict[str, Any]:
+    """``{"all" | "easy" | "hard": {n, n_parsed, parse_rate, ade_px, fde_px, ade_pct, fde_pct}}``.
+
+    Ids not in the dataset are an error; dataset ids without a prediction are an error unless
+    ``allow_missing``, in which case they are left out (``n_missing`` says how many). Means are
+    over the parsed predictions (None when there are none).
+    """
+    scored = _check_ids(samples, predictions, allow_missing)
+    rows = score_rows(scored, predictions, hard_threshold, num_points)
+    out = {name: _summary([r for r in rows if name == "all" or r["subset"] == name]) for name in SUBSETS}
+    out["n_missing"] = len(samples) - len(scored)
+    return out
+
+
+def _cell(v: Any, fmt: str) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return format(v, fmt)
+
+
+def format_table(metrics: dict[str, Any], baseline: dict[str, Any] | None = None) -> str:
+    """The metrics (and the baseline) as an aligned text table."""
+    head = f"{'':<26}{'n':>6}{'parsed':>8}{'ADE px':>9}{'FDE px':>9}{'ADE %':>8}{'FDE %':>8}"
+    lines = [head, "-" * len(head)]
+    for label, m in [("predictions", metrics)] + ([("straight baseline", baseline)] if baseline else []):
+        for name in SUBSETS:
+            r = m[name]
+            rate = _cell(None if r["parse_rate"] is None else 100 * r["parse_rate"], ".1f")
+            lines.append(
+                f"{label + ' / ' + name:<26}{r['n']:>6}{rate + '%' if rate != '-' else '-':>8}"
+                f"{_cell(r['ade_px'], '.2f'):>9}{_cell(r['fde_px'], '.2f'):>9}"
+                f"{_cell(r['ade_pct'], '.2f'):>8}{_cell(r['fde_pct'], '.2f'):>8}"
+            )
+    return "\n".join(lines)
