@@ -11,12 +11,19 @@ from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
 
 RECORD = {
     "general_perception": {
-        "vehicles": [{"description": "A white truck parked ahead.", "explanation": "It blocks the lane."}],
+        "vehicles": [
+            {"description": "A white truck parked ahead.", "explanation": "It blocks the lane."}
+        ],
         "traffic cones": [],
         "description and explanation": "A truck blocks the lane.",
     },
-    "region_perception": {"1": {"description and explanation": "A truck.", "box": [1, 2, 30, 20],
-                                "category_name": "truck"}},
+    "region_perception": {
+        "1": {
+            "description and explanation": "A truck.",
+            "box": [1, 2, 30, 20],
+            "category_name": "truck",
+        }
+    },
     "driving_suggestion": "Slow down and pass on the left.",
 }
 

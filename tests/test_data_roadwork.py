@@ -98,12 +98,35 @@ def test_resampling_keeps_endpoints_and_equal_spacing():
 @pytest.mark.parametrize(
     "bad, message",
     [
-        ({"id": "m", "image": "images/missing.jpg", "trajectory": [[1, 2], [3, 4]]}, "image not found"),
-        ({"id": "one", "image": "images/pit_0001_a_10_0.jpg", "trajectory": [{"x": 1, "y": 2}]}, "at least 2"),
-        ({"id": "nan", "image": "images/pit_0001_a_10_0.jpg", "trajectory": [[1, 2], [float("nan"), 4]]}, "NaN"),
-        ({"id": "str", "image": "images/pit_0001_a_10_0.jpg", "trajectory": [{"x": "1", "y": 2}, {"x": 3, "y": 4}]}, "non-number"),
+        (
+            {"id": "m", "image": "images/missing.jpg", "trajectory": [[1, 2], [3, 4]]},
+            "image not found",
+        ),
+        (
+            {"id": "one", "image": "images/pit_0001_a_10_0.jpg", "trajectory": [{"x": 1, "y": 2}]},
+            "at least 2",
+        ),
+        (
+            {
+                "id": "nan",
+                "image": "images/pit_0001_a_10_0.jpg",
+                "trajectory": [[1, 2], [float("nan"), 4]],
+            },
+            "NaN",
+        ),
+        (
+            {
+                "id": "str",
+                "image": "images/pit_0001_a_10_0.jpg",
+                "trajectory": [{"x": "1", "y": 2}, {"x": 3, "y": 4}],
+            },
+            "non-number",
+        ),
         ({"id": "notraj", "image": "images/pit_0001_a_10_0.jpg"}, "no 'trajectory'"),
-        ({"id": "corrupt", "image": "images/corrupt.jpg", "trajectory": [[1, 2], [3, 4]]}, "unreadable image"),
+        (
+            {"id": "corrupt", "image": "images/corrupt.jpg", "trajectory": [[1, 2], [3, 4]]},
+            "unreadable image",
+        ),
     ],
 )
 def test_bad_records_fail_with_their_id_or_skip(pathways, bad, message):
@@ -119,7 +142,10 @@ def test_bad_records_fail_with_their_id_or_skip(pathways, bad, message):
 
 def test_all_offenders_are_listed(pathways):
     root, ann, records = pathways
-    bad = [{"id": f"b{i}", "image": "images/nope.jpg", "trajectory": [[0, 0], [1, 1]]} for i in range(3)]
+    bad = [
+        {"id": f"b{i}", "image": "images/nope.jpg", "trajectory": [[0, 0], [1, 1]]}
+        for i in range(3)
+    ]
     _write(ann, records + bad)
     with pytest.raises(RoadworkDataError, match="3 bad record") as err:
         load_roadwork(ann)
@@ -141,7 +167,9 @@ def test_symlink_out_of_the_root_is_refused(pathways, tmp_path):
     root, ann, records = pathways
     _image(tmp_path / "secret.jpg")
     (root / "images" / "link.jpg").symlink_to(tmp_path / "secret.jpg")
-    _write(ann, records + [{"id": "ln", "image": "images/link.jpg", "trajectory": [[0, 0], [1, 1]]}])
+    _write(
+        ann, records + [{"id": "ln", "image": "images/link.jpg", "trajectory": [[0, 0], [1, 1]]}]
+    )
     with pytest.raises(RoadworkDataError, match="record ln: .*escapes"):
         load_roadwork(ann)
 
@@ -169,13 +197,27 @@ def test_scene_annotations_join_by_image_name(pathways):
     root, ann, _ = pathways
     scene = root.parent / "scene" / "annotations" / "instances_train_gps_split.json"
     scene.parent.mkdir(parents=True)
-    scene.write_text(json.dumps({
-        "images": [{"id": 1, "file_name": "pit_0001_a_10_0.jpg", "scene_description": "A work zone.",
-                    "scene_level_tags": {"weather": "clear", "daytime": "day"}}],
-        "annotations": [], "categories": [],
-    }))
+    scene.write_text(
+        json.dumps(
+            {
+                "images": [
+                    {
+                        "id": 1,
+                        "file_name": "pit_0001_a_10_0.jpg",
+                        "scene_description": "A work zone.",
+                        "scene_level_tags": {"weather": "clear", "daytime": "day"},
+                    }
+                ],
+                "annotations": [],
+                "categories": [],
+            }
+        )
+    )
     a, b = load_roadwork(ann, scene_annotations=scene)
-    assert a.scene == {"scene_description": "A work zone.", "scene_level_tags": {"weather": "clear", "daytime": "day"}}
+    assert a.scene == {
+        "scene_description": "A work zone.",
+        "scene_level_tags": {"weather": "clear", "daytime": "day"},
+    }
     assert b.scene is None
 
 

@@ -16,7 +16,11 @@ def _pool(n_easy, n_hard):
     out = []
     for i in range(n_easy + n_hard):
         dx = 0.0 if i < n_easy else 10.0 + i  # hard: std(x/W) > 0.04 for W=100
-        out.append(RoadworkSample(f"s{i}", Path("x.jpg"), 100, 100, np.array([[50.0, 99.0], [50.0 + dx, 10.0]])))
+        out.append(
+            RoadworkSample(
+                f"s{i}", Path("x.jpg"), 100, 100, np.array([[50.0, 99.0], [50.0 + dx, 10.0]])
+            )
+        )
     return out
 
 
@@ -29,7 +33,9 @@ def test_counts_and_ratio():
     ids = [s.id for s in parts["sft"]] + [s.id for s in parts["rft"]]
     assert sorted(ids) == sorted(s.id for s in pool) and len(set(ids)) == 1000  # a partition
     # Input order is kept inside each split.
-    assert [s.id for s in parts["rft"]] == sorted((s.id for s in parts["rft"]), key=lambda x: int(x[1:]))
+    assert [s.id for s in parts["rft"]] == sorted(
+        (s.id for s in parts["rft"]), key=lambda x: int(x[1:])
+    )
 
 
 def test_other_ratio_and_fraction():
@@ -61,10 +67,17 @@ def test_bad_arguments():
 
 
 def test_official_switch_keeps_val_out(tmp_path):
-    generate_road_dataset(tmp_path, SynthRoadConfig(n=20, seed=0, val_fraction=0.25), progress=False)
+    generate_road_dataset(
+        tmp_path, SynthRoadConfig(n=20, seed=0, val_fraction=0.25), progress=False
+    )
     ann = tmp_path / "annotations"
-    train, val = ann / "trajectories_train_equidistant.json", ann / "trajectories_val_equidistant.json"
-    official = split_roadwork(RoadworkDataConfig(annotations=train, val_annotations=val, split="official"))
+    train, val = (
+        ann / "trajectories_train_equidistant.json",
+        ann / "trajectories_val_equidistant.json",
+    )
+    official = split_roadwork(
+        RoadworkDataConfig(annotations=train, val_annotations=val, split="official")
+    )
     assert [len(official[k]) for k in ("sft", "rft", "val")] == [12, 3, 5]
     val_ids = {r["id"] for r in json.loads(val.read_text())}
     assert {s.id for s in official["val"]} == val_ids

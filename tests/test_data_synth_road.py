@@ -87,7 +87,9 @@ def test_generation_is_deterministic_per_seed(tmp_path, synth):
     # Scene i does not depend on n: the first scene equals the first of a larger set.
     d = tmp_path / "d"
     generate_road_dataset(d, SynthRoadConfig(n=9, seed=1, val_fraction=0.5), progress=False)
-    assert (a / "images" / "synth_s1_00000.jpg").read_bytes() == (d / "images" / "synth_s1_00000.jpg").read_bytes()
+    assert (a / "images" / "synth_s1_00000.jpg").read_bytes() == (
+        d / "images" / "synth_s1_00000.jpg"
+    ).read_bytes()
 
 
 def test_refuses_to_overwrite(synth):
@@ -97,7 +99,12 @@ def test_refuses_to_overwrite(synth):
 
 
 def test_image_size_is_configurable(tmp_path):
-    generate_road_dataset(tmp_path, SynthRoadConfig(n=2, width=160, height=96, val_fraction=0), progress=False)
+    generate_road_dataset(
+        tmp_path, SynthRoadConfig(n=2, width=160, height=96, val_fraction=0), progress=False
+    )
     (s0, s1) = load_roadwork(tmp_path / "annotations" / "trajectories_train_equidistant.json")
     assert (s0.width, s0.height) == (160, 96)
-    assert json.loads((tmp_path / "annotations" / "trajectories_val_equidistant.json").read_text()) == []
+    assert (
+        json.loads((tmp_path / "annotations" / "trajectories_val_equidistant.json").read_text())
+        == []
+    )

@@ -20,7 +20,9 @@ def _sample(sid, xs, w=100, h=50):
 
 
 def _answer(points):
-    return f"<think>ok</think><answer>{json.dumps([[float(x), float(y)] for x, y in points])}</answer>"
+    return (
+        f"<think>ok</think><answer>{json.dumps([[float(x), float(y)] for x, y in points])}</answer>"
+    )
 
 
 def _jsonl(path, rows):
@@ -40,10 +42,26 @@ def test_scores_by_hand():
     m = score_predictions([easy, hard], preds, num_points=3)
     pct = 100 * np.hypot(0.03, 0.08)
     assert m["easy"] == pytest.approx(
-        {"n": 1, "n_parsed": 1, "parse_rate": 1.0, "ade_px": 5.0, "fde_px": 5.0, "ade_pct": pct, "fde_pct": pct}
+        {
+            "n": 1,
+            "n_parsed": 1,
+            "parse_rate": 1.0,
+            "ade_px": 5.0,
+            "fde_px": 5.0,
+            "ade_pct": pct,
+            "fde_pct": pct,
+        }
     )
     assert m["hard"] == pytest.approx(
-        {"n": 1, "n_parsed": 1, "parse_rate": 1.0, "ade_px": 2.0, "fde_px": 6.0, "ade_pct": 2.0, "fde_pct": 6.0}
+        {
+            "n": 1,
+            "n_parsed": 1,
+            "parse_rate": 1.0,
+            "ade_px": 2.0,
+            "fde_px": 6.0,
+            "ade_pct": 2.0,
+            "fde_pct": 6.0,
+        }
     )
     assert m["all"]["ade_px"] == pytest.approx(3.5) and m["all"]["fde_px"] == pytest.approx(5.5)
 
@@ -54,8 +72,15 @@ def test_unparsed_and_wrong_point_count():
     m = score_predictions([a, b, c], preds, num_points=3)
     assert m["all"]["n"] == 3 and m["all"]["n_parsed"] == 1
     assert m["all"]["parse_rate"] == pytest.approx(1 / 3) and m["all"]["ade_px"] == 0.0
-    assert m["hard"] == {"n": 0, "n_parsed": 0, "parse_rate": None, "ade_px": None, "fde_px": None,
-                         "ade_pct": None, "fde_pct": None}
+    assert m["hard"] == {
+        "n": 0,
+        "n_parsed": 0,
+        "parse_rate": None,
+        "ade_px": None,
+        "fde_px": None,
+        "ade_pct": None,
+        "fde_pct": None,
+    }
 
 
 def test_missing_and_unknown_ids():
@@ -69,14 +94,20 @@ def test_missing_and_unknown_ids():
 
 
 def test_load_predictions_formats_and_errors(tmp_path):
-    p = _jsonl(tmp_path / "p.jsonl", [
-        {"id": "a", "completion": _answer([[1, 2], [3, 4]])},
-        {"id": 7, "trajectory": [[1, 2], [3, 4]]},
-        {"id": "c", "completion": [{"role": "assistant", "content": _answer([[5, 6], [7, 8]])}]},
-        {"id": "d", "completion": "no answer here"},
-        {"id": "e", "trajectory": [["1", 2], [3, 4]]},
-        {"id": "f", "trajectory": [{"x": 1, "y": 2}, {"x": 3, "y": 4}]},
-    ])
+    p = _jsonl(
+        tmp_path / "p.jsonl",
+        [
+            {"id": "a", "completion": _answer([[1, 2], [3, 4]])},
+            {"id": 7, "trajectory": [[1, 2], [3, 4]]},
+            {
+                "id": "c",
+                "completion": [{"role": "assistant", "content": _answer([[5, 6], [7, 8]])}],
+            },
+            {"id": "d", "completion": "no answer here"},
+            {"id": "e", "trajectory": [["1", 2], [3, 4]]},
+            {"id": "f", "trajectory": [{"x": 1, "y": 2}, {"x": 3, "y": 4}]},
+        ],
+    )
     preds = load_predictions(p)
     assert preds["a"].tolist() == [[1, 2], [3, 4]] and preds["7"].tolist() == [[1, 2], [3, 4]]
     assert preds["c"].tolist() == [[5, 6], [7, 8]] and preds["f"].tolist() == [[1, 2], [3, 4]]
@@ -86,8 +117,11 @@ def test_load_predictions_formats_and_errors(tmp_path):
         ('{"completion": "x"}\n', r":1: missing or invalid 'id'"),
         ('{"id": "a"}\n', r":1: id a: give exactly one of"),
         ('{"id": "a", "completion": "x", "trajectory": []}\n', r":1: id a: give exactly one"),
-        ('\n{"id": "a", "completion": "x"}\n{"id": "a", "completion": "y"}\n', r":3: id a repeated \(first on line 2\)"),
-        ('[1, 2]\n', r":1: expected an object"),
+        (
+            '\n{"id": "a", "completion": "x"}\n{"id": "a", "completion": "y"}\n',
+            r":3: id a repeated \(first on line 2\)",
+        ),
+        ("[1, 2]\n", r":1: expected an object"),
     ]
     for text, msg in cases:
         bad = tmp_path / "p2.jsonl"
@@ -114,8 +148,15 @@ def tiny_set(tmp_path_factory):
     for i, dx in enumerate([0, 0, 60]):
         Image.new("RGB", (160, 96), (80, 80, 80)).save(root / "images" / f"f{i}.jpg")
         traj = [{"x": 80 + dx * t, "y": 95 - 60 * t} for t in np.linspace(0, 1, 20)]
-        recs.append({"id": f"f{i}", "image": f"images/f{i}.jpg", "description": "Road.", "objects": [],
-                     "trajectory": traj})
+        recs.append(
+            {
+                "id": f"f{i}",
+                "image": f"images/f{i}.jpg",
+                "description": "Road.",
+                "objects": [],
+                "trajectory": traj,
+            }
+        )
     ann = root / "annotations" / "trajectories_val_equidistant.json"
     ann.parent.mkdir()
     ann.write_text(json.dumps(recs))
@@ -125,14 +166,19 @@ def tiny_set(tmp_path_factory):
 def test_cli_eval_writes_metrics_and_baseline(tiny_set, tmp_path):
     root, ann = tiny_set
     samples = load_roadwork(ann)
-    preds = _jsonl(tmp_path / "p.jsonl", [
-        {"id": "f0", "trajectory": samples[0].trajectory.tolist()},
-        {"id": "f1", "completion": _answer(samples[1].trajectory + [0, 3])},
-        {"id": "f2", "completion": "<answer>[[1, 2]]</answer>"},
-    ])
+    preds = _jsonl(
+        tmp_path / "p.jsonl",
+        [
+            {"id": "f0", "trajectory": samples[0].trajectory.tolist()},
+            {"id": "f1", "completion": _answer(samples[1].trajectory + [0, 3])},
+            {"id": "f2", "completion": "<answer>[[1, 2]]</answer>"},
+        ],
+    )
     out = tmp_path / "eval"
-    res = CliRunner().invoke(app, ["eval", "roadwork", "--data", str(ann), "--predictions", str(preds),
-                                   "--output", str(out)])
+    res = CliRunner().invoke(
+        app,
+        ["eval", "roadwork", "--data", str(ann), "--predictions", str(preds), "--output", str(out)],
+    )
     assert res.exit_code == 0, res.output
     assert "straight baseline / hard" in res.output
     m = json.loads((out / "metrics.json").read_text())
@@ -151,24 +197,69 @@ def test_cli_eval_errors_exit_2(tiny_set, tmp_path):
     root, ann = tiny_set
     preds = _jsonl(tmp_path / "p.jsonl", [{"id": "f0", "completion": "x"}])
     runner = CliRunner()
-    res = runner.invoke(app, ["eval", "roadwork", "--data", str(ann), "--predictions", str(preds),
-                              "--output", str(tmp_path / "o")])
+    res = runner.invoke(
+        app,
+        [
+            "eval",
+            "roadwork",
+            "--data",
+            str(ann),
+            "--predictions",
+            str(preds),
+            "--output",
+            str(tmp_path / "o"),
+        ],
+    )
     assert res.exit_code == 2 and "no prediction: f1, f2" in res.output
-    res = runner.invoke(app, ["eval", "roadwork", "--data", str(ann), "--predictions", str(preds),
-                              "--output", str(tmp_path / "o"), "--allow-missing"])
+    res = runner.invoke(
+        app,
+        [
+            "eval",
+            "roadwork",
+            "--data",
+            str(ann),
+            "--predictions",
+            str(preds),
+            "--output",
+            str(tmp_path / "o"),
+            "--allow-missing",
+        ],
+    )
     assert res.exit_code == 0 and "2 dataset ids without a prediction" in res.output
-    res = runner.invoke(app, ["eval", "roadwork", "--data", str(tmp_path / "nope.json"),
-                              "--predictions", str(preds)])
+    res = runner.invoke(
+        app,
+        ["eval", "roadwork", "--data", str(tmp_path / "nope.json"), "--predictions", str(preds)],
+    )
     assert res.exit_code == 2 and "not found" in res.output
 
 
 def test_cli_viz_draws_grids(tiny_set, tmp_path):
     root, ann = tiny_set
     samples = load_roadwork(ann)
-    preds = _jsonl(tmp_path / "p.jsonl", [{"id": s.id, "trajectory": (s.trajectory + 5).tolist()} for s in samples])
+    preds = _jsonl(
+        tmp_path / "p.jsonl",
+        [{"id": s.id, "trajectory": (s.trajectory + 5).tolist()} for s in samples],
+    )
     out = tmp_path / "viz"
-    res = CliRunner().invoke(app, ["viz", "roadwork", "--data", str(ann), "--predictions", str(preds),
-                                   "--out", str(out), "--cols", "2", "--rows", "1", "--order", "worst"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "viz",
+            "roadwork",
+            "--data",
+            str(ann),
+            "--predictions",
+            str(preds),
+            "--out",
+            str(out),
+            "--cols",
+            "2",
+            "--rows",
+            "1",
+            "--order",
+            "worst",
+        ],
+    )
     assert res.exit_code == 0, res.output
     pngs = sorted(out.glob("*.png"))
     assert [p.name for p in pngs] == ["roadwork_000.png", "roadwork_001.png"]
@@ -177,7 +268,9 @@ def test_cli_viz_draws_grids(tiny_set, tmp_path):
     # Both colours are drawn: green ground truth and magenta prediction (RGB).
     assert ((arr[..., 1] > 180) & (arr[..., 0] < 120) & (arr[..., 2] < 120)).sum() > 50
     assert ((arr[..., 0] > 180) & (arr[..., 2] > 180) & (arr[..., 1] < 100)).sum() > 50
-    res = CliRunner().invoke(app, ["viz", "roadwork", "--data", str(ann), "--out", str(out), "--order", "nope"])
+    res = CliRunner().invoke(
+        app, ["viz", "roadwork", "--data", str(ann), "--out", str(out), "--order", "nope"]
+    )
     assert res.exit_code == 2
 
 
@@ -191,14 +284,39 @@ def test_cli_synth_road_then_eval_and_viz(tmp_path):
     ann = data / "annotations" / "trajectories_train_equidistant.json"
     samples = load_roadwork(ann)
     base = straight_baseline(samples)
-    preds = _jsonl(tmp_path / "p.jsonl", [{"id": k, "trajectory": v.tolist()} for k, v in base.items()])
-    res = runner.invoke(app, ["eval", "roadwork", "--data", str(ann), "--predictions", str(preds),
-                              "--output", str(tmp_path / "ev")])
+    preds = _jsonl(
+        tmp_path / "p.jsonl", [{"id": k, "trajectory": v.tolist()} for k, v in base.items()]
+    )
+    res = runner.invoke(
+        app,
+        [
+            "eval",
+            "roadwork",
+            "--data",
+            str(ann),
+            "--predictions",
+            str(preds),
+            "--output",
+            str(tmp_path / "ev"),
+        ],
+    )
     assert res.exit_code == 0, res.output
     m = json.loads((tmp_path / "ev" / "metrics.json").read_text())
     # Predicting the baseline scores exactly the baseline.
     for k in ("all", "easy", "hard"):
         assert m[k]["ade_px"] == pytest.approx(m["baseline_straight"][k]["ade_px"], nan_ok=True)
-    res = runner.invoke(app, ["viz", "roadwork", "--data", str(ann), "--out", str(tmp_path / "viz"), "--max-images", "4"])
+    res = runner.invoke(
+        app,
+        [
+            "viz",
+            "roadwork",
+            "--data",
+            str(ann),
+            "--out",
+            str(tmp_path / "viz"),
+            "--max-images",
+            "4",
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert len(list((tmp_path / "viz").glob("roadwork_*.png"))) == 1

@@ -11,12 +11,16 @@ from laviplan.cli.common import exits_on_config_error, setup_logging
 
 @exits_on_config_error
 def synth_road(
-    out: Path = typer.Option(..., "--out", help="empty folder to write images/ and annotations/ to"),
+    out: Path = typer.Option(
+        ..., "--out", help="empty folder to write images/ and annotations/ to"
+    ),
     n: int = typer.Option(2000, "--n", help="number of pathway scenes (train + val)"),
     seed: int = typer.Option(0, "--seed", help="dataset seed (scene i draws from rng([seed, i]))"),
     width: int = typer.Option(320, "--width", help="image width in pixels"),
     height: int = typer.Option(192, "--height", help="image height in pixels"),
-    val_fraction: float = typer.Option(0.2, "--val-fraction", help="share of scenes in the val file"),
+    val_fraction: float = typer.Option(
+        0.2, "--val-fraction", help="share of scenes in the val file"
+    ),
     weather_fraction: float = typer.Option(
         0.15, "--weather-fraction", help="share of scenes drawn with rain, fog, dusk or night"
     ),
@@ -38,8 +42,13 @@ def synth_road(
     setup_logging()
     try:
         cfg = SynthRoadConfig(
-            n=n, seed=seed, width=width, height=height, val_fraction=val_fraction,
-            weather_fraction=weather_fraction, coda_n=coda_n,
+            n=n,
+            seed=seed,
+            width=width,
+            height=height,
+            val_fraction=val_fraction,
+            weather_fraction=weather_fraction,
+            coda_n=coda_n,
         )
     except ValidationError as exc:
         err = exc.errors()[0]
@@ -51,37 +60,60 @@ def synth_road(
     )
 
 
-def _load(data: Path, images_root: Path | None, num_points: int, on_bad_record: str, scene: list[Path] | None):
+def _load(
+    data: Path,
+    images_root: Path | None,
+    num_points: int,
+    on_bad_record: str,
+    scene: list[Path] | None,
+):
     from laviplan.data.roadwork import load_roadwork
 
     return load_roadwork(
-        data, images_root=images_root, num_points=num_points, on_bad_record=on_bad_record,
+        data,
+        images_root=images_root,
+        num_points=num_points,
+        on_bad_record=on_bad_record,
         scene_annotations=scene or None,
     )
 
 
 _DATA_HELP = "ROADWork annotations JSON (official trajectories_*_equidistant.json format)"
-_ROOT_HELP = "folder the records' image paths are relative to (default: the folder above the annotations folder)"
+_ROOT_HELP = (
+    "folder the records' image paths are relative to "
+    "(default: the folder above the annotations folder)"
+)
 
 
 @exits_on_config_error
 def eval_roadwork(
     data: Path = typer.Option(..., "--data", help=_DATA_HELP),
     predictions: Path = typer.Option(
-        ..., "--predictions",
+        ...,
+        "--predictions",
         help="JSONL, one {'id', 'completion'} or {'id', 'trajectory': [[x, y], ...]} per line",
     ),
     images_root: Path = typer.Option(None, "--images-root", help=_ROOT_HELP),
     output: Path = typer.Option(
-        None, "--output", help="folder for metrics.json, per_sample.jsonl and config.yaml "
+        None,
+        "--output",
+        help="folder for metrics.json, per_sample.jsonl and config.yaml "
         "(default: outputs/eval_roadwork/<timestamp>_<predictions name>/)",
     ),
-    num_points: int = typer.Option(20, "--num-points", help="points per path; other counts are unparsed"),
-    hard_threshold: float = typer.Option(0.04, "--hard-threshold", help="Hard iff std(x / W) of the ground truth exceeds this"),
-    allow_missing: bool = typer.Option(
-        False, "--allow-missing", help="score the predicted ids only, instead of failing on missing ones"
+    num_points: int = typer.Option(
+        20, "--num-points", help="points per path; other counts are unparsed"
     ),
-    on_bad_record: str = typer.Option("fail", "--on-bad-record", help="fail or skip bad dataset records"),
+    hard_threshold: float = typer.Option(
+        0.04, "--hard-threshold", help="Hard iff std(x / W) of the ground truth exceeds this"
+    ),
+    allow_missing: bool = typer.Option(
+        False,
+        "--allow-missing",
+        help="score the predicted ids only, instead of failing on missing ones",
+    ),
+    on_bad_record: str = typer.Option(
+        "fail", "--on-bad-record", help="fail or skip bad dataset records"
+    ),
 ) -> None:
     """Score a predictions file against ROADWork ground truth: ADE/FDE in px and % (all/easy/hard).
 
@@ -93,8 +125,13 @@ def eval_roadwork(
 
     from laviplan.config import make_run_dir, write_json_atomic, write_text_atomic
     from laviplan.eval.roadwork import (
-        BASELINE_Y_FAR, BASELINE_Y_NEAR, format_table, load_predictions, score_predictions,
-        score_rows, straight_baseline,
+        BASELINE_Y_FAR,
+        BASELINE_Y_NEAR,
+        format_table,
+        load_predictions,
+        score_predictions,
+        score_rows,
+        straight_baseline,
     )
 
     setup_logging()
@@ -102,23 +139,36 @@ def eval_roadwork(
     samples = _load(data, images_root, num_points, on_bad_record, None)
     metrics = score_predictions(samples, preds, hard_threshold, allow_missing, num_points)
     scored = [s for s in samples if s.id in preds]
-    baseline = score_predictions(scored, straight_baseline(scored, num_points), hard_threshold, False, num_points)
+    baseline = score_predictions(
+        scored, straight_baseline(scored, num_points), hard_threshold, False, num_points
+    )
     baseline.pop("n_missing")
     baseline["definition"] = (
-        f"x = W/2; y from {BASELINE_Y_NEAR} H to {BASELINE_Y_FAR} H, {num_points} equally spaced points"
+        f"x = W/2; y from {BASELINE_Y_NEAR} H to {BASELINE_Y_FAR} H, "
+        f"{num_points} equally spaced points"
     )
     result = {
-        **metrics, "baseline_straight": baseline, "data": str(data), "predictions": str(predictions),
-        "num_points": num_points, "hard_threshold": hard_threshold,
+        **metrics,
+        "baseline_straight": baseline,
+        "data": str(data),
+        "predictions": str(predictions),
+        "num_points": num_points,
+        "hard_threshold": hard_threshold,
     }
     if output is not None:
         run = Path(output)
         run.mkdir(parents=True, exist_ok=True)
     else:
         run = make_run_dir("eval_roadwork", predictions.stem)
-    args = {"data": str(data), "images_root": str(images_root) if images_root else None,
-            "predictions": str(predictions), "num_points": num_points,
-            "hard_threshold": hard_threshold, "allow_missing": allow_missing, "on_bad_record": on_bad_record}
+    args = {
+        "data": str(data),
+        "images_root": str(images_root) if images_root else None,
+        "predictions": str(predictions),
+        "num_points": num_points,
+        "hard_threshold": hard_threshold,
+        "allow_missing": allow_missing,
+        "on_bad_record": on_bad_record,
+    }
     import yaml
 
     write_text_atomic(run / "config.yaml", yaml.safe_dump(args, sort_keys=False))
@@ -135,15 +185,23 @@ def eval_roadwork(
 def viz_roadwork(
     data: Path = typer.Option(..., "--data", help=_DATA_HELP),
     out: Path = typer.Option(..., "--out", help="folder for the roadwork_NNN.png grids"),
-    predictions: Path = typer.Option(None, "--predictions", help="optional predictions JSONL to draw in magenta"),
+    predictions: Path = typer.Option(
+        None, "--predictions", help="optional predictions JSONL to draw in magenta"
+    ),
     images_root: Path = typer.Option(None, "--images-root", help=_ROOT_HELP),
     cols: int = typer.Option(4, "--cols", min=1, help="tiles per row"),
     rows: int = typer.Option(3, "--rows", min=1, help="rows per grid image"),
-    max_images: int = typer.Option(48, "--max-images", min=1, help="draw at most this many samples"),
+    max_images: int = typer.Option(
+        48, "--max-images", min=1, help="draw at most this many samples"
+    ),
     tile_width: int = typer.Option(480, "--tile-width", min=64, help="width of one tile in pixels"),
-    order: str = typer.Option("dataset", "--order", help="dataset, worst, best (by ADE %) or hard (Hard first)"),
+    order: str = typer.Option(
+        "dataset", "--order", help="dataset, worst, best (by ADE %) or hard (Hard first)"
+    ),
     num_points: int = typer.Option(20, "--num-points", help="points per ground-truth path"),
-    hard_threshold: float = typer.Option(0.04, "--hard-threshold", help="Easy/Hard threshold on std(x / W)"),
+    hard_threshold: float = typer.Option(
+        0.04, "--hard-threshold", help="Easy/Hard threshold on std(x / W)"
+    ),
 ) -> None:
     """Draw ground truth (green) and predictions (magenta) on the images, as PNG grids."""
     from laviplan.config import ConfigError
@@ -158,9 +216,13 @@ def viz_roadwork(
     if preds is not None:
         unknown = [i for i in preds if i not in {s.id for s in samples}]
         if unknown:
-            raise ConfigError(f"{len(unknown)} prediction id(s) not in the dataset, e.g. {unknown[0]}")
+            raise ConfigError(
+                f"{len(unknown)} prediction id(s) not in the dataset, e.g. {unknown[0]}"
+            )
     try:
-        paths = render_grids(samples, out, preds, cols, rows, max_images, tile_width, order, hard_threshold)
+        paths = render_grids(
+            samples, out, preds, cols, rows, max_images, tile_width, order, hard_threshold
+        )
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     typer.echo(f"wrote {len(paths)} grid(s) to {out}: {', '.join(p.name for p in paths)}")

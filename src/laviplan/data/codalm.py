@@ -46,7 +46,9 @@ def _check_general(gp: object, where: str) -> tuple[dict[str, list[dict]], str |
         raise ValueError(f"{where}: 'general_perception' must be an object")
     summary = gp.get("description and explanation")
     if summary is not None and not isinstance(summary, str):
-        raise ValueError(f"{where}: general_perception 'description and explanation' must be a string")
+        raise ValueError(
+            f"{where}: general_perception 'description and explanation' must be a string"
+        )
     classes: dict[str, list[dict]] = {}
     for key, items in gp.items():
         if key == "description and explanation":

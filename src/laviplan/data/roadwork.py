@@ -254,7 +254,9 @@ def _parse_points(traj: Any) -> np.ndarray:
     return arr
 
 
-def load_scene_annotations(paths: str | os.PathLike | Sequence[str | os.PathLike]) -> dict[str, dict]:
+def load_scene_annotations(
+    paths: str | os.PathLike | Sequence[str | os.PathLike],
+) -> dict[str, dict]:
     """Scene annotations (COCO-like ``instances_*_gps_split.json``) keyed by image file name.
 
     Each value holds ``scene_description`` and ``scene_level_tags`` (travel_alteration, weather,
@@ -273,7 +275,8 @@ def load_scene_annotations(paths: str | os.PathLike | Sequence[str | os.PathLike
             tags = img.get("scene_level_tags")
             if tags is not None and not isinstance(tags, dict):
                 raise RoadworkDataError(
-                    f"{path}: images[{i}] ({img['file_name']}): 'scene_level_tags' must be an object"
+                    f"{path}: images[{i}] ({img['file_name']}): "
+                    "'scene_level_tags' must be an object"
                 )
             out[Path(img["file_name"]).name] = {
                 "scene_description": img.get("scene_description"),
@@ -299,7 +302,9 @@ def load_roadwork(
     if num_points < 2:
         raise RoadworkDataError(f"num_points must be >= 2, got {num_points}")
     files = (
-        [Path(annotations)] if isinstance(annotations, (str, os.PathLike)) else list(map(Path, annotations))
+        [Path(annotations)]
+        if isinstance(annotations, (str, os.PathLike))
+        else list(map(Path, annotations))
     )
     scenes = load_scene_annotations(scene_annotations) if scene_annotations else None
     samples: list[RoadworkSample] = []

@@ -66,7 +66,9 @@ def laviplan_split(
         raise ConfigError(f"sft_fraction must be in (0, 1), got {sft_fraction}")
     e_w, h_w = rft_easy_hard
     if e_w < 0 or h_w < 0 or e_w + h_w == 0:
-        raise ConfigError(f"rft_easy_hard must be two non-negative numbers, not both 0: {rft_easy_hard}")
+        raise ConfigError(
+            f"rft_easy_hard must be two non-negative numbers, not both 0: {rft_easy_hard}"
+        )
     samples = list(samples)
     n = len(samples)
     if n < 2:
@@ -83,7 +85,12 @@ def laviplan_split(
     if (n_easy, n_hard) != (n_rft - want_hard, want_hard):
         logger.warning(
             "RFT easy:hard %d:%d requested %d:%d (the pool has %d easy, %d hard)",
-            n_easy, n_hard, n_rft - want_hard, want_hard, len(easy_idx), len(hard_idx),
+            n_easy,
+            n_hard,
+            n_rft - want_hard,
+            want_hard,
+            len(easy_idx),
+            len(hard_idx),
         )
     rng = np.random.default_rng(seed)
     by_std = lambda idx: idx[np.argsort(stds[idx], kind="stable")]  # noqa: E731
@@ -105,8 +112,11 @@ def split_roadwork(cfg: RoadworkDataConfig) -> dict[str, list[RoadworkSample]]:
     """
     files = cfg.annotation_files()
     read = lambda fs: load_roadwork(  # noqa: E731
-        fs, images_root=cfg.images_root, num_points=cfg.num_points,
-        on_bad_record=cfg.on_bad_record, scene_annotations=cfg.scene_annotations,
+        fs,
+        images_root=cfg.images_root,
+        num_points=cfg.num_points,
+        on_bad_record=cfg.on_bad_record,
+        scene_annotations=cfg.scene_annotations,
     )
     if cfg.split == "official":
         if cfg.val_annotations is None:
@@ -120,7 +130,9 @@ def split_roadwork(cfg: RoadworkDataConfig) -> dict[str, list[RoadworkSample]]:
     return parts
 
 
-def split_counts(parts: dict[str, list[RoadworkSample]], hard_threshold: float = HARD_THRESHOLD) -> dict[str, dict[str, int]]:
+def split_counts(
+    parts: dict[str, list[RoadworkSample]], hard_threshold: float = HARD_THRESHOLD
+) -> dict[str, dict[str, int]]:
     """``{split: {"n", "easy", "hard"}}`` for logs and data cards."""
     out = {}
     for name, items in parts.items():

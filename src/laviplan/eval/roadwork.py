@@ -93,24 +93,36 @@ def load_predictions(path: str | os.PathLike) -> dict[str, np.ndarray | None]:
             try:
                 obj = json.loads(line)
             except json.JSONDecodeError as exc:
-                raise ConfigError(f"{where}: invalid JSON ({exc.msg} at column {exc.colno})") from None
+                raise ConfigError(
+                    f"{where}: invalid JSON ({exc.msg} at column {exc.colno})"
+                ) from None
             if not isinstance(obj, dict):
-                raise ConfigError(f"{where}: expected an object with 'id', got {type(obj).__name__}")
+                raise ConfigError(
+                    f"{where}: expected an object with 'id', got {type(obj).__name__}"
+                )
             rid = obj.get("id")
             if rid is None or isinstance(rid, (dict, list, bool)):
                 raise ConfigError(f"{where}: missing or invalid 'id'")
             rid = str(rid)
             has_c, has_t = "completion" in obj, "trajectory" in obj
             if has_c == has_t:
-                raise ConfigError(f"{where}: id {rid}: give exactly one of 'completion' or 'trajectory'")
+                raise ConfigError(
+                    f"{where}: id {rid}: give exactly one of 'completion' or 'trajectory'"
+                )
             if rid in out:
                 raise ConfigError(f"{where}: id {rid} repeated (first on line {first_line[rid]})")
             first_line[rid] = lineno
-            out[rid] = parse_trajectory(obj["completion"]) if has_c else _trajectory_field(obj["trajectory"])
+            out[rid] = (
+                parse_trajectory(obj["completion"])
+                if has_c
+                else _trajectory_field(obj["trajectory"])
+            )
     return out
 
 
-def straight_baseline(samples: Sequence[RoadworkSample], num_points: int = 20) -> dict[str, np.ndarray]:
+def straight_baseline(
+    samples: Sequence[RoadworkSample], num_points: int = 20
+) -> dict[str, np.ndarray]:
     """The drive-straight-up-the-middle prediction for each sample (see the module docstring)."""
     t = np.linspace(0.0, 1.0, num_points)
     ys = BASELINE_Y_NEAR + t * (BASELINE_Y_FAR - BASELINE_Y_NEAR)
@@ -156,8 +168,15 @@ def score_rows(
             )
         pred = predictions[s.id]
         ok = pred is not None and np.shape(pred) == (num_points, 2)
-        row = {"id": s.id, "subset": "hard" if is_hard(gt, s.width, hard_threshold) else "easy",
-               "parsed": bool(ok), "ade_px": None, "fde_px": None, "ade_pct": None, "fde_pct": None}
+        row = {
+            "id": s.id,
+            "subset": "hard" if is_hard(gt, s.width, hard_threshold) else "easy",
+            "parsed": bool(ok),
+            "ade_px": None,
+            "fde_px": None,
+            "ade_pct": None,
+            "fde_pct": None,
+        }
         if ok:
             row.update(
                 ade_px=float(ade(pred, gt)),
@@ -196,7 +215,10 @@ def score_predictions(
     """
     scored = _check_ids(samples, predictions, allow_missing)
     rows = score_rows(scored, predictions, hard_threshold, num_points)
-    out = {name: _summary([r for r in rows if name == "all" or r["subset"] == name]) for name in SUBSETS}
+    out = {
+        name: _summary([r for r in rows if name == "all" or r["subset"] == name])
+        for name in SUBSETS
+    }
     out["n_missing"] = len(samples) - len(scored)
     return out
 
@@ -211,7 +233,9 @@ def format_table(metrics: dict[str, Any], baseline: dict[str, Any] | None = None
     """The metrics (and the baseline) as an aligned text table."""
     head = f"{'':<26}{'n':>6}{'parsed':>8}{'ADE px':>9}{'FDE px':>9}{'ADE %':>8}{'FDE %':>8}"
     lines = [head, "-" * len(head)]
-    for label, m in [("predictions", metrics)] + ([("straight baseline", baseline)] if baseline else []):
+    for label, m in [("predictions", metrics)] + (
+        [("straight baseline", baseline)] if baseline else []
+    ):
         for name in SUBSETS:
             r = m[name]
             rate = _cell(None if r["parse_rate"] is None else 100 * r["parse_rate"], ".1f")

@@ -26,7 +26,9 @@ _BG = (32, 32, 32)
 _TEXT = (235, 235, 235)
 
 
-def draw_trajectory(img: np.ndarray, points: np.ndarray, color, scale: float = 1.0, thickness: int = 2) -> None:
+def draw_trajectory(
+    img: np.ndarray, points: np.ndarray, color, scale: float = 1.0, thickness: int = 2
+) -> None:
     """Draw a near-to-far path in place: a dark-outlined polyline, dots, a ring at the near end."""
     import cv2
 
@@ -36,7 +38,15 @@ def draw_trajectory(img: np.ndarray, points: np.ndarray, color, scale: float = 1
     cv2.polylines(img, [poly], False, color, thickness, cv2.LINE_AA, 4)
     for p in pts:
         cv2.circle(img, (int(p[0]), int(p[1])), 16 * (thickness + 1), color, -1, cv2.LINE_AA, 4)
-    cv2.circle(img, (int(pts[0][0]), int(pts[0][1])), 16 * (thickness + 4), color, thickness, cv2.LINE_AA, 4)
+    cv2.circle(
+        img,
+        (int(pts[0][0]), int(pts[0][1])),
+        16 * (thickness + 4),
+        color,
+        thickness,
+        cv2.LINE_AA,
+        4,
+    )
 
 
 def _text(img, text, org, size=0.42, color=_TEXT, weight=1):
@@ -62,7 +72,11 @@ def render_tile(
     if img is None:
         raise ValueError(f"{sample.id}: cannot read image {sample.image_path}")
     scale = tile_width / img.shape[1]
-    img = cv2.resize(img, (tile_width, int(round(img.shape[0] * scale))), interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC)
+    img = cv2.resize(
+        img,
+        (tile_width, int(round(img.shape[0] * scale))),
+        interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_CUBIC,
+    )
     # Paths are in pixels of the original image; the file's size is authoritative.
     sx = tile_width / sample.width
     thick = max(1, int(round(tile_width / 240)))
@@ -145,14 +159,18 @@ def render_grids(
     if predictions is not None:
         items = [s for s in items if s.id in predictions]
     if order in ("worst", "best") and predictions is not None:
+
         def err(s):
             p = predictions.get(s.id)
             if p is None or np.shape(p) != np.shape(s.trajectory):
                 return math.inf
             return float(ade_pct(p, s.trajectory, s.width, s.height))
+
         items.sort(key=err, reverse=(order == "worst"))
         if order == "best":
-            items = [s for s in items if err(s) < math.inf] + [s for s in items if err(s) == math.inf]
+            items = [s for s in items if err(s) < math.inf] + [
+                s for s in items if err(s) == math.inf
+            ]
     elif order == "hard":
         items.sort(key=lambda s: not s.is_hard(hard_threshold))
     items = items[:max_images]
@@ -163,15 +181,22 @@ def render_grids(
     for page in range(math.ceil(len(items) / per)):
         chunk = items[page * per : (page + 1) * per]
         tiles = [
-            render_tile(s, None if predictions is None else predictions.get(s.id), predictions is not None,
-                        tile_width, hard_threshold)
+            render_tile(
+                s,
+                None if predictions is None else predictions.get(s.id),
+                predictions is not None,
+                tile_width,
+                hard_threshold,
+            )
             for s in chunk
         ]
         th = max(t.shape[0] for t in tiles)
         gap = 6
         n_rows = math.ceil(len(tiles) / cols)
         ncols = min(cols, len(tiles))
-        grid = np.full((n_rows * (th + gap) + gap, ncols * (tile_width + gap) + gap, 3), (18, 18, 18), np.uint8)
+        grid = np.full(
+            (n_rows * (th + gap) + gap, ncols * (tile_width + gap) + gap, 3), (18, 18, 18), np.uint8
+        )
         for k, t in enumerate(tiles):
             r, c = divmod(k, cols)
             y, x = gap + r * (th + gap), gap + c * (tile_width + gap)

@@ -26,7 +26,6 @@ a pure function of ``(seed, n, config)``, and scene ``i`` does not depend on ``n
 from __future__ import annotations
 
 import logging
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,8 +66,15 @@ _PLURAL = {
     VEHICLE: "a work vehicle",
     WORKER: "workers",
 }
-_SINGULAR = {CONE: "a cone", DRUM: "a drum", BARRICADE: "a barricade", SIGN: "a work-zone sign",
-             ARROW: "an arrow board", VEHICLE: "a work vehicle", WORKER: "a worker"}
+_SINGULAR = {
+    CONE: "a cone",
+    DRUM: "a drum",
+    BARRICADE: "a barricade",
+    SIGN: "a work-zone sign",
+    ARROW: "an arrow board",
+    VEHICLE: "a work vehicle",
+    WORKER: "a worker",
+}
 
 
 class SynthRoadConfig(StrictModel):
@@ -78,10 +84,15 @@ class SynthRoadConfig(StrictModel):
     seed: int = Field(default=0, description="dataset seed; scene i uses rng([seed, i])")
     width: int = Field(default=320, ge=64, le=4096, description="image width in pixels")
     height: int = Field(default=192, ge=48, le=4096, description="image height in pixels")
-    val_fraction: float = Field(default=0.2, ge=0, lt=1, description="share written to the val file")
+    val_fraction: float = Field(
+        default=0.2, ge=0, lt=1, description="share written to the val file"
+    )
     points_per_path: int = Field(default=20, ge=2, description="points written per trajectory")
     weather_fraction: float = Field(
-        default=0.15, ge=0, le=1, description="share of pathway scenes with rain, fog, dusk or night"
+        default=0.15,
+        ge=0,
+        le=1,
+        description="share of pathway scenes with rain, fog, dusk or night",
     )
     coda_n: int = Field(default=0, ge=0, description="CODA-LM-style OOD scenes to write (0: none)")
     jpeg_quality: int = Field(default=90, ge=10, le=100, description="JPEG quality of the images")
@@ -154,7 +165,9 @@ class RoadScene:
         lane = self.ego_lane + s * (self.target_lane - self.ego_lane)
         # The car starts at the camera position and settles onto the lane centre.
         settle = np.exp(-np.maximum(z - self.z_near, 0) / 6.0)
-        return self.lane_centre_x(lane, z) + settle * (0.0 - self.lane_centre_x(self.ego_lane, self.z_near))
+        return self.lane_centre_x(lane, z) + settle * (
+            0.0 - self.lane_centre_x(self.ego_lane, self.z_near)
+        )
 
     def project(self, x, z) -> tuple[np.ndarray, np.ndarray]:
         x = np.asarray(x, dtype=np.float64)
@@ -208,7 +221,9 @@ def make_scene(rng: np.random.Generator, width: int, height: int, weather_p: flo
     )
     scene.zone_end = scene.zone_start + float(rng.uniform(18, 45))
     if kind == "adjacent" and n_lanes > 1:
-        scene.closed_lane = ego + (1 if ego == 0 else -1 if ego == n_lanes - 1 else int(rng.choice([-1, 1])))
+        scene.closed_lane = ego + (
+            1 if ego == 0 else -1 if ego == n_lanes - 1 else int(rng.choice([-1, 1]))
+        )
     elif kind == "ego":
         scene.closed_lane = ego
         options = [lane for lane in (ego - 1, ego + 1) if 0 <= lane < n_lanes]
@@ -224,12 +239,18 @@ def make_scene(rng: np.random.Generator, width: int, height: int, weather_p: flo
 
 
 def _weather(rng: np.random.Generator) -> tuple[str, str]:
-    return [("rain", "day"), ("fog", "day"), ("clear", "night"), ("clear", "dusk"), ("rain", "night")][
-        int(rng.choice(5, p=[0.25, 0.25, 0.25, 0.15, 0.1]))
-    ]
+    return [
+        ("rain", "day"),
+        ("fog", "day"),
+        ("clear", "night"),
+        ("clear", "dusk"),
+        ("rain", "night"),
+    ][int(rng.choice(5, p=[0.25, 0.25, 0.25, 0.15, 0.1]))]
 
 
-def _place_objects(scene: RoadScene, rng: np.random.Generator, shoulder_only: bool, clear: bool) -> None:
+def _place_objects(
+    scene: RoadScene, rng: np.random.Generator, shoulder_only: bool, clear: bool
+) -> None:
     objs = scene.objects
     side = 1 if rng.random() < 0.5 else -1
     if clear:
@@ -237,7 +258,9 @@ def _place_objects(scene: RoadScene, rng: np.random.Generator, shoulder_only: bo
     if shoulder_only or scene.closed_lane is None:
         edge = scene.n_lanes if side > 0 else 0
         kind = rng.choice([CONE, DRUM])
-        for z in np.arange(scene.zone_start, scene.zone_start + rng.uniform(15, 35), rng.uniform(3, 5)):
+        for z in np.arange(
+            scene.zone_start, scene.zone_start + rng.uniform(15, 35), rng.uniform(3, 5)
+        ):
             x = scene.boundary_x(edge, z) + side * 0.4
             objs.append(RoadObject(str(kind), float(x), float(z), None))
         if rng.random() < 0.5:
@@ -295,7 +318,7 @@ def _palette(rng: np.random.Generator) -> dict:
 
 def _lerp_rows(top, bottom, n: int) -> np.ndarray:
     t = np.linspace(0, 1, max(n, 1))[:, None]
-    return (np.asarray(top, float)[None] * (1 - t) + np.asarray(bottom, float)[None] * t)
+    return np.asarray(top, float)[None] * (1 - t) + np.asarray(bottom, float)[None] * t
 
 
 def _strip(scene: RoadScene, x_fn, z0: float, z1: float, half_w: float, n: int = 24) -> np.ndarray:
@@ -323,8 +346,12 @@ def render_scene(scene: RoadScene) -> np.ndarray:
     z0, z1 = scene.z_near * 0.6, _Z_FAR_DRAW
     # Road surface.
     road = _strip(
-        scene, lambda z: (scene.boundary_x(0, z) + scene.boundary_x(scene.n_lanes, z)) / 2, z0, z1,
-        scene.n_lanes * scene.lane_width / 2 + 0.3, n=48,
+        scene,
+        lambda z: (scene.boundary_x(0, z) + scene.boundary_x(scene.n_lanes, z)) / 2,
+        z0,
+        z1,
+        scene.n_lanes * scene.lane_width / 2 + 0.3,
+        n=48,
     )
     cv2.fillPoly(img, [road], pal["road"], cv2.LINE_AA, shift)
     # Closed lane: slightly different asphalt (patched surface).
@@ -337,14 +364,18 @@ def render_scene(scene: RoadScene) -> np.ndarray:
             cv2.fillPoly(img, [_strip(scene, fn, z0, z1, 0.08, 40)], color, cv2.LINE_AA, shift)
         else:
             for d0 in np.arange(2.0, 90.0, 9.0):
-                cv2.fillPoly(img, [_strip(scene, fn, d0, d0 + 3.0, 0.07, 4)], white, cv2.LINE_AA, shift)
+                cv2.fillPoly(
+                    img, [_strip(scene, fn, d0, d0 + 3.0, 0.07, 4)], white, cv2.LINE_AA, shift
+                )
     # Objects, far to near.
     for obj in sorted(scene.objects, key=lambda o: -o.z):
         _draw_object(img, scene, obj)
     return _atmosphere(img, scene)
 
 
-def _box(scene: RoadScene, x: float, z: float, w: float, h: float) -> tuple[float, float, float, float]:
+def _box(
+    scene: RoadScene, x: float, z: float, w: float, h: float
+) -> tuple[float, float, float, float]:
     """Pixel box (x0, y0, x1, y1) of an upright object of width w, height h standing at (x, z)."""
     u, v = scene.project(x, z)
     s = scene.focal / z
@@ -356,16 +387,39 @@ def _draw_object(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
 
     orange, white, black, yellow = (0, 110, 245), (240, 240, 240), (25, 25, 25), (0, 200, 245)
     aa = cv2.LINE_AA
-    def P(*xy):  # fixed-point (4 bits) pixel coordinates: one point as a tuple, several as a polygon
+
+    def P(
+        *xy,
+    ):  # fixed-point (4 bits) pixel coordinates: one point as a tuple, several as a polygon
         arr = np.round(np.asarray(xy, float) * 16).astype(np.int32)
         return tuple(int(v) for v in arr[0]) if len(xy) == 1 else arr
+
     if obj.kind == CONE:
         x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.4, 0.75)
         cx = (x0 + x1) / 2
-        cv2.fillPoly(img, [P((x0, y1), (x1, y1), (cx + (x1 - x0) * 0.08, y0), (cx - (x1 - x0) * 0.08, y0))], orange, aa, 4)
+        cv2.fillPoly(
+            img,
+            [P((x0, y1), (x1, y1), (cx + (x1 - x0) * 0.08, y0), (cx - (x1 - x0) * 0.08, y0))],
+            orange,
+            aa,
+            4,
+        )
         ym = y0 + (y1 - y0) * 0.45
         hw = (x1 - x0) * 0.3
-        cv2.fillPoly(img, [P((cx - hw, ym), (cx + hw, ym), (cx + hw * 0.8, ym - (y1 - y0) * 0.14), (cx - hw * 0.8, ym - (y1 - y0) * 0.14))], white, aa, 4)
+        cv2.fillPoly(
+            img,
+            [
+                P(
+                    (cx - hw, ym),
+                    (cx + hw, ym),
+                    (cx + hw * 0.8, ym - (y1 - y0) * 0.14),
+                    (cx - hw * 0.8, ym - (y1 - y0) * 0.14),
+                )
+            ],
+            white,
+            aa,
+            4,
+        )
     elif obj.kind == DRUM:
         x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.6, 1.0)
         cv2.rectangle(img, P((x0, y0)), P((x1, y1)), orange, -1, aa, 4)
@@ -381,43 +435,102 @@ def _draw_object(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
             n = 4
             for k in range(n):
                 xa = x0 + (x1 - x0) * k / n
-                cv2.fillPoly(img, [P((xa, yb), (xa + (x1 - x0) / (2 * n), ya), (xa + (x1 - x0) / n, ya), (xa + (x1 - x0) / (2 * n), yb))], orange, aa, 4)
+                cv2.fillPoly(
+                    img,
+                    [
+                        P(
+                            (xa, yb),
+                            (xa + (x1 - x0) / (2 * n), ya),
+                            (xa + (x1 - x0) / n, ya),
+                            (xa + (x1 - x0) / (2 * n), yb),
+                        )
+                    ],
+                    orange,
+                    aa,
+                    4,
+                )
         for xl in (x0 + (x1 - x0) * 0.12, x1 - (x1 - x0) * 0.12):
-            cv2.line(img, P((xl, y0 + h * 0.6)), P((xl, y1)), (60, 60, 60), max(1, int(h * 0.05)), aa, 4)
+            cv2.line(
+                img, P((xl, y0 + h * 0.6)), P((xl, y1)), (60, 60, 60), max(1, int(h * 0.05)), aa, 4
+            )
     elif obj.kind == SIGN:
         x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.9, 2.2)
         cx, s = (x0 + x1) / 2, (x1 - x0) / 2
         cv2.line(img, P((cx, y0 + s)), P((cx, y1)), (90, 90, 90), max(1, int(s * 0.15)), aa, 4)
         cy = y0 + s
-        cv2.fillPoly(img, [P((cx, cy - s), (cx + s, cy), (cx, cy + s), (cx - s, cy))], orange, aa, 4)
+        cv2.fillPoly(
+            img, [P((cx, cy - s), (cx + s, cy), (cx, cy + s), (cx - s, cy))], orange, aa, 4
+        )
         cv2.circle(img, P((cx, cy)), max(1, int(s * 0.25 * 16)), black, -1, aa, 4)
     elif obj.kind == ARROW:
         x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 2.0, 2.4)
         h = y1 - y0
         cv2.rectangle(img, P((x0, y0)), P((x1, y0 + h * 0.55)), black, -1, aa, 4)
-        cv2.line(img, P(((x0 + x1) / 2, y0 + h * 0.55)), P(((x0 + x1) / 2, y1)), (60, 60, 60), max(1, int(h * 0.05)), aa, 4)
-        d = scene.shift or (1 if scene.closed_lane is not None and scene.closed_lane < scene.ego_lane else -1)
+        cv2.line(
+            img,
+            P(((x0 + x1) / 2, y0 + h * 0.55)),
+            P(((x0 + x1) / 2, y1)),
+            (60, 60, 60),
+            max(1, int(h * 0.05)),
+            aa,
+            4,
+        )
+        d = scene.shift or (
+            1 if scene.closed_lane is not None and scene.closed_lane < scene.ego_lane else -1
+        )
         ym, xa, xb = y0 + h * 0.27, x0 + (x1 - x0) * 0.2, x1 - (x1 - x0) * 0.2
         tip, tail = (xa, xb) if d < 0 else (xb, xa)
         cv2.line(img, P((tail, ym)), P((tip, ym)), yellow, max(1, int(h * 0.07)), aa, 4)
         back = tip - d * (x1 - x0) * 0.15
-        cv2.fillPoly(img, [P((tip, ym), (back, ym - h * 0.12), (back, ym + h * 0.12))], yellow, aa, 4)
+        cv2.fillPoly(
+            img, [P((tip, ym), (back, ym - h * 0.12), (back, ym + h * 0.12))], yellow, aa, 4
+        )
     elif obj.kind == VEHICLE:
         x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 2.3, 2.6)
         h = y1 - y0
         cv2.rectangle(img, P((x0, y0 + h * 0.1)), P((x1, y1 - h * 0.12)), (30, 190, 235), -1, aa, 4)
-        cv2.rectangle(img, P((x0 + (x1 - x0) * 0.1, y0 + h * 0.18)), P((x1 - (x1 - x0) * 0.1, y0 + h * 0.45)), (70, 50, 40), -1, aa, 4)
+        cv2.rectangle(
+            img,
+            P((x0 + (x1 - x0) * 0.1, y0 + h * 0.18)),
+            P((x1 - (x1 - x0) * 0.1, y0 + h * 0.45)),
+            (70, 50, 40),
+            -1,
+            aa,
+            4,
+        )
         cv2.rectangle(img, P((x0, y1 - h * 0.3)), P((x1, y1 - h * 0.22)), white, -1, aa, 4)
         for xw in (x0 + (x1 - x0) * 0.18, x1 - (x1 - x0) * 0.18):
             cv2.circle(img, P((xw, y1 - h * 0.1)), max(1, int(h * 0.1 * 16)), black, -1, aa, 4)
-        cv2.rectangle(img, P(((x0 + x1) / 2 - h * 0.08, y0)), P(((x0 + x1) / 2 + h * 0.08, y0 + h * 0.1)), (0, 160, 255), -1, aa, 4)
+        cv2.rectangle(
+            img,
+            P(((x0 + x1) / 2 - h * 0.08, y0)),
+            P(((x0 + x1) / 2 + h * 0.08, y0 + h * 0.1)),
+            (0, 160, 255),
+            -1,
+            aa,
+            4,
+        )
     elif obj.kind == WORKER:
         x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.5, 1.75)
         h, cx = y1 - y0, (x0 + x1) / 2
-        cv2.rectangle(img, P((cx - (x1 - x0) * 0.3, y0 + h * 0.55)), P((cx + (x1 - x0) * 0.3, y1)), (80, 50, 40), -1, aa, 4)
-        cv2.rectangle(img, P((x0, y0 + h * 0.18)), P((x1, y0 + h * 0.58)), (20, 230, 200), -1, aa, 4)
-        cv2.circle(img, P((cx, y0 + h * 0.09)), max(1, int(h * 0.09 * 16)), (90, 150, 200), -1, aa, 4)
-        cv2.rectangle(img, P((x0, y0 + h * 0.4)), P((x1, y0 + h * 0.45)), (200, 200, 200), -1, aa, 4)
+        cv2.rectangle(
+            img,
+            P((cx - (x1 - x0) * 0.3, y0 + h * 0.55)),
+            P((cx + (x1 - x0) * 0.3, y1)),
+            (80, 50, 40),
+            -1,
+            aa,
+            4,
+        )
+        cv2.rectangle(
+            img, P((x0, y0 + h * 0.18)), P((x1, y0 + h * 0.58)), (20, 230, 200), -1, aa, 4
+        )
+        cv2.circle(
+            img, P((cx, y0 + h * 0.09)), max(1, int(h * 0.09 * 16)), (90, 150, 200), -1, aa, 4
+        )
+        cv2.rectangle(
+            img, P((x0, y0 + h * 0.4)), P((x1, y0 + h * 0.45)), (200, 200, 200), -1, aa, 4
+        )
 
 
 def _atmosphere(img: np.ndarray, scene: RoadScene) -> np.ndarray:
@@ -429,7 +542,11 @@ def _atmosphere(img: np.ndarray, scene: RoadScene) -> np.ndarray:
     out = img.astype(np.float32)
     rows = np.arange(H, dtype=np.float32)
     if scene.weather == "fog":
-        dz = np.where(rows > scene.horizon + 0.5, scene.focal * _CAM_HEIGHT / np.maximum(rows - scene.horizon, 0.5), 1e3)
+        dz = np.where(
+            rows > scene.horizon + 0.5,
+            scene.focal * _CAM_HEIGHT / np.maximum(rows - scene.horizon, 0.5),
+            1e3,
+        )
         keep = np.exp(-dz / rng.uniform(18, 35)).astype(np.float32)[:, None, None]
         out = out * keep + np.float32(rng.uniform(175, 205)) * (1 - keep)
     if scene.daytime in ("night", "dusk"):
@@ -453,7 +570,14 @@ def _atmosphere(img: np.ndarray, scene: RoadScene) -> np.ndarray:
         xs, ys = rng.uniform(0, W, n), rng.uniform(0, H, n)
         ln = rng.uniform(4, 10, n) * H / 192
         for x, y, length in zip(xs, ys, ln):
-            cv2.line(layer, (int(x), int(y)), (int(x - 0.25 * length), int(y + length)), 1.0, 1, cv2.LINE_AA)
+            cv2.line(
+                layer,
+                (int(x), int(y)),
+                (int(x - 0.25 * length), int(y + length)),
+                1.0,
+                1,
+                cv2.LINE_AA,
+            )
         out = out * (1 - 0.35 * layer[..., None]) + 200 * 0.35 * layer[..., None]
         out = cv2.GaussianBlur(out, (3, 3), 0)
     out += rng.normal(0, 3.0, out.shape).astype(np.float32)
@@ -464,8 +588,15 @@ def _atmosphere(img: np.ndarray, scene: RoadScene) -> np.ndarray:
 
 
 def _bbox(scene: RoadScene, obj: RoadObject) -> list[float] | None:
-    size = {CONE: (0.4, 0.75), DRUM: (0.6, 1.0), BARRICADE: (1.6, 1.1), SIGN: (0.9, 2.2),
-            ARROW: (2.0, 2.4), VEHICLE: (2.3, 2.6), WORKER: (0.5, 1.75)}[obj.kind]
+    size = {
+        CONE: (0.4, 0.75),
+        DRUM: (0.6, 1.0),
+        BARRICADE: (1.6, 1.1),
+        SIGN: (0.9, 2.2),
+        ARROW: (2.0, 2.4),
+        VEHICLE: (2.3, 2.6),
+        WORKER: (0.5, 1.75),
+    }[obj.kind]
     x0, y0, x1, y1 = _box(scene, obj.x, obj.z, *size)
     x0, y0 = max(x0, 0.0), max(y0, 0.0)
     x1, y1 = min(x1, scene.width - 1.0), min(y1, scene.height - 1.0)
@@ -510,7 +641,9 @@ def describe(scene: RoadScene, visible: list[RoadObject]) -> str:
     parts = []
     if scene.closed_lane is not None and in_lane:
         verb = "close" if len(in_lane) > 1 else "closes"
-        parts.append(f"{_hazards(scene, in_lane)} {verb} {_lane_name(scene, scene.closed_lane)} ahead")
+        parts.append(
+            f"{_hazards(scene, in_lane)} {verb} {_lane_name(scene, scene.closed_lane)} ahead"
+        )
     if shoulder:
         side = "right" if np.mean([o.x - scene.road_x(o.z) for o in shoulder]) > 0 else "left"
         parts.append(f"{_hazards(scene, shoulder)} on the {side} shoulder")
@@ -558,13 +691,20 @@ def scene_record(scene: RoadScene, sid: str, image_rel: str, num_points: int) ->
         "trajectory": [{"x": round(float(x), 2), "y": round(float(y), 2)} for x, y in traj],
     }
     tags = {
-        "travel_alteration": ["lane_shift"] if scene.shift else (["lane_closure"] if scene.closed_lane is not None else []),
+        "travel_alteration": ["lane_shift"]
+        if scene.shift
+        else (["lane_closure"] if scene.closed_lane is not None else []),
         "weather": scene.weather,
         "daytime": scene.daytime,
         "scene_environment": "highway" if scene.n_lanes >= 3 else "suburban",
     }
-    entry = {"file_name": Path(image_rel).name, "width": scene.width, "height": scene.height,
-             "scene_description": desc, "scene_level_tags": tags}
+    entry = {
+        "file_name": Path(image_rel).name,
+        "width": scene.width,
+        "height": scene.height,
+        "scene_description": desc,
+        "scene_level_tags": tags,
+    }
     return record, entry
 
 
@@ -582,7 +722,9 @@ def _write_jpeg(path: Path, img: np.ndarray, quality: int) -> None:
     os.replace(tmp, path)
 
 
-def generate_road_dataset(out: str | os.PathLike, cfg: SynthRoadConfig | None = None, progress: bool = True) -> dict[str, Any]:
+def generate_road_dataset(
+    out: str | os.PathLike, cfg: SynthRoadConfig | None = None, progress: bool = True
+) -> dict[str, Any]:
     """Write the synthetic dataset to ``out`` (see the module docstring); returns its summary.
 
     The summary (also written to ``out/summary.json``) holds the counts per split, the Easy/Hard
@@ -615,7 +757,9 @@ def generate_road_dataset(out: str | os.PathLike, cfg: SynthRoadConfig | None = 
         entry["id"] = len(entries[split]) + 1
         records[split].append(rec)
         entries[split].append(entry)
-        stds.append(float(lateral_std(np.array([[p["x"], p["y"]] for p in rec["trajectory"]]), cfg.width)))
+        stds.append(
+            float(lateral_std(np.array([[p["x"], p["y"]] for p in rec["trajectory"]]), cfg.width))
+        )
         key = f"{scene.weather}/{scene.daytime}"
         weather[key] = weather.get(key, 0) + 1
     cats = [CONE, DRUM, BARRICADE, SIGN, ARROW, VEHICLE, WORKER]
@@ -623,18 +767,33 @@ def generate_road_dataset(out: str | os.PathLike, cfg: SynthRoadConfig | None = 
         coco_ann = []
         for entry, rec in zip(entries[split], records[split]):
             for o in rec["objects"]:
-                coco_ann.append({"id": len(coco_ann) + 1, "image_id": entry["id"],
-                                 "category_id": cats.index(o["category_id"]) + 1, "bbox": o["bbox"]})
-        write_json_atomic(out / "scene" / "annotations" / f"instances_{split}_gps_split.json", {
-            "images": entries[split], "annotations": coco_ann,
-            "categories": [{"id": k + 1, "name": c} for k, c in enumerate(cats)],
-        })
+                coco_ann.append(
+                    {
+                        "id": len(coco_ann) + 1,
+                        "image_id": entry["id"],
+                        "category_id": cats.index(o["category_id"]) + 1,
+                        "bbox": o["bbox"],
+                    }
+                )
+        write_json_atomic(
+            out / "scene" / "annotations" / f"instances_{split}_gps_split.json",
+            {
+                "images": entries[split],
+                "annotations": coco_ann,
+                "categories": [{"id": k + 1, "name": c} for k, c in enumerate(cats)],
+            },
+        )
         write_json_atomic(ann_dir / f"trajectories_{split}_equidistant.json", records[split])
     hard = int((np.asarray(stds) > HARD_THRESHOLD).sum())
     summary = {
-        "n": cfg.n, "train": len(records["train"]), "val": len(records["val"]),
-        "easy": cfg.n - hard, "hard": hard, "hard_threshold": HARD_THRESHOLD,
-        "lateral_std_median": float(np.median(stds)), "weather_daytime": dict(sorted(weather.items())),
+        "n": cfg.n,
+        "train": len(records["train"]),
+        "val": len(records["val"]),
+        "easy": cfg.n - hard,
+        "hard": hard,
+        "hard_threshold": HARD_THRESHOLD,
+        "lateral_std_median": float(np.median(stds)),
+        "weather_daytime": dict(sorted(weather.items())),
         "config": cfg.model_dump(),
     }
     if cfg.coda_n:
@@ -650,29 +809,64 @@ def _write_coda(root: Path, cfg: SynthRoadConfig, progress: bool) -> dict[str, i
     (root / "test" / "images").mkdir(parents=True, exist_ok=True)
     ann = root / "CODA-LM" / "Mini"
     ann.mkdir(parents=True, exist_ok=True)
-    groups = {CONE: "traffic cones", DRUM: "barriers", BARRICADE: "barriers", SIGN: "traffic signs",
-              ARROW: "traffic signs", VEHICLE: "vehicles", WORKER: "vulnerable_road_users"}
+    groups = {
+        CONE: "traffic cones",
+        DRUM: "barriers",
+        BARRICADE: "barriers",
+        SIGN: "traffic signs",
+        ARROW: "traffic signs",
+        VEHICLE: "vehicles",
+        WORKER: "vulnerable_road_users",
+    }
     for i in tqdm(range(cfg.coda_n), desc="synth-coda", disable=not progress, mininterval=1.0):
         rng = np.random.default_rng([cfg.seed, 1_000_000 + i])
         scene = make_scene(rng, cfg.width, cfg.height, weather_p=1.0)
-        _write_jpeg(root / "test" / "images" / f"{i:04d}.jpg", render_scene(scene), cfg.jpeg_quality)
+        _write_jpeg(
+            root / "test" / "images" / f"{i:04d}.jpg", render_scene(scene), cfg.jpeg_quality
+        )
         vis = _visible(scene)
         desc = describe(scene, [o for o, _ in vis])
-        general: dict[str, Any] = {k: [] for k in ("vehicles", "vulnerable_road_users", "traffic signs",
-                                                  "traffic lights", "traffic cones", "barriers", "other objects")}
+        general: dict[str, Any] = {
+            k: []
+            for k in (
+                "vehicles",
+                "vulnerable_road_users",
+                "traffic signs",
+                "traffic lights",
+                "traffic cones",
+                "barriers",
+                "other objects",
+            )
+        }
         region = {}
         for o, b in vis:
-            where = "in our lane" if o.lane == scene.ego_lane else ("on the shoulder" if o.lane is None else f"in {_lane_name(scene, o.lane)}")
-            item = {"description": f"{_SINGULAR[o.kind].capitalize()} {where}, about {o.z:.0f} m ahead.",
-                    "explanation": "It narrows the drivable space; keep a safe distance."
-                    if o.lane is not None else "It marks the work zone edge; stay clear of it."}
+            where = (
+                "in our lane"
+                if o.lane == scene.ego_lane
+                else ("on the shoulder" if o.lane is None else f"in {_lane_name(scene, o.lane)}")
+            )
+            item = {
+                "description": f"{_SINGULAR[o.kind].capitalize()} {where}, "
+                f"about {o.z:.0f} m ahead.",
+                "explanation": "It narrows the drivable space; keep a safe distance."
+                if o.lane is not None
+                else "It marks the work zone edge; stay clear of it.",
+            }
             general[groups[o.kind]].append(item)
             if len(region) < 3 and o.kind in (VEHICLE, WORKER, BARRICADE):
-                region[str(len(region) + 1)] = {"description and explanation": f"{item['description']} {item['explanation']}",
-                                               "box": b, "category_name": o.kind.lower()}
+                region[str(len(region) + 1)] = {
+                    "description and explanation": f"{item['description']} {item['explanation']}",
+                    "box": b,
+                    "category_name": o.kind.lower(),
+                }
         general["description and explanation"] = desc
         action = desc.split("; ", 1)[-1].rstrip(".")
-        data = {"general_perception": general, "region_perception": region,
-                "driving_suggestion": f"Slow down for the work zone and {action}." if vis else f"{action[0].upper()}{action[1:]}."}
+        data = {
+            "general_perception": general,
+            "region_perception": region,
+            "driving_suggestion": f"Slow down for the work zone and {action}."
+            if vis
+            else f"{action[0].upper()}{action[1:]}.",
+        }
         write_json_atomic(ann / f"test_{i:04d}.json", data)
     return {"n": cfg.coda_n}
