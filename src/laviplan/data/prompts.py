@@ -1,0 +1,200 @@
+"""LaViPlan prompts and dataset rows for trl's SFT and GRPO trainers.
+
+A row is trl's *conversational prompt-completion* format with one image, which both
+``trl.SFTTrainer`` and ``trl.GRPOTrainer`` (1.20) accept for vision-language models:
+
+* ``prompt``: ``[{"role": "user", "content": [{"type": "image"}, {"type": "text", "text": ...}]}]``
+  (optionally preceded by a system message);
+* ``images``: a list with the one image (a file path, cast to ``datasets.Image`` so it decodes to
+  PIL on access; SFT's collator and GRPO's prompt builder both read ``images``);
+* ``completion`` (SFT only): ``[{"role": "assistant", "content": "<think>..</think><answer>..</answer>"}]``;
+* ``trajectory`` (20 x 2, in the *answer frame*), ``width``, ``height`` (of the answer frame) and
+  ``id``: extra columns that GRPO hands to the reward functions as keyword arguments.
+
+The answer frame is configurable: ``original`` pixels (default, what ROADWork annotates and scores)
+or ``resized`` pixels (the image scaled so its longest side is ``resized_longest_edge``), for
+models that reason better about the size they actually see. :func:`from_answer_frame` maps
+predictions back to original pixels for scoring.
+
+>>> cfg = PromptConfig()
+>>> "1920 x 1080" in build_prompt_text(1920, 1080, cfg)
+True
+>>> format_answer([[960.4, 1000.0], [955.0, 800.6]])
+'[[960, 1000], [955, 801]]'
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any, Iterable, Literal, Sequence
+
+import numpy as np
+from pydantic import Field
+
+from laviplan.config import StrictModel
+
+__all__ = [
+    "PromptConfig",
+    "DEFAULT_INSTRUCTION",
+    "build_prompt_text",
+    "build_prompt",
+    "format_answer",
+    "build_completion_text",
+    "reasoning_text",
+    "answer_size",
+    "to_answer_frame",
+    "from_answer_frame",
+    "sample_to_row",
+    "samples_to_dataset",
+]
+
+DEFAULT_INSTRUCTION = (
+    "You are the planner of the ego vehicle. The front-camera image is {width} x {height} pixels "
+    "(origin top-left, x to the right, y down). Predict the ego vehicle's future trajectory as "
+    "{num_points} points [[x, y], ...] in these pixel coordinates, ordered from near to far. "
+    "First reason about the scene inside <think></think>, then give only the points inside "
+    "<answer></answer>."
+)
+
+
+class PromptConfig(StrictModel):
+    """How samples become prompts and targets."""
+
+    instruction: str = Field(
+        DEFAULT_INSTRUCTION,
+        description="user instruction; {width}, {height} and {num_points} are filled in per sample",
+    )
+    system: str | None = Field(None, description="optional system message")
+    answer_frame: Literal["original", "resized"] = Field(
+        "original", description="coordinate frame of the answer: original image pixels or resized-input pixels"
+    )
+    resized_longest_edge: int = Field(
+        448, gt=0, description="answer_frame=resized: the longest image side in answer coordinates"
+    )
+    num_points: int = Field(20, gt=0, description="points in the answer")
+    think: bool = Field(True, description="put a <think> reasoning block before the answer")
+    no_description: list[str] = Field(
+        default_factory=lambda: ["", "No Description"],
+        description="description values treated as missing (reasoning falls back to the objects)",
+    )
+
+
+def answer_size(width: int, height: int, cfg: PromptConfig) -> tuple[int, int]:
+    """Width and height of the answer frame.
+
+    >>> answer_size(1920, 1080, PromptConfig(answer_frame="resized"))
+    (448, 252)
+    """
+    if cfg.answer_frame == "original":
+        return int(width), int(height)
+    s = cfg.resized_longest_edge / max(width, height)
+    return max(1, round(width * s)), max(1, round(height * s))
+
+
+def to_answer_frame(points, width: int, height: int, cfg: PromptConfig) -> np.ndarray:
+    """Original-pixel points (N, 2) -> answer-frame points."""
+    aw, ah = answer_size(width, height, cfg)
+    return np.asarray(points, dtype=float) * np.array([aw / width, ah / height])
+
+
+def from_answer_frame(points, width: int, height: int, cfg: PromptConfig) -> np.ndarray:
+    """Answer-frame points (N, 2) -> original-pixel points (inverse of :func:`to_answer_frame`)."""
+    aw, ah = answer_size(width, height, cfg)
+    return np.asarray(points, dtype=float) * np.array([width / aw, height / ah])
+
+
+def build_prompt_text(width: int, height: int, cfg: PromptConfig) -> str:
+    """The instruction for one image, stating the answer frame's size and the answer format."""
+    aw, ah = answer_size(width, height, cfg)
+    return cfg.instruction.format(width=aw, height=ah, num_points=cfg.num_points)
+
+
+def build_prompt(width: int, height: int, cfg: PromptConfig) -> list[dict[str, Any]]:
+    """The conversational prompt with one image placeholder before the instruction."""
+    messages: list[dict[str, Any]] = []
+    if cfg.system:
+        messages.append({"role": "system", "content": [{"type": "text", "text": cfg.system}]})
+    messages.append(
+        {"role": "user", "content": [{"type": "image"}, {"type": "text", "text": build_prompt_text(width, height, cfg)}]}
+    )
+    return messages
+
+
+def format_answer(points) -> str:
+    """Points as ``[[x, y], ...]`` with integer pixels (what the parser and rewards read)."""
+    pts = np.rint(np.asarray(points, dtype=float)).astype(int)
+    return "[" + ", ".join(f"[{x}, {y}]" for x, y in pts.tolist()) + "]"
+
+
+def _object_name(obj: Any) -> str | None:
+    if isinstance(obj, dict):
+        name = obj.get("category") or obj.get("category_id") or obj.get("name")
+    else:
+        name = getattr(obj, "category", None) or getattr(obj, "category_id", None) or getattr(obj, "name", None)
+    return str(name) if name not in (None, "") else None
+
+
+def reasoning_text(description: str | None, objects: Iterable[Any] | None, cfg: PromptConfig | None = None) -> str:
+    """The ``<think>`` target: the sample's description, or a sentence built from its objects.
+
+    >>> reasoning_text(None, [{"category_id": "Cone"}, {"category_id": "Cone"}, {"category_id": "Sign"}])
+    'Work zone objects: 2 Cone, 1 Sign.'
+    >>> reasoning_text("No Description", [])
+    'No work zone objects are visible.'
+    """
+    cfg = cfg or PromptConfig()
+    if description is not None and description.strip() not in cfg.no_description:
+        return description.strip()
+    counts = Counter(n for n in (_object_name(o) for o in (objects or [])) if n)
+    if not counts:
+        return "No work zone objects are visible."
+    return "Work zone objects: " + ", ".join(f"{n} {name}" for name, n in counts.most_common()) + "."
+
+
+def build_completion_text(points, description: str | None, objects, cfg: PromptConfig) -> str:
+    """``<think>reasoning</think><answer>[[x, y], ...]</answer>`` (answer-frame points)."""
+    answer = f"<answer>{format_answer(points)}</answer>"
+    if not cfg.think:
+        return answer
+    return f"<think>{reasoning_text(description, objects, cfg)}</think>{answer}"
+
+
+def _get(sample: Any, key: str, default: Any = None) -> Any:
+    if isinstance(sample, dict):
+        return sample.get(key, default)
+    return getattr(sample, key, default)
+
+
+def sample_to_row(sample: Any, cfg: PromptConfig | None = None, with_completion: bool = True) -> dict[str, Any]:
+    """One ROADWork-style sample (``id, image_path, width, height, trajectory, description,
+    objects``; an object or a dict) -> one trl row (see the module docstring)."""
+    cfg = cfg or PromptConfig()
+    w, h = int(_get(sample, "width")), int(_get(sample, "height"))
+    traj = np.asarray(_get(sample, "trajectory"), dtype=float)
+    if traj.ndim != 2 or traj.shape[1] != 2:
+        raise ValueError(f"sample {_get(sample, 'id')!r}: trajectory must be (N, 2), got {traj.shape}")
+    pts = to_answer_frame(traj, w, h, cfg)
+    aw, ah = answer_size(w, h, cfg)
+    row = {
+        "id": str(_get(sample, "id")),
+        "prompt": build_prompt(w, h, cfg),
+        "images": [str(_get(sample, "image_path"))],
+        "trajectory": np.round(pts, 3).tolist(),
+        "width": aw,
+        "height": ah,
+    }
+    if with_completion:
+        text = build_completion_text(pts, _get(sample, "description"), _get(sample, "objects"), cfg)
+        row["completion"] = [{"role": "assistant", "content": text}]
+    return row
+
+
+def samples_to_dataset(samples: Sequence[Any], cfg: PromptConfig | None = None, with_completion: bool = True):
+    """A ``datasets.Dataset`` of :func:`sample_to_row` rows; ``images`` decode to PIL on access."""
+    import datasets
+
+    rows = [sample_to_row(s, cfg, with_completion) for s in samples]
+    if not rows:
+        raise ValueError("no samples to convert")
+    ds = datasets.Dataset.from_list(rows)
+    return ds.cast_column("images", datasets.List(datasets.Image()))

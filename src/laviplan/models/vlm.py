@@ -1,0 +1,531 @@
+"""Vision-language models: load any HF image-text-to-text model + processor, LoRA, tiny builder.
+
+Three things live here:
+
+* :func:`load_vlm` / :func:`load_processor`: a model and its processor by hub id or local folder,
+  through transformers' public Auto classes (dtype, attention implementation, gradient
+  checkpointing, ``trust_remote_code`` off unless the config says so).
+* :func:`lora_config`: a ``peft.LoraConfig`` whose default targets are the *language model's*
+  projections, so the vision tower stays frozen (LaViPlan uses r=64, alpha=16).
+* :func:`build_tiny_vlm`: a randomly initialised model of a real family (``qwen2_vl``,
+  ``qwen2_5_vl``, ``mllama``) with an offline byte-level BPE tokenizer, a chat template and the
+  think/answer tags, saved with ``save_pretrained``. It needs no network and no torchvision.
+
+Machines without torchvision: the stock Qwen2-VL processors require a video processor, which
+requires torchvision. :class:`Qwen2VLImageOnlyProcessor` (and the 2.5 twin) take only an image
+processor and a tokenizer; they are registered with ``AutoProcessor`` for their configs, so a saved
+folder loads back through ``AutoProcessor.from_pretrained`` (REFERENCES.md section 9).
+
+Heavy imports (torch, transformers, peft) happen inside functions, except for the processor
+subclasses, which are defined lazily by :func:`register_image_only_processors`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, model_validator
+
+from laviplan.config import ConfigError, StrictModel
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "TINY_FAMILIES",
+    "TinyVLMConfig",
+    "build_tiny_vlm",
+    "build_tokenizer",
+    "load_vlm",
+    "load_processor",
+    "lora_config",
+    "default_lora_targets",
+    "register_image_only_processors",
+    "resolve_model_path",
+    "model_family",
+]
+
+TINY_FAMILIES = ("qwen2_vl", "qwen2_5_vl", "mllama")
+Family = Literal["qwen2_vl", "qwen2_5_vl", "mllama"]
+
+THINK_ANSWER_TOKENS = ["<think>", "</think>", "<answer>", "</answer>"]
+QWEN_SPECIAL = [
+    "<|endoftext|>",
+    "<|im_start|>",
+    "<|im_end|>",
+    "<|vision_start|>",
+    "<|vision_end|>",
+    "<|image_pad|>",
+    "<|video_pad|>",
+]
+MLLAMA_SPECIAL = [
+    "<|begin_of_text|>",
+    "<|end_of_text|>",
+    "<|start_header_id|>",
+    "<|end_header_id|>",
+    "<|eot_id|>",
+    "<|image|>",
+    "<|finetune_right_pad_id|>",
+    "<|python_tag|>",
+]
+
+# Chat templates. Content is either a string or a list of {"type": "image"|"text", ...} parts,
+# which is what trl's prepare_multimodal_messages produces.
+QWEN_CHAT_TEMPLATE = (
+    "{%- for message in messages -%}"
+    "{{ '<|im_start|>' + message['role'] + '\n' }}"
+    "{%- if message['content'] is string -%}{{ message['content'] }}"
+    "{%- else -%}{%- for part in message['content'] -%}"
+    "{%- if part['type'] == 'image' -%}{{ '<|vision_start|><|image_pad|><|vision_end|>' }}"
+    "{%- elif part['type'] == 'text' -%}{{ part['text'] }}{%- endif -%}"
+    "{%- endfor -%}{%- endif -%}"
+    "{{ '<|im_end|>\n' }}"
+    "{%- endfor -%}"
+    "{%- if add_generation_prompt -%}{{ '<|im_start|>assistant\n' }}{%- endif -%}"
+)
+MLLAMA_CHAT_TEMPLATE = (
+    "{{ '<|begin_of_text|>' }}"
+    "{%- for message in messages -%}"
+    "{{ '<|start_header_id|>' + message['role'] + '<|end_header_id|>\n\n' }}"
+    "{%- if message['content'] is string -%}{{ message['content'] }}"
+    "{%- else -%}{%- for part in message['content'] -%}"
+    "{%- if part['type'] == 'image' -%}{{ '<|image|>' }}"
+    "{%- elif part['type'] == 'text' -%}{{ part['text'] }}{%- endif -%}"
+    "{%- endfor -%}{%- endif -%}"
+    "{{ '<|eot_id|>' }}"
+    "{%- endfor -%}"
+    "{%- if add_generation_prompt -%}"
+    "{{ '<|start_header_id|>assistant<|end_header_id|>\n\n' }}{%- endif -%}"
+)
+
+
+class TinyVLMConfig(StrictModel):
+    """Sizes of a tiny, randomly initialised VLM. The defaults keep a 2,000-sample SFT epoch at a
+    few minutes on 2 CPU cores; the build itself takes well under a second."""
+
+    family: Family = Field("qwen2_vl", description="model family: qwen2_vl, qwen2_5_vl or mllama")
+    hidden_size: int = Field(128, gt=0, description="text hidden size")
+    num_layers: int = Field(4, gt=0, description="text decoder layers")
+    num_heads: int = Field(4, gt=0, description="text attention heads")
+    num_kv_heads: int = Field(2, gt=0, description="text key/value heads (GQA)")
+    intermediate_size: int = Field(256, gt=0, description="text MLP width")
+    vision_hidden_size: int = Field(64, gt=0, description="vision tower width")
+    vision_layers: int = Field(2, gt=0, description="vision tower depth")
+    vision_heads: int = Field(4, gt=0, description="vision attention heads")
+    patch_size: int = Field(14, gt=0, description="vision patch size in pixels")
+    image_max_pixels: int = Field(
+        224 * 126, gt=0, description="qwen families: images are resized to at most this many pixels"
+    )
+    image_size: int = Field(56, gt=0, description="mllama: tile size in pixels (multiple of patch)")
+    vocab_size: int = Field(640, ge=300, description="BPE vocabulary size incl. special tokens")
+    max_position_embeddings: int = Field(2048, gt=0, description="longest sequence")
+    seed: int = Field(0, description="seed for the random weights")
+
+    @model_validator(mode="after")
+    def _check(self) -> "TinyVLMConfig":
+        if self.hidden_size % self.num_heads:
+            raise ValueError("hidden_size must be divisible by num_heads")
+        if self.num_heads % self.num_kv_heads:
+            raise ValueError("num_heads must be divisible by num_kv_heads")
+        if (self.hidden_size // self.num_heads) % 2:
+            raise ValueError("the attention head size (hidden_size / num_heads) must be even")
+        if self.vision_hidden_size % self.vision_heads:
+            raise ValueError("vision_hidden_size must be divisible by vision_heads")
+        if self.family == "mllama" and self.image_size % self.patch_size:
+            raise ValueError("image_size must be a multiple of patch_size for mllama")
+        return self
+
+
+# ----------------------------------------------------------------------------- processors
+
+_REGISTERED: dict[str, type] = {}
+
+
+def register_image_only_processors() -> dict[str, type]:
+    """Define (once) and register the torchvision-free Qwen2-VL / Qwen2.5-VL processors.
+
+    Each subclass takes ``(image_processor, tokenizer, chat_template)`` and passes ``None`` for the
+    video processor. ``AutoProcessor.register`` maps the model config to it, so
+    ``AutoProcessor.from_pretrained(folder)`` builds it instead of silently returning a bare
+    tokenizer. Returns ``{model_type: class}``.
+    """
+    if _REGISTERED:
+        return _REGISTERED
+    from transformers import AutoProcessor, Qwen2_5_VLConfig, Qwen2VLConfig
+    from transformers.models.qwen2_5_vl.processing_qwen2_5_vl import Qwen2_5_VLProcessor
+    from transformers.models.qwen2_vl.processing_qwen2_vl import Qwen2VLProcessor
+
+    class Qwen2VLImageOnlyProcessor(Qwen2VLProcessor):
+        """Qwen2-VL processor without a video processor (works without torchvision)."""
+
+        def __init__(self, image_processor=None, tokenizer=None, chat_template=None, **kwargs):
+            super().__init__(image_processor, tokenizer, None, chat_template=chat_template)
+
+    class Qwen2_5_VLImageOnlyProcessor(Qwen2_5_VLProcessor):
+        """Qwen2.5-VL processor without a video processor (works without torchvision)."""
+
+        def __init__(self, image_processor=None, tokenizer=None, chat_template=None, **kwargs):
+            super().__init__(image_processor, tokenizer, None, chat_template=chat_template)
+
+    for cfg, cls in ((Qwen2VLConfig, Qwen2VLImageOnlyProcessor), (Qwen2_5_VLConfig, Qwen2_5_VLImageOnlyProcessor)):
+        try:
+            AutoProcessor.register(cfg, cls, exist_ok=True)
+        except TypeError:  # older signature without exist_ok
+            AutoProcessor.register(cfg, cls)
+        _REGISTERED[cfg.model_type] = cls
+    globals()["Qwen2VLImageOnlyProcessor"] = Qwen2VLImageOnlyProcessor
+    globals()["Qwen2_5_VLImageOnlyProcessor"] = Qwen2_5_VLImageOnlyProcessor
+    return _REGISTERED
+
+
+def _has_torchvision() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("torchvision") is not None
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def resolve_model_path(name_or_path: str) -> str:
+    """Return ``name_or_path`` if it is an existing folder or looks like a hub id.
+
+    A value that looks like a local path (starts with ``.``, ``/`` or ``~``, or has more than one
+    ``/``) but does not exist raises :class:`ConfigError` naming it, before anything is loaded.
+    With ``HF_HUB_OFFLINE=1`` a hub id must already be in the local cache; that is checked by
+    transformers itself.
+    """
+    p = Path(name_or_path).expanduser()
+    if p.is_dir():
+        if not (p / "config.json").is_file() and not (p / "adapter_config.json").is_file():
+            raise ConfigError(f"model path '{name_or_path}' has no config.json (not a saved model folder)")
+        return str(p)
+    looks_local = name_or_path.startswith((".", "/", "~")) or name_or_path.count("/") != 1 or p.exists()
+    if looks_local:
+        raise ConfigError(f"model path '{name_or_path}' does not exist")
+    return name_or_path
+
+
+def model_family(name_or_path: str) -> str:
+    """The ``model_type`` in a local folder's config.json ('' when unknown, e.g. a hub id)."""
+    cfg = Path(name_or_path) / "config.json"
+    if cfg.is_file():
+        return json.loads(cfg.read_text()).get("model_type", "")
+    adapter = Path(name_or_path) / "adapter_config.json"
+    if adapter.is_file():
+        base = json.loads(adapter.read_text()).get("base_model_name_or_path") or ""
+        return model_family(base) if base else ""
+    return ""
+
+
+def load_processor(name_or_path: str, trust_remote_code: bool = False, **kwargs: Any):
+    """The processor of a model (image processor + tokenizer + chat template).
+
+    Uses ``AutoProcessor``; the torchvision-free Qwen processors are registered first, and when
+    torchvision is missing the PIL image processors are asked for (``backend="pil"``).
+    """
+    from transformers import AutoProcessor
+
+    register_image_only_processors()
+    path = resolve_model_path(name_or_path)
+    kwargs.setdefault("trust_remote_code", trust_remote_code)
+    processor = AutoProcessor.from_pretrained(path, **kwargs)
+    if not hasattr(processor, "image_processor"):
+        raise ConfigError(
+            f"'{name_or_path}': AutoProcessor returned {type(processor).__name__}, not a multimodal "
+            "processor (is this an image-text-to-text model?)"
+        )
+    return processor
+
+
+def load_vlm(
+    name_or_path: str,
+    dtype: str = "auto",
+    attn_implementation: str | None = None,
+    gradient_checkpointing: bool = False,
+    trust_remote_code: bool = False,
+    device_map: Any = None,
+):
+    """Load an image-text-to-text model (``AutoModelForImageTextToText``) by hub id or folder.
+
+    A folder holding a peft adapter (``adapter_config.json``) loads its base model and the adapter.
+    ``dtype`` is ``"auto"``, ``"float32"``, ``"bfloat16"`` or ``"float16"``.
+    """
+    import torch
+    from transformers import AutoModelForImageTextToText
+
+    path = resolve_model_path(name_or_path)
+    torch_dtype = dtype if dtype == "auto" else getattr(torch, dtype)
+    kwargs: dict[str, Any] = {"dtype": torch_dtype, "trust_remote_code": trust_remote_code}
+    if attn_implementation:
+        kwargs["attn_implementation"] = attn_implementation
+    if device_map is not None:
+        kwargs["device_map"] = device_map
+    if (Path(path) / "adapter_config.json").is_file() and not (Path(path) / "config.json").is_file():
+        from peft import AutoPeftModelForCausalLM, PeftModel  # noqa: F401
+
+        base = json.loads((Path(path) / "adapter_config.json").read_text())["base_model_name_or_path"]
+        model = AutoModelForImageTextToText.from_pretrained(resolve_model_path(base), **kwargs)
+        model = PeftModel.from_pretrained(model, path)
+    else:
+        model = AutoModelForImageTextToText.from_pretrained(path, **kwargs)
+    if gradient_checkpointing:
+        model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+    return model
+
+
+def default_lora_targets(model_type: str = "") -> str:
+    """A regex over module names: the language model's attention and MLP projections only.
+
+    The vision tower (``visual`` / ``vision_model``) and the multimodal projector are left out, so
+    they stay frozen under LoRA. Works for Qwen2-VL, Qwen2.5-VL and Llama-3.2-Vision names.
+    """
+    proj = r"(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)"
+    return rf"^(?!.*(visual|vision_model|vision_tower|multi_modal_projector)).*language_model.*\.{proj}$"
+
+
+def lora_config(
+    r: int = 64,
+    alpha: int = 16,
+    dropout: float = 0.05,
+    target_modules: list[str] | str | None = None,
+    modules_to_save: list[str] | None = None,
+    model_type: str = "",
+):
+    """A ``peft.LoraConfig`` for causal LM fine-tuning of a VLM (defaults: the paper's r=64,
+    alpha=16; targets: :func:`default_lora_targets`)."""
+    from peft import LoraConfig
+
+    return LoraConfig(
+        r=r,
+        lora_alpha=alpha,
+        lora_dropout=dropout,
+        target_modules=target_modules or default_lora_targets(model_type),
+        modules_to_save=modules_to_save,
+        task_type="CAUSAL_LM",
+        bias="none",
+    )
+
+
+# ----------------------------------------------------------------------------- tiny builder
+
+
+def _tokenizer_corpus() -> list[str]:
+    """Synthetic text the tiny BPE is trained on: prompts, reasoning words, coordinate lists."""
+    import random
+
+    rng = random.Random(0)
+    words = (
+        "the ego vehicle road lane work zone cones cone drum drums barrier barriers sign signs worker "
+        "workers vehicle vehicles left right ahead straight curve curves gently sharply keep follow "
+        "drive through around past blocked closed open narrow shifts shift to of in on at is are a an "
+        "and with near far scene image pixels predict future trajectory points answer think format "
+        "reason first then give exactly as x y coordinates origin top width height size lane "
+        "marking construction traffic clear pathway path turn slow continue center middle no "
+        "description objects day night rain urban highway"
+    ).split()
+    lines = [
+        "You are a driving planner. The image is 640 x 360 pixels. Predict the ego vehicle's future "
+        "trajectory as 20 points [[x, y], ...] in image pixels, near to far. First reason inside "
+        "<think></think>, then answer inside <answer></answer>.",
+    ]
+    for _ in range(400):
+        lines.append(" ".join(rng.choice(words) for _ in range(rng.randint(5, 15))) + ".")
+        pts = ", ".join(f"[{rng.randint(0, 1999)}, {rng.randint(0, 1199)}]" for _ in range(20))
+        lines.append(f"<think>{rng.choice(words)}</think><answer>[{pts}]</answer>")
+    return lines
+
+
+def build_tokenizer(family: str = "qwen2_vl", vocab_size: int = 640):
+    """An offline byte-level BPE tokenizer with the family's special tokens and chat template.
+
+    Digits are split one per token (like Qwen's tokenizer), so any coordinate can be written.
+    """
+    from tokenizers import AddedToken, Tokenizer, decoders, models, pre_tokenizers, trainers
+    from transformers import PreTrainedTokenizerFast
+
+    special = QWEN_SPECIAL if family.startswith("qwen") else MLLAMA_SPECIAL
+    tok = Tokenizer(models.BPE())
+    tok.pre_tokenizer = pre_tokenizers.Sequence(
+        [pre_tokenizers.Digits(individual_digits=True), pre_tokenizers.ByteLevel(add_prefix_space=False)]
+    )
+    tok.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=vocab_size,
+        special_tokens=special,
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False,
+    )
+    tok.train_from_iterator(_tokenizer_corpus(), trainer=trainer)
+    # The tags are single, *non-special* tokens: decoding with skip_special_tokens keeps them.
+    tok.add_tokens([AddedToken(t, special=False, normalized=False) for t in THINK_ANSWER_TOKENS])
+    if family.startswith("qwen"):
+        fast = PreTrainedTokenizerFast(
+            tokenizer_object=tok,
+            eos_token="<|im_end|>",
+            pad_token="<|endoftext|>",
+            extra_special_tokens={"image_token": "<|image_pad|>", "video_token": "<|video_pad|>"},
+        )
+        fast.chat_template = QWEN_CHAT_TEMPLATE
+    else:
+        fast = PreTrainedTokenizerFast(
+            tokenizer_object=tok,
+            bos_token="<|begin_of_text|>",
+            eos_token="<|eot_id|>",
+            pad_token="<|finetune_right_pad_id|>",
+            extra_special_tokens={"image_token": "<|image|>"},
+        )
+        fast.chat_template = MLLAMA_CHAT_TEMPLATE
+    fast.padding_side = "left"
+    return fast
+
+
+def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
+    import transformers as tf
+    from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import Qwen2VLImageProcessorPil
+
+    head = cfg.hidden_size // cfg.num_heads
+    half = head // 2
+    t = half // 4
+    mrope = [t, (half - t) // 2, half - t - (half - t) // 2]  # must sum to head_dim / 2
+    ids = {k: tokenizer.convert_tokens_to_ids(k) for k in QWEN_SPECIAL}
+    text = dict(
+        vocab_size=len(tokenizer),
+        hidden_size=cfg.hidden_size,
+        intermediate_size=cfg.intermediate_size,
+        num_hidden_layers=cfg.num_layers,
+        num_attention_heads=cfg.num_heads,
+        num_key_value_heads=cfg.num_kv_heads,
+        max_position_embeddings=cfg.max_position_embeddings,
+        rope_parameters={"rope_type": "default", "rope_theta": 10000.0, "mrope_section": mrope},
+        bos_token_id=ids["<|endoftext|>"],
+        eos_token_id=ids["<|im_end|>"],
+        pad_token_id=ids["<|endoftext|>"],
+        tie_word_embeddings=True,
+    )
+    vision = dict(
+        depth=cfg.vision_layers,
+        num_heads=cfg.vision_heads,
+        hidden_size=cfg.hidden_size if cfg.family == "qwen2_vl" else cfg.vision_hidden_size,
+        patch_size=cfg.patch_size,
+        spatial_merge_size=2,
+        temporal_patch_size=2,
+    )
+    if cfg.family == "qwen2_vl":
+        vision.update(embed_dim=cfg.vision_hidden_size, mlp_ratio=2)
+        config_cls, model_cls = tf.Qwen2VLConfig, tf.Qwen2VLForConditionalGeneration
+    else:
+        vision.update(
+            intermediate_size=2 * cfg.vision_hidden_size,
+            out_hidden_size=cfg.hidden_size,
+            window_size=cfg.patch_size * 2 * 4,
+            fullatt_block_indexes=[cfg.vision_layers - 1],
+        )
+        config_cls, model_cls = tf.Qwen2_5_VLConfig, tf.Qwen2_5_VLForConditionalGeneration
+    config = config_cls(
+        text_config=text,
+        vision_config=vision,
+        image_token_id=ids["<|image_pad|>"],
+        video_token_id=ids["<|video_pad|>"],
+        vision_start_token_id=ids["<|vision_start|>"],
+        vision_end_token_id=ids["<|vision_end|>"],
+        tie_word_embeddings=True,
+    )
+    model = model_cls(config)
+    factor = cfg.patch_size * 2
+    image_processor = Qwen2VLImageProcessorPil(
+        size={"shortest_edge": factor * factor, "longest_edge": cfg.image_max_pixels},
+        patch_size=cfg.patch_size,
+        merge_size=2,
+        temporal_patch_size=2,
+    )
+    procs = register_image_only_processors()
+    processor = procs[config.model_type](image_processor=image_processor, tokenizer=tokenizer,
+                                         chat_template=tokenizer.chat_template)
+    return model, processor
+
+
+def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
+    import transformers as tf
+    from transformers.models.mllama.image_processing_pil_mllama import MllamaImageProcessorPil
+
+    ids = {k: tokenizer.convert_tokens_to_ids(k) for k in MLLAMA_SPECIAL}
+    vision = dict(
+        hidden_size=cfg.vision_hidden_size,
+        num_hidden_layers=cfg.vision_layers,
+        num_global_layers=1,
+        attention_heads=cfg.vision_heads,
+        intermediate_size=2 * cfg.vision_hidden_size,
+        vision_output_dim=2 * cfg.vision_hidden_size,
+        intermediate_layers_indices=[0],
+        image_size=cfg.image_size,
+        patch_size=cfg.patch_size,
+        max_num_tiles=4,
+    )
+    text = dict(
+        vocab_size=len(tokenizer),
+        hidden_size=cfg.hidden_size,
+        intermediate_size=cfg.intermediate_size,
+        num_hidden_layers=cfg.num_layers,
+        num_attention_heads=cfg.num_heads,
+        num_key_value_heads=cfg.num_kv_heads,
+        max_position_embeddings=cfg.max_position_embeddings,
+        cross_attention_layers=[cfg.num_layers - 1],
+        rope_parameters={"rope_type": "default", "rope_theta": 10000.0},
+        bos_token_id=ids["<|begin_of_text|>"],
+        eos_token_id=ids["<|eot_id|>"],
+        pad_token_id=ids["<|finetune_right_pad_id|>"],
+    )
+    config = tf.MllamaConfig(vision_config=vision, text_config=text, image_token_index=ids["<|image|>"])
+    model = tf.MllamaForConditionalGeneration(config)
+    image_processor = MllamaImageProcessorPil(
+        size={"height": cfg.image_size, "width": cfg.image_size}, max_image_tiles=4
+    )
+    processor = tf.MllamaProcessor(image_processor=image_processor, tokenizer=tokenizer,
+                                   chat_template=tokenizer.chat_template)
+    return model, processor
+
+
+def build_tiny_vlm(cfg: TinyVLMConfig | None = None, out: str | os.PathLike | None = None):
+    """Build a tiny random VLM of ``cfg.family`` with its processor; save both to ``out`` if given.
+
+    Returns ``(model, processor)``. Offline and torchvision-free. The folder loads back with
+    :func:`load_vlm` / :func:`load_processor` (or the plain Auto classes once
+    :func:`register_image_only_processors` has run).
+
+    >>> model, proc = build_tiny_vlm(TinyVLMConfig(family="qwen2_vl", hidden_size=32, num_layers=1))
+    >>> type(model).__name__, proc.tokenizer.eos_token
+    ('Qwen2VLForConditionalGeneration', '<|im_end|>')
+    """
+    import torch
+
+    cfg = cfg or TinyVLMConfig()
+    t0 = time.perf_counter()
+    tokenizer = build_tokenizer(cfg.family, cfg.vocab_size)
+    torch.manual_seed(cfg.seed)
+    if cfg.family == "mllama":
+        model, processor = _mllama_model_and_processor(cfg, tokenizer)
+    else:
+        model, processor = _qwen_model_and_processor(cfg, tokenizer)
+    model.generation_config.eos_token_id = tokenizer.eos_token_id
+    model.generation_config.pad_token_id = tokenizer.pad_token_id
+    model.generation_config.bos_token_id = tokenizer.bos_token_id
+    model.generation_config.do_sample = False
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        model.save_pretrained(out)
+        processor.save_pretrained(out)
+        n = sum(p.numel() for p in model.parameters())
+        (out / "README.md").write_text(
+            f"# tiny {cfg.family}\n\nRandomly initialised {type(model).__name__} "
+            f"({n / 1e6:.2f} M parameters) built offline by `laviplan model tiny`.\n"
+            "Not a pretrained model: use it to test the training code path.\n\n"
+            f"```json\n{cfg.model_dump_json(indent=2)}\n```\n"
+        )
+    logger.info("built tiny %s in %.2f s", cfg.family, time.perf_counter() - t0)
+    return model, processor
