@@ -59,14 +59,14 @@ def scenes(n):
     return [SimpleNamespace(token=f"t{i}", speed=float(i)) for i in range(n)]
 
 
-def template(scene, q):
-    return f"{q.id}:{scene.speed}"
+def template(scene):
+    return [(q.id, q.family, q.text, f"{q.id}:{scene.speed}") for q in QS]
 
 
 def test_template_teacher_and_resume(tmp_path):
     out = tmp_path / "qa.jsonl"
     cfg = TeacherConfig(questions=QS)
-    stats = label_scenes(scenes(3), cfg, out, lambda s: None, lambda s: "", template_answer=template)
+    stats = label_scenes(scenes(3), cfg, out, lambda s: None, lambda s: "", template_qa=template)
     assert stats == {"answered": 6, "skipped": 0}
     rows = read_qa(out)
     assert rows[0] == {"token": "t0", "question_id": "a", "family": "semantic", "question": "What is ahead?",
@@ -76,9 +76,9 @@ def test_template_teacher_and_resume(tmp_path):
     out.write_text("\n".join(text[:3]) + "\n" + text[3][:10])
     calls = []
     stats = label_scenes(scenes(4), cfg, out, lambda s: None, lambda s: "",
-                         template_answer=lambda s, q: calls.append((s.token, q.id)) or template(s, q))
+                         template_qa=lambda s: calls.append(s.token) or template(s))
     assert stats == {"answered": 5, "skipped": 3}
-    assert ("t0", "a") not in calls and ("t1", "b") in calls
+    assert calls == ["t0", "t1", "t2", "t3"]
     rows = read_qa(out)
     assert len(rows) == 8 and len({(r["token"], r["question_id"]) for r in rows}) == 8
 

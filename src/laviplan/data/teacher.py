@@ -4,7 +4,9 @@ A teacher answers two query families per scene, *semantic* ("What is the traffic
 ahead?") and *driving* ("Should the ego vehicle prepare for a right turn? Why?"). The answers
 become QA SFT rows for the compact advisor. Three teachers:
 
-- ``template``: answers from the scene's ground truth (offline default; no model needed);
+- ``template``: answers from the scene's ground truth (offline default; no model needed). Its
+  questions are the scene's own templated ones (:func:`laviplan.data.advice.template_qa`), with the
+  same ids as :data:`DEFAULT_QUESTIONS`;
 - ``endpoint``: any OpenAI-compatible chat endpoint, e.g. InternVL3-78B served by vLLM
   (``base_url`` + ``model``; retries with back-off);
 - ``hf``: a local Hugging Face VLM folder, batched greedy generation.
@@ -57,10 +59,17 @@ class Question(StrictModel):
 
 DEFAULT_QUESTIONS: list[Question] = [
     Question(id="traffic_ahead", family="semantic", text="What is the traffic condition ahead?"),
-    Question(id="hazards", family="semantic", text="Which road users or obstacles matter most here, and where are they?"),
-    Question(id="prepare_turn", family="driving", text="Should the ego vehicle prepare for a turn? Why?"),
+    Question(id="road_type", family="semantic", text="What kind of road is the ego vehicle on?"),
+    Question(id="prepare_left_turn", family="driving", text="Should the ego vehicle prepare for a left turn? Why?"),
+    Question(id="prepare_right_turn", family="driving", text="Should the ego vehicle prepare for a right turn? Why?"),
     Question(id="lane_change", family="driving", text="Should the ego vehicle change lanes? Why?"),
-    Question(id="speed", family="driving", text="Should the ego vehicle speed up, keep its speed, slow down or stop? Why?"),
+    Question(id="stop", family="driving", text="Should the ego vehicle stop? Why?"),
+    Question(
+        id="next_action",
+        family="driving",
+        text="What should the ego vehicle do next? Answer with one motion primitive <Direction, Speed>, "
+        "Direction one of Straight, Left, Right, LeftChange, RightChange and Speed one of Acc, Dec, Keep, Stop.",
+    ),
 ]
 
 
@@ -205,28 +214,35 @@ def label_scenes(
     out_path: str | os.PathLike,
     image_of: Callable[[Any], Path | None],
     context_of: Callable[[Any], str],
-    template_answer: Callable[[Any, Question], str] | None = None,
+    template_qa: Callable[[Any], list[tuple[str, str, str, str]]] | None = None,
     hf_answer: Callable[[list[tuple[Any, Question]]], list[str]] | None = None,
 ) -> dict[str, int]:
-    """Ask every question of ``cfg`` about every scene; append answers to ``out_path``.
+    """Ask the teacher every question about every scene; append answers to ``out_path``.
 
     Scenes need a ``token``. ``image_of(scene)`` gives the image sent to the teacher and
-    ``context_of(scene)`` the ego-status text put before each question. Pairs already answered in
-    ``out_path`` are skipped. Returns counts ``{"answered", "skipped"}``.
+    ``context_of(scene)`` the ego-status text put before each question. The template teacher takes
+    its questions and answers from ``template_qa(scene) -> [(id, family, question, answer)]``;
+    the others ask ``cfg.questions``. Pairs already answered in ``out_path`` are skipped.
+    Returns counts ``{"answered", "skipped"}``.
     """
-    out = Path(out_path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    done = {(r.get("token"), r.get("question_id")) for r in read_qa(out)}
-    # Rewrite the file without a possibly truncated tail before appending.
-    if out.exists():
-        good = [json.dumps(r) for r in read_qa(out)]
-        out.write_text("".join(line + "\n" for line in good), encoding="utf-8")
-    todo = [(s, q) for s in scenes for q in cfg.questions if (s.token, q.id) not in done]
-    stats = {"answered": 0, "skipped": len(done)}
-    if cfg.kind == "template" and template_answer is None:
-        raise ValueError("the template teacher needs template_answer")
+    if cfg.kind == "template" and template_qa is None:
+        raise ValueError("the template teacher needs template_qa")
     if cfg.kind == "hf" and hf_answer is None:
         raise ValueError("the hf teacher needs hf_answer")
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    previous = read_qa(out)
+    done = {(r.get("token"), r.get("question_id")) for r in previous}
+    if out.exists():  # rewrite without a possibly truncated tail before appending
+        out.write_text("".join(json.dumps(r) + "\n" for r in previous), encoding="utf-8")
+    todo: list[tuple[Any, Question, str | None]] = []
+    for s in scenes:
+        if cfg.kind == "template":
+            items = [(Question(id=i, family=f, text=q), a) for i, f, q, a in template_qa(s)]
+        else:
+            items = [(q, None) for q in cfg.questions]
+        todo += [(s, q, a) for q, a in items if (s.token, q.id) not in done]
+    stats = {"answered": 0, "skipped": len(done)}
     endpoint = EndpointTeacher(cfg) if cfg.kind == "endpoint" else None
     batch = cfg.batch_size if cfg.kind == "hf" else 1
     from tqdm.auto import tqdm
@@ -235,12 +251,12 @@ def label_scenes(
         for start in range(0, len(todo), batch):
             chunk = todo[start : start + batch]
             if cfg.kind == "template":
-                answers = [template_answer(s, q) for s, q in chunk]
+                answers = [a for _, _, a in chunk]
             elif cfg.kind == "hf":
-                answers = hf_answer(chunk)
+                answers = hf_answer([(s, q) for s, q, _ in chunk])
             else:
-                answers = [endpoint.ask(q.text, image_of(s), context_of(s)) for s, q in chunk]
-            for (s, q), a in zip(chunk, answers):
+                answers = [endpoint.ask(q.text, image_of(s), context_of(s)) for s, q, _ in chunk]
+            for (s, q, _), a in zip(chunk, answers):
                 row = {"token": s.token, "question_id": q.id, "family": q.family, "question": q.text,
                        "answer": a, "teacher": cfg.name}
                 fh.write(json.dumps(row) + "\n")

@@ -117,3 +117,14 @@ def draw_confusion(matrix, path, title: str = "advice confusion (rows: expert, c
         img[30:top, left + j * cell : left + (j + 1) * cell] = rot
     cv2.putText(img, title, (4, 18), cv2.FONT_HERSHEY_PLAIN, 1.0, (0, 0, 0), 1)
     cv2.imwrite(str(path), img)
+
+
+def advise_scenes(model_dir: str, rows: list[dict[str, Any]], gen_cfg: Any = None) -> list[str]:
+    """Completions of a saved advisor folder for DAG-style rows (images are opened here)."""
+    from PIL import Image
+
+    from laviplan.eval.generate import generate_completions, load_for_generation
+
+    model, processor = load_for_generation(model_dir)
+    opened = [dict(r, images=[Image.open(p).convert("RGB") for p in r["images"]]) for r in rows]
+    return generate_completions(model, processor, opened, gen_cfg)

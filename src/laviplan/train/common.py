@@ -107,6 +107,9 @@ class DataSection(StrictModel):
     on_bad_record: Literal["fail", "skip"] = Field("fail", description="a malformed annotation: stop or skip it")
     prompt: PromptConfig = Field(default_factory=PromptConfig, description="prompt and answer format")
     seed: int | None = Field(None, description="split seed (None: the run's seed)")
+    options: dict[str, Any] = Field(
+        default_factory=dict, description="builder-specific options, validated strictly by the builder"
+    )
 
 
 class TrainSection(StrictModel):
@@ -273,6 +276,8 @@ class JsonlMetricsCallback(_callback_base()):  # type: ignore[misc]
 
 DATA_BUILDERS: dict[str, str] = {
     "roadwork": "laviplan.train.common:roadwork_rows",
+    "advice_sip": "laviplan.data.advice:sip_rows",
+    "advice_dag": "laviplan.data.advice:dag_rows",
 }
 
 
@@ -298,6 +303,9 @@ def _resolve_builder(name: str) -> Callable[..., list[dict[str, Any]]]:
 def roadwork_rows(data: DataSection, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
     """ROADWork pathways -> trl rows: load, LaViPlan split, easy/hard filter, cap, prompts."""
     from laviplan.data.prompts import sample_to_row
+
+    if data.options:
+        raise ConfigError(f"data.options: the roadwork builder takes no options (got {sorted(data.options)})")
 
     files = [data.annotations] if isinstance(data.annotations, str) else list(data.annotations)
     for f in files:

@@ -1,0 +1,200 @@
+"""Rows for the motion advisor (Driving with Advice): SIP (QA SFT) and DAG (GRPO).
+
+Both stages read BEV scenes (:mod:`laviplan.data.scenes`; the advisor sees the scene's raster
+``image``) and put the ego status in the prompt text. They are ``data.builder`` entries, so the
+same ``laviplan sft`` / ``laviplan rft`` commands and trainers run them:
+
+- ``advice_sip`` (``laviplan sft``): one row per teacher QA line of ``data.options.qa`` (written
+  by ``laviplan advisor label``), plus one *decision* row per scene whose teacher answered
+  ``next_action``: the DAG prompt with target ``<think>{teacher rationale}</think><answer>{teacher
+  primitive}</answer>``. The decision rows teach the answer layout that DAG then rewards.
+- ``advice_dag`` (``laviplan rft``): one prompt per scene, with the expert primitive in the
+  ``primitive`` column that :func:`laviplan.rewards.binary_alignment_reward` reads.
+
+``data.annotations`` is the scenes JSONL; options (``data.options``) are validated strictly by
+:class:`AdviceDataOptions`.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, ValidationError
+
+from laviplan.actions import parse_action
+from laviplan.config import ConfigError, StrictModel
+
+__all__ = [
+    "AdviceDataOptions",
+    "DAG_INSTRUCTION",
+    "QUESTION_IDS",
+    "ego_status_text",
+    "template_qa",
+    "dag_prompt_text",
+    "sip_rows",
+    "dag_rows",
+    "load_scene_split",
+]
+
+DAG_INSTRUCTION = (
+    "You are the motion advisor of the ego vehicle. The image is a bird's-eye view of the scene, "
+    "ego vehicle at the centre facing up. Reason about the scene inside <think></think>, then give "
+    "one motion primitive inside <answer></answer> as <Direction, Speed>, with Direction one of "
+    "Straight, Left, Right, LeftChange, RightChange and Speed one of Acc, Dec, Keep, Stop."
+)
+
+#: Stable ids of the synthetic scenes' templated questions (the template teacher's questions).
+QUESTION_IDS = {
+    "What is the traffic condition ahead?": "traffic_ahead",
+    "What kind of road is the ego vehicle on?": "road_type",
+    "Should the ego vehicle prepare for a left turn? Why?": "prepare_left_turn",
+    "Should the ego vehicle prepare for a right turn? Why?": "prepare_right_turn",
+    "Should the ego vehicle change lanes? Why?": "lane_change",
+    "Should the ego vehicle stop? Why?": "stop",
+    "What should the ego vehicle do next?": "next_action",
+}
+
+
+class AdviceDataOptions(StrictModel):
+    """``data.options`` of the advice builders."""
+
+    qa: str | None = Field(None, description="SIP: teacher QA JSONL from `laviplan advisor label`")
+    scene_split: Literal["train", "val", "test", "all"] = Field(
+        "train", description="which scenes (the generator's `split` field); all = every scene"
+    )
+    rationale: list[str] = Field(
+        default_factory=lambda: ["traffic_ahead", "stop"],
+        description="SIP decision rows: question ids whose teacher answers form the <think> text",
+    )
+    decision_rows: bool = Field(True, description="SIP: add one decision row per scene")
+    qa_rows: bool = Field(True, description="SIP: add one row per QA line")
+
+
+def _options(data: Any) -> AdviceDataOptions:
+    try:
+        return AdviceDataOptions.model_validate(getattr(data, "options", None) or {})
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = ".".join(str(p) for p in err["loc"])
+        raise ConfigError(f"data.options.{key}: {err['msg']}") from None
+
+
+def ego_status_text(scene: Any) -> str:
+    """One line of ego status for the prompt: speed, acceleration, driving command."""
+    v = scene.ego.speed
+    a = scene.ego.acceleration[0]
+    cmd = {"left": "turn left", "right": "turn right", "straight": "go straight"}.get(scene.command, "none")
+    return f"Ego speed {v:.1f} m/s, acceleration {a:+.1f} m/s^2, driving command: {cmd}."
+
+
+def template_qa(scene: Any) -> list[tuple[str, str, str, str]]:
+    """The template teacher: ``(question_id, family, question, answer)`` from scene ground truth.
+
+    Synthetic scenes carry templated QA (``scene.qa``); they are the answers. A scene without
+    them (e.g. converted from NAVSIM) gets its expert primitive as the ``next_action`` answer.
+    """
+    out = []
+    seen: dict[str, int] = defaultdict(int)
+    for pair in scene.qa or []:
+        qid = QUESTION_IDS.get(pair.question, f"{pair.family}_{seen[pair.family]}")
+        seen[pair.family] += 1
+        out.append((qid, pair.family, pair.question, pair.answer))
+    if not any(q[0] == "next_action" for q in out):
+        from laviplan.actions import classify_trajectory, format_action
+
+        primitive = scene.primitive or format_action(classify_trajectory(scene.expert_array, dt=0.5, v0=scene.ego.speed))
+        out.append(("next_action", "driving", "What should the ego vehicle do next?", primitive))
+    return out
+
+
+def dag_prompt_text(scene: Any) -> str:
+    return f"{DAG_INSTRUCTION}\n{ego_status_text(scene)}"
+
+
+def _user(text: str) -> list[dict[str, Any]]:
+    return [{"role": "user", "content": [{"type": "image"}, {"type": "text", "text": text}]}]
+
+
+def load_scene_split(data: Any, split: str) -> tuple[list[Any], Path]:
+    """Scenes of ``data.annotations`` in ``split`` (with images), and the scenes file's folder."""
+    from laviplan.data.scenes import read_scenes
+
+    path = Path(data.annotations if isinstance(data.annotations, str) else data.annotations[0])
+    if not path.is_file():
+        raise ConfigError(f"data.annotations: scenes file not found: {path}")
+    scenes = read_scenes(path)
+    if split != "all":
+        scenes = [s for s in scenes if s.split == split]
+    if not scenes:
+        raise ConfigError(f"0 scenes after filtering: data.annotations={path} -> data.options.scene_split={split}")
+    root = Path(data.images_root) if data.images_root else path.parent
+    for s in scenes:
+        if not s.image:
+            raise ConfigError(f"scene {s.token}: no `image` (render rasters with `laviplan data synth-bev`)")
+        if not (root / s.image).is_file():
+            raise ConfigError(f"scene {s.token}: image not found: {root / s.image}")
+    return scenes, root
+
+
+def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
+    """SIP rows: teacher QA (``data.options.qa``) joined to scenes by token (see module doc)."""
+    from laviplan.data.teacher import read_qa
+
+    opts = _options(data)
+    if not opts.qa:
+        raise ConfigError("data.options.qa: the SIP builder needs the teacher QA file (laviplan advisor label)")
+    if not Path(opts.qa).is_file():
+        raise ConfigError(f"data.options.qa: file not found: {opts.qa}")
+    scenes, root = load_scene_split(data, opts.scene_split)
+    by_token = {s.token: s for s in scenes}
+    answers: dict[str, dict[str, dict[str, Any]]] = defaultdict(dict)
+    for r in read_qa(opts.qa):
+        if r.get("token") in by_token:
+            answers[r["token"]][r["question_id"]] = r
+    rows: list[dict[str, Any]] = []
+    for token, scene in by_token.items():
+        qa = answers.get(token, {})
+        image = [str(root / scene.image)]
+        status = ego_status_text(scene)
+        if opts.qa_rows:
+            for qid, r in qa.items():
+                rows.append({
+                    "id": f"{token}/{qid}",
+                    "prompt": _user(f"{status}\n{r['question']}"),
+                    "images": image,
+                    "completion": [{"role": "assistant", "content": r["answer"]}],
+                })
+        action = parse_action(qa["next_action"]["answer"]) if "next_action" in qa else None
+        if opts.decision_rows and action is not None:
+            think = " ".join(qa[q]["answer"] for q in opts.rationale if q in qa) or "The scene is clear."
+            from laviplan.actions import format_action
+
+            rows.append({
+                "id": f"{token}/decision",
+                "prompt": _user(dag_prompt_text(scene)),
+                "images": image,
+                "completion": [{"role": "assistant", "content": f"<think>{think}</think><answer>{format_action(action)}</answer>"}],
+            })
+    if not rows:
+        raise ConfigError(f"0 SIP rows: no QA line of {opts.qa} matches a scene of {data.annotations} ({opts.scene_split})")
+    return rows
+
+
+def dag_rows(data: Any, seed: int, with_completion: bool = False) -> list[dict[str, Any]]:
+    """DAG rows: one prompt per scene, expert primitive in the ``primitive`` column."""
+    opts = _options(data)
+    scenes, root = load_scene_split(data, opts.scene_split)
+    rows = []
+    for s in scenes:
+        from laviplan.actions import classify_trajectory, format_action
+
+        primitive = s.primitive or format_action(classify_trajectory(s.expert_array, dt=0.5, v0=s.ego.speed))
+        rows.append({
+            "id": s.token,
+            "prompt": _user(dag_prompt_text(s)),
+            "images": [str(root / s.image)],
+            "primitive": primitive,
+        })
+    return rows

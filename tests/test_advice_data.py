@@ -1,0 +1,98 @@
+"""Advisor rows (SIP / DAG builders), template labelling, and the CLI on a small synth-bev set."""
+
+import json
+from types import SimpleNamespace
+
+import pytest
+from typer.testing import CliRunner
+
+from laviplan.actions import parse_action
+from laviplan.cli import app
+from laviplan.config import ConfigError
+from laviplan.data.advice import dag_rows, sip_rows, template_qa
+from laviplan.data.scenes import read_scenes
+
+
+@pytest.fixture(scope="module")
+def bev(tmp_path_factory):
+    from laviplan.data.synth.bev import synth_bev
+
+    out = tmp_path_factory.mktemp("bev")
+    synth_bev(out, n=30, seed=3, image_size=64, progress=False)
+    qa = out / "qa.jsonl"
+    res = CliRunner().invoke(app, ["advisor", "label", "--scenes", str(out / "scenes.jsonl"), "--out", str(qa), "--split", "all"])
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def data(bev, **options):
+    return SimpleNamespace(annotations=str(bev / "scenes.jsonl"), images_root=None,
+                           options={"qa": str(bev / "qa.jsonl"), **options})
+
+
+def test_template_qa_matches_scene_ground_truth(bev):
+    scene = read_scenes(bev / "scenes.jsonl")[0]
+    qa = template_qa(scene)
+    ids = [q[0] for q in qa]
+    assert "traffic_ahead" in ids and ids[-1] == "next_action"
+    assert parse_action(qa[-1][3]) == parse_action(scene.primitive)
+
+
+def test_label_is_resumable_via_cli(bev):
+    res = CliRunner().invoke(app, ["advisor", "label", "--scenes", str(bev / "scenes.jsonl"),
+                                   "--out", str(bev / "qa.jsonl"), "--split", "all"])
+    assert res.exit_code == 0 and " 0 answered" in res.output
+
+
+def test_sip_rows(bev):
+    rows = sip_rows(data(bev, scene_split="all"), seed=0)
+    scenes = read_scenes(bev / "scenes.jsonl")
+    decisions = [r for r in rows if r["id"].endswith("/decision")]
+    assert len(decisions) == len(scenes)
+    d = decisions[0]
+    assert d["prompt"][0]["content"][0] == {"type": "image"}
+    target = d["completion"][0]["content"]
+    assert target.startswith("<think>") and target.endswith("</answer>")
+    token = d["id"].split("/")[0]
+    scene = next(s for s in scenes if s.token == token)
+    assert parse_action(target) == parse_action(scene.primitive)
+    qa_rows = [r for r in rows if not r["id"].endswith("/decision")]
+    assert len(qa_rows) == sum(1 for _ in open(bev / "qa.jsonl"))
+    assert all((bev / "images").exists() and r["images"][0].endswith(".png") for r in rows)
+
+
+def test_dag_rows_carry_the_expert_primitive(bev):
+    rows = dag_rows(data(bev, scene_split="train"), seed=0)
+    scenes = {s.token: s for s in read_scenes(bev / "scenes.jsonl") if s.split == "train"}
+    assert {r["id"] for r in rows} == set(scenes)
+    assert all(r["primitive"] == scenes[r["id"]].primitive for r in rows)
+    assert "completion" not in rows[0]
+
+
+def test_bad_options_name_the_key(bev):
+    with pytest.raises(ConfigError, match="data.options.scene_splt"):
+        sip_rows(data(bev, scene_splt="train"), seed=0)
+    with pytest.raises(ConfigError, match="data.options.qa: file not found"):
+        sip_rows(SimpleNamespace(annotations=str(bev / "scenes.jsonl"), images_root=None, options={"qa": "/nope.jsonl"}), 0)
+    with pytest.raises(ConfigError, match="scenes file not found"):
+        dag_rows(SimpleNamespace(annotations="/nope.jsonl", images_root=None, options={}), 0)
+
+
+def test_eval_advice_from_predictions_file(bev, tmp_path):
+    scenes = [s for s in read_scenes(bev / "scenes.jsonl") if s.split == "train"]
+    preds = tmp_path / "p.jsonl"
+    lines = [{"token": s.token, "primitive": s.primitive if i % 2 == 0 else "<Left, Stop>"} for i, s in enumerate(scenes)]
+    preds.write_text("\n".join(json.dumps(x) for x in lines))
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["eval", "advice", "--scenes", str(bev / "scenes.jsonl"), "--predictions", str(preds),
+                                   "--split", "train", "--output", str(out)])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    expected = sum(1 for i, s in enumerate(scenes) if i % 2 == 0 or s.primitive == "<Left, Stop>") / len(scenes)
+    assert m["all_match"] == pytest.approx(expected)
+    assert (out / "confusion.png").stat().st_size > 0 and (out / "predictions.jsonl").exists()
+    # a missing token is an error naming it
+    preds.write_text("\n".join(json.dumps(x) for x in lines[1:]))
+    res = CliRunner().invoke(app, ["eval", "advice", "--scenes", str(bev / "scenes.jsonl"), "--predictions", str(preds),
+                                   "--split", "train", "--output", str(out)])
+    assert res.exit_code == 2 and scenes[0].token in res.output
