@@ -3,6 +3,7 @@
 >>> from laviplan.rewards import format_reward, planning_reward
 """
 
+from laviplan.rewards.consistency import consistency_reward, make_consistency_reward
 from laviplan.rewards.registry import available_rewards, get_reward, register_reward
 from laviplan.rewards.trajectory import (
     DEFAULT_FLOOR_ERROR_PX,
@@ -20,6 +21,8 @@ __all__ = [
     "DEFAULT_NUM_POINTS",
     "available_rewards",
     "completion_text",
+    "consistency_reward",
+    "make_consistency_reward",
     "format_reward",
     "get_reward",
     "make_format_reward",

@@ -11,7 +11,7 @@ signature ``f(completions, <dataset columns>, **kwargs) -> list[float | None]``.
 >>> get_reward("fromat")
 Traceback (most recent call last):
 ...
-KeyError: "unknown reward 'fromat' (did you mean 'format'?); known: format, planning; or give a dotted path 'package.module.function'"
+KeyError: "unknown reward 'fromat' (did you mean 'format'?); known: consistency, format, planning; or give a dotted path 'package.module.function'"
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import functools
 import importlib
 from typing import Any, Callable
 
+from laviplan.rewards.consistency import make_consistency_reward
 from laviplan.rewards.trajectory import make_format_reward, make_planning_reward
 
 __all__ = ["REWARD_FACTORIES", "register_reward", "get_reward", "available_rewards"]
@@ -31,6 +32,7 @@ RewardFunc = Callable[..., list]
 REWARD_FACTORIES: dict[str, Callable[..., RewardFunc]] = {
     "format": make_format_reward,
     "planning": make_planning_reward,
+    "consistency": make_consistency_reward,
 }
 
 

@@ -1,0 +1,122 @@
+"""Reasoning-action consistency and hazard-mention recall: hand-computed cases."""
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from laviplan.metrics.text import (
+    MANEUVERS,
+    consistency_rate,
+    ground_truth_hazards,
+    hazard_recall,
+    hazard_recall_rate,
+    is_consistent,
+    maneuver_consistency,
+    parse_maneuver,
+    reasoning_text,
+    trajectory_maneuver,
+)
+
+
+@pytest.mark.parametrize(
+    "text, label",
+    [
+        ("The right lane is blocked by cones, so I shift to the left lane.", "left"),
+        ("Steer slightly right to pass the barrier.", "right"),
+        ("Workers ahead; veer left around them.", "left"),
+        ("Cones on the left. Keep the lane.", "keep"),
+        ("Stay in the current lane and continue straight.", "keep"),
+        ("The road is clear, go straight ahead.", "keep"),
+        ("A flagger is stopping traffic: slow down and stop.", "stop"),
+        ("Reduce speed near the workers.", "stop"),
+        ("Don't steer right; merge left instead.", "left"),  # the negated match is skipped
+        ("Shift left first, then move back to the right.", "right"),  # the last lateral match wins
+        ("There is no need to slow down; keep the lane.", "keep"),
+        ("The left lane is closed and the right lane is open.", None),  # hazard only, no manoeuvre
+        ("", None),
+    ],
+)
+def test_parse_maneuver(text, label):
+    assert parse_maneuver(f"<think>{text}</think><answer>[[1, 2]]</answer>") == label
+
+
+def test_reasoning_text_sources():
+    assert reasoning_text([{"role": "assistant", "content": "<think>a</think><answer>x</answer>"}]) == "a"
+    assert reasoning_text("shift left <answer>[[1, 2]]</answer>") == "shift left"
+    assert parse_maneuver("shift left <answer>[[1, 2]]</answer>") == "left"
+
+
+def test_trajectory_maneuver_thresholds():
+    # 200 x 100 image: the 5 % lateral threshold is 10 px, the 10 % stop length is 10 px.
+    near = [100.0, 95.0]
+    assert trajectory_maneuver([near, [109.0, 5.0]], 200, 100) == "keep"  # dx = 4.5 %
+    assert trajectory_maneuver([near, [110.0, 5.0]], 200, 100) == "right"  # dx = 5 % exactly
+    assert trajectory_maneuver([near, [90.0, 5.0]], 200, 100) == "left"
+    assert trajectory_maneuver([[110.0, 5.0], near], 200, 100) == "right"  # point order does not matter
+    assert trajectory_maneuver([near, [100.0, 86.0]], 200, 100) == "stop"  # arc length 9 px < 10 px
+    assert trajectory_maneuver([near, [100.0, 85.0]], 200, 100) == "keep"  # 10 px is not a stop
+    assert trajectory_maneuver([near, [130.0, 5.0]], 200, 100, lateral_pct=20.0) == "keep"  # 15 % < 20 %
+    assert trajectory_maneuver([near], 200, 100) is None
+    assert trajectory_maneuver([near, [float("nan"), 1.0]], 200, 100) is None
+    assert trajectory_maneuver([near, [1.0, 1.0]], 0, 100) is None
+
+
+def test_consistency_table():
+    assert [is_consistent("left", d) for d in MANEUVERS] == [False, True, False, False]
+    assert [is_consistent("right", d) for d in MANEUVERS] == [False, False, True, False]
+    assert [is_consistent("keep", d) for d in MANEUVERS] == [True, False, False, True]
+    assert [is_consistent("stop", d) for d in MANEUVERS] == [True, False, False, True]
+
+
+def test_misaligned_completion_is_inconsistent():
+    # The paper's failure mode: the text names the blocked lane and a left shift, the path goes right.
+    c = "<think>Right lane blocked by cones, shift left.</think>"
+    assert maneuver_consistency(c, [[160, 190], [200, 10]], width=320, height=192) is False
+    assert maneuver_consistency(c, [[160, 190], [100, 10]], width=320, height=192) is True
+    assert maneuver_consistency("<think>hmm</think>", [[160, 190], [100, 10]], 320, 192) is None
+
+
+def test_consistency_rate_counts():
+    ok = "<think>move left</think><answer>[[100, 90], [50, 10]]</answer>"  # dx = -25 %
+    bad = "<think>stay in lane</think><answer>[[100, 90], [150, 10]]</answer>"  # dx = +25 %
+    unparsed = "<think>move left</think><answer>oops</answer>"
+    silent = "<think>nice day</think><answer>[[100, 90], [100, 10]]</answer>"
+    out = consistency_rate([ok, ok, bad, unparsed, silent], 200, 100)
+    assert out == {"rate": round(2 / 3, 4), "scored": 3, "stated_rate": 0.8, "n": 5}
+    assert consistency_rate([silent], [200], [100])["rate"] is None
+
+
+def test_hazard_recall_hand_computed():
+    objects = [{"category_id": "Cone"}, {"category_id": "Work Vehicle"}, {"category_id": "Cone"}]
+    assert ground_truth_hazards("No Description", objects) == {"cone", "vehicle"}
+    assert ground_truth_hazards("Workers near a barricade", None) == {"worker", "barrier"}
+    # Ground truth {cone, vehicle, worker}; the reasoning names cones and a truck: 2 / 3.
+    c = "<think>Orange cones and a truck on the right, keep the lane.</think>"
+    assert hazard_recall(c, "a worker", objects) == pytest.approx(2 / 3)
+    assert hazard_recall(c, "No Description", []) is None
+    rate = hazard_recall_rate([c, "<think>clear road</think>", c], ["a worker", "cones", None], [objects, None, []])
+    # record 1: 2 of 3; record 2: 0 of 1; record 3: no ground truth (skipped)
+    assert rate == {"recall": 0.5, "macro": round((2 / 3 + 0) / 2, 4), "scored": 2}
+
+
+@given(st.text(max_size=300))
+def test_parser_never_raises(text):
+    assert parse_maneuver(text) in (*MANEUVERS, None)
+    assert parse_maneuver(f"<think>{text}</think>") in (*MANEUVERS, None)
+
+
+def test_consistency_reward_from_registry():
+    from laviplan.rewards import get_reward
+
+    r = get_reward("consistency", unscored=None)
+    assert r.__name__ == "consistency_reward"
+    c = [
+        "<think>shift right</think><answer>[[100, 190], [150, 10]]</answer>",  # +25 %: consistent
+        "<think>shift right</think><answer>[[100, 190], [100, 10]]</answer>",  # keep: inconsistent
+        "<think>shift right</think><answer>garbage</answer>",  # unscored
+        [{"role": "assistant", "content": "<think>keep lane</think><answer>[[100, 190], [101, 10]]</answer>"}],
+        "<think>shift right</think><answer>[[100, 190], [150, 10]]</answer>",  # unknown size
+    ]
+    out = r(c, width=[200, 200, 200, 200, None], height=[200, 200, 200, 200, 200], trajectory=[[[0, 0]]] * 5)
+    assert out == [1.0, 0.0, None, 1.0, None]
+    assert get_reward("consistency")(c[2:3], width=200, height=200) == [0.0]
