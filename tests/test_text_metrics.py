@@ -120,3 +120,14 @@ def test_consistency_reward_from_registry():
     out = r(c, width=[200, 200, 200, 200, None], height=[200, 200, 200, 200, 200], trajectory=[[[0, 0]]] * 5)
     assert out == [1.0, 0.0, None, 1.0, None]
     assert get_reward("consistency")(c[2:3], width=200, height=200) == [0.0]
+
+
+def test_named_curve_allows_its_direction():
+    from laviplan.metrics.text import parse_curve
+
+    c = "<think>Cones on the right shoulder and the road curves left; keep our lane and follow the curve left.</think>"
+    assert parse_maneuver(c) == "keep" and parse_curve(c) == "left"
+    left_path = [[160, 190], [100, 10]]  # dx = -60 px = -18.75 % of 320
+    assert maneuver_consistency(c, left_path, 320, 192) is True
+    assert maneuver_consistency(c, [[160, 190], [220, 10]], 320, 192) is False  # drives right
+    assert is_consistent("right", "left", curve="left") and not is_consistent("right", "left")

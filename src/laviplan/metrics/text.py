@@ -38,6 +38,9 @@ image. Both thresholds are arguments everywhere they are used.
 
 Consistency (:func:`is_consistent`): ``left`` / ``right`` need the same trajectory label; ``keep``
 and ``stop`` are consistent with a ``keep`` or ``stop`` trajectory (neither states a lateral move).
+Because a curve moves a lane-keeping path sideways in the image, a road curve that the reasoning
+names ("the road curves right", "follow the bend to the left"; :func:`parse_curve`) also allows a
+trajectory label in that direction.
 
 Hazard-mention recall (:func:`hazard_recall`)
 ---------------------------------------------
@@ -72,6 +75,7 @@ __all__ = [
     "DEFAULT_STOP_LENGTH_PCT",
     "reasoning_text",
     "parse_maneuver",
+    "parse_curve",
     "trajectory_maneuver",
     "is_consistent",
     "maneuver_consistency",
@@ -105,6 +109,7 @@ _KEEP = re.compile(
     r"\b(?P<verb>(?:keep|stay|remain|maintain|continu|follow|proceed|go|driv)(?:e|es|s|ing)?)"
     rf"{_GAP}(?:lane|straight|course|path|ahead|forward)\b|\b(?P<verb2>straight) ahead\b"
 )
+_CURVE = re.compile(rf"\b(?P<verb>curv(?:e|es|ed|ing)|bend(?:s|ing)?){_GAP}(?P<dir>left|right)\b")
 _THINK = re.compile(r"<think>(.*?)</think>", re.S)
 
 
@@ -171,6 +176,16 @@ def parse_maneuver(completion: Any) -> str | None:
     return None
 
 
+def parse_curve(completion: Any) -> str | None:
+    """The direction of a road curve the reasoning names (``"left"`` / ``"right"``), or None.
+
+    >>> parse_curve("<think>The road curves right; keep our lane and follow the curve right.</think>")
+    'right'
+    """
+    found = _matches(_CURVE, reasoning_text(completion).lower())
+    return found[-1].group("dir") if found else None
+
+
 def trajectory_maneuver(
     trajectory: Any,
     width: float,
@@ -210,12 +225,16 @@ def trajectory_maneuver(
     return "keep"
 
 
-def is_consistent(stated: str, driven: str) -> bool:
+def is_consistent(stated: str, driven: str, curve: str | None = None) -> bool:
     """Whether a stated manoeuvre agrees with the trajectory's (see the module docstring).
 
     >>> is_consistent("stop", "keep"), is_consistent("keep", "right"), is_consistent("left", "left")
     (True, False, True)
+    >>> is_consistent("keep", "right", curve="right")
+    True
     """
+    if curve is not None and driven == curve:
+        return True
     if stated in ("left", "right"):
         return driven == stated
     return driven in ("keep", "stop")
@@ -237,7 +256,7 @@ def maneuver_consistency(
     driven = trajectory_maneuver(trajectory, width, height, lateral_pct, stop_length_pct)
     if stated is None or driven is None:
         return None
-    return is_consistent(stated, driven)
+    return is_consistent(stated, driven, parse_curve(completion))
 
 
 def consistency_rate(
@@ -274,7 +293,7 @@ def consistency_rate(
         if driven is None:
             continue
         scored += 1
-        consistent += is_consistent(stated, driven)
+        consistent += is_consistent(stated, driven, parse_curve(c))
     return {
         "rate": round(consistent / scored, 4) if scored else None,
         "scored": scored,

@@ -26,6 +26,7 @@ from laviplan.metrics.text import (
     DEFAULT_LATERAL_PCT,
     DEFAULT_STOP_LENGTH_PCT,
     is_consistent,
+    parse_curve,
     parse_maneuver,
     trajectory_maneuver,
 )
@@ -60,7 +61,7 @@ def make_consistency_reward(
             if stated is None or driven is None:
                 out.append(unscored)
             else:
-                out.append(consistent if is_consistent(stated, driven) else inconsistent)
+                out.append(consistent if is_consistent(stated, driven, parse_curve(completion)) else inconsistent)
         return out
 
     return consistency_reward
