@@ -1,0 +1,346 @@
+"""``laviplan rft``: GRPO with verifiable rewards over trl's public ``GRPOTrainer`` API.
+
+The recipe reads top to bottom (:func:`run_rft`): config -> run directory, seed, resume detection
+-> rows -> rewards -> policy (the SFT output) and reference -> trl.GRPOTrainer -> train -> final
+model, metrics, model card. It is the GRPO plumbing of every stage: LaViPlan's RFT and the
+advisor's DAG differ only in ``data.builder``, ``rewards`` and ``monitor`` (the config).
+
+Policy and reference
+    ``model.name_or_path`` is the SFT output. A full-weights folder is used as is: the policy
+    loads from it and trl rebuilds the frozen reference from the same folder (trl builds the
+    reference from the policy's ``name_or_path``, so a model built in memory would not do: it must
+    be saved and reloaded first). An adapter folder (SFT with LoRA) is merged into its base and
+    saved to ``<run>/policy_init`` first. With ``lora.enabled`` a new adapter trains on top, and
+    the reference is the same network with the adapter disabled.
+
+What is logged per step (``metrics.jsonl``; trl's names, namespaced ``train/...``)
+    ``rewards/<name>_reward/mean`` and ``/std`` for each reward, ``reward`` (weighted total),
+    ``reward_group_std`` (mean over groups of the std of the total reward *within* a group: 0
+    means no learning signal), ``frac_reward_zero_std``, ``kl``, ``completions/mean_length``,
+    ``completions/well_formed`` (share passing ``monitor.well_formed``) and the step time split
+    ``time/generation``, ``time/reward``, ``time/optimisation``, ``time/step`` (seconds per
+    optimiser step, averaged over the logging window; see :class:`StepTimer`).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from transformers import TrainerCallback
+
+from laviplan.config import ConfigError
+from laviplan.train.rft_config import RFTConfig
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["StepTimer", "RewardMonitor", "prepare_policy", "build_grpo_trainer", "run_rft"]
+
+
+# ----------------------------------------------------------------------------- step timing
+
+
+class StepTimer(TrainerCallback):
+    """Splits each optimiser step into generation, reward and optimisation time, by public hooks.
+
+    * generation: time inside the policy's ``generate`` (the instance method is wrapped by
+      :meth:`attach`; with vLLM generation it stays 0 and is counted under optimisation);
+    * reward: time inside the reward functions (and the well-formed check), measured by
+      :class:`RewardMonitor`;
+    * optimisation: the rest of the step (``on_step_begin`` -> ``on_step_end``): reference and old
+      log-probs, forward, backward, optimiser step.
+
+    As a ``TrainerCallback`` it adds ``time/*`` keys to each training log, in place, so the metrics callback after it sees them.
+    """
+
+    def __init__(self) -> None:
+        self.generation = 0.0
+        self.reward = 0.0
+        self._t0: float | None = None
+        self._window: dict[str, float] = {}
+        self._steps = 0
+        self.history: list[dict[str, float]] = []
+
+    # -- hooks
+    def attach(self, model: Any) -> None:
+        """Time ``model.generate`` (an instance attribute wrapping the public method)."""
+        original = model.generate
+
+        @functools.wraps(original)
+        def timed_generate(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                self.generation += time.perf_counter() - t0
+
+        model.generate = timed_generate
+
+    def add_reward_time(self, seconds: float) -> None:
+        self.reward += seconds
+
+    # -- TrainerCallback interface
+    def on_step_begin(self, args, state, control, **kwargs):
+        self.generation = self.reward = 0.0
+        self._t0 = time.perf_counter()
+
+    def on_step_end(self, args, state, control, **kwargs):
+        if self._t0 is None:
+            return
+        step = time.perf_counter() - self._t0
+        split = {
+            "time/step": step,
+            "time/generation": self.generation,
+            "time/reward": self.reward,
+            "time/optimisation": max(0.0, step - self.generation - self.reward),
+        }
+        self.history.append(split)
+        for k, v in split.items():
+            self._window[k] = self._window.get(k, 0.0) + v
+        self._steps += 1
+        self._t0 = None
+
+    def on_log(self, args, state, control, logs=None, **kwargs):
+        if logs is None or "loss" not in logs or not self._steps:
+            return
+        averages = {k: round(v / self._steps, 5) for k, v in self._window.items()}
+        logs.update(averages)
+        if state.log_history and state.log_history[-1].get("step") == state.global_step:
+            state.log_history[-1].update(averages)
+        self._window, self._steps = {}, 0
+
+
+# ----------------------------------------------------------------------------- rewards
+
+
+def _nan(v: Any) -> float:
+    return float("nan") if v is None else float(v)
+
+
+class RewardMonitor:
+    """Wraps trl reward functions to time them and to log group statistics.
+
+    trl calls the wrapped functions in order on the same batch. After the last one, the monitor
+    computes, from the weighted total reward of each completion, the std within each group of
+    ``num_generations`` consecutive completions (trl's layout: a prompt's completions are
+    adjacent), averaged over groups (``reward_group_std``), and the share of well-formatted
+    completions (``completions/well_formed``), and hands both to trl's ``log_metric`` (averaged
+    over each logging step like trl's own metrics).
+    """
+
+    def __init__(
+        self,
+        funcs: Sequence[Callable[..., list]],
+        weights: Sequence[float],
+        num_generations: int,
+        well_formed: Callable[..., list] | None = None,
+        timer: StepTimer | None = None,
+    ) -> None:
+        if len(funcs) != len(weights):
+            raise ValueError("one weight per reward function")
+        self.funcs = list(funcs)
+        self.weights = [float(w) for w in weights]
+        self.num_generations = int(num_generations)
+        self.well_formed = well_formed
+        self.timer = timer
+        self._outputs: list[list[float] | None] = [None] * len(self.funcs)
+        self.last: dict[str, float] = {}
+
+    def wrapped(self) -> list[Callable[..., list]]:
+        """The reward functions to give trl (same names, so trl logs ``rewards/<name>/mean``)."""
+        return [self._wrap(i, f) for i, f in enumerate(self.funcs)]
+
+    def _wrap(self, index: int, func: Callable[..., list]) -> Callable[..., list]:
+        @functools.wraps(func)
+        def reward(*args, **kwargs):
+            t0 = time.perf_counter()
+            out = func(*args, **kwargs)
+            self._outputs[index] = list(out)
+            if index == len(self.funcs) - 1:
+                self._finish(kwargs)
+            if self.timer is not None:
+                self.timer.add_reward_time(time.perf_counter() - t0)
+            return out
+
+        return reward
+
+    def group_std(self, totals: Sequence[float]) -> float:
+        """Mean over groups of the (unbiased, like trl) std of the total reward within a group."""
+        g = self.num_generations
+        stds = []
+        for start in range(0, len(totals) - g + 1, g):
+            vals = [v for v in totals[start : start + g] if not math.isnan(v)]
+            if len(vals) >= 2:
+                mean = sum(vals) / len(vals)
+                stds.append(math.sqrt(sum((v - mean) ** 2 for v in vals) / (len(vals) - 1)))
+        return sum(stds) / len(stds) if stds else float("nan")
+
+    def _finish(self, kwargs: dict[str, Any]) -> None:
+        outs = [[_nan(v) for v in o] for o in self._outputs if o is not None]
+        n = len(outs[0]) if outs else 0
+        totals = []
+        for j in range(n):
+            vals = [(w, o[j]) for w, o in zip(self.weights, outs)]
+            if all(math.isnan(v) for _, v in vals):
+                totals.append(float("nan"))
+            else:
+                totals.append(sum(w * v for w, v in vals if not math.isnan(v)))
+        stats = {"reward_group_std": self.group_std(totals)}
+        if self.well_formed is not None:
+            flags = self.well_formed(**kwargs)
+            stats["completions/well_formed"] = sum(1.0 for f in flags if f is not None and f > 0) / max(1, len(flags))
+        self.last = stats
+        log_metric = kwargs.get("log_metric")
+        if callable(log_metric):
+            for k, v in stats.items():
+                if not math.isnan(v):
+                    log_metric(k, v)
+        self._outputs = [None] * len(self.funcs)
+
+
+def build_reward_functions(cfg: RFTConfig) -> tuple[list[Callable[..., list]], list[float], Callable | None]:
+    """Registry rewards + weights + the well-formed check, or a ConfigError naming the key."""
+    from laviplan.rewards.config import build_rewards
+
+    funcs, weights = build_rewards(cfg.rewards, key="rewards")
+    well_formed = None
+    if cfg.monitor.well_formed is not None:
+        (well_formed,), _ = build_rewards([cfg.monitor.well_formed], key="monitor.well_formed")
+    return funcs, weights, well_formed
+
+
+# ----------------------------------------------------------------------------- policy
+
+
+def prepare_policy(cfg: RFTConfig, run_dir: Path) -> str:
+    """The folder the policy (and trl's reference) loads from: the SFT output, or its adapter merged.
+
+    An adapter folder is merged into its base model and saved, with its processor, to
+    ``<run>/policy_init`` (reused on resume).
+    """
+    from laviplan.models.vlm import resolve_model_path
+
+    src = Path(resolve_model_path(cfg.model.name_or_path))
+    if (src / "config.json").is_file() or not (src / "adapter_config.json").is_file():
+        return str(src)
+    target = run_dir / "policy_init"
+    if (target / "config.json").is_file():
+        return str(target)
+    from laviplan.models.vlm import load_processor, load_vlm
+    from laviplan.train.common import is_main_process
+
+    logger.info("merging the SFT adapter %s into its base model -> %s", src, target)
+    merged = load_vlm(str(src), dtype=cfg.model.dtype).merge_and_unload()
+    if is_main_process():
+        tmp = target.with_name(target.name + ".tmp")
+        merged.save_pretrained(str(tmp))
+        load_processor(str(src)).save_pretrained(str(tmp))
+        tmp.rename(target)
+    return str(target)
+
+
+def check_tags_survive_decoding(processor: Any, tags: Sequence[str]) -> None:
+    """ConfigError if decoding drops a tag: trl decodes completions with ``skip_special_tokens=True``,
+    so a tag registered as a *special* token would vanish and every format reward would be 0."""
+    tok = getattr(processor, "tokenizer", processor)
+    for tag in tags:
+        ids = tok(tag, add_special_tokens=False)["input_ids"]
+        if tag not in tok.decode(ids, skip_special_tokens=True):
+            raise ConfigError(
+                f"model.name_or_path: the tokenizer treats '{tag}' as a special token, which trl strips "
+                "from completions before the rewards see them; add it as a normal (non-special) token"
+            )
+
+
+def build_grpo_trainer(
+    cfg: RFTConfig,
+    run_dir: Path,
+    train_dataset: Any,
+    policy_path: str,
+    callbacks: Sequence[Any] = (),
+    reward_funcs: tuple[list, list, Callable | None] | None = None,
+):
+    """``(trainer, processor, timer, monitor)``: a trl.GRPOTrainer wired with our rewards and logs."""
+    from trl import GRPOConfig, GRPOTrainer
+
+    from laviplan.models.vlm import load_processor, load_vlm, model_family
+    from laviplan.train.common import peft_config_from, trainer_args
+
+    funcs, weights, well_formed = reward_funcs or build_reward_functions(cfg)
+    timer = StepTimer()
+    monitor = RewardMonitor(funcs, weights, cfg.grpo.num_generations, well_formed, timer)
+    args = trainer_args(
+        GRPOConfig, run_dir, cfg.train, cfg.model, cfg.seed, reward_weights=weights, **cfg.grpo.trl_kwargs()
+    )
+    processor = load_processor(policy_path, trust_remote_code=cfg.model.trust_remote_code)
+    check_tags_survive_decoding(processor, cfg.monitor.tags)
+    model = load_vlm(
+        policy_path,
+        dtype=cfg.model.dtype,
+        attn_implementation=cfg.model.attn_implementation,
+        trust_remote_code=cfg.model.trust_remote_code,
+    )
+    trainer = GRPOTrainer(
+        model=model,
+        reward_funcs=monitor.wrapped(),
+        args=args,
+        train_dataset=train_dataset,
+        processing_class=processor,
+        callbacks=[timer, *callbacks],
+        peft_config=peft_config_from(cfg.lora, model_family(policy_path)),
+    )
+    timer.attach(trainer.model)
+    return trainer, processor, timer, monitor
+
+
+def _check_rows(ds: Any, cfg: RFTConfig) -> None:
+    if "prompt" not in ds.column_names:
+        raise ConfigError(f"data.builder '{cfg.data.builder}': rows need a 'prompt' column")
+    if "completion" in ds.column_names:
+        raise ConfigError(f"data.builder '{cfg.data.builder}': RFT rows must be prompt-only (found 'completion')")
+
+
+def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any]:
+    """Run a GRPO stage from a validated config. Returns ``{"run_dir", "final", "metrics"}``."""
+    from laviplan.train.common import (
+        JsonlMetricsCallback,
+        build_dataset,
+        find_resume_checkpoint,
+        prepare_run,
+        save_final,
+        seed_everything,
+        write_metrics,
+        write_model_card,
+    )
+
+    run_dir = prepare_run("rft", cfg)
+    seed_everything(cfg.seed)
+    checkpoint = find_resume_checkpoint(run_dir, cfg.resume)
+    rewards = build_reward_functions(cfg)  # config errors before anything heavy loads
+    dataset = build_dataset(cfg.data, cfg.seed, with_completion=False)
+    _check_rows(dataset, cfg)
+    logger.info("rft: %d prompt rows, group size %d, run dir %s", len(dataset), cfg.grpo.num_generations, run_dir)
+    policy_path = prepare_policy(cfg, run_dir)
+    jsonl = JsonlMetricsCallback(run_dir / "metrics.jsonl")
+    trainer, processor, timer, _ = build_grpo_trainer(
+        cfg, run_dir, dataset, policy_path, callbacks=[jsonl, *extra_callbacks], reward_funcs=rewards
+    )
+    result = trainer.train(resume_from_checkpoint=str(checkpoint) if checkpoint else None)
+    final = save_final(trainer, processor, run_dir, cfg.lora)
+    metrics = {**jsonl.last, "train_runtime": result.metrics.get("train_runtime"), "global_step": trainer.state.global_step}
+    if timer.history:
+        for key in ("time/step", "time/generation", "time/reward", "time/optimisation"):
+            metrics[f"mean/{key}"] = sum(h[key] for h in timer.history) / len(timer.history)
+    write_metrics(run_dir, metrics)
+    if trainer.is_world_process_zero():
+        write_model_card(
+            final, stage="rft", base_model=str(cfg.model.name_or_path), data=cfg.data, cfg=cfg, metrics=metrics,
+            adapter=cfg.lora.enabled,
+        )
+    logger.info("rft done: %s", json.dumps({k: metrics[k] for k in sorted(metrics) if "reward" in k}))
+    return {"run_dir": run_dir, "final": final, "metrics": metrics}
