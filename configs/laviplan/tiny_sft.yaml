@@ -17,6 +17,10 @@ data:
   annotations: data/synth_road/annotations/trajectories_train_equidistant.json
   images_root: data/synth_road
   split: all
+  prompt:
+    # shorter than the default instruction (fewer tokens per step on a CPU); same facts: image
+    # size, point count and order, answer format
+    instruction: "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: <think>reason</think><answer>points</answer>."
 train:
   epochs: 3
   per_device_batch_size: 8

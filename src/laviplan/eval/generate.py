@@ -16,7 +16,7 @@ from laviplan.config import StrictModel
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["GenerationConfig", "generate_completions", "load_for_generation"]
+__all__ = ["GenerationConfig", "generate_completions", "load_for_generation", "predict_roadwork", "prompt_config_for"]
 
 
 class GenerationConfig(StrictModel):
@@ -111,3 +111,46 @@ def generate_completions(
                 ids = ids[: ids.index(eos)]
             out.append(tok.decode(ids, skip_special_tokens=True).strip())
     return out
+
+
+def prompt_config_for(model_dir: str):
+    """The prompt config a model was trained with (``laviplan_data.json``), else the default."""
+    from laviplan.data.prompts import PromptConfig
+    from laviplan.train.common import read_data_section
+
+    data = read_data_section(model_dir)
+    return data.prompt if data is not None else PromptConfig()
+
+
+def predict_roadwork(
+    model_dir: str,
+    samples: Sequence[Any],
+    cfg: GenerationConfig | None = None,
+    prompt: Any = None,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Generate for ROADWork samples; one prediction line per sample, in original pixels.
+
+    Returns ``{"id", "completion"}`` lines when the answer frame is the original image (the
+    completion is scored as is), and ``{"id", "trajectory"}`` (converted back from the resized
+    frame) when it is not; an unparsable completion stays ``{"id", "completion"}``.
+    """
+    import datasets
+
+    from laviplan.data.prompts import from_answer_frame, sample_to_row
+    from laviplan.rewards import parse_trajectory
+
+    prompt = prompt or prompt_config_for(model_dir)
+    rows = [sample_to_row(s, prompt, with_completion=False) for s in samples]
+    ds = datasets.Dataset.from_list(rows).cast_column("images", datasets.List(datasets.Image()))
+    model, processor = load_for_generation(model_dir)
+    completions = generate_completions(model, processor, ds, cfg, progress=progress)
+    lines = []
+    for s, text in zip(samples, completions):
+        pts = parse_trajectory(text) if prompt.answer_frame != "original" else None
+        if pts is None:
+            lines.append({"id": s.id, "completion": text})
+        else:
+            orig = from_answer_frame(pts, s.width, s.height, prompt)
+            lines.append({"id": s.id, "trajectory": orig.round(2).tolist()})
+    return lines
