@@ -64,6 +64,7 @@ class StrictModel(BaseModel):
 STAGE_CONFIGS: dict[str, str] = {
     "rewards": "laviplan.rewards.config:RewardsConfig",
     "sft": "laviplan.train.sft_config:SFTRunConfig",
+    "rft": "laviplan.train.rft_config:RFTConfig",
 }
 
 

@@ -1,4 +1,4 @@
-"""Training commands over trl: ``laviplan sft`` (and, from the GRPO issue, ``laviplan rft``)."""
+"""Training commands over trl: ``laviplan sft`` and ``laviplan rft``."""
 
 from __future__ import annotations
 
@@ -30,5 +30,30 @@ def sft(
     typer.echo(f"run dir: {run_dir}")
 
 
+@exits_on_config_error
+def rft(
+    config: Path = typer.Option(..., "--config", help="YAML recipe, e.g. configs/laviplan/tiny_rft.yaml"),
+    overrides: list[str] = typer.Argument(None, help="dotted overrides like grpo.beta=0.02 model.name_or_path=DIR"),
+) -> None:
+    """GRPO with verifiable rewards (trl GRPOTrainer) from an SFT model, with a KL penalty to it.
+
+    The policy starts from model.name_or_path (an `laviplan sft` final/ folder) and the frozen
+    reference is that same model. Rewards come from the registry (default format + planning).
+    Writes outputs/rft/<timestamp>_<name>/ with config.yaml, metrics.jsonl (per step: each reward's
+    mean, reward std within groups, KL, completion length, share well formatted, time split
+    generation / reward / optimisation), checkpoint-N/ and final/. Resume with resume=true.
+    Multi-GPU: `accelerate launch -m laviplan.cli rft --config ...`; vLLM generation via grpo.vllm.*.
+    """
+    from laviplan.config import load_config
+    from laviplan.train.rft import run_rft
+    from laviplan.train.rft_config import RFTConfig
+
+    setup_logging()
+    cfg = load_config(RFTConfig, config, overrides or [])
+    result = run_rft(cfg)
+    typer.echo(f"run dir: {result['run_dir']}")
+
+
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     app.command("sft")(sft)
+    app.command("rft")(rft)

@@ -102,6 +102,9 @@ class DataSection(StrictModel):
         "sft", description="LaViPlan re-split part: sft (80%), rft (20%) or all"
     )
     sft_fraction: float = Field(0.8, gt=0, lt=1, description="share of samples in the sft part")
+    rft_easy_hard: tuple[int, int] = Field(
+        (6, 4), description="easy:hard ratio of the rft part (the paper's best: 6:4; ablation 10:0, 0:10)"
+    )
     subset: Literal["all", "easy", "hard"] = Field("all", description="keep only easy or hard samples")
     max_samples: int | None = Field(None, gt=0, description="keep at most this many rows (after the filters)")
     on_bad_record: Literal["fail", "skip"] = Field("fail", description="a malformed annotation: stop or skip it")
@@ -319,7 +322,9 @@ def roadwork_rows(data: DataSection, seed: int, with_completion: bool = True) ->
     if data.split != "all":
         from laviplan.data.splits import laviplan_split
 
-        samples = laviplan_split(samples, sft_fraction=data.sft_fraction, seed=seed)[data.split]
+        samples = laviplan_split(
+            samples, sft_fraction=data.sft_fraction, rft_easy_hard=data.rft_easy_hard, seed=seed
+        )[data.split]
         where.append(f"data.split={data.split} ({len(samples)})")
     if data.subset != "all":
         from laviplan.metrics import is_hard

@@ -264,8 +264,13 @@ def build_grpo_trainer(
     policy_path: str,
     callbacks: Sequence[Any] = (),
     reward_funcs: tuple[list, list, Callable | None] | None = None,
+    weights_path: str | None = None,
 ):
-    """``(trainer, processor, timer, monitor)``: a trl.GRPOTrainer wired with our rewards and logs."""
+    """``(trainer, processor, timer, monitor)``: a trl.GRPOTrainer wired with our rewards and logs.
+
+    The policy loads from ``weights_path`` (a checkpoint, when resuming full weights) or
+    ``policy_path``; the frozen reference is always built by trl from ``policy_path``.
+    """
     from trl import GRPOConfig, GRPOTrainer
 
     from laviplan.models.vlm import load_processor, load_vlm, model_family
@@ -280,11 +285,13 @@ def build_grpo_trainer(
     processor = load_processor(policy_path, trust_remote_code=cfg.model.trust_remote_code)
     check_tags_survive_decoding(processor, cfg.monitor.tags)
     model = load_vlm(
-        policy_path,
+        weights_path or policy_path,
         dtype=cfg.model.dtype,
         attn_implementation=cfg.model.attn_implementation,
         trust_remote_code=cfg.model.trust_remote_code,
     )
+    # trl builds the reference from the policy's name_or_path: keep it the SFT folder.
+    model.config.name_or_path = policy_path
     trainer = GRPOTrainer(
         model=model,
         reward_funcs=monitor.wrapped(),
@@ -306,7 +313,11 @@ def _check_rows(ds: Any, cfg: RFTConfig) -> None:
 
 
 def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any]:
-    """Run a GRPO stage from a validated config. Returns ``{"run_dir", "final", "metrics"}``."""
+    """Run a GRPO stage from a validated config.
+
+    Returns ``{"run_dir", "final", "metrics", "trainer"}`` (the trainer for inspection in a notebook:
+    ``trainer.state.log_history``, ``trainer.ref_model``).
+    """
     from laviplan.train.common import (
         JsonlMetricsCallback,
         build_dataset,
@@ -318,20 +329,32 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
         write_model_card,
     )
 
-    run_dir = prepare_run("rft", cfg)
-    seed_everything(cfg.seed)
-    checkpoint = find_resume_checkpoint(run_dir, cfg.resume)
-    rewards = build_reward_functions(cfg)  # config errors before anything heavy loads
+    from laviplan.models.vlm import resolve_model_path
+
+    # 1. inputs: every config error before a run dir exists or a model loads
+    resolve_model_path(cfg.model.name_or_path)
+    rewards = build_reward_functions(cfg)
     dataset = build_dataset(cfg.data, cfg.seed, with_completion=False)
     _check_rows(dataset, cfg)
+
+    # 2. run dir, resolved config, resume, seed
+    run_dir = prepare_run("rft", cfg)
+    checkpoint = find_resume_checkpoint(run_dir, cfg.resume)
+    seed_everything(cfg.seed)
+
+    # 3. policy (= reference) and trainer; 4. train; 5. save, metrics, model card
     logger.info("rft: %d prompt rows, group size %d, run dir %s", len(dataset), cfg.grpo.num_generations, run_dir)
     policy_path = prepare_policy(cfg, run_dir)
     jsonl = JsonlMetricsCallback(run_dir / "metrics.jsonl")
+    # Full weights resume through from_pretrained on the checkpoint (the Trainer's own state-dict
+    # reload misses renamed keys in transformers 5); an adapter resumes through the Trainer.
+    weights = str(checkpoint) if checkpoint is not None and not cfg.lora.enabled else None
     trainer, processor, timer, _ = build_grpo_trainer(
-        cfg, run_dir, dataset, policy_path, callbacks=[jsonl, *extra_callbacks], reward_funcs=rewards
+        cfg, run_dir, dataset, policy_path, callbacks=[jsonl, *extra_callbacks], reward_funcs=rewards,
+        weights_path=weights,
     )
     result = trainer.train(resume_from_checkpoint=str(checkpoint) if checkpoint else None)
-    final = save_final(trainer, processor, run_dir, cfg.lora)
+    final = save_final(trainer, processor, run_dir, cfg.lora, cfg.data)
     metrics = {**jsonl.last, "train_runtime": result.metrics.get("train_runtime"), "global_step": trainer.state.global_step}
     if timer.history:
         for key in ("time/step", "time/generation", "time/reward", "time/optimisation"):
@@ -343,4 +366,4 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
             adapter=cfg.lora.enabled,
         )
     logger.info("rft done: %s", json.dumps({k: metrics[k] for k in sorted(metrics) if "reward" in k}))
-    return {"run_dir": run_dir, "final": final, "metrics": metrics}
+    return {"run_dir": run_dir, "final": final, "metrics": metrics, "trainer": trainer}

@@ -34,7 +34,7 @@ from laviplan.config import StrictModel
 from laviplan.rewards.config import RewardSpec
 from laviplan.train.common import DataSection, LoraSection, ModelSection, TrainSection
 
-__all__ = ["VLLMSection", "GRPOSection", "MonitorSection", "RFTConfig"]
+__all__ = ["VLLMSection", "GRPOSection", "MonitorSection", "RFTTrainSection", "RFTConfig"]
 
 
 class VLLMSection(StrictModel):
@@ -131,8 +131,16 @@ def _default_rewards() -> list[RewardSpec]:
     return [RewardSpec(name="format"), RewardSpec(name="planning")]
 
 
-def _default_train() -> TrainSection:
-    return TrainSection(lr=1e-6, lr_scheduler="constant", logging_steps=1, per_device_batch_size=8)
+class RFTTrainSection(TrainSection):
+    """The ``train`` section of ``sft`` with GRPO defaults: a small constant learning rate, a log
+    line every step, and ``per_device_batch_size`` counted in completions (a multiple of the group)."""
+
+    lr: float = Field(1e-6, gt=0, description="peak learning rate (GRPO: small; the policy starts from SFT)")
+    lr_scheduler: str = Field("constant", description="transformers scheduler name (constant, linear, cosine, ...)")
+    logging_steps: int = Field(1, gt=0, description="log every N optimizer steps")
+    per_device_batch_size: int = Field(
+        8, gt=0, description="completions per device per micro-step (= prompts x grpo.num_generations)"
+    )
 
 
 class RFTConfig(StrictModel):
@@ -157,7 +165,7 @@ class RFTConfig(StrictModel):
         default_factory=_default_rewards, description="rewards and weights (LaViPlan: format + planning)"
     )
     monitor: MonitorSection = Field(default_factory=MonitorSection, description="per-step logging options")
-    train: TrainSection = Field(default_factory=_default_train, description="optimisation and logging")
+    train: RFTTrainSection = Field(default_factory=RFTTrainSection, description="optimisation and logging")
     grpo: GRPOSection = Field(default_factory=GRPOSection, description="GRPO settings")
 
     @model_validator(mode="after")

@@ -1,0 +1,43 @@
+"""Rows and rewards for the RFT tests: short (4-point) answers, so generation stays cheap."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from sft_helpers import make_samples  # noqa: E402
+
+
+def rows(data, seed, with_completion=True):
+    """A ``data.builder``: ``data.annotations`` is a folder of generated images; answers have
+    ``data.prompt.num_points`` points (a subsample of the 20-point curve)."""
+    from laviplan.data.prompts import sample_to_row
+
+    k = data.prompt.num_points
+    out = []
+    for s in make_samples(data.annotations, n=data.max_samples or 8):
+        idx = np.linspace(0, len(s.trajectory) - 1, k).round().astype(int)
+        s.trajectory = s.trajectory[idx]
+        out.append(sample_to_row(s, data.prompt, with_completion))
+    return out
+
+
+def recording_reward(completions, **kwargs):
+    """A user reward by dotted path: writes the keyword names (and one row's columns) it received."""
+    path = os.environ["LAVIPLAN_TEST_RECORD"]
+    first = {k: (v[0] if isinstance(v, list) and v else None) for k, v in kwargs.items()}
+    record = {
+        "keys": sorted(kwargs),
+        "n": len(completions),
+        "id": first.get("id"),
+        "width": first.get("width"),
+        "trajectory": first.get("trajectory"),
+    }
+    with open(path, "a") as fh:
+        fh.write(json.dumps(record, default=str) + "\n")
+    return [float(len(str(c))) for c in completions]

@@ -1,0 +1,192 @@
+"""laviplan rft on a tiny SFT checkpoint: signal, KL, frozen reference, resume, LoRA, user rewards."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("trl")
+
+from laviplan.config import ConfigError, load_config  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+SHORT = ["data.prompt.num_points=4", "data.prompt.instruction=Plan {num_points} points."]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: on a shared 2-core machine, oversubscribed OpenMP threads are ~10x slower."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def sft_model(tmp_path_factory):
+    """A tiny model after a short SFT on 4-point answers: formatted often, not always."""
+    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.train.sft import run_sft
+    from laviplan.train.sft_config import SFTRunConfig
+
+    tmp = tmp_path_factory.mktemp("rft_sft")
+    build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128), tmp / "tiny")
+    cfg = load_config(SFTRunConfig, None, [
+        f"model.name_or_path={tmp / 'tiny'}", "data.builder=rft_helpers:rows", f"data.annotations={tmp / 'images'}",
+        "data.max_samples=8", *SHORT, "train.per_device_batch_size=8", "train.lr=3e-3",
+        "train.lr_scheduler=constant", "train.max_steps=60", "train.save_steps=1000", "train.logging_steps=10",
+        "train.progress_bar=false", "lora.enabled=false", f"output_dir={tmp / 'sft'}",
+    ])
+    return run_sft(cfg) / "final"
+
+
+def rft_cfg(model, tmp_path, *overrides):
+    from laviplan.train.rft_config import RFTConfig
+
+    base = [
+        f"model.name_or_path={model}", "data.builder=rft_helpers:rows", f"data.annotations={tmp_path / 'images'}",
+        "data.split=all", "data.max_samples=8", *SHORT,
+        "rewards=[{name: format, params: {num_points: 4}}, {name: planning}]",
+        "monitor.well_formed={name: format, params: {num_points: 4}}",
+        "train.per_device_batch_size=8", "train.lr=1e-4", "train.max_steps=4", "train.logging_steps=1",
+        "train.save_steps=2", "train.progress_bar=false", "grpo.num_generations=4",
+        "grpo.max_completion_length=64", "grpo.temperature=1.0", "grpo.repetition_penalty=1.0",
+        "grpo.beta=0.04",
+        f"output_dir={tmp_path / 'run'}",
+    ]
+    return load_config(RFTConfig, None, base + list(overrides))
+
+
+def _weights(folder):
+    from safetensors.torch import load_file
+
+    return load_file(str(Path(folder) / "model.safetensors"))
+
+
+def _train_logs(run_dir):
+    rows = [json.loads(x) for x in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
+    return [r for r in rows if "train/loss" in r]
+
+
+@pytest.fixture(scope="module")
+def rft_run(sft_model, tmp_path_factory):
+    from laviplan.train.rft import run_rft
+
+    tmp = tmp_path_factory.mktemp("rft_run")
+    return run_rft(rft_cfg(sft_model, tmp))
+
+
+def test_rft_has_signal_and_logs_everything(rft_run, sft_model):
+    logs = _train_logs(rft_run["run_dir"])
+    assert [r["step"] for r in logs] == [1, 2, 3, 4]
+    # rewards vary within groups, so the advantages and the gradient are not all zero
+    assert max(r["train/reward_group_std"] for r in logs) > 0
+    assert max(abs(r["train/loss"]) for r in logs) > 0 and max(r["train/grad_norm"] for r in logs) > 0
+    for r in logs:
+        for key in ("rewards/format_reward/mean", "rewards/planning_reward/mean", "kl", "completions/mean_length",
+                    "completions/well_formed", "time/generation", "time/reward", "time/optimisation"):
+            assert f"train/{key}" in r, key
+        assert 0.0 <= r["train/completions/well_formed"] <= 1.0
+        parts = r["train/time/generation"] + r["train/time/reward"] + r["train/time/optimisation"]
+        assert parts == pytest.approx(r["train/time/step"], rel=1e-3, abs=1e-3)
+        assert r["train/time/generation"] > 0
+    # policy == reference at step 1, so KL is exactly 0; after updates it is >= 0 and moves
+    assert logs[0]["train/kl"] == 0.0
+    assert all(r["train/kl"] >= 0 for r in logs) and max(r["train/kl"] for r in logs[1:]) > 0
+    before, after = _weights(sft_model), _weights(rft_run["final"])
+    assert any(not (before[k] == after[k]).all() for k in before if k in after)
+    assert (rft_run["final"] / "README.md").is_file() and (rft_run["run_dir"] / "config.yaml").is_file()
+
+
+def test_reference_is_the_frozen_sft_model(rft_run, sft_model):
+    from laviplan.models.vlm import load_vlm
+
+    trainer = rft_run["trainer"]
+    assert trainer.ref_model is not None and trainer.ref_model is not trainer.model
+    sft = load_vlm(str(sft_model), dtype="float32").state_dict()
+    ref = trainer.ref_model.state_dict()
+    assert set(ref) == set(sft) and all((ref[k] == sft[k]).all() for k in sft)
+    optimised = {id(p) for group in trainer.optimizer.param_groups for p in group["params"]}
+    assert optimised and not optimised & {id(p) for p in trainer.ref_model.parameters()}
+    policy = trainer.model.state_dict()
+    assert any(not (policy[k] == sft[k]).all() for k in sft)
+
+
+def test_resume_equals_straight_run(rft_run, sft_model, tmp_path):
+    from laviplan.train.rft import run_rft
+
+    first = run_rft(rft_cfg(sft_model, tmp_path, "train.max_steps=2"))
+    assert (first["run_dir"] / "checkpoint-2").is_dir()
+    resumed = run_rft(rft_cfg(sft_model, tmp_path, "train.max_steps=4", "resume=true"))
+    assert resumed["trainer"].state.global_step == 4
+    steps = [r["step"] for r in _train_logs(resumed["run_dir"])]
+    assert steps == [1, 2, 3, 4]
+    straight, again = _weights(rft_run["final"]), _weights(resumed["final"])
+    for k in straight:
+        assert (straight[k] - again[k]).abs().max() < 1e-5, k
+
+
+def test_lora_on_top_and_custom_reward_gets_columns(sft_model, tmp_path, monkeypatch):
+    from laviplan.train.rft import run_rft
+
+    record = tmp_path / "record.jsonl"
+    monkeypatch.setenv("LAVIPLAN_TEST_RECORD", str(record))
+    res = run_rft(rft_cfg(
+        sft_model, tmp_path, "train.max_steps=1", "lora.enabled=true", "lora.r=4", "lora.alpha=8",
+        "rewards=[{name: format, params: {num_points: 4}}, {name: rft_helpers.recording_reward, weight: 0.5}]",
+    ))
+    calls = [json.loads(x) for x in record.read_text().splitlines()]
+    assert calls and calls[0]["n"] == 8
+    for column in ("trajectory", "width", "height", "id", "images", "prompts", "completion_ids", "trainer_state"):
+        assert column in calls[0]["keys"], column
+    assert calls[0]["id"].startswith("s") and calls[0]["width"] == 160 and len(calls[0]["trajectory"]) == 4
+    trainer = res["trainer"]
+    assert trainer.ref_model is None  # LoRA: the reference is the SFT model with the adapter disabled
+    assert (res["final"] / "adapter_config.json").is_file()
+    logs = _train_logs(res["run_dir"])
+    assert logs[0]["train/kl"] == 0.0 and "train/rewards/recording_reward/mean" in logs[0]
+
+
+def test_config_errors_before_any_model_loads(sft_model, tmp_path, monkeypatch):
+    from laviplan.train import rft as rft_module
+
+    def boom(*a, **k):
+        raise AssertionError("a model was loaded")
+
+    monkeypatch.setattr("laviplan.models.vlm.load_vlm", boom)
+    with pytest.raises(ConfigError, match="grpo.num_generations"):
+        rft_cfg(sft_model, tmp_path, "train.per_device_batch_size=6")
+    with pytest.raises(ConfigError, match=r"rewards\[1\].name: unknown reward 'planing'"):
+        rft_module.run_rft(rft_cfg(sft_model, tmp_path, "rewards=[{name: format}, {name: planing}]"))
+    with pytest.raises(ConfigError, match="does not exist"):
+        rft_module.run_rft(rft_cfg(tmp_path / "nope", tmp_path))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ConfigError, match="no checkpoint"):
+        rft_module.run_rft(rft_cfg(sft_model, tmp_path, "resume=true", f"output_dir={tmp_path / 'empty'}"))
+    with pytest.raises(ConfigError, match="unknown key 'grpo.betta'"):
+        rft_cfg(sft_model, tmp_path, "grpo.betta=0.1")
+
+
+def test_special_token_tags_are_refused(sft_model):
+    from laviplan.models.vlm import load_processor
+    from laviplan.train.rft import check_tags_survive_decoding
+
+    processor = load_processor(str(sft_model))
+    check_tags_survive_decoding(processor, ["<think>", "</answer>"])
+    with pytest.raises(ConfigError, match="<\\|im_end\\|>"):
+        check_tags_survive_decoding(processor, ["<|im_end|>"])
+
+
+def test_cli_rft_config_error_exit_2(tmp_path):
+    from typer.testing import CliRunner
+
+    from laviplan.cli import app
+
+    cfg = tmp_path / "x_rft.yaml"
+    cfg.write_text("model: {name_or_path: nowhere}\ndata: {annotations: a.json}\ngrpo: {group: 3}\n")
+    res = CliRunner().invoke(app, ["rft", "--config", str(cfg)])
+    assert res.exit_code == 2 and "grpo.group" in res.output
