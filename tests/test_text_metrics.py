@@ -131,3 +131,45 @@ def test_named_curve_allows_its_direction():
     assert maneuver_consistency(c, left_path, 320, 192) is True
     assert maneuver_consistency(c, [[160, 190], [220, 10]], 320, 192) is False  # drives right
     assert is_consistent("right", "left", curve="left") and not is_consistent("right", "left")
+
+
+def test_eval_roadwork_reports_consistency_and_hazard_recall(tmp_path):
+    import json
+
+    import numpy as np
+    from PIL import Image
+    from typer.testing import CliRunner
+
+    from laviplan.cli import app
+
+    (tmp_path / "images").mkdir()
+    recs, preds = [], []
+    # f0: straight GT (easy); f1: shift-left GT (hard). 160 x 96 images, 5 % lateral = 8 px.
+    for i, (dx, desc) in enumerate([(0, "Cones on the right shoulder; keep our lane."),
+                                    (-60, "Drums close the right lane ahead; shift left.")]):
+        Image.new("RGB", (160, 96), (80, 80, 80)).save(tmp_path / "images" / f"f{i}.jpg")
+        pts = [[80 + dx * t, 95 - 60 * t] for t in np.linspace(0, 1, 20)]
+        recs.append({"id": f"f{i}", "image": f"images/f{i}.jpg", "description": desc,
+                     "objects": [{"category_id": "Cone"}], "trajectory": [{"x": x, "y": y} for x, y in pts]})
+        answer = json.dumps([[round(x, 1), round(y, 1)] for x, y in pts])
+        # f0 states "keep" and drives straight (consistent); f1 states "shift left" and drives
+        # its own straight answer (inconsistent), naming drums only.
+        think = ["cones on the right, keep the lane", "drums ahead, shift left"][i]
+        if i == 1:
+            answer = json.dumps([[80, 95 - 3 * k] for k in range(20)])
+        preds.append({"id": f"f{i}", "completion": f"<think>{think}</think><answer>{answer}</answer>"})
+    ann = tmp_path / "annotations" / "trajectories_val_equidistant.json"
+    ann.parent.mkdir()
+    ann.write_text(json.dumps(recs))
+    pred_file = tmp_path / "p.jsonl"
+    pred_file.write_text("".join(json.dumps(p) + "\n" for p in preds))
+    out = tmp_path / "eval"
+    res = CliRunner().invoke(app, ["eval", "roadwork", "--data", str(ann), "--predictions", str(pred_file),
+                                   "--output", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "reasoning-action consistency 50.0%" in res.output
+    r = json.loads((out / "metrics.json").read_text())["reasoning"]
+    assert r["all"]["consistency"] == {"rate": 0.5, "scored": 2, "stated_rate": 1.0, "n": 2}
+    assert r["easy"]["consistency"]["rate"] == 1.0 and r["hard"]["consistency"]["rate"] == 0.0
+    # GT hazards: f0 {cone}; f1 {drum, closure, cone}. Named: f0 {cone}; f1 {drum}. Micro 2 / 4.
+    assert r["all"]["hazard_recall"]["recall"] == 0.5

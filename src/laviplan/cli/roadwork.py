@@ -136,6 +136,8 @@ def eval_roadwork(
     Also scores the constant drive-straight-up-the-middle baseline (x = W/2, y from H to 0.45 H)
     on the same samples. Writes metrics.json (keys all/easy/hard and baseline_straight, each with
     n, n_parsed, parse_rate, ade_px, fde_px, ade_pct, fde_pct) and per_sample.jsonl, atomically.
+    When the predictions hold completions, metrics.json also has "reasoning" (per subset): the
+    reasoning-action consistency rate and the hazard-mention recall (laviplan.metrics.text).
     """
     import json
 
@@ -174,8 +176,13 @@ def eval_roadwork(
         f"x = W/2; y from {BASELINE_Y_NEAR} H to {BASELINE_Y_FAR} H, "
         f"{num_points} equally spaced points"
     )
+    from laviplan.eval.roadwork import load_completions, score_reasoning
+
+    completions = load_completions(predictions)
+    reasoning = score_reasoning(scored, completions, hard_threshold) if completions else None
     result = {
         **metrics,
+        "reasoning": reasoning,
         "baseline_straight": baseline,
         "data": str(data),
         "predictions": str(predictions),
@@ -210,6 +217,12 @@ def eval_roadwork(
         render_grids(scored, run / "overlays", preds, cols=cols, rows=-(-overlays // cols),
                      max_images=overlays)
     typer.echo(format_table(metrics, baseline))
+    if reasoning is not None:
+        c, h = reasoning["all"]["consistency"], reasoning["all"]["hazard_recall"]
+        rate = "-" if c["rate"] is None else f"{100 * c['rate']:.1f}%"
+        recall = "-" if h["recall"] is None else f"{100 * h['recall']:.1f}%"
+        typer.echo(f"reasoning-action consistency {rate} (of {c['scored']} with a stated manoeuvre and a "
+                   f"parsed answer); hazard-mention recall {recall} (over {h['scored']} samples)")
     if metrics["n_missing"]:
         typer.echo(f"({metrics['n_missing']} dataset ids without a prediction were left out)")
     typer.echo(f"wrote {run / 'metrics.json'}")

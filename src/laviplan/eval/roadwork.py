@@ -40,6 +40,8 @@ from laviplan.rewards import parse_trajectory
 
 __all__ = [
     "load_predictions",
+    "load_completions",
+    "score_reasoning",
     "score_predictions",
     "score_rows",
     "straight_baseline",
@@ -117,6 +119,57 @@ def load_predictions(path: str | os.PathLike) -> dict[str, np.ndarray | None]:
                 if has_c
                 else _trajectory_field(obj["trajectory"])
             )
+    return out
+
+
+def load_completions(path: str | os.PathLike) -> dict[str, str]:
+    """``id -> completion text`` for the lines of a predictions JSONL that carry a ``completion``
+    (call :func:`load_predictions` first: it validates the file)."""
+    out: dict[str, str] = {}
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            if line.strip():
+                obj = json.loads(line)
+                if isinstance(obj.get("completion"), str):
+                    out[str(obj["id"])] = obj["completion"]
+    return out
+
+
+def score_reasoning(
+    samples: Sequence[RoadworkSample],
+    completions: dict[str, str],
+    hard_threshold: float = HARD_THRESHOLD,
+) -> dict[str, Any]:
+    """Reasoning metrics of completions (in the image's own pixels), by subset.
+
+    ``consistency``: does the answer's lateral behaviour match the manoeuvre the ``<think>`` text
+    states (:func:`laviplan.metrics.text.consistency_rate`: ``rate``, ``scored``, ``stated_rate``,
+    ``n``); ``hazard_recall``: share of the ground-truth hazards (description and objects) that the
+    reasoning names (:func:`laviplan.metrics.text.hazard_recall_rate`).
+
+    >>> from pathlib import Path
+    >>> s = RoadworkSample("a", Path("a.jpg"), 200, 100, np.array([[100.0, 99.0], [60.0, 10.0]]),
+    ...                    description="Cones close the right lane; shift left.")
+    >>> r = score_reasoning([s], {"a": "<think>cones, shift left</think><answer>[[100, 99], [70, 10]]</answer>"})
+    >>> r["all"]["consistency"]["rate"], r["all"]["hazard_recall"]["recall"]
+    (1.0, 0.5)
+    """
+    from laviplan.metrics.text import consistency_rate, hazard_recall_rate
+
+    out: dict[str, Any] = {}
+    for name in SUBSETS:
+        chosen = [
+            s for s in samples
+            if s.id in completions
+            and (name == "all" or (name == "hard") == bool(is_hard(s.trajectory, s.width, hard_threshold)))
+        ]
+        texts = [completions[s.id] for s in chosen]
+        out[name] = {
+            "consistency": consistency_rate(texts, [s.width for s in chosen], [s.height for s in chosen]),
+            "hazard_recall": hazard_recall_rate(
+                texts, [s.description for s in chosen], [s.objects for s in chosen]
+            ),
+        }
     return out
 
 

@@ -318,7 +318,7 @@ HAZARD_LEXICON: dict[str, str] = {
     "sign": r"\bsigns?\b|\bsignage\b|\barrow ?boards?\b|\bmessage boards?\b|\bboards?\b",
     "worker": r"\bworkers?\b|\bflaggers?\b|\bcrews?\b|\bpolice officers?\b|\bofficers?\b|\bpedestrians?\b|\bpeople\b|\bpersons?\b",
     "vehicle": r"\bvehicles?\b|\btrucks?\b|\bcars?\b|\bexcavators?\b|\bequipment\b|\bmachinery\b",
-    "closure": r"\bclos(?:ed|ure|ures)\b|\bblock(?:ed|s|ing)?\b|\bdetours?\b",
+    "closure": r"\bclos(?:e|es|ed|ing|ure|ures)\b|\bblock(?:ed|s|ing)?\b|\bdetours?\b",
 }
 _HAZARD_RE = {name: re.compile(pat) for name, pat in HAZARD_LEXICON.items()}
 
