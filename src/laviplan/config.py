@@ -65,6 +65,7 @@ STAGE_CONFIGS: dict[str, str] = {
     "rewards": "laviplan.rewards.config:RewardsConfig",
     "sft": "laviplan.train.sft_config:SFTRunConfig",
     "sip": "laviplan.train.sft_config:SFTRunConfig",
+    "rft": "laviplan.train.rft_config:RFTConfig",
 }
 
 
