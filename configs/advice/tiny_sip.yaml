@@ -20,9 +20,10 @@ data:
     qa: data/synth_bev/qa_template.jsonl
     scene_split: train
     rationale: [traffic_ahead]
+    qa_questions: [traffic_ahead, stop]   # CPU budget: two QA families' rows plus the decision rows
 train:
   epochs: 2
-  per_device_batch_size: 8
+  per_device_batch_size: 16
   lr: 2.0e-3
   warmup_ratio: 0.03
   lr_scheduler: cosine

@@ -66,6 +66,7 @@ STAGE_CONFIGS: dict[str, str] = {
     "sft": "laviplan.train.sft_config:SFTRunConfig",
     "sip": "laviplan.train.sft_config:SFTRunConfig",
     "rft": "laviplan.train.rft_config:RFTConfig",
+    "dag": "laviplan.train.rft_config:RFTConfig",
 }
 
 

@@ -70,6 +70,9 @@ class AdviceDataOptions(StrictModel):
     )
     decision_rows: bool = Field(True, description="SIP: add one decision row per scene")
     qa_rows: bool = Field(True, description="SIP: add one row per QA line")
+    qa_questions: list[str] | None = Field(
+        None, description="SIP: keep QA rows of these question ids only (None: every question)"
+    )
 
 
 def _options(data: Any) -> AdviceDataOptions:
@@ -160,6 +163,8 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
         status = ego_status_text(scene)
         if opts.qa_rows:
             for qid, r in qa.items():
+                if opts.qa_questions is not None and qid not in opts.qa_questions:
+                    continue
                 rows.append({
                     "id": f"{token}/{qid}",
                     "prompt": _user(f"{status}\n{r['question']}"),

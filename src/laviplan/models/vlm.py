@@ -333,6 +333,22 @@ def _tokenizer_corpus() -> list[str]:
         "trajectory as 20 points [[x, y], ...] in image pixels, near to far. First reason inside "
         "<think></think>, then answer inside <answer></answer>.",
     ]
+    # Driving with Advice: the advisor's prompts, QA answers and motion primitives.
+    advice = (
+        "pedestrian pedestrians crossing oncoming parked stopped moving intersection four-way stop "
+        "line route turns turning lanes change changes neighbouring direction should prepare speed "
+        "up down keep its free proceed pass blocking cross bird's-eye view motion advisor primitive "
+        "acceleration command go none what kind condition yes not for next do m/s m/s^2 metres "
+        "Straight Left Right LeftChange RightChange Acc Dec Keep Stop"
+    ).split()
+    primitives = [f"<{d}, {v}>" for d in ("Straight", "Left", "Right", "LeftChange", "RightChange")
+                  for v in ("Acc", "Dec", "Keep", "Stop")]
+    lines.append("You are the motion advisor of the ego vehicle. The image is a bird's-eye view of the scene. "
+                 "Give one motion primitive inside <answer></answer> as <Direction, Speed>.")
+    for _ in range(200):
+        lines.append(" ".join(rng.choice(advice + words) for _ in range(rng.randint(5, 15))) + ".")
+        lines.append(f"<think>{rng.choice(advice)} {rng.choice(words)}</think><answer>{rng.choice(primitives)}</answer>")
+        lines.append(f"Ego speed {rng.randint(0, 20)}.{rng.randint(0, 9)} m/s, acceleration +0.{rng.randint(0, 9)} m/s^2.")
     for _ in range(400):
         lines.append(" ".join(rng.choice(words) for _ in range(rng.randint(5, 15))) + ".")
         pts = ", ".join(f"[{rng.randint(0, 1999)}, {rng.randint(0, 1199)}]" for _ in range(20))

@@ -1,0 +1,167 @@
+"""Demo stage ``advice``: the motion advisor of Driving with Advice, in miniature, on the CPU.
+
+synth-bev scenes -> template-teacher QA labels -> tiny Qwen2-VL -> SIP (QA SFT, the shipped
+``configs/advice/tiny_sip.yaml``) -> DAG with the binary alignment reward (``tiny_dag.yaml``)
+and, as the paper's ablation, DAG with the partial regex reward (``tiny_regex_dag.yaml``), both
+from the same SIP model for the same number of GRPO steps. Each model is evaluated greedily on
+the held-out test scenes. The shipped configs run with path and size overrides only.
+
+Returns ``summary["advice"]``::
+
+    {"sip": {"all_match", "direction_acc", "speed_acc", "parse_rate"}, "dag_regex": {...},
+     "dag_bar": {...}, "diagnostics": {...}, "setup": {...}}
+
+and writes ``<out>/advice/`` (scenes, QA, runs, predictions, confusion PNGs, ``table.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+#: Sizes of the miniature. Every number is copied into the summary.
+SETUP: dict[str, Any] = {
+    "scenes": 400,  # 80 % train, 10 % val, 10 % test (the generator's split)
+    "image_size": 112,
+    "sip_epochs": 2,
+    "dag_steps": 30,
+    "dag_prompts_per_step": 2,
+    "num_generations": 8,
+    "dag_lr": 3e-4,
+    "beta": 0.04,
+    "temperature": 1.0,
+    "eval_split": "test",
+}
+
+
+#: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
+QUICK: dict[str, Any] = {"scenes": 30, "image_size": 56, "sip_epochs": 1, "dag_steps": 2, "num_generations": 4}
+
+
+def _setup() -> dict[str, Any]:
+    import os
+
+    quick = os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
+    return {**SETUP, **(QUICK if quick else {})}
+
+
+def _configs_dir() -> Path:
+    here = Path(__file__).resolve().parents[3] / "configs"
+    return here if here.is_dir() else Path("configs")
+
+
+def _train_sip(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
+    from laviplan.config import load_config
+    from laviplan.train.sft import run_sft
+    from laviplan.train.sft_config import SFTRunConfig
+
+    cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
+        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
+        f"data.options.qa={qa}", f"train.epochs={setup['sip_epochs']}", "train.save_steps=100000",
+    ])
+    return run_sft(cfg) / "final"
+
+
+def _train_dag(config: str, model: Path, scenes: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
+    from laviplan.config import load_config
+    from laviplan.train.rft import run_rft
+    from laviplan.train.rft_config import RFTConfig
+
+    g = setup["num_generations"]
+    cfg = load_config(RFTConfig, _configs_dir() / "advice" / config, [
+        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
+        f"train.max_steps={setup['dag_steps']}", f"train.per_device_batch_size={g * setup['dag_prompts_per_step']}",
+        f"train.lr={setup['dag_lr']}", f"grpo.num_generations={g}", f"grpo.beta={setup['beta']}",
+        f"grpo.temperature={setup['temperature']}", "train.save_steps=100000",
+    ])
+    run_rft(cfg)
+    return out / "final"
+
+
+def _evaluate(model: Path, scenes: Path, out: Path, name: str, setup: dict[str, Any]) -> dict[str, Any]:
+    from types import SimpleNamespace
+
+    from laviplan.actions import parse_action
+    from laviplan.data.advice import dag_rows
+    from laviplan.eval.advice import advise_scenes, draw_confusion, score_advice
+    from laviplan.eval.generate import GenerationConfig
+
+    data = SimpleNamespace(annotations=str(scenes), images_root=None, options={"scene_split": setup["eval_split"]})
+    rows = dag_rows(data, seed=0)
+    comps = advise_scenes(str(model), rows, GenerationConfig(batch_size=20, max_new_tokens=64))
+    preds = {r["id"]: c for r, c in zip(rows, comps)}
+    (out / f"predictions_{name}.jsonl").write_text("".join(json.dumps({"token": k, "completion": v}) + "\n" for k, v in preds.items()))
+    m = score_advice(preds, {r["id"]: parse_action(r["primitive"]) for r in rows})
+    draw_confusion(m["confusion"], out / f"confusion_{name}.png", title=f"advice confusion, {name} (rows: expert)")
+    return {k: m[k] for k in ("n", "all_match", "direction_acc", "speed_acc", "parse_rate")}
+
+
+def _diagnostics(run_dir: Path) -> dict[str, Any]:
+    """What a DAG run did: reward spread within groups, KL, share well formatted, by half."""
+    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    rows = [r for r in rows if "train/loss" in r]
+
+    def mean(key: str, part: slice = slice(None)) -> float | None:
+        xs = [r[key] for r in rows[part] if r.get(key) is not None]
+        return round(sum(xs) / len(xs), 4) if xs else None
+
+    half = max(1, len(rows) // 2)
+    return {
+        "steps": len(rows),
+        "reward_first_half": mean("train/reward", slice(None, half)),
+        "reward_second_half": mean("train/reward", slice(half, None)),
+        "reward_group_std_mean": mean("train/reward_group_std"),
+        "frac_reward_zero_std_mean": mean("train/frac_reward_zero_std"),
+        "kl_mean": mean("train/kl"),
+        "well_formed_second_half": mean("train/completions/well_formed", slice(half, None)),
+    }
+
+
+def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
+    from laviplan.data.advice import ego_status_text, template_qa
+    from laviplan.data.scenes import read_scenes
+    from laviplan.data.synth.bev import synth_bev
+    from laviplan.data.teacher import TeacherConfig, label_scenes
+    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+
+    setup = _setup()
+    root = Path(out) / "advice"
+    root.mkdir(parents=True, exist_ok=True)
+    bev = root / "bev"
+    scenes = bev / "scenes.jsonl"
+    if not scenes.exists():
+        synth_bev(bev, n=setup["scenes"], seed=seed, image_size=setup["image_size"], progress=False)
+    qa = root / "qa_template.jsonl"
+    train_scenes = [s for s in read_scenes(scenes) if s.split == "train"]
+    label_scenes(train_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
+
+    tiny = root / "tiny"
+    if not (tiny / "config.json").exists():
+        build_tiny_vlm(TinyVLMConfig(seed=seed), tiny)
+
+    sip = _train_sip(tiny, scenes, qa, root / "sip", seed, setup)
+    results = {"sip": _evaluate(sip, scenes, root, "sip", setup)}
+    diagnostics = {}
+    for key, config in (("dag_regex", "tiny_regex_dag.yaml"), ("dag_bar", "tiny_dag.yaml")):
+        final = _train_dag(config, sip, scenes, root / key, seed, setup)
+        results[key] = _evaluate(final, scenes, root, key, setup)
+        diagnostics[key] = _diagnostics(root / key)
+
+    table = [
+        "| Method | all-match | direction | speed | parsed |",
+        "|---|---|---|---|---|",
+    ]
+    labels = {"sip": "SIP only", "dag_regex": "SIP + DAG (regex reward)", "dag_bar": "SIP + DAG (BAR)"}
+    for key, label in labels.items():
+        r = results[key]
+        table.append(f"| {label} | {100 * r['all_match']:.1f}% | {100 * r['direction_acc']:.1f}% | "
+                     f"{100 * r['speed_acc']:.1f}% | {100 * r['parse_rate']:.1f}% |")
+    n_test = results["sip"]["n"]
+    text = f"Motion advisor on {n_test} held-out synth-bev scenes (greedy)\n\n" + "\n".join(table) + "\n"
+    (root / "table.md").write_text(text)
+    print("\n" + text)
+    return {**results, "diagnostics": diagnostics, "setup": setup}
