@@ -1,0 +1,186 @@
+"""Rewards for the diffusion trajectory head of Driving with Advice. Pure numpy: no torch import.
+
+The head is refined by GRPO on ``w1 r_align + w2 r_safe + w3 r_smooth`` (+ an optional PDMS
+term). Unlike the text rewards of :mod:`laviplan.rewards.trajectory`, these score *arrays*: a group
+of K candidate trajectories ``(K, 8, 3)`` (x, y, heading at 0.5 s, ego frame) of one scene, so they
+do not take trl's ``completions`` signature and live in their own table
+(:data:`TRAJECTORY_REWARDS`, ``name -> f(scene, trajectories, advice, **params) -> (K,)``).
+
+- :func:`alignment_reward` (r_align): 1 if ``classify_trajectory(x0)`` equals the advice, else 0.
+- :func:`safety_reward` (r_safe): minus the share of time steps at which the ego box overlaps an
+  agent box; the overlaps come from the PDM scorer's own geometry
+  (:func:`scene_safety_reward`).
+- :func:`smoothness_reward` (r_smooth): minus the mean jerk magnitude over a jerk scale.
+
+>>> import numpy as np
+>>> t = np.arange(1, 9) * 0.5
+>>> straight = np.stack([10 * t, 0 * t, 0 * t], 1)[None]       # 10 m/s, no jerk
+>>> smoothness_reward(straight, v0=[10.0, 0.0]).tolist()
+[-0.0]
+>>> from laviplan.actions import parse_action
+>>> alignment_reward(straight, parse_action("<Straight, Keep>"), v0=10.0).tolist()
+[1.0]
+>>> safety_reward(np.array([[0.0, 0.0, 0.3, 1.2]])).tolist()
+[-0.5]
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from laviplan.actions import Action, ClassifyRules, classify_trajectory, parse_action
+
+__all__ = [
+    "alignment_reward",
+    "safety_reward",
+    "smoothness_reward",
+    "trajectory_jerk",
+    "scene_alignment_reward",
+    "scene_safety_reward",
+    "scene_smoothness_reward",
+    "scene_pdms_reward",
+    "TRAJECTORY_REWARDS",
+    "get_trajectory_reward",
+    "scene_speed",
+]
+
+#: NAVSIM's comfort bound on |jerk| (m/s^3), the default scale of r_smooth.
+NAVSIM_MAX_JERK = 8.37
+
+
+def _as_batch(trajectories) -> np.ndarray:
+    p = np.asarray(trajectories, dtype=np.float64)
+    if p.ndim == 2:
+        p = p[None]
+    if p.ndim != 3 or p.shape[-1] not in (2, 3) or p.shape[1] < 1:
+        raise ValueError(f"trajectories must be (K, N, 3) or (K, N, 2), got shape {p.shape}")
+    return p
+
+
+def _as_action(advice) -> Action:
+    if isinstance(advice, Action):
+        return advice
+    action = parse_action(advice)
+    if action is None:
+        raise ValueError(f"advice {advice!r} is not a primitive like '<Left, Acc>'")
+    return action
+
+
+def alignment_reward(
+    trajectories, advice, v0: float | None = None, dt: float = 0.5, rules: ClassifyRules | None = None
+) -> np.ndarray:
+    """r_align: 1.0 where ``classify_trajectory(trajectory, dt, v0)`` equals ``advice``, else 0.0.
+
+    ``advice``: an :class:`~laviplan.actions.Action` or its text (``"<Left, Acc>"``). A trajectory
+    with NaN/inf scores 0. Returns shape (K,).
+    """
+    target = _as_action(advice)
+    out = np.zeros(len(_as_batch(trajectories)))
+    for k, traj in enumerate(_as_batch(trajectories)):
+        if np.isfinite(traj).all():
+            out[k] = float(classify_trajectory(traj, dt=dt, v0=v0, rules=rules) == target)
+    return out
+
+
+def safety_reward(overlap) -> np.ndarray:
+    """r_safe: minus the share of time steps with any ego-agent overlap (in [-1, 0]).
+
+    ``overlap``: (K, S) non-negative overlap (an area, or a 0/1 indicator) of the ego box with
+    agent boxes at each of S time steps, e.g. from the PDM scorer's geometry.
+    """
+    o = np.asarray(overlap, dtype=np.float64)
+    if o.ndim != 2 or o.shape[1] < 1:
+        raise ValueError(f"overlap must be (K, S), got shape {o.shape}")
+    return -np.mean(~(o <= 0.0), axis=1)  # NaN counts as a collision
+
+
+def trajectory_jerk(trajectories, dt: float = 0.5, v0=None) -> np.ndarray:
+    """Jerk vectors (K, M, 2) by finite differences of positions, with the origin prepended.
+
+    With ``v0`` (the ego velocity ``[vx, vy]`` at t=0, or a forward speed) it is the first velocity,
+    giving M = N - 1 jerks for N poses; without it M = N - 2.
+    """
+    p = _as_batch(trajectories)[..., :2]
+    pts = np.concatenate([np.zeros((p.shape[0], 1, 2)), p], axis=1)
+    v = np.diff(pts, axis=1) / dt
+    if v0 is not None:
+        v0 = np.asarray(v0, dtype=np.float64).reshape(-1)
+        if v0.size == 1:  # a forward speed
+            v0 = np.array([v0[0], 0.0])
+        elif v0.size != 2:
+            raise ValueError(f"v0 must be a speed or [vx, vy], got {v0.tolist()}")
+        v = np.concatenate([np.broadcast_to(v0, (p.shape[0], 1, 2)), v], axis=1)
+    a = np.diff(v, axis=1) / dt
+    return np.diff(a, axis=1) / dt
+
+
+def smoothness_reward(trajectories, v0=None, dt: float = 0.5, jerk_scale: float = NAVSIM_MAX_JERK) -> np.ndarray:
+    """r_smooth: ``-mean_k |jerk_k| / jerk_scale`` over the trajectory (0 is perfectly smooth).
+
+    Jerk from :func:`trajectory_jerk`; ``jerk_scale`` defaults to NAVSIM's comfort bound 8.37 m/s^3.
+    A trajectory with NaN/inf scores -10 (far below any real one).
+    """
+    if jerk_scale <= 0:
+        raise ValueError(f"jerk_scale must be > 0, got {jerk_scale}")
+    j = trajectory_jerk(trajectories, dt=dt, v0=v0)
+    r = -np.linalg.norm(j, axis=-1).mean(axis=1) / jerk_scale
+    return np.where(np.isfinite(r), r, -10.0)
+
+
+# --------------------------------------------------------------------------- scene-level
+
+
+def _field(scene: Any, name: str) -> Any:
+    return scene.get(name) if isinstance(scene, dict) else getattr(scene, name)
+
+
+def scene_speed(scene: Any) -> tuple[float, float]:
+    """The ego velocity ``(vx, vy)`` at t=0 of a scene (model or dict)."""
+    ego = _field(scene, "ego")
+    vel = ego.get("velocity") if isinstance(ego, dict) else ego.velocity
+    return float(vel[0]), float(vel[1])
+
+
+def scene_alignment_reward(scene, trajectories, advice, **params) -> np.ndarray:
+    """r_align for one scene (the ego start speed is the scene's)."""
+    vx, vy = scene_speed(scene)
+    return alignment_reward(trajectories, advice, v0=float(np.hypot(vx, vy)), dt=params.get("dt", 0.5))
+
+
+def scene_smoothness_reward(scene, trajectories, advice=None, jerk_scale: float = NAVSIM_MAX_JERK, **params) -> np.ndarray:
+    """r_smooth for one scene (the first velocity is the scene's ego velocity)."""
+    return smoothness_reward(trajectories, v0=scene_speed(scene), dt=params.get("dt", 0.5), jerk_scale=jerk_scale)
+
+
+def scene_safety_reward(scene, trajectories, advice=None, **params) -> np.ndarray:
+    """r_safe for one scene, with the ego-agent overlaps from the PDM scorer's geometry."""
+    from laviplan.metrics.pdms import collision_overlap  # numpy + shapely; imported lazily
+
+    return safety_reward(collision_overlap(scene, np.asarray(trajectories, dtype=np.float64)))
+
+
+def scene_pdms_reward(scene, trajectories, advice=None, simulate: bool = True, **params) -> np.ndarray:
+    """The optional PDMS reward: the scene's PDM score of each trajectory (the project's scorer)."""
+    from laviplan.metrics.pdms import score_scene
+
+    return np.asarray(score_scene(scene, np.asarray(trajectories, dtype=np.float64), simulate=simulate)["pdms"], dtype=np.float64)
+
+
+TrajectoryReward = Callable[..., np.ndarray]
+
+#: name -> ``f(scene, trajectories (K, 8, 3), advice, **params) -> (K,)``.
+TRAJECTORY_REWARDS: dict[str, TrajectoryReward] = {
+    "align": scene_alignment_reward,
+    "safe": scene_safety_reward,
+    "smooth": scene_smoothness_reward,
+    "pdms": scene_pdms_reward,
+}
+
+
+def get_trajectory_reward(name: str) -> TrajectoryReward:
+    """The scene-level trajectory reward called ``name`` (KeyError lists the known names)."""
+    if name not in TRAJECTORY_REWARDS:
+        raise KeyError(f"unknown trajectory reward '{name}'; known: {', '.join(sorted(TRAJECTORY_REWARDS))}")
+    return TRAJECTORY_REWARDS[name]

@@ -1,0 +1,471 @@
+"""Training loops of the diffusion trajectory head: epsilon-MSE pretraining and GRPO over chains.
+
+Both are plain loops over ``accelerate``'s public API (``Accelerator.prepare``, ``backward``,
+``clip_grad_norm_``), because no trainer fits a diffusion policy. Each reads top to bottom:
+seed -> run folder -> data -> model -> resume -> loop (metrics JSONL, tqdm, atomic checkpoints)
+-> final ``save_pretrained`` folder ``<run>/model`` -> ``<run>/metrics.json``.
+
+Determinism and resume: the batch indices and the noise of step ``s`` come from generators seeded
+by ``(seed, s)``, so a run resumed from a checkpoint at step ``s`` continues exactly as the
+uninterrupted run would (model, AdamW state and step are in the checkpoint; no pickles).
+
+GRPO (:func:`run_rft`, REFERENCES.md section 7): per step, ``scenes_per_step`` scenes x ``G``
+stochastic DDIM chains (eta > 0) from the policy; rewards on the final x0; advantages
+``(r - mean) / (std + eps)`` within each scene's group; a PPO-clip (or REINFORCE) loss per
+denoising step on the Gaussian step log-probs, plus the exact per-step KL to the frozen reference
+``|mu_theta - mu_ref|^2 / (2 sigma^2)`` and an optional behaviour-cloning epsilon-MSE on expert
+trajectories (RL of diffusion planners games progress otherwise).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from laviplan.config import ConfigError, MetricsLogger, dump_config, make_run_dir, write_json_atomic, write_text_atomic
+from laviplan.models.diffusion import DiffusionPlanner, SceneTensors
+from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "run_pretrain",
+    "run_rft",
+    "pretrain",
+    "rft",
+    "group_advantages",
+    "SceneRewarder",
+    "save_checkpoint",
+    "load_checkpoint",
+    "latest_checkpoint",
+    "resolve_model_dir",
+]
+
+RewardFn = Callable[[int, np.ndarray], tuple[np.ndarray, dict[str, np.ndarray]]]
+
+
+# --------------------------------------------------------------------------- small helpers
+
+
+def _step_rng(seed: int, step: int, salt: int = 0) -> tuple[np.random.Generator, torch.Generator]:
+    """Generators for one step, a pure function of (seed, step): the basis of exact resume."""
+    rng = np.random.default_rng([seed, step, salt])
+    gen = torch.Generator().manual_seed(int(rng.integers(0, 2**62)))
+    return rng, gen
+
+
+def _lr_factor(step: int, warmup: int, total: int, cosine: bool) -> float:
+    if warmup and step < warmup:
+        return (step + 1) / warmup
+    if not cosine:
+        return 1.0
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def group_advantages(rewards: np.ndarray, eps: float = 1e-4) -> np.ndarray:
+    """``(r - mean) / (std + eps)`` within each group; ``rewards`` is (B, G) -> (B, G).
+
+    >>> group_advantages(np.array([[1.0, 0.0], [2.0, 2.0]]), eps=0.0).tolist()
+    [[1.0, -1.0], [0.0, 0.0]]
+    """
+    r = np.asarray(rewards, dtype=np.float64)
+    std = r.std(axis=1, keepdims=True)
+    return np.where(std > 0, (r - r.mean(axis=1, keepdims=True)) / (std + eps), 0.0)
+
+
+def resolve_model_dir(path: str | os.PathLike) -> Path:
+    """A ``save_pretrained`` folder: ``path`` itself, or ``path/model`` for a run folder."""
+    p = Path(path)
+    if (p / "config.json").is_file():
+        return p
+    if (p / "model" / "config.json").is_file():
+        return p / "model"
+    raise ConfigError(f"'{p}' is neither a diffusion planner folder (config.json) nor a run folder with model/")
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+def _optimizer_to_safetensors(opt: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    sd = opt.state_dict()
+    tensors, scalars = {}, {}
+    for idx, state in sd["state"].items():
+        for key, val in state.items():
+            if torch.is_tensor(val):
+                tensors[f"{idx}.{key}"] = val.detach().cpu().contiguous()
+            else:
+                scalars[f"{idx}.{key}"] = val
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def _optimizer_from_safetensors(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> dict[str, Any]:
+    state: dict[int, dict[str, Any]] = {}
+    for name, val in list(tensors.items()) + list(meta["scalars"].items()):
+        idx, _, key = name.partition(".")
+        state.setdefault(int(idx), {})[key] = val
+    return {"state": state, "param_groups": meta["param_groups"]}
+
+
+def save_checkpoint(run_dir: Path, step: int, model: DiffusionPlanner, opt: torch.optim.Optimizer, keep: int) -> Path:
+    """``<run>/checkpoints/checkpoint-<step>/``: model folder, AdamW state (safetensors), step. Atomic."""
+    from safetensors.torch import save_file
+
+    root = Path(run_dir) / "checkpoints"
+    root.mkdir(parents=True, exist_ok=True)
+    final = root / f"checkpoint-{step}"
+    tmp = Path(tempfile.mkdtemp(prefix=f".checkpoint-{step}.", dir=root))
+    try:
+        model.save_pretrained(tmp / "model")
+        tensors, meta = _optimizer_to_safetensors(opt)
+        save_file(tensors, str(tmp / "optimizer.safetensors"))
+        (tmp / "optimizer.json").write_text(json.dumps(meta), encoding="utf-8")
+        (tmp / "trainer_state.json").write_text(json.dumps({"step": step}), encoding="utf-8")
+        shutil.rmtree(final, ignore_errors=True)
+        os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    for old in sorted(root.glob("checkpoint-*"), key=lambda p: int(p.name.split("-")[1]))[:-keep]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(run_dir: Path) -> Path | None:
+    root = Path(run_dir) / "checkpoints"
+    done = [p for p in root.glob("checkpoint-*") if (p / "trainer_state.json").is_file()] if root.exists() else []
+    return max(done, key=lambda p: int(p.name.split("-")[1])) if done else None
+
+
+def load_checkpoint(ckpt: Path, model: DiffusionPlanner, opt: torch.optim.Optimizer) -> int:
+    """Restore model weights and optimizer state in place; returns the step to continue from."""
+    from safetensors.torch import load_file
+
+    loaded = DiffusionPlanner.from_pretrained(ckpt / "model")
+    model.load_state_dict(loaded.state_dict())
+    meta = json.loads((ckpt / "optimizer.json").read_text(encoding="utf-8"))
+    opt.load_state_dict(_optimizer_from_safetensors(load_file(str(ckpt / "optimizer.safetensors")), meta))
+    return int(json.loads((ckpt / "trainer_state.json").read_text())["step"])
+
+
+def _start_run(command: str, cfg, root: str | os.PathLike = "outputs") -> Path:
+    run_dir = make_run_dir(command, cfg.name, cfg.output_dir, cfg.resume, root=root)
+    write_text_atomic(run_dir / "config.yaml", dump_config(cfg))
+    log.info("run folder %s\n%s", run_dir, dump_config(cfg))
+    return run_dir
+
+
+def _progress(total: int, initial: int, desc: str, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, disable=not enabled, dynamic_ncols=True, leave=False)
+
+
+# --------------------------------------------------------------------------- pretraining
+
+
+@torch.no_grad()
+def eval_eps_mse(model: DiffusionPlanner, data: SceneTensors, seed: int, batch_size: int = 256) -> float:
+    """Epsilon-MSE on ``data`` with fixed noise (comparable across steps)."""
+    was = model.training
+    model.eval()
+    gen = torch.Generator().manual_seed(seed)
+    total, n = 0.0, 0
+    device = next(model.parameters()).device
+    for start in range(0, len(data), batch_size):
+        idx = np.arange(start, min(start + batch_size, len(data)))
+        loss, _ = model(data.batch(idx, device), generator=gen)
+        total += float(loss) * len(idx)
+        n += len(idx)
+    model.train(was)
+    return total / max(n, 1)
+
+
+def pretrain(
+    cfg: DiffusionPretrainConfig, train: SceneTensors, val: SceneTensors | None, run_dir: Path
+) -> dict[str, Any]:
+    """Epsilon-MSE pretraining on ``train`` (expert trajectories, expert primitive as advice)."""
+    from accelerate import Accelerator
+
+    t = cfg.train
+    accelerator = Accelerator(mixed_precision=t.mixed_precision)
+    torch.manual_seed(cfg.seed)
+    model = DiffusionPlanner(cfg.model)
+    model.traj_norm.fit(train.trajectory)
+    model.ego_norm.fit(train.ego)
+    opt = torch.optim.AdamW(model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+    start = 0
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is not None:
+        start = load_checkpoint(ckpt, model, opt)
+        log.info("resumed from %s (step %d)", ckpt, start)
+    model, opt = accelerator.prepare(model, opt)
+    core: DiffusionPlanner = accelerator.unwrap_model(model)
+    metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=accelerator.is_main_process)
+    bar = _progress(t.steps, start, "diffusion pretrain", accelerator.is_main_process)
+    result: dict[str, Any] = {}
+    model.train()
+    t0, window = time.perf_counter(), []
+    for step in range(start, t.steps):
+        rng, gen = _step_rng(cfg.seed, step)
+        idx = rng.choice(len(train), size=t.batch_size, replace=len(train) < t.batch_size)
+        for g in opt.param_groups:
+            g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=True)
+        loss, info = model(train.batch(idx, accelerator.device), generator=gen)
+        accelerator.backward(loss)
+        grad_norm = accelerator.clip_grad_norm_(model.parameters(), t.grad_clip)
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        window.append(info["loss"])
+        done = step + 1
+        bar.update(1)
+        bar.set_postfix(loss=f"{info['loss']:.4f}")
+        if done % t.log_every == 0 or done == t.steps:
+            metrics.log({"step": done, "train/loss": float(np.mean(window)), "train/grad_norm": float(grad_norm),
+                         "train/lr": opt.param_groups[0]["lr"], "time_s": round(time.perf_counter() - t0, 2)})
+            result["train/loss"] = float(np.mean(window))
+            window = []
+        if val is not None and len(val) and (done % t.eval_every == 0 or done == t.steps):
+            result["eval/loss"] = eval_eps_mse(core, val, cfg.seed)
+            metrics.log({"step": done, "eval/loss": result["eval/loss"]})
+        if accelerator.is_main_process and (done % t.save_every == 0 or done == t.steps):
+            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
+    bar.close()
+    if accelerator.is_main_process:
+        core.save_pretrained(run_dir / "model")
+        result.update(steps=t.steps, model_dir=str(run_dir / "model"))
+        write_json_atomic(run_dir / "metrics.json", result)
+    return result
+
+
+# --------------------------------------------------------------------------- GRPO
+
+
+@dataclass
+class SceneRewarder:
+    """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` for groups of trajectories of one scene."""
+
+    scenes: Sequence[Any]
+    advice: Sequence[Any]
+    weights: Any  # RewardWeights
+
+    def __call__(self, i: int, trajectories: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        from laviplan.rewards.advice import get_trajectory_reward
+
+        w = self.weights
+        comps: dict[str, np.ndarray] = {}
+        total = np.zeros(len(trajectories))
+        for name, weight, params in (
+            ("align", w.align, {}),
+            ("safe", w.safe, {}),
+            ("smooth", w.smooth, {"jerk_scale": w.jerk_scale}),
+            ("pdms", w.pdms, {"simulate": w.pdms_simulate}),
+        ):
+            if name == "pdms" and weight == 0:
+                continue
+            comps[name] = get_trajectory_reward(name)(self.scenes[i], trajectories, self.advice[i], **params)
+            total = total + weight * comps[name]
+        return total, comps
+
+
+@torch.no_grad()
+def evaluate_rewards(
+    model: DiffusionPlanner, data: SceneTensors, reward_fn: RewardFn, idx: np.ndarray, seed: int, num_steps: int
+) -> dict[str, float]:
+    """Mean reward components of deterministic (eta = 0) samples on scenes ``idx``."""
+    was = model.training
+    model.eval()
+    device = next(model.parameters()).device
+    out = model.sample(data.condition(idx, device), num_steps=num_steps, eta=0.0,
+                       generator=torch.Generator().manual_seed(seed))
+    traj = out.trajectory.cpu().numpy()
+    rows = [reward_fn(int(i), traj[k : k + 1]) for k, i in enumerate(idx)]
+    model.train(was)
+    res = {"eval/reward": float(np.mean([r[0][0] for r in rows]))}
+    for name in rows[0][1]:
+        res[f"eval/{name}"] = float(np.mean([r[1][name][0] for r in rows]))
+    if "safe" in rows[0][1]:
+        res["eval/collision_share"] = float(np.mean([r[1]["safe"][0] < 0 for r in rows]))
+    return res
+
+
+def rft(
+    cfg: DiffusionRFTConfig,
+    train: SceneTensors,
+    reward_fn: RewardFn,
+    run_dir: Path,
+    val: SceneTensors | None = None,
+    val_reward_fn: RewardFn | None = None,
+) -> dict[str, Any]:
+    """GRPO of a copy of the pretrained head (``cfg.init_from``) against its frozen original."""
+    from accelerate import Accelerator
+
+    t, s = cfg.train, cfg.sampler
+    accelerator = Accelerator(mixed_precision=t.mixed_precision)
+    torch.manual_seed(cfg.seed)
+    init = resolve_model_dir(cfg.init_from)
+    policy = DiffusionPlanner.from_pretrained(init)
+    if policy.config.dropout:
+        raise ConfigError(f"{init}: dropout must be 0 for GRPO (the old and new log-probs must agree)")
+    reference = DiffusionPlanner.from_pretrained(init).requires_grad_(False).eval()
+    opt = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
+    start = 0
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is not None:
+        start = load_checkpoint(ckpt, policy, opt)
+        log.info("resumed from %s (step %d)", ckpt, start)
+    policy, opt = accelerator.prepare(policy, opt)
+    reference.to(accelerator.device)
+    core: DiffusionPlanner = accelerator.unwrap_model(policy)
+    device = accelerator.device
+    metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=accelerator.is_main_process)
+    bar = _progress(t.steps, start, "diffusion rft", accelerator.is_main_process)
+    B, G, T = min(t.scenes_per_step, len(train)), t.group_size, s.num_steps
+    step_w = torch.tensor([t.step_discount ** (T - 1 - i) for i in range(T)], device=device)
+    step_w = step_w / step_w.sum()
+    result: dict[str, Any] = {}
+    eval_idx = np.arange(min(t.eval_scenes, len(val))) if val is not None else None
+    t0 = time.perf_counter()
+
+    def maybe_eval(done: int) -> None:
+        if val is None or val_reward_fn is None or not len(val):
+            return
+        ev = evaluate_rewards(core, val, val_reward_fn, eval_idx, cfg.seed, T)
+        metrics.log({"step": done, **ev})
+        result.update(ev)
+        if done == start:
+            result.update({k.replace("eval/", "eval_initial/"): v for k, v in ev.items()})
+
+    if start == 0:
+        maybe_eval(0)
+    for step in range(start, t.steps):
+        rng, gen = _step_rng(cfg.seed, step)
+        idx = rng.choice(len(train), size=B, replace=False)
+        for g in opt.param_groups:
+            g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=False)
+        # 1. Sample G chains per scene with the current policy (eta > 0).
+        cond = {k: v.repeat_interleave(G, 0) for k, v in train.condition(idx, device).items()}
+        policy.eval()
+        out = core.sample(cond, num_steps=T, eta=s.eta, generator=gen, sampler=s)
+        chain, old_logp = out.chain, out.log_probs
+        # 2. Rewards on x0 and group-normalised advantages.
+        traj = out.trajectory.cpu().numpy().reshape(B, G, *out.trajectory.shape[1:])
+        scored = [reward_fn(int(i), traj[b]) for b, i in enumerate(idx)]
+        rewards = np.stack([r for r, _ in scored])
+        adv = torch.tensor(group_advantages(rewards, t.adv_eps).reshape(-1), dtype=torch.float32, device=device)
+        with torch.no_grad():
+            ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
+        # 3. Policy updates on the stored chains.
+        policy.train()
+        for _ in range(t.ppo_epochs):
+            logp, means, sig = policy(cond, chain=chain, timesteps=out.timesteps, eta=s.eta, sampler=s)
+            ratio = torch.exp(logp - old_logp)
+            a = adv[:, None]
+            if t.loss == "ppo":
+                pg = torch.maximum(-a * ratio, -a * ratio.clamp(1 - t.clip_range, 1 + t.clip_range))
+            else:
+                pg = -a * logp
+            pg_loss = (pg * step_w).sum(1).mean()
+            kl = (((means - ref_means) ** 2).sum(dim=(-1, -2)) / (2 * sig**2) * step_w).sum(1).mean()
+            loss = pg_loss + t.kl_coef * kl
+            bc = torch.zeros((), device=device)
+            if t.bc_coef > 0:
+                bc_idx = rng.choice(len(train), size=min(t.bc_batch_size, len(train)), replace=False)
+                bc, _ = policy(train.batch(bc_idx, device), generator=gen)
+                loss = loss + t.bc_coef * bc
+            accelerator.backward(loss)
+            grad_norm = accelerator.clip_grad_norm_(policy.parameters(), t.grad_clip)
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+        done = step + 1
+        bar.update(1)
+        bar.set_postfix(reward=f"{rewards.mean():.3f}", kl=f"{float(kl):.3f}")
+        if done % t.log_every == 0 or done == t.steps:
+            rec = {
+                "step": done,
+                "train/loss": float(loss),
+                "train/pg_loss": float(pg_loss),
+                "train/kl": float(kl),
+                "train/bc": float(bc),
+                "train/reward": float(rewards.mean()),
+                "train/reward_std_in_group": float(rewards.std(axis=1).mean()),
+                "train/clip_frac": float(((ratio - 1).abs() > t.clip_range).float().mean()),
+                "train/grad_norm": float(grad_norm),
+                "time_s": round(time.perf_counter() - t0, 2),
+            }
+            for name in scored[0][1]:
+                rec[f"train/{name}"] = float(np.mean([c[name] for _, c in scored]))
+            if "safe" in scored[0][1]:
+                rec["train/collision_share"] = float(np.mean([c["safe"] < 0 for _, c in scored]))
+            metrics.log(rec)
+            result.update({k: v for k, v in rec.items() if k.startswith("train/")})
+        if done % t.eval_every == 0 or done == t.steps:
+            maybe_eval(done)
+        if accelerator.is_main_process and (done % t.save_every == 0 or done == t.steps):
+            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
+    bar.close()
+    if accelerator.is_main_process:
+        # The saved head samples deterministically (eta = 0) with the T it was refined with.
+        core.config.sampler = s.model_copy(update={"eta": 0.0})
+        core.save_pretrained(run_dir / "model")
+        result.update(steps=t.steps, model_dir=str(run_dir / "model"), reference_dir=str(init))
+        write_json_atomic(run_dir / "metrics.json", result)
+    return result
+
+
+# --------------------------------------------------------------------------- from scenes (the CLI path)
+
+
+def _load_split(data_cfg, split: str | None, key: str, raster_size: int, limit: int | None = None):
+    from laviplan.models.diffusion import load_scenes
+
+    if split is None:
+        return [], None
+    scenes = load_scenes(data_cfg.scenes, split=split, key=key)
+    if limit is not None:
+        scenes = scenes[:limit]
+    return scenes, (SceneTensors.from_scenes(scenes, raster_size) if scenes else None)
+
+
+def run_pretrain(cfg: DiffusionPretrainConfig, root: str | os.PathLike = "outputs") -> dict[str, Any]:
+    """``laviplan diffusion pretrain``: scenes -> run folder -> :func:`pretrain`."""
+    run_dir = _start_run("diffusion-pretrain", cfg, root)
+    _, train = _load_split(cfg.data, cfg.data.train_split, "data.train_split", cfg.model.raster_size, cfg.data.max_scenes)
+    if train is None:
+        raise ConfigError(f"data.train_split: no scenes with split '{cfg.data.train_split}' in {cfg.data.scenes}")
+    _, val = _load_split(cfg.data, cfg.data.val_split, "data.val_split", cfg.model.raster_size)
+    log.info("pretraining on %d scenes (%d val)", len(train), len(val) if val is not None else 0)
+    result = pretrain(cfg, train, val, run_dir)
+    result["run_dir"] = str(run_dir)
+    return result
+
+
+def run_rft(cfg: DiffusionRFTConfig, root: str | os.PathLike = "outputs") -> dict[str, Any]:
+    """``laviplan diffusion rft``: scenes -> run folder -> :func:`rft` with :class:`SceneRewarder`."""
+    from laviplan.models.diffusion_config import DiTConfig
+
+    init = resolve_model_dir(cfg.init_from)
+    size = DiTConfig.model_validate(
+        {k: v for k, v in json.loads((init / "config.json").read_text()).items() if k != "model_type"}
+    ).raster_size
+    run_dir = _start_run("diffusion-rft", cfg, root)
+    scenes, train = _load_split(cfg.data, cfg.data.train_split, "data.train_split", size, cfg.data.max_scenes)
+    if train is None:
+        raise ConfigError(f"data.train_split: no scenes with split '{cfg.data.train_split}' in {cfg.data.scenes}")
+    val_scenes, val = _load_split(cfg.data, cfg.data.val_split, "data.val_split", size)
+    reward = SceneRewarder(scenes, train.actions, cfg.reward)
+    val_reward = SceneRewarder(val_scenes, val.actions, cfg.reward) if val is not None else None
+    result = rft(cfg, train, reward, run_dir, val, val_reward)
+    result["run_dir"] = str(run_dir)
+    return result

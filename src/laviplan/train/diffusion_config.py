@@ -1,0 +1,129 @@
+"""Configs of the two diffusion-head stages: ``diffusion pretrain`` (``*_dpretrain.yaml``) and
+``diffusion rft`` (``*_drft.yaml``). Pydantic only; loading a config never imports torch.
+
+The stage suffixes are ``dpretrain`` / ``drft`` (not ``pretrain`` / ``rft``) because the VLM GRPO
+stage already owns ``rft`` in :data:`laviplan.config.STAGE_CONFIGS`.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from laviplan.config import StrictModel
+from laviplan.models.diffusion_config import DiTConfig, SamplerConfig
+
+__all__ = [
+    "SceneDataConfig",
+    "PretrainTrainConfig",
+    "DiffusionPretrainConfig",
+    "RewardWeights",
+    "RFTTrainConfig",
+    "DiffusionRFTConfig",
+]
+
+
+class SceneDataConfig(StrictModel):
+    """Where the BEV scenes come from (the JSONL schema of DESIGN.md 3.3, e.g. from ``data synth-bev``)."""
+
+    scenes: str = Field(description="scenes JSONL file, or a folder holding scenes.jsonl (synth-bev --out DIR)")
+    train_split: str = Field("train", description="value of the scenes' 'split' key used for training")
+    val_split: str | None = Field("val", description="split evaluated during training (null: none)")
+    max_scenes: int | None = Field(None, ge=1, description="use at most this many training scenes")
+
+
+class _RunConfig(StrictModel):
+    name: str = Field("tiny", description="run name: outputs/<command>/<timestamp>_<name>/")
+    seed: int = Field(0, description="one seed for model init, data order and sampling noise")
+    output_dir: str | None = Field(None, description="explicit run folder (default: outputs/<command>/<stamp>_<name>)")
+    resume: bool = Field(False, description="continue the run in output_dir (or the newest run with this name)")
+    data: SceneDataConfig = Field(description="scenes")
+
+
+class PretrainTrainConfig(StrictModel):
+    steps: int = Field(1000, ge=1, description="optimizer steps")
+    batch_size: int = Field(64, ge=1, description="scenes per step")
+    lr: float = Field(1e-3, gt=0.0, description="AdamW learning rate (cosine decay to 10% after warm-up)")
+    weight_decay: float = Field(1e-4, ge=0.0, description="AdamW weight decay")
+    warmup_steps: int = Field(50, ge=0, description="linear warm-up steps")
+    grad_clip: float = Field(1.0, gt=0.0, description="clip the gradient norm")
+    log_every: int = Field(20, ge=1, description="write train metrics every N steps")
+    eval_every: int = Field(200, ge=1, description="epsilon-MSE on the val split every N steps")
+    save_every: int = Field(200, ge=1, description="atomic checkpoint every N steps (resume restarts from it)")
+    keep_checkpoints: int = Field(2, ge=1, description="newest checkpoints kept")
+    mixed_precision: Literal["no", "fp16", "bf16"] = Field("no", description="accelerate mixed precision")
+
+
+class DiffusionPretrainConfig(_RunConfig):
+    """``laviplan diffusion pretrain``: epsilon-MSE on expert trajectories, expert primitive as advice."""
+
+    model: DiTConfig = Field(default_factory=DiTConfig, description="architecture and DDPM schedule")
+    train: PretrainTrainConfig = Field(default_factory=PretrainTrainConfig, description="optimisation")
+
+
+class RewardWeights(StrictModel):
+    """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` (laviplan.rewards.advice)."""
+
+    align: float = Field(1.0, description="w1: classify_trajectory(x0) == advice (0/1)")
+    safe: float = Field(1.0, description="w2: minus the share of steps with ego-agent overlap")
+    smooth: float = Field(0.2, description="w3: minus mean |jerk| / jerk_scale")
+    pdms: float = Field(0.0, description="w4: the PDM score itself (optional; slower)")
+    jerk_scale: float = Field(8.37, gt=0.0, description="jerk scale of r_smooth (m/s^3; NAVSIM comfort bound)")
+    pdms_simulate: bool = Field(True, description="score the pdms reward on LQR-tracked states")
+
+    @model_validator(mode="after")
+    def _some_weight(self) -> "RewardWeights":
+        if not any((self.align, self.safe, self.smooth, self.pdms)):
+            raise ValueError("at least one reward weight must be non-zero")
+        return self
+
+
+class RFTTrainConfig(StrictModel):
+    steps: int = Field(200, ge=1, description="GRPO steps (each: sample, score, update)")
+    scenes_per_step: int = Field(8, ge=1, description="scenes per step")
+    group_size: int = Field(8, ge=2, description="G chains per scene (ReCogDrive: 8)")
+    loss: Literal["ppo", "reinforce"] = Field("ppo", description="PPO-clip per denoising step, or REINFORCE")
+    ppo_epochs: int = Field(2, ge=1, description="updates on each batch of chains (1 for REINFORCE)")
+    clip_range: float = Field(0.2, gt=0.0, description="PPO ratio clip")
+    step_discount: float = Field(
+        1.0, gt=0.0, le=1.0, description="weight gamma^(T-1-i) of denoising step i (last step 1; ReCogDrive 0.6)"
+    )
+    kl_coef: float = Field(0.05, ge=0.0, description="per-step Gaussian KL to the frozen reference")
+    bc_coef: float = Field(0.1, ge=0.0, description="behaviour cloning: epsilon-MSE on expert trajectories")
+    bc_batch_size: int = Field(32, ge=1, description="expert trajectories per BC term")
+    adv_eps: float = Field(1e-4, gt=0.0, description="added to the group std of the advantage")
+    lr: float = Field(1e-4, gt=0.0, description="AdamW learning rate (constant after warm-up)")
+    weight_decay: float = Field(0.0, ge=0.0, description="AdamW weight decay")
+    warmup_steps: int = Field(5, ge=0, description="linear warm-up steps")
+    grad_clip: float = Field(1.0, gt=0.0, description="clip the gradient norm")
+    log_every: int = Field(5, ge=1, description="write train metrics every N steps")
+    eval_every: int = Field(50, ge=1, description="deterministic (eta=0) rewards on the val split every N steps")
+    eval_scenes: int = Field(64, ge=1, description="val scenes used by that evaluation")
+    save_every: int = Field(50, ge=1, description="atomic checkpoint every N steps")
+    keep_checkpoints: int = Field(2, ge=1, description="newest checkpoints kept")
+    mixed_precision: Literal["no", "fp16", "bf16"] = Field("no", description="accelerate mixed precision")
+
+    @model_validator(mode="after")
+    def _reinforce_one_epoch(self) -> "RFTTrainConfig":
+        if self.loss == "reinforce" and self.ppo_epochs != 1:
+            raise ValueError("loss 'reinforce' is on-policy: set ppo_epochs to 1")
+        return self
+
+
+class DiffusionRFTConfig(_RunConfig):
+    """``laviplan diffusion rft``: GRPO over DDIM denoising chains against the frozen pretrained head."""
+
+    init_from: str = Field(description="pretrained head: a save_pretrained folder, or a pretrain run folder")
+    sampler: SamplerConfig = Field(
+        default_factory=lambda: SamplerConfig(num_steps=10, eta=1.0),
+        description="stochastic DDIM used for the chains (eta > 0); its num_steps is also the saved eval T",
+    )
+    reward: RewardWeights = Field(default_factory=RewardWeights, description="reward weights")
+    train: RFTTrainConfig = Field(default_factory=RFTTrainConfig, description="optimisation")
+
+    @model_validator(mode="after")
+    def _stochastic(self) -> "DiffusionRFTConfig":
+        if self.sampler.eta <= 0:
+            raise ValueError("sampler.eta must be > 0 for RL (each denoising step must be a Gaussian policy step)")
+        return self

@@ -1,0 +1,144 @@
+"""The DiT head, DDPM schedule and DDIM sampler on synthetic tensors (no scenes needed)."""
+
+import math
+
+import pytest
+import torch
+
+from laviplan.models.diffusion import (
+    DDPMSchedule,
+    DiffusionPlanner,
+    ddim_step,
+    dummy_condition,
+    gaussian_log_prob,
+)
+from laviplan.models.diffusion_config import DiTConfig
+
+TINY = dict(d_model=32, n_layers=1, n_heads=4, raster_size=32, encoder_channels=[8, 16], num_train_timesteps=100)
+
+
+def tiny_model(seed=0, **kw) -> DiffusionPlanner:
+    torch.manual_seed(seed)
+    m = DiffusionPlanner(DiTConfig(**{**TINY, **kw}))
+    # adaLN-Zero starts as the identity with a zero output; perturb so that eps depends on input.
+    with torch.no_grad():
+        for p in m.parameters():
+            if p.abs().sum() == 0:
+                p.normal_(0, 0.05)
+    return m
+
+
+def test_config_checks_heads_and_raster():
+    with pytest.raises(ValueError, match="n_heads"):
+        DiTConfig(d_model=30, n_heads=4)
+    with pytest.raises(ValueError, match="raster_size"):
+        DiTConfig(raster_size=36, encoder_channels=[8, 8, 8])
+
+
+def test_schedule_timesteps_and_alphas():
+    s = DDPMSchedule(DiTConfig(num_train_timesteps=1000))
+    assert s.ddim_timesteps(10) == [999, 899, 799, 699, 599, 499, 399, 299, 199, 99]
+    assert s.ddim_timesteps(1) == [999]
+    ab = s.alphas_cumprod
+    assert ab[0] > 0.99 and ab[-1] < 1e-3 and bool((ab[1:] < ab[:-1]).all())
+    with pytest.raises(ValueError, match="num_steps"):
+        s.ddim_timesteps(0)
+
+
+@pytest.mark.parametrize("steps", [1, 5, 10])
+def test_sampler_shapes(steps):
+    m = tiny_model()
+    cond = dummy_condition(3, m.config)
+    det = m.sample(cond, num_steps=steps, eta=0.0, generator=torch.Generator().manual_seed(0))
+    assert det.trajectory.shape == (3, 8, 3) and det.chain.shape == (3, steps + 1, 8, 3)
+    assert det.log_probs is None and len(det.timesteps) == steps
+    sto = m.sample(cond, num_steps=steps, eta=1.0, generator=torch.Generator().manual_seed(0))
+    assert sto.log_probs.shape == (3, steps) and torch.isfinite(sto.log_probs).all()
+    # the trajectory is the unnormalised last chain state
+    assert torch.allclose(sto.trajectory, m.traj_norm.unnormalize(sto.chain[:, -1]))
+
+
+def test_one_step_log_prob_matches_hand_computation():
+    m = tiny_model()
+    cond = dummy_condition(2, m.config)
+    out = m.sample(cond, num_steps=4, eta=0.7, generator=torch.Generator().manual_seed(1))
+    # Step 0 by hand: t = 99 -> t_prev = 74.
+    t, t_prev = out.timesteps[0], out.timesteps[1]
+    ab_t = float(m.schedule.alphas_cumprod[t])
+    ab_p = float(m.schedule.alphas_cumprod[t_prev])
+    x_t, x_prev = out.chain[:, 0], out.chain[:, 1]
+    with torch.no_grad():
+        ctx, cvec = m.encode(cond)
+        eps = m.denoise(x_t, torch.full((2,), t), ctx, cvec)
+    x0 = ((x_t - math.sqrt(1 - ab_t) * eps) / math.sqrt(ab_t)).clamp(-4, 4)
+    eps = (x_t - math.sqrt(ab_t) * x0) / math.sqrt(1 - ab_t)
+    sigma = 0.7 * math.sqrt((1 - ab_p) / (1 - ab_t) * (1 - ab_t / ab_p))
+    mean = math.sqrt(ab_p) * x0 + math.sqrt(1 - ab_p - sigma**2) * eps
+    sigma_lp = max(sigma, 0.1)
+    by_hand = (-((x_prev - mean) ** 2) / (2 * sigma_lp**2) - math.log(sigma_lp) - 0.5 * math.log(2 * math.pi)).sum((1, 2))
+    assert torch.allclose(out.log_probs[:, 0], by_hand, atol=1e-4)
+    # and the batched recomputation used by RL agrees with the sampler for every step
+    lp, _, _ = m.chain_log_probs(cond, out.chain, out.timesteps, 0.7)
+    assert torch.allclose(lp, out.log_probs, atol=1e-3)
+
+
+def test_gaussian_log_prob_literal():
+    x = torch.tensor([[[1.0, 0.0, 0.0]]])
+    # N(1; 0, 2^2) + 2 x N(0; 0, 2^2) = 3 * (-log 2 - 0.5 log 2pi) - 1/8
+    want = 3 * (-math.log(2) - 0.5 * math.log(2 * math.pi)) - 0.125
+    assert float(gaussian_log_prob(x, torch.zeros_like(x), 2.0)) == pytest.approx(want)
+
+
+def test_ddim_eta0_is_deterministic_and_inverts_clean_noise():
+    # With the true eps, one DDIM step to t_prev = -1 returns x0 exactly.
+    x0 = torch.randn(4, 8, 3)
+    eps = torch.randn(4, 8, 3)
+    ab = 0.3
+    x_t = math.sqrt(ab) * x0 + math.sqrt(1 - ab) * eps
+    mean, sigma, x0_hat = ddim_step(x_t, eps, ab, 1.0, eta=0.0, clip_sample=None)
+    assert sigma == 0.0 and torch.allclose(mean, x0, atol=1e-5) and torch.allclose(x0_hat, x0, atol=1e-5)
+
+
+def test_advice_changes_the_sample():
+    m = tiny_model()
+    cond = dummy_condition(2, m.config)
+    a = m.sample(cond, eta=0.0, generator=torch.Generator().manual_seed(0)).trajectory
+    cond["advice"] = (cond["advice"] + 5) % m.config.num_actions
+    b = m.sample(cond, eta=0.0, generator=torch.Generator().manual_seed(0)).trajectory
+    assert not torch.allclose(a, b)
+
+
+def test_save_reload_sample_identical(tmp_path):
+    m = tiny_model()
+    m.traj_norm.fit(torch.randn(50, 8, 3) * 3 + 5)
+    m.ego_norm.fit(torch.randn(50, 4))
+    cond = dummy_condition(3, m.config)
+    m.save_pretrained(tmp_path / "head")
+    assert {p.name for p in (tmp_path / "head").iterdir()} == {"config.json", "model.safetensors", "README.md"}
+    r = DiffusionPlanner.from_pretrained(tmp_path / "head")
+    assert torch.equal(r.traj_norm.std, m.traj_norm.std)  # the normaliser travels with the weights
+    for eta in (0.0, 1.0):
+        a = m.sample(cond, eta=eta, generator=torch.Generator().manual_seed(7)).trajectory
+        b = r.sample(cond, eta=eta, generator=torch.Generator().manual_seed(7)).trajectory
+        assert torch.equal(a, b)
+    c = r.sample(cond, eta=1.0, generator=torch.Generator().manual_seed(8)).trajectory
+    assert not torch.equal(a, c)
+    m.save_pretrained(tmp_path / "head")  # overwriting an existing folder works
+    assert [p.name for p in tmp_path.iterdir()] == ["head"]
+
+
+def test_from_pretrained_names_missing_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        DiffusionPlanner.from_pretrained(tmp_path)
+
+
+def test_condition_errors_name_the_key():
+    m = tiny_model()
+    cond = dummy_condition(2, m.config)
+    del cond["advice"]
+    with pytest.raises(KeyError, match="advice"):
+        m.encode(cond)
+    cond = dummy_condition(2, m.config)
+    cond["raster"] = cond["raster"][:, :, :16]
+    with pytest.raises(ValueError, match="raster"):
+        m.encode(cond)
