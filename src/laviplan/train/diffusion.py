@@ -82,7 +82,8 @@ def group_advantages(rewards: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     """
     r = np.asarray(rewards, dtype=np.float64)
     std = r.std(axis=1, keepdims=True)
-    return np.where(std > 0, (r - r.mean(axis=1, keepdims=True)) / (std + eps), 0.0)
+    centred = r - r.mean(axis=1, keepdims=True)
+    return np.divide(centred, std + eps, out=np.zeros_like(r), where=std > 0)
 
 
 def resolve_model_dir(path: str | os.PathLike) -> Path:
@@ -388,6 +389,7 @@ def rft(
             grad_norm = accelerator.clip_grad_norm_(policy.parameters(), t.grad_clip)
             opt.step()
             opt.zero_grad(set_to_none=True)
+        loss, pg_loss, kl, bc = (v.detach() for v in (loss, pg_loss, kl, bc))
         done = step + 1
         bar.update(1)
         bar.set_postfix(reward=f"{rewards.mean():.3f}", kl=f"{float(kl):.3f}")

@@ -1,0 +1,72 @@
+"""r_align, r_safe, r_smooth of the diffusion head on literal trajectories with hand-computed answers."""
+
+import numpy as np
+import pytest
+
+from laviplan.actions import Action, Direction, Speed
+from laviplan.rewards.advice import (
+    alignment_reward,
+    get_trajectory_reward,
+    safety_reward,
+    smoothness_reward,
+    trajectory_jerk,
+)
+
+T = np.arange(1, 9) * 0.5
+
+
+def traj(x, y=None, h=None):
+    y = np.zeros(8) if y is None else y
+    h = np.zeros(8) if h is None else h
+    return np.stack([x, y, h], 1)
+
+
+def test_alignment_matches_classifier():
+    keep = traj(10 * T)
+    brake = traj(10 * T - 1.25 * T**2)
+    left = traj(8 * T, 0.3 * T**2, np.linspace(0.1, 0.8, 8))
+    group = np.stack([keep, brake, left])
+    assert alignment_reward(group, "<Straight, Keep>", v0=10.0).tolist() == [1.0, 0.0, 0.0]
+    assert alignment_reward(group, Action(Direction.STRAIGHT, Speed.DECELERATE), v0=10.0).tolist() == [0.0, 1.0, 0.0]
+    assert alignment_reward(group, "<Left, Keep>", v0=8.0).tolist() == [0.0, 0.0, 1.0]
+    bad = keep.copy()
+    bad[3, 0] = np.nan
+    assert alignment_reward(bad[None], "<Straight, Keep>", v0=10.0).tolist() == [0.0]
+    with pytest.raises(ValueError, match="not a primitive"):
+        alignment_reward(group, "go left")
+
+
+def test_safety_is_minus_the_share_of_colliding_steps():
+    overlap = np.array([[0.0, 0.0, 0.0, 0.0], [0.0, 0.5, 2.0, 0.0], [1.0, 1.0, 1.0, 1.0], [0, 0, 0, np.nan]])
+    assert safety_reward(overlap).tolist() == [0.0, -0.5, -1.0, -0.25]
+    with pytest.raises(ValueError, match=r"\(K, S\)"):
+        safety_reward(np.zeros(4))
+
+
+def test_jerk_by_hand():
+    # x = t^3 has jerk 6 exactly, and finite differences of a cubic are exact for the 3rd order.
+    x = traj(T**3)
+    j = trajectory_jerk(x[None], dt=0.5)  # p0 = 0 prepended: 9 points -> 6 jerks
+    assert j.shape == (1, 6, 2) and np.allclose(j[..., 0], 6.0) and np.allclose(j[..., 1], 0.0)
+    # smooth = -mean|j| / scale
+    assert smoothness_reward(x[None], jerk_scale=6.0).tolist() == pytest.approx([-1.0])
+    # with v0 the first velocity is given: positions 5, 10, ... at 10 m/s; v0 = 0 means a jump:
+    # v = [0, 10, 10, ...], a = [20, 0, 0, ...], j = [-40, 0, ...] over 7 jerks -> mean 40/7
+    y = traj(10 * T)
+    assert smoothness_reward(y[None], v0=[0.0, 0.0], jerk_scale=1.0).tolist() == pytest.approx([-40 / 7])
+    assert smoothness_reward(y[None], v0=10.0).tolist() == pytest.approx([0.0])
+
+
+def test_smoothness_prefers_the_smooth_trajectory():
+    rng = np.random.default_rng(0)
+    smooth = traj(10 * T)
+    zigzag = traj(10 * T, 0.5 * (-1) ** np.arange(8))
+    noisy = smooth + rng.normal(0, 0.3, smooth.shape)
+    r = smoothness_reward(np.stack([smooth, noisy, zigzag]), v0=10.0)
+    assert r[0] > r[1] > r[2]
+
+
+def test_table_names():
+    assert get_trajectory_reward("align").__name__ == "scene_alignment_reward"
+    with pytest.raises(KeyError, match="known: align, pdms, safe, smooth"):
+        get_trajectory_reward("saf")

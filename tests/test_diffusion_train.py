@@ -1,0 +1,121 @@
+"""Pretraining and GRPO loops of the diffusion head on synthetic tensors (no scenes needed)."""
+
+import hashlib
+
+import numpy as np
+import pytest
+import torch
+
+from laviplan.config import MetricsLogger
+from laviplan.models.diffusion import DiffusionPlanner, SceneTensors
+from laviplan.train.diffusion import group_advantages, pretrain, rft
+from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
+
+TINY_MODEL = dict(d_model=32, n_layers=1, n_heads=4, raster_size=32, encoder_channels=[8, 16], num_train_timesteps=100)
+
+
+def synthetic_tensors(n: int, seed: int = 0) -> SceneTensors:
+    """Trajectories whose lateral end offset follows the 'advice' index (0, 1, 2 -> right, straight, left)."""
+    g = torch.Generator().manual_seed(seed)
+    t = torch.arange(1, 9) * 0.5
+    speed = 5 + 5 * torch.rand(n, generator=g)
+    advice = torch.randint(0, 3, (n,), generator=g)
+    lat = (advice.float() - 1)[:, None] * 0.25 * t**2
+    x = speed[:, None] * t
+    traj = torch.stack([x, lat, torch.atan2(0.5 * (advice.float() - 1)[:, None] * t, speed[:, None])], -1)
+    return SceneTensors(
+        raster=(torch.rand(n, 3, 32, 32, generator=g) * 255).to(torch.uint8),
+        ego=torch.stack([speed, torch.zeros(n), torch.zeros(n), torch.zeros(n)], 1),
+        command=torch.full((n,), 1),
+        advice=advice,
+        trajectory=traj,
+        tokens=[f"s{i}" for i in range(n)],
+        actions=[None] * n,
+    )
+
+
+def pretrain_cfg(tmp_path, name="run", **train):
+    return DiffusionPretrainConfig.model_validate(
+        {"name": name, "seed": 0, "output_dir": str(tmp_path / name), "data": {"scenes": "unused"},
+         "model": TINY_MODEL,
+         "train": {"steps": 60, "batch_size": 32, "lr": 3e-3, "warmup_steps": 5, "log_every": 10,
+                   "eval_every": 60, "save_every": 60, **train}}
+    )
+
+
+def test_pretraining_lowers_the_loss(tmp_path):
+    data, val = synthetic_tensors(128, seed=0), synthetic_tensors(64, seed=1)
+    cfg = pretrain_cfg(tmp_path, steps=0 + 60)
+    from laviplan.train.diffusion import eval_eps_mse
+
+    torch.manual_seed(0)
+    fresh = DiffusionPlanner(cfg.model)
+    fresh.traj_norm.fit(data.trajectory)
+    fresh.ego_norm.fit(data.ego)
+    before = eval_eps_mse(fresh, val, seed=0)
+    res = pretrain(cfg, data, val, tmp_path / "run")
+    rows = MetricsLogger.read(tmp_path / "run" / "metrics.jsonl")
+    losses = [r["train/loss"] for r in rows if "train/loss" in r]
+    assert res["eval/loss"] < 0.8 * before, (before, res["eval/loss"])
+    assert losses[-1] < losses[0]
+    assert (tmp_path / "run" / "model" / "model.safetensors").is_file()
+    # the saved normaliser is the data's
+    head = DiffusionPlanner.from_pretrained(tmp_path / "run" / "model")
+    assert torch.allclose(head.traj_norm.mean, data.trajectory.mean(0))
+
+
+def _digest(folder):
+    return hashlib.sha256((folder / "model.safetensors").read_bytes()).hexdigest()
+
+
+def test_resume_equals_straight_run(tmp_path):
+    data = synthetic_tensors(64)
+    straight = pretrain_cfg(tmp_path, "straight", steps=4, save_every=2, log_every=1)
+    pretrain(straight, data, None, tmp_path / "straight")
+    first = pretrain_cfg(tmp_path, "resumed", steps=2, save_every=2, log_every=1)
+    pretrain(first, data, None, tmp_path / "resumed")
+    again = first.model_copy(update={"resume": True, "train": first.train.model_copy(update={"steps": 4})})
+    pretrain(again, data, None, tmp_path / "resumed")
+    a = DiffusionPlanner.from_pretrained(tmp_path / "straight" / "model").state_dict()
+    b = DiffusionPlanner.from_pretrained(tmp_path / "resumed" / "model").state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    ckpts = sorted(p.name for p in (tmp_path / "resumed" / "checkpoints").iterdir())
+    assert ckpts == ["checkpoint-2", "checkpoint-4"]
+
+
+def test_group_advantages():
+    adv = group_advantages(np.array([[1.0, 2.0, 3.0], [5.0, 5.0, 5.0]]), eps=0.0)
+    assert np.allclose(adv[0], [-1.224744871, 0.0, 1.224744871]) and adv[1].tolist() == [0.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("loss", ["ppo", "reinforce"])
+def test_rft_changes_policy_not_reference(tmp_path, loss):
+    data = synthetic_tensors(64)
+    pretrain(pretrain_cfg(tmp_path, "pre", steps=30), data, None, tmp_path / "pre")
+    ref_dir = tmp_path / "pre" / "model"
+    ref_hash = _digest(ref_dir)
+
+    def reward_fn(i, traj):  # prefer ending 1 m to the left; spreads within a group
+        r = -np.abs(traj[:, -1, 1] - 1.0)
+        return r, {"lateral": r}
+
+    cfg = DiffusionRFTConfig.model_validate(
+        {"name": "rft", "output_dir": str(tmp_path / "rft"), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
+         "sampler": {"num_steps": 4, "eta": 1.0},
+         "train": {"steps": 3, "scenes_per_step": 4, "group_size": 4, "loss": loss,
+                   "ppo_epochs": 2 if loss == "ppo" else 1, "lr": 1e-3, "warmup_steps": 0,
+                   "log_every": 1, "save_every": 3, "bc_batch_size": 8}}
+    )
+    res = rft(cfg, data, reward_fn, tmp_path / "rft", val=data, val_reward_fn=reward_fn)
+    rows = [r for r in MetricsLogger.read(tmp_path / "rft" / "metrics.jsonl") if "train/loss" in r]
+    assert len(rows) == 3 and all(abs(r["train/pg_loss"]) > 0 for r in rows)
+    assert all(r["train/reward_std_in_group"] > 0 for r in rows)
+    assert rows[-1]["train/kl"] > 0  # the policy moved away from the reference
+    assert _digest(ref_dir) == ref_hash  # the reference on disk is untouched
+    pol = DiffusionPlanner.from_pretrained(res["model_dir"]).state_dict()
+    ref = DiffusionPlanner.from_pretrained(ref_dir).state_dict()
+    changed = [k for k in pol if not torch.equal(pol[k], ref[k])]
+    assert changed and not any("norm.mean" in k or "norm.std" in k for k in changed)
+    saved = DiffusionPlanner.from_pretrained(res["model_dir"]).config.sampler
+    assert saved.eta == 0.0 and saved.num_steps == 4
+    assert "eval/reward" in res and "eval_initial/reward" in res
