@@ -142,3 +142,12 @@ def test_condition_errors_name_the_key():
     cond["raster"] = cond["raster"][:, :, :16]
     with pytest.raises(ValueError, match="raster"):
         m.encode(cond)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Two cores shared by several jobs: one torch thread is much faster than two here."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

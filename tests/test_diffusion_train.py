@@ -14,6 +14,15 @@ from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRF
 TINY_MODEL = dict(d_model=32, n_layers=1, n_heads=4, raster_size=32, encoder_channels=[8, 16], num_train_timesteps=100)
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Two cores shared by several jobs: one torch thread is much faster than two here."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def synthetic_tensors(n: int, seed: int = 0) -> SceneTensors:
     """Trajectories whose lateral end offset follows the 'advice' index (0, 1, 2 -> right, straight, left)."""
     g = torch.Generator().manual_seed(seed)

@@ -63,6 +63,8 @@ class StrictModel(BaseModel):
 # so that importing this module never imports torch. Issues that add a stage add a line here.
 STAGE_CONFIGS: dict[str, str] = {
     "rewards": "laviplan.rewards.config:RewardsConfig",
+    "dpretrain": "laviplan.train.diffusion_config:DiffusionPretrainConfig",
+    "drft": "laviplan.train.diffusion_config:DiffusionRFTConfig",
 }
 
 

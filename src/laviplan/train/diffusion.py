@@ -356,9 +356,9 @@ def rft(
         for g in opt.param_groups:
             g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=False)
         # 1. Sample G chains per scene with the current policy (eta > 0).
-        cond = {k: v.repeat_interleave(G, 0) for k, v in train.condition(idx, device).items()}
+        cond = train.condition(idx, device)  # B scenes; the G chains of a scene share its encoding
         policy.eval()
-        out = core.sample(cond, num_steps=T, eta=s.eta, generator=gen, sampler=s)
+        out = core.sample(cond, num_steps=T, eta=s.eta, generator=gen, sampler=s, num_samples=G)
         chain, old_logp = out.chain, out.log_probs
         # 2. Rewards on x0 and group-normalised advantages.
         traj = out.trajectory.cpu().numpy().reshape(B, G, *out.trajectory.shape[1:])

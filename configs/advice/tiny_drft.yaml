@@ -1,0 +1,34 @@
+# laviplan diffusion rft --config configs/advice/tiny_drft.yaml
+# Tiny twin (2 CPU cores, a few minutes). Full reward (motion + collision + smoothness), T = 10: the paper's best setting.
+# Needs the pretrained head first: laviplan diffusion pretrain --config configs/advice/tiny_dpretrain.yaml
+name: tiny
+seed: 0
+output_dir: outputs/diffusion-rft/tiny
+init_from: outputs/diffusion-pretrain/tiny
+data:
+  scenes: outputs/synth-bev
+  train_split: train
+  val_split: val
+sampler:
+  num_steps: 10
+  eta: 1.0
+  sigma_min_sample: 0.04
+  sigma_min_logp: 0.1
+reward:
+  align: 1.0
+  safe: 1.0
+  smooth: 0.2
+  pdms: 0.0
+train:
+  steps: 150
+  scenes_per_step: 8
+  group_size: 8
+  loss: ppo
+  ppo_epochs: 2
+  clip_range: 0.2
+  kl_coef: 0.05
+  bc_coef: 0.1
+  lr: 0.0001
+  eval_every: 50
+  eval_scenes: 64
+  save_every: 50
