@@ -8,8 +8,9 @@ do not take trl's ``completions`` signature and live in their own table
 
 - :func:`alignment_reward` (r_align): 1 if ``classify_trajectory(x0)`` equals the advice, else 0.
 - :func:`safety_reward` (r_safe): minus the share of time steps at which the ego box overlaps an
-  agent box; the overlaps come from the PDM scorer's own geometry
-  (:func:`scene_safety_reward`).
+  agent box; :func:`scene_safety_reward` gets the overlaps from the PDM scorer's own geometry
+  (``laviplan.metrics.pdms.collision_overlap`` on the trajectory interpolated to 0.1 s, t = 0.1 .. 4 s;
+  raw occupancy overlap, no at-fault rules).
 - :func:`smoothness_reward` (r_smooth): minus the mean jerk magnitude over a jerk scale.
 
 >>> import numpy as np
@@ -156,9 +157,10 @@ def scene_smoothness_reward(scene, trajectories, advice=None, jerk_scale: float 
 
 def scene_safety_reward(scene, trajectories, advice=None, **params) -> np.ndarray:
     """r_safe for one scene, with the ego-agent overlaps from the PDM scorer's geometry."""
-    from laviplan.metrics.pdms import collision_overlap  # numpy + shapely; imported lazily
+    from laviplan.metrics.pdms import collision_overlap, interpolate_trajectories  # numpy + shapely
 
-    return safety_reward(collision_overlap(scene, np.asarray(trajectories, dtype=np.float64)))
+    states = interpolate_trajectories(np.asarray(trajectories, dtype=np.float64))  # (K, 41, 3) at 0.1 s
+    return safety_reward(collision_overlap(scene, states[:, 1:], dt=0.1, t0=0.1))  # t = 0 is given
 
 
 def scene_pdms_reward(scene, trajectories, advice=None, simulate: bool = True, **params) -> np.ndarray:

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from laviplan.config import ConfigError, MetricsLogger, dump_config, make_run_dir, write_json_atomic, write_text_atomic
-from laviplan.models.diffusion import DiffusionPlanner, SceneTensors
+from laviplan.models.diffusion import NO_ADVICE, DiffusionPlanner, SceneTensors
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
 log = logging.getLogger(__name__)
@@ -223,7 +223,11 @@ def pretrain(
         idx = rng.choice(len(train), size=t.batch_size, replace=len(train) < t.batch_size)
         for g in opt.param_groups:
             g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=True)
-        loss, info = model(train.batch(idx, accelerator.device), generator=gen)
+        batch = train.batch(idx, accelerator.device)
+        if t.advice_dropout > 0:
+            drop = torch.from_numpy(rng.random(len(idx)) < t.advice_dropout).to(accelerator.device)
+            batch["advice"] = torch.where(drop, torch.full_like(batch["advice"], NO_ADVICE), batch["advice"])
+        loss, info = model(batch, generator=gen)
         accelerator.backward(loss)
         grad_norm = accelerator.clip_grad_norm_(model.parameters(), t.grad_clip)
         opt.step()

@@ -53,6 +53,9 @@ class PretrainTrainConfig(StrictModel):
     save_every: int = Field(200, ge=1, description="atomic checkpoint every N steps (resume restarts from it)")
     keep_checkpoints: int = Field(2, ge=1, description="newest checkpoints kept")
     mixed_precision: Literal["no", "fp16", "bf16"] = Field("no", description="accelerate mixed precision")
+    advice_dropout: float = Field(
+        0.1, ge=0.0, lt=1.0, description="share of samples trained with 'no advice' (so unparseable advice has a meaning)"
+    )
 
 
 class DiffusionPretrainConfig(_RunConfig):

@@ -1,0 +1,122 @@
+"""The joint advisor -> planner pipeline: advice for each scene goes into the diffusion head, whose
+trajectory the PDM scorer judges (``laviplan eval navsim --planner DIR --advice expert|FILE``).
+
+- :func:`load_advice`: ``"expert"`` (each scene's expert primitive) or a predictions file of
+  ``laviplan eval advice`` (JSONL; one record per scene, keyed by ``token`` or ``id``, advice text
+  under ``advice`` / ``prediction`` / ``primitive`` / ``completion``, e.g. ``"<Left, Acc>"`` or a
+  full ``<think>..</think><answer><Left, Acc></answer>`` completion). Unparseable advice becomes
+  "no advice" (the head was pretrained with advice dropout for that) and is counted.
+- :func:`plan_scenes`: deterministic (eta = 0) DDIM trajectories of a head for scenes and advice.
+- :func:`score_planner`: PDMS means, the collision rate and the alignment with the advice.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from laviplan.config import ConfigError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["load_advice", "plan_scenes", "score_planner", "ADVICE_TEXT_KEYS", "PDMS_KEYS"]
+
+ADVICE_TEXT_KEYS = ("advice", "prediction", "primitive", "completion")
+PDMS_KEYS = ("nc", "dac", "ttc", "ep", "c", "pdms")
+
+
+def load_advice(spec: str | os.PathLike, scenes: Sequence[Any], key: str = "--advice") -> tuple[list[Any], dict[str, int]]:
+    """The advice (``Action`` or None) for each scene, and counts ``{"parsed": n, "unparseable": m}``."""
+    from laviplan.actions import parse_action
+    from laviplan.models.diffusion import scene_advice
+
+    if str(spec) == "expert":
+        return [scene_advice(sc) for sc in scenes], {"parsed": len(scenes), "unparseable": 0}
+    if str(spec).startswith("advisor"):
+        raise ConfigError(f"{key}: a live advisor ('advisor DIR') is not available yet; pass 'expert' or a predictions FILE")
+    path = Path(spec)
+    if not path.is_file():
+        raise ConfigError(f"{key}: advice file not found: {path} (expected 'expert' or a JSONL predictions file)")
+    by_token: dict[str, str] = {}
+    with open(path, encoding="utf-8") as fh:
+        for n, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise ConfigError(f"{path}:{n}: invalid JSON ({exc.msg})") from None
+            token = rec.get("token", rec.get("id")) if isinstance(rec, dict) else None
+            if token is None:
+                raise ConfigError(f"{path}:{n}: record has no 'token' (or 'id')")
+            text = next((rec[k] for k in ADVICE_TEXT_KEYS if k in rec), None)
+            if text is None:
+                raise ConfigError(f"{path}:{n}: record '{token}' has none of {', '.join(ADVICE_TEXT_KEYS)}")
+            if isinstance(text, list):  # chat messages
+                text = text[-1].get("content", "") if text and isinstance(text[-1], dict) else ""
+            by_token[str(token)] = str(text)
+    missing = [str(sc.token) for sc in scenes if str(sc.token) not in by_token]
+    if missing:
+        raise ConfigError(f"{path}: no advice for scene token '{missing[0]}' ({len(missing)} missing)")
+    actions = [parse_action(by_token[str(sc.token)]) for sc in scenes]
+    bad = sum(a is None for a in actions)
+    if bad:
+        log.warning("%d of %d advice records are unparseable; the head plans without advice for them", bad, len(actions))
+    return actions, {"parsed": len(actions) - bad, "unparseable": bad}
+
+
+def plan_scenes(
+    model_dir: str | os.PathLike,
+    scenes: Sequence[Any],
+    advice: Sequence[Any],
+    seed: int = 0,
+    batch_size: int = 256,
+    num_steps: int | None = None,
+) -> np.ndarray:
+    """(N, 8, 3) deterministic (eta = 0) trajectories of the head in ``model_dir`` for the scenes.
+
+    ``num_steps`` defaults to the head's saved sampler (the T it was refined with). The initial
+    noise comes from ``seed``, batch by batch, so results do not depend on the machine.
+    """
+    import torch
+
+    from laviplan.models.diffusion import DiffusionPlanner, SceneTensors
+    from laviplan.train.diffusion import resolve_model_dir
+
+    model = DiffusionPlanner.from_pretrained(resolve_model_dir(model_dir)).eval()
+    data = SceneTensors.from_scenes(list(scenes), model.config.raster_size, advice=list(advice))
+    out = []
+    for start in range(0, len(data), batch_size):
+        idx = np.arange(start, min(start + batch_size, len(data)))
+        gen = torch.Generator().manual_seed(seed * 1_000_003 + start)
+        res = model.sample(data.condition(idx), num_steps=num_steps, eta=0.0, generator=gen)
+        out.append(res.trajectory.double().numpy())
+    return np.concatenate(out, axis=0)
+
+
+def score_planner(scenes: Sequence[Any], trajectories: np.ndarray, advice: Sequence[Any] | None = None) -> dict[str, Any]:
+    """Means of ``nc, dac, ttc, ep, c, pdms``, ``collision_rate`` (share of scenes with an at-fault
+    collision, NC < 1), ``alignment`` (share whose trajectory's primitive equals the advice, when
+    given) and per-scene rows."""
+    from laviplan.metrics.pdms import score_scene
+    from laviplan.rewards.advice import scene_alignment_reward
+
+    rows = []
+    for i, sc in enumerate(scenes):
+        s = score_scene(sc, trajectories[i : i + 1])
+        row = {"token": str(sc.token), **{k: float(s[k][0]) for k in PDMS_KEYS}}
+        if advice is not None and advice[i] is not None:
+            row["aligned"] = float(scene_alignment_reward(sc, trajectories[i : i + 1], advice[i])[0])
+        rows.append(row)
+    means = {k: float(np.mean([r[k] for r in rows])) for k in PDMS_KEYS}
+    means["collision_rate"] = float(np.mean([r["nc"] < 1 for r in rows]))
+    aligned = [r["aligned"] for r in rows if "aligned" in r]
+    if aligned:
+        means["alignment"] = float(np.mean(aligned))
+    means["count"] = len(rows)
+    return {"metrics": means, "scenes": rows}

@@ -1,0 +1,76 @@
+"""The architecture and schedule of the diffusion trajectory head (pydantic only, no torch).
+
+Kept apart from :mod:`laviplan.models.diffusion` so that configs load (and are validated) without
+importing torch. It is written to ``<dir>/config.json`` by ``save_pretrained``.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from laviplan.config import StrictModel
+
+__all__ = ["DiTConfig", "SamplerConfig"]
+
+
+class SamplerConfig(StrictModel):
+    """DDIM sampling: steps, stochasticity and the clamps that make per-step log-probs usable."""
+
+    num_steps: int = Field(10, ge=1, le=1000, description="DDIM denoising steps T (paper best: 10)")
+    eta: float = Field(0.0, ge=0.0, le=1.0, description="DDIM eta; 0 = deterministic, > 0 = stochastic (RL)")
+    sigma_min_sample: float = Field(
+        0.04, ge=0.0, description="lower clamp on the step sigma when sampling with eta > 0 (ReCogDrive: 0.04)"
+    )
+    sigma_min_logp: float = Field(
+        0.1, ge=0.0, description="lower clamp on the step sigma inside the Gaussian log-prob (ReCogDrive: 0.1)"
+    )
+    noise_clip: float = Field(3.0, gt=0.0, description="clip the sampling noise z to [-noise_clip, noise_clip]")
+
+
+class DiTConfig(StrictModel):
+    """A small DiT denoiser over the 8 future poses (x, y, heading) plus its DDPM schedule."""
+
+    horizon: int = Field(8, ge=1, description="future poses predicted (NAVSIM: 8 at 0.5 s)")
+    pose_dim: Literal[3] = Field(3, description="x, y, heading per pose")
+    d_model: int = Field(64, ge=8, description="transformer width")
+    n_layers: int = Field(2, ge=1, description="DiT blocks")
+    n_heads: int = Field(4, ge=1, description="attention heads (must divide d_model)")
+    mlp_ratio: float = Field(4.0, gt=0.0, description="MLP hidden size / d_model")
+    dropout: float = Field(0.0, ge=0.0, lt=1.0, description="dropout in attention and MLP")
+    raster_size: int = Field(64, ge=16, description="BEV raster side in pixels fed to the encoder")
+    raster_channels: int = Field(3, ge=1, description="BEV raster channels (RGB)")
+    encoder_channels: list[int] = Field(
+        default_factory=lambda: [16, 32, 64],
+        description="conv channels of the BEV encoder; each stage halves the raster (tokens = (size/2^n)^2)",
+    )
+    ego_dim: int = Field(4, ge=1, description="ego status features: vx, vy, ax, ay")
+    num_commands: int = Field(4, ge=1, description="driving commands: left, straight, right, unknown")
+    num_actions: int = Field(
+        21, ge=1, description="advised primitives: the 20 Direction x Speed actions plus 'no advice'"
+    )
+    advice_in_adaln: bool = Field(
+        True,
+        description="also add the advice, command and ego embeddings to the adaLN conditioning vector "
+        "(besides cross-attention), which makes the head follow the advice more tightly",
+    )
+    num_train_timesteps: int = Field(1000, ge=2, description="DDPM training timesteps N")
+    beta_schedule: Literal["cosine", "linear"] = Field("cosine", description="DDPM noise schedule")
+    beta_start: float = Field(1e-4, gt=0.0, description="first beta of the linear schedule")
+    beta_end: float = Field(0.02, gt=0.0, description="last beta of the linear schedule")
+    clip_sample: float = Field(
+        4.0, gt=0.0, description="clip the predicted x0 to [-clip, clip] in normalised units"
+    )
+    sampler: SamplerConfig = Field(default_factory=SamplerConfig, description="default DDIM sampler")
+
+    @model_validator(mode="after")
+    def _check(self) -> "DiTConfig":
+        if self.d_model % self.n_heads:
+            raise ValueError(f"n_heads ({self.n_heads}) must divide d_model ({self.d_model})")
+        if self.raster_size % (2 ** len(self.encoder_channels)):
+            raise ValueError(
+                f"raster_size ({self.raster_size}) must be divisible by 2^len(encoder_channels) "
+                f"({2 ** len(self.encoder_channels)})"
+            )
+        return self
