@@ -14,5 +14,6 @@ for _key, _val in {
     "TRANSFORMERS_OFFLINE": "1",
     "WANDB_MODE": "disabled",
     "TOKENIZERS_PARALLELISM": "false",
+    "LAVIPLAN_DEMO_QUICK": "1",  # demo stages shrink to seconds inside tests
 }.items():
     os.environ[_key] = _val

@@ -70,3 +70,14 @@ def test_table_names():
     assert get_trajectory_reward("align").__name__ == "scene_alignment_reward"
     with pytest.raises(KeyError, match="known: align, pdms, safe, smooth"):
         get_trajectory_reward("saf")
+
+
+def test_scene_safety_uses_the_scorer_geometry():
+    from laviplan.data.scenes import Scene, example_scene_dict
+    from laviplan.rewards.advice import scene_safety_reward
+
+    scene = Scene.model_validate(example_scene_dict())  # lead car: centre x = 20 + 5t, length 4.5
+    fast = traj(10 * T)  # ego nose 10t + 4.049 reaches the lead's tail 17.75 + 5t at t = 2.74 s
+    # overlapping at t = 2.8, 2.9, ..., 4.0 (13 of the 40 steps 0.1 .. 4.0 s); the expert never
+    r = scene_safety_reward(scene, np.stack([fast, scene.expert_array]))
+    assert r.tolist() == pytest.approx([-13 / 40, 0.0])

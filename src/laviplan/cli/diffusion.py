@@ -21,10 +21,7 @@ def pretrain(
 ) -> None:
     """Pretrain the diffusion trajectory head (epsilon-MSE) on expert trajectories of BEV scenes.
 
-    The expert primitive of each scene is the advice it is conditioned on. Writes
-    outputs/diffusion-pretrain/<stamp>_<name>/ with config.yaml, metrics.jsonl, checkpoints/ and the
-    final head in model/ (save_pretrained: config.json + model.safetensors, normaliser included).
-    Killed runs continue with resume=true.
+    The expert primitive of each scene is the advice it is conditioned on. Writes outputs/diffusion-pretrain/<stamp>_<name>/ (or output_dir) with config.yaml, metrics.jsonl, checkpoints/ and the final head in model/ (config.json + model.safetensors, normaliser included). A killed run continues with resume=true.
     """
     from laviplan.config import load_config
     from laviplan.train.diffusion import run_pretrain
@@ -43,10 +40,7 @@ def rft(
 ) -> None:
     """Refine a pretrained head by GRPO over stochastic DDIM chains (eta > 0).
 
-    G chains per scene, reward w1 r_align + w2 r_safe + w3 r_smooth (+ w4 pdms), advantages
-    normalised within each group, PPO-clip per denoising step (or REINFORCE), KL and behaviour
-    cloning against the frozen pretrained head (init_from). Writes
-    outputs/diffusion-rft/<stamp>_<name>/ with the refined head in model/ (it samples with eta=0).
+    G chains per scene; reward w1 r_align + w2 r_safe + w3 r_smooth (+ w4 pdms); advantages normalised within each group; PPO-clip per denoising step (or REINFORCE); KL and behaviour cloning against the frozen pretrained head (init_from). Writes outputs/diffusion-rft/<stamp>_<name>/ (or output_dir) with the refined head in model/, which samples with eta=0 and the T it was refined with.
     """
     from laviplan.config import load_config
     from laviplan.train.diffusion import run_rft

@@ -18,7 +18,7 @@ from laviplan.config import write_json_atomic
 
 log = logging.getLogger(__name__)
 
-STAGES: list[str] = ["rewards"]
+STAGES: list[str] = ["rewards", "planner"]
 
 
 def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None) -> dict[str, Any]:

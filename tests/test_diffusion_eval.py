@@ -1,0 +1,110 @@
+"""The joint planner evaluation, the diffusion CLI end to end, and the demo's planner stage."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from laviplan.cli import app
+from laviplan.config import ConfigError
+from laviplan.data.scenes import Scene, write_scenes
+from laviplan.data.synth.bev import generate_scenes
+from laviplan.eval.planner import load_advice, plan_scenes, score_planner
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def scenes_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("bev")
+    dicts, _ = generate_scenes(40, seed=3)
+    write_scenes(folder / "scenes.jsonl", [Scene.model_validate(d) for d in dicts])
+    return folder
+
+
+def _scenes(folder, split=None):
+    from laviplan.models.diffusion import load_scenes
+
+    return load_scenes(folder, split=split)
+
+
+def test_load_advice_expert_and_file(scenes_dir, tmp_path):
+    scenes = _scenes(scenes_dir)[:3]
+    actions, counts = load_advice("expert", scenes)
+    assert [str(a) for a in actions] == [s.primitive for s in scenes] and counts["unparseable"] == 0
+    f = tmp_path / "advice.jsonl"
+    f.write_text("\n".join(json.dumps(r) for r in [
+        {"token": scenes[0].token, "advice": "<Left, Acc>"},
+        {"id": scenes[1].token, "completion": "<think>x</think><answer><Straight, Stop></answer>"},
+        {"token": scenes[2].token, "prediction": "no idea"},
+    ]) + "\n")
+    actions, counts = load_advice(f, scenes)
+    assert [str(a) if a else None for a in actions] == ["<Left, Acc>", "<Straight, Stop>", None]
+    assert counts == {"parsed": 2, "unparseable": 1}
+    f.write_text(json.dumps({"token": scenes[0].token, "advice": "<Left, Acc>"}) + "\n")
+    with pytest.raises(ConfigError, match=f"no advice for scene token '{scenes[1].token}'"):
+        load_advice(f, scenes)
+    f.write_text("{oops\n")
+    with pytest.raises(ConfigError, match=r"advice.jsonl:1: invalid JSON"):
+        load_advice(f, scenes)
+    with pytest.raises(ConfigError, match="advisor"):
+        load_advice("advisor", scenes)
+    with pytest.raises(ConfigError, match="advice file not found"):
+        load_advice(tmp_path / "nope.jsonl", scenes)
+
+
+def test_cli_pretrain_rft_and_joint_eval(scenes_dir, tmp_path):
+    runner = CliRunner()
+    tiny = ["model.d_model=32", "model.n_layers=1", "model.raster_size=32", "model.encoder_channels=[8,16]",
+            "model.num_train_timesteps=100"]
+    pre = tmp_path / "pre"
+    res = runner.invoke(app, ["diffusion", "pretrain", "--config", "configs/advice/tiny_dpretrain.yaml",
+                              f"data.scenes={scenes_dir}", f"output_dir={pre}", "train.steps=6",
+                              "train.batch_size=8", "train.save_every=3", *tiny])
+    assert res.exit_code == 0, res.output
+    assert (pre / "model" / "model.safetensors").is_file() and (pre / "checkpoints" / "checkpoint-6").is_dir()
+    rft = tmp_path / "rft"
+    res = runner.invoke(app, ["diffusion", "rft", "--config", "configs/advice/tiny_t5_drft.yaml",
+                              f"data.scenes={scenes_dir}", f"output_dir={rft}", f"init_from={pre}",
+                              "train.steps=2", "train.scenes_per_step=2", "train.group_size=4",
+                              "train.eval_scenes=2", "train.bc_batch_size=4"])
+    assert res.exit_code == 0, res.output
+    rows = [json.loads(x) for x in (rft / "metrics.jsonl").read_text().splitlines()]
+    assert any("train/align" in r and "train/safe" in r and "train/smooth" in r for r in rows)
+    test = _scenes(scenes_dir, "test")
+    advice, _ = load_advice("expert", test)
+    a = plan_scenes(rft, test, advice, seed=0)
+    b = plan_scenes(rft / "model", test, advice, seed=0)
+    assert a.shape == (len(test), 8, 3) and np.array_equal(a, b)  # a run folder or its model/ folder
+    m = score_planner(test, a, advice)["metrics"]
+    assert set(m) >= {"nc", "dac", "ttc", "ep", "c", "pdms", "collision_rate", "alignment"} and 0 <= m["pdms"] <= 1
+    expert = score_planner(test, np.stack([s.expert_array for s in test]), advice)["metrics"]
+    assert expert["pdms"] == pytest.approx(1.0) and expert["alignment"] == 1.0 and expert["collision_rate"] == 0.0
+
+
+def test_cli_config_errors_exit_2(tmp_path):
+    res = CliRunner().invoke(app, ["diffusion", "rft", "--config", "configs/advice/tiny_drft.yaml", "train.grup_size=4"])
+    assert res.exit_code == 2 and "unknown key 'train.grup_size' (did you mean 'train.group_size'?)" in res.output
+    res = CliRunner().invoke(app, ["diffusion", "rft", "--config", "configs/advice/tiny_drft.yaml", "sampler.eta=0"])
+    assert res.exit_code == 2 and "sampler.eta must be > 0" in res.output
+    res = CliRunner().invoke(app, ["diffusion", "pretrain", "--config", "configs/advice/tiny_dpretrain.yaml",
+                                   f"data.scenes={tmp_path}", f"output_dir={tmp_path / 'run'}"])
+    assert res.exit_code == 2 and "scenes file not found" in res.output
+
+
+def test_demo_planner_stage(tmp_path):
+    from laviplan.demo import planner
+
+    out = planner.run(tmp_path, 0, {})
+    for row in ("constant_velocity", "reference", "rft", "expert"):
+        assert set(out[row]) >= {"nc", "dac", "ttc", "ep", "c", "pdms", "collision_rate"}
+    assert out["expert"]["pdms"] == pytest.approx(1.0)
+    assert (tmp_path / "planner_report.md").is_file() and (tmp_path / "planner" / "test_scenes.png").is_file()
