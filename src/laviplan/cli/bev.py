@@ -34,5 +34,63 @@ def synth_bev(
     typer.echo(f"scenes: {Path(out) / 'scenes.jsonl'}")
 
 
+@exits_on_config_error
+def eval_navsim(
+    scenes: Path = typer.Option(..., "--scenes", help="scenes JSONL (DESIGN.md 3.3)"),
+    predictions: Optional[Path] = typer.Option(
+        None, "--predictions", help="JSONL of {token, trajectory: 8 x [x, y, heading]}, one per scene"
+    ),
+    planner: Optional[str] = typer.Option(
+        None, "--planner", help="built-in baseline instead of predictions: expert, constant_velocity or stop"
+    ),
+    output: Optional[Path] = typer.Option(None, "--output", help="folder for metrics.json and scenes.jsonl"),
+    no_simulate: bool = typer.Option(
+        False, "--no-simulate", help="score the 10 Hz interpolation directly (no LQR + bicycle tracking)"
+    ),
+) -> None:
+    """Score trajectories with the NAVSIM-v1.1-style PDM score (NC, DAC, TTC, EP, comfort, PDMS).
+
+    Give --predictions FILE or --planner NAME. Prints the paper's NAVSIM table; with --output
+    writes metrics.json (means and count) and scenes.jsonl (per-scene scores).
+    """
+    from laviplan.eval.navsim import evaluate_navsim, format_table
+
+    metrics = evaluate_navsim(scenes, predictions, planner, output, simulate=not no_simulate, progress=True)
+    name = planner or (predictions.stem if predictions else "predictions")
+    typer.echo(format_table(metrics, name))
+    if output is not None:
+        typer.echo(f"metrics: {Path(output) / 'metrics.json'}")
+
+
+@exits_on_config_error
+def viz_scenes(
+    scenes: Path = typer.Option(..., "--scenes", help="scenes JSONL"),
+    out: Path = typer.Option(..., "--out", help="folder for <token>.png"),
+    predictions: Optional[Path] = typer.Option(None, "--predictions", help="optional predictions JSONL to overlay"),
+    limit: int = typer.Option(16, "--limit", min=1, help="draw at most this many scenes"),
+    size: int = typer.Option(512, "--size", min=64, help="image side in pixels"),
+    meters: float = typer.Option(80.0, help="image side in metres"),
+) -> None:
+    """Draw BEV scenes as PNG: road, lanes, route, agents, the expert (green) and, with
+    --predictions, the simulated prediction (magenta) with its first at-fault collision in red."""
+    from laviplan.config import ConfigError
+    from laviplan.data.scenes import SceneError, read_scenes
+    from laviplan.eval.navsim import read_predictions
+    from laviplan.viz.scenes import draw_scenes
+
+    try:
+        items = read_scenes(scenes)[:limit]
+    except SceneError as exc:
+        raise ConfigError(str(exc)) from None
+    preds = None
+    if predictions is not None:
+        all_tokens = [s.token for s in read_scenes(scenes)]
+        preds = read_predictions(predictions, all_tokens)
+    paths = draw_scenes(items, out, preds, size=size, meters=meters)
+    typer.echo(f"wrote {len(paths)} images to {out}")
+
+
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     groups["data"].command("synth-bev")(synth_bev)
+    groups["eval"].command("navsim")(eval_navsim)
+    groups["viz"].command("scenes")(viz_scenes)

@@ -1,0 +1,64 @@
+"""``laviplan eval navsim`` and ``laviplan viz scenes``."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from laviplan.cli import app
+from laviplan.config import ConfigError
+from laviplan.data.scenes import example_scene_dict, write_scenes
+from laviplan.eval.navsim import evaluate_navsim
+
+
+@pytest.fixture()
+def scenes_file(tmp_path):
+    a, b = example_scene_dict(), example_scene_dict()
+    b["token"] = "second"
+    write_scenes(tmp_path / "scenes.jsonl", [a, b])
+    return tmp_path / "scenes.jsonl"
+
+
+def write_preds(path, rows):
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return path
+
+
+def test_planners_and_outputs(scenes_file, tmp_path):
+    m = evaluate_navsim(scenes_file, planner="expert", output=tmp_path / "out")
+    assert m["count"] == 2 and m["pdms"] == 1.0
+    saved = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert set(saved) >= {"nc", "dac", "ttc", "ep", "c", "pdms", "count"}
+    rows = [json.loads(x) for x in (tmp_path / "out" / "scenes.jsonl").read_text().splitlines()]
+    assert [r["token"] for r in rows] == ["example", "second"]
+    stop = evaluate_navsim(scenes_file, planner="stop")
+    assert stop["ep"] < 0.5 and stop["pdms"] < 1.0  # braking from 5 m/s vs the expert's 20 m
+
+
+def test_prediction_errors_name_the_token(scenes_file, tmp_path):
+    ok = {"token": "example", "trajectory": example_scene_dict()["expert"]}
+    with pytest.raises(ConfigError, match="no prediction for token 'second'"):
+        evaluate_navsim(scenes_file, write_preds(tmp_path / "p1.jsonl", [ok]))
+    extra = {"token": "nope", "trajectory": ok["trajectory"]}
+    second = dict(ok, token="second")
+    with pytest.raises(ConfigError, match="unknown token 'nope'"):
+        evaluate_navsim(scenes_file, write_preds(tmp_path / "p2.jsonl", [ok, second, extra]))
+    short = {"token": "second", "trajectory": ok["trajectory"][:7]}
+    with pytest.raises(ConfigError, match=r"token 'second'.*shape \(7, 3\)"):
+        evaluate_navsim(scenes_file, write_preds(tmp_path / "p3.jsonl", [ok, short]))
+
+
+def test_cli_table_and_exit_code(scenes_file, tmp_path):
+    preds = write_preds(tmp_path / "p.jsonl", [
+        {"token": t, "trajectory": example_scene_dict()["expert"]} for t in ("example", "second")])
+    runner = CliRunner()
+    res = runner.invoke(app, ["eval", "navsim", "--scenes", str(scenes_file), "--predictions", str(preds),
+                              "--output", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert "| Method" in res.output and "PDMS" in res.output and "100.0" in res.output
+    res = runner.invoke(app, ["eval", "navsim", "--scenes", str(scenes_file), "--planner", "teleport"])
+    assert res.exit_code == 2 and "teleport" in res.output
+    res = runner.invoke(app, ["viz", "scenes", "--scenes", str(scenes_file), "--out", str(tmp_path / "v"),
+                              "--predictions", str(preds), "--size", "128"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "v" / "second.png").stat().st_size > 1000
