@@ -185,36 +185,49 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     for key, val in (("x", x), ("y", y), ("heading", h), ("v", v), ("a", a), ("steer", steer)):
         out[key][:, 0] = val
     out["yaw_rate"][:, 0] = v * np.tan(steer) / WHEELBASE
-    j = np.arange(_TRACK_HORIZON)
+    # The lateral LQR rolls the error state [lateral, heading, steering] forward 10 steps with the
+    # velocity profile v_m = v + a_cmd*DT*m and the reference curvatures. Every term of that
+    # rollout is a quadratic form in (v, w = a_cmd*DT) with constant or per-step coefficients,
+    # precomputed here, so each simulation step is a handful of (K,) operations.
+    nh = _TRACK_HORIZON
+    m = np.arange(nh, dtype=np.float64)
+    q = DT / WHEELBASE
+    s1, s2 = m.sum(), (m**2).sum()
+    t1, t2 = (m * (m - 1) / 2).sum(), (m * m * (m - 1) / 2).sum()
+    u1 = ((m - 1) * m * (2 * m - 1) / 6).sum()
+    u2 = (m * (m - 1) * m * (2 * m - 1) / 6).sum()
+    cn1, cn2 = nh, nh * (nh - 1) / 2  # C_N = q (v cn1 + w cn2)
+    dn1, dn2 = nh * (nh - 1) / 2, (nh - 1) * nh * (2 * nh - 1) / 6  # D_N = q (v dn1 + w dn2)
+    win = np.lib.stride_tricks.sliding_window_view(kappa, nh, axis=1)[:, : n - 1]  # (K, n-1, 10)
+    k0 = np.concatenate([np.zeros(win.shape[:2] + (1,)), np.cumsum(win, axis=2)], axis=2)  # K0[m]
+    k1 = np.concatenate([np.zeros(win.shape[:2] + (1,)), np.cumsum(win * m, axis=2)], axis=2)
+    p0, p1 = k0[..., :-1].sum(2), k1[..., :-1].sum(2)
+    p2, p3 = (k0[..., :-1] * m).sum(2), (k1[..., :-1] * m).sum(2)
+    k0n, k1n = k0[..., -1], k1[..., -1]
+    qa, qh = _Q_LAT[0], _Q_LAT[1]
+    b_lon = nh * DT
+    gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
     for i in range(n - 1):
         # Longitudinal: one-step LQR towards the reference speed 1 s ahead (or the stopper).
-        v_ref = seg_v[:, i + _TRACK_HORIZON - 1]
-        b_lon = _TRACK_HORIZON * DT
-        acc_lqr = -(b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON) * (v - v_ref)
+        v_ref = seg_v[:, i + nh - 1]
         stop = (v_ref <= _STOP_V) & (v <= _STOP_V)
-        acc_cmd = np.where(stop, -_STOP_GAIN * (v - v_ref), acc_lqr)
-        # Lateral: error state [lateral, heading, steering] w.r.t. the reference at step i.
-        xr, yr, hri = r[:, i, 0], r[:, i, 1], hr[:, i]
-        ey = -np.sin(hri) * (x - xr) + np.cos(hri) * (y - yr)
-        eh = wrap_angle(h - hri)
-        vk = v[:, None] + acc_cmd[:, None] * DT * j[None]  # (K, 10) velocity profile
-        kk = kappa[:, i : i + _TRACK_HORIZON]
-        c = vk * DT / WHEELBASE
-        # Closed form of the 10-step linear rollout with a constant steering rate u:
-        # eh_m = eh + steer*C_m + u*DT*D_m - G_m,  ey_N = ey + DT * sum_m v_m eh_m.
-        cum0 = np.concatenate([np.zeros((k, 1)), np.cumsum(c, axis=1)], axis=1)  # C_0..C_N
-        cum1 = np.concatenate([np.zeros((k, 1)), np.cumsum(c * j[None], axis=1)], axis=1)
-        cumg = np.concatenate([np.zeros((k, 1)), np.cumsum(vk * kk * DT, axis=1)], axis=1)
-        cm, dm, gm = cum0[:, :-1], cum1[:, :-1], cumg[:, :-1]
-        x_ey = ey + DT * (vk * (eh[:, None] + steer[:, None] * cm - gm)).sum(1)
-        x_eh = wrap_angle(eh + steer * cum0[:, -1] - cumg[:, -1])
-        x_st = steer
-        b_ey = DT * (vk * DT * dm).sum(1)
-        b_eh = DT * cum1[:, -1]
-        b_st = np.full(k, _TRACK_HORIZON * DT)
-        num = _Q_LAT[0] * b_ey * x_ey + _Q_LAT[1] * b_eh * x_eh + _Q_LAT[2] * b_st * x_st
-        den = _Q_LAT[0] * b_ey**2 + _Q_LAT[1] * b_eh**2 + _Q_LAT[2] * b_st**2 + _R_LAT
-        steer_rate_cmd = -num / den
+        acc_cmd = np.where(stop, -_STOP_GAIN * (v - v_ref), -gain_lon * (v - v_ref))
+        # Lateral: error state w.r.t. the reference pose at step i.
+        hri = hr[:, i]
+        ch, sh = np.cos(hri), np.sin(hri)
+        ey = -sh * (x - r[:, i, 0]) + ch * (y - r[:, i, 1])
+        eh = (h - hri + np.pi) % (2 * np.pi) - np.pi
+        w = acc_cmd * DT
+        vv, vw, ww = v * v, v * w, w * w
+        sum_v = nh * v + w * s1
+        sum_vc = q * (vv * s1 + vw * (t1 + s2) + ww * t2)
+        sum_vg = DT * (vv * p0[:, i] + vw * (p1[:, i] + p2[:, i]) + ww * p3[:, i])
+        x_ey = ey + DT * (eh * sum_v + steer * sum_vc - sum_vg)
+        x_eh = eh + steer * q * (v * cn1 + w * cn2) - DT * (v * k0n[:, i] + w * k1n[:, i])
+        x_eh = (x_eh + np.pi) % (2 * np.pi) - np.pi
+        b_ey = DT**2 * q * (vv * t1 + vw * (u1 + t2) + ww * u2)
+        b_eh = DT * q * (v * dn1 + w * dn2)
+        steer_rate_cmd = -(qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey**2 + qh * b_eh**2 + _R_LAT)
         # Kinematic bicycle with first-order actuator lags, Euler step.
         a_new = a + DT / (DT + _TAU_ACC) * (acc_cmd - a)
         ideal = steer + steer_rate_cmd * DT
@@ -223,7 +236,7 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
         yaw = v * np.tan(steer) / WHEELBASE
         x = x + v * np.cos(h) * DT
         y = y + v * np.sin(h) * DT
-        h = wrap_angle(h + yaw * DT)
+        h = h + yaw * DT  # unwrapped inside the loop, wrapped on output
         v = v + a_new * DT
         steer = np.clip(steer + steer_rate * DT, -_MAX_STEER, _MAX_STEER)
         a = a_new
@@ -234,6 +247,7 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
         out["a"][:, i + 1] = a
         out["steer"][:, i + 1] = steer
         out["yaw_rate"][:, i + 1] = v * np.tan(steer) / WHEELBASE
+    out["heading"] = wrap_angle(out["heading"])
     return out
 
 
