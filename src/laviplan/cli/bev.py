@@ -90,7 +90,29 @@ def viz_scenes(
     typer.echo(f"wrote {len(paths)} images to {out}")
 
 
+@exits_on_config_error
+def convert_navsim(
+    metric_cache: Path = typer.Option(..., "--metric-cache", help="NAVSIM v1.1 metric cache folder"),
+    out: Path = typer.Option(..., "--out", help="output scenes JSONL"),
+    token: Optional[list[str]] = typer.Option(None, "--token", help="convert only these tokens (repeatable)"),
+) -> None:
+    """Convert a NAVSIM v1.1 metric cache into our BEV scene JSONL (needs the navsim devkit;
+    see data_cards/navsim.md). The expert is then the PDM-Closed trajectory; use
+    laviplan.data.navsim.convert_cache_dir with a devkit SceneLoader for the human future."""
+    from laviplan.config import ConfigError
+    from laviplan.data.navsim import convert_cache_dir
+
+    if not metric_cache.is_dir():
+        raise ConfigError(f"metric cache folder not found: {metric_cache}")
+    try:
+        path = convert_cache_dir(metric_cache, out, tokens=token or None)
+    except ImportError as exc:
+        raise ConfigError(str(exc)) from None
+    typer.echo(f"scenes: {path}")
+
+
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     groups["data"].command("synth-bev")(synth_bev)
+    groups["data"].command("convert-navsim")(convert_navsim)
     groups["eval"].command("navsim")(eval_navsim)
     groups["viz"].command("scenes")(viz_scenes)
