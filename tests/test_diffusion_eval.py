@@ -79,6 +79,27 @@ def test_cli_pretrain_rft_and_joint_eval(scenes_dir, tmp_path):
     assert res.exit_code == 0, res.output
     rows = [json.loads(x) for x in (rft / "metrics.jsonl").read_text().splitlines()]
     assert any("train/align" in r and "train/safe" in r and "train/smooth" in r for r in rows)
+    out = tmp_path / "eval"
+    res = runner.invoke(app, ["eval", "navsim", "--scenes", str(scenes_dir / "scenes.jsonl"), "--split", "test",
+                              "--planner", "constant_velocity", "--planner", f"reference={pre}",
+                              "--planner", f"rft={rft / 'model'}", "--planner", "expert", "--output", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "| reference" in res.output and "| rft" in res.output and "Coll.%" in res.output
+    table = json.loads((out / "metrics.json").read_text())
+    assert list(table) == ["constant_velocity", "reference", "rft", "expert"]
+    assert table["expert"]["pdms"] == pytest.approx(1.0) and table["expert"]["alignment"] == 1.0
+    # the written predictions follow the contract: eval navsim --predictions scores them the same
+    from laviplan.eval.navsim import evaluate_navsim
+
+    write_scenes(tmp_path / "test.jsonl", _scenes(scenes_dir, "test"))
+    again = evaluate_navsim(tmp_path / "test.jsonl", predictions=out / "rft" / "predictions.jsonl")
+    assert again["pdms"] == pytest.approx(table["rft"]["pdms"], abs=1e-3)
+    res = runner.invoke(app, ["eval", "navsim", "--scenes", str(scenes_dir / "scenes.jsonl"),
+                              "--planner", "teleport_dir"])
+    assert res.exit_code == 2 and "teleport_dir" in res.output
+    res = runner.invoke(app, ["eval", "navsim", "--scenes", str(scenes_dir / "scenes.jsonl"),
+                              "--planner", str(rft), "--advice", "advisor", "--split", "test"])
+    assert res.exit_code == 2 and "advisor" in res.output
     test = _scenes(scenes_dir, "test")
     advice, _ = load_advice("expert", test)
     a = plan_scenes(rft, test, advice, seed=0)

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
 from laviplan.cli.common import exits_on_config_error, setup_logging
+from laviplan.config import ConfigError
 
 
 @exits_on_config_error
@@ -40,9 +41,20 @@ def eval_navsim(
     predictions: Optional[Path] = typer.Option(
         None, "--predictions", help="JSONL of {token, trajectory: 8 x [x, y, heading]}, one per scene"
     ),
-    planner: Optional[str] = typer.Option(
-        None, "--planner", help="built-in baseline instead of predictions: expert, constant_velocity or stop"
+    planners: Optional[List[str]] = typer.Option(
+        None,
+        "--planner",
+        help="built-in baseline instead of predictions (expert, constant_velocity, stop), or a diffusion "
+        "head folder (a diffusion pretrain/rft run or its model/; 'label=DIR' names the row); repeat for "
+        "several table rows",
     ),
+    advice: str = typer.Option(
+        "expert",
+        "--advice",
+        help="advice fed to diffusion heads: 'expert' (each scene's expert primitive) or a predictions FILE "
+        "of `eval advice` (JSONL with token + advice text); a live 'advisor DIR' is not available yet",
+    ),
+    split: Optional[str] = typer.Option(None, "--split", help="score only the scenes of this split (e.g. test)"),
     output: Optional[Path] = typer.Option(None, "--output", help="folder for metrics.json and scenes.jsonl"),
     no_simulate: bool = typer.Option(
         False, "--no-simulate", help="score the 10 Hz interpolation directly (no LQR + bicycle tracking)"
@@ -52,9 +64,25 @@ def eval_navsim(
 
     Give --predictions FILE or --planner NAME. Prints the paper's NAVSIM table; with --output
     writes metrics.json (means and count) and scenes.jsonl (per-scene scores).
-    """
-    from laviplan.eval.navsim import evaluate_navsim, format_table
 
+    The joint advisor -> planner pipeline: --planner DIR (a diffusion head) with --advice expert|FILE plans every scene with the advice as condition (DDIM, eta=0), and the table also gives the collision rate (share of scenes with NC < 1) and the alignment of each trajectory's primitive with the advice. Several --planner values give the paper's rows (e.g. --planner constant_velocity --planner reference=RUN1 --planner rft=RUN2 --planner expert); --output then gets one folder per row with predictions.jsonl, metrics.json and scenes.jsonl.
+    """
+    from laviplan.eval.navsim import PLANNERS, evaluate_navsim, format_table
+
+    heads = [p for p in planners or [] if p not in PLANNERS]
+    if predictions is None and planners and (heads or len(planners) > 1 or split is not None):
+        from laviplan.eval.planner import evaluate_planners, format_rows
+
+        if no_simulate:
+            raise ConfigError("--no-simulate is only available with --predictions or one built-in --planner")
+        rows = evaluate_planners(scenes, planners, advice=advice, output=output, split=split)
+        typer.echo(format_rows(rows))
+        if output is not None:
+            typer.echo(f"metrics: {Path(output) / 'metrics.json'}")
+        return
+    if advice != "expert":
+        raise ConfigError("--advice applies to diffusion heads (--planner DIR) only")
+    planner = planners[0] if planners else None
     metrics = evaluate_navsim(scenes, predictions, planner, output, simulate=not no_simulate, progress=True)
     name = planner or (predictions.stem if predictions else "predictions")
     typer.echo(format_table(metrics, name))

@@ -9,6 +9,7 @@ the alignment with the advice. Writes ``<out>/planner/`` (scenes, runs, PNGs) an
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 from pathlib import Path
@@ -35,17 +36,6 @@ def _sizes() -> tuple[int, int, int]:
 ROWS = ("constant_velocity", "reference", "rft", "expert")
 LABELS = {"constant_velocity": "Constant velocity", "reference": "Reference (pretrained DiT)",
           "rft": "RFT (GRPO-refined DiT)", "expert": "Expert (rule-based driver)"}
-
-
-def constant_velocity(scenes) -> np.ndarray:
-    """(N, 8, 3): keep the t=0 velocity and heading for 4 s (the usual NAVSIM baseline)."""
-    t = np.arange(1, 9) * 0.5
-    out = np.zeros((len(scenes), 8, 3))
-    for i, sc in enumerate(scenes):
-        vx, vy = sc.ego.velocity[:2]
-        out[i, :, 0], out[i, :, 1] = vx * t, vy * t
-        out[i, :, 2] = np.arctan2(vy, vx) if abs(vy) > 1e-9 else 0.0
-    return out
 
 
 def _configs(work: Path, seed: int, pretrain_steps: int, rft_steps: int):
@@ -128,7 +118,7 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
 
     from laviplan.config import MetricsLogger, write_text_atomic
     from laviplan.data.synth.bev import synth_bev
-    from laviplan.eval.planner import load_advice, plan_scenes, score_planner
+    from laviplan.eval.planner import evaluate_planners
     from laviplan.models.diffusion import load_scenes
     from laviplan.train.diffusion import run_pretrain, run_rft
 
@@ -148,15 +138,13 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
             print(f"\nplanner: diffusion {folder} ({cfg.train.steps} steps)")
             run_stage(cfg)
 
+        # The joint pipeline, as `laviplan eval navsim --split test --planner ... --advice expert`.
+        planners = ["constant_velocity", f"reference={work / 'pretrain'}", f"rft={work / 'rft'}", "expert"]
+        results = evaluate_planners(work / "scenes", planners, advice="expert", output=work / "eval", split="test", seed=seed)
         test = load_scenes(work / "scenes", split="test")
-        advice, _ = load_advice("expert", test)
-        trajs = {
-            "constant_velocity": constant_velocity(test),
-            "reference": plan_scenes(work / "pretrain" / "model", test, advice, seed=seed),
-            "rft": plan_scenes(work / "rft" / "model", test, advice, seed=seed),
-            "expert": np.stack([sc.expert_array for sc in test]),
-        }
-        results = {name: score_planner(test, trajs[name], advice)["metrics"] for name in ROWS}
+        trajs = {name: np.stack([np.asarray(json.loads(line)["trajectory"]) for line in
+                                 (work / "eval" / name / "predictions.jsonl").read_text().splitlines()])
+                 for name in ROWS}
     finally:
         torch.set_num_threads(threads)
 

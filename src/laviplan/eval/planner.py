@@ -24,7 +24,15 @@ from laviplan.config import ConfigError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["load_advice", "plan_scenes", "score_planner", "ADVICE_TEXT_KEYS", "PDMS_KEYS"]
+__all__ = [
+    "load_advice",
+    "plan_scenes",
+    "score_planner",
+    "evaluate_planners",
+    "format_rows",
+    "ADVICE_TEXT_KEYS",
+    "PDMS_KEYS",
+]
 
 ADVICE_TEXT_KEYS = ("advice", "prediction", "primitive", "completion")
 PDMS_KEYS = ("nc", "dac", "ttc", "ep", "c", "pdms")
@@ -120,3 +128,82 @@ def score_planner(scenes: Sequence[Any], trajectories: np.ndarray, advice: Seque
         means["alignment"] = float(np.mean(aligned))
     means["count"] = len(rows)
     return {"metrics": means, "scenes": rows}
+
+
+def _planner_label(spec: str) -> tuple[str, str]:
+    """``"label=DIR"`` -> (label, DIR); a bare built-in name or folder labels itself."""
+    if "=" in spec:
+        label, _, target = spec.partition("=")
+        return label.strip(), target.strip()
+    p = Path(spec)
+    if p.name == "model" and p.parent.name:
+        return p.parent.name, spec
+    return (p.name or spec), spec
+
+
+def evaluate_planners(
+    scenes_path: str | os.PathLike,
+    planners: Sequence[str],
+    advice: str = "expert",
+    output: str | os.PathLike | None = None,
+    split: str | None = None,
+    seed: int = 0,
+) -> dict[str, dict[str, Any]]:
+    """Score several planners on the same scenes: built-in baselines (``expert``,
+    ``constant_velocity``, ``stop``) and diffusion heads (a folder, optionally ``label=DIR``) fed
+    with ``advice``. Returns ``{label: metrics}``; with ``output`` writes ``<output>/<label>/``
+    (``predictions.jsonl``, ``metrics.json``, ``scenes.jsonl``) and ``<output>/metrics.json`` +
+    ``<output>/table.md`` with all rows.
+    """
+    from laviplan.config import write_json_atomic, write_text_atomic
+    from laviplan.eval.navsim import PLANNERS, baseline_trajectory
+    from laviplan.models.diffusion import load_scenes
+
+    scenes = load_scenes(scenes_path, split=split, key="--scenes")
+    if not scenes:
+        raise ConfigError(f"--scenes: no scenes{f' with split {split!r}' if split else ''} in {scenes_path}")
+    actions = None
+    results: dict[str, dict[str, Any]] = {}
+    for spec in planners:
+        label, target = _planner_label(spec)
+        if target in PLANNERS:
+            traj = np.stack([baseline_trajectory(sc, target) for sc in scenes])
+        elif Path(target).is_dir():
+            if actions is None:
+                actions, counts = load_advice(advice, scenes)
+            traj = plan_scenes(target, scenes, actions, seed=seed)
+        else:
+            raise ConfigError(
+                f"--planner '{spec}': neither a built-in planner ({', '.join(PLANNERS)}) nor a diffusion head folder"
+            )
+        if actions is None:  # baselines ignore the advice; alignment is measured against it
+            actions, counts = load_advice(advice, scenes)
+        scored = score_planner(scenes, traj, actions)
+        results[label] = {**scored["metrics"], "source": target, "advice": str(advice), "split": split}
+        if output is not None:
+            folder = Path(output) / label
+            write_text_atomic(folder / "predictions.jsonl", "".join(
+                json.dumps({"token": str(sc.token), "trajectory": np.round(t, 4).tolist()}) + "\n"
+                for sc, t in zip(scenes, traj)))
+            write_json_atomic(folder / "metrics.json", results[label])
+            write_text_atomic(folder / "scenes.jsonl", "".join(json.dumps(r) + "\n" for r in scored["scenes"]))
+    if output is not None:
+        write_json_atomic(Path(output) / "metrics.json", results)
+        write_text_atomic(Path(output) / "table.md", format_rows(results) + "\n")
+    return results
+
+
+def format_rows(results: dict[str, dict[str, Any]]) -> str:
+    """The paper's NAVSIM table (Method | NC | DAC | TTC | Comf. | EP | PDMS, in %) with one row per
+    planner, plus the collision rate and the alignment with the advice."""
+    cols = ("nc", "dac", "ttc", "c", "ep", "pdms")
+    head = (f"| {'Method':<24} | {'NC':>5} | {'DAC':>5} | {'TTC':>5} | {'Comf.':>5} | {'EP':>5} | {'PDMS':>5} "
+            f"| {'Coll.%':>6} | {'Align%':>6} |")
+    sep = "|" + "-" * 26 + "|" + "|".join(["-" * 7] * 6) + "|" + "|".join(["-" * 8] * 2) + "|"
+    lines = [head, sep]
+    for name, m in results.items():
+        vals = " | ".join(f"{100 * m[k]:5.1f}" for k in cols)
+        align = f"{100 * m['alignment']:6.1f}" if "alignment" in m else f"{'-':>6}"
+        lines.append(f"| {name[:24]:<24} | {vals} | {100 * m['collision_rate']:6.1f} | {align} |")
+    count = next(iter(results.values()))["count"] if results else 0
+    return "\n".join(lines + [f"({count} scenes)"])
