@@ -1,5 +1,5 @@
 # laviplan diffusion rft --config configs/advice/dit_collision_drft.yaml
-# Paper-style recipe (GPU). Reward ablation: motion + collision (paper: 87.8 PDMS); the full reward is the base config (88.7).
+# Paper-style recipe (GPU). Reward ablation 2/3: motion + collision (paper: 87.8 PDMS).
 # Needs the pretrained head first: laviplan diffusion pretrain --config configs/advice/dit_dpretrain.yaml output_dir=outputs/diffusion-pretrain/dit
 name: dit_collision
 seed: 0
@@ -11,12 +11,12 @@ data:
   val_split: val
 sampler:
   num_steps: 10
-  eta: 1.0
+  eta: 0.5
   sigma_min_sample: 0.04
   sigma_min_logp: 0.1
 reward:
   align: 1.0
-  safe: 1.0
+  safe: 5.0
   smooth: 0.0
   pdms: 0.0
 train:

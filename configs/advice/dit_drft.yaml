@@ -1,5 +1,5 @@
 # laviplan diffusion rft --config configs/advice/dit_drft.yaml
-# Paper-style recipe (GPU). Full reward (motion + collision + smoothness), T = 10: the paper's best setting.
+# Paper-style recipe (GPU). The demo recipe: motion + collision + smoothness + the optional PDMS reward, T = 10. Weights chosen on the val split (safe 5 beat safe 1 on val PDMS, collisions and alignment).
 # Needs the pretrained head first: laviplan diffusion pretrain --config configs/advice/dit_dpretrain.yaml output_dir=outputs/diffusion-pretrain/dit
 name: dit
 seed: 0
@@ -11,14 +11,14 @@ data:
   val_split: val
 sampler:
   num_steps: 10
-  eta: 1.0
+  eta: 0.5
   sigma_min_sample: 0.04
   sigma_min_logp: 0.1
 reward:
   align: 1.0
-  safe: 1.0
+  safe: 5.0
   smooth: 0.2
-  pdms: 0.0
+  pdms: 1.0
 train:
   steps: 5000
   scenes_per_step: 32

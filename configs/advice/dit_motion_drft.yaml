@@ -1,5 +1,5 @@
 # laviplan diffusion rft --config configs/advice/dit_motion_drft.yaml
-# Paper-style recipe (GPU). Reward ablation: motion alignment only (paper: 87.7 PDMS).
+# Paper-style recipe (GPU). Reward ablation 1/3: motion alignment only (paper: 87.7 PDMS).
 # Needs the pretrained head first: laviplan diffusion pretrain --config configs/advice/dit_dpretrain.yaml output_dir=outputs/diffusion-pretrain/dit
 name: dit_motion
 seed: 0
@@ -11,7 +11,7 @@ data:
   val_split: val
 sampler:
   num_steps: 10
-  eta: 1.0
+  eta: 0.5
   sigma_min_sample: 0.04
   sigma_min_logp: 0.1
 reward:

@@ -11,14 +11,14 @@ data:
   val_split: val
 sampler:
   num_steps: 20
-  eta: 1.0
+  eta: 0.5
   sigma_min_sample: 0.04
   sigma_min_logp: 0.1
 reward:
   align: 1.0
-  safe: 1.0
+  safe: 5.0
   smooth: 0.2
-  pdms: 0.0
+  pdms: 1.0
 train:
   steps: 5000
   scenes_per_step: 32

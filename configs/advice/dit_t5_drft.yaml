@@ -1,5 +1,5 @@
 # laviplan diffusion rft --config configs/advice/dit_t5_drft.yaml
-# Paper-style recipe (GPU). Denoising-step ablation: T = 5 (paper: 89.4 PDMS; T = 10 is the base config, 91.5).
+# Paper-style recipe (GPU). Denoising-step ablation: T = 5 (paper: 89.4 PDMS; the base config has T = 10, paper 91.5).
 # Needs the pretrained head first: laviplan diffusion pretrain --config configs/advice/dit_dpretrain.yaml output_dir=outputs/diffusion-pretrain/dit
 name: dit_t5
 seed: 0
@@ -11,14 +11,14 @@ data:
   val_split: val
 sampler:
   num_steps: 5
-  eta: 1.0
+  eta: 0.5
   sigma_min_sample: 0.04
   sigma_min_logp: 0.1
 reward:
   align: 1.0
-  safe: 1.0
+  safe: 5.0
   smooth: 0.2
-  pdms: 0.0
+  pdms: 1.0
 train:
   steps: 5000
   scenes_per_step: 32

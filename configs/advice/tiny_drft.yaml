@@ -1,5 +1,5 @@
 # laviplan diffusion rft --config configs/advice/tiny_drft.yaml
-# Tiny twin (2 CPU cores, a few minutes). Full reward (motion + collision + smoothness), T = 10: the paper's best setting.
+# Tiny twin (2 CPU cores, about 2 minutes). The demo recipe: motion + collision + smoothness + the optional PDMS reward, T = 10. Weights chosen on the val split (safe 5 beat safe 1 on val PDMS, collisions and alignment).
 # Needs the pretrained head first: laviplan diffusion pretrain --config configs/advice/tiny_dpretrain.yaml
 name: tiny
 seed: 0
@@ -11,16 +11,16 @@ data:
   val_split: val
 sampler:
   num_steps: 10
-  eta: 1.0
+  eta: 0.5
   sigma_min_sample: 0.04
   sigma_min_logp: 0.1
 reward:
   align: 1.0
-  safe: 1.0
+  safe: 5.0
   smooth: 0.2
-  pdms: 0.0
+  pdms: 1.0
 train:
-  steps: 150
+  steps: 100
   scenes_per_step: 8
   group_size: 8
   loss: ppo
@@ -28,7 +28,7 @@ train:
   clip_range: 0.2
   kl_coef: 0.05
   bc_coef: 0.1
-  lr: 0.0001
+  lr: 0.0003
   eval_every: 50
-  eval_scenes: 64
+  eval_scenes: 60
   save_every: 50

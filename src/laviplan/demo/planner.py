@@ -53,7 +53,7 @@ def _configs(work: Path, seed: int, pretrain_steps: int, rft_steps: int):
         "name": "demo", "seed": seed, "output_dir": str(work / "rft"), "data": data,
         "init_from": str(work / "pretrain" / "model"),
         "sampler": SamplerConfig(num_steps=10, eta=0.5).model_dump(),
-        "reward": {"align": 1.0, "safe": 1.0, "smooth": 0.2, "pdms": 1.0},
+        "reward": {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 1.0},  # safe 5 chosen on val
         "train": {"steps": rft_steps, "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 3e-4,
                   "kl_coef": 0.05, "bc_coef": 0.1, "log_every": 5, "eval_every": max(rft_steps // 2, 1),
                   "eval_scenes": 60, "save_every": rft_steps},
@@ -82,7 +82,7 @@ def _draw(scenes, trajs: dict[str, np.ndarray], path: Path, n: int = 6, size: in
 
 
 def _curve(rows: list[dict], keys: list[str], path: Path, w: int = 480, h: int = 240) -> None:
-    """Line plot of metrics.jsonl ``keys`` over steps (cv2, no matplotlib)."""
+    """Line plot of metrics.jsonl ``keys`` over steps, each series scaled to its own range (cv2)."""
     import cv2
 
     img = np.full((h, w, 3), 255, np.uint8)
@@ -92,14 +92,14 @@ def _curve(rows: list[dict], keys: list[str], path: Path, w: int = 480, h: int =
     if not series:
         return
     xs = [p[0] for _, s in series for p in s]
-    ys = [p[1] for _, s in series for p in s]
-    x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
-    y1 = y1 if y1 > y0 else y0 + 1
+    x0, x1 = min(xs), max(xs)
     for j, (k, s) in enumerate(series):
-        pts = np.array([[30 + (x - x0) / max(x1 - x0, 1) * (w - 40), h - 20 - (y - y0) / (y1 - y0) * (h - 40)] for x, y in s])
+        y0, y1 = min(p[1] for p in s), max(p[1] for p in s)
+        y1 = y1 if y1 > y0 else y0 + 1
+        pts = np.array([[30 + (x - x0) / max(x1 - x0, 1) * (w - 40), h - 20 - (y - y0) / (y1 - y0) * (h - 60)] for x, y in s])
         cv2.polylines(img, [np.round(pts).astype(np.int32)], False, colours[j % 5], 1, lineType=cv2.LINE_AA)
-        cv2.putText(img, k, (35, 15 + 13 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colours[j % 5], 1)
-    cv2.putText(img, f"{y0:.2f}..{y1:.2f}, steps {x0}..{x1}", (w - 200, h - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1)
+        cv2.putText(img, f"{k}: {y0:.2f} .. {y1:.2f}", (35, 15 + 13 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colours[j % 5], 1)
+    cv2.putText(img, f"GRPO steps {x0}..{x1}", (w - 150, h - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1)
     cv2.imwrite(str(path), img[..., ::-1])
 
 

@@ -69,7 +69,7 @@ class RewardWeights(StrictModel):
     """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` (laviplan.rewards.advice)."""
 
     align: float = Field(1.0, description="w1: classify_trajectory(x0) == advice (0/1)")
-    safe: float = Field(1.0, description="w2: minus the share of steps with ego-agent overlap")
+    safe: float = Field(5.0, description="w2: minus the share of steps with ego-agent overlap (5 beat 1 on the val split)")
     smooth: float = Field(0.2, description="w3: minus mean |jerk| / jerk_scale")
     pdms: float = Field(0.0, description="w4: the PDM score itself (optional; slower)")
     jerk_scale: float = Field(8.37, gt=0.0, description="jerk scale of r_smooth (m/s^3; NAVSIM comfort bound)")
@@ -119,7 +119,7 @@ class DiffusionRFTConfig(_RunConfig):
 
     init_from: str = Field(description="pretrained head: a save_pretrained folder, or a pretrain run folder")
     sampler: SamplerConfig = Field(
-        default_factory=lambda: SamplerConfig(num_steps=10, eta=1.0),
+        default_factory=lambda: SamplerConfig(num_steps=10, eta=0.5),
         description="stochastic DDIM used for the chains (eta > 0); its num_steps is also the saved eval T",
     )
     reward: RewardWeights = Field(default_factory=RewardWeights, description="reward weights")

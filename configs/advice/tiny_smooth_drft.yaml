@@ -1,0 +1,34 @@
+# laviplan diffusion rft --config configs/advice/tiny_smooth_drft.yaml
+# Tiny twin (2 CPU cores, about 2 minutes). Reward ablation 3/3: motion + collision + smoothness, the paper's reward (paper: 88.7 PDMS).
+# Needs the pretrained head first: laviplan diffusion pretrain --config configs/advice/tiny_dpretrain.yaml
+name: tiny_smooth
+seed: 0
+output_dir: outputs/diffusion-rft/tiny_smooth
+init_from: outputs/diffusion-pretrain/tiny
+data:
+  scenes: outputs/synth-bev
+  train_split: train
+  val_split: val
+sampler:
+  num_steps: 10
+  eta: 0.5
+  sigma_min_sample: 0.04
+  sigma_min_logp: 0.1
+reward:
+  align: 1.0
+  safe: 5.0
+  smooth: 0.2
+  pdms: 0.0
+train:
+  steps: 100
+  scenes_per_step: 8
+  group_size: 8
+  loss: ppo
+  ppo_epochs: 2
+  clip_range: 0.2
+  kl_coef: 0.05
+  bc_coef: 0.1
+  lr: 0.0003
+  eval_every: 50
+  eval_scenes: 60
+  save_every: 50
