@@ -66,6 +66,10 @@ class DiTConfig(StrictModel):
 
     @model_validator(mode="after")
     def _check(self) -> "DiTConfig":
+        if self.num_actions < 21:
+            raise ValueError(f"num_actions must be at least 21 (20 primitives + 'no advice'), got {self.num_actions}")
+        if self.num_commands < 4:
+            raise ValueError(f"num_commands must be at least 4 (left, straight, right, unknown), got {self.num_commands}")
         if self.d_model % self.n_heads:
             raise ValueError(f"n_heads ({self.n_heads}) must divide d_model ({self.d_model})")
         if self.raster_size % (2 ** len(self.encoder_channels)):
