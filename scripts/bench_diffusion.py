@@ -42,7 +42,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--config", choices=sorted(CONFIGS), default="tiny")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (0: torch's default; on 2 shared cores 1 is much faster)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
