@@ -219,16 +219,16 @@ def _arc(center, radius, a0, a1) -> np.ndarray:
     return np.stack([center[0] + radius * np.cos(a), center[1] + radius * np.sin(a)], 1)
 
 
-def _intersection_layout(rng: np.random.Generator, stop: bool = False) -> _Layout:
+def _intersection_layout(rng: np.random.Generator, stop: bool = False, turn: bool = False) -> _Layout:
     import shapely
 
     n_same = int(rng.choice([1, 1, 2]))
     n_cross = int(rng.choice([1, 1, 2]))
     a_ego, a_cross, c = LANE_W * n_same, LANE_W * n_cross, 9.0
-    command = str(rng.choice(["left", "straight", "right"]))
+    command = str(rng.choice(["left", "right"] if turn else ["left", "straight", "right"]))
     e = n_same - 1 if command == "left" else 0 if command == "right" else int(rng.integers(n_same))
     yc = LANE_W * (n_same - 1 - e) + LANE_W / 2  # road centre line
-    x0 = float(rng.uniform(8, 25) if stop else rng.uniform(1, 16)) + a_cross  # crossing-road centre
+    x0 = float(rng.uniform(8, 25) if stop else rng.uniform(0, 5) if turn else rng.uniform(1, 16)) + a_cross
     back, far = -40.0, 70.0
     xe = x0 - a_cross  # box entry
     # Drivable area: both roads, plus the four corner fillets.
@@ -348,6 +348,8 @@ def _drive(path: Path2D, v0: float, v_des: float, obst_s: np.ndarray, obst_activ
                 v_l = 0.0 if t == 0 else max(0.0, (obst_s[i, t] - obst_s[i, t - 1]) / DT)
                 s_star = s_min + max(0.0, v * t_head + v * (v - v_l) / (2 * math.sqrt(a_max * b_cmf)))
                 acc = a_max * (1 - (v / vd) ** 4 - (s_star / gap) ** 2)
+                if gap < s_min + 1.5 and v < 1.5:  # creeping up to a standstill: settle it
+                    acc = min(acc, -v / 0.6)
         acc = float(np.clip(acc, -b_max, a_max))
         if t == 0:
             a = acc
@@ -496,17 +498,19 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
 
     kind = str(rng.choice(["straight", "straight", "curve", "intersection", "intersection"]))
     if kind == "intersection":
-        scenario = str(rng.choice(["free", "free", "lead", "stop_line", "pedestrian"]))
-        lay = _intersection_layout(rng, stop=scenario == "stop_line")
+        scenario = str(rng.choice(["free", "free", "lead", "stop_line", "pedestrian", "turn_stop"]))
+        lay = _intersection_layout(rng, stop=scenario == "stop_line", turn=scenario == "turn_stop")
     else:
         lay = _road_layout(rng, kind)
         scenario = str(rng.choice(["free", "free", "lead", "stopped_lead", "pedestrian", "workzone",
-                                   "workzone_stop", "change", "change"]))
+                                   "workzone_stop", "change", "change", "change_stop"]))
     v0 = float(rng.choice([0.0, rng.uniform(1, 5), rng.uniform(5, 10), rng.uniform(8, 15)], p=[0.1, 0.2, 0.35, 0.35]))
     if kind == "intersection":
         v0 = min(v0, 10.0)
     if scenario in ("stopped_lead", "pedestrian", "workzone_stop", "stop_line"):
         v0 = min(v0, float(rng.uniform(3, 9)))
+    if scenario in ("change_stop", "turn_stop"):
+        v0 = float(rng.uniform(2.5, 5.5))
     speed_mode = str(rng.choice(["acc", "keep", "dec"]))
     v_des = {"acc": v0 + rng.uniform(3, 7), "keep": v0 + rng.uniform(-0.5, 0.5), "dec": v0 - rng.uniform(3, 6)}[speed_mode]
     v_des = float(np.clip(v_des, 2.0, 16.0))
@@ -514,7 +518,7 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
     facts_extra: dict[str, Any] = {}
     # Lane change: around a work zone, towards the route, never into a missing lane.
     side = 0
-    if kind != "intersection" and scenario in ("workzone", "change"):
+    if kind != "intersection" and scenario in ("workzone", "change", "change_stop"):
         sides = [sd for sd in (1, -1) if sd in lay.lane_paths]
         if sides:
             side = int(rng.choice(sides))
@@ -522,15 +526,34 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
             scenario = "workzone_stop"
         else:
             scenario = "free"
-    agents, facts = _populate(rng, lay, v0, scenario if scenario != "change" else "free")
+    agents, facts = _populate(rng, lay, v0, "free" if scenario in ("change", "change_stop", "turn_stop") else scenario)
     if side:
         # The target lane is kept clear of background traffic near the ego.
         agents = [a for a in agents if not (a.role == "neighbour" and abs(_lane_offset(lay, a) - side) < 0.5)]
         v_lc = max(v0, 4.0)
-        path = _lane_change_path(lay, side, float(rng.uniform(0, 3)), float(np.clip(v_lc * 2.6, 12, 35)))
+        change_len = float(np.clip(v_lc * (2.2 if scenario == "change_stop" else 2.6), 9, 35))
+        path = _lane_change_path(lay, side, float(rng.uniform(0, 3)), change_len)
         facts_extra["change"] = "left" if side > 0 else "right"
         if scenario == "workzone":
             v_des = max(v_des, 4.0)
+    if scenario == "change_stop" and side:
+        # A queue in the target lane: the expert changes lanes, then stops behind a stopped car.
+        length, width = _vehicle_size(rng)
+        s_car = _shift(path, 0) + change_len + float(rng.uniform(1.5, 4)) + EGO_FRONT + length / 2
+        agents.append(_Agent("queue_q", "vehicle", length, width, _along(path, s_car, 0.0), "queue"))
+        facts["lead"] = ("stopped", s_car - _shift(path, 0) - EGO_FRONT - length / 2)
+    elif scenario == "change_stop":
+        scenario = "free"
+    if scenario == "turn_stop":
+        # A pedestrian stepping onto the exit lane just after the turn: the expert stops mid-turn.
+        turning = np.nonzero(np.abs(wrap_angle(path.h)) >= 0.01)[0]
+        turned = np.nonzero(np.abs(wrap_angle(path.h)) >= np.pi / 2 - 0.02)[0]
+        a0, a1 = float(path.cum[turning[0]]), float(path.cum[turned[0]])
+        s_ped = a0 + 0.3 * (a1 - a0) + 7.5 + float(rng.uniform(0, 2))
+        x, y, h = path.at(s_ped)
+        agents.append(_Agent("pedestrian_p", "pedestrian", 0.6, 0.6, _static(float(x), float(y), float(h) + np.pi / 2),
+                             "pedestrian"))
+        facts["pedestrian"] = s_ped - _shift(path, 0)
     if scenario == "stop_line":
         # A stop line at the box entry: a virtual stopped obstacle for the whole horizon.
         s_stop = lay.stop_s
