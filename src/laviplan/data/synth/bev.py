@@ -352,7 +352,7 @@ def _drive(path: Path2D, v0: float, v_des: float, obst_s: np.ndarray, obst_activ
                     acc = min(acc, -v / 0.6)
         acc = float(np.clip(acc, -b_max, a_max))
         if t == 0:
-            a = acc
+            a = float(np.clip(acc, -2.0, 1.2))  # a plausible current acceleration
         else:
             a = a + float(np.clip(acc - a, -j_max * DT, j_max * DT))
         if v <= 0.0 and a < 0:
