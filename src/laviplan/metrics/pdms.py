@@ -43,9 +43,8 @@ Deviations from NAVSIM (also in data_cards/navsim.md):
   lanes; the drivable area is the scene's ``drivable_area`` polygons;
 - the reference for EP is ``reference`` or, when null, the expert (NAVSIM uses PDM-Closed);
 - the tracker's reference velocity and curvature come from finite differences of the 10 Hz
-  interpolation (nuPlan fits them by regularised least squares), and its lookahead past 4 s
-  extends the last segment at constant velocity; the initial steering angle is 0 (the scene has
-  no steering state);
+  interpolation (nuPlan fits them by regularised least squares); the initial steering angle is 0
+  (the scene has no steering state);
 - an agent's "stopped" test uses its speed at the contact step (from its poses).
 
 Speed: numpy over K and time (one sequential loop over the 40 simulation steps, which is a
@@ -163,17 +162,18 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     ref = np.asarray(ref, dtype=np.float64)
     k, n = ref.shape[:2]
     # Reference extended past the end at constant velocity, for the 1 s lookahead.
-    ext = _TRACK_HORIZON + 1
-    last = ref[:, -1:] + (ref[:, -1:] - ref[:, -2:-1]) * np.arange(1, ext + 1)[None, :, None]
-    last[..., 2] = ref[:, -1:, 2]
-    r = np.concatenate([ref, last], axis=1)
-    hr = np.unwrap(r[..., 2], axis=1)
-    d = np.diff(r[..., :2], axis=1)
-    seg_v = (d[..., 0] * np.cos(hr[:, :-1]) + d[..., 1] * np.sin(hr[:, :-1])) / DT  # (K, n+ext-1)
+    # Reference speed and curvature of the 40 segments of the interpolation (nuPlan fits them by
+    # regularised least squares; finite differences here). As nuPlan's BatchLQRTracker, the
+    # lookahead index is clamped to the last segment and the curvature window is padded with it.
+    hr = np.unwrap(ref[..., 2], axis=1)
+    d = np.diff(ref[..., :2], axis=1)
+    seg_v = (d[..., 0] * np.cos(hr[:, :-1]) + d[..., 1] * np.sin(hr[:, :-1])) / DT  # (K, n-1)
     ds = np.hypot(d[..., 0], d[..., 1])
     dh = np.diff(hr, axis=1)
     kappa = np.where(ds > 1e-3, dh / np.maximum(ds, 1e-3), 0.0)
     kappa = np.where(seg_v < 0, -kappa, kappa)
+    kappa = np.concatenate([kappa, np.repeat(kappa[:, -1:], _TRACK_HORIZON, axis=1)], axis=1)
+    r = ref
 
     x = np.zeros(k)
     y = np.zeros(k)
@@ -209,7 +209,7 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
     for i in range(n - 1):
         # Longitudinal: one-step LQR towards the reference speed 1 s ahead (or the stopper).
-        v_ref = seg_v[:, i + nh - 1]
+        v_ref = seg_v[:, min(i + nh, n - 2)]
         stop = (v_ref <= _STOP_V) & (v <= _STOP_V)
         acc_cmd = np.where(stop, -_STOP_GAIN * (v - v_ref), -gain_lon * (v - v_ref))
         # Lateral: error state w.r.t. the reference pose at step i.
@@ -228,6 +228,7 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
         b_ey = DT**2 * q * (vv * t1 + vw * (u1 + t2) + ww * u2)
         b_eh = DT * q * (v * dn1 + w * dn2)
         steer_rate_cmd = -(qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey**2 + qh * b_eh**2 + _R_LAT)
+        steer_rate_cmd = np.where(stop, 0.0, steer_rate_cmd)  # the stopping controller does not steer
         # Kinematic bicycle with first-order actuator lags, Euler step.
         a_new = a + DT / (DT + _TAU_ACC) * (acc_cmd - a)
         ideal = steer + steer_rate_cmd * DT
