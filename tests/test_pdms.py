@@ -139,3 +139,17 @@ def test_collision_overlap_semantics():
     ov = collision_overlap(s, st)
     assert ov.dtype == bool and ov.shape == (2, 3)
     assert ov.tolist() == [[False, False, True], [False, False, False]]
+
+
+def test_tracker_follows_straight_and_curved_references():
+    from laviplan.metrics.pdms import interpolate_trajectories, simulate_trajectories
+
+    straight = interpolate_trajectories(traj(10 * T8))
+    st = simulate_trajectories(straight, v0=10.0)
+    assert np.allclose(st["x"], straight[..., 0]) and np.allclose(st["y"], 0) and np.allclose(st["v"], 10)
+    # A 40 m radius left arc at 8 m/s, starting with zero steering: lags, but stays within 1 m.
+    th = 8 * T8 / 40
+    arc = interpolate_trajectories(np.stack([40 * np.sin(th), 40 * (1 - np.cos(th)), th], 1))
+    st = simulate_trajectories(arc, v0=8.0)
+    err = np.hypot(st["x"] - arc[..., 0], st["y"] - arc[..., 1])
+    assert err.max() < 1.0 and st["steer"][0, -1] > 0
