@@ -198,12 +198,14 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     u2 = (m * (m - 1) * m * (2 * m - 1) / 6).sum()
     cn1, cn2 = nh, nh * (nh - 1) / 2  # C_N = q (v cn1 + w cn2)
     dn1, dn2 = nh * (nh - 1) / 2, (nh - 1) * nh * (2 * nh - 1) / 6  # D_N = q (v dn1 + w dn2)
+    # Windowed curvature sums: K0[m] = sum_{j<m} kappa_j, K1[m] = sum_{j<m} j kappa_j and their
+    # sums over m, as dot products of each 10-step window with fixed weights.
+    jj = m
+    tri = (nh - 1) * nh / 2 - jj * (jj + 1) / 2  # sum_{m=j+1}^{N-1} m
+    weights = np.stack([nh - 1 - jj, jj * (nh - 1 - jj), tri, jj * tri, np.ones(nh), jj], axis=1)
     win = np.lib.stride_tricks.sliding_window_view(kappa, nh, axis=1)[:, : n - 1]  # (K, n-1, 10)
-    k0 = np.concatenate([np.zeros(win.shape[:2] + (1,)), np.cumsum(win, axis=2)], axis=2)  # K0[m]
-    k1 = np.concatenate([np.zeros(win.shape[:2] + (1,)), np.cumsum(win * m, axis=2)], axis=2)
-    p0, p1 = k0[..., :-1].sum(2), k1[..., :-1].sum(2)
-    p2, p3 = (k0[..., :-1] * m).sum(2), (k1[..., :-1] * m).sum(2)
-    k0n, k1n = k0[..., -1], k1[..., -1]
+    sums = win @ weights  # (K, n-1, 6)
+    p0, p1, p2, p3, k0n, k1n = (np.ascontiguousarray(sums[..., c]) for c in range(6))
     qa, qh = _Q_LAT[0], _Q_LAT[1]
     b_lon = nh * DT
     gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
@@ -322,17 +324,32 @@ def ego_boxes(states) -> np.ndarray:
     return c
 
 
-def _pairs_overlap(ego_c: np.ndarray, agents: np.ndarray, agent_half: np.ndarray):
-    """Overlap mask (..., N) of ego boxes (..., 3) with agent boxes (..., N, 3) (half (N, 2))."""
-    radius = EGO_RADIUS + np.hypot(agent_half[:, 0], agent_half[:, 1])
-    dist = np.hypot(agents[..., 0] - ego_c[..., None, 0], agents[..., 1] - ego_c[..., None, 1])
-    cand = dist <= radius
-    out = np.zeros(cand.shape, dtype=bool)
-    idx = np.nonzero(cand)
-    if idx[0].size:
-        e = ego_c[idx[:-1]]
-        a = agents[idx]
-        out[idx] = boxes_overlap(e, (HALF_L, HALF_W), a, agent_half[idx[-1]])
+def _pairs_overlap(ego_c: np.ndarray, agents: np.ndarray, agent_half: np.ndarray) -> np.ndarray:
+    """Overlap mask (K, M, N) of ego boxes (K, M, 3) with agent boxes (M, N, 3), half sizes (N, 2).
+
+    Pre-filters: a (trajectory, agent) pair is examined only when their swept bounding boxes come
+    within the two box radii, and a (step) only when the centres do; the separating-axis test runs
+    on what is left.
+    """
+    k, m = ego_c.shape[:2]
+    n = agents.shape[1]
+    out = np.zeros((k, m, n), dtype=bool)
+    if n == 0 or k == 0:
+        return out
+    radius = EGO_RADIUS + np.hypot(agent_half[:, 0], agent_half[:, 1])  # (N,)
+    e_lo, e_hi = ego_c[..., :2].min(1), ego_c[..., :2].max(1)  # (K, 2)
+    a_lo, a_hi = agents[..., :2].min(0), agents[..., :2].max(0)  # (N, 2)
+    near = ((e_lo[:, None] <= a_hi[None] + radius[None, :, None]) & (e_hi[:, None] >= a_lo[None] - radius[None, :, None])).all(-1)
+    kk, nn = np.nonzero(near)
+    if kk.size == 0:
+        return out
+    e = ego_c[kk]  # (P, M, 3)
+    a = agents[:, nn].transpose(1, 0, 2)  # (P, M, 3)
+    dist = np.hypot(a[..., 0] - e[..., 0], a[..., 1] - e[..., 1])
+    pi, mi = np.nonzero(dist <= radius[nn][:, None])
+    if pi.size:
+        hit = boxes_overlap(e[pi, mi], (HALF_L, HALF_W), a[pi, mi], agent_half[nn[pi]])
+        out[kk[pi[hit]], mi[hit], nn[pi[hit]]] = True
     return out
 
 
@@ -362,8 +379,7 @@ def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndar
         return np.zeros((k, t), dtype=bool)
     times = t0 + dt * np.arange(t)
     ag = agent_states_at(scene.agent_poses, times).transpose(1, 0, 2)  # (T, N, 3)
-    half = scene.agent_sizes / 2
-    ov = _pairs_overlap(ego_boxes(st), np.broadcast_to(ag[None], (k,) + ag.shape), half)
+    ov = _pairs_overlap(ego_boxes(st), ag, scene.agent_sizes / 2)
     return ov.any(-1)
 
 
@@ -444,10 +460,10 @@ def score_scene(scene, trajectories, simulate: bool = True, details: bool = Fals
         ag_speed = agent_speeds_at(scene.agent_poses, times)  # (N, 50)
         ag_t = ag.transpose(1, 0, 2)  # (50, N, 3)
         # Agents touching the ego at t=0 are ignored (NAVSIM's initially collided tracks).
-        initial = _pairs_overlap(centers[0, 0], ag_t[0], half)  # (N,)
+        initial = _pairs_overlap(centers[:1, :1], ag_t[:1], half)[0, 0]  # (N,)
 
         # ---- NC
-        ov = _pairs_overlap(centers, np.broadcast_to(ag_t[None, :N_STATES], (kk, N_STATES, n_agents, 3)), half)
+        ov = _pairs_overlap(centers, ag_t[:N_STATES], half)  # (K+1, 41, N)
         ov[..., initial] = False
         has = ov.any(1)  # (K+1, N)
         pk, pn = np.nonzero(has)
@@ -475,10 +491,10 @@ def score_scene(scene, trajectories, simulate: bool = True, details: bool = Fals
         proj = np.repeat(centers[:, :, None], len(steps), axis=2)  # (K+1, 41, 4, 3)
         proj[..., :2] += dxy[:, :, None] * (steps * DT)[None, None, :, None]
         tidx = np.arange(N_STATES)[:, None] + steps[None]  # (41, 4)
-        hit = _pairs_overlap(proj, np.broadcast_to(ag_t[tidx][None], (kk, N_STATES, len(steps), n_agents, 3)), half)
+        ns = len(steps)
+        hit = _pairs_overlap(proj.reshape(kk, N_STATES * ns, 3), ag_t[tidx].reshape(N_STATES * ns, n_agents, 3), half)
         hit[..., initial] = False
-        hit &= (speed >= TTC_MIN_SPEED)[:, :, None, None]
-        hit = hit.reshape(kk, N_STATES * len(steps), n_agents)
+        hit &= np.repeat(speed >= TTC_MIN_SPEED, ns, axis=1)[:, :, None]  # (K+1, 41*4, N)
         has = hit.any(1)
         pk, pn = np.nonzero(has)
         if pk.size:
