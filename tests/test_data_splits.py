@@ -86,3 +86,28 @@ def test_official_switch_keeps_val_out(tmp_path):
     assert [len(pooled[k]) for k in ("sft", "rft", "val")] == [16, 4, 0]
     with pytest.raises(ConfigError, match="val_annotations"):
         split_roadwork(RoadworkDataConfig(annotations=train, split="official"))
+
+
+def test_cli_roadwork_info_prints_counts_and_splits(tmp_path):
+    from typer.testing import CliRunner
+
+    from laviplan.cli import app
+
+    generate_road_dataset(
+        tmp_path, SynthRoadConfig(n=20, seed=0, val_fraction=0.25), progress=False
+    )
+    ann = tmp_path / "annotations"
+    res = CliRunner().invoke(
+        app,
+        [
+            "data",
+            "roadwork-info",
+            "--data",
+            str(ann / "trajectories_train_equidistant.json"),
+            "--val",
+            str(ann / "trajectories_val_equidistant.json"),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    assert "samples: 15" in res.output and "'rft': {'n': 4" in res.output
+    assert "split=official" in res.output and "'val': {'n': 5" in res.output

@@ -91,7 +91,8 @@ def eval_roadwork(
     predictions: Path = typer.Option(
         ...,
         "--predictions",
-        help="JSONL, one {'id', 'completion'} or {'id', 'trajectory': [[x, y], ...]} per line",
+        help="JSONL, one object per line: id plus either completion (model text) or trajectory "
+        "(a list of x, y pairs)",
     ),
     images_root: Path = typer.Option(None, "--images-root", help=_ROOT_HELP),
     output: Path = typer.Option(
@@ -115,11 +116,13 @@ def eval_roadwork(
         "fail", "--on-bad-record", help="fail or skip bad dataset records"
     ),
 ) -> None:
-    """Score a predictions file against ROADWork ground truth: ADE/FDE in px and % (all/easy/hard).
+    """Score a predictions file against ROADWork ground truth: ADE/FDE in px and % of resolution.
 
-    Also scores the constant drive-straight-up-the-middle baseline (x = W/2, y from H to 0.45 H)
-    on the same samples. Writes metrics.json (keys all/easy/hard and baseline_straight, each with
-    n, n_parsed, parse_rate, ade_px, fde_px, ade_pct, fde_pct) and per_sample.jsonl, atomically.
+    Scores all, easy and hard samples, and the constant baseline that drives straight up the
+    middle (x = W/2, y from H to 0.45 H) on the same samples.
+
+    Writes metrics.json (all / easy / hard / baseline_straight), per_sample.jsonl and
+    config.yaml, each atomically.
     """
     import json
 
@@ -228,7 +231,49 @@ def viz_roadwork(
     typer.echo(f"wrote {len(paths)} grid(s) to {out}: {', '.join(p.name for p in paths)}")
 
 
+@exits_on_config_error
+def roadwork_info(
+    data: list[Path] = typer.Option(..., "--data", help=_DATA_HELP + "; repeat to pool files"),
+    images_root: Path = typer.Option(None, "--images-root", help=_ROOT_HELP),
+    scene: list[Path] = typer.Option(
+        None, "--scene", help="instances_*_gps_split.json scene annotations to join; repeatable"
+    ),
+    val: Path = typer.Option(
+        None, "--val", help="official val file: also show the split=official partition"
+    ),
+    num_points: int = typer.Option(20, "--num-points", help="points per path after resampling"),
+    hard_threshold: float = typer.Option(0.04, "--hard-threshold", help="Easy/Hard threshold"),
+    on_bad_record: str = typer.Option("fail", "--on-bad-record", help="fail or skip bad records"),
+) -> None:
+    """Check a ROADWork download: counts, Easy/Hard, image sizes, and the SFT/RFT split sizes.
+
+    Reads every record exactly as training does, so bad records are reported here first.
+    """
+    import collections
+
+    from laviplan.data.splits import laviplan_split, split_counts
+
+    setup_logging()
+    samples = _load(data, images_root, num_points, on_bad_record, scene)
+    hard = sum(s.is_hard(hard_threshold) for s in samples)
+    sizes = collections.Counter(f"{s.width}x{s.height}" for s in samples)
+    described = sum(s.description is not None for s in samples)
+    typer.echo(f"samples: {len(samples)}  easy: {len(samples) - hard}  hard: {hard}")
+    typer.echo(f"image sizes: {dict(sizes.most_common(5))}")
+    typer.echo(
+        f"with description: {described}  with scene tags: "
+        f"{sum(s.scene is not None for s in samples)}"
+    )
+    held = _load([val], images_root, num_points, on_bad_record, scene) if val is not None else []
+    parts = laviplan_split(samples + held, hard_threshold=hard_threshold)
+    typer.echo(f"split=laviplan (all files pooled): {split_counts(parts, hard_threshold)}")
+    if held:
+        parts = {**laviplan_split(samples, hard_threshold=hard_threshold), "val": held}
+        typer.echo(f"split=official (--val held out): {split_counts(parts, hard_threshold)}")
+
+
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
     groups["data"].command("synth-road")(synth_road)
+    groups["data"].command("roadwork-info")(roadwork_info)
     groups["eval"].command("roadwork")(eval_roadwork)
     groups["viz"].command("roadwork")(viz_roadwork)

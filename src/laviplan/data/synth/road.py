@@ -757,9 +757,9 @@ def generate_road_dataset(
         entry["id"] = len(entries[split]) + 1
         records[split].append(rec)
         entries[split].append(entry)
-        stds.append(
-            float(lateral_std(np.array([[p["x"], p["y"]] for p in rec["trajectory"]]), cfg.width))
-        )
+        written = np.array([[p["x"], p["y"]] for p in rec["trajectory"]])
+        # Counted as the loader will see the path (re-spaced along its chords).
+        stds.append(float(lateral_std(resample_polyline(written, cfg.points_per_path), cfg.width)))
         key = f"{scene.weather}/{scene.daytime}"
         weather[key] = weather.get(key, 0) + 1
     cats = [CONE, DRUM, BARRICADE, SIGN, ARROW, VEHICLE, WORKER]
