@@ -295,9 +295,8 @@ def _place_objects(
         z = scene.zone_start + 1.5
         objs.append(RoadObject(ARROW, mid(z), z, lane))
     if rng.random() < 0.7:
-        edge = lane + (1 if open_dir < 0 else 0)
-        road_edge = 0 if edge <= 0 or (edge < scene.n_lanes and open_dir > 0) else scene.n_lanes
-        sgn = 1 if road_edge == scene.n_lanes else -1
+        # Warning sign on the road edge at the closed side (traffic passes on the open side).
+        road_edge, sgn = (0, -1) if open_dir > 0 else (scene.n_lanes, 1)
         z = scene.zone_start - float(rng.uniform(6, 14))
         objs.append(RoadObject(SIGN, float(scene.boundary_x(road_edge, z) + sgn * 1.0), z))
 
@@ -644,6 +643,8 @@ def describe(scene: RoadScene, visible: list[RoadObject]) -> str:
         parts.append(
             f"{_hazards(scene, in_lane)} {verb} {_lane_name(scene, scene.closed_lane)} ahead"
         )
+    elif scene.closed_lane is not None:
+        parts.append(f"{_lane_name(scene, scene.closed_lane)} is closed ahead")
     if shoulder:
         side = "right" if np.mean([o.x - scene.road_x(o.z) for o in shoulder]) > 0 else "left"
         parts.append(f"{_hazards(scene, shoulder)} on the {side} shoulder")
