@@ -61,7 +61,7 @@ def render_tile(
     has_prediction: bool = False,
     tile_width: int = 480,
     hard_threshold: float = HARD_THRESHOLD,
-    caption_lines: int = 2,
+    caption_lines: int = 3,
 ) -> np.ndarray:
     """One BGR tile: the image (resized to ``tile_width``) with the paths and a caption below."""
     import cv2
@@ -99,7 +99,7 @@ def render_tile(
         (w, _), _ = cv2.getTextSize(score, _FONT, 0.45, 1)
         _text(cap, score, (tile_width - w - 6, 16), 0.45, color, 1)
     desc = sample.description or "(no description)"
-    chars = max(20, int(tile_width / 7.2))
+    chars = max(20, int(tile_width / 6.2))
     wrapped = textwrap.wrap(desc, chars)
     if len(wrapped) > caption_lines:
         wrapped = wrapped[:caption_lines]

@@ -267,7 +267,9 @@ def _place_objects(
             z = scene.zone_start + rng.uniform(2, 10)
             objs.append(RoadObject(WORKER, float(scene.boundary_x(edge, z) + side * 1.2), float(z)))
         if rng.random() < 0.6:
-            z = scene.zone_start - rng.uniform(4, 10)
+            z = max(
+                scene.zone_start - rng.uniform(4, 10), 9.0
+            )  # not so near that it fills the view
             objs.append(RoadObject(SIGN, float(scene.boundary_x(edge, z) + side * 1.0), float(z)))
         return
     lane = scene.closed_lane
@@ -297,7 +299,7 @@ def _place_objects(
     if rng.random() < 0.7:
         # Warning sign on the road edge at the closed side (traffic passes on the open side).
         road_edge, sgn = (0, -1) if open_dir > 0 else (scene.n_lanes, 1)
-        z = scene.zone_start - float(rng.uniform(6, 14))
+        z = max(scene.zone_start - float(rng.uniform(6, 14)), 9.0)
         objs.append(RoadObject(SIGN, float(scene.boundary_x(road_edge, z) + sgn * 1.0), z))
 
 
