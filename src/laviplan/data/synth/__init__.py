@@ -1,1 +1,1 @@
-"""Procedural generators that write datasets in the real datasets' formats."""
+"""Synthetic datasets written in the real formats (ROADWork pathways, BEV scenes)."""
