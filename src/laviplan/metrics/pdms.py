@@ -161,7 +161,6 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     ``x, y, heading, v, a, steer, yaw_rate`` (rear-axle states, t = 0 .. 4 s)."""
     ref = np.asarray(ref, dtype=np.float64)
     k, n = ref.shape[:2]
-    # Reference extended past the end at constant velocity, for the 1 s lookahead.
     # Reference speed and curvature of the 40 segments of the interpolation (nuPlan fits them by
     # regularised least squares; finite differences here). As nuPlan's BatchLQRTracker, the
     # lookahead index is clamped to the last segment and the curvature window is padded with it.
@@ -173,18 +172,7 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     kappa = np.where(ds > 1e-3, dh / np.maximum(ds, 1e-3), 0.0)
     kappa = np.where(seg_v < 0, -kappa, kappa)
     kappa = np.concatenate([kappa, np.repeat(kappa[:, -1:], _TRACK_HORIZON, axis=1)], axis=1)
-    r = ref
 
-    x = np.zeros(k)
-    y = np.zeros(k)
-    h = np.zeros(k)
-    v = np.full(k, float(v0))
-    a = np.full(k, float(a0))
-    steer = np.zeros(k)
-    out = {key: np.empty((k, n)) for key in ("x", "y", "heading", "v", "a", "steer", "yaw_rate")}
-    for key, val in (("x", x), ("y", y), ("heading", h), ("v", v), ("a", a), ("steer", steer)):
-        out[key][:, 0] = val
-    out["yaw_rate"][:, 0] = v * np.tan(steer) / WHEELBASE
     # The lateral LQR rolls the error state [lateral, heading, steering] forward 10 steps with the
     # velocity profile v_m = v + a_cmd*DT*m and the reference curvatures. Every term of that
     # rollout is a quadratic form in (v, w = a_cmd*DT) with constant or per-step coefficients,
@@ -200,56 +188,68 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     dn1, dn2 = nh * (nh - 1) / 2, (nh - 1) * nh * (2 * nh - 1) / 6  # D_N = q (v dn1 + w dn2)
     # Windowed curvature sums: K0[m] = sum_{j<m} kappa_j, K1[m] = sum_{j<m} j kappa_j and their
     # sums over m, as dot products of each 10-step window with fixed weights.
-    jj = m
-    tri = (nh - 1) * nh / 2 - jj * (jj + 1) / 2  # sum_{m=j+1}^{N-1} m
-    weights = np.stack([nh - 1 - jj, jj * (nh - 1 - jj), tri, jj * tri, np.ones(nh), jj], axis=1)
+    tri = (nh - 1) * nh / 2 - m * (m + 1) / 2  # sum_{m'=j+1}^{N-1} m'
+    weights = np.stack([nh - 1 - m, m * (nh - 1 - m), tri, m * tri, np.ones(nh), m], axis=1)
     win = np.lib.stride_tricks.sliding_window_view(kappa, nh, axis=1)[:, : n - 1]  # (K, n-1, 10)
-    sums = win @ weights  # (K, n-1, 6)
-    p0, p1, p2, p3, k0n, k1n = (np.ascontiguousarray(sums[..., c]) for c in range(6))
+    sums = np.ascontiguousarray((win @ weights).transpose(2, 1, 0))  # (6, n-1, K), time-major
+    p0, p12, p3 = sums[0], sums[1] + sums[2], sums[3]
+    k0n, k1n = sums[4], sums[5]
+    # Time-major reference arrays (rows are contiguous).
+    xr, yr = np.ascontiguousarray(ref[..., 0].T), np.ascontiguousarray(ref[..., 1].T)
+    hrt = np.ascontiguousarray(hr.T)
+    ch, sh = np.cos(hrt), np.sin(hrt)
+    v_ref_t = np.ascontiguousarray(seg_v[:, np.minimum(np.arange(n - 1) + nh, n - 2)].T)  # (n-1, K)
     qa, qh = _Q_LAT[0], _Q_LAT[1]
     b_lon = nh * DT
     gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
+    alpha_a = DT / (DT + _TAU_ACC)
+    alpha_s = DT / (DT + _TAU_STEER)
+    c_vc = (q * s1, q * (t1 + s2), q * t2)
+    c_ey = (DT**2 * q * t1, DT**2 * q * (u1 + t2), DT**2 * q * u2)
+    two_pi = 2 * np.pi
+
+    x = np.zeros(k)
+    y = np.zeros(k)
+    h = np.zeros(k)
+    v = np.full(k, float(v0))
+    a = np.full(k, float(a0))
+    steer = np.zeros(k)
+    yaw = v * np.tan(steer) / WHEELBASE
+    keys = ("x", "y", "heading", "v", "a", "steer", "yaw_rate")
+    rows = {key: np.empty((n, k)) for key in keys}
+    for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
+        rows[key][0] = val
     for i in range(n - 1):
         # Longitudinal: one-step LQR towards the reference speed 1 s ahead (or the stopper).
-        v_ref = seg_v[:, min(i + nh, n - 2)]
+        v_ref = v_ref_t[i]
         stop = (v_ref <= _STOP_V) & (v <= _STOP_V)
-        acc_cmd = np.where(stop, -_STOP_GAIN * (v - v_ref), -gain_lon * (v - v_ref))
+        acc_cmd = np.where(stop, _STOP_GAIN, gain_lon) * (v_ref - v)
         # Lateral: error state w.r.t. the reference pose at step i.
-        hri = hr[:, i]
-        ch, sh = np.cos(hri), np.sin(hri)
-        ey = -sh * (x - r[:, i, 0]) + ch * (y - r[:, i, 1])
-        eh = (h - hri + np.pi) % (2 * np.pi) - np.pi
+        ey = ch[i] * (y - yr[i]) - sh[i] * (x - xr[i])
+        eh = (h - hrt[i] + np.pi) % two_pi - np.pi
         w = acc_cmd * DT
         vv, vw, ww = v * v, v * w, w * w
         sum_v = nh * v + w * s1
-        sum_vc = q * (vv * s1 + vw * (t1 + s2) + ww * t2)
-        sum_vg = DT * (vv * p0[:, i] + vw * (p1[:, i] + p2[:, i]) + ww * p3[:, i])
+        sum_vc = c_vc[0] * vv + c_vc[1] * vw + c_vc[2] * ww
+        sum_vg = DT * (vv * p0[i] + vw * p12[i] + ww * p3[i])
         x_ey = ey + DT * (eh * sum_v + steer * sum_vc - sum_vg)
-        x_eh = eh + steer * q * (v * cn1 + w * cn2) - DT * (v * k0n[:, i] + w * k1n[:, i])
-        x_eh = (x_eh + np.pi) % (2 * np.pi) - np.pi
-        b_ey = DT**2 * q * (vv * t1 + vw * (u1 + t2) + ww * u2)
+        x_eh = eh + steer * q * (v * cn1 + w * cn2) - DT * (v * k0n[i] + w * k1n[i])
+        x_eh = (x_eh + np.pi) % two_pi - np.pi
+        b_ey = c_ey[0] * vv + c_ey[1] * vw + c_ey[2] * ww
         b_eh = DT * q * (v * dn1 + w * dn2)
-        steer_rate_cmd = -(qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey**2 + qh * b_eh**2 + _R_LAT)
-        steer_rate_cmd = np.where(stop, 0.0, steer_rate_cmd)  # the stopping controller does not steer
-        # Kinematic bicycle with first-order actuator lags, Euler step.
-        a_new = a + DT / (DT + _TAU_ACC) * (acc_cmd - a)
-        ideal = steer + steer_rate_cmd * DT
-        steer_cmd = steer + DT / (DT + _TAU_STEER) * (ideal - steer)
-        steer_rate = (steer_cmd - steer) / DT
-        yaw = v * np.tan(steer) / WHEELBASE
+        steer_rate_cmd = (qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey * b_ey + qh * b_eh * b_eh + _R_LAT)
+        steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
+        # Kinematic bicycle with first-order actuator lags, Euler step (old v, heading, steering).
+        a = a + alpha_a * (acc_cmd - a)
         x = x + v * np.cos(h) * DT
         y = y + v * np.sin(h) * DT
         h = h + yaw * DT  # unwrapped inside the loop, wrapped on output
-        v = v + a_new * DT
-        steer = np.clip(steer + steer_rate * DT, -_MAX_STEER, _MAX_STEER)
-        a = a_new
-        out["x"][:, i + 1] = x
-        out["y"][:, i + 1] = y
-        out["heading"][:, i + 1] = h
-        out["v"][:, i + 1] = v
-        out["a"][:, i + 1] = a
-        out["steer"][:, i + 1] = steer
-        out["yaw_rate"][:, i + 1] = v * np.tan(steer) / WHEELBASE
+        v = v + a * DT
+        steer = np.clip(steer - alpha_s * DT * steer_rate_cmd, -_MAX_STEER, _MAX_STEER)
+        yaw = v * np.tan(steer) / WHEELBASE
+        for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
+            rows[key][i + 1] = val
+    out = {key: rows[key].T for key in keys}
     out["heading"] = wrap_angle(out["heading"])
     return out
 
