@@ -324,33 +324,51 @@ def ego_boxes(states) -> np.ndarray:
     return c
 
 
-def _pairs_overlap(ego_c: np.ndarray, agents: np.ndarray, agent_half: np.ndarray) -> np.ndarray:
-    """Overlap mask (K, M, N) of ego boxes (K, M, 3) with agent boxes (M, N, 3), half sizes (N, 2).
+def _overlap_hits(ego_c: np.ndarray, agents: np.ndarray, agent_half: np.ndarray):
+    """Where ego boxes (K, M, 3) overlap agent boxes (M, N, 3) (half sizes (N, 2)): the index
+    arrays ``(k, m, n)`` of every touching triple (sparse; the boxes touch or intersect).
 
     Pre-filters: a (trajectory, agent) pair is examined only when their swept bounding boxes come
-    within the two box radii, and a (step) only when the centres do; the separating-axis test runs
+    within the two box radii, and a step only when the centres do; the separating-axis test runs
     on what is left.
     """
+    empty = (np.zeros(0, int),) * 3
     k, m = ego_c.shape[:2]
     n = agents.shape[1]
-    out = np.zeros((k, m, n), dtype=bool)
     if n == 0 or k == 0:
-        return out
+        return empty
     radius = EGO_RADIUS + np.hypot(agent_half[:, 0], agent_half[:, 1])  # (N,)
-    e_lo, e_hi = ego_c[..., :2].min(1), ego_c[..., :2].max(1)  # (K, 2)
-    a_lo, a_hi = agents[..., :2].min(0), agents[..., :2].max(0)  # (N, 2)
-    near = ((e_lo[:, None] <= a_hi[None] + radius[None, :, None]) & (e_hi[:, None] >= a_lo[None] - radius[None, :, None])).all(-1)
+    ex, ey = ego_c[..., 0], ego_c[..., 1]  # per-column reductions are much faster than [..., :2]
+    e_lo = np.stack([ex.min(1), ey.min(1)], -1)  # (K, 2)
+    e_hi = np.stack([ex.max(1), ey.max(1)], -1)
+    ax, ay = agents[..., 0], agents[..., 1]
+    a_lo = np.stack([ax.min(0), ay.min(0)], -1)  # (N, 2)
+    a_hi = np.stack([ax.max(0), ay.max(0)], -1)
+    r = radius[None, :, None]
+    near = ((e_lo[:, None] <= a_hi[None] + r) & (e_hi[:, None] >= a_lo[None] - r)).all(-1)
     kk, nn = np.nonzero(near)
     if kk.size == 0:
-        return out
+        return empty
     e = ego_c[kk]  # (P, M, 3)
     a = agents[:, nn].transpose(1, 0, 2)  # (P, M, 3)
     dist = np.hypot(a[..., 0] - e[..., 0], a[..., 1] - e[..., 1])
     pi, mi = np.nonzero(dist <= radius[nn][:, None])
-    if pi.size:
-        hit = boxes_overlap(e[pi, mi], (HALF_L, HALF_W), a[pi, mi], agent_half[nn[pi]])
-        out[kk[pi[hit]], mi[hit], nn[pi[hit]]] = True
-    return out
+    if pi.size == 0:
+        return empty
+    hit = boxes_overlap(e[pi, mi], (HALF_L, HALF_W), a[pi, mi], agent_half[nn[pi]])
+    return kk[pi[hit]], mi[hit], nn[pi[hit]]
+
+
+def _first_hits(k_idx: np.ndarray, m_idx: np.ndarray, n_idx: np.ndarray, n_agents: int):
+    """For each (k, n) pair among the hits, the smallest m: arrays ``(k, n, m)``."""
+    if k_idx.size == 0:
+        return k_idx, n_idx, m_idx
+    key = k_idx * n_agents + n_idx
+    order = np.lexsort((m_idx, key))
+    key, m_sorted = key[order], m_idx[order]
+    first = np.ones(len(key), dtype=bool)
+    first[1:] = key[1:] != key[:-1]
+    return key[first] // n_agents, key[first] % n_agents, m_sorted[first]
 
 
 def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndarray:
@@ -379,8 +397,10 @@ def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndar
         return np.zeros((k, t), dtype=bool)
     times = t0 + dt * np.arange(t)
     ag = agent_states_at(scene.agent_poses, times).transpose(1, 0, 2)  # (T, N, 3)
-    ov = _pairs_overlap(ego_boxes(st), ag, scene.agent_sizes / 2)
-    return ov.any(-1)
+    hk, hm, _ = _overlap_hits(ego_boxes(st), ag, scene.agent_sizes / 2)
+    out = np.zeros((k, t), dtype=bool)
+    out[hk, hm] = True
+    return out
 
 
 # --------------------------------------------------------------------------- scoring
@@ -460,15 +480,14 @@ def score_scene(scene, trajectories, simulate: bool = True, details: bool = Fals
         ag_speed = agent_speeds_at(scene.agent_poses, times)  # (N, 50)
         ag_t = ag.transpose(1, 0, 2)  # (50, N, 3)
         # Agents touching the ego at t=0 are ignored (NAVSIM's initially collided tracks).
-        initial = _pairs_overlap(centers[:1, :1], ag_t[:1], half)[0, 0]  # (N,)
+        initial = np.zeros(n_agents, dtype=bool)
+        initial[_overlap_hits(centers[:1, :1], ag_t[:1], half)[2]] = True
 
-        # ---- NC
-        ov = _pairs_overlap(centers, ag_t[:N_STATES], half)  # (K+1, 41, N)
-        ov[..., initial] = False
-        has = ov.any(1)  # (K+1, N)
-        pk, pn = np.nonzero(has)
+        # ---- NC: the first contact of each (trajectory, agent) decides.
+        hk, hm, hn = _overlap_hits(centers, ag_t[:N_STATES], half)
+        keep = ~initial[hn]
+        pk, pn, pt = _first_hits(hk[keep], hm[keep], hn[keep], n_agents)
         if pk.size:
-            pt = ov[pk, :, pn].argmax(1)
             ego_p = poses[pk, pt]
             a_p = ag[pn, pt]
             ego_stopped = speed[pk, pt] <= EGO_STOPPED
@@ -479,27 +498,24 @@ def score_scene(scene, trajectories, simulate: bool = True, details: bool = Fals
             lateral_fault = _lane_flags(scene, cc) | off_road[pk, pt]
             fault = ~ego_stopped & (agent_stopped | (~behind & (front | lateral_fault)))
             value = np.where(types[pn] == "static", STATIC_PENALTY, 0.0)
-            for i in np.nonzero(fault)[0]:
-                if value[i] < nc[pk[i]]:
-                    nc[pk[i]] = value[i]
-                if collision_step[pk[i]] < 0 or pt[i] < collision_step[pk[i]]:
-                    collision_step[pk[i]] = pt[i]
+            np.minimum.at(nc, pk[fault], value[fault])
+            step = np.full(kk, N_STATES)
+            np.minimum.at(step, pk[fault], pt[fault])
+            collision_step = np.where(step < N_STATES, step, -1)
 
-        # ---- TTC: ego boxes moved forward by s*0.1 s at the current velocity, agents at t+s.
+        # ---- TTC: ego boxes moved forward by s*0.1 s at the current velocity, agents at t+s;
+        # the first hit of each agent in (t, s) order decides.
         steps = np.asarray(TTC_STEPS)
+        ns = len(steps)
         dxy = np.stack([np.cos(poses[..., 2]) * st["v"], np.sin(poses[..., 2]) * st["v"]], -1)
-        proj = np.repeat(centers[:, :, None], len(steps), axis=2)  # (K+1, 41, 4, 3)
+        proj = np.repeat(centers[:, :, None], ns, axis=2)  # (K+1, 41, 4, 3)
         proj[..., :2] += dxy[:, :, None] * (steps * DT)[None, None, :, None]
         tidx = np.arange(N_STATES)[:, None] + steps[None]  # (41, 4)
-        ns = len(steps)
-        hit = _pairs_overlap(proj.reshape(kk, N_STATES * ns, 3), ag_t[tidx].reshape(N_STATES * ns, n_agents, 3), half)
-        hit[..., initial] = False
-        hit &= np.repeat(speed >= TTC_MIN_SPEED, ns, axis=1)[:, :, None]  # (K+1, 41*4, N)
-        has = hit.any(1)
-        pk, pn = np.nonzero(has)
+        hk, hm, hn = _overlap_hits(proj.reshape(kk, N_STATES * ns, 3), ag_t[tidx].reshape(N_STATES * ns, n_agents, 3), half)
+        keep = ~initial[hn] & (speed[hk, hm // ns] >= TTC_MIN_SPEED)
+        pk, pn, first = _first_hits(hk[keep], hm[keep], hn[keep], n_agents)
         if pk.size:
-            first = hit[pk, :, pn].argmax(1)
-            pt, ps = first // len(steps), first % len(steps)
+            pt, ps = first // ns, first % ns
             ego_p = poses[pk, pt]
             a_p = ag[pn, pt + steps[ps]]
             ang = _relative_angle(ego_p, a_p)
