@@ -43,9 +43,8 @@ Deviations from NAVSIM (also in data_cards/navsim.md):
   lanes; the drivable area is the scene's ``drivable_area`` polygons;
 - the reference for EP is ``reference`` or, when null, the expert (NAVSIM uses PDM-Closed);
 - the tracker's reference velocity and curvature come from finite differences of the 10 Hz
-  interpolation (nuPlan fits them by regularised least squares), and its lookahead past 4 s
-  extends the last segment at constant velocity; the initial steering angle is 0 (the scene has
-  no steering state);
+  interpolation (nuPlan fits them by regularised least squares); the initial steering angle is 0
+  (the scene has no steering state);
 - an agent's "stopped" test uses its speed at the contact step (from its poses).
 
 Speed: numpy over K and time (one sequential loop over the 40 simulation steps, which is a
@@ -162,29 +161,18 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     ``x, y, heading, v, a, steer, yaw_rate`` (rear-axle states, t = 0 .. 4 s)."""
     ref = np.asarray(ref, dtype=np.float64)
     k, n = ref.shape[:2]
-    # Reference extended past the end at constant velocity, for the 1 s lookahead.
-    ext = _TRACK_HORIZON + 1
-    last = ref[:, -1:] + (ref[:, -1:] - ref[:, -2:-1]) * np.arange(1, ext + 1)[None, :, None]
-    last[..., 2] = ref[:, -1:, 2]
-    r = np.concatenate([ref, last], axis=1)
-    hr = np.unwrap(r[..., 2], axis=1)
-    d = np.diff(r[..., :2], axis=1)
-    seg_v = (d[..., 0] * np.cos(hr[:, :-1]) + d[..., 1] * np.sin(hr[:, :-1])) / DT  # (K, n+ext-1)
+    # Reference speed and curvature of the 40 segments of the interpolation (nuPlan fits them by
+    # regularised least squares; finite differences here). As nuPlan's BatchLQRTracker, the
+    # lookahead index is clamped to the last segment and the curvature window is padded with it.
+    hr = np.unwrap(ref[..., 2], axis=1)
+    d = np.diff(ref[..., :2], axis=1)
+    seg_v = (d[..., 0] * np.cos(hr[:, :-1]) + d[..., 1] * np.sin(hr[:, :-1])) / DT  # (K, n-1)
     ds = np.hypot(d[..., 0], d[..., 1])
     dh = np.diff(hr, axis=1)
     kappa = np.where(ds > 1e-3, dh / np.maximum(ds, 1e-3), 0.0)
     kappa = np.where(seg_v < 0, -kappa, kappa)
+    kappa = np.concatenate([kappa, np.repeat(kappa[:, -1:], _TRACK_HORIZON, axis=1)], axis=1)
 
-    x = np.zeros(k)
-    y = np.zeros(k)
-    h = np.zeros(k)
-    v = np.full(k, float(v0))
-    a = np.full(k, float(a0))
-    steer = np.zeros(k)
-    out = {key: np.empty((k, n)) for key in ("x", "y", "heading", "v", "a", "steer", "yaw_rate")}
-    for key, val in (("x", x), ("y", y), ("heading", h), ("v", v), ("a", a), ("steer", steer)):
-        out[key][:, 0] = val
-    out["yaw_rate"][:, 0] = v * np.tan(steer) / WHEELBASE
     # The lateral LQR rolls the error state [lateral, heading, steering] forward 10 steps with the
     # velocity profile v_m = v + a_cmd*DT*m and the reference curvatures. Every term of that
     # rollout is a quadratic form in (v, w = a_cmd*DT) with constant or per-step coefficients,
@@ -198,55 +186,70 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     u2 = (m * (m - 1) * m * (2 * m - 1) / 6).sum()
     cn1, cn2 = nh, nh * (nh - 1) / 2  # C_N = q (v cn1 + w cn2)
     dn1, dn2 = nh * (nh - 1) / 2, (nh - 1) * nh * (2 * nh - 1) / 6  # D_N = q (v dn1 + w dn2)
+    # Windowed curvature sums: K0[m] = sum_{j<m} kappa_j, K1[m] = sum_{j<m} j kappa_j and their
+    # sums over m, as dot products of each 10-step window with fixed weights.
+    tri = (nh - 1) * nh / 2 - m * (m + 1) / 2  # sum_{m'=j+1}^{N-1} m'
+    weights = np.stack([nh - 1 - m, m * (nh - 1 - m), tri, m * tri, np.ones(nh), m], axis=1)
     win = np.lib.stride_tricks.sliding_window_view(kappa, nh, axis=1)[:, : n - 1]  # (K, n-1, 10)
-    k0 = np.concatenate([np.zeros(win.shape[:2] + (1,)), np.cumsum(win, axis=2)], axis=2)  # K0[m]
-    k1 = np.concatenate([np.zeros(win.shape[:2] + (1,)), np.cumsum(win * m, axis=2)], axis=2)
-    p0, p1 = k0[..., :-1].sum(2), k1[..., :-1].sum(2)
-    p2, p3 = (k0[..., :-1] * m).sum(2), (k1[..., :-1] * m).sum(2)
-    k0n, k1n = k0[..., -1], k1[..., -1]
+    sums = np.ascontiguousarray((win @ weights).transpose(2, 1, 0))  # (6, n-1, K), time-major
+    p0, p12, p3 = sums[0], sums[1] + sums[2], sums[3]
+    k0n, k1n = sums[4], sums[5]
+    # Time-major reference arrays (rows are contiguous).
+    xr, yr = np.ascontiguousarray(ref[..., 0].T), np.ascontiguousarray(ref[..., 1].T)
+    hrt = np.ascontiguousarray(hr.T)
+    ch, sh = np.cos(hrt), np.sin(hrt)
+    v_ref_t = np.ascontiguousarray(seg_v[:, np.minimum(np.arange(n - 1) + nh, n - 2)].T)  # (n-1, K)
     qa, qh = _Q_LAT[0], _Q_LAT[1]
     b_lon = nh * DT
     gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
+    alpha_a = DT / (DT + _TAU_ACC)
+    alpha_s = DT / (DT + _TAU_STEER)
+    c_vc = (q * s1, q * (t1 + s2), q * t2)
+    c_ey = (DT**2 * q * t1, DT**2 * q * (u1 + t2), DT**2 * q * u2)
+    two_pi = 2 * np.pi
+
+    x = np.zeros(k)
+    y = np.zeros(k)
+    h = np.zeros(k)
+    v = np.full(k, float(v0))
+    a = np.full(k, float(a0))
+    steer = np.zeros(k)
+    yaw = v * np.tan(steer) / WHEELBASE
+    keys = ("x", "y", "heading", "v", "a", "steer", "yaw_rate")
+    rows = {key: np.empty((n, k)) for key in keys}
+    for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
+        rows[key][0] = val
     for i in range(n - 1):
         # Longitudinal: one-step LQR towards the reference speed 1 s ahead (or the stopper).
-        v_ref = seg_v[:, i + nh - 1]
+        v_ref = v_ref_t[i]
         stop = (v_ref <= _STOP_V) & (v <= _STOP_V)
-        acc_cmd = np.where(stop, -_STOP_GAIN * (v - v_ref), -gain_lon * (v - v_ref))
+        acc_cmd = np.where(stop, _STOP_GAIN, gain_lon) * (v_ref - v)
         # Lateral: error state w.r.t. the reference pose at step i.
-        hri = hr[:, i]
-        ch, sh = np.cos(hri), np.sin(hri)
-        ey = -sh * (x - r[:, i, 0]) + ch * (y - r[:, i, 1])
-        eh = (h - hri + np.pi) % (2 * np.pi) - np.pi
+        ey = ch[i] * (y - yr[i]) - sh[i] * (x - xr[i])
+        eh = (h - hrt[i] + np.pi) % two_pi - np.pi
         w = acc_cmd * DT
         vv, vw, ww = v * v, v * w, w * w
         sum_v = nh * v + w * s1
-        sum_vc = q * (vv * s1 + vw * (t1 + s2) + ww * t2)
-        sum_vg = DT * (vv * p0[:, i] + vw * (p1[:, i] + p2[:, i]) + ww * p3[:, i])
+        sum_vc = c_vc[0] * vv + c_vc[1] * vw + c_vc[2] * ww
+        sum_vg = DT * (vv * p0[i] + vw * p12[i] + ww * p3[i])
         x_ey = ey + DT * (eh * sum_v + steer * sum_vc - sum_vg)
-        x_eh = eh + steer * q * (v * cn1 + w * cn2) - DT * (v * k0n[:, i] + w * k1n[:, i])
-        x_eh = (x_eh + np.pi) % (2 * np.pi) - np.pi
-        b_ey = DT**2 * q * (vv * t1 + vw * (u1 + t2) + ww * u2)
+        x_eh = eh + steer * q * (v * cn1 + w * cn2) - DT * (v * k0n[i] + w * k1n[i])
+        x_eh = (x_eh + np.pi) % two_pi - np.pi
+        b_ey = c_ey[0] * vv + c_ey[1] * vw + c_ey[2] * ww
         b_eh = DT * q * (v * dn1 + w * dn2)
-        steer_rate_cmd = -(qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey**2 + qh * b_eh**2 + _R_LAT)
-        # Kinematic bicycle with first-order actuator lags, Euler step.
-        a_new = a + DT / (DT + _TAU_ACC) * (acc_cmd - a)
-        ideal = steer + steer_rate_cmd * DT
-        steer_cmd = steer + DT / (DT + _TAU_STEER) * (ideal - steer)
-        steer_rate = (steer_cmd - steer) / DT
-        yaw = v * np.tan(steer) / WHEELBASE
+        steer_rate_cmd = (qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey * b_ey + qh * b_eh * b_eh + _R_LAT)
+        steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
+        # Kinematic bicycle with first-order actuator lags, Euler step (old v, heading, steering).
+        a = a + alpha_a * (acc_cmd - a)
         x = x + v * np.cos(h) * DT
         y = y + v * np.sin(h) * DT
         h = h + yaw * DT  # unwrapped inside the loop, wrapped on output
-        v = v + a_new * DT
-        steer = np.clip(steer + steer_rate * DT, -_MAX_STEER, _MAX_STEER)
-        a = a_new
-        out["x"][:, i + 1] = x
-        out["y"][:, i + 1] = y
-        out["heading"][:, i + 1] = h
-        out["v"][:, i + 1] = v
-        out["a"][:, i + 1] = a
-        out["steer"][:, i + 1] = steer
-        out["yaw_rate"][:, i + 1] = v * np.tan(steer) / WHEELBASE
+        v = v + a * DT
+        steer = np.clip(steer - alpha_s * DT * steer_rate_cmd, -_MAX_STEER, _MAX_STEER)
+        yaw = v * np.tan(steer) / WHEELBASE
+        for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
+            rows[key][i + 1] = val
+    out = {key: rows[key].T for key in keys}
     out["heading"] = wrap_angle(out["heading"])
     return out
 
@@ -321,18 +324,51 @@ def ego_boxes(states) -> np.ndarray:
     return c
 
 
-def _pairs_overlap(ego_c: np.ndarray, agents: np.ndarray, agent_half: np.ndarray):
-    """Overlap mask (..., N) of ego boxes (..., 3) with agent boxes (..., N, 3) (half (N, 2))."""
-    radius = EGO_RADIUS + np.hypot(agent_half[:, 0], agent_half[:, 1])
-    dist = np.hypot(agents[..., 0] - ego_c[..., None, 0], agents[..., 1] - ego_c[..., None, 1])
-    cand = dist <= radius
-    out = np.zeros(cand.shape, dtype=bool)
-    idx = np.nonzero(cand)
-    if idx[0].size:
-        e = ego_c[idx[:-1]]
-        a = agents[idx]
-        out[idx] = boxes_overlap(e, (HALF_L, HALF_W), a, agent_half[idx[-1]])
-    return out
+def _overlap_hits(ego_c: np.ndarray, agents: np.ndarray, agent_half: np.ndarray):
+    """Where ego boxes (K, M, 3) overlap agent boxes (M, N, 3) (half sizes (N, 2)): the index
+    arrays ``(k, m, n)`` of every touching triple (sparse; the boxes touch or intersect).
+
+    Pre-filters: a (trajectory, agent) pair is examined only when their swept bounding boxes come
+    within the two box radii, and a step only when the centres do; the separating-axis test runs
+    on what is left.
+    """
+    empty = (np.zeros(0, int),) * 3
+    k, m = ego_c.shape[:2]
+    n = agents.shape[1]
+    if n == 0 or k == 0:
+        return empty
+    radius = EGO_RADIUS + np.hypot(agent_half[:, 0], agent_half[:, 1])  # (N,)
+    ex, ey = ego_c[..., 0], ego_c[..., 1]  # per-column reductions are much faster than [..., :2]
+    e_lo = np.stack([ex.min(1), ey.min(1)], -1)  # (K, 2)
+    e_hi = np.stack([ex.max(1), ey.max(1)], -1)
+    ax, ay = agents[..., 0], agents[..., 1]
+    a_lo = np.stack([ax.min(0), ay.min(0)], -1)  # (N, 2)
+    a_hi = np.stack([ax.max(0), ay.max(0)], -1)
+    r = radius[None, :, None]
+    near = ((e_lo[:, None] <= a_hi[None] + r) & (e_hi[:, None] >= a_lo[None] - r)).all(-1)
+    kk, nn = np.nonzero(near)
+    if kk.size == 0:
+        return empty
+    e = ego_c[kk]  # (P, M, 3)
+    a = agents[:, nn].transpose(1, 0, 2)  # (P, M, 3)
+    dist = np.hypot(a[..., 0] - e[..., 0], a[..., 1] - e[..., 1])
+    pi, mi = np.nonzero(dist <= radius[nn][:, None])
+    if pi.size == 0:
+        return empty
+    hit = boxes_overlap(e[pi, mi], (HALF_L, HALF_W), a[pi, mi], agent_half[nn[pi]])
+    return kk[pi[hit]], mi[hit], nn[pi[hit]]
+
+
+def _first_hits(k_idx: np.ndarray, m_idx: np.ndarray, n_idx: np.ndarray, n_agents: int):
+    """For each (k, n) pair among the hits, the smallest m: arrays ``(k, n, m)``."""
+    if k_idx.size == 0:
+        return k_idx, n_idx, m_idx
+    key = k_idx * n_agents + n_idx
+    order = np.lexsort((m_idx, key))
+    key, m_sorted = key[order], m_idx[order]
+    first = np.ones(len(key), dtype=bool)
+    first[1:] = key[1:] != key[:-1]
+    return key[first] // n_agents, key[first] % n_agents, m_sorted[first]
 
 
 def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndarray:
@@ -361,9 +397,10 @@ def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndar
         return np.zeros((k, t), dtype=bool)
     times = t0 + dt * np.arange(t)
     ag = agent_states_at(scene.agent_poses, times).transpose(1, 0, 2)  # (T, N, 3)
-    half = scene.agent_sizes / 2
-    ov = _pairs_overlap(ego_boxes(st), np.broadcast_to(ag[None], (k,) + ag.shape), half)
-    return ov.any(-1)
+    hk, hm, _ = _overlap_hits(ego_boxes(st), ag, scene.agent_sizes / 2)
+    out = np.zeros((k, t), dtype=bool)
+    out[hk, hm] = True
+    return out
 
 
 # --------------------------------------------------------------------------- scoring
@@ -443,15 +480,14 @@ def score_scene(scene, trajectories, simulate: bool = True, details: bool = Fals
         ag_speed = agent_speeds_at(scene.agent_poses, times)  # (N, 50)
         ag_t = ag.transpose(1, 0, 2)  # (50, N, 3)
         # Agents touching the ego at t=0 are ignored (NAVSIM's initially collided tracks).
-        initial = _pairs_overlap(centers[0, 0], ag_t[0], half)  # (N,)
+        initial = np.zeros(n_agents, dtype=bool)
+        initial[_overlap_hits(centers[:1, :1], ag_t[:1], half)[2]] = True
 
-        # ---- NC
-        ov = _pairs_overlap(centers, np.broadcast_to(ag_t[None, :N_STATES], (kk, N_STATES, n_agents, 3)), half)
-        ov[..., initial] = False
-        has = ov.any(1)  # (K+1, N)
-        pk, pn = np.nonzero(has)
+        # ---- NC: the first contact of each (trajectory, agent) decides.
+        hk, hm, hn = _overlap_hits(centers, ag_t[:N_STATES], half)
+        keep = ~initial[hn]
+        pk, pn, pt = _first_hits(hk[keep], hm[keep], hn[keep], n_agents)
         if pk.size:
-            pt = ov[pk, :, pn].argmax(1)
             ego_p = poses[pk, pt]
             a_p = ag[pn, pt]
             ego_stopped = speed[pk, pt] <= EGO_STOPPED
@@ -462,27 +498,24 @@ def score_scene(scene, trajectories, simulate: bool = True, details: bool = Fals
             lateral_fault = _lane_flags(scene, cc) | off_road[pk, pt]
             fault = ~ego_stopped & (agent_stopped | (~behind & (front | lateral_fault)))
             value = np.where(types[pn] == "static", STATIC_PENALTY, 0.0)
-            for i in np.nonzero(fault)[0]:
-                if value[i] < nc[pk[i]]:
-                    nc[pk[i]] = value[i]
-                if collision_step[pk[i]] < 0 or pt[i] < collision_step[pk[i]]:
-                    collision_step[pk[i]] = pt[i]
+            np.minimum.at(nc, pk[fault], value[fault])
+            step = np.full(kk, N_STATES)
+            np.minimum.at(step, pk[fault], pt[fault])
+            collision_step = np.where(step < N_STATES, step, -1)
 
-        # ---- TTC: ego boxes moved forward by s*0.1 s at the current velocity, agents at t+s.
+        # ---- TTC: ego boxes moved forward by s*0.1 s at the current velocity, agents at t+s;
+        # the first hit of each agent in (t, s) order decides.
         steps = np.asarray(TTC_STEPS)
+        ns = len(steps)
         dxy = np.stack([np.cos(poses[..., 2]) * st["v"], np.sin(poses[..., 2]) * st["v"]], -1)
-        proj = np.repeat(centers[:, :, None], len(steps), axis=2)  # (K+1, 41, 4, 3)
+        proj = np.repeat(centers[:, :, None], ns, axis=2)  # (K+1, 41, 4, 3)
         proj[..., :2] += dxy[:, :, None] * (steps * DT)[None, None, :, None]
         tidx = np.arange(N_STATES)[:, None] + steps[None]  # (41, 4)
-        hit = _pairs_overlap(proj, np.broadcast_to(ag_t[tidx][None], (kk, N_STATES, len(steps), n_agents, 3)), half)
-        hit[..., initial] = False
-        hit &= (speed >= TTC_MIN_SPEED)[:, :, None, None]
-        hit = hit.reshape(kk, N_STATES * len(steps), n_agents)
-        has = hit.any(1)
-        pk, pn = np.nonzero(has)
+        hk, hm, hn = _overlap_hits(proj.reshape(kk, N_STATES * ns, 3), ag_t[tidx].reshape(N_STATES * ns, n_agents, 3), half)
+        keep = ~initial[hn] & (speed[hk, hm // ns] >= TTC_MIN_SPEED)
+        pk, pn, first = _first_hits(hk[keep], hm[keep], hn[keep], n_agents)
         if pk.size:
-            first = hit[pk, :, pn].argmax(1)
-            pt, ps = first // len(steps), first % len(steps)
+            pt, ps = first // ns, first % ns
             ego_p = poses[pk, pt]
             a_p = ag[pn, pt + steps[ps]]
             ang = _relative_angle(ego_p, a_p)
