@@ -160,7 +160,7 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
         "test_scenes": len(test), "reward_weights": rft_cfg.reward.model_dump(),
     }
     _draw(test, trajs, work / "test_scenes.png")
-    _curve(rft_rows, ["train/reward", "train/align", "train/pdms", "train/kl"], work / "rft_curves.png")
+    _curve(rft_rows, ["train/reward", "train/align", "train/pdms", "train/kl", "eval/pdms"], work / "rft_curves.png")
 
     table = _table(results)
     print(f"\nDriving with Advice planner on {len(test)} synthetic test scenes (advice = expert primitive), in %")

@@ -162,7 +162,7 @@ def evaluate_planners(
     scenes = load_scenes(scenes_path, split=split, key="--scenes")
     if not scenes:
         raise ConfigError(f"--scenes: no scenes{f' with split {split!r}' if split else ''} in {scenes_path}")
-    actions = None
+    actions, counts = None, {"unparseable": 0}
     results: dict[str, dict[str, Any]] = {}
     for spec in planners:
         label, target = _planner_label(spec)
@@ -179,7 +179,8 @@ def evaluate_planners(
         if actions is None:  # baselines ignore the advice; alignment is measured against it
             actions, counts = load_advice(advice, scenes)
         scored = score_planner(scenes, traj, actions)
-        results[label] = {**scored["metrics"], "source": target, "advice": str(advice), "split": split}
+        results[label] = {**scored["metrics"], "source": target, "advice": str(advice), "split": split,
+                          "advice_unparseable": counts["unparseable"]}
         if output is not None:
             folder = Path(output) / label
             write_text_atomic(folder / "predictions.jsonl", "".join(
