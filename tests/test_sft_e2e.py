@@ -83,11 +83,12 @@ def test_sft_then_eval_from_saved_folder(synth, tmp_path):
 
 @pytest.mark.slow
 def test_two_process_cpu_accelerate(synth, tmp_path):
-    """``accelerate launch --num_processes 2 --cpu -m laviplan.cli sft``: both ranks train, rank 0 writes."""
+    """``accelerate launch --config_file configs/accelerate/cpu_2proc.yaml -m laviplan.cli sft``:
+    two gloo processes on the CPU; both train, rank 0 writes. (``--cpu --num_processes 2`` starts a
+    single process in accelerate 1.16 unless MPI is set up; see configs/accelerate/cpu_2proc.yaml.)"""
     root = tmp_path / "outputs"
-    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--num_processes", "2", "--cpu",
-           "--num_machines", "1", "--mixed_precision", "no", "--dynamo_backend", "no",
-           "-m", "laviplan.cli", "sft", "--config", str(TINY_SFT),
+    cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file",
+           str(ROOT / "configs" / "accelerate" / "cpu_2proc.yaml"), "-m", "laviplan.cli", "sft", "--config", str(TINY_SFT),
            *overrides(synth, "train.max_steps=2", "train.save_steps=1", f"output_root={root}", "name=ddp")]
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "OMP_NUM_THREADS": "1"}
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600, cwd=tmp_path)
@@ -102,5 +103,4 @@ def test_two_process_cpu_accelerate(synth, tmp_path):
     epoch = [r["epoch"] for r in logs if r.get("step") == 2 and "train/loss" in r][0]
     assert epoch == pytest.approx(2 * 2 * 2 / n_rows, rel=0.2)  # 2 steps x 2 rows x 2 processes
     assert (run / "final" / "model.safetensors").is_file() and (run / "checkpoint-2").is_dir()
-    assert sorted(p.name for p in run.iterdir() if p.suffix) == ["config.yaml", "metrics.json", "metrics.jsonl"] or \
-        (run / "config.yaml").is_file()
+    assert (run / "config.yaml").is_file() and (run / "metrics.json").is_file()

@@ -143,6 +143,17 @@ def is_main_process() -> bool:
     return int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", "0"))) == 0
 
 
+def has_accelerator() -> bool:
+    """True when torch sees a CUDA (or other accelerator) device. Without one, runs use the CPU
+    explicitly, which is what makes a multi-process CPU launch a real gloo DDP run."""
+    import torch
+
+    acc = getattr(torch, "accelerator", None)
+    if acc is not None and hasattr(acc, "is_available"):
+        return bool(acc.is_available())
+    return torch.cuda.is_available()
+
+
 def seed_everything(seed: int) -> None:
     """Seed python, numpy and torch (``transformers.set_seed``)."""
     from transformers import set_seed
@@ -160,7 +171,7 @@ def prepare_run(command: str, cfg: Any) -> Path:
     from accelerate import PartialState
     from accelerate.utils import broadcast_object_list
 
-    state = PartialState()
+    state = PartialState(cpu=not has_accelerator())
     holder: list[Any] = [None]
     if state.is_main_process:
         try:
@@ -405,6 +416,7 @@ def trainer_args(config_cls: type, run_dir: Path, train: TrainSection, model: Mo
         seed=seed,
         data_seed=seed,
         remove_unused_columns=False,
+        use_cpu=not has_accelerator(),
         **_precision_flags(train.precision),
     )
     key = "activation_checkpointing" if "activation_checkpointing" in names else "gradient_checkpointing"
