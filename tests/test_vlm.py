@@ -22,34 +22,46 @@ def _small(family):
     return TinyVLMConfig(family=family, hidden_size=64, num_layers=2, intermediate_size=128)
 
 
-@pytest.mark.parametrize("family", ["qwen2_vl", "qwen2_5_vl", "mllama"])
-def test_tiny_family_roundtrip_offline(tmp_path, family):
+FAMILIES = ["qwen2_vl", "qwen2_5_vl", "mllama"]
+
+
+def test_tiny_families_roundtrip_offline(tmp_path):
+    """Each family builds, saves, and reloads + generates in a fresh process with HF_HUB_OFFLINE=1."""
+    import time
+
     from laviplan.models.vlm import build_tiny_vlm
 
-    model, proc = build_tiny_vlm(_small(family), tmp_path / "m")
-    assert (tmp_path / "m" / "model.safetensors").is_file()
-    assert json.loads((tmp_path / "m" / "config.json").read_text())["model_type"] == family
-    for tag in ("<think>", "</think>", "<answer>", "</answer>"):
-        assert len(proc.tokenizer.encode(tag, add_special_tokens=False)) == 1, tag
+    for family in FAMILIES:
+        t0 = time.perf_counter()
+        model, proc = build_tiny_vlm(_small(family), tmp_path / family)
+        assert time.perf_counter() - t0 < 30  # generous: the build is ~0.2 s, this only catches hangs
+        assert (tmp_path / family / "model.safetensors").is_file()
+        assert json.loads((tmp_path / family / "config.json").read_text())["model_type"] == family
+        for tag in ("<think>", "</think>", "<answer>", "</answer>"):
+            assert len(proc.tokenizer.encode(tag, add_special_tokens=False)) == 1, tag
     script = textwrap.dedent(
         f"""
         import numpy as np, torch
         from PIL import Image
         from laviplan.models.vlm import load_processor, load_vlm
-        model = load_vlm({str(tmp_path / "m")!r}); proc = load_processor({str(tmp_path / "m")!r})
         img = Image.fromarray(np.random.default_rng(0).integers(0, 255, (90, 160, 3), dtype=np.uint8))
-        msgs = [[{{"role": "user", "content": [{{"type": "image"}}, {{"type": "text", "text": "drive"}}]}}]]
-        text = proc.apply_chat_template(msgs, add_generation_prompt=True, tokenize=False)
-        inputs = proc(images=[[img]], text=text, return_tensors="pt", padding=True)
-        out = model.generate(**inputs, max_new_tokens=5, do_sample=False)
-        assert out.shape[1] > inputs["input_ids"].shape[1]
-        print(type(proc).__name__, type(proc.image_processor).__name__)
+        for family in {FAMILIES!r}:
+            folder = {str(tmp_path)!r} + "/" + family
+            model = load_vlm(folder); proc = load_processor(folder)
+            msgs = [[{{"role": "user", "content": [{{"type": "image"}}, {{"type": "text", "text": "drive"}}]}}]]
+            text = proc.apply_chat_template(msgs, add_generation_prompt=True, tokenize=False)
+            inputs = proc(images=[[img]], text=text, return_tensors="pt", padding=True)
+            out = model.generate(**inputs, max_new_tokens=5, do_sample=False)
+            assert out.shape[1] > inputs["input_ids"].shape[1]
+            print(family, type(model).__name__, type(proc).__name__, type(proc.image_processor).__name__)
         """
     )
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": SRC}
-    res = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
+    res = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
-    assert "Pil" in res.stdout  # the torchvision-free image processor came back
+    lines = res.stdout.strip().splitlines()
+    assert len(lines) == 3 and all("Pil" in line for line in lines), lines  # torchvision-free processors
+    assert "ImageOnlyProcessor" in lines[0] and "MllamaForConditionalGeneration" in lines[2]
 
 
 def test_lora_targets_language_model_only():
