@@ -34,6 +34,10 @@ from laviplan.data.prompts import PromptConfig
 
 logger = logging.getLogger(__name__)
 
+#: Written next to saved weights (and in the run dir): the data section, so evaluation rebuilds the
+#: training prompt and answer frame.
+DATA_CARD_FILE = "laviplan_data.json"
+
 __all__ = [
     "ModelSection",
     "LoraSection",
@@ -185,6 +189,9 @@ def prepare_run(command: str, cfg: Any) -> Path:
     run = Path(holder[0])
     if state.is_main_process:
         write_text_atomic(run / "config.yaml", dump_config(cfg))
+        data = getattr(cfg, "data", None)
+        if isinstance(data, DataSection):  # the prompt, for evaluating checkpoints of this run
+            write_json_atomic(run / DATA_CARD_FILE, data.model_dump(mode="json"))
     return run
 
 
@@ -450,15 +457,15 @@ def write_model_card(folder: Path, *, stage: str, base_model: str, data: DataSec
     return write_text_atomic(folder / "README.md", text)
 
 
-DATA_CARD_FILE = "laviplan_data.json"
 
 
 def read_data_section(model_dir: str | os.PathLike) -> DataSection | None:
-    """The ``data`` section a saved model was trained with (its prompt config), if recorded."""
-    p = Path(model_dir) / DATA_CARD_FILE
-    if not p.is_file():
-        return None
-    return DataSection.model_validate(json.loads(p.read_text()))
+    """The ``data`` section a saved model was trained with (its prompt config), if recorded in
+    the folder or, for a ``checkpoint-N`` folder, in its run directory."""
+    for p in (Path(model_dir) / DATA_CARD_FILE, Path(model_dir).parent / DATA_CARD_FILE):
+        if p.is_file():
+            return DataSection.model_validate(json.loads(p.read_text()))
+    return None
 
 
 def save_final(trainer, processor, run_dir: Path, lora: LoraSection, data: DataSection | None = None) -> Path:
