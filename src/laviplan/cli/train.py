@@ -17,8 +17,9 @@ def sft(
     """Supervised fine-tuning of a VLM (trl SFTTrainer) on prompt/completion rows with images.
 
     Writes outputs/sft/<timestamp>_<name>/ with config.yaml, metrics.jsonl, checkpoint-N/ and
-    final/ (adapter or model + processor + README.md). Multi-GPU or 2-process CPU:
-    `accelerate launch --num_processes 2 --cpu -m laviplan.cli sft --config ...`.
+    final/ (adapter or model + processor + README.md). resume=true continues from the last
+    checkpoint. Multi-GPU: `accelerate launch --config_file configs/accelerate/multi_gpu_ddp.yaml
+    -m laviplan.cli sft --config ...`; two CPU processes: the same with cpu_2proc.yaml.
     """
     from laviplan.config import load_config
     from laviplan.train.sft import run_sft
