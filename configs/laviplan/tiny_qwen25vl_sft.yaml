@@ -18,7 +18,7 @@ data:
   images_root: data/synth_road
   split: all
 train:
-  epochs: 3
+  epochs: 3   # 600 steps of batch 8 on the 1,600 synthetic train scenes
   per_device_batch_size: 8
   gradient_accumulation_steps: 1
   lr: 2.0e-3

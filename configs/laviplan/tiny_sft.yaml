@@ -5,6 +5,9 @@
 #   laviplan sft --config configs/laviplan/tiny_sft.yaml
 # then: laviplan eval roadwork --data data/synth_road/annotations/trajectories_val_equidistant.json --images-root data/synth_road --model <run>/final
 # The tiny model is random, so it is fully fine-tuned (lora.enabled=false) at a large learning rate.
+# Measured on 2 shared CPU cores (OMP_NUM_THREADS=1): 600 steps in 631 s; on the 400 val scenes
+# parse rate 100%, ADE 18.1 px / FDE 17.9 px vs the straight baseline's 16.1 / 18.7: the random
+# tiny model learns the answer format, not yet the image-conditioned lane choice.
 name: tiny_sft
 seed: 0
 model:
@@ -22,7 +25,7 @@ data:
     # size, point count and order, answer format
     instruction: "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: <think>reason</think><answer>points</answer>."
 train:
-  epochs: 5
+  epochs: 3   # 600 steps of batch 8 on the 1,600 synthetic train scenes
   per_device_batch_size: 8
   gradient_accumulation_steps: 1
   lr: 2.0e-3

@@ -118,7 +118,10 @@ class TinyVLMConfig(StrictModel):
     vision_heads: int = Field(4, gt=0, description="vision attention heads")
     patch_size: int = Field(14, gt=0, description="vision patch size in pixels")
     image_max_pixels: int = Field(
-        224 * 126, gt=0, description="qwen families: images are resized to at most this many pixels"
+        308 * 196,
+        gt=0,
+        description="qwen families: images are resized to at most this many pixels (308x196: the "
+        "320x192 synthetic images at full size, 77 image tokens)",
     )
     image_size: int = Field(56, gt=0, description="mllama: tile size in pixels (multiple of patch)")
     vocab_size: int = Field(640, ge=300, description="BPE vocabulary size incl. special tokens")
