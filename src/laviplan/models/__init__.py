@@ -1,1 +1,1 @@
-"""Models: VLM loading and the tiny offline builder (vlm.py), the diffusion head (diffusion.py)."""
+"""Models: HF vision-language models (loading, LoRA, tiny offline builder) and the diffusion head."""
