@@ -67,6 +67,8 @@ STAGE_CONFIGS: dict[str, str] = {
     "sip": "laviplan.train.sft_config:SFTRunConfig",
     "rft": "laviplan.train.rft_config:RFTConfig",
     "dag": "laviplan.train.rft_config:RFTConfig",
+    "dpretrain": "laviplan.train.diffusion_config:DiffusionPretrainConfig",
+    "drft": "laviplan.train.diffusion_config:DiffusionRFTConfig",
 }
 
 

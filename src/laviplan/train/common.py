@@ -34,6 +34,10 @@ from laviplan.data.prompts import PromptConfig
 
 logger = logging.getLogger(__name__)
 
+#: Written next to saved weights (and in the run dir): the data section, so evaluation rebuilds the
+#: training prompt and answer frame.
+DATA_CARD_FILE = "laviplan_data.json"
+
 __all__ = [
     "ModelSection",
     "LoraSection",
@@ -149,6 +153,17 @@ def is_main_process() -> bool:
     return int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", "0"))) == 0
 
 
+def has_accelerator() -> bool:
+    """True when torch sees a CUDA (or other accelerator) device. Without one, runs use the CPU
+    explicitly, which is what makes a multi-process CPU launch a real gloo DDP run."""
+    import torch
+
+    acc = getattr(torch, "accelerator", None)
+    if acc is not None and hasattr(acc, "is_available"):
+        return bool(acc.is_available())
+    return torch.cuda.is_available()
+
+
 def seed_everything(seed: int) -> None:
     """Seed python, numpy and torch (``transformers.set_seed``)."""
     from transformers import set_seed
@@ -166,7 +181,7 @@ def prepare_run(command: str, cfg: Any) -> Path:
     from accelerate import PartialState
     from accelerate.utils import broadcast_object_list
 
-    state = PartialState()
+    state = PartialState(cpu=not has_accelerator())
     holder: list[Any] = [None]
     if state.is_main_process:
         try:
@@ -180,6 +195,9 @@ def prepare_run(command: str, cfg: Any) -> Path:
     run = Path(holder[0])
     if state.is_main_process:
         write_text_atomic(run / "config.yaml", dump_config(cfg))
+        data = getattr(cfg, "data", None)
+        if isinstance(data, DataSection):  # the prompt, for evaluating checkpoints of this run
+            write_json_atomic(run / DATA_CARD_FILE, data.model_dump(mode="json"))
     return run
 
 
@@ -418,6 +436,7 @@ def trainer_args(config_cls: type, run_dir: Path, train: TrainSection, model: Mo
         seed=seed,
         data_seed=seed,
         remove_unused_columns=False,
+        use_cpu=not has_accelerator(),
         **_precision_flags(train.precision),
     )
     key = "activation_checkpointing" if "activation_checkpointing" in names else "gradient_checkpointing"
@@ -451,15 +470,15 @@ def write_model_card(folder: Path, *, stage: str, base_model: str, data: DataSec
     return write_text_atomic(folder / "README.md", text)
 
 
-DATA_CARD_FILE = "laviplan_data.json"
 
 
 def read_data_section(model_dir: str | os.PathLike) -> DataSection | None:
-    """The ``data`` section a saved model was trained with (its prompt config), if recorded."""
-    p = Path(model_dir) / DATA_CARD_FILE
-    if not p.is_file():
-        return None
-    return DataSection.model_validate(json.loads(p.read_text()))
+    """The ``data`` section a saved model was trained with (its prompt config), if recorded in
+    the folder or, for a ``checkpoint-N`` folder, in its run directory."""
+    for p in (Path(model_dir) / DATA_CARD_FILE, Path(model_dir).parent / DATA_CARD_FILE):
+        if p.is_file():
+            return DataSection.model_validate(json.loads(p.read_text()))
+    return None
 
 
 def save_final(trainer, processor, run_dir: Path, lora: LoraSection, data: DataSection | None = None) -> Path:

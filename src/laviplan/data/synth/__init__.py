@@ -1,1 +1,1 @@
-"""Procedural generators of the embedded synthetic datasets."""
+"""Synthetic datasets written in the real formats (ROADWork pathways, BEV scenes)."""
