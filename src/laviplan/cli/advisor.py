@@ -125,7 +125,10 @@ def eval_advice(
     lines = []
     for token in sorted(preds):
         act = predicted_action(preds[token]) if "<answer>" in str(preds[token]) else parse_action(preds[token])
-        lines.append(json.dumps({"token": token, "completion": preds[token], "primitive": str(act) if act else None}))
+        rec = {"token": token, "completion": preds[token]}
+        if act is not None:  # `eval navsim --advice FILE` reads "primitive" first
+            rec["primitive"] = str(act)
+        lines.append(json.dumps(rec))
     write_text_atomic(out / "predictions.jsonl", "\n".join(lines) + "\n")
     write_json_atomic(out / "metrics.json", metrics)
     draw_confusion(metrics["confusion"], out / "confusion.png")
