@@ -1,0 +1,42 @@
+# Driving with Advice, stage 1 (SIP): QA SFT of Qwen2.5-VL-3B-Instruct with LoRA on teacher answers.
+# Teacher labels first, e.g. InternVL3-78B served by vLLM (OpenAI-compatible):
+#   laviplan advisor label --scenes data/navsim/navtrain_scenes.jsonl --teacher endpoint:http://localhost:8000/v1@OpenGVLab/InternVL3-78B --out data/navsim/qa_internvl3.jsonl
+# 8 GPUs:  accelerate launch --config_file configs/accelerate/multi_gpu_ddp.yaml -m laviplan.cli sft --config configs/advice/qwen25vl_3b_sip.yaml
+# The paper gives the model, LoRA and the two query families; lr, epochs and batch are our choices
+# (the LaViPlan SFT settings: global batch 128 = 4 x 4 x 8 processes, lr 1e-5 -> 2e-5 for LoRA r=64).
+name: qwen25vl_3b_sip
+seed: 0
+model:
+  name_or_path: Qwen/Qwen2.5-VL-3B-Instruct
+  dtype: bfloat16
+  attn_implementation: sdpa
+  gradient_checkpointing: true
+lora:
+  enabled: true
+  r: 64
+  alpha: 16
+  dropout: 0.05
+data:
+  builder: advice_sip
+  annotations: data/navsim/navtrain_scenes.jsonl     # `laviplan data convert-navsim` output, with BEV images
+  split: all
+  options:
+    qa: data/navsim/qa_internvl3.jsonl
+    scene_split: all
+    rationale: [traffic_ahead, stop]
+train:
+  epochs: 1
+  per_device_batch_size: 4
+  gradient_accumulation_steps: 4
+  lr: 2.0e-5
+  weight_decay: 0.1
+  warmup_ratio: 0.03
+  lr_scheduler: cosine
+  precision: auto
+  logging_steps: 10
+  save_steps: 500
+  save_total_limit: 2
+  report_to: [tensorboard]
+  dataloader_num_workers: 4
+sft:
+  max_length: null
