@@ -47,9 +47,12 @@ def test_cli_help_and_env():
 
 
 def test_demo_writes_summary(tmp_path):
-    res = CliRunner().invoke(app, ["demo", "--out", str(tmp_path)])
+    res = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--stage", "rewards"])
     assert res.exit_code == 0, res.output
     summary = json.loads((tmp_path / "summary.json").read_text())
     cases = {c["case"]: c for c in summary["rewards"]["cases"]}
     assert cases["exact"]["total"] == 1.0
     assert cases["off by 4 px"]["planning"] > cases["off by 20 px"]["planning"] > cases["garbage"]["planning"]
+    assert "laviplan" not in summary  # only the requested stage ran
+    res = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--stage", "nope"])
+    assert res.exit_code == 2 and "unknown demo stage" in res.output

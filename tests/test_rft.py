@@ -190,3 +190,19 @@ def test_cli_rft_config_error_exit_2(tmp_path):
     cfg.write_text("model: {name_or_path: nowhere}\ndata: {annotations: a.json}\ngrpo: {group: 3}\n")
     res = CliRunner().invoke(app, ["rft", "--config", str(cfg)])
     assert res.exit_code == 2 and "grpo.group" in res.output
+
+
+def test_shipped_rft_recipes_map_to_the_rft_stage():
+    from laviplan.config import config_class_for
+    from laviplan.train.rft_config import RFTConfig
+
+    root = Path(__file__).resolve().parents[1] / "configs" / "laviplan"
+    for name, ratio in (("10_0", (10, 0)), ("6_4", (6, 4)), ("0_10", (0, 10))):
+        path = root / f"tiny_rft_ratio_{name}.yaml"
+        assert config_class_for(path) is RFTConfig
+        cfg = load_config(RFTConfig, path)
+        assert tuple(cfg.data.rft_easy_hard) == ratio and cfg.data.split == "rft"
+    paper = load_config(RFTConfig, root / "qwen2vl_2b_rft.yaml")
+    assert paper.grpo.beta > 0 and paper.grpo.loss_type == "grpo"
+    assert (paper.grpo.temperature, paper.grpo.top_p, paper.grpo.repetition_penalty) == (1.2, 0.95, 1.2)
+    assert paper.grpo.max_completion_length == 1024

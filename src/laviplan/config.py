@@ -69,14 +69,19 @@ STAGE_CONFIGS: dict[str, str] = {
 
 
 def config_class_for(path: str | os.PathLike) -> type[StrictModel]:
-    """The config model for a shipped YAML, from its file name ``<model>_<stage>.yaml``."""
+    """The config model for a shipped YAML, from its file name ``<model>_<stage>[_<variant>].yaml``.
+
+    The stage is the right-most ``_``-separated token of the stem that names a stage, so variants
+    such as ``tiny_rft_ratio_6_4.yaml`` map to ``rft``.
+    """
     stem = Path(path).stem
-    stage = stem.rsplit("_", 1)[-1]
-    if stage not in STAGE_CONFIGS:
+    stages = [t for t in reversed(stem.split("_")) if t in STAGE_CONFIGS]
+    if not stages:
         raise ConfigError(
             f"{path}: cannot tell the stage from the file name (expected '<name>_<stage>.yaml' "
             f"with stage in {sorted(STAGE_CONFIGS)})"
         )
+    stage = stages[0]
     module, _, cls = STAGE_CONFIGS[stage].partition(":")
     return getattr(importlib.import_module(module), cls)
 

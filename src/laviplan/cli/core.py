@@ -43,15 +43,20 @@ def env() -> None:
 def demo(
     out: Path = typer.Option(Path("outputs/demo"), "--out", help="folder for the demo's outputs"),
     seed: int = typer.Option(0, help="one seed for data, model init, sampling and order"),
+    stage: list[str] = typer.Option(
+        None, "--stage", help="run only these stages (repeatable), e.g. --stage rewards; default: all"
+    ),
 ) -> None:
     """Run the whole pipeline on embedded synthetic data, on the CPU, and print the tables.
 
-    Writes ``<out>/summary.json`` with the machine-readable numbers.
+    Stages: laviplan (synth-road -> tiny VLM -> SFT -> RFT -> eval, the paper's table in miniature),
+    rewards, and those later issues add. Writes ``<out>/summary.json`` with the machine-readable
+    numbers, and PNGs next to it.
     """
     from laviplan.demo import run_demo
 
     setup_logging()
-    run_demo(out, seed=seed)
+    run_demo(out, seed=seed, stages=stage or None)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

@@ -18,10 +18,16 @@ from laviplan.config import write_json_atomic
 
 log = logging.getLogger(__name__)
 
-STAGES: list[str] = ["rewards"]
+STAGES: list[str] = ["laviplan", "rewards"]
 
 
 def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None) -> dict[str, Any]:
+    """Run ``stages`` (default :data:`STAGES`) in order; unknown names are a ConfigError."""
+    from laviplan.config import ConfigError
+
+    unknown = [s for s in stages or [] if s not in STAGES]
+    if unknown:
+        raise ConfigError(f"unknown demo stage(s) {unknown}; known: {', '.join(STAGES)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {"seed": seed}

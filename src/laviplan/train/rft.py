@@ -305,6 +305,19 @@ def build_grpo_trainer(
     return trainer, processor, timer, monitor
 
 
+def inherit_prompt(cfg: RFTConfig) -> None:
+    """Use the SFT model's prompt (its ``laviplan_data.json``) unless ``data.prompt`` is set, so the
+    policy is asked exactly what it was trained on."""
+    from laviplan.train.common import read_data_section
+
+    if "prompt" in cfg.data.model_fields_set:
+        return
+    sft_data = read_data_section(cfg.model.name_or_path)
+    if sft_data is not None:
+        logger.info("data.prompt: inherited from %s", cfg.model.name_or_path)
+        cfg.data.prompt = sft_data.prompt
+
+
 def _check_rows(ds: Any, cfg: RFTConfig) -> None:
     if "prompt" not in ds.column_names:
         raise ConfigError(f"data.builder '{cfg.data.builder}': rows need a 'prompt' column")
@@ -333,6 +346,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
 
     # 1. inputs: every config error before a run dir exists or a model loads
     resolve_model_path(cfg.model.name_or_path)
+    inherit_prompt(cfg)
     rewards = build_reward_functions(cfg)
     dataset = build_dataset(cfg.data, cfg.seed, with_completion=False)
     _check_rows(dataset, cfg)

@@ -1,0 +1,292 @@
+"""Demo stage ``laviplan``: the LaViPlan result reproduced in miniature, end to end, on the CPU.
+
+synth-road data -> tiny Qwen2-VL -> SFT on the SFT split -> GRPO (RFT) on the RFT split, and, for a
+fair comparison, the same SFT model trained on the *same RFT prompts for the same number of samples*
+with their ground-truth completions ("SFT + same samples"). All three are evaluated greedily on the
+held-out synth-road val file: ADE% / FDE% on Easy / Hard (the paper's table), parse rate,
+reasoning-action consistency. One seed drives data, model init, sampling and order.
+
+"Same total samples seen": RFT makes ``steps x prompts_per_step`` prompt visits to the RFT split
+(each with ``num_generations`` sampled completions); the SFT baseline makes the same number of
+row visits to the same prompts, with their labels. Both start from the same SFT checkpoint.
+
+Writes ``<out>/laviplan/`` (runs, predictions, ``table.md``), ``<out>/laviplan_overlays_*.png``
+and ``<out>/laviplan_reward_curves.png``. Returns the ``summary["laviplan"]`` block::
+
+    {"sft": {"easy": {"ade_pct", "fde_pct", "parse_rate"}, "hard": {...}, "consistency": ...},
+     "sft_same_samples": {...}, "rft": {...}, "rft_diagnostics": {...}, "setup": {...}}
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+
+#: Sizes of the miniature (about 6 minutes on 2 free cores). Every number is in the summary.
+SETUP: dict[str, Any] = {
+    "scenes": 1000,  # synth-road scenes, 20 % of them held out as the val (test) file
+    "width": 256,
+    "height": 144,
+    "model": {"hidden_size": 64, "num_layers": 2, "num_heads": 4, "num_kv_heads": 2, "intermediate_size": 128,
+              "vision_hidden_size": 32, "vision_layers": 1, "vision_heads": 2, "image_max_pixels": 224 * 126},
+    "sft_epochs": 4,
+    "sft_lr": 2e-3,
+    "rft_steps": 40,
+    "rft_prompts_per_step": 2,
+    "num_generations": 4,
+    "rft_lr": 1e-4,
+    "beta": 0.04,
+    "temperature": 1.0,
+    "max_completion_length": 320,
+    "eval_samples": 96,
+}
+
+INSTRUCTION = (
+    "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: "
+    "<think>reason</think><answer>points</answer>."
+)
+
+
+def _set_threads():
+    """One torch thread: the tiny model gains nothing from a second one, and on a shared machine
+    oversubscribed OpenMP threads are about 10x slower (measured)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _data_section(ann: Path, root: Path, split: str, seed: int, **more: Any) -> dict[str, Any]:
+    return {
+        "builder": "roadwork",
+        "annotations": str(ann),
+        "images_root": str(root),
+        "split": split,
+        "seed": seed,
+        "prompt": {"instruction": INSTRUCTION},
+        **more,
+    }
+
+
+def _sft(model: Path, data: dict, out: Path, seed: int, epochs: float = 0, max_steps: int = -1, lr: float = 2e-3,
+         scheduler: str = "cosine") -> Path:
+    from laviplan.train.sft import run_sft
+    from laviplan.train.sft_config import SFTRunConfig
+
+    cfg = SFTRunConfig.model_validate({
+        "name": out.name, "seed": seed, "output_dir": str(out),
+        "model": {"name_or_path": str(model), "dtype": "float32"},
+        "lora": {"enabled": False},
+        "data": data,
+        "train": {"epochs": epochs or 1, "max_steps": max_steps, "per_device_batch_size": 8, "lr": lr,
+                  "lr_scheduler": scheduler, "warmup_ratio": 0.03 if scheduler == "cosine" else 0.0,
+                  "precision": "fp32", "logging_steps": 10, "save_steps": 10_000, "save_total_limit": 1,
+                  "progress_bar": True},
+    })
+    return run_sft(cfg) / "final"
+
+
+def _rft(model: Path, data: dict, out: Path, seed: int, s: dict) -> dict[str, Any]:
+    from laviplan.train.rft import run_rft
+    from laviplan.train.rft_config import RFTConfig
+
+    g = s["num_generations"]
+    cfg = RFTConfig.model_validate({
+        "name": out.name, "seed": seed, "output_dir": str(out),
+        "model": {"name_or_path": str(model), "dtype": "float32"},
+        "data": data,
+        "train": {"max_steps": s["rft_steps"], "per_device_batch_size": g * s["rft_prompts_per_step"],
+                  "lr": s["rft_lr"], "precision": "fp32", "save_steps": 10_000, "save_total_limit": 1},
+        "grpo": {"num_generations": g, "beta": s["beta"], "loss_type": "grpo", "temperature": s["temperature"],
+                 "top_p": 0.95, "repetition_penalty": 1.0, "max_completion_length": s["max_completion_length"]},
+    })
+    return run_rft(cfg)
+
+
+def _evaluate(model: Path, samples: list, out: Path, name: str) -> tuple[dict[str, Any], dict]:
+    from laviplan.eval.generate import GenerationConfig, predict_roadwork
+    from laviplan.eval.roadwork import score_predictions, score_reasoning
+    from laviplan.rewards import parse_trajectory
+
+    gen = GenerationConfig(batch_size=16, max_new_tokens=SETUP["max_completion_length"], do_sample=False)
+    lines = predict_roadwork(str(model), samples, gen, progress=False)
+    (out / f"predictions_{name}.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    preds = {x["id"]: parse_trajectory(x["completion"]) if "completion" in x else x["trajectory"] for x in lines}
+    metrics = score_predictions(samples, preds)
+    reasoning = score_reasoning(samples, {x["id"]: x["completion"] for x in lines if "completion" in x})
+    block: dict[str, Any] = {
+        sub: {k: metrics[sub][k] for k in ("ade_pct", "fde_pct", "parse_rate", "ade_px", "fde_px", "n")}
+        for sub in ("easy", "hard", "all")
+    }
+    block["consistency"] = reasoning["all"]["consistency"]["rate"]
+    block["hazard_recall"] = reasoning["all"]["hazard_recall"]["recall"]
+    return block, preds
+
+
+def _diagnostics(run_dir: Path) -> dict[str, Any]:
+    """What the RFT run did, by measurement: reward spread within groups, KL, formats, time split."""
+    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    rows = [r for r in rows if "train/loss" in r]
+
+    def series(key: str) -> list[float]:
+        return [r[key] for r in rows if r.get(key) is not None]
+
+    def mean(xs: list[float]) -> float | None:
+        return round(sum(xs) / len(xs), 4) if xs else None
+
+    half = max(1, len(rows) // 2)
+    return {
+        "steps": len(rows),
+        "reward_first_half": mean(series("train/reward")[:half]),
+        "reward_second_half": mean(series("train/reward")[half:]),
+        "reward_group_std_mean": mean(series("train/reward_group_std")),
+        "frac_reward_zero_std_mean": mean(series("train/frac_reward_zero_std")),
+        "kl_last": series("train/kl")[-1] if series("train/kl") else None,
+        "kl_max": max(series("train/kl"), default=None),
+        "well_formed_first_half": mean(series("train/completions/well_formed")[:half]),
+        "well_formed_second_half": mean(series("train/completions/well_formed")[half:]),
+        "completion_length_mean": mean(series("train/completions/mean_length")),
+        "seconds_per_step": mean(series("train/time/step")),
+        "time_split": {k: mean(series(f"train/time/{k}")) for k in ("generation", "reward", "optimisation")},
+    }
+
+
+def _reward_curves(run_dir: Path, path: Path) -> None:
+    """A small PNG of the per-step rewards (total, planning, format x 10, well-formed x 10)."""
+    import numpy as np
+    from PIL import Image, ImageDraw
+
+    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    rows = [r for r in rows if "train/loss" in r]
+    curves = {
+        "reward (total)": ([r.get("train/reward") for r in rows], (200, 40, 40)),
+        "planning": ([r.get("train/rewards/planning_reward/mean") for r in rows], (40, 90, 200)),
+        "format": ([r.get("train/rewards/format_reward/mean") for r in rows], (40, 160, 60)),
+        "std within groups": ([r.get("train/reward_group_std") for r in rows], (150, 80, 160)),
+    }
+    w, h, pad = 640, 320, 40
+    img = Image.new("RGB", (w, h), "white")
+    d = ImageDraw.Draw(img)
+    vals = [v for ys, _ in curves.values() for v in ys if v is not None]
+    lo, hi = (min(vals), max(vals)) if vals else (0.0, 1.0)
+    hi = hi if hi > lo else lo + 1.0
+    d.rectangle([pad, pad // 2, w - pad // 2, h - pad], outline=(0, 0, 0))
+    n = max(1, len(rows) - 1)
+    for i, (label, (ys, color)) in enumerate(curves.items()):
+        pts = [(pad + (w - 1.5 * pad) * k / n, (h - pad) - (h - 1.5 * pad) * (v - lo) / (hi - lo))
+               for k, v in enumerate(ys) if v is not None]
+        if len(pts) > 1:
+            d.line(pts, fill=color, width=2)
+        d.text((pad + 8, pad // 2 + 4 + 12 * i), label, fill=color)
+    d.text((4, pad // 2), f"{hi:.2f}", fill=(0, 0, 0))
+    d.text((4, h - pad - 10), f"{lo:.2f}", fill=(0, 0, 0))
+    d.text((w // 2 - 40, h - pad + 8), f"GRPO step (1..{len(rows)})", fill=(0, 0, 0))
+    np.asarray(img)  # validates the image buffer
+    img.save(path)
+
+
+def _table(results: dict[str, dict], extra_samples: int) -> str:
+    head = "| Method | ADE% Easy | ADE% Hard | FDE% Easy | FDE% Hard | parse rate | consistency |"
+    lines = [head, "|" + "---|" * 7]
+    labels = {"sft": "SFT", "sft_same_samples": f"SFT + {extra_samples} samples (RFT split, labels)",
+              "rft": f"SFT + RFT ({extra_samples} prompt visits)"}
+
+    def f(v, pct=False):
+        return "-" if v is None else (f"{100 * v:.1f}%" if pct else f"{v:.2f}")
+
+    for key, label in labels.items():
+        r = results[key]
+        lines.append(
+            f"| {label} | {f(r['easy']['ade_pct'])} | {f(r['hard']['ade_pct'])} | {f(r['easy']['fde_pct'])} | "
+            f"{f(r['hard']['fde_pct'])} | {f(r['all']['parse_rate'], True)} | {f(r['consistency'], True)} |"
+        )
+    return "\n".join(lines)
+
+
+def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the miniature reproduction; see the module docstring."""
+    from laviplan.data.roadwork import load_roadwork
+    from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
+    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+
+    s = {**SETUP, **(setup or {})}
+    _set_threads()
+    out = Path(out)
+    work = out / "laviplan"
+    if work.exists():
+        import shutil
+
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    times: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    # 1. data: ROADWork-format synthetic scenes; the val file is the held-out test split
+    data = work / "synth_road"
+    generate_road_dataset(data, SynthRoadConfig(n=s["scenes"], seed=seed, width=s["width"], height=s["height"]),
+                          progress=False)
+    train_ann = data / "annotations" / "trajectories_train_equidistant.json"
+    test = load_roadwork(data / "annotations" / "trajectories_val_equidistant.json", images_root=data)[
+        : s["eval_samples"]]
+    times["data"] = time.perf_counter() - t0
+
+    # 2. tiny model
+    tiny = work / "tiny"
+    build_tiny_vlm(TinyVLMConfig(seed=seed, **s["model"]), tiny)
+
+    # 3. SFT on the SFT split
+    t = time.perf_counter()
+    sft = _sft(tiny, _data_section(train_ann, data, "sft", seed), work / "sft", seed, epochs=s["sft_epochs"],
+               lr=s["sft_lr"])
+    times["sft"] = time.perf_counter() - t
+
+    # 4. RFT on the RFT split, and the equal-samples SFT baseline on the same prompts
+    visits = s["rft_steps"] * s["rft_prompts_per_step"]
+    t = time.perf_counter()
+    rft = _rft(sft, _data_section(train_ann, data, "rft", seed), work / "rft", seed, s)
+    times["rft"] = time.perf_counter() - t
+    t = time.perf_counter()
+    sft_more = _sft(sft, _data_section(train_ann, data, "rft", seed), work / "sft_same_samples", seed,
+                    max_steps=-(-visits // 8), lr=s["rft_lr"], scheduler="constant")
+    times["sft_same_samples"] = time.perf_counter() - t
+
+    # 5. evaluation on the held-out split
+    t = time.perf_counter()
+    results, preds = {}, {}
+    for name, folder in (("sft", sft), ("sft_same_samples", sft_more), ("rft", rft["final"])):
+        results[name], preds[name] = _evaluate(folder, test, work, name)
+    times["eval"] = time.perf_counter() - t
+
+    # 6. table, overlays, reward curves
+    from laviplan.viz.roadwork import render_grids
+
+    for name in ("sft", "rft"):
+        for i, p in enumerate(render_grids(test, work / f"overlays_{name}", preds[name], cols=4, rows=2,
+                                           max_images=8, tile_width=320)):
+            p.replace(out / f"laviplan_overlays_{name}_{i}.png")
+    _reward_curves(rft["run_dir"], out / "laviplan_reward_curves.png")
+    table = _table(results, visits)
+    (work / "table.md").write_text(table + "\n")
+    diag = _diagnostics(rft["run_dir"])
+    wins = {
+        f"{m}_{sub}": results["rft"][sub][f"{m}_pct"] is not None
+        and results["sft_same_samples"][sub][f"{m}_pct"] is not None
+        and results["rft"][sub][f"{m}_pct"] < results["sft_same_samples"][sub][f"{m}_pct"]
+        for m in ("ade", "fde") for sub in ("easy", "hard")
+    }
+    print(f"\nLaViPlan in miniature (synth-road val, {len(test)} scenes, greedy decoding, seed {seed})")
+    print(table)
+    print("RFT beats SFT at equal samples on: " + ", ".join(k for k, v in wins.items() if v) or "none")
+    print(f"RFT diagnostics: {json.dumps(diag)}")
+    times["total"] = time.perf_counter() - t0
+    return {
+        **results,
+        "rft_beats_sft_same_samples": wins,
+        "rft_diagnostics": diag,
+        "setup": {**s, "seed": seed, "extra_samples": visits, "test_samples": len(test)},
+        "seconds": {k: round(v, 1) for k, v in times.items()},
+    }
