@@ -30,6 +30,7 @@ test-slow: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python scripts/bench_rewards.py
+	PYTHONPATH=src $(BIN)/python scripts/bench_rft.py
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache

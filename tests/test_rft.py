@@ -206,3 +206,18 @@ def test_shipped_rft_recipes_map_to_the_rft_stage():
     assert paper.grpo.beta > 0 and paper.grpo.loss_type == "grpo"
     assert (paper.grpo.temperature, paper.grpo.top_p, paper.grpo.repetition_penalty) == (1.2, 0.95, 1.2)
     assert paper.grpo.max_completion_length == 1024
+
+
+@pytest.mark.slow
+def test_demo_stage_writes_the_table(tmp_path):
+    """The LaViPlan demo stage at a toy size: summary keys, table, PNGs (numbers not asserted)."""
+    from laviplan.demo import laviplan as stage
+
+    setup = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
+    res = stage.run(tmp_path, 0, {}, setup)
+    for name in ("sft", "sft_same_samples", "rft"):
+        for sub in ("easy", "hard"):
+            assert set(res[name][sub]) >= {"ade_pct", "fde_pct", "parse_rate"}
+    assert res["rft_diagnostics"]["steps"] == 2
+    assert (tmp_path / "laviplan_reward_curves.png").is_file() and list(tmp_path.glob("laviplan_overlays_rft_*.png"))
+    assert "| SFT + RFT" in (tmp_path / "laviplan" / "table.md").read_text()

@@ -1,0 +1,102 @@
+"""Benchmark: seconds per GRPO step of ``laviplan rft`` vs bare ``trl.GRPOTrainer``, same run.
+
+Both trainers get the same tiny model folder, the same prompt rows, the same rewards (format +
+planning), the same GRPOConfig and the same seed, so they generate the same completions. Ours adds
+the reward monitor (timing, group std, well-formed share), the step timer (a wrapped ``generate``),
+the JSONL metrics callback and the tag check. Runs alternate (ours, bare, ours, bare, ...) so that a
+shared machine's load hits both alike; the figure is the median of trl's own ``step_time`` over the
+steps after the first of each run. The target is a ratio within 1.05.
+
+    python scripts/bench_rft.py [--steps 6] [--repeats 2] [--max-completion-length 128]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=6, help="GRPO steps per run")
+    ap.add_argument("--repeats", type=int, default=2, help="runs of each trainer (alternating)")
+    ap.add_argument("--max-completion-length", type=int, default=128, help="tokens per completion")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = ap.parse_args()
+
+    import datasets
+    import torch
+    from trl import GRPOConfig, GRPOTrainer
+
+    from laviplan.config import load_config
+    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm, load_processor, load_vlm
+    from laviplan.rewards import format_reward, planning_reward
+    from laviplan.train.common import trainer_args
+    from laviplan.train.rft import run_rft
+    from laviplan.train.rft_config import RFTConfig
+
+    torch.set_num_threads(args.threads)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_rft_"))
+    model_dir = tmp / "tiny"
+    build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128), model_dir)
+
+    def cfg_for(run: str) -> RFTConfig:
+        return load_config(RFTConfig, None, [
+            f"model.name_or_path={model_dir}", "data.builder=sft_helpers:rows", f"data.annotations={tmp / 'img'}",
+            "data.split=all", "data.max_samples=16", "train.per_device_batch_size=8", "train.lr=1e-4",
+            f"train.max_steps={args.steps}", "train.save_steps=100000", "train.progress_bar=false",
+            "grpo.num_generations=4", f"grpo.max_completion_length={args.max_completion_length}",
+            "grpo.temperature=1.0", "grpo.repetition_penalty=1.0", f"output_dir={tmp / run}",
+        ])
+
+    def step_times(trainer) -> list[float]:
+        return [h["step_time"] for h in trainer.state.log_history if "step_time" in h][1:]
+
+    def ours(i: int):
+        res = run_rft(cfg_for(f"ours{i}"))
+        trainer = res["trainer"]
+        timer = next(c for c in trainer.callback_handler.callbacks if type(c).__name__ == "StepTimer")
+        return step_times(trainer), timer.history[1:]
+
+    def bare(i: int):
+        cfg = cfg_for(f"bare{i}")
+        from laviplan.train.common import build_dataset
+
+        ds = build_dataset(cfg.data, cfg.seed, with_completion=False)
+        targs = trainer_args(GRPOConfig, tmp / f"bare{i}", cfg.train, cfg.model, cfg.seed, **cfg.grpo.trl_kwargs())
+        trainer = GRPOTrainer(model=load_vlm(str(model_dir), dtype="float32"), reward_funcs=[format_reward, planning_reward],
+                              args=targs, train_dataset=ds, processing_class=load_processor(str(model_dir)))
+        trainer.train()
+        return step_times(trainer), None
+
+    results = {"ours": [], "bare": []}
+    splits = []
+    t0 = time.perf_counter()
+    for i in range(args.repeats):
+        o, split = ours(i)
+        results["ours"] += o
+        splits += split
+        b, _ = bare(i)
+        results["bare"] += b
+    med = {k: statistics.median(v) for k, v in results.items()}
+    split_med = {k: statistics.median(h[k] for h in splits) for k in splits[0]}
+    ratio = med["ours"] / med["bare"]
+    print(f"GRPO step, tiny model, 2 prompts x G=4, {args.max_completion_length} completion tokens, "
+          f"{args.steps} steps x {args.repeats} runs each, {args.threads} torch thread(s)")
+    print(f"  laviplan rft (ours)  : {med['ours']:.3f} s/step (median of {len(results['ours'])})")
+    print(f"  bare trl.GRPOTrainer : {med['bare']:.3f} s/step (median of {len(results['bare'])})")
+    print(f"  ratio ours / bare    : {ratio:.3f}  (target <= 1.05)")
+    print("  our step split (median s): " + ", ".join(f"{k.split('/')[1]} {v:.3f}" for k, v in split_med.items()))
+    print(json.dumps({"ours_s_per_step": med["ours"], "bare_s_per_step": med["bare"], "ratio": round(ratio, 4),
+                      "split": split_med, "wall_s": round(time.perf_counter() - t0, 1)}))
+
+
+if __name__ == "__main__":
+    main()
