@@ -22,7 +22,7 @@ data:
     # size, point count and order, answer format
     instruction: "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: <think>reason</think><answer>points</answer>."
 train:
-  epochs: 3
+  epochs: 5
   per_device_batch_size: 8
   gradient_accumulation_steps: 1
   lr: 2.0e-3

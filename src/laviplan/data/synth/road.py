@@ -267,7 +267,9 @@ def _place_objects(
             z = scene.zone_start + rng.uniform(2, 10)
             objs.append(RoadObject(WORKER, float(scene.boundary_x(edge, z) + side * 1.2), float(z)))
         if rng.random() < 0.6:
-            z = scene.zone_start - rng.uniform(4, 10)
+            z = max(
+                scene.zone_start - rng.uniform(4, 10), 9.0
+            )  # not so near that it fills the view
             objs.append(RoadObject(SIGN, float(scene.boundary_x(edge, z) + side * 1.0), float(z)))
         return
     lane = scene.closed_lane
@@ -295,10 +297,9 @@ def _place_objects(
         z = scene.zone_start + 1.5
         objs.append(RoadObject(ARROW, mid(z), z, lane))
     if rng.random() < 0.7:
-        edge = lane + (1 if open_dir < 0 else 0)
-        road_edge = 0 if edge <= 0 or (edge < scene.n_lanes and open_dir > 0) else scene.n_lanes
-        sgn = 1 if road_edge == scene.n_lanes else -1
-        z = scene.zone_start - float(rng.uniform(6, 14))
+        # Warning sign on the road edge at the closed side (traffic passes on the open side).
+        road_edge, sgn = (0, -1) if open_dir > 0 else (scene.n_lanes, 1)
+        z = max(scene.zone_start - float(rng.uniform(6, 14)), 9.0)
         objs.append(RoadObject(SIGN, float(scene.boundary_x(road_edge, z) + sgn * 1.0), z))
 
 
@@ -644,6 +645,8 @@ def describe(scene: RoadScene, visible: list[RoadObject]) -> str:
         parts.append(
             f"{_hazards(scene, in_lane)} {verb} {_lane_name(scene, scene.closed_lane)} ahead"
         )
+    elif scene.closed_lane is not None:
+        parts.append(f"{_lane_name(scene, scene.closed_lane)} is closed ahead")
     if shoulder:
         side = "right" if np.mean([o.x - scene.road_x(o.z) for o in shoulder]) > 0 else "left"
         parts.append(f"{_hazards(scene, shoulder)} on the {side} shoulder")
@@ -757,9 +760,9 @@ def generate_road_dataset(
         entry["id"] = len(entries[split]) + 1
         records[split].append(rec)
         entries[split].append(entry)
-        stds.append(
-            float(lateral_std(np.array([[p["x"], p["y"]] for p in rec["trajectory"]]), cfg.width))
-        )
+        written = np.array([[p["x"], p["y"]] for p in rec["trajectory"]])
+        # Counted as the loader will see the path (re-spaced along its chords).
+        stds.append(float(lateral_std(resample_polyline(written, cfg.points_per_path), cfg.width)))
         key = f"{scene.weather}/{scene.daytime}"
         weather[key] = weather.get(key, 0) + 1
     cats = [CONE, DRUM, BARRICADE, SIGN, ARROW, VEHICLE, WORKER]
