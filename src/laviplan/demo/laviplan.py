@@ -34,7 +34,7 @@ SETUP: dict[str, Any] = {
     "height": 144,
     "model": {"hidden_size": 64, "num_layers": 2, "num_heads": 4, "num_kv_heads": 2, "intermediate_size": 128,
               "vision_hidden_size": 32, "vision_layers": 1, "vision_heads": 2, "image_max_pixels": 224 * 126},
-    "sft_epochs": 4,
+    "sft_epochs": 8,
     "sft_lr": 2e-3,
     "rft_steps": 40,
     "rft_prompts_per_step": 2,
@@ -124,7 +124,28 @@ def _evaluate(model: Path, samples: list, out: Path, name: str) -> tuple[dict[st
     }
     block["consistency"] = reasoning["all"]["consistency"]["rate"]
     block["hazard_recall"] = reasoning["all"]["hazard_recall"]["recall"]
+    block["distinct_reasonings"] = len({x.get("completion", "").split("</think>")[0] for x in lines})
     return block, preds
+
+
+def _common_subset(samples: list, preds: dict[str, dict]) -> dict[str, Any]:
+    """ADE% / FDE% on the scenes that every model parsed: the means above are over each model's own
+    parsed answers, so a model that parses more is averaged over harder cases."""
+    from laviplan.eval.roadwork import score_rows
+
+    rows = {name: {r["id"]: r for r in score_rows(samples, p)} for name, p in preds.items()}
+    common = [s.id for s in samples if all(rows[n][s.id]["parsed"] for n in rows)]
+    out: dict[str, Any] = {"n": len(common)}
+    for name, by_id in rows.items():
+        out[name] = {}
+        for sub in ("easy", "hard"):
+            chosen = [by_id[i] for i in common if by_id[i]["subset"] == sub]
+            out[name][sub] = {
+                "n": len(chosen),
+                "ade_pct": sum(r["ade_pct"] for r in chosen) / len(chosen) if chosen else None,
+                "fde_pct": sum(r["fde_pct"] for r in chosen) / len(chosen) if chosen else None,
+            }
+    return out
 
 
 def _diagnostics(run_dir: Path) -> dict[str, Any]:
@@ -270,6 +291,7 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
             p.replace(out / f"laviplan_overlays_{name}_{i}.png")
     _reward_curves(rft["run_dir"], out / "laviplan_reward_curves.png")
     table = _table(results, visits)
+    common = _common_subset(test, preds)
     (work / "table.md").write_text(table + "\n")
     diag = _diagnostics(rft["run_dir"])
     wins = {
@@ -281,11 +303,16 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     print(f"\nLaViPlan in miniature (synth-road val, {len(test)} scenes, greedy decoding, seed {seed})")
     print(table)
     print("RFT beats SFT at equal samples on: " + ", ".join(k for k, v in wins.items() if v) or "none")
+    print(f"on the {common['n']} scenes all three parse (ADE% / FDE%, easy | hard): " + "; ".join(
+        f"{n} {c['easy']['ade_pct'] or float('nan'):.2f}/{c['easy']['fde_pct'] or float('nan'):.2f} | "
+        f"{c['hard']['ade_pct'] or float('nan'):.2f}/{c['hard']['fde_pct'] or float('nan'):.2f}"
+        for n, c in common.items() if n != "n"))
     print(f"RFT diagnostics: {json.dumps(diag)}")
     times["total"] = time.perf_counter() - t0
     return {
         **results,
         "rft_beats_sft_same_samples": wins,
+        "common_parsed_subset": common,
         "rft_diagnostics": diag,
         "setup": {**s, "seed": seed, "extra_samples": visits, "test_samples": len(test)},
         "seconds": {k: round(v, 1) for k, v in times.items()},
