@@ -221,3 +221,28 @@ def test_demo_stage_writes_the_table(tmp_path):
     assert res["rft_diagnostics"]["steps"] == 2
     assert (tmp_path / "laviplan_reward_curves.png").is_file() and list(tmp_path.glob("laviplan_overlays_rft_*.png"))
     assert "| SFT + RFT" in (tmp_path / "laviplan" / "table.md").read_text()
+
+
+def test_an_sft_adapter_is_merged_into_the_policy_init(sft_model, tmp_path):
+    import torch
+
+    from laviplan.models.vlm import load_vlm
+    from laviplan.train.rft import prepare_policy
+    from laviplan.train.sft import run_sft
+    from laviplan.train.sft_config import SFTRunConfig
+
+    adapter = run_sft(load_config(SFTRunConfig, None, [
+        f"model.name_or_path={sft_model}", "data.builder=rft_helpers:rows", f"data.annotations={tmp_path / 'images'}",
+        "data.max_samples=8", *SHORT, "train.per_device_batch_size=8", "train.lr=1e-2", "train.max_steps=2",
+        "train.save_steps=1000", "train.progress_bar=false", "lora.enabled=true", "lora.r=4",
+        f"output_dir={tmp_path / 'sft_lora'}",
+    ])) / "final"
+    assert (adapter / "adapter_config.json").is_file() and not (adapter / "config.json").is_file()
+    cfg = rft_cfg(adapter, tmp_path)
+    path = prepare_policy(cfg, tmp_path / "run")
+    assert path == str(tmp_path / "run" / "policy_init") and prepare_policy(cfg, tmp_path / "run") == path
+    merged, with_adapter = load_vlm(path, dtype="float32"), load_vlm(str(adapter), dtype="float32")
+    ids = torch.tensor([[5, 17, 42, 9]])
+    with torch.no_grad():
+        assert torch.allclose(merged(input_ids=ids).logits, with_adapter(input_ids=ids).logits, atol=1e-4)
+        assert not torch.allclose(merged(input_ids=ids).logits, load_vlm(str(sft_model))(input_ids=ids).logits)

@@ -231,16 +231,19 @@ def prepare_policy(cfg: RFTConfig, run_dir: Path) -> str:
     target = run_dir / "policy_init"
     if (target / "config.json").is_file():
         return str(target)
-    from laviplan.models.vlm import load_processor, load_vlm
-    from laviplan.train.common import is_main_process
+    from accelerate import PartialState
 
-    logger.info("merging the SFT adapter %s into its base model -> %s", src, target)
-    merged = load_vlm(str(src), dtype=cfg.model.dtype).merge_and_unload()
-    if is_main_process():
+    from laviplan.models.vlm import load_processor, load_vlm
+
+    state = PartialState()
+    if state.is_main_process:
+        logger.info("merging the SFT adapter %s into its base model -> %s", src, target)
+        merged = load_vlm(str(src), dtype=cfg.model.dtype).merge_and_unload()
         tmp = target.with_name(target.name + ".tmp")
         merged.save_pretrained(str(tmp))
         load_processor(str(src)).save_pretrained(str(tmp))
         tmp.rename(target)
+    state.wait_for_everyone()
     return str(target)
 
 
