@@ -225,6 +225,10 @@ def _table(results: dict[str, dict], extra_samples: int) -> str:
             f"| {label} | {f(r['easy']['ade_pct'])} | {f(r['hard']['ade_pct'])} | {f(r['easy']['fde_pct'])} | "
             f"{f(r['hard']['fde_pct'])} | {f(r['all']['parse_rate'], True)} | {f(r['consistency'], True)} |"
         )
+    lines.append("")
+    lines.append("ADE/FDE: means over each model's parsed answers (see common_parsed_subset in summary.json for "
+                 "the scenes every model parsed); consistency: laviplan.metrics.text; distinct reasonings: "
+                 + ", ".join(f"{labels[k].split(' (')[0]} {results[k]['distinct_reasonings']}" for k in labels))
     return "\n".join(lines)
 
 
