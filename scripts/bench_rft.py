@@ -43,6 +43,22 @@ def main() -> None:
     from laviplan.train.rft_config import RFTConfig
 
     torch.set_num_threads(args.threads)
+
+    from transformers import TrainerCallback
+
+    class CpuClock(TrainerCallback):
+        """Process CPU seconds per optimiser step (less sensitive than wall time to a shared CPU)."""
+
+        def on_train_begin(self, *a, **k):
+            self.t0, self.s0 = time.process_time(), None
+
+        def on_step_begin(self, a, state, *rest, **k):
+            if state.global_step == 1 and self.s0 is None:  # skip the first (warm-up) step
+                self.s0 = time.process_time()
+
+        def on_train_end(self, a, state, *rest, **k):
+            self.per_step = (time.process_time() - self.s0) / max(1, state.global_step - 1)
+
     tmp = Path(tempfile.mkdtemp(prefix="bench_rft_"))
     model_dir = tmp / "tiny"
     build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128), model_dir)
@@ -59,11 +75,18 @@ def main() -> None:
     def step_times(trainer) -> list[float]:
         return [h["step_time"] for h in trainer.state.log_history if "step_time" in h][1:]
 
+    def lengths(trainer) -> list[float]:
+        return [h["completions/mean_length"] for h in trainer.state.log_history if "completions/mean_length" in h][1:]
+
+    cpu = {"ours": [], "bare": []}
+
     def ours(i: int):
-        res = run_rft(cfg_for(f"ours{i}"))
+        clock = CpuClock()
+        res = run_rft(cfg_for(f"ours{i}"), extra_callbacks=[clock])
+        cpu["ours"].append(clock.per_step)
         trainer = res["trainer"]
         timer = next(c for c in trainer.callback_handler.callbacks if type(c).__name__ == "StepTimer")
-        return step_times(trainer), timer.history[1:]
+        return step_times(trainer), timer.history[1:], lengths(trainer)
 
     def bare(i: int):
         cfg = cfg_for(f"bare{i}")
@@ -71,20 +94,26 @@ def main() -> None:
 
         ds = build_dataset(cfg.data, cfg.seed, with_completion=False)
         targs = trainer_args(GRPOConfig, tmp / f"bare{i}", cfg.train, cfg.model, cfg.seed, **cfg.grpo.trl_kwargs())
+        clock = CpuClock()
         trainer = GRPOTrainer(model=load_vlm(str(model_dir), dtype="float32"), reward_funcs=[format_reward, planning_reward],
-                              args=targs, train_dataset=ds, processing_class=load_processor(str(model_dir)))
+                              args=targs, train_dataset=ds, processing_class=load_processor(str(model_dir)),
+                              callbacks=[clock])
         trainer.train()
-        return step_times(trainer), None
+        cpu["bare"].append(clock.per_step)
+        return step_times(trainer), None, lengths(trainer)
 
     results = {"ours": [], "bare": []}
+    tokens = {"ours": [], "bare": []}
     splits = []
     t0 = time.perf_counter()
     for i in range(args.repeats):
-        o, split = ours(i)
+        o, split, lo = ours(i)
         results["ours"] += o
+        tokens["ours"] += lo
         splits += split
-        b, _ = bare(i)
+        b, _, lb = bare(i)
         results["bare"] += b
+        tokens["bare"] += lb
     med = {k: statistics.median(v) for k, v in results.items()}
     split_med = {k: statistics.median(h[k] for h in splits) for k in splits[0]}
     ratio = med["ours"] / med["bare"]
@@ -93,9 +122,14 @@ def main() -> None:
     print(f"  laviplan rft (ours)  : {med['ours']:.3f} s/step (median of {len(results['ours'])})")
     print(f"  bare trl.GRPOTrainer : {med['bare']:.3f} s/step (median of {len(results['bare'])})")
     print(f"  ratio ours / bare    : {ratio:.3f}  (target <= 1.05)")
+    cpu_ratio = statistics.median(cpu["ours"]) / statistics.median(cpu["bare"])
+    print(f"  CPU s/step ours {statistics.median(cpu['ours']):.3f} / bare {statistics.median(cpu['bare']):.3f}"
+          f" = {cpu_ratio:.3f}  (process CPU time: robust to other processes' load)")
+    print(f"  mean completion length: ours {statistics.mean(tokens['ours']):.1f}, "
+          f"bare {statistics.mean(tokens['bare']):.1f} tokens (same seed: the work should match)")
     print("  our step split (median s): " + ", ".join(f"{k.split('/')[1]} {v:.3f}" for k, v in split_med.items()))
-    print(json.dumps({"ours_s_per_step": med["ours"], "bare_s_per_step": med["bare"], "ratio": round(ratio, 4),
-                      "split": split_med, "wall_s": round(time.perf_counter() - t0, 1)}))
+    print(json.dumps({"ours_s_per_step": med["ours"], "bare_s_per_step": med["bare"], "ratio": round(ratio, 4), "cpu_ratio": round(cpu_ratio, 4),
+                      "split": split_med, "mean_length": {k: statistics.mean(v) for k, v in tokens.items()}, "wall_s": round(time.perf_counter() - t0, 1)}))
 
 
 if __name__ == "__main__":
