@@ -168,8 +168,48 @@ def test_eval_roadwork_reports_consistency_and_hazard_recall(tmp_path):
                                    "--output", str(out)])
     assert res.exit_code == 0, res.output
     assert "reasoning-action consistency 50.0%" in res.output
+    assert "BERTScore / NLI skipped" in res.output  # no model folders given
     r = json.loads((out / "metrics.json").read_text())["reasoning"]
     assert r["all"]["consistency"] == {"rate": 0.5, "scored": 2, "stated_rate": 1.0, "n": 2}
     assert r["easy"]["consistency"]["rate"] == 1.0 and r["hard"]["consistency"]["rate"] == 0.0
     # GT hazards: f0 {cone}; f1 {drum, closure, cone}. Named: f0 {cone}; f1 {drum}. Micro 2 / 4.
     assert r["all"]["hazard_recall"]["recall"] == 0.5
+
+
+def test_model_based_text_metrics_with_tiny_offline_models(tmp_path):
+    """BERTScore and NLI from local folders (tiny random BERTs): identical texts score F1 = 1."""
+    pytest.importorskip("transformers")
+    from transformers import BertConfig, BertForSequenceClassification, BertModel
+
+    from laviplan.eval.text_models import SKIPPED, bertscore_f1, nli_entailment, reasoning_model_metrics
+    from laviplan.models.vlm import build_tokenizer
+
+    tok = build_tokenizer()
+    tok.padding_side = "right"
+    cfg = dict(vocab_size=len(tok), hidden_size=32, num_hidden_layers=1, num_attention_heads=2,
+               intermediate_size=64, pad_token_id=tok.pad_token_id)
+    BertModel(BertConfig(**cfg)).save_pretrained(tmp_path / "enc")
+    tok.save_pretrained(tmp_path / "enc")
+    nli = BertForSequenceClassification(BertConfig(**cfg, num_labels=3, id2label={0: "entailment", 1: "neutral",
+                                                                                 2: "contradiction"}))
+    nli.save_pretrained(tmp_path / "nli")
+    tok.save_pretrained(tmp_path / "nli")
+
+    f1 = bertscore_f1(["cones on the right", "cones on the right"], ["cones on the right", "a worker left"],
+                      str(tmp_path / "enc"))
+    assert f1[0] == pytest.approx(1.0, abs=1e-5) and f1[1] < f1[0]
+    res = nli_entailment(["cones ahead"], ["cones ahead"], str(tmp_path / "nli"))
+    assert isinstance(res[0][0], bool) and 0.0 <= res[0][1] <= 1.0
+
+    from pathlib import Path
+
+    import numpy as np
+
+    from laviplan.data.roadwork import RoadworkSample
+
+    s = [RoadworkSample("a", Path("a.jpg"), 10, 10, np.zeros((2, 2)), description="Cones ahead; keep our lane."),
+         RoadworkSample("b", Path("b.jpg"), 10, 10, np.zeros((2, 2)), description=None)]
+    comps = {"a": "<think>Cones ahead; keep our lane.</think>", "b": "<think>x</think>"}
+    assert reasoning_model_metrics(s, comps) == {"skipped": SKIPPED}
+    m = reasoning_model_metrics(s, comps, str(tmp_path / "enc"), str(tmp_path / "nli"))
+    assert m["n"] == 1 and m["bertscore_f1"] == pytest.approx(1.0, abs=1e-5) and 0 <= m["entailment_rate"] <= 1
