@@ -27,6 +27,7 @@ from laviplan.rewards.primitive import (
     make_binary_alignment_reward,
     make_regex_reward,
 )
+from laviplan.rewards.consistency import make_consistency_reward
 from laviplan.rewards.trajectory import make_format_reward, make_planning_reward
 
 __all__ = ["REWARD_FACTORIES", "register_reward", "get_reward", "available_rewards"]
@@ -40,6 +41,7 @@ REWARD_FACTORIES: dict[str, Callable[..., RewardFunc]] = {
     "binary_alignment": make_binary_alignment_reward,
     "regex": make_regex_reward,
     "advice_format": make_advice_format_reward,
+    "consistency": make_consistency_reward,
 }
 
 
