@@ -190,3 +190,59 @@ def test_cli_rft_config_error_exit_2(tmp_path):
     cfg.write_text("model: {name_or_path: nowhere}\ndata: {annotations: a.json}\ngrpo: {group: 3}\n")
     res = CliRunner().invoke(app, ["rft", "--config", str(cfg)])
     assert res.exit_code == 2 and "grpo.group" in res.output
+
+
+def test_shipped_rft_recipes_map_to_the_rft_stage():
+    from laviplan.config import config_class_for
+    from laviplan.train.rft_config import RFTConfig
+
+    root = Path(__file__).resolve().parents[1] / "configs" / "laviplan"
+    for name, ratio in (("10_0", (10, 0)), ("6_4", (6, 4)), ("0_10", (0, 10))):
+        path = root / f"tiny_rft_ratio_{name}.yaml"
+        assert config_class_for(path) is RFTConfig
+        cfg = load_config(RFTConfig, path)
+        assert tuple(cfg.data.rft_easy_hard) == ratio and cfg.data.split == "rft"
+    paper = load_config(RFTConfig, root / "qwen2vl_2b_rft.yaml")
+    assert paper.grpo.beta > 0 and paper.grpo.loss_type == "grpo"
+    assert (paper.grpo.temperature, paper.grpo.top_p, paper.grpo.repetition_penalty) == (1.2, 0.95, 1.2)
+    assert paper.grpo.max_completion_length == 1024
+
+
+@pytest.mark.slow
+def test_demo_stage_writes_the_table(tmp_path):
+    """The LaViPlan demo stage at a toy size: summary keys, table, PNGs (numbers not asserted)."""
+    from laviplan.demo import laviplan as stage
+
+    setup = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
+    res = stage.run(tmp_path, 0, {}, setup)
+    for name in ("sft", "sft_same_samples", "rft"):
+        for sub in ("easy", "hard"):
+            assert set(res[name][sub]) >= {"ade_pct", "fde_pct", "parse_rate"}
+    assert res["rft_diagnostics"]["steps"] == 2
+    assert (tmp_path / "laviplan_reward_curves.png").is_file() and list(tmp_path.glob("laviplan_overlays_rft_*.png"))
+    assert "| SFT + RFT" in (tmp_path / "laviplan" / "table.md").read_text()
+
+
+def test_an_sft_adapter_is_merged_into_the_policy_init(sft_model, tmp_path):
+    import torch
+
+    from laviplan.models.vlm import load_vlm
+    from laviplan.train.rft import prepare_policy
+    from laviplan.train.sft import run_sft
+    from laviplan.train.sft_config import SFTRunConfig
+
+    adapter = run_sft(load_config(SFTRunConfig, None, [
+        f"model.name_or_path={sft_model}", "data.builder=rft_helpers:rows", f"data.annotations={tmp_path / 'images'}",
+        "data.max_samples=8", *SHORT, "train.per_device_batch_size=8", "train.lr=1e-2", "train.max_steps=2",
+        "train.save_steps=1000", "train.progress_bar=false", "lora.enabled=true", "lora.r=4",
+        f"output_dir={tmp_path / 'sft_lora'}",
+    ])) / "final"
+    assert (adapter / "adapter_config.json").is_file() and not (adapter / "config.json").is_file()
+    cfg = rft_cfg(adapter, tmp_path)
+    path = prepare_policy(cfg, tmp_path / "run")
+    assert path == str(tmp_path / "run" / "policy_init") and prepare_policy(cfg, tmp_path / "run") == path
+    merged, with_adapter = load_vlm(path, dtype="float32"), load_vlm(str(adapter), dtype="float32")
+    ids = torch.tensor([[5, 17, 42, 9]])
+    with torch.no_grad():
+        assert torch.allclose(merged(input_ids=ids).logits, with_adapter(input_ids=ids).logits, atol=1e-4)
+        assert not torch.allclose(merged(input_ids=ids).logits, load_vlm(str(sft_model))(input_ids=ids).logits)

@@ -231,16 +231,19 @@ def prepare_policy(cfg: RFTConfig, run_dir: Path) -> str:
     target = run_dir / "policy_init"
     if (target / "config.json").is_file():
         return str(target)
-    from laviplan.models.vlm import load_processor, load_vlm
-    from laviplan.train.common import is_main_process
+    from accelerate import PartialState
 
-    logger.info("merging the SFT adapter %s into its base model -> %s", src, target)
-    merged = load_vlm(str(src), dtype=cfg.model.dtype).merge_and_unload()
-    if is_main_process():
+    from laviplan.models.vlm import load_processor, load_vlm
+
+    state = PartialState()
+    if state.is_main_process:
+        logger.info("merging the SFT adapter %s into its base model -> %s", src, target)
+        merged = load_vlm(str(src), dtype=cfg.model.dtype).merge_and_unload()
         tmp = target.with_name(target.name + ".tmp")
         merged.save_pretrained(str(tmp))
         load_processor(str(src)).save_pretrained(str(tmp))
         tmp.rename(target)
+    state.wait_for_everyone()
     return str(target)
 
 
@@ -305,6 +308,19 @@ def build_grpo_trainer(
     return trainer, processor, timer, monitor
 
 
+def inherit_prompt(cfg: RFTConfig) -> None:
+    """Use the SFT model's prompt (its ``laviplan_data.json``) unless ``data.prompt`` is set, so the
+    policy is asked exactly what it was trained on."""
+    from laviplan.train.common import read_data_section
+
+    if "prompt" in cfg.data.model_fields_set:
+        return
+    sft_data = read_data_section(cfg.model.name_or_path)
+    if sft_data is not None:
+        logger.info("data.prompt: inherited from %s", cfg.model.name_or_path)
+        cfg.data.prompt = sft_data.prompt
+
+
 def _check_rows(ds: Any, cfg: RFTConfig) -> None:
     if "prompt" not in ds.column_names:
         raise ConfigError(f"data.builder '{cfg.data.builder}': rows need a 'prompt' column")
@@ -333,6 +349,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
 
     # 1. inputs: every config error before a run dir exists or a model loads
     resolve_model_path(cfg.model.name_or_path)
+    inherit_prompt(cfg)
     rewards = build_reward_functions(cfg)
     dataset = build_dataset(cfg.data, cfg.seed, with_completion=False)
     _check_rows(dataset, cfg)
