@@ -53,7 +53,7 @@ def test_load_advice_expert_and_file(scenes_dir, tmp_path):
     with pytest.raises(ConfigError, match=f"no advice for scene token '{scenes[1].token}'"):
         load_advice(f, scenes)
     f.write_text("{oops\n")
-    with pytest.raises(ConfigError, match=r"advice.jsonl:1: invalid JSON"):
+    with pytest.raises(ConfigError, match=r"advice.jsonl line 1: invalid JSON"):
         load_advice(f, scenes)
     with pytest.raises(ConfigError, match="advisor"):
         load_advice("advisor", scenes)

@@ -44,6 +44,7 @@ __all__ = [
     "write_text_atomic",
     "MetricsLogger",
     "STAGE_CONFIGS",
+    "iter_jsonl",
 ]
 
 M = TypeVar("M", bound=BaseModel)
@@ -255,6 +256,40 @@ def make_run_dir(
         run = base / f"{stamp}-{suffix}_{name}"
     run.mkdir(parents=True)
     return run
+
+
+def iter_jsonl(
+    path: str | os.PathLike,
+    error: type[Exception] = ConfigError,
+    what: str = "file",
+    drop_truncated_tail: bool = False,
+):
+    """Yield ``(line_number, dict)`` for each non-empty line of a JSONL file.
+
+    Errors are ``error`` instances naming the file and line: a missing file, invalid JSON, a line
+    that is not an object. ``drop_truncated_tail`` forgives an unparseable *last* line (what a
+    killed writer leaves behind) with a warning, for append-only files that are resumed.
+    """
+    import logging
+
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{what} not found: {p}")
+    lines = p.read_text(encoding="utf-8").splitlines()
+    last = max((i for i, line in enumerate(lines, 1) if line.strip()), default=0)
+    for no, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+        except json.JSONDecodeError as exc:
+            if drop_truncated_tail and no == last:
+                logging.getLogger(__name__).warning("%s: dropping truncated last line %d (interrupted run)", p, no)
+                return
+            raise error(f"{p} line {no}: invalid JSON ({exc.msg})") from None
+        if not isinstance(obj, dict):
+            raise error(f"{p} line {no}: expected a JSON object")
+        yield no, obj
 
 
 class MetricsLogger:

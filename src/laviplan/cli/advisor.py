@@ -107,15 +107,13 @@ def eval_advice(
         comps = advise_scenes(str(model), rows, GenerationConfig(batch_size=batch_size, max_new_tokens=max_new_tokens))
         preds = {r["id"]: c for r, c in zip(rows, comps)}
     else:
+        from laviplan.config import iter_jsonl
+
         preds = {}
-        for i, line in enumerate(predictions.read_text().splitlines(), 1):
-            if not line.strip():
-                continue
-            try:
-                obj = json.loads(line)
-                preds[str(obj["token"])] = obj.get("completion", obj.get("primitive"))
-            except (json.JSONDecodeError, KeyError, TypeError):
-                raise ConfigError(f"{predictions}: line {i} is not a JSON object with a token") from None
+        for i, obj in iter_jsonl(predictions, what="--predictions file"):
+            if "token" not in obj:
+                raise ConfigError(f"{predictions} line {i}: record has no 'token'")
+            preds[str(obj["token"])] = obj.get("completion", obj.get("primitive"))
     try:
         metrics = score_advice(preds, targets)
     except ValueError as exc:

@@ -338,20 +338,9 @@ def _describe(exc: ValidationError) -> str:
 
 def iter_scene_lines(path: str | os.PathLike):
     """Yield ``(line_number, dict)`` for each non-empty line of a scenes JSONL file."""
-    path = Path(path)
-    if not path.is_file():
-        raise SceneError(f"scenes file not found: {path}")
-    with open(path, encoding="utf-8") as fh:
-        for no, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise SceneError(f"{path} line {no}: invalid JSON ({exc.msg})") from None
-            if not isinstance(obj, dict):
-                raise SceneError(f"{path} line {no}: expected a JSON object")
-            yield no, obj
+    from laviplan.config import iter_jsonl
+
+    yield from iter_jsonl(path, error=SceneError, what="scenes file")
 
 
 def read_scenes(path: str | os.PathLike) -> list[Scene]:

@@ -129,23 +129,12 @@ def parse_teacher_spec(spec: str, overrides: list[str] | None = None) -> Teacher
 
 
 def read_qa(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """Read a QA JSONL file; a truncated last line (a killed run) is dropped with a warning."""
-    rows: list[dict[str, Any]] = []
-    p = Path(path)
-    if not p.exists():
-        return rows
-    lines = p.read_text(encoding="utf-8").splitlines()
-    for i, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            if i == len(lines):
-                log.warning("%s: dropping truncated last line %d (interrupted run)", p, i)
-                continue
-            raise ConfigError(f"{p}: line {i} is not valid JSON") from None
-    return rows
+    """Read a QA JSONL file (none yet: []); a truncated last line (a killed run) is dropped."""
+    from laviplan.config import iter_jsonl
+
+    if not Path(path).exists():
+        return []
+    return [row for _, row in iter_jsonl(path, what="QA file", drop_truncated_tail=True)]
 
 
 # --------------------------------------------------------------------------- endpoint teacher

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from laviplan.config import ConfigError, write_json_atomic, write_text_atomic
+from laviplan.config import ConfigError, iter_jsonl, write_json_atomic, write_text_atomic
 
 __all__ = ["PLANNERS", "METRIC_KEYS", "baseline_trajectory", "read_predictions", "evaluate_navsim", "format_table"]
 
@@ -41,32 +41,23 @@ def baseline_trajectory(scene, planner: str) -> np.ndarray:
 def read_predictions(path: str | os.PathLike, tokens: list[str]) -> dict[str, np.ndarray]:
     """Read a predictions JSONL and check it against the scene ``tokens`` (errors name the token)."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"predictions file not found: {path}")
     preds: dict[str, np.ndarray] = {}
-    with open(path, encoding="utf-8") as fh:
-        for no, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise ConfigError(f"{path} line {no}: invalid JSON ({exc.msg})") from None
-            token = obj.get("token") if isinstance(obj, dict) else None
-            if not isinstance(token, str):
-                raise ConfigError(f"{path} line {no}: missing string 'token'")
-            if token in preds:
-                raise ConfigError(f"{path} line {no}: duplicate prediction for token '{token}'")
-            try:
-                traj = np.asarray(obj.get("trajectory"), dtype=np.float64)
-            except (TypeError, ValueError):
-                traj = np.zeros((0,))
-            if traj.shape != (8, 3) or not np.isfinite(traj).all():
-                raise ConfigError(
-                    f"{path} line {no}: token '{token}': trajectory must be 8 finite [x, y, heading] "
-                    f"poses, got shape {traj.shape}"
-                )
-            preds[token] = traj
+    for no, obj in iter_jsonl(path, what="predictions file"):
+        token = obj.get("token")
+        if not isinstance(token, str):
+            raise ConfigError(f"{path} line {no}: missing string 'token'")
+        if token in preds:
+            raise ConfigError(f"{path} line {no}: duplicate prediction for token '{token}'")
+        try:
+            traj = np.asarray(obj.get("trajectory"), dtype=np.float64)
+        except (TypeError, ValueError):
+            traj = np.zeros((0,))
+        if traj.shape != (8, 3) or not np.isfinite(traj).all():
+            raise ConfigError(
+                f"{path} line {no}: token '{token}': trajectory must be 8 finite [x, y, heading] "
+                f"poses, got shape {traj.shape}"
+            )
+        preds[token] = traj
     known = set(tokens)
     extra = [t for t in preds if t not in known]
     if extra:

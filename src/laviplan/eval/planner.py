@@ -20,7 +20,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from laviplan.config import ConfigError
+from laviplan.config import ConfigError, iter_jsonl
 
 log = logging.getLogger(__name__)
 
@@ -51,23 +51,16 @@ def load_advice(spec: str | os.PathLike, scenes: Sequence[Any], key: str = "--ad
     if not path.is_file():
         raise ConfigError(f"{key}: advice file not found: {path} (expected 'expert' or a JSONL predictions file)")
     by_token: dict[str, str] = {}
-    with open(path, encoding="utf-8") as fh:
-        for n, line in enumerate(fh, 1):
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise ConfigError(f"{path}:{n}: invalid JSON ({exc.msg})") from None
-            token = rec.get("token", rec.get("id")) if isinstance(rec, dict) else None
-            if token is None:
-                raise ConfigError(f"{path}:{n}: record has no 'token' (or 'id')")
-            text = next((rec[k] for k in ADVICE_TEXT_KEYS if k in rec), None)
-            if text is None:
-                raise ConfigError(f"{path}:{n}: record '{token}' has none of {', '.join(ADVICE_TEXT_KEYS)}")
-            if isinstance(text, list):  # chat messages
-                text = text[-1].get("content", "") if text and isinstance(text[-1], dict) else ""
-            by_token[str(token)] = str(text)
+    for n, rec in iter_jsonl(path, what="advice file"):
+        token = rec.get("token", rec.get("id"))
+        if token is None:
+            raise ConfigError(f"{path} line {n}: record has no 'token' (or 'id')")
+        text = next((rec[k] for k in ADVICE_TEXT_KEYS if rec.get(k) is not None), None)
+        if text is None:
+            raise ConfigError(f"{path} line {n}: record '{token}' has none of {', '.join(ADVICE_TEXT_KEYS)}")
+        if isinstance(text, list):  # chat messages
+            text = text[-1].get("content", "") if text and isinstance(text[-1], dict) else ""
+        by_token[str(token)] = str(text)
     missing = [str(sc.token) for sc in scenes if str(sc.token) not in by_token]
     if missing:
         raise ConfigError(f"{path}: no advice for scene token '{missing[0]}' ({len(missing)} missing)")
