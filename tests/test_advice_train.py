@@ -6,7 +6,7 @@ import pytest
 
 from laviplan.config import load_config
 
-pytestmark = pytest.mark.slow  # ~1-2 min on 2 cores: SIP must learn the answer layout first
+pytestmark = pytest.mark.slow  # ~45 s on 2 idle cores: SIP must learn the answer layout first
 
 
 def test_sip_then_dag_reward_varies_and_params_change(tmp_path):
@@ -33,7 +33,7 @@ def test_sip_then_dag_reward_varies_and_params_change(tmp_path):
     build_tiny_vlm(TinyVLMConfig(seed=0), tiny)
     sip = load_config(SFTRunConfig, "configs/advice/tiny_sip.yaml", [
         f"output_dir={tmp_path / 'sip'}", f"model.name_or_path={tiny}", f"data.annotations={scenes}",
-        f"data.options.qa={qa}", "data.options.qa_rows=false", "train.epochs=12", "train.per_device_batch_size=8",
+        f"data.options.qa={qa}", "data.options.qa_rows=false", "train.epochs=40", "train.per_device_batch_size=8",
         "train.progress_bar=false",
     ])
     sip_final = run_sft(sip) / "final"
