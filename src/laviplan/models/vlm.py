@@ -403,6 +403,19 @@ def build_tokenizer(family: str = "qwen2_vl", vocab_size: int = 640):
     return fast
 
 
+def _text_sizes(cfg: TinyVLMConfig, tokenizer) -> dict[str, int]:
+    """The language-model sizes every tiny family shares."""
+    return dict(
+        vocab_size=len(tokenizer),
+        hidden_size=cfg.hidden_size,
+        intermediate_size=cfg.intermediate_size,
+        num_hidden_layers=cfg.num_layers,
+        num_attention_heads=cfg.num_heads,
+        num_key_value_heads=cfg.num_kv_heads,
+        max_position_embeddings=cfg.max_position_embeddings,
+    )
+
+
 def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     import transformers as tf
     from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import Qwen2VLImageProcessorPil
@@ -413,13 +426,7 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     mrope = [t, (half - t) // 2, half - t - (half - t) // 2]  # must sum to head_dim / 2
     ids = {k: tokenizer.convert_tokens_to_ids(k) for k in QWEN_SPECIAL}
     text = dict(
-        vocab_size=len(tokenizer),
-        hidden_size=cfg.hidden_size,
-        intermediate_size=cfg.intermediate_size,
-        num_hidden_layers=cfg.num_layers,
-        num_attention_heads=cfg.num_heads,
-        num_key_value_heads=cfg.num_kv_heads,
-        max_position_embeddings=cfg.max_position_embeddings,
+        **_text_sizes(cfg, tokenizer),
         rope_parameters={"rope_type": "default", "rope_theta": 10000.0, "mrope_section": mrope},
         bos_token_id=ids["<|endoftext|>"],
         eos_token_id=ids["<|im_end|>"],
@@ -486,13 +493,7 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
         max_num_tiles=4,
     )
     text = dict(
-        vocab_size=len(tokenizer),
-        hidden_size=cfg.hidden_size,
-        intermediate_size=cfg.intermediate_size,
-        num_hidden_layers=cfg.num_layers,
-        num_attention_heads=cfg.num_heads,
-        num_key_value_heads=cfg.num_kv_heads,
-        max_position_embeddings=cfg.max_position_embeddings,
+        **_text_sizes(cfg, tokenizer),
         cross_attention_layers=[cfg.num_layers - 1],
         rope_parameters={"rope_type": "default", "rope_theta": 10000.0},
         bos_token_id=ids["<|begin_of_text|>"],
