@@ -96,3 +96,17 @@ def test_eval_advice_from_predictions_file(bev, tmp_path):
     res = CliRunner().invoke(app, ["eval", "advice", "--scenes", str(bev / "scenes.jsonl"), "--predictions", str(preds),
                                    "--split", "train", "--output", str(out)])
     assert res.exit_code == 2 and scenes[0].token in res.output
+
+
+def test_demo_advice_stage_end_to_end_and_rerunnable(tmp_path):
+    """The quick advice stage (SIP -> DAG regex / BAR -> eval) over a previous run's leftovers."""
+    stale = tmp_path / "advice" / "sip"
+    stale.mkdir(parents=True)
+    (stale / "config.yaml").write_text("from an earlier run\n")  # a re-run must not be refused
+    res = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--stage", "advice"])
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "summary.json").read_text())["advice"]
+    for key in ("sip", "dag_regex", "dag_bar"):
+        assert 0.0 <= summary[key]["all_match"] <= 1.0 and summary[key]["n"] > 0
+    assert summary["diagnostics"]["dag_bar"]["steps"] == summary["setup"]["dag_steps"]
+    assert (tmp_path / "advice" / "table.md").exists() and (tmp_path / "advice" / "confusion_dag_bar.png").exists()

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -130,18 +131,17 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
 
     setup = _setup()
     root = Path(out) / "advice"
-    root.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(root, ignore_errors=True)  # a re-run of the demo (any seed) starts afresh
+    root.mkdir(parents=True)
     bev = root / "bev"
     scenes = bev / "scenes.jsonl"
-    if not scenes.exists():
-        synth_bev(bev, n=setup["scenes"], seed=seed, image_size=setup["image_size"], progress=False)
+    synth_bev(bev, n=setup["scenes"], seed=seed, image_size=setup["image_size"], progress=False)
     qa = root / "qa_template.jsonl"
     train_scenes = [s for s in read_scenes(scenes) if s.split == "train"]
     label_scenes(train_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
 
     tiny = root / "tiny"
-    if not (tiny / "config.json").exists():
-        build_tiny_vlm(TinyVLMConfig(seed=seed), tiny)
+    build_tiny_vlm(TinyVLMConfig(seed=seed), tiny)
 
     sip = _train_sip(tiny, scenes, qa, root / "sip", seed, setup)
     results = {"sip": _evaluate(sip, scenes, root, "sip", setup)}
