@@ -197,34 +197,10 @@ def test_cli_eval_errors_exit_2(tiny_set, tmp_path):
     root, ann = tiny_set
     preds = _jsonl(tmp_path / "p.jsonl", [{"id": "f0", "completion": "x"}])
     runner = CliRunner()
-    res = runner.invoke(
-        app,
-        [
-            "eval",
-            "roadwork",
-            "--data",
-            str(ann),
-            "--predictions",
-            str(preds),
-            "--output",
-            str(tmp_path / "o"),
-        ],
-    )
+    args = ["eval", "roadwork", "--data", str(ann), "--predictions", str(preds), "--output", str(tmp_path / "o")]
+    res = runner.invoke(app, args)
     assert res.exit_code == 2 and "no prediction: f1, f2" in res.output
-    res = runner.invoke(
-        app,
-        [
-            "eval",
-            "roadwork",
-            "--data",
-            str(ann),
-            "--predictions",
-            str(preds),
-            "--output",
-            str(tmp_path / "o"),
-            "--allow-missing",
-        ],
-    )
+    res = runner.invoke(app, args + ["--allow-missing"])
     assert res.exit_code == 0 and "2 dataset ids without a prediction" in res.output
     res = runner.invoke(
         app,

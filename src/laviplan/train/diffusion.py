@@ -160,6 +160,16 @@ def load_checkpoint(ckpt: Path, model: DiffusionPlanner, opt: torch.optim.Optimi
     return int(json.loads((ckpt / "trainer_state.json").read_text())["step"])
 
 
+
+def _resume(run_dir: Path, model, opt) -> int:
+    """Load the newest complete checkpoint of ``run_dir`` into ``model``/``opt``; its step, or 0."""
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is None:
+        return 0
+    start = load_checkpoint(ckpt, model, opt)
+    log.info("resumed from %s (step %d)", ckpt, start)
+    return start
+
 def _start_run(command: str, cfg, root: str | os.PathLike = "outputs") -> Path:
     run_dir = make_run_dir(command, cfg.name, cfg.output_dir, cfg.resume, root=root)
     write_text_atomic(run_dir / "config.yaml", dump_config(cfg))
@@ -206,11 +216,7 @@ def pretrain(
     model.traj_norm.fit(train.trajectory)
     model.ego_norm.fit(train.ego)
     opt = torch.optim.AdamW(model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-    start = 0
-    ckpt = latest_checkpoint(run_dir)
-    if ckpt is not None:
-        start = load_checkpoint(ckpt, model, opt)
-        log.info("resumed from %s (step %d)", ckpt, start)
+    start = _resume(run_dir, model, opt)
     model, opt = accelerator.prepare(model, opt)
     core: DiffusionPlanner = accelerator.unwrap_model(model)
     metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=accelerator.is_main_process)
@@ -325,11 +331,7 @@ def rft(
         raise ConfigError(f"{init}: dropout must be 0 for GRPO (the old and new log-probs must agree)")
     reference = DiffusionPlanner.from_pretrained(init).requires_grad_(False).eval()
     opt = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-    start = 0
-    ckpt = latest_checkpoint(run_dir)
-    if ckpt is not None:
-        start = load_checkpoint(ckpt, policy, opt)
-        log.info("resumed from %s (step %d)", ckpt, start)
+    start = _resume(run_dir, policy, opt)
     policy, opt = accelerator.prepare(policy, opt)
     reference.to(accelerator.device)
     core: DiffusionPlanner = accelerator.unwrap_model(policy)
