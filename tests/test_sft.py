@@ -23,10 +23,9 @@ def tiny_model(tmp_path_factory):
     return out
 
 
-def sft_cfg(model, tmp_path, *overrides):
-    from laviplan.train.sft_config import SFTRunConfig
-
-    base = [
+def sft_cfg_overrides(model, tmp_path):
+    """The dotted overrides every test here starts from."""
+    return [
         f"model.name_or_path={model}",
         "data.builder=sft_helpers:rows",
         f"data.annotations={tmp_path / 'images'}",
@@ -39,7 +38,12 @@ def sft_cfg(model, tmp_path, *overrides):
         "lora.enabled=false",
         f"output_dir={tmp_path / 'run'}",
     ]
-    return load_config(SFTRunConfig, None, base + list(overrides))
+
+
+def sft_cfg(model, tmp_path, *overrides):
+    from laviplan.train.sft_config import SFTRunConfig
+
+    return load_config(SFTRunConfig, None, sft_cfg_overrides(model, tmp_path) + list(overrides))
 
 
 def _params(folder):
@@ -154,3 +158,76 @@ def test_cli_sft_config_error_exit_2(tmp_path):
     assert res.exit_code == 2 and "does not exist" in res.output
     res = CliRunner().invoke(app, ["sft", "--config", str(cfg), "train.lrr=1"])
     assert res.exit_code == 2 and "did you mean 'train.lr'" in res.output
+
+
+def test_ctrl_c_leaves_a_loadable_checkpoint_then_resumes(tiny_model, tmp_path):
+    """SIGINT mid-run (a real `laviplan sft` process): it exits naming the checkpoint to resume,
+    that checkpoint loads, and resume=true finishes the run from it."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from laviplan.models.vlm import load_vlm
+    from laviplan.train.common import last_complete_checkpoint
+    from laviplan.train.sft import run_sft
+
+    recipe = tmp_path / "recipe.yaml"
+    recipe.write_text("name: interrupted\n")
+    args = sft_cfg_overrides(tiny_model, tmp_path) + ["train.max_steps=500", "train.save_steps=2"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]),
+           "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "laviplan.cli", "sft", "--config", str(recipe), *args],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    run = tmp_path / "run"
+    deadline = time.time() + 240
+    while last_complete_checkpoint(run) is None and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.2)
+    assert proc.poll() is None, proc.communicate()[0][-2000:]
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=120)[0]
+    assert proc.returncode != 0 and "resume=true" in out, out[-2000:]
+    assert not (run / "final").exists()
+    ckpt = last_complete_checkpoint(run)
+    step = int(ckpt.name.split("-")[1])
+    assert step < 500
+    load_vlm(str(ckpt))  # loadable as it is
+    resumed = run_sft(sft_cfg(tiny_model, tmp_path, f"train.max_steps={step + 2}", "train.save_steps=2",
+                              "resume=true"))
+    state = json.loads((resumed / f"checkpoint-{step + 2}" / "trainer_state.json").read_text())
+    assert state["global_step"] == step + 2 and (resumed / "final" / "model.safetensors").is_file()
+
+
+def test_mllama_sft_rebuilds_the_cross_attention_mask(tmp_path):
+    """Llama-3.2-Vision (mllama) through trl's collator: the cross-attention mask is rebuilt for the
+    concatenated prompt + completion (it equals the processor's mask on the joined text), and a
+    short SFT run trains."""
+    import torch
+    from trl.data_utils import apply_chat_template, prepare_multimodal_messages
+    from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
+
+    from laviplan.data.prompts import samples_to_dataset
+    from laviplan.models.vlm import CrossAttentionMaskCollator, TinyVLMConfig, build_tiny_vlm
+    from laviplan.train.sft import run_sft
+
+    folder = tmp_path / "mllama"
+    _, proc = build_tiny_vlm(TinyVLMConfig(family="mllama", hidden_size=64, num_layers=2,
+                                           intermediate_size=128, cross_attention_gate=0.5), folder)
+    ds = samples_to_dataset(make_samples(tmp_path / "images", n=3))
+    examples = [dict(ds[i]) for i in range(3)]
+    examples[1]["completion"][0]["content"] += " and a longer tail to pad the batch"
+    collate = CrossAttentionMaskCollator(DataCollatorForVisionLanguageModeling(proc), proc.image_token_id)
+    batch = collate([{k: (list(v) if isinstance(v, list) else v) for k, v in ex.items()} for ex in examples])
+    assert batch["cross_attention_mask"].shape[:2] == batch["input_ids"].shape
+    for b, ex in enumerate(examples):
+        msgs = {"prompt": prepare_multimodal_messages(ex["prompt"], images=ex["images"])}
+        ref = proc(images=[ex["images"]], text=[apply_chat_template(msgs, proc)["prompt"]], add_special_tokens=False,
+                   return_tensors="pt")["cross_attention_mask"][0]  # the processor's mask on the prompt alone
+        ids, mask = batch["input_ids"][b], batch["cross_attention_mask"][b]
+        at = int((ids == proc.image_token_id).nonzero()[0, 0])
+        assert not mask[:at].any() and torch.equal(mask[at:], ref[-1:].expand(len(ids) - at, *ref.shape[1:]))
+    run = run_sft(sft_cfg(folder, tmp_path, "train.max_steps=4"))
+    before, after = _params(folder), _params(run / "final")
+    gates = [k for k in before if k.endswith("cross_attn_attn_gate")]
+    assert gates and all(float(before[k]) == 0.5 for k in gates)
+    assert any(not torch.equal(before[k], after[k]) for k in before if "vision_model" in k)

@@ -124,6 +124,13 @@ class TinyVLMConfig(StrictModel):
         "320x192 synthetic images at full size, 77 image tokens)",
     )
     image_size: int = Field(56, gt=0, description="mllama: tile size in pixels (multiple of patch)")
+    cross_attention_layers: list[int] | None = Field(
+        None, description="mllama: indices of the cross-attention text layers (default: the last one)"
+    )
+    cross_attention_gate: float = Field(
+        0.0, description="mllama: initial tanh gate of the cross-attention layers (0: closed, as in HF)"
+    )
+    rope_theta: float = Field(10000.0, gt=0, description="rotary base of the text model")
     vocab_size: int = Field(640, ge=300, description="BPE vocabulary size incl. special tokens")
     max_position_embeddings: int = Field(2048, gt=0, description="longest sequence")
     seed: int = Field(0, description="seed for the random weights")
@@ -427,7 +434,7 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     ids = {k: tokenizer.convert_tokens_to_ids(k) for k in QWEN_SPECIAL}
     text = dict(
         **_text_sizes(cfg, tokenizer),
-        rope_parameters={"rope_type": "default", "rope_theta": 10000.0, "mrope_section": mrope},
+        rope_parameters={"rope_type": "default", "rope_theta": cfg.rope_theta, "mrope_section": mrope},
         bos_token_id=ids["<|endoftext|>"],
         eos_token_id=ids["<|im_end|>"],
         pad_token_id=ids["<|endoftext|>"],
@@ -494,7 +501,7 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     )
     text = dict(
         **_text_sizes(cfg, tokenizer),
-        cross_attention_layers=[cfg.num_layers - 1],
+        cross_attention_layers=cfg.cross_attention_layers or [cfg.num_layers - 1],
         rope_parameters={"rope_type": "default", "rope_theta": 10000.0},
         bos_token_id=ids["<|begin_of_text|>"],
         eos_token_id=ids["<|eot_id|>"],
@@ -502,6 +509,13 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     )
     config = tf.MllamaConfig(vision_config=vision, text_config=text, image_token_index=ids["<|image|>"])
     model = tf.MllamaForConditionalGeneration(config)
+    if cfg.cross_attention_gate:
+        import torch
+
+        with torch.no_grad():
+            for name, param in model.named_parameters():
+                if name.endswith(("cross_attn_attn_gate", "cross_attn_mlp_gate")):
+                    param.fill_(cfg.cross_attention_gate)
     image_processor = MllamaImageProcessorPil(
         size={"height": cfg.image_size, "width": cfg.image_size}, max_image_tiles=4
     )
@@ -549,3 +563,43 @@ def build_tiny_vlm(cfg: TinyVLMConfig | None = None, out: str | os.PathLike | No
         )
     logger.info("built tiny %s in %.2f s", cfg.family, time.perf_counter() - t0)
     return model, processor
+
+
+class CrossAttentionMaskCollator:
+    """Wraps trl's VLM collator for cross-attention models (Llama-3.2-Vision / mllama).
+
+    trl's prompt-completion collator concatenates prompt and completion ids and flushes padding
+    left, but keeps the processor's ``cross_attention_mask`` at the prompt's length and padding,
+    so the first forward fails (mask 70 tokens, ids 327). This rebuilds the mask from the final
+    ``input_ids`` with transformers' own rule (each image is seen from its image token on; see
+    ``get_cross_attention_token_mask``), keeping each image's valid tiles.
+    """
+
+    def __init__(self, inner, image_token_id: int):
+        self.inner = inner
+        self.image_token_id = int(image_token_id)
+
+    def __call__(self, examples):
+        import torch
+        from transformers.models.mllama.processing_mllama import get_cross_attention_token_mask
+
+        batch = self.inner(examples)
+        old = batch.get("cross_attention_mask")
+        if old is None:
+            return batch
+        ids = batch["input_ids"]
+        tiles = old.amax(dim=1)  # (batch, images, tiles): which tiles of each image are real
+        new = torch.zeros((ids.shape[0], ids.shape[1], *tiles.shape[1:]), dtype=old.dtype)
+        for b, row in enumerate(ids.tolist()):
+            spans = get_cross_attention_token_mask(row, self.image_token_id)
+            for k, (start, end) in enumerate(spans[: tiles.shape[1]]):
+                new[b, start : (len(row) if end == -1 else end), k] = tiles[b, k]
+        batch["cross_attention_mask"] = new
+        return batch
+
+
+def wrap_collator_for(trainer, processor) -> None:
+    """Fix up ``trainer.data_collator`` for model families whose masks trl does not rebuild."""
+    collator = trainer.data_collator
+    if getattr(trainer.model.config, "model_type", "") == "mllama" and not isinstance(collator, CrossAttentionMaskCollator):
+        trainer.data_collator = CrossAttentionMaskCollator(collator, processor.image_token_id)

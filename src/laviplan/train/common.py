@@ -46,6 +46,7 @@ __all__ = [
     "prepare_run",
     "find_resume_checkpoint",
     "last_complete_checkpoint",
+    "train_resumable",
     "seed_everything",
     "JsonlMetricsCallback",
     "namespace_metrics",
@@ -230,6 +231,25 @@ def find_resume_checkpoint(run_dir: str | os.PathLike, resume: bool) -> Path | N
     if ckpt is None:
         raise ConfigError(f"resume requested but no checkpoint found in {run_dir}")
     return ckpt
+
+
+def train_resumable(trainer, run_dir: str | os.PathLike, checkpoint: Path | None):
+    """``trainer.train()``, resuming ``checkpoint`` when given.
+
+    Ctrl-C (KeyboardInterrupt) propagates, after logging which complete checkpoint the run can
+    continue from (``resume=true``). Checkpoints interrupted mid-save lack ``trainer_state.json``
+    and are skipped by :func:`last_complete_checkpoint`, so the last complete one stays loadable.
+    """
+    try:
+        return trainer.train(resume_from_checkpoint=str(checkpoint) if checkpoint else None)
+    except KeyboardInterrupt:
+        last = last_complete_checkpoint(run_dir)
+        if last is None:
+            logger.error("interrupted before the first checkpoint; nothing to resume in %s", run_dir)
+        else:
+            logger.error("interrupted; the last complete checkpoint is %s: continue with "
+                         "output_dir=%s resume=true", last, run_dir)
+        raise
 
 
 # ----------------------------------------------------------------------------- metrics

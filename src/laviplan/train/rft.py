@@ -341,6 +341,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
         prepare_run,
         save_final,
         seed_everything,
+        train_resumable,
         write_metrics,
         write_model_card,
     )
@@ -370,7 +371,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
         cfg, run_dir, dataset, policy_path, callbacks=[jsonl, *extra_callbacks], reward_funcs=rewards,
         weights_path=weights,
     )
-    result = trainer.train(resume_from_checkpoint=str(checkpoint) if checkpoint else None)
+    result = train_resumable(trainer, run_dir, checkpoint)
     final = save_final(trainer, processor, run_dir, cfg.lora, cfg.data)
     metrics = {**jsonl.last, "train_runtime": result.metrics.get("train_runtime"), "global_step": trainer.state.global_step}
     if timer.history:

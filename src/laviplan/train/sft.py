@@ -28,6 +28,7 @@ from laviplan.train.common import (
     save_final,
     seed_everything,
     trainer_args,
+    train_resumable,
     write_metrics,
     write_model_card,
 )
@@ -63,7 +64,7 @@ def run_sft(cfg: SFTRunConfig) -> Path:
     """Run one SFT stage from a validated config; returns the run directory."""
     from trl import SFTConfig, SFTTrainer
 
-    from laviplan.models.vlm import load_processor, load_vlm, model_family, resolve_model_path
+    from laviplan.models.vlm import load_processor, load_vlm, model_family, resolve_model_path, wrap_collator_for
 
     # 1. inputs: fail fast, before any model loads
     model_path = resolve_model_path(cfg.model.name_or_path)
@@ -108,10 +109,11 @@ def run_sft(cfg: SFTRunConfig) -> Path:
         peft_config=peft_config_from(cfg.lora, model_family(model_path)),
         callbacks=[metrics_cb],
     )
+    wrap_collator_for(trainer, processor)
 
     # 4. train (Ctrl-C: the last complete checkpoint stays loadable; resume=true continues it)
     t0 = time.perf_counter()
-    result = trainer.train(resume_from_checkpoint=str(ckpt) if ckpt else None)
+    result = train_resumable(trainer, run_dir, ckpt)
     elapsed = time.perf_counter() - t0
 
     # 5. save, model card, metrics
