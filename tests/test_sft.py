@@ -231,3 +231,20 @@ def test_mllama_sft_rebuilds_the_cross_attention_mask(tmp_path):
     gates = [k for k in before if k.endswith("cross_attn_attn_gate")]
     assert gates and all(float(before[k]) == 0.5 for k in gates)
     assert any(not torch.equal(before[k], after[k]) for k in before if "vision_model" in k)
+
+
+def test_freeze_keeps_matching_parameters_fixed(tiny_model, tmp_path):
+    import torch
+
+    from laviplan.train.sft import run_sft
+
+    with pytest.raises(ConfigError, match=r"model.freeze: 'visaul' matches no parameter"):
+        run_sft(sft_cfg(tiny_model, tmp_path / "typo", "train.max_steps=1", "model.freeze=[visaul]"))
+    with pytest.raises(ConfigError, match="model.freeze applies to full fine-tuning"):
+        run_sft(sft_cfg(tiny_model, tmp_path / "lora", "train.max_steps=1", "model.freeze=[visual]",
+                        "lora.enabled=true"))
+    run = run_sft(sft_cfg(tiny_model, tmp_path, "train.max_steps=3", r"model.freeze=['visual\.blocks']"))
+    before, after = _params(tiny_model), _params(run / "final")
+    frozen = [k for k in before if "visual.blocks" in k]
+    assert frozen and all(torch.equal(before[k], after[k]) for k in frozen)
+    assert any(not torch.equal(before[k], after[k]) for k in before if "visual" not in k)

@@ -131,6 +131,7 @@ class TinyVLMConfig(StrictModel):
         0.0, description="mllama: initial tanh gate of the cross-attention layers (0: closed, as in HF)"
     )
     rope_theta: float = Field(10000.0, gt=0, description="rotary base of the text model")
+    initializer_range: float = Field(0.02, gt=0, description="std of the random weights (HF default 0.02)")
     vocab_size: int = Field(640, ge=300, description="BPE vocabulary size incl. special tokens")
     max_position_embeddings: int = Field(2048, gt=0, description="longest sequence")
     seed: int = Field(0, description="seed for the random weights")
@@ -420,6 +421,7 @@ def _text_sizes(cfg: TinyVLMConfig, tokenizer) -> dict[str, int]:
         num_attention_heads=cfg.num_heads,
         num_key_value_heads=cfg.num_kv_heads,
         max_position_embeddings=cfg.max_position_embeddings,
+        initializer_range=cfg.initializer_range,
     )
 
 
@@ -441,6 +443,7 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
         tie_word_embeddings=True,
     )
     vision = dict(
+        initializer_range=cfg.initializer_range,
         depth=cfg.vision_layers,
         num_heads=cfg.vision_heads,
         hidden_size=cfg.hidden_size if cfg.family == "qwen2_vl" else cfg.vision_hidden_size,

@@ -47,6 +47,7 @@ __all__ = [
     "find_resume_checkpoint",
     "last_complete_checkpoint",
     "train_resumable",
+    "freeze_parameters",
     "seed_everything",
     "JsonlMetricsCallback",
     "namespace_metrics",
@@ -77,6 +78,11 @@ class ModelSection(StrictModel):
     )
     gradient_checkpointing: bool = Field(False, description="recompute activations to save memory")
     trust_remote_code: bool = Field(False, description="run model code from the hub (must be set explicitly)")
+    freeze: list[str] = Field(
+        default_factory=list,
+        description="regexes over parameter names to keep frozen in full fine-tuning, e.g. "
+        "['visual\\.(patch_embed|blocks)'] for Qwen2-VL's vision tower",
+    )
 
 
 class LoraSection(StrictModel):
@@ -231,6 +237,27 @@ def find_resume_checkpoint(run_dir: str | os.PathLike, resume: bool) -> Path | N
     if ckpt is None:
         raise ConfigError(f"resume requested but no checkpoint found in {run_dir}")
     return ckpt
+
+
+def freeze_parameters(model, patterns: list[str], key: str = "model.freeze") -> int:
+    """Set ``requires_grad=False`` on every parameter whose name matches one of ``patterns``
+    (``re.search``); returns how many parameters were frozen. A pattern that matches nothing is a
+    :class:`ConfigError` naming it (a typo must not silently train everything)."""
+    frozen = 0
+    for pattern in patterns:
+        try:
+            rx = re.compile(pattern)
+        except re.error as exc:
+            raise ConfigError(f"{key}: bad regex {pattern!r}: {exc}") from None
+        hits = [p for name, p in model.named_parameters() if rx.search(name)]
+        if not hits:
+            example = next(iter(dict(model.named_parameters())), "")
+            raise ConfigError(f"{key}: {pattern!r} matches no parameter (names look like {example!r})")
+        for p in hits:
+            if p.requires_grad:
+                p.requires_grad_(False)
+                frozen += p.numel()
+    return frozen
 
 
 def train_resumable(trainer, run_dir: str | os.PathLike, checkpoint: Path | None):
