@@ -59,15 +59,16 @@ def test_descriptions_match_the_path(synth):
     n_shift = 0
     for s in samples:
         dx = s.trajectory[-1, 0] - s.trajectory[0, 0]
-        if "shift left" in s.description:
+        text = s.description.lower()
+        if "shift left" in text:
             n_shift += 1
             mid = s.trajectory[len(s.trajectory) // 2, 0] - s.trajectory[0, 0]
             assert min(dx, mid) < -5, (s.id, s.description, dx)
-        elif "shift right" in s.description:
+        elif "shift right" in text:
             n_shift += 1
             mid = s.trajectory[len(s.trajectory) // 2, 0] - s.trajectory[0, 0]
             assert max(dx, mid) > 5, (s.id, s.description, dx)
-        if "keep straight" in s.description:
+        if "keep straight" in text:
             assert not s.is_hard()
     assert n_shift >= 5
 

@@ -34,7 +34,10 @@ def sft_model(tmp_path_factory):
     from laviplan.train.sft_config import SFTRunConfig
 
     tmp = tmp_path_factory.mktemp("rft_sft")
-    build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128), tmp / "tiny")
+    # HF's small init: after this 60-step SFT the samples of a group still differ (reward std > 0),
+    # which the signal tests need; the larger default init makes them nearly deterministic.
+    build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128, initializer_range=0.02),
+                   tmp / "tiny")
     cfg = load_config(SFTRunConfig, None, [
         f"model.name_or_path={tmp / 'tiny'}", "data.builder=rft_helpers:rows", f"data.annotations={tmp / 'images'}",
         "data.max_samples=8", *SHORT, "train.per_device_batch_size=8", "train.lr=3e-3",

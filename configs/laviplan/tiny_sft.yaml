@@ -5,9 +5,10 @@
 #   laviplan sft --config configs/laviplan/tiny_sft.yaml
 # then: laviplan eval roadwork --data data/synth_road/annotations/trajectories_val_equidistant.json --images-root data/synth_road --model <run>/final
 # The tiny model is random, so it is fully fine-tuned (lora.enabled=false) at a large learning rate.
-# Measured on 2 shared CPU cores (OMP_NUM_THREADS=1): 600 steps in 631 s; on the 400 val scenes
-# parse rate 100%, ADE 18.1 px / FDE 17.9 px vs the straight baseline's 16.1 / 18.7: the random
-# tiny model learns the answer format, not yet the image-conditioned lane choice.
+# Measured on 2 CPU cores (2026-12-14): 2,000 steps in 662 s; on the 400 val scenes parse rate
+# 99.8 %, ADE 11.9 px / FDE 13.6 px vs the straight baseline's 16.1 / 18.7 (easy 4.9 vs 5.9, hard
+# 22.7 vs 31.8), reasoning-action consistency 95 %. The image is read late: at 600 steps the
+# model still answered one manoeuvre for every scene (scripts/probe_image_use.py shows it).
 name: tiny_sft
 seed: 0
 model:
@@ -25,7 +26,7 @@ data:
     # size, point count and order, answer format
     instruction: "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: <think>reason</think><answer>points</answer>."
 train:
-  epochs: 3   # 600 steps of batch 8 on the 1,600 synthetic train scenes
+  epochs: 10   # 2,000 steps of batch 8 on the 1,600 synthetic train scenes
   per_device_batch_size: 8
   gradient_accumulation_steps: 1
   lr: 2.0e-3
@@ -34,7 +35,7 @@ train:
   lr_scheduler: cosine
   precision: fp32
   logging_steps: 10
-  save_steps: 200
+  save_steps: 400
   save_total_limit: 1
 sft:
   max_length: null

@@ -118,10 +118,11 @@ class TinyVLMConfig(StrictModel):
     vision_heads: int = Field(4, gt=0, description="vision attention heads")
     patch_size: int = Field(14, gt=0, description="vision patch size in pixels")
     image_max_pixels: int = Field(
-        308 * 196,
+        224 * 140,
         gt=0,
-        description="qwen families: images are resized to at most this many pixels (308x196: the "
-        "320x192 synthetic images at full size, 77 image tokens)",
+        description="qwen families: images are resized to at most this many pixels (224x140: the "
+        "320x192 synthetic images become 224x112, 32 image tokens; a from-scratch vision tower "
+        "learns the lane choice about twice as fast as at 77 tokens)",
     )
     image_size: int = Field(56, gt=0, description="mllama: tile size in pixels (multiple of patch)")
     cross_attention_layers: list[int] | None = Field(
@@ -131,7 +132,12 @@ class TinyVLMConfig(StrictModel):
         0.0, description="mllama: initial tanh gate of the cross-attention layers (0: closed, as in HF)"
     )
     rope_theta: float = Field(10000.0, gt=0, description="rotary base of the text model")
-    initializer_range: float = Field(0.02, gt=0, description="std of the random weights (HF default 0.02)")
+    initializer_range: float = Field(
+        0.2,
+        gt=0,
+        description="std of the random weights. HF's 0.02 suits widths of 1,000+; at width 128 it "
+        "left the image path too weak to learn in minutes (issue 4's notes), 0.2 learns it",
+    )
     vocab_size: int = Field(640, ge=300, description="BPE vocabulary size incl. special tokens")
     max_position_embeddings: int = Field(2048, gt=0, description="longest sequence")
     seed: int = Field(0, description="seed for the random weights")

@@ -15,8 +15,8 @@ work zone: a taper of cones, drums or barricades that closes a lane, with signs,
 a work vehicle and workers. The ground-truth path is the one a careful driver takes: keep the lane,
 follow the curve, and shift into the open neighbour lane before a closure of the ego lane. Points
 are projected to pixels, ordered near-to-far and equally spaced by image arc length. The
-``description`` names the hazards and the manoeuvre ("Cones close the right lane ahead; shift left
-into the open lane."), so it is a consistent SFT reasoning target. Rain, fog, dusk and night
+``description`` names the manoeuvre and the hazards behind it ("Shift left into the open lane:
+cones close our lane ahead."), so it is a consistent SFT reasoning target. Rain, fog, dusk and night
 variants are drawn on a share of the scenes (all of the CODA-LM-style OOD scenes).
 
 Every scene draws from its own generator ``np.random.default_rng([seed, index])``: a dataset is
@@ -628,7 +628,10 @@ def _hazards(scene: RoadScene, objs: list[RoadObject]) -> str:
 
 
 def describe(scene: RoadScene, visible: list[RoadObject]) -> str:
-    """The templated reasoning: hazards first, then the manoeuvre; consistent with the path."""
+    """The templated reasoning: the manoeuvre, then the hazards behind it; consistent with the path.
+
+    "Shift left into the open lane: cones close our lane ahead."
+    """
     bend = ""
     if abs(scene.curvature) >= 0.003:
         bend = "right" if scene.curvature > 0 else "left"
@@ -666,8 +669,11 @@ def describe(scene: RoadScene, visible: list[RoadObject]) -> str:
         act = "keep our lane and pass the work zone"
     else:
         act = "keep straight in our lane"
-    text = f"{prefix}{scene_txt}; {act}."
-    return text[0].upper() + text[1:]
+    # The manoeuvre comes first ("decide, then justify"): the deciding words then sit at a fixed
+    # place, right after <think>, where a small model trained from scratch learns them from the
+    # image (hazards-first, tiny models stayed image-blind: issue 4's notes).
+    scene_txt = prefix + scene_txt
+    return f"{act[0].upper()}{act[1:]}: {scene_txt[0].lower()}{scene_txt[1:]}."
 
 
 def _visible(scene: RoadScene) -> list[tuple[RoadObject, list[float]]]:
