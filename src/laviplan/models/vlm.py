@@ -511,7 +511,7 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     text = dict(
         **_text_sizes(cfg, tokenizer),
         cross_attention_layers=cfg.cross_attention_layers or [cfg.num_layers - 1],
-        rope_parameters={"rope_type": "default", "rope_theta": 10000.0},
+        rope_parameters={"rope_type": "default", "rope_theta": cfg.rope_theta},
         bos_token_id=ids["<|begin_of_text|>"],
         eos_token_id=ids["<|eot_id|>"],
         pad_token_id=ids["<|finetune_right_pad_id|>"],
@@ -609,6 +609,5 @@ class CrossAttentionMaskCollator:
 
 def wrap_collator_for(trainer, processor) -> None:
     """Fix up ``trainer.data_collator`` for model families whose masks trl does not rebuild."""
-    collator = trainer.data_collator
-    if getattr(trainer.model.config, "model_type", "") == "mllama" and not isinstance(collator, CrossAttentionMaskCollator):
-        trainer.data_collator = CrossAttentionMaskCollator(collator, processor.image_token_id)
+    if getattr(trainer.model.config, "model_type", "") == "mllama":
+        trainer.data_collator = CrossAttentionMaskCollator(trainer.data_collator, processor.image_token_id)

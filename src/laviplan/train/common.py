@@ -239,24 +239,31 @@ def find_resume_checkpoint(run_dir: str | os.PathLike, resume: bool) -> Path | N
     return ckpt
 
 
-def freeze_parameters(model, patterns: list[str], key: str = "model.freeze") -> int:
-    """Set ``requires_grad=False`` on every parameter whose name matches one of ``patterns``
-    (``re.search``); returns how many parameters were frozen. A pattern that matches nothing is a
-    :class:`ConfigError` naming it (a typo must not silently train everything)."""
+def freeze_parameters(model, model_section: ModelSection, lora: LoraSection) -> int:
+    """Apply ``model.freeze``: ``requires_grad=False`` on every parameter whose name matches one of
+    its regexes (``re.search``); returns how many parameters were frozen. A pattern that matches
+    nothing, a bad regex, or freezing under LoRA (where only the adapter trains) is a
+    :class:`ConfigError` naming the key (a typo must not silently train everything)."""
+    patterns = model_section.freeze
+    if patterns and lora.enabled:
+        raise ConfigError("model.freeze applies to full fine-tuning; with LoRA only the adapter trains")
+    named = dict(model.named_parameters())
     frozen = 0
     for pattern in patterns:
         try:
             rx = re.compile(pattern)
         except re.error as exc:
-            raise ConfigError(f"{key}: bad regex {pattern!r}: {exc}") from None
-        hits = [p for name, p in model.named_parameters() if rx.search(name)]
+            raise ConfigError(f"model.freeze: bad regex {pattern!r}: {exc}") from None
+        hits = [p for name, p in named.items() if rx.search(name)]
         if not hits:
-            example = next(iter(dict(model.named_parameters())), "")
-            raise ConfigError(f"{key}: {pattern!r} matches no parameter (names look like {example!r})")
+            raise ConfigError(f"model.freeze: {pattern!r} matches no parameter "
+                              f"(names look like {next(iter(named), '')!r})")
         for p in hits:
             if p.requires_grad:
                 p.requires_grad_(False)
                 frozen += p.numel()
+    if patterns:
+        logger.info("froze %d parameters matching %s", frozen, patterns)
     return frozen
 
 

@@ -277,7 +277,7 @@ def build_grpo_trainer(
     from trl import GRPOConfig, GRPOTrainer
 
     from laviplan.models.vlm import load_processor, load_vlm, model_family
-    from laviplan.train.common import peft_config_from, trainer_args
+    from laviplan.train.common import freeze_parameters, peft_config_from, trainer_args
 
     funcs, weights, well_formed = reward_funcs or build_reward_functions(cfg)
     timer = StepTimer()
@@ -293,6 +293,7 @@ def build_grpo_trainer(
         attn_implementation=cfg.model.attn_implementation,
         trust_remote_code=cfg.model.trust_remote_code,
     )
+    freeze_parameters(model, cfg.model, cfg.lora)
     # trl builds the reference from the policy's name_or_path: keep it the SFT folder.
     model.config.name_or_path = policy_path
     trainer = GRPOTrainer(

@@ -89,10 +89,7 @@ def run_sft(cfg: SFTRunConfig) -> Path:
         attn_implementation=cfg.model.attn_implementation,
         trust_remote_code=cfg.model.trust_remote_code,
     )
-    if cfg.model.freeze:
-        if cfg.lora.enabled:
-            raise ConfigError("model.freeze applies to full fine-tuning; with LoRA only the adapter trains")
-        logger.info("froze %d parameters matching %s", freeze_parameters(model, cfg.model.freeze), cfg.model.freeze)
+    freeze_parameters(model, cfg.model, cfg.lora)
     args = trainer_args(
         SFTConfig,
         run_dir,
