@@ -31,12 +31,12 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     args = ap.parse_args()
 
-    import datasets
     import torch
     from trl import GRPOConfig, GRPOTrainer
 
     from laviplan.config import load_config
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm, load_processor, load_vlm
+    from laviplan.models.vlm import load_processor, load_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
     from laviplan.rewards import format_reward, planning_reward
     from laviplan.train.common import trainer_args
     from laviplan.train.rft import run_rft

@@ -6,7 +6,7 @@ images of other samples (rolled by --roll), split into the <think> and <answer> 
 
 A model that reads the image has a clearly lower NLL with the true images. The tiny random VLMs
 trained for minutes on the CPU show a gap of only 0.02-0.06 nats per <think> token and none on the
-answer (see issue 4's note): they learn the format and the text prior, not the image.
+answer: they learn the format and the text prior, not the image.
 """
 
 from __future__ import annotations

@@ -29,9 +29,7 @@ def test_format_parse_roundtrip_all_actions():
 
 def test_parse_tolerance_and_garbage():
     assert parse_action("<LEFT_CHANGE, dec>") == Action(Direction.LEFT_CHANGE, Speed.DECELERATE)
-    assert parse_action("<think>maybe <Left, Acc></think><answer><Right, Stop></answer>") == Action(
-        Direction.RIGHT, Speed.STOP
-    )
+    # a completion's answer block is read by laviplan.answers.read_action (tests/test_answers.py)
     for bad in ["", "<Left>", "<Up, Acc>", "<Left, Fast>", None, 3, "<answer></answer>"]:
         assert parse_action(bad) is None
 

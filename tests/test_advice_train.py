@@ -17,7 +17,7 @@ def test_sip_then_dag_reward_varies_and_params_change(tmp_path):
     from laviplan.data.scenes import read_scenes
     from laviplan.data.synth.bev import synth_bev
     from laviplan.data.teacher import TeacherConfig, label_scenes
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
     from laviplan.train.rft import run_rft
     from laviplan.train.rft_config import RFTConfig
     from laviplan.train.sft import run_sft

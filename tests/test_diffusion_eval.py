@@ -31,7 +31,7 @@ def scenes_dir(tmp_path_factory):
 
 
 def _scenes(folder, split=None):
-    from laviplan.models.diffusion import load_scenes
+    from laviplan.models.diffusion_inputs import load_scenes
 
     return load_scenes(folder, split=split)
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from laviplan.actions import Action, Direction, Speed
-from laviplan.rewards.advice import (
+from laviplan.rewards.diffusion import (
     alignment_reward,
     get_trajectory_reward,
     safety_reward,
@@ -74,7 +74,7 @@ def test_table_names():
 
 def test_scene_safety_uses_the_scorer_geometry():
     from laviplan.data.scenes import Scene, example_scene_dict
-    from laviplan.rewards.advice import scene_safety_reward
+    from laviplan.rewards.diffusion import scene_safety_reward
 
     scene = Scene.model_validate(example_scene_dict())  # lead car: centre x = 20 + 5t, length 4.5
     fast = traj(10 * T)  # ego nose 10t + 4.049 reaches the lead's tail 17.75 + 5t at t = 2.74 s

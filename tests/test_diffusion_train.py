@@ -7,8 +7,9 @@ import pytest
 import torch
 
 from laviplan.config import MetricsLogger
-from laviplan.models.diffusion import DiffusionPlanner, SceneTensors
-from laviplan.train.diffusion import group_advantages, pretrain, rft
+from laviplan.models.diffusion import DiffusionPlanner
+from laviplan.models.diffusion_inputs import SceneTensors
+from laviplan.train.diffusion import diffusion_grpo, epsilon_mse_pretrain, group_advantages
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
 TINY_MODEL = dict(d_model=32, n_layers=1, n_heads=4, raster_size=32, encoder_channels=[8, 16], num_train_timesteps=100)
@@ -62,7 +63,7 @@ def test_pretraining_lowers_the_loss(tmp_path):
     fresh.traj_norm.fit(data.trajectory)
     fresh.ego_norm.fit(data.ego)
     before = eval_eps_mse(fresh, val, seed=0)
-    res = pretrain(cfg, data, val, tmp_path / "run")
+    res = epsilon_mse_pretrain(cfg, data, val, tmp_path / "run")
     rows = MetricsLogger.read(tmp_path / "run" / "metrics.jsonl")
     losses = [r["train/loss"] for r in rows if "train/loss" in r]
     assert res["eval/loss"] < 0.8 * before, (before, res["eval/loss"])
@@ -80,11 +81,11 @@ def _digest(folder):
 def test_resume_equals_straight_run(tmp_path):
     data = synthetic_tensors(64)
     straight = pretrain_cfg(tmp_path, "straight", steps=4, save_every=2, log_every=1)
-    pretrain(straight, data, None, tmp_path / "straight")
+    epsilon_mse_pretrain(straight, data, None, tmp_path / "straight")
     first = pretrain_cfg(tmp_path, "resumed", steps=2, save_every=2, log_every=1)
-    pretrain(first, data, None, tmp_path / "resumed")
+    epsilon_mse_pretrain(first, data, None, tmp_path / "resumed")
     again = first.model_copy(update={"resume": True, "train": first.train.model_copy(update={"steps": 4})})
-    pretrain(again, data, None, tmp_path / "resumed")
+    epsilon_mse_pretrain(again, data, None, tmp_path / "resumed")
     a = DiffusionPlanner.from_pretrained(tmp_path / "straight" / "model").state_dict()
     b = DiffusionPlanner.from_pretrained(tmp_path / "resumed" / "model").state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
@@ -100,7 +101,7 @@ def test_group_advantages():
 @pytest.mark.parametrize("loss", ["ppo", "reinforce"])
 def test_rft_changes_policy_not_reference(tmp_path, loss):
     data = synthetic_tensors(64)
-    pretrain(pretrain_cfg(tmp_path, "pre", steps=30), data, None, tmp_path / "pre")
+    epsilon_mse_pretrain(pretrain_cfg(tmp_path, "pre", steps=30), data, None, tmp_path / "pre")
     ref_dir = tmp_path / "pre" / "model"
     ref_hash = _digest(ref_dir)
 
@@ -115,7 +116,7 @@ def test_rft_changes_policy_not_reference(tmp_path, loss):
                    "ppo_epochs": 2 if loss == "ppo" else 1, "lr": 1e-3, "warmup_steps": 0,
                    "log_every": 1, "save_every": 3, "bc_batch_size": 8}}
     )
-    res = rft(cfg, data, reward_fn, tmp_path / "rft", val=data, val_reward_fn=reward_fn)
+    res = diffusion_grpo(cfg, data, reward_fn, tmp_path / "rft", val=data, val_reward_fn=reward_fn)
     rows = [r for r in MetricsLogger.read(tmp_path / "rft" / "metrics.jsonl") if "train/loss" in r]
     assert len(rows) == 3 and all(abs(r["train/pg_loss"]) > 0 for r in rows)
     assert all(r["train/reward_std_in_group"] > 0 for r in rows)

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from laviplan.cli import app
-from laviplan.config import config_class_for, load_config
+from laviplan.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,10 +32,88 @@ def test_there_are_shipped_configs():
     assert shipped_configs()
 
 
+#: The command named in a shipped config's header comment -> the config class that command loads.
+COMMAND_CONFIGS = {
+    "laviplan sft": "laviplan.train.sft_config:SFTRunConfig",
+    "laviplan rft": "laviplan.train.rft_config:RFTConfig",
+    "laviplan diffusion pretrain": "laviplan.train.diffusion_config:DiffusionPretrainConfig",
+    "laviplan diffusion rft": "laviplan.train.diffusion_config:DiffusionRFTConfig",
+}
+#: Configs that no command reads whole (loaded in Python).
+PYTHON_CONFIGS = {"configs/laviplan/default_rewards.yaml": "laviplan.rewards.config:RewardsConfig"}
+
+
+def config_class(path: Path):
+    """The class of a shipped config: from the command its header runs it with, which every
+    shipped config states (``# laviplan sft --config configs/...``)."""
+    import importlib
+    import re
+
+    rel = str(path.relative_to(ROOT))
+    target = PYTHON_CONFIGS.get(rel)
+    if target is None:
+        header = "".join(line for line in path.read_text().splitlines(True) if line.startswith("#"))
+        m = re.search(r"(laviplan (?:diffusion )?\w+) --config " + re.escape(rel), header)
+        assert m, f"{rel}: the header comment must give the command that runs it"
+        target = COMMAND_CONFIGS[m.group(1)]
+    module, _, cls = target.partition(":")
+    return getattr(importlib.import_module(module), cls)
+
+
 @pytest.mark.parametrize("path", shipped_configs(), ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_shipped_config_loads(path):
-    cls = config_class_for(path)
-    load_config(cls, path)
+    load_config(config_class(path), path)
+
+
+def test_config_modules_import_without_torch_or_transformers():
+    """Validating a recipe needs neither torch nor transformers: every config module imports with
+    both blocked."""
+    modules = sorted({t.partition(":")[0] for t in [*COMMAND_CONFIGS.values(), *PYTHON_CONFIGS.values()]})
+    code = (
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('torch', 'transformers', 'trl', 'peft', 'accelerate'):\n"
+        "            raise ImportError('blocked: ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        f"import {', '.join(modules)}\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_metrics_import_nothing_from_rewards():
+    """Layers: metrics sit below rewards, so importing them must not load any rewards module."""
+    code = "import sys, laviplan.metrics; print([m for m in sys.modules if m.startswith('laviplan.rewards')])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def _commands(group, prefix=()):
+    """Every (sub)command path of a Typer app, e.g. ("eval", "roadwork")."""
+    import typer.main
+
+    click_group = typer.main.get_command(group)
+    out = []
+
+    def walk(cmd, path):
+        subs = getattr(cmd, "commands", None)
+        if subs:
+            for name, sub in subs.items():
+                walk(sub, (*path, name))
+        else:
+            out.append(path)
+
+    walk(click_group, prefix)
+    return out
+
+
+@pytest.mark.parametrize("path", _commands(app), ids=" ".join)
+def test_every_subcommand_has_help(path):
+    res = CliRunner().invoke(app, [*path, "--help"])
+    assert res.exit_code == 0, res.output
+    assert "Usage:" in res.output and len(res.output.splitlines()) > 3
 
 
 def test_cli_help_and_env():

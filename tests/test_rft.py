@@ -29,7 +29,7 @@ def one_thread():
 @pytest.fixture(scope="module")
 def sft_model(tmp_path_factory):
     """A tiny model after a short SFT on 4-point answers: formatted often, not always."""
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
     from laviplan.train.sft import run_sft
     from laviplan.train.sft_config import SFTRunConfig
 
@@ -195,14 +195,12 @@ def test_cli_rft_config_error_exit_2(tmp_path):
     assert res.exit_code == 2 and "grpo.group" in res.output
 
 
-def test_shipped_rft_recipes_map_to_the_rft_stage():
-    from laviplan.config import config_class_for
+def test_shipped_rft_ratio_recipes():
     from laviplan.train.rft_config import RFTConfig
 
     root = Path(__file__).resolve().parents[1] / "configs" / "laviplan"
     for name, ratio in (("10_0", (10, 0)), ("6_4", (6, 4)), ("0_10", (0, 10))):
         path = root / f"tiny_rft_ratio_{name}.yaml"
-        assert config_class_for(path) is RFTConfig
         cfg = load_config(RFTConfig, path)
         assert tuple(cfg.data.rft_easy_hard) == ratio and cfg.data.split == "rft"
     paper = load_config(RFTConfig, root / "qwen2vl_2b_rft.yaml")

@@ -16,7 +16,7 @@ from sft_helpers import make_samples  # noqa: E402
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
     out = tmp_path_factory.mktemp("tiny") / "model"
     build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128), out)
@@ -207,7 +207,8 @@ def test_mllama_sft_rebuilds_the_cross_attention_mask(tmp_path):
     from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
 
     from laviplan.data.prompts import samples_to_dataset
-    from laviplan.models.vlm import CrossAttentionMaskCollator, TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.vlm import CrossAttentionMaskCollator
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
     from laviplan.train.sft import run_sft
 
     folder = tmp_path / "mllama"

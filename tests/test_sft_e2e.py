@@ -20,7 +20,7 @@ TINY_SFT = ROOT / "configs" / "laviplan" / "tiny_sft.yaml"
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory):
     from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
     root = tmp_path_factory.mktemp("e2e")
     generate_road_dataset(root / "road", SynthRoadConfig(n=20, seed=1, width=160, height=96), progress=False)

@@ -9,7 +9,7 @@ import pytest
 from laviplan.data.prompts import (
     PromptConfig,
     from_answer_frame,
-    reasoning_text,
+    reasoning_target,
     sample_to_row,
     to_answer_frame,
 )
@@ -39,7 +39,7 @@ def test_reasoning_fallback_and_no_think(tmp_path):
     assert sample_to_row(s)["completion"][0]["content"].startswith("<think>Work zone objects: 1 Cone.</think>")
     bare = sample_to_row(s, PromptConfig(think=False))["completion"][0]["content"]
     assert bare.startswith("<answer>[[") and "<think>" not in bare
-    assert reasoning_text("  No Description ", None) == "No work zone objects are visible."
+    assert reasoning_target("  No Description ", None) == "No work zone objects are visible."
 
 
 def test_resized_answer_frame_roundtrip(tmp_path):
@@ -59,7 +59,8 @@ def test_rows_work_in_grpo_trainer(tmp_path):
     from trl import GRPOConfig, GRPOTrainer
 
     from laviplan.data.prompts import samples_to_dataset
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm, load_processor, load_vlm
+    from laviplan.models.vlm import load_processor, load_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
     build_tiny_vlm(TinyVLMConfig(hidden_size=32, num_layers=1, intermediate_size=64), tmp_path / "m")
     ds = samples_to_dataset(make_samples(tmp_path / "img", n=2), with_completion=False)

@@ -13,7 +13,6 @@ from laviplan.metrics.text import (
     is_consistent,
     maneuver_consistency,
     parse_maneuver,
-    reasoning_text,
     trajectory_maneuver,
 )
 
@@ -40,9 +39,11 @@ def test_parse_maneuver(text, label):
     assert parse_maneuver(f"<think>{text}</think><answer>[[1, 2]]</answer>") == label
 
 
-def test_reasoning_text_sources():
-    assert reasoning_text([{"role": "assistant", "content": "<think>a</think><answer>x</answer>"}]) == "a"
-    assert reasoning_text("shift left <answer>[[1, 2]]</answer>") == "shift left"
+def test_think_text_sources():
+    from laviplan.answers import think_text
+
+    assert think_text([{"role": "assistant", "content": "<think>a</think><answer>x</answer>"}]) == "a"
+    assert think_text("shift left <answer>[[1, 2]]</answer>") == "shift left"
     assert parse_maneuver("shift left <answer>[[1, 2]]</answer>") == "left"
 
 
@@ -182,7 +183,7 @@ def test_model_based_text_metrics_with_tiny_offline_models(tmp_path):
     from transformers import BertConfig, BertForSequenceClassification, BertModel
 
     from laviplan.eval.text_models import SKIPPED, bertscore_f1, nli_entailment, reasoning_model_metrics
-    from laviplan.models.vlm import build_tokenizer
+    from laviplan.models.tiny_vlm import build_tokenizer
 
     tok = build_tokenizer()
     tok.padding_side = "right"

@@ -17,7 +17,7 @@ SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 
 def _small(family):
-    from laviplan.models.vlm import TinyVLMConfig
+    from laviplan.models.tiny_vlm import TinyVLMConfig
 
     return TinyVLMConfig(family=family, hidden_size=64, num_layers=2, intermediate_size=128)
 
@@ -29,7 +29,7 @@ def test_tiny_families_roundtrip_offline(tmp_path):
     """Each family builds, saves, and reloads + generates in a fresh process with HF_HUB_OFFLINE=1."""
     import time
 
-    from laviplan.models.vlm import build_tiny_vlm
+    from laviplan.models.tiny_vlm import build_tiny_vlm
 
     for family in FAMILIES:
         t0 = time.perf_counter()
@@ -67,7 +67,8 @@ def test_tiny_families_roundtrip_offline(tmp_path):
 def test_lora_targets_language_model_only():
     from peft import get_peft_model
 
-    from laviplan.models.vlm import build_tiny_vlm, lora_config
+    from laviplan.models.vlm import lora_config
+    from laviplan.models.tiny_vlm import build_tiny_vlm
 
     model, _ = build_tiny_vlm(_small("qwen2_vl"))
     peft_model = get_peft_model(model, lora_config(r=4, alpha=8))

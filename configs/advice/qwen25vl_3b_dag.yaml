@@ -1,4 +1,5 @@
 # Driving with Advice, stage 2 (DAG): GRPO of the SIP advisor with the binary alignment reward.
+# laviplan rft --config configs/advice/qwen25vl_3b_dag.yaml model.name_or_path=<sip run>/final   (one process)
 # 8 GPUs:  accelerate launch --config_file configs/accelerate/multi_gpu_ddp.yaml -m laviplan.cli rft --config configs/advice/qwen25vl_3b_dag.yaml model.name_or_path=<sip run>/final
 # The paper gives BAR (1 iff direction AND speed match the expert); group size, KL, lr and sampling
 # are our choices, commented. Use configs/advice/tiny_regex_dag.yaml's reward list for the regex ablation.

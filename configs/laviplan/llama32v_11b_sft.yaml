@@ -1,4 +1,6 @@
-# LaViPlan phase 1 (SFT) on Llama-3.2-11B-Vision-Instruct, the paper's recipe (REFERENCES.md section 1).
+# LaViPlan phase 1 (SFT) on Llama-3.2-11B-Vision-Instruct, the paper's recipe
+# (LoRA r=64, alpha=16, 1 epoch, lr 1e-5, weight decay 0.1, global batch 128).
+# laviplan sft --config configs/laviplan/llama32v_11b_sft.yaml   (one process; 8 GPUs below)
 # 8 GPUs, ZeRO-3:  accelerate launch --config_file configs/accelerate/deepspeed_zero3.yaml -m laviplan.cli sft --config configs/laviplan/llama32v_11b_sft.yaml
 # Global batch 128 = per_device_batch_size 4 x gradient_accumulation_steps 4 x 8 processes.
 name: llama32v_11b_sft

@@ -4,7 +4,7 @@
 # With vLLM (pip install vllm): add grpo.vllm.enabled=true (colocate), or start `trl vllm-serve --model <merged SFT folder>`
 # on spare GPUs and add grpo.vllm.enabled=true grpo.vllm.mode=server grpo.vllm.server_base_url=http://<host>:8000.
 #
-# Paper settings (REFERENCES.md section 1): max response 1024 tokens, batch 128, GRPO mini-batch 4, top-p 0.95,
+# Paper settings (LaViPlan): max response 1024 tokens, batch 128, GRPO mini-batch 4, top-p 0.95,
 # temperature 1.2, repetition penalty 1.2, R = R_format + R_planning, KL to the frozen SFT model.
 # Read here as: 128 completions per optimiser step = per_device_batch_size 4 ("mini-batch 4") x
 # gradient_accumulation_steps 4 x 8 processes; with group size 8 that is 16 prompts per step, 68 steps for the

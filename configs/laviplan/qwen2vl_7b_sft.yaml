@@ -1,4 +1,5 @@
-# LaViPlan phase 1 (SFT) on Qwen2-VL-7B-Instruct, the paper's recipe (REFERENCES.md section 1).
+# LaViPlan phase 1 (SFT) on Qwen2-VL-7B-Instruct, the paper's recipe
+# (LoRA r=64, alpha=16, 1 epoch, lr 1e-5, weight decay 0.1, global batch 128).
 # 8 GPUs:  accelerate launch --config_file configs/accelerate/multi_gpu_ddp.yaml -m laviplan.cli sft --config configs/laviplan/qwen2vl_7b_sft.yaml
 # 1 GPU:   laviplan sft --config configs/laviplan/qwen2vl_7b_sft.yaml train.gradient_accumulation_steps=32
 # Global batch 128 = per_device_batch_size 4 x gradient_accumulation_steps 4 x 8 processes.

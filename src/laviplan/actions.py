@@ -127,7 +127,6 @@ def format_action(action: Action) -> str:
 
 
 _ACTION_RE = re.compile(r"<\s*([A-Za-z][A-Za-z _\-]*?)\s*,\s*([A-Za-z][A-Za-z _\-]*?)\s*>")
-_ANSWER_RE = re.compile(r"<answer>(.*?)</answer>", re.DOTALL)
 
 
 def _norm(token: str) -> str:
@@ -137,14 +136,13 @@ def _norm(token: str) -> str:
 def parse_action(text) -> Action | None:
     """Read ``<Direction, Speed>`` from text (case- and space-tolerant); None if there is none.
 
-    When the text has an ``<answer>`` block, only the answer is read, so a primitive mentioned in
-    the reasoning does not count. The first valid ``<d, s>`` pair wins.
+    The first valid ``<d, s>`` pair wins. For a model completion, read its answer block with
+    :func:`laviplan.answers.read_action` (lenient) or :func:`laviplan.answers.predicted_action`
+    (strict), so that a primitive named in the reasoning does not count.
     """
     if not isinstance(text, str):
         return None
-    answers = _ANSWER_RE.findall(text)
-    region = answers[-1] if answers else text
-    for d_raw, s_raw in _ACTION_RE.findall(region):
+    for d_raw, s_raw in _ACTION_RE.findall(text):
         d = _DIR_ALIASES.get(_norm(d_raw))
         s = _SPEED_ALIASES.get(_norm(s_raw))
         if d is not None and s is not None:

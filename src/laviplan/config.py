@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import difflib
-import importlib
 import json
 import os
 import tempfile
@@ -37,13 +36,11 @@ __all__ = [
     "StrictModel",
     "load_config",
     "apply_overrides",
-    "config_class_for",
     "dump_config",
     "make_run_dir",
     "write_json_atomic",
     "write_text_atomic",
     "MetricsLogger",
-    "STAGE_CONFIGS",
     "iter_jsonl",
 ]
 
@@ -58,37 +55,6 @@ class StrictModel(BaseModel):
     """Base for every config section: unknown keys are errors, assignments are validated."""
 
     model_config = ConfigDict(extra="forbid", validate_assignment=True, protected_namespaces=())
-
-
-# Stage name (the last ``_token`` of a shipped config file name) -> "module:Class". Lazy strings,
-# so that importing this module never imports torch. Issues that add a stage add a line here.
-STAGE_CONFIGS: dict[str, str] = {
-    "rewards": "laviplan.rewards.config:RewardsConfig",
-    "sft": "laviplan.train.sft_config:SFTRunConfig",
-    "sip": "laviplan.train.sft_config:SFTRunConfig",
-    "rft": "laviplan.train.rft_config:RFTConfig",
-    "dag": "laviplan.train.rft_config:RFTConfig",
-    "dpretrain": "laviplan.train.diffusion_config:DiffusionPretrainConfig",
-    "drft": "laviplan.train.diffusion_config:DiffusionRFTConfig",
-}
-
-
-def config_class_for(path: str | os.PathLike) -> type[StrictModel]:
-    """The config model for a shipped YAML, from its file name ``<model>_<stage>[_<variant>].yaml``.
-
-    The stage is the right-most ``_``-separated token of the stem that names a stage, so variants
-    such as ``tiny_rft_ratio_6_4.yaml`` map to ``rft``.
-    """
-    stem = Path(path).stem
-    stages = [t for t in reversed(stem.split("_")) if t in STAGE_CONFIGS]
-    if not stages:
-        raise ConfigError(
-            f"{path}: cannot tell the stage from the file name (expected '<name>_<stage>.yaml' "
-            f"with stage in {sorted(STAGE_CONFIGS)})"
-        )
-    stage = stages[0]
-    module, _, cls = STAGE_CONFIGS[stage].partition(":")
-    return getattr(importlib.import_module(module), cls)
 
 
 def _read_yaml(path: str | os.PathLike) -> dict[str, Any]:

@@ -89,7 +89,7 @@ def eval_advice(
     from laviplan.data.advice import dag_rows
     from laviplan.eval.advice import advise_scenes, draw_confusion, score_advice
     from laviplan.actions import parse_action
-    from laviplan.rewards.primitive import predicted_action
+    from laviplan.answers import read_action
 
     setup_logging()
     if (model is None) == (predictions is None):
@@ -122,7 +122,7 @@ def eval_advice(
     out.mkdir(parents=True, exist_ok=True)
     lines = []
     for token in sorted(preds):
-        act = predicted_action(preds[token]) if "<answer>" in str(preds[token]) else parse_action(preds[token])
+        act = read_action(preds[token])
         rec = {"token": token, "completion": preds[token]}
         if act is not None:  # `eval navsim --advice FILE` reads "primitive" first
             rec["primitive"] = str(act)

@@ -22,7 +22,7 @@ def synth_bev(
     """Generate procedural BEV scenes (straight roads, curves, 4-way intersections) with agents,
     a rule-based expert trajectory, its motion primitive, BEV raster PNGs and templated QA pairs.
 
-    Writes OUT/scenes.jsonl (the scene schema of DESIGN.md 3.3), OUT/images/<token>.png and
+    Writes OUT/scenes.jsonl (the scene schema of laviplan.data.scenes), OUT/images/<token>.png and
     OUT/summary.json (counts per split, layout and primitive).
     """
     import json
@@ -37,7 +37,7 @@ def synth_bev(
 
 @exits_on_config_error
 def eval_navsim(
-    scenes: Path = typer.Option(..., "--scenes", help="scenes JSONL (DESIGN.md 3.3)"),
+    scenes: Path = typer.Option(..., "--scenes", help="scenes JSONL (the schema of laviplan.data.scenes)"),
     predictions: Optional[Path] = typer.Option(
         None, "--predictions", help="JSONL of {token, trajectory: 8 x [x, y, heading]}, one per scene"
     ),

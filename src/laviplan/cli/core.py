@@ -50,7 +50,7 @@ def demo(
     """Run the whole pipeline on embedded synthetic data, on the CPU, and print the tables.
 
     Stages: laviplan (synth-road -> tiny VLM -> SFT -> RFT -> eval, the paper's table in miniature),
-    rewards, and those later issues add. Writes ``<out>/summary.json`` with the machine-readable
+    rewards, advice (SIP -> DAG of the motion advisor) and planner (the diffusion head). Writes ``<out>/summary.json`` with the machine-readable
     numbers, and PNGs next to it.
     """
     from laviplan.demo import run_demo

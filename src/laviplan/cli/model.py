@@ -26,7 +26,7 @@ def tiny(
     `laviplan rft` and `laviplan eval roadwork --model` accept as `model.name_or_path`.
     """
     from laviplan.config import ConfigError, load_config
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
     setup_logging()
     cfg = load_config(TinyVLMConfig, None, [f"family={family}", *(overrides or [])])

@@ -34,25 +34,11 @@ def synth_road(
     OUT/scene/annotations/instances_{train,val}_gps_split.json, and OUT/summary.json with the
     Easy/Hard counts. Deterministic per seed; 2,000 scenes take about 15 s on one core.
     """
-    from pydantic import ValidationError
-
-    from laviplan.config import ConfigError
     from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
 
     setup_logging()
-    try:
-        cfg = SynthRoadConfig(
-            n=n,
-            seed=seed,
-            width=width,
-            height=height,
-            val_fraction=val_fraction,
-            weather_fraction=weather_fraction,
-            coda_n=coda_n,
-        )
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        raise ConfigError(f"--{str(err['loc'][0]).replace('_', '-')}: {err['msg']}") from None
+    cfg = _config(SynthRoadConfig, n=n, seed=seed, width=width, height=height, val_fraction=val_fraction,
+                  weather_fraction=weather_fraction, coda_n=coda_n)
     summary = generate_road_dataset(out, cfg)
     typer.echo(
         f"wrote {summary['n']} scenes to {out} (train {summary['train']}, val {summary['val']}; "
@@ -148,127 +134,40 @@ def eval_roadwork(
     When the predictions hold completions, metrics.json also has "reasoning" (per subset): the
     reasoning-action consistency rate and the hazard-mention recall (laviplan.metrics.text).
     """
-    import json
-
-    from laviplan.config import make_run_dir, write_json_atomic, write_text_atomic
-    from laviplan.eval.roadwork import (
-        BASELINE_Y_FAR,
-        BASELINE_Y_NEAR,
-        format_table,
-        load_predictions,
-        score_predictions,
-        score_rows,
-        straight_baseline,
-    )
+    from laviplan.eval.roadwork import EvalRoadworkConfig, run_eval_roadwork
 
     setup_logging()
+    cfg = _config(
+        EvalRoadworkConfig,
+        data=str(data), images_root=_str(images_root), predictions=_str(predictions), model=_str(model),
+        generation={"batch_size": batch_size, "max_new_tokens": max_new_tokens, "do_sample": do_sample,
+                    "temperature": temperature, "top_p": top_p},
+        max_samples=max_samples, overlays=overlays, output=_str(output), num_points=num_points,
+        hard_threshold=hard_threshold, allow_missing=allow_missing, on_bad_record=on_bad_record,
+        bertscore_model=_str(bertscore_model), nli_model=_str(nli_model),
+    )
+    _, _, report = run_eval_roadwork(cfg)
+    typer.echo(report)
+
+
+def _str(path: Path | None) -> str | None:
+    return None if path is None else str(path)
+
+
+def _config(cls, **options):
+    """Validate CLI options into a strict config; a bad value is a ConfigError naming the option."""
+    from pydantic import ValidationError
+
     from laviplan.config import ConfigError
 
-    if (predictions is None) == (model is None):
-        raise ConfigError("give exactly one of --predictions FILE or --model DIR")
-    samples = _load(data, images_root, num_points, on_bad_record, None)
-    if model is not None:
-        if max_samples is not None:
-            samples = samples[:max_samples]
-        run, predictions = _generate_predictions(
-            model, samples, output, batch_size, max_new_tokens, do_sample, temperature, top_p
-        )
-        output = run
-    preds = load_predictions(predictions)
-    metrics = score_predictions(samples, preds, hard_threshold, allow_missing, num_points)
-    scored = [s for s in samples if s.id in preds]
-    baseline = score_predictions(
-        scored, straight_baseline(scored, num_points), hard_threshold, False, num_points
-    )
-    baseline.pop("n_missing")
-    baseline["definition"] = (
-        f"x = W/2; y from {BASELINE_Y_NEAR} H to {BASELINE_Y_FAR} H, "
-        f"{num_points} equally spaced points"
-    )
-    from laviplan.eval.roadwork import load_completions, score_reasoning
-
-    completions = load_completions(predictions)
-    reasoning = score_reasoning(scored, completions, hard_threshold) if completions else None
-    if reasoning is not None:
-        from laviplan.eval.text_models import reasoning_model_metrics
-
-        reasoning["models"] = reasoning_model_metrics(
-            scored, completions, str(bertscore_model) if bertscore_model else None,
-            str(nli_model) if nli_model else None,
-        )
-    result = {
-        **metrics,
-        "reasoning": reasoning,
-        "baseline_straight": baseline,
-        "data": str(data),
-        "predictions": str(predictions),
-        "num_points": num_points,
-        "hard_threshold": hard_threshold,
-    }
-    if output is not None:
-        run = Path(output)
-        run.mkdir(parents=True, exist_ok=True)
-    else:
-        run = make_run_dir("eval_roadwork", predictions.stem)
-    args = {
-        "data": str(data),
-        "images_root": str(images_root) if images_root else None,
-        "model": str(model) if model else None,
-        "predictions": str(predictions),
-        "num_points": num_points,
-        "hard_threshold": hard_threshold,
-        "allow_missing": allow_missing,
-        "on_bad_record": on_bad_record,
-    }
-    import yaml
-
-    write_text_atomic(run / "config.yaml", yaml.safe_dump(args, sort_keys=False))
-    rows = score_rows(scored, preds, hard_threshold, num_points)
-    write_text_atomic(run / "per_sample.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
-    write_json_atomic(run / "metrics.json", result)
-    if model is not None and overlays:
-        from laviplan.viz.roadwork import render_grids
-
-        cols = min(4, overlays)
-        render_grids(scored, run / "overlays", preds, cols=cols, rows=-(-overlays // cols),
-                     max_images=overlays)
-    typer.echo(format_table(metrics, baseline))
-    if reasoning is not None:
-        c, h = reasoning["all"]["consistency"], reasoning["all"]["hazard_recall"]
-        rate = "-" if c["rate"] is None else f"{100 * c['rate']:.1f}%"
-        recall = "-" if h["recall"] is None else f"{100 * h['recall']:.1f}%"
-        typer.echo(f"reasoning-action consistency {rate} (of {c['scored']} with a stated manoeuvre and a "
-                   f"parsed answer); hazard-mention recall {recall} (over {h['scored']} samples)")
-        models = reasoning["models"]
-        if "skipped" in models:
-            typer.echo(models["skipped"])
-        else:
-            typer.echo("reasoning vs description: " + ", ".join(
-                f"{k} {v:.3f}" for k, v in models.items() if isinstance(v, float)) + f" (n={models['n']})")
-    if metrics["n_missing"]:
-        typer.echo(f"({metrics['n_missing']} dataset ids without a prediction were left out)")
-    typer.echo(f"wrote {run / 'metrics.json'}")
-
-
-def _generate_predictions(model, samples, output, batch_size, max_new_tokens, do_sample, temperature, top_p):
-    """``eval roadwork --model``: batched generation -> ``<run>/predictions.jsonl``."""
-    import json
-
-    from laviplan.config import make_run_dir, write_text_atomic
-    from laviplan.eval.generate import GenerationConfig, predict_roadwork
-    from laviplan.models.vlm import resolve_model_path
-
-    resolve_model_path(str(model))
-    gen = GenerationConfig(batch_size=batch_size, max_new_tokens=max_new_tokens, do_sample=do_sample,
-                           temperature=temperature, top_p=top_p)
-    if output is not None:
-        run = Path(output)
-        run.mkdir(parents=True, exist_ok=True)
-    else:
-        run = make_run_dir("eval_roadwork", f"{model.parent.name}_{model.name}")
-    lines = predict_roadwork(str(model), samples, gen)
-    path = write_text_atomic(run / "predictions.jsonl", "".join(json.dumps(r) + "\n" for r in lines))
-    return run, path
+    try:
+        return cls(**options)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = [str(p) for p in err["loc"]]
+        name = loc[-1] if loc and loc[0] == "generation" else (loc[0] if loc else "")
+        option = f"--{name.replace('_', '-')}: " if name else ""
+        raise ConfigError(f"{option}{err['msg'].removeprefix('Value error, ')}") from None
 
 
 @exits_on_config_error

@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError
 
-from laviplan.actions import parse_action
+from laviplan.answers import format_completion, read_action
 from laviplan.config import ConfigError, StrictModel
 
 __all__ = [
@@ -171,7 +171,7 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
                     "images": image,
                     "completion": [{"role": "assistant", "content": r["answer"]}],
                 })
-        action = parse_action(qa["next_action"]["answer"]) if "next_action" in qa else None
+        action = read_action(qa["next_action"]["answer"]) if "next_action" in qa else None
         if opts.decision_rows and action is not None:
             think = " ".join(qa[q]["answer"] for q in opts.rationale if q in qa) or "The scene is clear."
             from laviplan.actions import format_action
@@ -180,7 +180,7 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
                 "id": f"{token}/decision",
                 "prompt": _user(dag_prompt_text(scene)),
                 "images": image,
-                "completion": [{"role": "assistant", "content": f"<think>{think}</think><answer>{format_action(action)}</answer>"}],
+                "completion": [{"role": "assistant", "content": format_completion(think, format_action(action))}],
             })
     if not rows:
         raise ConfigError(f"0 SIP rows: no QA line of {opts.qa} matches a scene of {data.annotations} ({opts.scene_split})")

@@ -19,33 +19,38 @@ predictions back to original pixels for scoring.
 >>> cfg = PromptConfig()
 >>> "1920 x 1080" in build_prompt_text(1920, 1080, cfg)
 True
->>> format_answer([[960.4, 1000.0], [955.0, 800.6]])
-'[[960, 1000], [955, 801]]'
+>>> build_completion_text([[960.4, 1000.0], [955.0, 800.6]], "Lane clear.", [], cfg)
+'<think>Lane clear.</think><answer>[[960, 1000], [955, 801]]</answer>'
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from typing import Any, Iterable, Literal, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence
 
 import numpy as np
 from pydantic import Field
 
-from laviplan.config import StrictModel
+from laviplan.answers import format_answer, format_completion
+from laviplan.config import ConfigError, StrictModel
+
+if TYPE_CHECKING:
+    from laviplan.train.sections import DataSection
 
 __all__ = [
     "PromptConfig",
     "DEFAULT_INSTRUCTION",
     "build_prompt_text",
     "build_prompt",
-    "format_answer",
     "build_completion_text",
-    "reasoning_text",
+    "reasoning_target",
     "answer_size",
     "to_answer_frame",
     "from_answer_frame",
     "sample_to_row",
     "samples_to_dataset",
+    "roadwork_rows",
 ]
 
 DEFAULT_INSTRUCTION = (
@@ -120,12 +125,6 @@ def build_prompt(width: int, height: int, cfg: PromptConfig) -> list[dict[str, A
     return messages
 
 
-def format_answer(points) -> str:
-    """Points as ``[[x, y], ...]`` with integer pixels (what the parser and rewards read)."""
-    pts = np.rint(np.asarray(points, dtype=float)).astype(int)
-    return "[" + ", ".join(f"[{x}, {y}]" for x, y in pts.tolist()) + "]"
-
-
 def _object_name(obj: Any) -> str | None:
     if isinstance(obj, dict):
         name = obj.get("category") or obj.get("category_id") or obj.get("name")
@@ -134,12 +133,12 @@ def _object_name(obj: Any) -> str | None:
     return str(name) if name not in (None, "") else None
 
 
-def reasoning_text(description: str | None, objects: Iterable[Any] | None, cfg: PromptConfig | None = None) -> str:
+def reasoning_target(description: str | None, objects: Iterable[Any] | None, cfg: PromptConfig | None = None) -> str:
     """The ``<think>`` target: the sample's description, or a sentence built from its objects.
 
-    >>> reasoning_text(None, [{"category_id": "Cone"}, {"category_id": "Cone"}, {"category_id": "Sign"}])
+    >>> reasoning_target(None, [{"category_id": "Cone"}, {"category_id": "Cone"}, {"category_id": "Sign"}])
     'Work zone objects: 2 Cone, 1 Sign.'
-    >>> reasoning_text("No Description", [])
+    >>> reasoning_target("No Description", [])
     'No work zone objects are visible.'
     """
     cfg = cfg or PromptConfig()
@@ -153,10 +152,8 @@ def reasoning_text(description: str | None, objects: Iterable[Any] | None, cfg: 
 
 def build_completion_text(points, description: str | None, objects, cfg: PromptConfig) -> str:
     """``<think>reasoning</think><answer>[[x, y], ...]</answer>`` (answer-frame points)."""
-    answer = f"<answer>{format_answer(points)}</answer>"
-    if not cfg.think:
-        return answer
-    return f"<think>{reasoning_text(description, objects, cfg)}</think>{answer}"
+    reasoning = reasoning_target(description, objects, cfg) if cfg.think else None
+    return format_completion(reasoning, format_answer(points))
 
 
 def _get(sample: Any, key: str, default: Any = None) -> Any:
@@ -198,3 +195,46 @@ def samples_to_dataset(samples: Sequence[Any], cfg: PromptConfig | None = None, 
         raise ValueError("no samples to convert")
     ds = datasets.Dataset.from_list(rows)
     return ds.cast_column("images", datasets.List(datasets.Image()))
+
+
+def roadwork_rows(data: "DataSection", seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
+    """The ``roadwork`` row builder of ``laviplan sft`` / ``rft``: ROADWork pathways -> trl rows
+    (load, LaViPlan split, easy/hard filter, cap, prompts). Errors are :class:`ConfigError`
+    naming the ``data.*`` key."""
+    if data.options:
+        raise ConfigError(f"data.options: the roadwork builder takes no options (got {sorted(data.options)})")
+
+    files = [data.annotations] if isinstance(data.annotations, str) else list(data.annotations)
+    for f in files:
+        if not Path(f).is_file():
+            raise ConfigError(f"data.annotations: file not found: {f}")
+    if data.images_root is not None and not Path(data.images_root).is_dir():
+        raise ConfigError(f"data.images_root: folder not found: {data.images_root}")
+    from laviplan.data.roadwork import load_roadwork
+
+    samples = []
+    for f in files:
+        try:
+            samples += load_roadwork(f, images_root=data.images_root, num_points=data.prompt.num_points,
+                                     on_bad_record=data.on_bad_record)
+        except (ValueError, FileNotFoundError) as exc:
+            raise ConfigError(f"data.annotations: {exc}") from None
+    ann = ", ".join(files)
+    where = [f"data.annotations={ann} ({len(samples)} samples)"]
+    if data.split != "all":
+        from laviplan.data.splits import laviplan_split
+
+        samples = laviplan_split(
+            samples, sft_fraction=data.sft_fraction, rft_easy_hard=data.rft_easy_hard, seed=seed
+        )[data.split]
+        where.append(f"data.split={data.split} ({len(samples)})")
+    if data.subset != "all":
+        from laviplan.metrics import is_hard
+
+        samples = [s for s in samples if bool(is_hard(s.trajectory, s.width)) == (data.subset == "hard")]
+        where.append(f"data.subset={data.subset} ({len(samples)})")
+    if data.max_samples is not None:
+        samples = samples[: data.max_samples]
+    if not samples:
+        raise ConfigError("0 rows after filtering: " + " -> ".join(where))
+    return [sample_to_row(s, data.prompt, with_completion=with_completion) for s in samples]

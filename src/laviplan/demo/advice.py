@@ -127,7 +127,7 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     from laviplan.data.scenes import read_scenes
     from laviplan.data.synth.bev import synth_bev
     from laviplan.data.teacher import TeacherConfig, label_scenes
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
     setup = _setup()
     root = Path(out) / "advice"

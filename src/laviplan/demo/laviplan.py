@@ -110,7 +110,7 @@ def _rft(model: Path, data: dict, out: Path, seed: int, s: dict) -> dict[str, An
 def _evaluate(model: Path, samples: list, out: Path, name: str) -> tuple[dict[str, Any], dict]:
     from laviplan.eval.generate import GenerationConfig, predict_roadwork
     from laviplan.eval.roadwork import score_predictions, score_reasoning
-    from laviplan.rewards import parse_trajectory
+    from laviplan.answers import parse_trajectory
 
     gen = GenerationConfig(batch_size=16, max_new_tokens=SETUP["max_completion_length"], do_sample=False)
     lines = predict_roadwork(str(model), samples, gen, progress=False)
@@ -236,7 +236,7 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     """Run the miniature reproduction; see the module docstring."""
     from laviplan.data.roadwork import load_roadwork
     from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
-    from laviplan.models.vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
     s = {**SETUP, **(setup or {})}
     _set_threads()

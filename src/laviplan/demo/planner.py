@@ -119,8 +119,8 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     from laviplan.config import MetricsLogger, write_text_atomic
     from laviplan.data.synth.bev import synth_bev
     from laviplan.eval.planner import evaluate_planners
-    from laviplan.models.diffusion import load_scenes
-    from laviplan.train.diffusion import run_pretrain, run_rft
+    from laviplan.models.diffusion_inputs import load_scenes
+    from laviplan.train.diffusion import run_diffusion_pretrain, run_diffusion_rft
 
     work = Path(out) / "planner"
     threads = torch.get_num_threads()
@@ -130,7 +130,7 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
         if not (work / "scenes" / "scenes.jsonl").is_file():
             synth_bev(work / "scenes", n=n_scenes, seed=seed, image_size=128, progress=False)
         pre_cfg, rft_cfg = _configs(work, seed, pretrain_steps, rft_steps)
-        for cfg, run_stage, folder in ((pre_cfg, run_pretrain, "pretrain"), (rft_cfg, run_rft, "rft")):
+        for cfg, run_stage, folder in ((pre_cfg, run_diffusion_pretrain, "pretrain"), (rft_cfg, run_diffusion_rft, "rft")):
             if (work / folder / "model" / "config.json").is_file() and (work / folder / "metrics.json").is_file():
                 continue  # a finished stage of an earlier demo run in the same folder
             if (work / folder).exists():

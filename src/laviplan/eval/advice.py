@@ -18,18 +18,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from laviplan.actions import ALL_ACTIONS, Action, Direction, Speed, parse_action
-from laviplan.rewards.primitive import predicted_action
+from laviplan.actions import ALL_ACTIONS, Action, Direction, Speed
+from laviplan.answers import read_action
 
 __all__ = ["score_advice", "confusion_matrix", "draw_confusion"]
-
-
-def _as_action(value: Any) -> Action | None:
-    if isinstance(value, Action):
-        return value
-    if not isinstance(value, str):
-        return None
-    return predicted_action(value) if "<answer>" in value else parse_action(value)
 
 
 def _per_class(pred: list[Any], gold: list[Any], classes: list[Any]) -> dict[str, dict[str, float]]:
@@ -69,7 +61,7 @@ def score_advice(predictions: Mapping[str, Any], targets: Mapping[str, Action]) 
         raise ValueError(f"prediction(s) for unknown scene token(s): {', '.join(extra[:5])}")
     tokens = sorted(targets)
     gold = [targets[t] for t in tokens]
-    pred = [_as_action(predictions[t]) for t in tokens]
+    pred = [read_action(predictions[t]) for t in tokens]
     n = len(tokens)
     if n == 0:
         raise ValueError("no scenes to score")

@@ -1,7 +1,7 @@
 """``laviplan eval navsim``: PDM scores of planner predictions (or built-in baselines) on BEV scenes.
 
-Predictions are JSONL lines ``{"token": str, "trajectory": [[x, y, heading] x 8]}`` (DESIGN.md
-3.3). Every scene needs exactly one prediction: a missing or extra token, or a trajectory of the
+Predictions are JSONL lines ``{"token": str, "trajectory": [[x, y, heading] x 8]}`` (ego frame at
+t=0, poses at 0.5 .. 4 s). Every scene needs exactly one prediction: a missing or extra token, or a trajectory of the
 wrong shape, is a :class:`~laviplan.config.ConfigError` that names the token.
 
 Built-in planners: ``expert`` (the scene's expert), ``constant_velocity`` (the ego keeps its

@@ -40,8 +40,8 @@ PDMS_KEYS = ("nc", "dac", "ttc", "ep", "c", "pdms")
 
 def load_advice(spec: str | os.PathLike, scenes: Sequence[Any], key: str = "--advice") -> tuple[list[Any], dict[str, int]]:
     """The advice (``Action`` or None) for each scene, and counts ``{"parsed": n, "unparseable": m}``."""
-    from laviplan.actions import parse_action
-    from laviplan.models.diffusion import scene_advice
+    from laviplan.answers import read_action
+    from laviplan.models.diffusion_inputs import scene_advice
 
     if str(spec) == "expert":
         return [scene_advice(sc) for sc in scenes], {"parsed": len(scenes), "unparseable": 0}
@@ -58,13 +58,11 @@ def load_advice(spec: str | os.PathLike, scenes: Sequence[Any], key: str = "--ad
         text = next((rec[k] for k in ADVICE_TEXT_KEYS if rec.get(k) is not None), None)
         if text is None:
             raise ConfigError(f"{path} line {n}: record '{token}' has none of {', '.join(ADVICE_TEXT_KEYS)}")
-        if isinstance(text, list):  # chat messages
-            text = text[-1].get("content", "") if text and isinstance(text[-1], dict) else ""
-        by_token[str(token)] = str(text)
+        by_token[str(token)] = text
     missing = [str(sc.token) for sc in scenes if str(sc.token) not in by_token]
     if missing:
         raise ConfigError(f"{path}: no advice for scene token '{missing[0]}' ({len(missing)} missing)")
-    actions = [parse_action(by_token[str(sc.token)]) for sc in scenes]
+    actions = [read_action(by_token[str(sc.token)]) for sc in scenes]
     bad = sum(a is None for a in actions)
     if bad:
         log.warning("%d of %d advice records are unparseable; the head plans without advice for them", bad, len(actions))
@@ -86,7 +84,8 @@ def plan_scenes(
     """
     import torch
 
-    from laviplan.models.diffusion import DiffusionPlanner, SceneTensors
+    from laviplan.models.diffusion import DiffusionPlanner
+    from laviplan.models.diffusion_inputs import SceneTensors
     from laviplan.train.diffusion import resolve_model_dir
 
     model = DiffusionPlanner.from_pretrained(resolve_model_dir(model_dir)).eval()
@@ -105,7 +104,7 @@ def score_planner(scenes: Sequence[Any], trajectories: np.ndarray, advice: Seque
     collision, NC < 1), ``alignment`` (share whose trajectory's primitive equals the advice, when
     given) and per-scene rows."""
     from laviplan.metrics.pdms import score_scene
-    from laviplan.rewards.advice import scene_alignment_reward
+    from laviplan.rewards.diffusion import scene_alignment_reward
 
     rows = []
     for i, sc in enumerate(scenes):
@@ -150,7 +149,7 @@ def evaluate_planners(
     """
     from laviplan.config import write_json_atomic, write_text_atomic
     from laviplan.eval.navsim import PLANNERS, baseline_trajectory
-    from laviplan.models.diffusion import load_scenes
+    from laviplan.models.diffusion_inputs import load_scenes
 
     scenes = load_scenes(scenes_path, split=split, key="--scenes")
     if not scenes:

@@ -1,11 +1,11 @@
 """Score trajectory predictions against ROADWork ground truth: ADE/FDE in pixels and in %.
 
-Predictions are JSONL, one object per line (DESIGN.md section 3.3)::
+Predictions are JSONL, one object per line::
 
     {"id": "...", "completion": "<think>...</think><answer>[[x, y], ...]</answer>"}
     {"id": "...", "trajectory": [[x, y], ...]}
 
-A completion is parsed by :func:`laviplan.rewards.parse_trajectory`; errors are computed by
+A completion is parsed by :func:`laviplan.answers.parse_trajectory`; errors are computed by
 :mod:`laviplan.metrics` (``ade``, ``fde``, ``ade_pct``, ``fde_pct``, ``is_hard``). A prediction
 that does not parse, or has a point count other than ``num_points``, counts as unparsed: it
 lowers ``parse_rate`` and is left out of the error means.
@@ -29,16 +29,20 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Literal, Sequence
 
 import numpy as np
+from pydantic import Field, model_validator
 
-from laviplan.config import ConfigError
+from laviplan.answers import parse_trajectory
+from laviplan.config import ConfigError, StrictModel
 from laviplan.data.roadwork import RoadworkSample
+from laviplan.eval.generate import GenerationConfig
 from laviplan.metrics import HARD_THRESHOLD, ade, ade_pct, fde, fde_pct, is_hard
-from laviplan.rewards import parse_trajectory
 
 __all__ = [
+    "EvalRoadworkConfig",
+    "run_eval_roadwork",
     "load_predictions",
     "load_completions",
     "score_reasoning",
@@ -298,3 +302,115 @@ def format_table(metrics: dict[str, Any], baseline: dict[str, Any] | None = None
                 f"{_cell(r['ade_pct'], '.2f'):>8}{_cell(r['fde_pct'], '.2f'):>8}"
             )
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- the `eval roadwork` run
+
+
+class EvalRoadworkConfig(StrictModel):
+    """``laviplan eval roadwork``: what to score, against which annotations, and where to write."""
+
+    data: str = Field(description="ROADWork annotations JSON (official trajectories_*_equidistant.json format)")
+    images_root: str | None = Field(None, description="folder the records' image paths are relative to")
+    predictions: str | None = Field(None, description="predictions JSONL (id + completion or trajectory)")
+    model: str | None = Field(None, description="saved model folder: generate predictions.jsonl, then score it")
+    generation: GenerationConfig = Field(default_factory=GenerationConfig, description="--model: decoding")
+    max_samples: int | None = Field(None, gt=0, description="--model: evaluate the first N samples only")
+    overlays: int = Field(12, ge=0, description="--model: draw this many predictions as PNG")
+    output: str | None = Field(None, description="run folder (default: outputs/eval_roadwork/<stamp>_<name>/)")
+    num_points: int = Field(20, gt=0, description="points per path; other counts are unparsed")
+    hard_threshold: float = Field(HARD_THRESHOLD, gt=0, description="Hard iff std(x / W) of the ground truth exceeds this")
+    allow_missing: bool = Field(False, description="score the predicted ids only, instead of failing on missing ones")
+    on_bad_record: Literal["fail", "skip"] = Field("fail", description="a malformed dataset record: stop or skip it")
+    bertscore_model: str | None = Field(None, description="local HF encoder folder: BERTScore of the reasoning")
+    nli_model: str | None = Field(None, description="local HF NLI folder: does the description entail the reasoning")
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "EvalRoadworkConfig":
+        if (self.predictions is None) == (self.model is None):
+            raise ValueError("give exactly one of --predictions FILE or --model DIR")
+        return self
+
+
+def _generate_predictions(cfg: EvalRoadworkConfig, samples: list[RoadworkSample]) -> tuple[Path, Path]:
+    """``--model``: batched generation with the model's training prompt -> ``<run>/predictions.jsonl``."""
+    from laviplan.config import make_run_dir, write_text_atomic
+    from laviplan.eval.generate import predict_roadwork
+    from laviplan.models.vlm import resolve_model_path
+
+    resolve_model_path(cfg.model)
+    model = Path(cfg.model)
+    run = Path(cfg.output) if cfg.output else make_run_dir("eval_roadwork", f"{model.parent.name}_{model.name}")
+    run.mkdir(parents=True, exist_ok=True)
+    lines = predict_roadwork(str(model), samples, cfg.generation)
+    path = write_text_atomic(run / "predictions.jsonl", "".join(json.dumps(r) + "\n" for r in lines))
+    return run, path
+
+
+def _reasoning_lines(reasoning: dict[str, Any]) -> list[str]:
+    c, h = reasoning["all"]["consistency"], reasoning["all"]["hazard_recall"]
+    rate = "-" if c["rate"] is None else f"{100 * c['rate']:.1f}%"
+    recall = "-" if h["recall"] is None else f"{100 * h['recall']:.1f}%"
+    lines = [f"reasoning-action consistency {rate} (of {c['scored']} with a stated manoeuvre and a parsed answer); "
+             f"hazard-mention recall {recall} (over {h['scored']} samples)"]
+    models = reasoning["models"]
+    if "skipped" in models:
+        lines.append(models["skipped"])
+    else:
+        lines.append("reasoning vs description: " + ", ".join(
+            f"{k} {v:.3f}" for k, v in models.items() if isinstance(v, float)) + f" (n={models['n']})")
+    return lines
+
+
+def run_eval_roadwork(cfg: EvalRoadworkConfig) -> tuple[dict[str, Any], Path, str]:
+    """Score predictions (a file, or generated by ``cfg.model``) against the annotations.
+
+    Returns ``(metrics, run_dir, report)``. Writes ``metrics.json`` (all / easy / hard, the straight
+    baseline on the same samples, and with completions the reasoning metrics), ``per_sample.jsonl``
+    and ``config.yaml`` atomically; with ``model``, also ``predictions.jsonl`` and PNG overlays.
+    """
+    from laviplan.config import dump_config, make_run_dir, write_json_atomic, write_text_atomic
+    from laviplan.data.roadwork import load_roadwork
+
+    samples = load_roadwork(cfg.data, images_root=cfg.images_root, num_points=cfg.num_points,
+                            on_bad_record=cfg.on_bad_record)
+    run: Path | None = Path(cfg.output) if cfg.output else None
+    predictions = Path(cfg.predictions) if cfg.predictions else None
+    if cfg.model is not None:
+        samples = samples[: cfg.max_samples] if cfg.max_samples else samples
+        run, predictions = _generate_predictions(cfg, samples)
+    preds = load_predictions(predictions)
+    metrics = score_predictions(samples, preds, cfg.hard_threshold, cfg.allow_missing, cfg.num_points)
+    scored = [s for s in samples if s.id in preds]
+    baseline = score_predictions(scored, straight_baseline(scored, cfg.num_points), cfg.hard_threshold, False,
+                                 cfg.num_points)
+    baseline.pop("n_missing")
+    baseline["definition"] = (f"x = W/2; y from {BASELINE_Y_NEAR} H to {BASELINE_Y_FAR} H, "
+                              f"{cfg.num_points} equally spaced points")
+    completions = load_completions(predictions)
+    reasoning = score_reasoning(scored, completions, cfg.hard_threshold) if completions else None
+    if reasoning is not None:
+        from laviplan.eval.text_models import reasoning_model_metrics
+
+        reasoning["models"] = reasoning_model_metrics(scored, completions, cfg.bertscore_model, cfg.nli_model)
+    result = {**metrics, "reasoning": reasoning, "baseline_straight": baseline, "data": cfg.data,
+              "predictions": str(predictions), "num_points": cfg.num_points, "hard_threshold": cfg.hard_threshold}
+    if run is None:
+        run = make_run_dir("eval_roadwork", predictions.stem)
+    run.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(run / "config.yaml", dump_config(cfg))
+    rows = score_rows(scored, preds, cfg.hard_threshold, cfg.num_points)
+    write_text_atomic(run / "per_sample.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
+    write_json_atomic(run / "metrics.json", result)
+    if cfg.model is not None and cfg.overlays:
+        from laviplan.viz.roadwork import render_grids
+
+        cols = min(4, cfg.overlays)
+        render_grids(scored, run / "overlays", preds, cols=cols, rows=-(-cfg.overlays // cols), max_images=cfg.overlays)
+    lines = [format_table(metrics, baseline)]
+    if reasoning is not None:
+        lines += _reasoning_lines(reasoning)
+    if metrics["n_missing"]:
+        lines.append(f"({metrics['n_missing']} dataset ids without a prediction were left out)")
+    lines.append(f"wrote {run / 'metrics.json'}")
+    return result, run, "\n".join(lines)

@@ -96,13 +96,13 @@ def reasoning_model_metrics(samples: Sequence[Any], completions: dict[str, str],
     Samples without a description are left out (``n``). Returns ``{"skipped": SKIPPED}`` when no
     model is given.
     """
-    from laviplan.metrics.text import reasoning_text
+    from laviplan.answers import think_text
 
     if not bertscore_model and not nli_model:
         return {"skipped": SKIPPED}
     pairs = [(completions[s.id], s.description) for s in samples
              if s.id in completions and s.description and s.description.strip().lower() != "no description"]
-    hyps = [reasoning_text(c) for c, _ in pairs]
+    hyps = [think_text(c) for c, _ in pairs]
     refs = [d for _, d in pairs]
     out: dict[str, Any] = {"n": len(pairs)}
     if not pairs:

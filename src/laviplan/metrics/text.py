@@ -6,7 +6,8 @@ module makes that measurable without any model.
 
 Manoeuvre stated in the reasoning (:func:`parse_maneuver`)
 ----------------------------------------------------------
-The reasoning is the ``<think>`` block (the text before ``<answer>`` when there is no think block).
+The reasoning is the ``<think>`` block, or the text before ``<answer>`` when there is no think block
+(:func:`laviplan.answers.think_text`).
 It is lower-cased and scanned with three rule sets, each match skipped when one of the three
 words before it (in the same clause) is a negation (``not``, ``no``, ``never``, ``don't``,
 ``avoid``, ``without``, ...):
@@ -68,12 +69,13 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from laviplan.answers import completion_text, parse_trajectory, think_text
+
 __all__ = [
     "MANEUVERS",
     "HAZARD_LEXICON",
     "DEFAULT_LATERAL_PCT",
     "DEFAULT_STOP_LENGTH_PCT",
-    "reasoning_text",
     "parse_maneuver",
     "parse_curve",
     "trajectory_maneuver",
@@ -110,30 +112,6 @@ _KEEP = re.compile(
     rf"{_GAP}(?:lane|straight|course|path|ahead|forward)\b|\b(?P<verb2>straight) ahead\b"
 )
 _CURVE = re.compile(rf"\b(?P<verb>curv(?:e|es|ed|ing)|bend(?:s|ing)?){_GAP}(?P<dir>left|right)\b")
-_THINK = re.compile(r"<think>(.*?)</think>", re.S)
-
-
-def _text(completion: Any) -> str:
-    from laviplan.rewards.trajectory import completion_text  # light: numpy only
-
-    return completion_text(completion)
-
-
-def reasoning_text(completion: Any) -> str:
-    """The reasoning of a completion: its ``<think>`` body, else the text before ``<answer>``.
-
-    >>> reasoning_text("<think> keep lane </think><answer>[[1, 2]]</answer>")
-    'keep lane'
-    >>> reasoning_text("just text <answer>[[1, 2]]</answer>")
-    'just text'
-    """
-    text = _text(completion)
-    m = _THINK.search(text)
-    if m:
-        return m.group(1).strip()
-    return text.split("<answer>", 1)[0].replace("<think>", "").strip()
-
-
 def _negated(text: str, start: int) -> bool:
     clause = re.split(r"[.;,:!?]", text[max(0, start - 40) : start])[-1]  # negation stops at punctuation
     before = re.findall(_WORD, clause)[-3:]
@@ -163,7 +141,7 @@ def parse_maneuver(completion: Any) -> str | None:
     >>> parse_maneuver("<think>The left lane is closed.</think>") is None
     True
     """
-    text = reasoning_text(completion).lower()
+    text = think_text(completion).lower()
     if not text:
         return None
     lateral = _matches(_LATERAL, text)
@@ -182,7 +160,7 @@ def parse_curve(completion: Any) -> str | None:
     >>> parse_curve("<think>The road curves right; keep our lane and follow the curve right.</think>")
     'right'
     """
-    found = _matches(_CURVE, reasoning_text(completion).lower())
+    found = _matches(_CURVE, think_text(completion).lower())
     return found[-1].group("dir") if found else None
 
 
@@ -277,8 +255,6 @@ def consistency_rate(
     >>> consistency_rate(c, 200, 200)
     {'rate': 0.5, 'scored': 2, 'stated_rate': 0.6667, 'n': 3}
     """
-    from laviplan.rewards.trajectory import parse_trajectory
-
     n = len(completions)
     ws = widths if isinstance(widths, (list, tuple, np.ndarray)) else [widths] * n
     hs = heights if isinstance(heights, (list, tuple, np.ndarray)) else [heights] * n
@@ -329,7 +305,7 @@ def hazard_mentions(text: Any) -> set[str]:
     >>> sorted(hazard_mentions("Work Vehicle"))
     ['vehicle']
     """
-    t = (text if isinstance(text, str) else _text(text)).lower()
+    t = (text if isinstance(text, str) else completion_text(text)).lower()
     return {name for name, pat in _HAZARD_RE.items() if pat.search(t)}
 
 
@@ -361,7 +337,7 @@ def hazard_recall(completion: Any, description: str | None = None, objects: Iter
     gt = ground_truth_hazards(description, objects)
     if not gt:
         return None
-    said = hazard_mentions(reasoning_text(completion))
+    said = hazard_mentions(think_text(completion))
     return len(gt & said) / len(gt)
 
 
@@ -387,7 +363,7 @@ def hazard_recall_rate(
         gt = ground_truth_hazards(d, o)
         if not gt:
             continue
-        got = len(gt & hazard_mentions(reasoning_text(c)))
+        got = len(gt & hazard_mentions(think_text(c)))
         hits += got
         total += len(gt)
         per.append(got / len(gt))

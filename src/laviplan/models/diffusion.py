@@ -15,8 +15,9 @@ What it is
 - **Schedule**: DDPM (cosine or linear betas) for training; DDIM with ``T`` steps (``trailing``
   spacing, default 10) for sampling. With ``eta > 0`` each step is a Gaussian policy step
   ``x_{t-1} ~ N(mu_theta(x_t, t, c), sigma_t^2 I)``; :meth:`DiffusionPlanner.sample` then returns
-  the whole chain and each step's log-prob (REFERENCES.md section 7: sigma clamped below for
-  sampling and for the log-prob, x0 clipped, noise clipped).
+  the whole chain and each step's log-prob (sigma clamped below for sampling and for the
+  log-prob, x0 clipped, noise clipped, as in DDPO / DPPO / ReCogDrive).
+- **Inputs**: scenes become tensors in :mod:`laviplan.models.diffusion_inputs`.
 
 >>> import torch
 >>> from laviplan.models.diffusion_config import DiTConfig
@@ -54,9 +55,6 @@ __all__ = [
     "ddim_step",
     "gaussian_log_prob",
     "dummy_condition",
-    "SceneTensors",
-    "load_scenes",
-    "scene_advice",
 ]
 
 #: Index of "no advice" in the advice embedding (after the 20 Direction x Speed actions).
@@ -535,154 +533,3 @@ def dummy_condition(batch: int, config: DiTConfig, seed: int = 0) -> dict[str, t
         "command": torch.randint(0, config.num_commands, (batch,), generator=g),
         "advice": torch.randint(0, config.num_actions, (batch,), generator=g),
     }
-
-
-# --------------------------------------------------------------------------- scenes -> tensors
-
-
-def _get(scene: Any, name: str, default: Any = None) -> Any:
-    if isinstance(scene, dict):
-        return scene.get(name, default)
-    if hasattr(scene, name):
-        return getattr(scene, name)
-    extra = getattr(scene, "model_extra", None) or {}
-    return extra.get(name, default)
-
-
-def load_scenes(path: str | os.PathLike, split: str | None = None, key: str = "scenes") -> list[Any]:
-    """Scenes from a JSONL file or a folder holding ``scenes.jsonl``, optionally one ``split`` only.
-
-    Errors are :class:`laviplan.config.ConfigError` naming ``key`` (the config key or CLI option).
-    """
-    from laviplan.config import ConfigError
-    from laviplan.data.scenes import read_scenes
-
-    p = Path(path)
-    if p.is_dir():
-        p = p / "scenes.jsonl"
-    if not p.is_file():
-        raise ConfigError(f"{key}: scenes file not found: {p}")
-    scenes = list(read_scenes(p))
-    if split is not None:
-        scenes = [sc for sc in scenes if _get(sc, "split") == split]
-    return scenes
-
-
-def scene_advice(scene: Any):
-    """The expert primitive of a scene: its ``primitive`` text, else ``classify_trajectory(expert)``."""
-    from laviplan.actions import classify_trajectory, parse_action
-
-    action = parse_action(_get(scene, "primitive"))
-    if action is None:
-        vel = _get(_get(scene, "ego"), "velocity")
-        action = classify_trajectory(_as_array(_get(scene, "expert")), v0=float(math.hypot(*vel[:2])))
-    return action
-
-
-def _as_array(x: Any):
-    import numpy as np
-
-    return np.asarray(x, dtype=np.float64)
-
-
-#: Side of the BEV raster in metres (as synth-bev's PNGs: 48 m ahead, 16 m behind).
-RASTER_METERS = 64.0
-#: Look-ahead of the agents' motion channel (s).
-MOTION_LOOKAHEAD = 1.0
-
-
-def scene_raster(scene: Any, size: int, meters: float = RASTER_METERS):
-    """The model's BEV input: a (size, size, 3) uint8 raster of an observable t=0 scene.
-
-    Red: agents at t=0; green: drivable area, lanes and route (both from
-    :func:`laviplan.data.scenes.render_bev`); blue: every agent moved ``MOTION_LOOKAHEAD`` s ahead
-    at its *current* velocity (from its first two poses), so the encoder sees motion without any
-    future ground truth. (render_bev's blue ego box is constant and is replaced.)
-    """
-    import cv2
-    import numpy as np
-
-    from laviplan.data.scenes import render_bev, world_to_pixels
-    from laviplan.metrics.geometry import box_corners
-
-    img = np.array(render_bev(scene, size=size, meters=meters), dtype=np.uint8, copy=True)
-    motion = np.zeros((size, size), np.uint8)
-    agents = _get(scene, "agents") or []
-    if agents:
-        poses = np.asarray(scene.agent_poses, dtype=np.float64)  # (N, 41, 3)
-        dt = float(_get(scene, "dt", 0.1))
-        vel = (poses[:, 1, :2] - poses[:, 0, :2]) / dt
-        ahead = poses[:, 0].copy()
-        ahead[:, :2] += vel * MOTION_LOOKAHEAD
-        half = np.asarray(scene.agent_sizes, dtype=np.float64) / 2
-        corners = box_corners(ahead, half[:, 0], half[:, 1])
-        for c in corners:
-            pts = np.round(world_to_pixels(c, size, meters) * 4).astype(np.int32)
-            cv2.fillPoly(motion, [pts], 255, lineType=cv2.LINE_AA, shift=2)
-    img[..., 2] = motion
-    return img
-
-
-@dataclass
-class SceneTensors:
-    """Model inputs of N scenes, built once: raster (N, C, S, S) uint8, ego (N, 4), command (N,),
-    advice (N,) action indices, expert trajectory (N, H, 3), plus ``tokens`` and ``actions``."""
-
-    raster: torch.Tensor
-    ego: torch.Tensor
-    command: torch.Tensor
-    advice: torch.Tensor
-    trajectory: torch.Tensor
-    tokens: list[str]
-    actions: list[Any]
-
-    def __len__(self) -> int:
-        return len(self.tokens)
-
-    def condition(self, idx, device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
-        idx = torch.as_tensor(idx, dtype=torch.long)
-        return {
-            "raster": self.raster[idx].to(device).float() / 255.0,
-            "ego": self.ego[idx].to(device),
-            "command": self.command[idx].to(device),
-            "advice": self.advice[idx].to(device),
-        }
-
-    def batch(self, idx, device: str | torch.device = "cpu") -> dict[str, torch.Tensor]:
-        out = self.condition(idx, device)
-        out["trajectory"] = self.trajectory[torch.as_tensor(idx, dtype=torch.long)].to(device)
-        return out
-
-    def with_advice(self, actions: list[Any]) -> "SceneTensors":
-        """The same scenes with other advice (Actions; None = no advice)."""
-        if len(actions) != len(self):
-            raise ValueError(f"need {len(self)} advice entries, got {len(actions)}")
-        idx = torch.tensor([NO_ADVICE if a is None else a.index for a in actions], dtype=torch.long)
-        return SceneTensors(self.raster, self.ego, self.command, idx, self.trajectory, self.tokens, list(actions))
-
-    @classmethod
-    def from_scenes(cls, scenes: list[Any], raster_size: int, advice: list[Any] | None = None) -> "SceneTensors":
-        """Render and collect model inputs; ``advice`` defaults to each scene's expert primitive."""
-        import numpy as np
-
-        if not scenes:
-            raise ValueError("no scenes")
-        actions = list(advice) if advice is not None else [scene_advice(sc) for sc in scenes]
-        rasters, egos, cmds, trajs = [], [], [], []
-        for sc in scenes:
-            rasters.append(scene_raster(sc, raster_size).transpose(2, 0, 1))
-            ego = _get(sc, "ego")
-            egos.append([*_get(ego, "velocity")[:2], *_get(ego, "acceleration")[:2]])
-            cmd = _get(sc, "command", "unknown")
-            cmd = getattr(cmd, "value", cmd)
-            cmds.append(COMMANDS.index(cmd) if cmd in COMMANDS else COMMANDS.index("unknown"))
-            trajs.append(_as_array(_get(sc, "expert")))
-        return cls(
-            raster=torch.from_numpy(np.stack(rasters)),
-            ego=torch.tensor(egos, dtype=torch.float32),
-            command=torch.tensor(cmds, dtype=torch.long),
-            advice=torch.tensor([NO_ADVICE if a is None else a.index for a in actions], dtype=torch.long),
-            trajectory=torch.from_numpy(np.stack(trajs)).float(),
-            tokens=[str(_get(sc, "token")) for sc in scenes],
-            actions=actions,
-        )

@@ -20,7 +20,7 @@ LaViPlan paper diagnoses::
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Callable
 
 from laviplan.metrics.text import (
     DEFAULT_LATERAL_PCT,

@@ -27,8 +27,7 @@ import re
 from typing import Any
 
 from laviplan.actions import Action, parse_action
-from laviplan.rewards.tags import answer_body, split_think_answer
-from laviplan.rewards.trajectory import completion_text
+from laviplan.answers import completion_text, predicted_action, split_think_answer
 
 __all__ = [
     "binary_alignment_reward",
@@ -47,14 +46,6 @@ def _target(value: Any) -> Action | None:
     if isinstance(value, Action):
         return value
     return parse_action(value) if isinstance(value, str) else None
-
-
-def predicted_action(completion: Any) -> Action | None:
-    """The answer's primitive; None when absent or ambiguous (several ``<...>`` in the answer)."""
-    body = answer_body(completion_text(completion))
-    if body is None or body.count("<") != 1:
-        return None
-    return parse_action(body)
 
 
 def _scores(completions, primitive, score) -> list[float | None]:

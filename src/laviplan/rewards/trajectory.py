@@ -1,4 +1,6 @@
-"""LaViPlan's verifiable rewards: trajectory parsing, the format reward, the planning reward.
+"""LaViPlan's verifiable rewards: the format reward and the planning reward.
+
+The answer format itself (tags, parsing) lives in :mod:`laviplan.answers`.
 
 All functions follow trl's reward signature: ``f(completions, <dataset columns>, **kwargs)``.
 ``completions`` are strings or chat-message lists (``[{"role": "assistant", "content": ...}]``);
@@ -16,14 +18,12 @@ model output and never return NaN.
 
 from __future__ import annotations
 
-import functools
-import json
 import math
 from typing import Any, Callable
 
 import numpy as np
 
-from laviplan.rewards.tags import answer_body, split_think_answer
+from laviplan.answers import answer_body, completion_text, parse_answer_points, parse_trajectory, split_think_answer
 
 __all__ = [
     "completion_text",
@@ -40,97 +40,11 @@ DEFAULT_NUM_POINTS = 20
 #: Error used for an unusable answer when the image size is unknown: the diagonal of 1920x1080.
 DEFAULT_FLOOR_ERROR_PX = math.hypot(1920.0, 1080.0)
 
-def _reject_constant(name: str):
-    raise ValueError(name)  # NaN / Infinity literals
-
-
-def completion_text(completion: Any) -> str:
-    """The text of a completion: a string, or the last message of a chat-message list."""
-    if isinstance(completion, str):
-        return completion
-    if isinstance(completion, dict):
-        content = completion.get("content", "")
-    elif isinstance(completion, (list, tuple)) and completion:
-        return completion_text(completion[-1])
-    else:
-        return ""
-    if isinstance(content, str):
-        return content
-    if isinstance(content, (list, tuple)):  # content parts: [{"type": "text", "text": ...}]
-        return "".join(
-            p.get("text", "") for p in content if isinstance(p, dict) and p.get("type") == "text"
-        )
-    return ""
-
-
-_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
-_REAL = {int, float}
-
-
-@functools.lru_cache(maxsize=8192)
-def _parse_body(body: str) -> tuple[tuple[float, ...], bool] | None:
-    """``(flat (x0, y0, x1, y1, ...), is_json_style)`` of an answer body, or None.
-
-    ``json.loads`` does the tokenising (C speed); tuple-style pairs are read by mapping ``( )`` to
-    ``[ ]`` first. The structure is then checked strictly: a non-empty list of 2-element lists of
-    real numbers (no strings, no bools, no nesting), all finite. Cached, because trl calls each
-    reward function on the same completions: they parse once.
-    """
-    text = body.strip()
-    json_style = True
-    try:
-        obj = _DECODER.decode(text)
-    except (ValueError, RecursionError):
-        if "(" not in text:
-            return None
-        json_style = False
-        try:
-            obj = _DECODER.decode(text.replace("(", "[").replace(")", "]"))
-        except (ValueError, RecursionError):
-            return None
-    if type(obj) is not list or not obj:
-        return None
-    for pair in obj:
-        if type(pair) is not list or len(pair) != 2:
-            return None
-    flat = [v for pair in obj for v in pair]
-    if not set(map(type, flat)) <= _REAL:
-        return None
-    try:
-        vals = tuple(map(float, flat))
-    except OverflowError:  # a huge integer literal
-        return None
-    if not all(map(math.isfinite, vals)):  # 1e309 parses as inf
-        return None
-    return vals, json_style
-
-
-def parse_trajectory(text: Any) -> np.ndarray | None:
-    """The ``<answer>`` block of a completion as an (N, 2) float array, or None.
-
-    Accepts JSON-style ``[[x, y], ...]`` and tuple-style ``[(x, y), ...]``. Returns None for a
-    missing or repeated answer block, anything that is not a flat list of pairs (ragged lists,
-    strings, nesting), and NaN or inf values (``1e309`` overflows to inf).
-
-    >>> parse_trajectory("<answer>[(1, 2), (3.5, -4e1)]</answer>").tolist()
-    [[1.0, 2.0], [3.5, -40.0]]
-    >>> parse_trajectory("<answer>[[1, 2], [3]]</answer>") is None
-    True
-    """
-    body = answer_body(completion_text(text))
-    if body is None:
-        return None
-    parsed = _parse_body(body)
-    if parsed is None:
-        return None
-    return np.array(parsed[0], dtype=np.float64).reshape(-1, 2)
-
-
 def _format_ok(text: str, num_points: int) -> bool:
     blocks = split_think_answer(text)
     if blocks is None:
         return False
-    parsed = _parse_body(blocks[1])
+    parsed = parse_answer_points(blocks[1])
     return parsed is not None and parsed[1] and len(parsed[0]) == 2 * num_points
 
 
@@ -212,7 +126,7 @@ def make_planning_reward(
             else:
                 floor = math.hypot(w, h) if size_known else DEFAULT_FLOOR_ERROR_PX
             body = answer_body(completion_text(completion))
-            parsed = _parse_body(body) if body is not None else None
+            parsed = parse_answer_points(body) if body is not None else None
             pred = parsed[0] if parsed is not None else None
             need = 2 * (num_points if num_points is not None else len(gt) // 2)
             if pred is None or len(pred) != need or len(pred) != len(gt):

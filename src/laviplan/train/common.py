@@ -1,7 +1,7 @@
 """Machinery shared by the trl-based stages (``sft``, ``rft``): written once, used by both.
 
-* config sections: :class:`ModelSection`, :class:`LoraSection`, :class:`DataSection`,
-  :class:`RunSection` fields, and :func:`trainer_args` for the arguments every trl config shares;
+* :func:`trainer_args`: the arguments every trl config shares, from the config sections of
+  :mod:`laviplan.train.sections` (re-exported here);
 * the run directory on rank 0 only, shared with the other ranks (:func:`prepare_run`), the resolved
   config written next to it, one seed for everything, and resume detection that refuses a resume
   request without a checkpoint (:func:`find_resume_checkpoint`);
@@ -25,12 +25,10 @@ import logging
 import os
 import re
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
-from pydantic import Field
-
-from laviplan.config import ConfigError, StrictModel, dump_config, make_run_dir, write_json_atomic, write_text_atomic
-from laviplan.data.prompts import PromptConfig
+from laviplan.config import ConfigError, dump_config, make_run_dir, write_json_atomic, write_text_atomic
+from laviplan.train.sections import DataSection, LoraSection, ModelSection, RunSection, TrainSection
 
 logger = logging.getLogger(__name__)
 
@@ -43,6 +41,7 @@ __all__ = [
     "LoraSection",
     "DataSection",
     "TrainSection",
+    "RunSection",
     "prepare_run",
     "find_resume_checkpoint",
     "last_complete_checkpoint",
@@ -61,95 +60,6 @@ __all__ = [
     "read_data_section",
     "is_main_process",
 ]
-
-
-# ----------------------------------------------------------------------------- config sections
-
-
-class ModelSection(StrictModel):
-    """Which model to fine-tune and how to load it."""
-
-    name_or_path: str = Field(..., description="HF hub id or a local save_pretrained folder")
-    dtype: Literal["auto", "float32", "bfloat16", "float16"] = Field(
-        "auto", description="weights dtype when loading"
-    )
-    attn_implementation: str | None = Field(
-        None, description="attention kernel: sdpa, eager, flash_attention_2 (None: transformers' default)"
-    )
-    gradient_checkpointing: bool = Field(False, description="recompute activations to save memory")
-    trust_remote_code: bool = Field(False, description="run model code from the hub (must be set explicitly)")
-    freeze: list[str] = Field(
-        default_factory=list,
-        description="regexes over parameter names to keep frozen in full fine-tuning, e.g. "
-        "['visual\\.(patch_embed|blocks)'] for Qwen2-VL's vision tower",
-    )
-
-
-class LoraSection(StrictModel):
-    """LoRA through peft. The default targets are the language model's projections (vision frozen)."""
-
-    enabled: bool = Field(True, description="train a LoRA adapter (false: full fine-tuning)")
-    r: int = Field(64, gt=0, description="LoRA rank")
-    alpha: int = Field(16, gt=0, description="LoRA alpha")
-    dropout: float = Field(0.05, ge=0, lt=1, description="LoRA dropout")
-    target_modules: list[str] | str | None = Field(
-        None, description="module names or a regex; None: language-model q/k/v/o/gate/up/down projections"
-    )
-    modules_to_save: list[str] | None = Field(None, description="extra modules trained in full and saved")
-    merge_on_save: bool = Field(False, description="also save the adapter merged into the base model")
-
-
-class DataSection(StrictModel):
-    """Where rows come from. ``builder`` picks the task; the rest are its inputs and filters."""
-
-    builder: str = Field(
-        "roadwork", description="registry name (roadwork) or 'package.module:function' returning rows"
-    )
-    annotations: str | list[str] = Field(
-        ..., description="annotations file, or a list pooled in order (ROADWork pathways JSON for 'roadwork')"
-    )
-    images_root: str | None = Field(None, description="folder that image paths are relative to")
-    split: Literal["all", "sft", "rft"] = Field(
-        "sft", description="LaViPlan re-split part: sft (80%), rft (20%) or all"
-    )
-    sft_fraction: float = Field(0.8, gt=0, lt=1, description="share of samples in the sft part")
-    rft_easy_hard: tuple[int, int] = Field(
-        (6, 4), description="easy:hard ratio of the rft part (the paper's best: 6:4; ablation 10:0, 0:10)"
-    )
-    subset: Literal["all", "easy", "hard"] = Field("all", description="keep only easy or hard samples")
-    max_samples: int | None = Field(None, gt=0, description="keep at most this many rows (after the filters)")
-    on_bad_record: Literal["fail", "skip"] = Field("fail", description="a malformed annotation: stop or skip it")
-    prompt: PromptConfig = Field(default_factory=PromptConfig, description="prompt and answer format")
-    seed: int | None = Field(None, description="split seed (None: the run's seed)")
-    options: dict[str, Any] = Field(
-        default_factory=dict, description="builder-specific options, validated strictly by the builder"
-    )
-
-
-class TrainSection(StrictModel):
-    """Optimisation and logging; mapped onto trl's config (see :func:`trainer_args`)."""
-
-    epochs: float = Field(1.0, gt=0, description="passes over the data (ignored when max_steps > 0)")
-    max_steps: int = Field(-1, description="stop after this many optimizer steps (-1: use epochs)")
-    per_device_batch_size: int = Field(4, gt=0, description="rows per device per micro-step")
-    gradient_accumulation_steps: int = Field(1, gt=0, description="micro-steps per optimizer step")
-    lr: float = Field(1e-5, gt=0, description="peak learning rate")
-    weight_decay: float = Field(0.0, ge=0, description="AdamW weight decay")
-    warmup_ratio: float = Field(0.0, ge=0, lt=1, description="share of steps with linear warm-up")
-    lr_scheduler: str = Field("cosine", description="transformers scheduler name (linear, cosine, constant, ...)")
-    max_grad_norm: float = Field(1.0, gt=0, description="gradient clipping")
-    optim: str = Field("adamw_torch", description="transformers optimizer name")
-    precision: Literal["auto", "fp32", "bf16", "fp16"] = Field(
-        "auto", description="mixed precision; auto = bf16 on a CUDA GPU that supports it, else fp32"
-    )
-    logging_steps: int = Field(10, gt=0, description="log every N optimizer steps")
-    save_steps: int = Field(500, gt=0, description="write a checkpoint every N optimizer steps")
-    save_total_limit: int | None = Field(2, description="keep at most this many checkpoints")
-    report_to: list[Literal["tensorboard", "wandb"]] = Field(
-        default_factory=list, description="extra loggers (metrics.jsonl is always written)"
-    )
-    dataloader_num_workers: int = Field(0, ge=0, description="data loading worker processes")
-    progress_bar: bool = Field(True, description="show a tqdm progress bar on rank 0")
 
 
 # ----------------------------------------------------------------------------- run dir, seed, resume
@@ -350,7 +260,7 @@ class JsonlMetricsCallback(_callback_base()):  # type: ignore[misc]
 
 
 DATA_BUILDERS: dict[str, str] = {
-    "roadwork": "laviplan.train.common:roadwork_rows",
+    "roadwork": "laviplan.data.prompts:roadwork_rows",
     "advice_sip": "laviplan.data.advice:sip_rows",
     "advice_dag": "laviplan.data.advice:dag_rows",
 }
@@ -373,49 +283,6 @@ def _resolve_builder(name: str) -> Callable[..., list[dict[str, Any]]]:
             f"data.builder: unknown builder '{name}' (known: {', '.join(sorted(DATA_BUILDERS))}, "
             "or 'package.module:function')"
         ) from None
-
-
-def roadwork_rows(data: DataSection, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
-    """ROADWork pathways -> trl rows: load, LaViPlan split, easy/hard filter, cap, prompts."""
-    from laviplan.data.prompts import sample_to_row
-
-    if data.options:
-        raise ConfigError(f"data.options: the roadwork builder takes no options (got {sorted(data.options)})")
-
-    files = [data.annotations] if isinstance(data.annotations, str) else list(data.annotations)
-    for f in files:
-        if not Path(f).is_file():
-            raise ConfigError(f"data.annotations: file not found: {f}")
-    if data.images_root is not None and not Path(data.images_root).is_dir():
-        raise ConfigError(f"data.images_root: folder not found: {data.images_root}")
-    from laviplan.data.roadwork import load_roadwork
-
-    samples = []
-    for f in files:
-        try:
-            samples += load_roadwork(f, images_root=data.images_root, num_points=data.prompt.num_points,
-                                     on_bad_record=data.on_bad_record)
-        except (ValueError, FileNotFoundError) as exc:
-            raise ConfigError(f"data.annotations: {exc}") from None
-    ann = ", ".join(files)
-    where = [f"data.annotations={ann} ({len(samples)} samples)"]
-    if data.split != "all":
-        from laviplan.data.splits import laviplan_split
-
-        samples = laviplan_split(
-            samples, sft_fraction=data.sft_fraction, rft_easy_hard=data.rft_easy_hard, seed=seed
-        )[data.split]
-        where.append(f"data.split={data.split} ({len(samples)})")
-    if data.subset != "all":
-        from laviplan.metrics import is_hard
-
-        samples = [s for s in samples if bool(is_hard(s.trajectory, s.width)) == (data.subset == "hard")]
-        where.append(f"data.subset={data.subset} ({len(samples)})")
-    if data.max_samples is not None:
-        samples = samples[: data.max_samples]
-    if not samples:
-        raise ConfigError("0 rows after filtering: " + " -> ".join(where))
-    return [sample_to_row(s, data.prompt, with_completion=with_completion) for s in samples]
 
 
 def build_dataset(data: DataSection, seed: int, with_completion: bool = True):

@@ -9,7 +9,7 @@ Determinism and resume: the batch indices and the noise of step ``s`` come from 
 by ``(seed, s)``, so a run resumed from a checkpoint at step ``s`` continues exactly as the
 uninterrupted run would (model, AdamW state and step are in the checkpoint; no pickles).
 
-GRPO (:func:`run_rft`, REFERENCES.md section 7): per step, ``scenes_per_step`` scenes x ``G``
+GRPO (:func:`diffusion_grpo`, in the style of DDPO / DPPO / ReCogDrive's DiffGRPO): per step, ``scenes_per_step`` scenes x ``G``
 stochastic DDIM chains (eta > 0) from the policy; rewards on the final x0; advantages
 ``(r - mean) / (std + eps)`` within each scene's group; a PPO-clip (or REINFORCE) loss per
 denoising step on the Gaussian step log-probs, plus the exact per-step KL to the frozen reference
@@ -34,16 +34,17 @@ import numpy as np
 import torch
 
 from laviplan.config import ConfigError, MetricsLogger, dump_config, make_run_dir, write_json_atomic, write_text_atomic
-from laviplan.models.diffusion import NO_ADVICE, DiffusionPlanner, SceneTensors
+from laviplan.models.diffusion import NO_ADVICE, DiffusionPlanner
+from laviplan.models.diffusion_inputs import SceneTensors
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "run_pretrain",
-    "run_rft",
-    "pretrain",
-    "rft",
+    "run_diffusion_pretrain",
+    "run_diffusion_rft",
+    "epsilon_mse_pretrain",
+    "diffusion_grpo",
     "group_advantages",
     "SceneRewarder",
     "save_checkpoint",
@@ -170,8 +171,8 @@ def _resume(run_dir: Path, model, opt) -> int:
     log.info("resumed from %s (step %d)", ckpt, start)
     return start
 
-def _start_run(command: str, cfg, root: str | os.PathLike = "outputs") -> Path:
-    run_dir = make_run_dir(command, cfg.name, cfg.output_dir, cfg.resume, root=root)
+def _start_run(command: str, cfg) -> Path:
+    run_dir = make_run_dir(command, cfg.name, cfg.output_dir, cfg.resume, root=cfg.output_root)
     write_text_atomic(run_dir / "config.yaml", dump_config(cfg))
     log.info("run folder %s\n%s", run_dir, dump_config(cfg))
     return run_dir
@@ -203,7 +204,7 @@ def eval_eps_mse(model: DiffusionPlanner, data: SceneTensors, seed: int, batch_s
     return total / max(n, 1)
 
 
-def pretrain(
+def epsilon_mse_pretrain(
     cfg: DiffusionPretrainConfig, train: SceneTensors, val: SceneTensors | None, run_dir: Path
 ) -> dict[str, Any]:
     """Epsilon-MSE pretraining on ``train`` (expert trajectories, expert primitive as advice)."""
@@ -272,7 +273,7 @@ class SceneRewarder:
     weights: Any  # RewardWeights
 
     def __call__(self, i: int, trajectories: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        from laviplan.rewards.advice import get_trajectory_reward
+        from laviplan.rewards.diffusion import get_trajectory_reward
 
         w = self.weights
         comps: dict[str, np.ndarray] = {}
@@ -311,7 +312,7 @@ def evaluate_rewards(
     return res
 
 
-def rft(
+def diffusion_grpo(
     cfg: DiffusionRFTConfig,
     train: SceneTensors,
     reward_fn: RewardFn,
@@ -436,7 +437,7 @@ def rft(
 
 
 def _load_split(data_cfg, split: str | None, key: str, raster_size: int, limit: int | None = None):
-    from laviplan.models.diffusion import load_scenes
+    from laviplan.models.diffusion_inputs import load_scenes
 
     if split is None:
         return [], None
@@ -446,34 +447,34 @@ def _load_split(data_cfg, split: str | None, key: str, raster_size: int, limit: 
     return scenes, (SceneTensors.from_scenes(scenes, raster_size) if scenes else None)
 
 
-def run_pretrain(cfg: DiffusionPretrainConfig, root: str | os.PathLike = "outputs") -> dict[str, Any]:
-    """``laviplan diffusion pretrain``: scenes -> run folder -> :func:`pretrain`."""
-    run_dir = _start_run("diffusion-pretrain", cfg, root)
+def run_diffusion_pretrain(cfg: DiffusionPretrainConfig) -> dict[str, Any]:
+    """``laviplan diffusion pretrain``: scenes -> run folder -> :func:`epsilon_mse_pretrain`."""
+    run_dir = _start_run("diffusion-pretrain", cfg)
     _, train = _load_split(cfg.data, cfg.data.train_split, "data.train_split", cfg.model.raster_size, cfg.data.max_scenes)
     if train is None:
         raise ConfigError(f"data.train_split: no scenes with split '{cfg.data.train_split}' in {cfg.data.scenes}")
     _, val = _load_split(cfg.data, cfg.data.val_split, "data.val_split", cfg.model.raster_size)
     log.info("pretraining on %d scenes (%d val)", len(train), len(val) if val is not None else 0)
-    result = pretrain(cfg, train, val, run_dir)
+    result = epsilon_mse_pretrain(cfg, train, val, run_dir)
     result["run_dir"] = str(run_dir)
     return result
 
 
-def run_rft(cfg: DiffusionRFTConfig, root: str | os.PathLike = "outputs") -> dict[str, Any]:
-    """``laviplan diffusion rft``: scenes -> run folder -> :func:`rft` with :class:`SceneRewarder`."""
+def run_diffusion_rft(cfg: DiffusionRFTConfig) -> dict[str, Any]:
+    """``laviplan diffusion rft``: scenes -> run folder -> :func:`diffusion_grpo` with :class:`SceneRewarder`."""
     from laviplan.models.diffusion_config import DiTConfig
 
     init = resolve_model_dir(cfg.init_from)
     size = DiTConfig.model_validate(
         {k: v for k, v in json.loads((init / "config.json").read_text()).items() if k != "model_type"}
     ).raster_size
-    run_dir = _start_run("diffusion-rft", cfg, root)
+    run_dir = _start_run("diffusion-rft", cfg)
     scenes, train = _load_split(cfg.data, cfg.data.train_split, "data.train_split", size, cfg.data.max_scenes)
     if train is None:
         raise ConfigError(f"data.train_split: no scenes with split '{cfg.data.train_split}' in {cfg.data.scenes}")
     val_scenes, val = _load_split(cfg.data, cfg.data.val_split, "data.val_split", size)
     reward = SceneRewarder(scenes, train.actions, cfg.reward)
     val_reward = SceneRewarder(val_scenes, val.actions, cfg.reward) if val is not None else None
-    result = rft(cfg, train, reward, run_dir, val, val_reward)
+    result = diffusion_grpo(cfg, train, reward, run_dir, val, val_reward)
     result["run_dir"] = str(run_dir)
     return result

@@ -1,8 +1,6 @@
-"""Configs of the two diffusion-head stages: ``diffusion pretrain`` (``*_dpretrain.yaml``) and
-``diffusion rft`` (``*_drft.yaml``). Pydantic only; loading a config never imports torch.
-
-The stage suffixes are ``dpretrain`` / ``drft`` (not ``pretrain`` / ``rft``) because the VLM GRPO
-stage already owns ``rft`` in :data:`laviplan.config.STAGE_CONFIGS`.
+"""Configs of the two diffusion-head stages: ``laviplan diffusion pretrain`` (shipped as
+``configs/advice/*_dpretrain.yaml``) and ``laviplan diffusion rft`` (``configs/advice/*_drft.yaml``).
+Pydantic only; loading a config never imports torch.
 """
 
 from __future__ import annotations
@@ -13,6 +11,7 @@ from pydantic import Field, model_validator
 
 from laviplan.config import StrictModel
 from laviplan.models.diffusion_config import DiTConfig, SamplerConfig
+from laviplan.train.sections import RunSection
 
 __all__ = [
     "SceneDataConfig",
@@ -25,7 +24,7 @@ __all__ = [
 
 
 class SceneDataConfig(StrictModel):
-    """Where the BEV scenes come from (the JSONL schema of DESIGN.md 3.3, e.g. from ``data synth-bev``)."""
+    """Where the BEV scenes come from (scene JSONL, :mod:`laviplan.data.scenes`, e.g. from ``data synth-bev``)."""
 
     scenes: str = Field(description="scenes JSONL file, or a folder holding scenes.jsonl (synth-bev --out DIR)")
     train_split: str = Field("train", description="value of the scenes' 'split' key used for training")
@@ -33,11 +32,8 @@ class SceneDataConfig(StrictModel):
     max_scenes: int | None = Field(None, ge=1, description="use at most this many training scenes")
 
 
-class _RunConfig(StrictModel):
-    name: str = Field("tiny", description="run name: outputs/<command>/<timestamp>_<name>/")
-    seed: int = Field(0, description="one seed for model init, data order and sampling noise")
-    output_dir: str | None = Field(None, description="explicit run folder (default: outputs/<command>/<stamp>_<name>)")
-    resume: bool = Field(False, description="continue the run in output_dir (or the newest run with this name)")
+class _SceneRunConfig(RunSection):
+    name: str = Field("tiny", description="run name: <output_root>/<command>/<timestamp>_<name>/")
     data: SceneDataConfig = Field(description="scenes")
 
 
@@ -58,7 +54,7 @@ class PretrainTrainConfig(StrictModel):
     )
 
 
-class DiffusionPretrainConfig(_RunConfig):
+class DiffusionPretrainConfig(_SceneRunConfig):
     """``laviplan diffusion pretrain``: epsilon-MSE on expert trajectories, expert primitive as advice."""
 
     model: DiTConfig = Field(default_factory=DiTConfig, description="architecture and DDPM schedule")
@@ -66,7 +62,7 @@ class DiffusionPretrainConfig(_RunConfig):
 
 
 class RewardWeights(StrictModel):
-    """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` (laviplan.rewards.advice)."""
+    """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` (laviplan.rewards.diffusion)."""
 
     align: float = Field(1.0, description="w1: classify_trajectory(x0) == advice (0/1)")
     safe: float = Field(5.0, description="w2: minus the share of steps with ego-agent overlap (5 beat 1 on the val split)")
@@ -114,7 +110,7 @@ class RFTTrainConfig(StrictModel):
         return self
 
 
-class DiffusionRFTConfig(_RunConfig):
+class DiffusionRFTConfig(_SceneRunConfig):
     """``laviplan diffusion rft``: GRPO over DDIM denoising chains against the frozen pretrained head."""
 
     init_from: str = Field(description="pretrained head: a save_pretrained folder, or a pretrain run folder")

@@ -19,188 +19,25 @@ What is logged per step (``metrics.jsonl``; trl's names, namespaced ``train/...`
     means no learning signal), ``frac_reward_zero_std``, ``kl``, ``completions/mean_length``,
     ``completions/well_formed`` (share passing ``monitor.well_formed``) and the step time split
     ``time/generation``, ``time/reward``, ``time/optimisation``, ``time/step`` (seconds per
-    optimiser step, averaged over the logging window; see :class:`StepTimer`).
+    optimiser step, averaged over the logging window). The monitors are in
+    :mod:`laviplan.train.monitoring`.
 """
 
 from __future__ import annotations
 
-import functools
 import json
 import logging
-import math
-import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from transformers import TrainerCallback
 
 from laviplan.config import ConfigError
+from laviplan.train.monitoring import RewardMonitor, StepTimer
 from laviplan.train.rft_config import RFTConfig
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["StepTimer", "RewardMonitor", "prepare_policy", "build_grpo_trainer", "run_rft"]
-
-
-# ----------------------------------------------------------------------------- step timing
-
-
-class StepTimer(TrainerCallback):
-    """Splits each optimiser step into generation, reward and optimisation time, by public hooks.
-
-    * generation: time inside the policy's ``generate`` (the instance method is wrapped by
-      :meth:`attach`; with vLLM generation it stays 0 and is counted under optimisation);
-    * reward: time inside the reward functions (and the well-formed check), measured by
-      :class:`RewardMonitor`;
-    * optimisation: the rest of the step (``on_step_begin`` -> ``on_step_end``): reference and old
-      log-probs, forward, backward, optimiser step.
-
-    As a ``TrainerCallback`` it adds ``time/*`` keys to each training log, in place, so the metrics callback after it sees them.
-    """
-
-    def __init__(self) -> None:
-        self.generation = 0.0
-        self.reward = 0.0
-        self._t0: float | None = None
-        self._window: dict[str, float] = {}
-        self._steps = 0
-        self.history: list[dict[str, float]] = []
-
-    # -- hooks
-    def attach(self, model: Any) -> None:
-        """Time ``model.generate`` (an instance attribute wrapping the public method)."""
-        original = model.generate
-
-        @functools.wraps(original)
-        def timed_generate(*args, **kwargs):
-            t0 = time.perf_counter()
-            try:
-                return original(*args, **kwargs)
-            finally:
-                self.generation += time.perf_counter() - t0
-
-        model.generate = timed_generate
-
-    def add_reward_time(self, seconds: float) -> None:
-        self.reward += seconds
-
-    # -- TrainerCallback interface
-    def on_step_begin(self, args, state, control, **kwargs):
-        self.generation = self.reward = 0.0
-        self._t0 = time.perf_counter()
-
-    def on_step_end(self, args, state, control, **kwargs):
-        if self._t0 is None:
-            return
-        step = time.perf_counter() - self._t0
-        split = {
-            "time/step": step,
-            "time/generation": self.generation,
-            "time/reward": self.reward,
-            "time/optimisation": max(0.0, step - self.generation - self.reward),
-        }
-        self.history.append(split)
-        for k, v in split.items():
-            self._window[k] = self._window.get(k, 0.0) + v
-        self._steps += 1
-        self._t0 = None
-
-    def on_log(self, args, state, control, logs=None, **kwargs):
-        if logs is None or "loss" not in logs or not self._steps:
-            return
-        averages = {k: round(v / self._steps, 5) for k, v in self._window.items()}
-        logs.update(averages)
-        if state.log_history and state.log_history[-1].get("step") == state.global_step:
-            state.log_history[-1].update(averages)
-        self._window, self._steps = {}, 0
-
-
-# ----------------------------------------------------------------------------- rewards
-
-
-def _nan(v: Any) -> float:
-    return float("nan") if v is None else float(v)
-
-
-class RewardMonitor:
-    """Wraps trl reward functions to time them and to log group statistics.
-
-    trl calls the wrapped functions in order on the same batch. After the last one, the monitor
-    computes, from the weighted total reward of each completion, the std within each group of
-    ``num_generations`` consecutive completions (trl's layout: a prompt's completions are
-    adjacent), averaged over groups (``reward_group_std``), and the share of well-formatted
-    completions (``completions/well_formed``), and hands both to trl's ``log_metric`` (averaged
-    over each logging step like trl's own metrics).
-    """
-
-    def __init__(
-        self,
-        funcs: Sequence[Callable[..., list]],
-        weights: Sequence[float],
-        num_generations: int,
-        well_formed: Callable[..., list] | None = None,
-        timer: StepTimer | None = None,
-    ) -> None:
-        if len(funcs) != len(weights):
-            raise ValueError("one weight per reward function")
-        self.funcs = list(funcs)
-        self.weights = [float(w) for w in weights]
-        self.num_generations = int(num_generations)
-        self.well_formed = well_formed
-        self.timer = timer
-        self._outputs: list[list[float] | None] = [None] * len(self.funcs)
-        self.last: dict[str, float] = {}
-
-    def wrapped(self) -> list[Callable[..., list]]:
-        """The reward functions to give trl (same names, so trl logs ``rewards/<name>/mean``)."""
-        return [self._wrap(i, f) for i, f in enumerate(self.funcs)]
-
-    def _wrap(self, index: int, func: Callable[..., list]) -> Callable[..., list]:
-        @functools.wraps(func)
-        def reward(*args, **kwargs):
-            t0 = time.perf_counter()
-            out = func(*args, **kwargs)
-            self._outputs[index] = list(out)
-            if index == len(self.funcs) - 1:
-                self._finish(kwargs)
-            if self.timer is not None:
-                self.timer.add_reward_time(time.perf_counter() - t0)
-            return out
-
-        return reward
-
-    def group_std(self, totals: Sequence[float]) -> float:
-        """Mean over groups of the (unbiased, like trl) std of the total reward within a group."""
-        g = self.num_generations
-        stds = []
-        for start in range(0, len(totals) - g + 1, g):
-            vals = [v for v in totals[start : start + g] if not math.isnan(v)]
-            if len(vals) >= 2:
-                mean = sum(vals) / len(vals)
-                stds.append(math.sqrt(sum((v - mean) ** 2 for v in vals) / (len(vals) - 1)))
-        return sum(stds) / len(stds) if stds else float("nan")
-
-    def _finish(self, kwargs: dict[str, Any]) -> None:
-        outs = [[_nan(v) for v in o] for o in self._outputs if o is not None]
-        n = len(outs[0]) if outs else 0
-        totals = []
-        for j in range(n):
-            vals = [(w, o[j]) for w, o in zip(self.weights, outs)]
-            if all(math.isnan(v) for _, v in vals):
-                totals.append(float("nan"))
-            else:
-                totals.append(sum(w * v for w, v in vals if not math.isnan(v)))
-        stats = {"reward_group_std": self.group_std(totals)}
-        if self.well_formed is not None:
-            flags = self.well_formed(**kwargs)
-            stats["completions/well_formed"] = sum(1.0 for f in flags if f is not None and f > 0) / max(1, len(flags))
-        self.last = stats
-        log_metric = kwargs.get("log_metric")
-        if callable(log_metric):
-            for k, v in stats.items():
-                if not math.isnan(v):
-                    log_metric(k, v)
-        self._outputs = [None] * len(self.funcs)
+__all__ = ["prepare_policy", "build_grpo_trainer", "run_rft"]
 
 
 def build_reward_functions(cfg: RFTConfig) -> tuple[list[Callable[..., list]], list[float], Callable | None]:

@@ -8,8 +8,8 @@ mapped one-to-one onto ``trl.GRPOConfig``).
 
 The same config drives every GRPO stage: LaViPlan's RFT (``format`` + ``planning`` on ROADWork
 rows) and the advisor's DAG (another ``data.builder`` and the alignment reward). Shipped recipes:
-``configs/laviplan/*_rft.yaml`` (the suffix ``_rft`` maps here through
-:data:`laviplan.config.STAGE_CONFIGS`).
+``configs/laviplan/*_rft.yaml`` and ``configs/advice/*_dag.yaml``. Pydantic only: validating a
+recipe never imports torch or transformers.
 
 Batch sizes follow trl: ``train.per_device_batch_size`` counts *completions* per device and
 micro-step, so it holds ``per_device_batch_size / grpo.num_generations`` prompts. The generation
@@ -30,9 +30,10 @@ from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
+from laviplan.answers import TAGS
 from laviplan.config import StrictModel
 from laviplan.rewards.config import RewardSpec
-from laviplan.train.common import DataSection, LoraSection, ModelSection, TrainSection
+from laviplan.train.sections import DataSection, LoraSection, ModelSection, RunSection, TrainSection
 
 __all__ = ["VLLMSection", "GRPOSection", "MonitorSection", "RFTTrainSection", "RFTConfig"]
 
@@ -121,7 +122,7 @@ class MonitorSection(StrictModel):
         description="a reward whose value > 0 means well formatted (logged as completions/well_formed)",
     )
     tags: list[str] = Field(
-        default_factory=lambda: ["<think>", "</think>", "<answer>", "</answer>"],
+        default_factory=lambda: list(TAGS),
         description="markup the rewards read; checked at start to survive trl's decoding of completions "
         "(skip_special_tokens=True drops special tokens)",
     )
@@ -143,16 +144,10 @@ class RFTTrainSection(TrainSection):
     )
 
 
-class RFTConfig(StrictModel):
+class RFTConfig(RunSection):
     """GRPO fine-tuning of an SFT model with verifiable rewards and a KL penalty to it."""
 
-    name: str = Field("rft", description="run name: outputs/rft/<timestamp>_<name>/")
-    seed: int = Field(0, description="one seed for adapter init, data order and sampling")
-    output_dir: str | None = Field(None, description="explicit run folder (default: outputs/rft/<timestamp>_<name>)")
-    output_root: str = Field("outputs", description="root of the default run folders")
-    resume: bool = Field(
-        False, description="continue the run in output_dir (or the newest named run) from its last checkpoint"
-    )
+    name: str = Field("rft", description="run name: <output_root>/rft/<timestamp>_<name>/")
     model: ModelSection = Field(
         ..., description="the SFT output folder: the policy starts from it and the frozen reference is it"
     )

@@ -1,7 +1,7 @@
 """``laviplan sft`` config: sections model, lora, data, train (+ run fields); maps onto trl.SFTConfig.
 
-Shipped recipes: ``configs/laviplan/*_sft.yaml`` (the file-name suffix ``_sft`` maps here through
-``laviplan.config.STAGE_CONFIGS``).
+Shipped recipes: ``configs/laviplan/*_sft.yaml`` and the advisor's ``configs/advice/*_sip.yaml``.
+Pydantic only: validating a recipe never imports torch or transformers.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 from pydantic import Field, model_validator
 
 from laviplan.config import StrictModel
-from laviplan.train.common import DataSection, LoraSection, ModelSection, TrainSection
+from laviplan.train.sections import DataSection, LoraSection, ModelSection, RunSection, TrainSection
 
 __all__ = ["SFTRunConfig", "SFTSection"]
 
@@ -26,14 +26,10 @@ class SFTSection(StrictModel):
     completion_only_loss: bool = Field(True, description="loss on completion tokens only (not the prompt)")
 
 
-class SFTRunConfig(StrictModel):
+class SFTRunConfig(RunSection):
     """Supervised fine-tuning of a VLM on conversational prompt/completion rows with images."""
 
-    name: str = Field("sft", description="run name: outputs/sft/<timestamp>_<name>/")
-    seed: int = Field(0, description="one seed for model init, data order and sampling")
-    output_dir: str | None = Field(None, description="explicit run folder (default: outputs/sft/<timestamp>_<name>)")
-    output_root: str = Field("outputs", description="root of the default run folders")
-    resume: bool = Field(False, description="continue the run in output_dir (or the newest named run) from its last checkpoint")
+    name: str = Field("sft", description="run name: <output_root>/sft/<timestamp>_<name>/")
     model: ModelSection = Field(..., description="the model to fine-tune")
     lora: LoraSection = Field(default_factory=LoraSection, description="LoRA adapter (or full fine-tuning)")
     data: DataSection = Field(..., description="training rows")

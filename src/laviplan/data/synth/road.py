@@ -671,7 +671,7 @@ def describe(scene: RoadScene, visible: list[RoadObject]) -> str:
         act = "keep straight in our lane"
     # The manoeuvre comes first ("decide, then justify"): the deciding words then sit at a fixed
     # place, right after <think>, where a small model trained from scratch learns them from the
-    # image (hazards-first, tiny models stayed image-blind: issue 4's notes).
+    # image (hazards-first, tiny models stayed image-blind: they answered one manoeuvre for every scene).
     scene_txt = prefix + scene_txt
     return f"{act[0].upper()}{act[1:]}: {scene_txt[0].lower()}{scene_txt[1:]}."
 
