@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.install-stamp
 TORCH  := torch==2.13.0
 
-.PHONY: demo test test-slow bench install clean
+.PHONY: demo test test-slow bench lint install clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests scripts
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow

@@ -35,8 +35,8 @@ def main() -> None:
     from trl import GRPOConfig, GRPOTrainer
 
     from laviplan.config import load_config
-    from laviplan.models.vlm import load_processor, load_vlm
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.vlm import load_processor, load_vlm
     from laviplan.rewards import format_reward, planning_reward
     from laviplan.train.common import trainer_args
     from laviplan.train.rft import run_rft

@@ -36,7 +36,7 @@ def completion_nll(model, proc, rows, images, batch_size=8):
         with torch.no_grad():
             logp = model(**full).logits[:, :-1].float().log_softmax(-1)
         nll = -logp.gather(-1, full["input_ids"][:, 1:, None])[..., 0]
-        for j, (r, c) in enumerate(zip(batch, completions)):
+        for j, c in enumerate(completions):
             start, end = int(prompt_len[j]), int(full["attention_mask"][j].sum())
             n_think = len(tok.encode(c.split("<answer>")[0], add_special_tokens=False))
             seq = nll[j, start - 1 : end - 1]

@@ -90,6 +90,36 @@ def test_metrics_import_nothing_from_rewards():
     assert out.stdout.strip() == "[]"
 
 
+#: Layers, low to high: a module may import its own package and lower layers only (any import,
+#: module-level or inside a function).
+LAYERS = {
+    "config": 0, "actions": 0, "answers": 1, "metrics": 2, "data": 3, "rewards": 3,
+    "models": 4, "viz": 4, "train": 5, "eval": 6, "demo": 7, "cli": 8,
+}
+
+
+def test_no_module_imports_a_layer_above_it():
+    import ast
+
+    src = ROOT / "src" / "laviplan"
+    bad = []
+    for path in sorted(src.rglob("*.py")):
+        rel = path.relative_to(src)
+        own = rel.parts[0].removesuffix(".py") if len(rel.parts) > 1 or rel.stem != "__init__" else None
+        if own is None:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [node.module] if isinstance(node, ast.ImportFrom) and node.module else (
+                [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+            for name in names:
+                parts = name.split(".")
+                if parts[0] != "laviplan" or len(parts) < 2 or parts[1] == own:
+                    continue
+                if LAYERS[parts[1]] >= LAYERS[own]:
+                    bad.append(f"{rel}:{node.lineno} imports {name}")
+    assert not bad, "\n".join(bad)
+
+
 def _commands(group, prefix=()):
     """Every (sub)command path of a Typer app, e.g. ("eval", "roadwork")."""
     import typer.main

@@ -207,8 +207,8 @@ def test_mllama_sft_rebuilds_the_cross_attention_mask(tmp_path):
     from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
 
     from laviplan.data.prompts import samples_to_dataset
-    from laviplan.models.vlm import CrossAttentionMaskCollator
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.vlm import CrossAttentionMaskCollator
     from laviplan.train.sft import run_sft
 
     folder = tmp_path / "mllama"

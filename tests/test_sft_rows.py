@@ -59,8 +59,8 @@ def test_rows_work_in_grpo_trainer(tmp_path):
     from trl import GRPOConfig, GRPOTrainer
 
     from laviplan.data.prompts import samples_to_dataset
-    from laviplan.models.vlm import load_processor, load_vlm
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.vlm import load_processor, load_vlm
 
     build_tiny_vlm(TinyVLMConfig(hidden_size=32, num_layers=1, intermediate_size=64), tmp_path / "m")
     ds = samples_to_dataset(make_samples(tmp_path / "img", n=2), with_completion=False)

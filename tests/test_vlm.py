@@ -67,8 +67,8 @@ def test_tiny_families_roundtrip_offline(tmp_path):
 def test_lora_targets_language_model_only():
     from peft import get_peft_model
 
-    from laviplan.models.vlm import lora_config
     from laviplan.models.tiny_vlm import build_tiny_vlm
+    from laviplan.models.vlm import lora_config
 
     model, _ = build_tiny_vlm(_small("qwen2_vl"))
     peft_model = get_peft_model(model, lora_config(r=4, alpha=8))

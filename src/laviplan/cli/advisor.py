@@ -85,11 +85,11 @@ def eval_advice(
     Writes predictions.jsonl (the diffusion head's `--advice FILE` input), metrics.json and a
     confusion-matrix PNG.
     """
+    from laviplan.actions import parse_action
+    from laviplan.answers import read_action
     from laviplan.config import ConfigError, write_json_atomic, write_text_atomic
     from laviplan.data.advice import dag_rows
     from laviplan.eval.advice import advise_scenes, draw_confusion, score_advice
-    from laviplan.actions import parse_action
-    from laviplan.answers import read_action
 
     setup_logging()
     if (model is None) == (predictions is None):

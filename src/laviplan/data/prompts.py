@@ -27,16 +27,13 @@ from __future__ import annotations
 
 from collections import Counter
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Literal, Sequence
+from typing import Any, Iterable, Literal, Sequence
 
 import numpy as np
 from pydantic import Field
 
 from laviplan.answers import format_answer, format_completion
 from laviplan.config import ConfigError, StrictModel
-
-if TYPE_CHECKING:
-    from laviplan.train.sections import DataSection
 
 __all__ = [
     "PromptConfig",
@@ -197,10 +194,12 @@ def samples_to_dataset(samples: Sequence[Any], cfg: PromptConfig | None = None, 
     return ds.cast_column("images", datasets.List(datasets.Image()))
 
 
-def roadwork_rows(data: "DataSection", seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
+def roadwork_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
     """The ``roadwork`` row builder of ``laviplan sft`` / ``rft``: ROADWork pathways -> trl rows
-    (load, LaViPlan split, easy/hard filter, cap, prompts). Errors are :class:`ConfigError`
-    naming the ``data.*`` key."""
+    (load, LaViPlan split, easy/hard filter, cap, prompts).
+
+    ``data`` is the config's ``data`` section (:class:`laviplan.train.sections.DataSection`; any
+    object with its fields). Errors are :class:`ConfigError` naming the ``data.*`` key."""
     if data.options:
         raise ConfigError(f"data.options: the roadwork builder takes no options (got {sorted(data.options)})")
 

@@ -108,9 +108,9 @@ def _rft(model: Path, data: dict, out: Path, seed: int, s: dict) -> dict[str, An
 
 
 def _evaluate(model: Path, samples: list, out: Path, name: str) -> tuple[dict[str, Any], dict]:
+    from laviplan.answers import parse_trajectory
     from laviplan.eval.generate import GenerationConfig, predict_roadwork
     from laviplan.eval.roadwork import score_predictions, score_reasoning
-    from laviplan.answers import parse_trajectory
 
     gen = GenerationConfig(batch_size=16, max_new_tokens=SETUP["max_completion_length"], do_sample=False)
     lines = predict_roadwork(str(model), samples, gen, progress=False)

@@ -137,8 +137,8 @@ def predict_roadwork(
     """
     import datasets
 
-    from laviplan.data.prompts import from_answer_frame, sample_to_row
     from laviplan.answers import parse_trajectory
+    from laviplan.data.prompts import from_answer_frame, sample_to_row
 
     prompt = prompt or prompt_config_for(model_dir)
     rows = [sample_to_row(s, prompt, with_completion=False) for s in samples]

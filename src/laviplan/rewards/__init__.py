@@ -3,8 +3,8 @@
 >>> from laviplan.rewards import format_reward, planning_reward
 """
 
-from laviplan.rewards.primitive import advice_format_reward, binary_alignment_reward, regex_reward
 from laviplan.rewards.consistency import consistency_reward, make_consistency_reward
+from laviplan.rewards.primitive import advice_format_reward, binary_alignment_reward, regex_reward
 from laviplan.rewards.registry import available_rewards, get_reward, register_reward
 from laviplan.rewards.trajectory import (
     DEFAULT_FLOOR_ERROR_PX,

@@ -22,12 +22,12 @@ import functools
 import importlib
 from typing import Any, Callable
 
+from laviplan.rewards.consistency import make_consistency_reward
 from laviplan.rewards.primitive import (
     make_advice_format_reward,
     make_binary_alignment_reward,
     make_regex_reward,
 )
-from laviplan.rewards.consistency import make_consistency_reward
 from laviplan.rewards.trajectory import make_format_reward, make_planning_reward
 
 __all__ = ["REWARD_FACTORIES", "register_reward", "get_reward", "available_rewards"]

@@ -30,7 +30,6 @@ import logging
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-
 from laviplan.config import ConfigError
 from laviplan.train.monitoring import RewardMonitor, StepTimer
 from laviplan.train.rft_config import RFTConfig
@@ -172,6 +171,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
     Returns ``{"run_dir", "final", "metrics", "trainer"}`` (the trainer for inspection in a notebook:
     ``trainer.state.log_history``, ``trainer.ref_model``).
     """
+    from laviplan.models.vlm import resolve_model_path
     from laviplan.train.common import (
         JsonlMetricsCallback,
         build_dataset,
@@ -183,8 +183,6 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
         write_metrics,
         write_model_card,
     )
-
-    from laviplan.models.vlm import resolve_model_path
 
     # 1. inputs: every config error before a run dir exists or a model loads
     resolve_model_path(cfg.model.name_or_path)

@@ -28,8 +28,8 @@ from laviplan.train.common import (
     prepare_run,
     save_final,
     seed_everything,
-    trainer_args,
     train_resumable,
+    trainer_args,
     write_metrics,
     write_model_card,
 )

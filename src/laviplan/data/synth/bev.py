@@ -37,6 +37,9 @@ import numpy as np
 from laviplan.actions import classify_trajectory, format_action
 from laviplan.data.scenes import N_AGENT_POSES, Scene, render_bev, write_scenes
 from laviplan.metrics.geometry import polyline_project, wrap_angle
+from laviplan.metrics.pdms import FRONT as EGO_FRONT
+from laviplan.metrics.pdms import HALF_W as EGO_HALF_W
+from laviplan.metrics.pdms import REAR as EGO_REAR
 
 __all__ = ["generate_scene", "generate_scenes", "synth_bev", "render_bev", "EGO_FRONT", "EGO_REAR"]
 
@@ -45,7 +48,6 @@ log = logging.getLogger(__name__)
 LANE_W = 3.5
 DT = 0.1
 T_AGENT = np.arange(N_AGENT_POSES) * DT
-EGO_FRONT, EGO_REAR, EGO_HALF_W = 4.049, 1.127, 2.297 / 2
 DS = 0.5  # path sampling (m)
 
 

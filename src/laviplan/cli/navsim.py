@@ -1,0 +1,93 @@
+"""NAVSIM commands: ``eval navsim`` (the PDM score and the advisor -> planner table) and
+``data convert-navsim`` (a NAVSIM v1.1 metric cache -> scene JSONL)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from laviplan.cli.common import exits_on_config_error
+from laviplan.config import ConfigError
+
+
+@exits_on_config_error
+def eval_navsim(
+    scenes: Path = typer.Option(..., "--scenes", help="scenes JSONL (the schema of laviplan.data.scenes)"),
+    predictions: Optional[Path] = typer.Option(
+        None, "--predictions", help="JSONL of {token, trajectory: 8 x [x, y, heading]}, one per scene"
+    ),
+    planners: Optional[List[str]] = typer.Option(
+        None,
+        "--planner",
+        help="built-in baseline instead of predictions (expert, constant_velocity, stop), or a diffusion "
+        "head folder (a diffusion pretrain/rft run or its model/; 'label=DIR' names the row); repeat for "
+        "several table rows",
+    ),
+    advice: str = typer.Option(
+        "expert",
+        "--advice",
+        help="advice fed to diffusion heads: 'expert' (each scene's expert primitive) or a predictions FILE "
+        "of `eval advice` (JSONL with token + advice text); a live 'advisor DIR' is not available yet",
+    ),
+    split: Optional[str] = typer.Option(None, "--split", help="score only the scenes of this split (e.g. test)"),
+    output: Optional[Path] = typer.Option(None, "--output", help="folder for metrics.json and scenes.jsonl"),
+    no_simulate: bool = typer.Option(
+        False, "--no-simulate", help="score the 10 Hz interpolation directly (no LQR + bicycle tracking)"
+    ),
+) -> None:
+    """Score trajectories with the NAVSIM-v1.1-style PDM score (NC, DAC, TTC, EP, comfort, PDMS).
+
+    Give --predictions FILE or --planner NAME. Prints the paper's NAVSIM table; with --output
+    writes metrics.json (means and count) and scenes.jsonl (per-scene scores).
+
+    The joint advisor -> planner pipeline: --planner DIR (a diffusion head) with --advice expert|FILE plans every scene with the advice as condition (DDIM, eta=0), and the table also gives the collision rate (share of scenes with NC < 1) and the alignment of each trajectory's primitive with the advice. Several --planner values give the paper's rows (e.g. --planner constant_velocity --planner reference=RUN1 --planner rft=RUN2 --planner expert); --output then gets one folder per row with predictions.jsonl, metrics.json and scenes.jsonl.
+    """
+    from laviplan.eval.navsim import PLANNERS, evaluate_navsim, format_table
+
+    heads = [p for p in planners or [] if p not in PLANNERS]
+    if predictions is None and planners and (heads or len(planners) > 1 or split is not None):
+        from laviplan.eval.planner import evaluate_planners, format_rows
+
+        if no_simulate:
+            raise ConfigError("--no-simulate is only available with --predictions or one built-in --planner")
+        rows = evaluate_planners(scenes, planners, advice=advice, output=output, split=split)
+        typer.echo(format_rows(rows))
+        if output is not None:
+            typer.echo(f"metrics: {Path(output) / 'metrics.json'}")
+        return
+    if advice != "expert":
+        raise ConfigError("--advice applies to diffusion heads (--planner DIR) only")
+    planner = planners[0] if planners else None
+    metrics = evaluate_navsim(scenes, predictions, planner, output, simulate=not no_simulate, progress=True)
+    name = planner or (predictions.stem if predictions else "predictions")
+    typer.echo(format_table(metrics, name))
+    if output is not None:
+        typer.echo(f"metrics: {Path(output) / 'metrics.json'}")
+
+
+@exits_on_config_error
+def convert_navsim(
+    metric_cache: Path = typer.Option(..., "--metric-cache", help="NAVSIM v1.1 metric cache folder"),
+    out: Path = typer.Option(..., "--out", help="output scenes JSONL"),
+    token: Optional[list[str]] = typer.Option(None, "--token", help="convert only these tokens (repeatable)"),
+) -> None:
+    """Convert a NAVSIM v1.1 metric cache into our BEV scene JSONL (needs the navsim devkit;
+    see data_cards/navsim.md). The expert is then the PDM-Closed trajectory; use
+    laviplan.data.navsim.convert_cache_dir with a devkit SceneLoader for the human future."""
+    from laviplan.config import ConfigError
+    from laviplan.data.navsim import convert_cache_dir
+
+    if not metric_cache.is_dir():
+        raise ConfigError(f"metric cache folder not found: {metric_cache}")
+    try:
+        path = convert_cache_dir(metric_cache, out, tokens=token or None)
+    except ImportError as exc:
+        raise ConfigError(str(exc)) from None
+    typer.echo(f"scenes: {path}")
+
+
+def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:
+    groups["eval"].command("navsim")(eval_navsim)
+    groups["data"].command("convert-navsim")(convert_navsim)
