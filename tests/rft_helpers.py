@@ -41,3 +41,13 @@ def recording_reward(completions, **kwargs):
     with open(path, "a") as fh:
         fh.write(json.dumps(record, default=str) + "\n")
     return [float(len(str(c))) for c in completions]
+
+
+def rows_with_num_points(data, seed, with_completion=True):
+    """Like :func:`rows`, plus a ``num_points`` column (which shadows the format reward's parameter)."""
+    return [{**r, "num_points": data.prompt.num_points} for r in rows(data, seed, with_completion)]
+
+
+def misspelt_column_reward(completions, trajectories=None, **kwargs):
+    """A user reward that reads a misspelt column (the data has ``trajectory``): None for every row."""
+    return [None if trajectories is None else 0.0 for _ in completions]

@@ -17,7 +17,7 @@ from laviplan.answers import (
     split_think_answer,
     think_text,
 )
-from laviplan.rewards import format_reward
+from laviplan.rewards import make_format_reward
 
 points = st.lists(
     st.tuples(st.integers(-5000, 5000), st.integers(-5000, 5000)), min_size=1, max_size=30
@@ -29,7 +29,7 @@ def test_trajectory_round_trip(pts, reasoning):
     text = format_completion(reasoning, format_answer(pts))
     assert split_think_answer(text) == (reasoning, format_answer(pts))
     np.testing.assert_array_equal(parse_trajectory(text), np.asarray(pts, dtype=float))
-    assert format_reward([text], num_points=len(pts)) == [1.0]
+    assert make_format_reward(num_points=len(pts))([text]) == [1.0]
     assert think_text(text) == reasoning.strip()
 
 

@@ -50,10 +50,11 @@ def test_jerk_by_hand():
     assert j.shape == (1, 6, 2) and np.allclose(j[..., 0], 6.0) and np.allclose(j[..., 1], 0.0)
     # smooth = -mean|j| / scale
     assert smoothness_reward(x[None], jerk_scale=6.0).tolist() == pytest.approx([-1.0])
-    # with v0 the first velocity is given: positions 5, 10, ... at 10 m/s; v0 = 0 means a jump:
-    # v = [0, 10, 10, ...], a = [20, 0, 0, ...], j = [-40, 0, ...] over 7 jerks -> mean 40/7
+    # with v0 the initial state is read with the same definition: positions 5, 10, ... at 10 m/s
+    # from v0 = 0 means the first segment's mean 10 = 0 + a0 * 0.5 / 2, so a0 = 40, then a = 0:
+    # j = [-80, 0, ...] over 7 jerks -> mean 80/7
     y = traj(10 * T)
-    assert smoothness_reward(y[None], v0=[0.0, 0.0], jerk_scale=1.0).tolist() == pytest.approx([-40 / 7])
+    assert smoothness_reward(y[None], v0=[0.0, 0.0], jerk_scale=1.0).tolist() == pytest.approx([-80 / 7])
     assert smoothness_reward(y[None], v0=10.0).tolist() == pytest.approx([0.0])
 
 

@@ -117,7 +117,12 @@ def test_rft_changes_policy_not_reference(tmp_path, loss):
                    "log_every": 1, "save_every": 3, "bc_batch_size": 8}}
     )
     res = diffusion_grpo(cfg, data, reward_fn, tmp_path / "rft", val=data, val_reward_fn=reward_fn)
-    rows = [r for r in MetricsLogger.read(tmp_path / "rft" / "metrics.jsonl") if "train/loss" in r]
+    logged = MetricsLogger.read(tmp_path / "rft" / "metrics.jsonl")
+    check = [r for r in logged if any(k.startswith("train/reward_check/") for k in r)]
+    assert len(check) == 1 and check[0]["step"] == 1  # the first step's reward check, once
+    assert check[0]["train/reward_check/lateral/none_share"] == 0.0
+    assert check[0]["train/reward_check/lateral/group_std"] > 0
+    rows = [r for r in logged if "train/loss" in r]
     assert len(rows) == 3 and all(abs(r["train/pg_loss"]) > 0 for r in rows)
     assert all(r["train/reward_std_in_group"] > 0 for r in rows)
     assert rows[-1]["train/kl"] > 0  # the policy moved away from the reference

@@ -95,9 +95,11 @@ def test_format_reward_rejects_near_misses(text):
     assert format_reward([text]) == [0.0]
 
 
-def test_format_reward_num_points_factory_and_kwarg():
+def test_format_reward_num_points_comes_from_the_factory_only():
     assert make_format_reward(num_points=19)([wrap(GT20[:19])]) == [1.0]
-    assert format_reward([wrap(GT20[:2])], num_points=2) == [1.0]
+    # a dataset column called num_points (trl passes it as a list) changes nothing
+    assert format_reward([wrap(GT20)], num_points=[20]) == [1.0]
+    assert format_reward([wrap(GT20[:2])], num_points=2) == [0.0]
 
 
 # ----------------------------------------------------------------- planning_reward
@@ -216,4 +218,4 @@ def test_parse_roundtrip(points):
     text = wrap([list(p) for p in points])
     out = parse_trajectory(text)
     assert out is not None and np.allclose(out, np.array(points))
-    assert format_reward([text], num_points=len(points)) == [1.0]
+    assert make_format_reward(num_points=len(points))([text]) == [1.0]

@@ -97,6 +97,10 @@ def test_rft_has_signal_and_logs_everything(rft_run, sft_model):
         parts = r["train/time/generation"] + r["train/time/reward"] + r["train/time/optimisation"]
         assert parts == pytest.approx(r["train/time/step"], rel=1e-3, abs=1e-3)
         assert r["train/time/generation"] > 0
+    # the first step's reward check, in metrics.jsonl
+    assert logs[0]["train/reward_check/planning_reward/none_share"] == 0.0
+    assert "train/reward_check/format_reward/nonfinite_share" in logs[0]
+    assert not any("reward_check" in k for r in logs[1:] for k in r)
     # policy == reference at step 1, so KL is exactly 0; after updates it is >= 0 and moves
     assert logs[0]["train/kl"] == 0.0
     assert all(r["train/kl"] >= 0 for r in logs) and max(r["train/kl"] for r in logs[1:]) > 0
@@ -133,15 +137,20 @@ def test_resume_equals_straight_run(rft_run, sft_model, tmp_path):
         assert (straight[k] - again[k]).abs().max() < 1e-5, k
 
 
-def test_lora_on_top_and_custom_reward_gets_columns(sft_model, tmp_path, monkeypatch):
+def test_lora_on_top_and_custom_reward_gets_columns(sft_model, tmp_path, monkeypatch, caplog):
     from laviplan.train.rft import run_rft
 
     record = tmp_path / "record.jsonl"
     monkeypatch.setenv("LAVIPLAN_TEST_RECORD", str(record))
     res = run_rft(rft_cfg(
         sft_model, tmp_path, "train.max_steps=1", "lora.enabled=true", "lora.r=4", "lora.alpha=8",
-        "rewards=[{name: format, params: {num_points: 4}}, {name: rft_helpers.recording_reward, weight: 0.5}]",
+        "rewards=[{name: format, params: {num_points: 4}}, {name: rft_helpers.recording_reward, weight: 0.5},"
+        " {name: rft_helpers.misspelt_column_reward, weight: 0.1}]",
     ))
+    # the loud first step: the misconfigured reward is named, with the column it lacks
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING" and "misspelt_column_reward" in r.getMessage()]
+    assert warned and "None for every row" in warned[0], warned
+    assert "'trajectories'" in warned[0] and "did you mean 'trajectory'" in warned[0]
     calls = [json.loads(x) for x in record.read_text().splitlines()]
     assert calls and calls[0]["n"] == 8
     for column in ("trajectory", "width", "height", "id", "images", "prompts", "completion_ids", "trainer_state"):
@@ -152,6 +161,8 @@ def test_lora_on_top_and_custom_reward_gets_columns(sft_model, tmp_path, monkeyp
     assert (res["final"] / "adapter_config.json").is_file()
     logs = _train_logs(res["run_dir"])
     assert logs[0]["train/kl"] == 0.0 and "train/rewards/recording_reward/mean" in logs[0]
+    assert logs[0]["train/reward_check/misspelt_column_reward/none_share"] == 1.0
+    assert logs[0]["train/reward_check/recording_reward/none_share"] == 0.0
 
 
 def test_config_errors_before_any_model_loads(sft_model, tmp_path, monkeypatch):
@@ -172,6 +183,8 @@ def test_config_errors_before_any_model_loads(sft_model, tmp_path, monkeypatch):
         rft_module.run_rft(rft_cfg(sft_model, tmp_path, "resume=true", f"output_dir={tmp_path / 'empty'}"))
     with pytest.raises(ConfigError, match="unknown key 'grpo.betta'"):
         rft_cfg(sft_model, tmp_path, "grpo.betta=0.1")
+    with pytest.raises(ConfigError, match=r"rewards\[0\] \(format\): dataset column 'num_points' has the name of the reward's parameter 'num_points'"):
+        rft_module.run_rft(rft_cfg(sft_model, tmp_path, "data.builder=rft_helpers:rows_with_num_points"))
 
 
 def test_special_token_tags_are_refused(sft_model):

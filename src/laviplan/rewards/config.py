@@ -49,3 +49,42 @@ def build_rewards(
             raise ConfigError(f"{key}[{i}].params: {exc}") from None
         weights.append(spec.weight)
     return funcs, weights
+
+
+def reward_parameters(spec: RewardSpec) -> set[str]:
+    """The parameter names of a reward spec: its factory's keyword arguments and its ``params``."""
+    import inspect
+
+    from laviplan.rewards.registry import REWARD_FACTORIES, _import_dotted
+
+    names = set(spec.params)
+    factory = REWARD_FACTORIES.get(spec.name)
+    if factory is None and spec.params:  # a dotted path with params is a factory
+        try:
+            factory = _import_dotted(spec.name)
+        except (ImportError, AttributeError):
+            factory = None
+    if factory is not None:
+        try:
+            names |= {p.name for p in inspect.signature(factory).parameters.values()
+                      if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+        except (TypeError, ValueError):
+            pass
+    return names
+
+
+def check_reward_columns(specs: list[RewardSpec], columns, key: str = "rewards") -> None:
+    """A dataset column named like a reward's parameter is a :class:`ConfigError` naming both.
+
+    Parameters come from the factory (the config's ``params``); only dataset columns come from trl's
+    keyword arguments. A column that shadows a parameter means one of the two was meant and the
+    other is silently ignored, so the run stops before a model loads.
+    """
+    cols = set(columns)
+    for i, spec in enumerate(specs):
+        clash = sorted(cols & reward_parameters(spec))
+        if clash:
+            raise ConfigError(
+                f"{key}[{i}] ({spec.name}): dataset column '{clash[0]}' has the name of the reward's parameter "
+                f"'{clash[0]}' (parameters come from {key}[{i}].params, columns from the data); rename the column"
+            )

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+from laviplan.answers import parse_trajectory
 from laviplan.metrics.text import (
     DEFAULT_LATERAL_PCT,
     DEFAULT_STOP_LENGTH_PCT,
@@ -30,7 +31,7 @@ from laviplan.metrics.text import (
     parse_maneuver,
     trajectory_maneuver,
 )
-from laviplan.rewards.trajectory import _column, parse_trajectory
+from laviplan.rewards.columns import column_at, positive
 
 __all__ = ["make_consistency_reward", "consistency_reward"]
 
@@ -51,13 +52,13 @@ def make_consistency_reward(
     def consistency_reward(completions, width=None, height=None, **kwargs) -> list[float | None]:
         out: list[float | None] = []
         for i, completion in enumerate(completions):
-            w, h = _column(width, i), _column(height, i)
-            if not (isinstance(w, (int, float)) and isinstance(h, (int, float)) and w > 0 and h > 0):
+            w, h = column_at(width, i), column_at(height, i)
+            if not (positive(w) and positive(h)):
                 out.append(None)
                 continue
             stated = parse_maneuver(completion)
             traj = parse_trajectory(completion)
-            driven = trajectory_maneuver(traj, w, h, lateral_pct, stop_length_pct) if traj is not None else None
+            driven = trajectory_maneuver(traj, float(w), float(h), lateral_pct, stop_length_pct) if traj is not None else None
             if stated is None or driven is None:
                 out.append(unscored)
             else:

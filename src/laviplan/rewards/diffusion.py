@@ -98,22 +98,34 @@ def safety_reward(overlap) -> np.ndarray:
 
 
 def trajectory_jerk(trajectories, dt: float = 0.5, v0=None) -> np.ndarray:
-    """Jerk vectors (K, M, 2) by finite differences of positions, with the origin prepended.
+    """Jerk vectors (K, M, 2) from one velocity definition, with the origin prepended.
 
-    With ``v0`` (the ego velocity ``[vx, vy]`` at t=0, or a forward speed) it is the first velocity,
-    giving M = N - 1 jerks for N poses; without it M = N - 2.
+    Positions ``p_0 = 0, p_1 .. p_N`` at steps of ``dt``. Velocities are the segment means
+    ``v_{k+1/2} = (p_{k+1} - p_k) / dt``; accelerations sit on the poses between segments,
+    ``a_k = (v_{k+1/2} - v_{k-1/2}) / dt`` (k = 1 .. N-1), and jerks between accelerations. With
+    ``v0`` (the ego velocity ``[vx, vy]`` at t=0, or a forward speed) the initial state adds
+    ``a_0 = 2 (v_{1/2} - v0) / dt``: over the first segment ``v_{1/2} = v0 + a dt / 2`` under a
+    constant acceleration, so ``a_0`` is that acceleration and the initial state is read with the
+    same definition as the rest. M = N - 1 with ``v0``, N - 2 without. A constant-acceleration
+    trajectory that starts at ``v0`` has zero jerk everywhere.
+
+    >>> t = np.arange(1, 9) * 0.5
+    >>> braking = np.stack([10 * t - t**2, 0 * t], 1)          # v0 = 10 m/s, a = -2 m/s^2
+    >>> float(np.abs(trajectory_jerk(braking, v0=10.0)).max())
+    0.0
     """
     p = _as_batch(trajectories)[..., :2]
     pts = np.concatenate([np.zeros((p.shape[0], 1, 2)), p], axis=1)
-    v = np.diff(pts, axis=1) / dt
+    v = np.diff(pts, axis=1) / dt  # (K, N, 2) segment means
+    a = np.diff(v, axis=1) / dt  # (K, N - 1, 2) on poses 1 .. N-1
     if v0 is not None:
         v0 = np.asarray(v0, dtype=np.float64).reshape(-1)
         if v0.size == 1:  # a forward speed
             v0 = np.array([v0[0], 0.0])
         elif v0.size != 2:
             raise ValueError(f"v0 must be a speed or [vx, vy], got {v0.tolist()}")
-        v = np.concatenate([np.broadcast_to(v0, (p.shape[0], 1, 2)), v], axis=1)
-    a = np.diff(v, axis=1) / dt
+        a0 = 2.0 * (v[:, :1] - v0) / dt
+        a = np.concatenate([a0, a], axis=1)
     return np.diff(a, axis=1) / dt
 
 

@@ -28,6 +28,7 @@ from typing import Any
 
 from laviplan.actions import Action, parse_action
 from laviplan.answers import completion_text, predicted_action, split_think_answer
+from laviplan.rewards.columns import column_at
 
 __all__ = [
     "binary_alignment_reward",
@@ -51,10 +52,7 @@ def _target(value: Any) -> Action | None:
 def _scores(completions, primitive, score) -> list[float | None]:
     out: list[float | None] = []
     for i, c in enumerate(completions):
-        gt = primitive[i] if isinstance(primitive, (list, tuple)) and i < len(primitive) else (
-            None if isinstance(primitive, (list, tuple)) else primitive
-        )
-        target = _target(gt)
+        target = _target(column_at(primitive, i))
         if target is None:
             out.append(None)
             continue

@@ -10,7 +10,7 @@ model output and never return NaN.
 >>> c = "<think>lane clear</think><answer>[[10, 100], [10, 50]]</answer>"
 >>> parse_trajectory(c).tolist()
 [[10.0, 100.0], [10.0, 50.0]]
->>> format_reward([c], num_points=2)
+>>> make_format_reward(num_points=2)([c])
 [1.0]
 >>> [round(r, 4) for r in planning_reward([c], trajectory=[[[10, 100], [13, 54]]])]
 [-3.0445]
@@ -24,6 +24,7 @@ from typing import Any, Callable
 import numpy as np
 
 from laviplan.answers import answer_body, completion_text, parse_answer_points, parse_trajectory, split_think_answer
+from laviplan.rewards.columns import column_at, positive
 
 __all__ = [
     "completion_text",
@@ -52,22 +53,9 @@ def make_format_reward(num_points: int = DEFAULT_NUM_POINTS) -> Callable[..., li
     """A format reward for ``num_points`` points (see :func:`format_reward`)."""
 
     def format_reward(completions, **kwargs) -> list[float]:
-        n = kwargs.get("num_points", num_points)
-        return [1.0 if _format_ok(completion_text(c), n) else 0.0 for c in completions]
+        return [1.0 if _format_ok(completion_text(c), num_points) else 0.0 for c in completions]
 
     return format_reward
-
-
-def _column(values: Any, i: int) -> Any:
-    if values is None:
-        return None
-    if isinstance(values, (list, tuple, np.ndarray)):
-        return values[i] if i < len(values) else None
-    return values  # a scalar applies to every row
-
-
-def _positive(v: Any) -> bool:
-    return isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v) and v > 0
 
 
 def _ground_truth(value: Any) -> tuple[float, ...] | None:
@@ -106,16 +94,16 @@ def make_planning_reward(
     if units not in ("px", "pct"):
         raise ValueError(f"units must be 'px' or 'pct', got {units!r}")
 
-    def planning_reward(completions, trajectory=None, **kwargs) -> list[float | None]:
-        widths, heights = kwargs.get("width"), kwargs.get("height")
+    def planning_reward(completions, trajectory=None, width=None, height=None, **kwargs) -> list[float | None]:
+        widths, heights = width, height
         out: list[float | None] = []
         for i, completion in enumerate(completions):
-            gt = _ground_truth(_column(trajectory, i))
+            gt = _ground_truth(column_at(trajectory, i))
             if gt is None:
                 out.append(None)
                 continue
-            w, h = _column(widths, i), _column(heights, i)
-            size_known = _positive(w) and _positive(h)
+            w, h = column_at(widths, i), column_at(heights, i)
+            size_known = positive(w) and positive(h)
             if units == "pct" and not size_known:
                 out.append(None)
                 continue
@@ -150,12 +138,14 @@ format_reward = make_format_reward()
 format_reward.__doc__ = """1.0 iff the completion is exactly ``<think>...</think><answer>...</answer>``.
 
 Whitespace around the blocks is allowed, nothing else; neither block may contain think/answer
-tags; the answer must be a JSON list of exactly ``num_points`` (default 20; a ``num_points``
-keyword overrides it) finite ``[x, y]`` pairs. Else 0.0.
+tags; the answer must be a JSON list of exactly 20 finite ``[x, y]`` pairs
+(``make_format_reward(num_points)`` or ``params: {num_points: N}`` in a config for another count).
+Else 0.0. Dataset columns are ignored: a column called ``num_points`` does not change the count.
 
->>> format_reward(["<think>ok</think> <answer>[[1, 2]]</answer>"], num_points=1)
+>>> one = make_format_reward(num_points=1)
+>>> one(["<think>ok</think> <answer>[[1, 2]]</answer>"])
 [1.0]
->>> format_reward(["<answer>[[1, 2]]</answer>", "<think>a</think><answer>[(1, 2)]</answer>"], num_points=1)
+>>> one(["<answer>[[1, 2]]</answer>", "<think>a</think><answer>[(1, 2)]</answer>"])
 [0.0, 0.0]
 """
 

@@ -37,6 +37,7 @@ from laviplan.config import ConfigError, MetricsLogger, dump_config, make_run_di
 from laviplan.models.diffusion import NO_ADVICE, DiffusionPlanner
 from laviplan.models.diffusion_inputs import SceneTensors
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
+from laviplan.train.monitoring import report_reward_health
 
 log = logging.getLogger(__name__)
 
@@ -371,6 +372,11 @@ def diffusion_grpo(
         traj = out.trajectory.cpu().numpy().reshape(B, G, *out.trajectory.shape[1:])
         scored = [reward_fn(int(i), traj[b]) for b, i in enumerate(idx)]
         rewards = np.stack([r for r, _ in scored])
+        if step == start:  # the loud first step: each component's None / non-finite share and group std
+            health = report_reward_health(
+                {name: np.concatenate([c[name] for _, c in scored]).tolist() for name in scored[0][1]}, G)
+            metrics.log({"step": step + 1, **{f"train/reward_check/{n}/{k}": v for n, h in health.items()
+                                              for k, v in h.items() if not math.isnan(v)}})
         adv = torch.tensor(group_advantages(rewards, t.adv_eps).reshape(-1), dtype=torch.float32, device=device)
         with torch.no_grad():
             ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)

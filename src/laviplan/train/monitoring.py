@@ -6,18 +6,28 @@
 * :class:`RewardMonitor`: wraps the reward functions given to trl; logs the reward std *within*
   groups (``reward_group_std``: 0 means no learning signal) and the share of well-formed
   completions (``completions/well_formed``).
+* :func:`reward_health` / :func:`report_reward_health`: the loud first step. At the first GRPO
+  step (of the VLM trainer and of the diffusion head's loop alike) each reward gets one log line
+  with its share of None, its share of non-finite values and its within-group std, written to
+  ``metrics.jsonl`` too (``reward_check/<name>/...``); a reward that is None for every row, or
+  constant across the whole batch, gets a warning (for the first, naming the columns it reads
+  that the batch lacks). A misconfigured reward thus shows at step 1, not after a wasted run.
 """
 
 from __future__ import annotations
 
+import difflib
 import functools
+import logging
 import math
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from transformers import TrainerCallback
 
-__all__ = ["StepTimer", "RewardMonitor"]
+__all__ = ["StepTimer", "RewardMonitor", "reward_health", "report_reward_health"]
+
+logger = logging.getLogger(__name__)
 
 
 # ----------------------------------------------------------------------------- step timing
@@ -128,6 +138,7 @@ class RewardMonitor:
         self.timer = timer
         self._outputs: list[list[float] | None] = [None] * len(self.funcs)
         self.last: dict[str, float] = {}
+        self.health: dict[str, dict[str, float]] | None = None  # the first step's reward check
 
     def wrapped(self) -> list[Callable[..., list]]:
         """The reward functions to give trl (same names, so trl logs ``rewards/<name>/mean``)."""
@@ -159,6 +170,8 @@ class RewardMonitor:
         return sum(stds) / len(stds) if stds else float("nan")
 
     def _finish(self, kwargs: dict[str, Any]) -> None:
+        if self.health is None:
+            self._check_first_step(kwargs)
         outs = [[_nan(v) for v in o] for o in self._outputs if o is not None]
         n = len(outs[0]) if outs else 0
         totals = []
@@ -179,3 +192,77 @@ class RewardMonitor:
                 if not math.isnan(v):
                     log_metric(k, v)
         self._outputs = [None] * len(self.funcs)
+
+    def _check_first_step(self, kwargs: dict[str, Any]) -> None:
+        from laviplan.rewards.columns import TRL_ARGUMENTS, columns_read
+
+        columns = sorted(k for k in kwargs if k not in TRL_ARGUMENTS)
+        outputs, hints = {}, {}
+        for func, out in zip(self.funcs, self._outputs):
+            name = getattr(func, "__name__", "reward")
+            outputs[name] = out or []
+            missing = [c for c in columns_read(func) if c not in kwargs]
+            if missing:
+                guesses = {c: difflib.get_close_matches(c, columns, n=1) for c in missing}
+                hints[name] = "; ".join(
+                    f"it reads column '{c}', which the batch lacks" + (f" (did you mean '{g[0]}'?)" if g else "")
+                    for c, g in guesses.items()
+                ) + f"; batch columns: {', '.join(columns)}"
+        self.health = report_reward_health(outputs, self.num_generations, hints=hints, log_metric=kwargs.get("log_metric"))
+
+
+def reward_health(values: Sequence[Any], group_size: int) -> dict[str, float]:
+    """``none_share``, ``nonfinite_share``, ``group_std`` (mean within-group std of the scored
+    values; NaN if no group has two) and ``constant`` (1.0 if every scored value in the batch is the
+    same, or nothing is scored) of one reward over one batch. Groups are ``group_size`` consecutive
+    values.
+
+    >>> reward_health([1.0, 0.0, None, float("nan")], group_size=2)
+    {'none_share': 0.25, 'nonfinite_share': 0.25, 'group_std': 0.7071, 'constant': 0.0}
+    """
+    vals = [None if v is None else float(v) for v in values]
+    n = max(1, len(vals))
+    finite = [v if v is not None and math.isfinite(v) else None for v in vals]
+    stds = []
+    for start in range(0, len(finite), max(1, group_size)):
+        g = [v for v in finite[start : start + group_size] if v is not None]
+        if len(g) >= 2:
+            m = sum(g) / len(g)
+            stds.append(math.sqrt(sum((v - m) ** 2 for v in g) / (len(g) - 1)))
+    scored = [v for v in finite if v is not None]
+    return {
+        "none_share": round(sum(v is None for v in vals) / n, 4),
+        "nonfinite_share": round(sum(v is not None and not math.isfinite(v) for v in vals) / n, 4),
+        "group_std": round(sum(stds) / len(stds), 4) if stds else float("nan"),
+        "constant": float(len(set(scored)) <= 1),
+    }
+
+
+def report_reward_health(
+    outputs: Mapping[str, Sequence[Any]],
+    group_size: int,
+    hints: Mapping[str, str] | None = None,
+    log_metric: Callable[[str, float], None] | None = None,
+) -> dict[str, dict[str, float]]:
+    """Log one line per reward with :func:`reward_health`, warn on a reward that is None for every
+    row or constant across the batch, and pass the numbers to ``log_metric(key, value)`` as
+    ``reward_check/<name>/<stat>``. Returns ``{name: stats}``."""
+    report = {}
+    for name, values in outputs.items():
+        h = reward_health(values, group_size)
+        report[name] = h
+        logger.info("first step, reward %s: None %.0f%%, non-finite %.0f%%, within-group std %s",
+                    name, 100 * h["none_share"], 100 * h["nonfinite_share"], h["group_std"])
+        hint = (hints or {}).get(name)
+        if values and h["none_share"] == 1.0:
+            logger.warning("reward %s returned None for every row at the first step (it never applies)%s",
+                           name, f": {hint}" if hint else "")
+        elif values and h["constant"]:
+            logger.warning("reward %s is constant across the whole first batch: it gives no learning signal%s",
+                           name, f" ({hint})" if hint else "")
+        if callable(log_metric):
+            for k, v in h.items():
+                if not math.isnan(v):
+                    log_metric(f"reward_check/{name}/{k}", v)
+    return report
+

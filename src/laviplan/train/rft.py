@@ -163,6 +163,9 @@ def _check_rows(ds: Any, cfg: RFTConfig) -> None:
         raise ConfigError(f"data.builder '{cfg.data.builder}': rows need a 'prompt' column")
     if "completion" in ds.column_names:
         raise ConfigError(f"data.builder '{cfg.data.builder}': RFT rows must be prompt-only (found 'completion')")
+    from laviplan.rewards.config import check_reward_columns
+
+    check_reward_columns(cfg.rewards, ds.column_names, key="rewards")
 
 
 def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any]:
