@@ -151,3 +151,65 @@ def _one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+def test_stored_log_probs_are_the_density_of_the_sampled_steps():
+    """At every step, the last two included: the stored log-prob is the Gaussian log-density of the
+    step actually sampled, and the sampled noise (x_{t-1} - mean) / sigma has unit std (the sigma
+    that samples is the sigma that scores). The last step is deterministic: log-prob 0, no noise."""
+    from laviplan.models.diffusion_config import SamplerConfig
+
+    m = tiny_model(num_train_timesteps=1000)
+    n, T, eta = 400, 10, 0.5
+    sampler = SamplerConfig(num_steps=T, eta=eta, sigma_min=0.04)
+    cond = {k: v.repeat_interleave(n // 4, 0) for k, v in dummy_condition(4, m.config).items()}
+    with torch.no_grad():
+        out = m.sample(cond, generator=torch.Generator().manual_seed(1), sampler=sampler)
+    ts = out.timesteps
+    sigmas = m.step_sigmas(ts, eta, sampler)
+    ctx, cvec = m.encode(cond)
+    for i, t in enumerate(ts):
+        ab, ab_prev = m.schedule.alpha_bar(t), m.schedule.alpha_bar(ts[i + 1] if i + 1 < T else -1)
+        with torch.no_grad():
+            eps = m.denoise(out.chain[:, i], torch.full((n,), t), ctx, cvec)
+        mean, ddim_sigma, _ = ddim_step(out.chain[:, i], eps, ab, ab_prev, eta, m.config.clip_sample)
+        x = out.chain[:, i + 1]
+        if i == T - 1:
+            assert ddim_sigma == 0.0 and sigmas[i] == 0.0
+            assert torch.allclose(x, mean) and (out.log_probs[:, i] == 0).all()
+            continue
+        assert sigmas[i] == pytest.approx(max(ddim_sigma, 0.04))
+        direct = torch.distributions.Normal(mean, sigmas[i]).log_prob(x).sum(dim=(-1, -2))
+        assert torch.allclose(out.log_probs[:, i], direct, atol=1e-4), i
+        z = (x - mean) / sigmas[i]
+        assert float(z.std()) == pytest.approx(1.0, abs=0.03), (i, float(z.std()))
+    # the second-to-last step is the floored one at eta = 0.5 and T = 10 (its DDIM sigma < 0.04)
+    assert sigmas[T - 2] == pytest.approx(0.04) or sigmas[T - 2] > 0.04
+    # recomputing the log-probs from the chain (what training differentiates) gives the same numbers
+    lp, means, sig = m.chain_log_probs(cond, out.chain, ts, eta, sampler)
+    assert torch.allclose(lp, out.log_probs, atol=1e-3) and sig.tolist() == pytest.approx(sigmas)
+    # the KL of a model with itself is exactly 0, at deterministic steps too
+    assert float(DiffusionPlanner.step_kl(means, means, sig).detach().abs().max()) == 0.0
+
+
+def test_truncated_noise_has_the_truncated_density():
+    from laviplan.models.diffusion_config import SamplerConfig
+
+    m = tiny_model()
+    sampler = SamplerConfig(num_steps=4, eta=1.0, noise_clip=0.5)
+    cond = dummy_condition(64, m.config)
+    out = m.sample(cond, generator=torch.Generator().manual_seed(0), sampler=sampler)
+    lp, _, sig = m.chain_log_probs(cond, out.chain, out.timesteps, 1.0, sampler)
+    assert torch.isfinite(out.log_probs).all() and torch.allclose(lp, out.log_probs, atol=1e-3)
+    # density of a truncated normal integrates to 1: it exceeds the plain normal's by -log(mass)
+    plain = m.chain_log_probs(cond, out.chain, out.timesteps, 1.0, SamplerConfig(num_steps=4, eta=1.0))[0]
+    gap = (lp - plain)[:, 0]
+    assert torch.allclose(gap, torch.full_like(gap, -24 * math.log(math.erf(0.5 / math.sqrt(2)))), atol=1e-3)
+
+
+def test_old_sampler_keys_still_load():
+    from laviplan.models.diffusion_config import SamplerConfig
+
+    old = SamplerConfig.model_validate({"num_steps": 10, "eta": 0.5, "sigma_min_sample": 0.04, "sigma_min_logp": 0.1,
+                                        "noise_clip": 3.0})
+    assert old.sigma_min == 0.04 and old.noise_clip is None

@@ -12,8 +12,7 @@ data:
 sampler:
   num_steps: 10
   eta: 0.5
-  sigma_min_sample: 0.04
-  sigma_min_logp: 0.1
+  sigma_min: 0.04     # every stochastic step samples AND is scored with max(eta * sigma_DDIM, 0.04)
 reward:
   align: 1.0
   safe: 5.0

@@ -15,8 +15,16 @@ What it is
 - **Schedule**: DDPM (cosine or linear betas) for training; DDIM with ``T`` steps (``trailing``
   spacing, default 10) for sampling. With ``eta > 0`` each step is a Gaussian policy step
   ``x_{t-1} ~ N(mu_theta(x_t, t, c), sigma_t^2 I)``; :meth:`DiffusionPlanner.sample` then returns
-  the whole chain and each step's log-prob (sigma clamped below for sampling and for the
-  log-prob, x0 clipped, noise clipped, as in DDPO / DPPO / ReCogDrive).
+  the whole chain and each step's log-prob. The log-prob and the KL are those of the distribution
+  actually sampled: one sigma per step, ``max(eta * sigma_DDIM, sigma_min)``, serves both (an
+  earlier design, as in ReCogDrive, sampled with a 0.04 floor but scored with 0.1, so its
+  log-probs and "exact" KL belonged to another distribution). The last step, to the clean sample,
+  has DDIM sigma 0 and stays deterministic (log-prob 0, probability 1): the trajectory a chain
+  ends in is the model's predicted x0 given the chain's last noisy state, the same function that
+  produces evaluation outputs at eta = 0, so rewards score what the policy outputs rather than x0
+  plus floor noise. Noise is not truncated by default; with ``noise_clip`` the log-prob is the
+  truncated normal's (x0 is clipped to the normalised range as before: a deterministic part of
+  the mean).
 - **Inputs**: scenes become tensors in :mod:`laviplan.models.diffusion_inputs`.
 
 >>> import torch
@@ -129,15 +137,27 @@ def ddim_step(
     return mean, sigma, x0
 
 
-def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, sigma: float | torch.Tensor) -> torch.Tensor:
+def gaussian_log_prob(
+    x: torch.Tensor, mean: torch.Tensor, sigma: float | torch.Tensor, clip: float | None = None
+) -> torch.Tensor:
     """log N(x; mean, sigma^2 I), summed over the last two dims (poses x 3).
+
+    With ``clip`` it is the density of the *truncated* normal that sampling with noise clipped to
+    ``[-clip, clip]`` draws from: each dimension's density is divided by its mass
+    ``erf(clip / sqrt(2))``, and a point outside the truncation has log-prob -inf.
 
     >>> round(float(gaussian_log_prob(torch.zeros(1, 1, 1), torch.zeros(1, 1, 1), 1.0)), 4)
     -0.9189
+    >>> round(float(gaussian_log_prob(torch.zeros(1, 1, 1), torch.zeros(1, 1, 1), 1.0, clip=1.0)), 4)
+    -0.5372
     """
     sigma = torch.as_tensor(sigma, dtype=x.dtype, device=x.device)
     z = (x - mean) / sigma
     lp = -0.5 * z**2 - torch.log(sigma) - 0.5 * math.log(2 * math.pi)
+    if clip is not None:
+        lp = lp - math.log(math.erf(clip / math.sqrt(2)))
+        # (a tolerance of 1e-3 sigma: recomputed means differ from the sampled ones by float error)
+        lp = torch.where(z.abs() <= clip + 1e-3, lp, torch.full_like(lp, -math.inf))
     return lp.sum(dim=(-1, -2))
 
 
@@ -357,17 +377,30 @@ class DiffusionPlanner(nn.Module):
 
     # ----------------------------------------------------------------- sampling
 
-    def _sigmas(self, timesteps: list[int], eta: float, s: SamplerConfig) -> tuple[list[float], list[float]]:
-        """Per-step sigma used to sample and sigma used in the log-prob (both clamped when eta > 0)."""
-        sample, logp = [], []
+    def step_sigmas(self, timesteps: list[int], eta: float, sampler: SamplerConfig | None = None) -> list[float]:
+        """Sigma of each step, the same for sampling and for the log-prob.
+
+        0 for a deterministic step: every step when ``eta = 0``, and the last step (to the clean
+        sample, where DDIM's own sigma is 0) always. Otherwise ``max(eta * sigma_DDIM, sigma_min)``.
+        """
+        s = sampler or self.config.sampler
+        out = []
         for i, t in enumerate(timesteps):
             t_prev = timesteps[i + 1] if i + 1 < len(timesteps) else -1
             ab, ab_prev = self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev)
             var = (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
-            sigma = eta * math.sqrt(max(var, 0.0))
-            sample.append(max(sigma, s.sigma_min_sample) if eta > 0 else 0.0)
-            logp.append(max(sigma, s.sigma_min_logp, s.sigma_min_sample) if eta > 0 else 0.0)
-        return sample, logp
+            stochastic = eta > 0 and t_prev >= 0 and var > 0
+            out.append(max(eta * math.sqrt(var), s.sigma_min) if stochastic else 0.0)
+        return out
+
+    @staticmethod
+    def step_kl(means: torch.Tensor, ref_means: torch.Tensor, sigmas: torch.Tensor) -> torch.Tensor:
+        """Exact KL(policy || reference) of each step (N, T): both are N(mean, sigma^2 I) with the
+        same sigma, so it is ``|mu - mu_ref|^2 / (2 sigma^2)``; 0 for deterministic steps (sigma 0),
+        which carry no probability mass to compare."""
+        sig = sigmas.view(1, -1)
+        sq = ((means - ref_means) ** 2).sum(dim=(-1, -2))
+        return torch.where(sig > 0, sq / (2 * sig.clamp_min(1e-12) ** 2), torch.zeros_like(sq))
 
     def step_means(
         self, ctx: torch.Tensor, cvec: torch.Tensor, chain: torch.Tensor, timesteps: list[int], eta: float
@@ -407,13 +440,19 @@ class DiffusionPlanner(nn.Module):
         """Log-prob of each step of ``chain`` under this model: ``(log_probs (N, T), means, sigmas (T,))``.
 
         ``cond`` holds B conditions (or their :meth:`encode` output); ``chain`` has N = B * G rows.
+        Deterministic steps (sigma 0, see :meth:`step_sigmas`) have log-prob 0: probability 1.
         """
         s = sampler or self.config.sampler
         ctx, cvec = self.encode(cond) if isinstance(cond, dict) else cond
         means = self.step_means(ctx, cvec, chain, timesteps, eta)
-        _, sig_logp = self._sigmas(timesteps, eta, s)
-        sig = torch.tensor(sig_logp, device=chain.device, dtype=chain.dtype).view(1, -1, 1, 1)
-        return gaussian_log_prob(chain[:, 1:], means, sig), means, sig.view(-1)
+        sig = torch.tensor(self.step_sigmas(timesteps, eta, s), device=chain.device, dtype=chain.dtype)
+        stochastic = sig > 0
+        lp = torch.zeros(chain.shape[0], len(timesteps), device=chain.device, dtype=chain.dtype)
+        if stochastic.any():
+            sel = stochastic.nonzero().view(-1)
+            lp_sel = gaussian_log_prob(chain[:, 1:][:, sel], means[:, sel], sig[sel].view(1, -1, 1, 1), s.noise_clip)
+            lp = lp.index_copy(1, sel, lp_sel)
+        return lp, means, sig
 
     @torch.no_grad()
     def sample(
@@ -440,7 +479,7 @@ class DiffusionPlanner(nn.Module):
         device = ctx.device
         x = x_T.to(device) if x_T is not None else torch.randn(shape, generator=generator).to(device)
         timesteps = self.schedule.ddim_timesteps(num_steps)
-        sig_sample, sig_logp = self._sigmas(timesteps, eta, s)
+        sigmas = self.step_sigmas(timesteps, eta, s)
         chain, log_probs = [x], []
         for i, t in enumerate(timesteps):
             t_prev = timesteps[i + 1] if i + 1 < num_steps else -1
@@ -448,18 +487,21 @@ class DiffusionPlanner(nn.Module):
             mean, _, _ = ddim_step(
                 x, eps, self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev), eta, self.config.clip_sample
             )
-            if eta > 0:
-                z = torch.randn(shape, generator=generator).to(device).clamp(-s.noise_clip, s.noise_clip)
-                x = mean + sig_sample[i] * z
-                log_probs.append(gaussian_log_prob(x, mean, sig_logp[i]))
+            if sigmas[i] > 0:
+                z = torch.randn(shape, generator=generator).to(device)
+                if s.noise_clip is not None:
+                    z = z.clamp(-s.noise_clip, s.noise_clip)
+                x = mean + sigmas[i] * z
+                log_probs.append(gaussian_log_prob(x, mean, sigmas[i], s.noise_clip))
             else:
                 x = mean
+                log_probs.append(torch.zeros(b, device=device))
             chain.append(x)
         chain_t = torch.stack(chain, dim=1)
         return SampleOutput(
             trajectory=self.traj_norm.unnormalize(chain_t[:, -1]),
             chain=chain_t,
-            log_probs=torch.stack(log_probs, dim=1) if log_probs else None,
+            log_probs=torch.stack(log_probs, dim=1) if eta > 0 else None,
             timesteps=timesteps,
         )
 

@@ -16,17 +16,41 @@ __all__ = ["DiTConfig", "SamplerConfig"]
 
 
 class SamplerConfig(StrictModel):
-    """DDIM sampling: steps, stochasticity and the clamps that make per-step log-probs usable."""
+    """DDIM sampling: steps, stochasticity, and the sigma floor of the stochastic steps.
+
+    With ``eta > 0`` each step ``x_t -> x_{t-1}`` except the last is a Gaussian policy step with
+    ``sigma_i = max(eta * sigma_DDIM_i, sigma_min)``, used both to sample and in its log-prob, so the
+    stored log-probs are those of the distribution actually sampled. The last step (to the clean
+    sample, where DDIM's sigma is 0) is deterministic: the trajectory is the model's predicted x0
+    given the chain, as at evaluation.
+    """
 
     num_steps: int = Field(10, ge=1, le=1000, description="DDIM denoising steps T (paper best: 10)")
     eta: float = Field(0.0, ge=0.0, le=1.0, description="DDIM eta; 0 = deterministic, > 0 = stochastic (RL)")
-    sigma_min_sample: float = Field(
-        0.04, ge=0.0, description="lower clamp on the step sigma when sampling with eta > 0 (ReCogDrive: 0.04)"
+    sigma_min: float = Field(
+        0.04, ge=0.0,
+        description="floor on the sigma of every stochastic step (eta > 0), for sampling and log-prob alike",
     )
-    sigma_min_logp: float = Field(
-        0.1, ge=0.0, description="lower clamp on the step sigma inside the Gaussian log-prob (ReCogDrive: 0.1)"
+    noise_clip: float | None = Field(
+        None, gt=0.0,
+        description="truncate the sampling noise z to [-c, c] (None: no truncation); the log-prob then is "
+        "the truncated normal's",
     )
-    noise_clip: float = Field(3.0, gt=0.0, description="clip the sampling noise z to [-noise_clip, noise_clip]")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _legacy_keys(cls, data):
+        """Configs written before one sigma served both: ``sigma_min_sample`` (what was sampled)
+        becomes ``sigma_min``; ``sigma_min_logp`` is dropped (it no longer exists)."""
+        if isinstance(data, dict) and ("sigma_min_sample" in data or "sigma_min_logp" in data):
+            data = dict(data)
+            floor = data.pop("sigma_min_sample", None)
+            data.pop("sigma_min_logp", None)
+            if floor is not None:
+                data.setdefault("sigma_min", floor)
+            if "noise_clip" in data and data["noise_clip"] == 3.0:
+                data["noise_clip"] = None  # the old default truncation was not in the log-prob
+        return data
 
 
 class DiTConfig(StrictModel):

@@ -341,7 +341,10 @@ def diffusion_grpo(
     metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=accelerator.is_main_process)
     bar = _progress(t.steps, start, "diffusion rft", accelerator.is_main_process)
     B, G, T = min(t.scenes_per_step, len(train)), t.group_size, s.num_steps
-    step_w = torch.tensor([t.step_discount ** (T - 1 - i) for i in range(T)], device=device)
+    # Weight gamma^(T-1-i) of denoising step i, over the stochastic steps only (the last step is
+    # deterministic: log-prob 0, no KL; see DiffusionPlanner.step_sigmas).
+    stochastic = torch.tensor([sg > 0 for sg in core.step_sigmas(core.schedule.ddim_timesteps(T), s.eta, s)], device=device)
+    step_w = torch.tensor([t.step_discount ** (T - 1 - i) for i in range(T)], device=device) * stochastic
     step_w = step_w / step_w.sum()
     result: dict[str, Any] = {}
     eval_idx = np.arange(min(t.eval_scenes, len(val))) if val is not None else None
@@ -391,7 +394,7 @@ def diffusion_grpo(
             else:
                 pg = -a * logp
             pg_loss = (pg * step_w).sum(1).mean()
-            kl = (((means - ref_means) ** 2).sum(dim=(-1, -2)) / (2 * sig**2) * step_w).sum(1).mean()
+            kl = (DiffusionPlanner.step_kl(means, ref_means, sig) * step_w).sum(1).mean()
             loss = pg_loss + t.kl_coef * kl
             bc = torch.zeros((), device=device)
             if t.bc_coef > 0:

@@ -88,7 +88,7 @@ class RFTTrainConfig(StrictModel):
     step_discount: float = Field(
         1.0, gt=0.0, le=1.0, description="weight gamma^(T-1-i) of denoising step i (last step 1; ReCogDrive 0.6)"
     )
-    kl_coef: float = Field(0.05, ge=0.0, description="per-step Gaussian KL to the frozen reference")
+    kl_coef: float = Field(0.05, ge=0.0, description="exact per-step Gaussian KL to the frozen reference")
     bc_coef: float = Field(0.1, ge=0.0, description="behaviour cloning: epsilon-MSE on expert trajectories")
     bc_batch_size: int = Field(32, ge=1, description="expert trajectories per BC term")
     adv_eps: float = Field(1e-4, gt=0.0, description="added to the group std of the advantage")
@@ -125,4 +125,6 @@ class DiffusionRFTConfig(_SceneRunConfig):
     def _stochastic(self) -> "DiffusionRFTConfig":
         if self.sampler.eta <= 0:
             raise ValueError("sampler.eta must be > 0 for RL (each denoising step must be a Gaussian policy step)")
+        if self.sampler.num_steps < 2:
+            raise ValueError("sampler.num_steps must be >= 2 for RL (the last step is deterministic)")
         return self
