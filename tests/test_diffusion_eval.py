@@ -55,10 +55,25 @@ def test_load_advice_expert_and_file(scenes_dir, tmp_path):
     f.write_text("{oops\n")
     with pytest.raises(ConfigError, match=r"advice.jsonl line 1: invalid JSON"):
         load_advice(f, scenes)
-    with pytest.raises(ConfigError, match="advisor"):
-        load_advice("advisor", scenes)
+    with pytest.raises(ConfigError, match="advisor folder not found"):
+        load_advice(f"advisor:{tmp_path / 'nope'}", scenes, scenes_path=scenes_dir / "scenes.jsonl")
     with pytest.raises(ConfigError, match="advice file not found"):
         load_advice(tmp_path / "nope.jsonl", scenes)
+    actions, counts = load_advice("none", scenes)
+    assert actions == [None] * 3 and counts == {"parsed": 0, "unparseable": 0}
+
+
+def test_live_advisor_answers_each_scene_first(tmp_path):
+    """advisor:DIR runs a saved advisor on the scenes (its prompt and image), then plans with its answers."""
+    from laviplan.data.synth.bev import synth_bev
+    from laviplan.models.diffusion_inputs import load_scenes
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+
+    synth_bev(tmp_path / "bev", n=4, seed=0, image_size=64)
+    build_tiny_vlm(TinyVLMConfig(hidden_size=32, num_layers=1, intermediate_size=64), tmp_path / "advisor")
+    scenes = load_scenes(tmp_path / "bev")
+    actions, counts = load_advice(f"advisor:{tmp_path / 'advisor'}", scenes, scenes_path=tmp_path / "bev" / "scenes.jsonl")
+    assert len(actions) == 4 and counts["parsed"] + counts["unparseable"] == 4
 
 
 def test_cli_pretrain_rft_and_joint_eval(scenes_dir, tmp_path):

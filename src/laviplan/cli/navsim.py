@@ -28,8 +28,9 @@ def eval_navsim(
     advice: str = typer.Option(
         "expert",
         "--advice",
-        help="advice fed to diffusion heads: 'expert' (each scene's expert primitive) or a predictions FILE "
-        "of `eval advice` (JSONL with token + advice text); a live 'advisor DIR' is not available yet",
+        help="advice fed to diffusion heads: 'none', 'advisor:DIR' (a saved advisor answers each scene first: "
+        "the system's result), a predictions FILE of `eval advice` (JSONL with token + advice text), or "
+        "'expert' (each scene's expert primitive: an oracle upper bound)",
     ),
     split: Optional[str] = typer.Option(None, "--split", help="score only the scenes of this split (e.g. test)"),
     output: Optional[Path] = typer.Option(None, "--output", help="folder for metrics.json and scenes.jsonl"),
@@ -42,7 +43,7 @@ def eval_navsim(
     Give --predictions FILE or --planner NAME. Prints the paper's NAVSIM table; with --output
     writes metrics.json (means and count) and scenes.jsonl (per-scene scores).
 
-    The joint advisor -> planner pipeline: --planner DIR (a diffusion head) with --advice expert|FILE plans every scene with the advice as condition (DDIM, eta=0), and the table also gives the collision rate (share of scenes with NC < 1) and the alignment of each trajectory's primitive with the advice. Several --planner values give the paper's rows (e.g. --planner constant_velocity --planner reference=RUN1 --planner rft=RUN2 --planner expert); --output then gets one folder per row with predictions.jsonl, metrics.json and scenes.jsonl.
+    The joint advisor -> planner pipeline: --planner DIR (a diffusion head) with --advice none|advisor:DIR|FILE|expert plans every scene with the advice as condition (DDIM, eta=0), and the table also gives the collision rate (share of scenes with NC < 1) and the alignment of each trajectory's primitive with the advice. Several --planner values give the paper's rows (e.g. --planner constant_velocity --planner reference=RUN1 --planner rft=RUN2 --planner expert); --output then gets one folder per row with predictions.jsonl, metrics.json and scenes.jsonl.
     """
     from laviplan.eval.navsim import PLANNERS, evaluate_navsim, format_table
 

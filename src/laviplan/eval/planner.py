@@ -1,7 +1,8 @@
 """The joint advisor -> planner pipeline: advice for each scene goes into the diffusion head, whose
-trajectory the PDM scorer judges (``laviplan eval navsim --planner DIR --advice expert|FILE``).
+trajectory the PDM scorer judges (``laviplan eval navsim --planner DIR --advice none|expert|advisor:DIR|FILE``).
 
-- :func:`load_advice`: ``"expert"`` (each scene's expert primitive) or a predictions file of
+- :func:`load_advice`: ``"none"``, ``"expert"`` (each scene's expert primitive: an oracle),
+  ``"advisor:DIR"`` (a saved advisor answers first) or a predictions file of
   ``laviplan eval advice`` (JSONL; one record per scene, keyed by ``token`` or ``id``, advice text
   under ``advice`` / ``prediction`` / ``primitive`` / ``completion``, e.g. ``"<Left, Acc>"`` or a
   full ``<think>..</think><answer><Left, Acc></answer>`` completion). Unparseable advice becomes
@@ -25,6 +26,9 @@ from laviplan.config import ConfigError, iter_jsonl
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "ADVICE_SOURCES",
+    "advice_kind",
+    "advise_with_model",
     "load_advice",
     "plan_scenes",
     "score_planner",
@@ -38,18 +42,67 @@ ADVICE_TEXT_KEYS = ("advice", "prediction", "primitive", "completion")
 PDMS_KEYS = ("nc", "dac", "ttc", "ep", "c", "pdms")
 
 
-def load_advice(spec: str | os.PathLike, scenes: Sequence[Any], key: str = "--advice") -> tuple[list[Any], dict[str, int]]:
-    """The advice (``Action`` or None) for each scene, and counts ``{"parsed": n, "unparseable": m}``."""
+#: Advice sources of the joint table, in its order; ``expert`` is an oracle (the expert's own primitive).
+ADVICE_SOURCES = ("none", "advisor", "expert")
+
+
+def advice_kind(spec: str | os.PathLike) -> str:
+    """``none``, ``expert`` (an oracle), ``advisor`` (a live advisor folder, ``advisor:DIR``) or ``file``."""
+    spec = str(spec)
+    if spec in ("none", "expert"):
+        return spec
+    return "advisor" if spec.startswith("advisor:") else "file"
+
+
+def advise_with_model(model_dir: str | os.PathLike, scenes: Sequence[Any], scenes_path: str | os.PathLike,
+                      batch_size: int = 16, key: str = "--advice") -> list[str]:
+    """Completions of a saved advisor (``laviplan sft``/``rft`` folder) for the scenes, greedy, with
+    the DAG prompt (scene image + ego status + command; nothing of the expert's future)."""
+    from types import SimpleNamespace
+
+    from laviplan.data.advice import dag_rows
+    from laviplan.eval.advice import advise_scenes
+    from laviplan.eval.generate import GenerationConfig
+
+    folder = Path(model_dir)
+    if not (folder / "config.json").is_file() and not (folder / "adapter_config.json").is_file():
+        raise ConfigError(f"{key}: advisor folder not found or not a saved model: {folder}")
+    data = SimpleNamespace(annotations=str(scenes_path), images_root=None, options={"scene_split": "all"})
+    by_id = {r["id"]: r for r in dag_rows(data, seed=0)}
+    rows = [{k: v for k, v in by_id[str(sc.token)].items() if k != "primitive"} for sc in scenes]
+    return advise_scenes(str(folder), rows, GenerationConfig(batch_size=batch_size, max_new_tokens=64))
+
+
+def load_advice(
+    spec: str | os.PathLike, scenes: Sequence[Any], key: str = "--advice", scenes_path: str | os.PathLike | None = None
+) -> tuple[list[Any], dict[str, int]]:
+    """The advice (``Action`` or None) for each scene, and counts ``{"parsed": n, "unparseable": m}``.
+
+    ``spec``: ``none`` (no advice: the head plans unconditioned, as trained with advice dropout),
+    ``expert`` (each scene's expert primitive: an oracle upper bound, never a result of the system),
+    ``advisor:DIR`` (a saved advisor runs on the scenes first; needs ``scenes_path`` for the images)
+    or a predictions FILE of ``laviplan eval advice``.
+    """
     from laviplan.answers import read_action
     from laviplan.models.diffusion_inputs import scene_advice
 
-    if str(spec) == "expert":
+    kind = advice_kind(spec)
+    if kind == "none":
+        return [None] * len(scenes), {"parsed": 0, "unparseable": 0}
+    if kind == "expert":
         return [scene_advice(sc) for sc in scenes], {"parsed": len(scenes), "unparseable": 0}
-    if str(spec).startswith("advisor"):
-        raise ConfigError(f"{key}: a live advisor ('advisor DIR') is not available yet; pass 'expert' or a predictions FILE")
+    if kind == "advisor":
+        if scenes_path is None:
+            raise ConfigError(f"{key}: advisor:DIR needs the scenes file (for the advisor's images)")
+        texts = advise_with_model(str(spec)[len("advisor:"):], scenes, scenes_path, key=key)
+        actions = [read_action(t) for t in texts]
+        bad = sum(a is None for a in actions)
+        if bad:
+            log.warning("%d of %d advisor answers are unparseable; the head plans without advice for them", bad, len(actions))
+        return actions, {"parsed": len(actions) - bad, "unparseable": bad}
     path = Path(spec)
     if not path.is_file():
-        raise ConfigError(f"{key}: advice file not found: {path} (expected 'expert' or a JSONL predictions file)")
+        raise ConfigError(f"{key}: advice file not found: {path} (expected none, expert, advisor:DIR or a JSONL predictions file)")
     by_token: dict[str, str] = {}
     for n, rec in iter_jsonl(path, what="advice file"):
         token = rec.get("token", rec.get("id"))
@@ -162,16 +215,17 @@ def evaluate_planners(
             traj = np.stack([baseline_trajectory(sc, target) for sc in scenes])
         elif Path(target).is_dir():
             if actions is None:
-                actions, counts = load_advice(advice, scenes)
+                actions, counts = load_advice(advice, scenes, scenes_path=scenes_path)
             traj = plan_scenes(target, scenes, actions, seed=seed)
         else:
             raise ConfigError(
                 f"--planner '{spec}': neither a built-in planner ({', '.join(PLANNERS)}) nor a diffusion head folder"
             )
         if actions is None:  # baselines ignore the advice; alignment is measured against it
-            actions, counts = load_advice(advice, scenes)
+            actions, counts = load_advice(advice, scenes, scenes_path=scenes_path)
         scored = score_planner(scenes, traj, actions)
-        results[label] = {**scored["metrics"], "source": target, "advice": str(advice), "split": split,
+        results[label] = {**scored["metrics"], "source": target, "advice": str(advice),
+                          "advice_oracle": advice_kind(advice) == "expert", "split": split,
                           "advice_unparseable": counts["unparseable"]}
         if output is not None:
             folder = Path(output) / label
@@ -198,5 +252,8 @@ def format_rows(results: dict[str, dict[str, Any]]) -> str:
         vals = " | ".join(f"{100 * m[k]:5.1f}" for k in cols)
         align = f"{100 * m['alignment']:6.1f}" if "alignment" in m else f"{'-':>6}"
         lines.append(f"| {name[:24]:<24} | {vals} | {100 * m['collision_rate']:6.1f} | {align} |")
-    count = next(iter(results.values()))["count"] if results else 0
-    return "\n".join(lines + [f"({count} scenes)"])
+    first = next(iter(results.values())) if results else {}
+    note = f"({first.get('count', 0)} scenes"
+    if first.get("advice_oracle"):
+        note += "; advice = the expert's own primitive: an oracle upper bound, not the system's result"
+    return "\n".join(lines + [note + ")"])
