@@ -9,10 +9,18 @@ radians, counter-clockwise). One scene per line::
      "drivable_area": [[[-20, -5], [80, -5], [80, 5], [-20, 5]]],
      "lanes": [{"id": "l0", "polygon": [...], "centerline": [[-20, 0], [80, 0]]}],
      "route": [[-20, 0], [80, 0]],
+     "intersections": [],
      "agents": [{"id": "a0", "type": "vehicle", "length": 4.5, "width": 1.9,
                  "poses": [[20, 0, 0], ... 41 rows at t = 0, 0.1, ..., 4.0]}],
      "expert": [[4, 0, 0], ... 8 rows at t = 0.5, ..., 4.0],
      "reference": null}
+
+``intersections`` (optional, default ``[]``) holds the polygons of the map's INTERSECTION layer:
+they count as drivable area (as in NAVSIM, whose drivable layers are ROADBLOCK, INTERSECTION,
+DRIVABLE_AREA and CARPARK_AREA) and switch on the PDM score's intersection rule for TTC.
+``ego.steering_angle`` (optional, radians, default 0) is the front-wheel angle at t=0, the initial
+steering state of the PDM score's tracker. Files written before these fields existed load and
+score unchanged.
 
 Validation: finite numbers; 41 agent poses at 0.1 s; 8 expert (and reference) poses; polygons with
 at least 3 points that are valid (shapely) and non-degenerate; polylines of at least 2 points;
@@ -111,15 +119,23 @@ def _polyline(value: Any, name: str) -> list:
 
 
 class EgoStatus(_Model):
-    """Ego state at t=0 in its own frame: velocity and acceleration (m/s, m/s^2)."""
+    """Ego state at t=0 in its own frame: velocity, acceleration (m/s, m/s^2) and steering angle."""
 
     velocity: tuple[float, float] = Field(description="[vx, vy] in m/s")
     acceleration: tuple[float, float] = Field((0.0, 0.0), description="[ax, ay] in m/s^2")
+    steering_angle: float = Field(0.0, description="front-wheel angle at t=0 in radians (optional)")
 
     @field_validator("velocity", "acceleration")
     @classmethod
     def _finite(cls, v):
         if not all(math.isfinite(x) for x in v):
+            raise ValueError("must be finite")
+        return v
+
+    @field_validator("steering_angle")
+    @classmethod
+    def _finite_angle(cls, v):
+        if not math.isfinite(v):
             raise ValueError("must be finite")
         return v
 
@@ -192,6 +208,7 @@ class Scene(BaseModel):
     drivable_area: list[list[list[float]]] = Field(min_length=1)
     lanes: list[Lane] = Field(default_factory=list)
     route: list[list[float]]
+    intersections: list[list[list[float]]] = Field(default_factory=list)
     agents: list[Agent] = Field(default_factory=list)
     expert: list[list[float]]
     reference: list[list[float]] | None = None
@@ -219,6 +236,11 @@ class Scene(BaseModel):
     @classmethod
     def _area(cls, v):
         return [_polygon(p, f"polygon {i}") for i, p in enumerate(v)]
+
+    @field_validator("intersections")
+    @classmethod
+    def _intersections(cls, v):
+        return [_polygon(p, f"intersection {i}") for i, p in enumerate(v)]
 
     @field_validator("route")
     @classmethod
@@ -290,12 +312,24 @@ class Scene(BaseModel):
     @cached_property
     def lane_polygons(self) -> list:
         """Prepared shapely polygons of ``lanes``, in order."""
+        return _prepared([lane.polygon for lane in self.lanes])
+
+    @cached_property
+    def intersection_polygons(self) -> list:
+        """Prepared shapely polygons of ``intersections``, in order."""
+        return _prepared(self.intersections)
+
+    @cached_property
+    def drivable_polygons(self) -> list:
+        """Prepared shapely polygons of the drivable area: ``drivable_area`` then ``intersections``."""
+        return _prepared(self.drivable_area) + self.intersection_polygons
+
+    @cached_property
+    def route_line(self):
+        """The route as a shapely LineString (for progress along it)."""
         import shapely
 
-        polys = [shapely.Polygon(lane.polygon) for lane in self.lanes]
-        for p in polys:
-            shapely.prepare(p)
-        return polys
+        return shapely.LineString(self.route_array)
 
     # ----------------------------------------------------------------- queries
 
@@ -326,6 +360,15 @@ class Scene(BaseModel):
         return self.model_dump(mode="json", exclude_none=True, exclude={"reference"}) | {
             "reference": self.reference
         }
+
+
+def _prepared(polygons) -> list:
+    import shapely
+
+    polys = [shapely.Polygon(p) for p in polygons]
+    for p in polys:
+        shapely.prepare(p)
+    return polys
 
 
 def _describe(exc: ValidationError) -> str:
@@ -439,7 +482,8 @@ def render_bev(
         return np.round(world_to_pixels(pts, size, meters, ego_row) * 4).astype(np.int32)  # 2 fractional bits
 
     g = np.zeros((size, size), np.uint8)
-    cv2.fillPoly(g, [px(np.asarray(p)) for p in scene.drivable_area], 70, lineType=cv2.LINE_AA, shift=2)
+    areas = list(scene.drivable_area) + list(scene.intersections)
+    cv2.fillPoly(g, [px(np.asarray(p)) for p in areas], 70, lineType=cv2.LINE_AA, shift=2)
     for lane in scene.lanes:
         cv2.polylines(g, [px(np.asarray(lane.polygon))], True, 140, 1, lineType=cv2.LINE_AA, shift=2)
     cv2.polylines(g, [px(scene.route_array)], False, 255, max(1, int(round(0.6 * ppm))), lineType=cv2.LINE_AA, shift=2)

@@ -1,55 +1,67 @@
-"""A fast, NAVSIM-v1.1-faithful PDM score on BEV scenes (:mod:`laviplan.data.scenes`).
+"""NAVSIM v1.1's PDM score on BEV scenes (:mod:`laviplan.data.scenes`), vectorised over K candidates.
 
 ``score_scene(scene, trajectories)`` scores K candidate trajectories ``(K, 8, 3)`` (x, y, heading
 at t = 0.5 .. 4 s in the ego rear-axle frame) of one scene at once and returns arrays ``(K,)``
-for ``nc, dac, ttc, ep, c, pdms`` with ``PDMS = NC * DAC * (5 TTC + 5 EP + 2 C) / 12``.
+for ``nc, dac, ttc, ep, c, pdms`` with ``PDMS = NC * DAC * (5 TTC + 5 EP + 2 C) / 12``. Each
+candidate is scored together with the scene's reference only, as NAVSIM scores each prediction
+with the PDM-Closed trajectory: candidates never normalise one another.
 
-Pipeline, as NAVSIM v1.1 (REFERENCES.md section 5):
+The pipeline follows NAVSIM v1.1's ``pdm_score`` (simulator, scorer and comfort metrics):
 
 1. The start pose (0, 0, 0) is prepended and the poses are interpolated linearly to 10 Hz
-   (41 states; headings along the short arc).
-2. ``simulate=True``: each interpolation is tracked by nuPlan's LQR controller (longitudinal
-   Q=10, R=1; lateral Q=diag(1, 10, 0), R=1; one-step formulation over a 1 s horizon; stopping
-   controller below 0.2 m/s) driving a kinematic bicycle (Pacifica: wheelbase 3.089 m, rear axle
-   to front bumper 4.049 m, to rear bumper 1.127 m, width 2.297 m; first-order lags 0.2 s on
-   acceleration and 0.05 s on steering; Euler steps of 0.1 s). ``simulate=False`` scores the
-   interpolation directly (speeds and accelerations by finite differences).
-3. NC: ego boxes against agent boxes at every 0.1 s step. For each (trajectory, agent) only the
-   first contact counts, as NAVSIM's bookkeeping does: it is not at fault when the ego is stopped
-   (<= 0.05 m/s) or the agent is behind (> 150 deg from the ego heading); at fault when the agent
-   is stopped (static objects always are) or the ego's front bumper touches it; a lateral contact
-   is at fault only when the ego is in several lanes or off-road. At fault scores 0 against a
-   vehicle, pedestrian or bicycle and 0.5 against a static object. Agents already touching the
-   ego at t=0 are ignored.
-4. DAC: 0 if any ego corner leaves the drivable area at any step.
-5. TTC: at each step the ego box is moved forward at its current velocity by 0, 0.3, 0.6 and
-   0.9 s and tested against the agents at the matching time (up to 4.9 s: agents are extrapolated
-   at constant velocity past their 4 s log). Skipped when the ego speed is below 5e-3 m/s. The
-   first hit of each agent decides: TTC 0 if the agent is ahead (within ``AHEAD_DEG`` of the
-   heading) or the ego is in several lanes / off-road and the agent is not behind.
-6. EP: route progress of the ego box centre (end minus start, clipped at 0), multiplied by the
-   trajectory's NC*DAC, divided by max(its own, the reference's likewise). The reference (the
-   scene's ``reference``, or the expert when null) is simulated and scored with the candidates.
-   If that maximum is <= 5 m, EP = 1 (0 when NC*DAC = 0).
-7. C: 1 only if, over the 41 (simulated) states, with Savitzky-Golay derivatives as NAVSIM:
-   longitudinal acc in [-4.05, 2.40], |lateral acc| <= 4.89 (0 for the bicycle model),
-   |jerk| <= 8.37, |longitudinal jerk| <= 4.13, |yaw rate| <= 0.95, |yaw acc| <= 1.93.
+   (41 states; headings unwrapped, then interpolated).
+2. ``simulate=True``: each interpolation is tracked by nuPlan's batch LQR tracker driving a
+   kinematic bicycle. Reference speed and curvature are fitted to the 41 poses by regularised
+   least squares (jerk penalty 1e-4, curvature-rate penalty 1e-2, initial-curvature penalty
+   1e-10); the longitudinal LQR (Q 10, R 1) tracks the fitted speed 1 s ahead, the lateral LQR
+   (Q diag(1, 10, 0), R 1) the lateral and heading error over a 10-step (1 s) rollout of the
+   fitted curvatures; a proportional stopping controller (gain 0.5, no steering) takes over when
+   both the reference and the ego speed are <= 0.2 m/s. The bicycle is the nuPlan Pacifica
+   (wheelbase 3.089 m, rear axle to front bumper 4.049 m, to rear bumper 1.127 m, width
+   2.297 m) with first-order lags of 0.2 s on acceleration and 0.05 s on steering, steering
+   clipped to +-pi/3, Euler steps of 0.1 s. It starts from the scene's ego velocity, acceleration
+   and steering angle. ``simulate=False`` scores the interpolation directly (speeds and
+   accelerations by finite differences).
+3. NC: ego boxes against agent boxes at every 0.1 s step; the first contact of each
+   (trajectory, agent) decides. Not at fault when the ego is stopped (speed <= 0.05 m/s);
+   otherwise at fault when the agent is stopped (static objects always are; an agent is judged
+   as it first appears, i.e. on its speed over its first 0.1 s pose segment, not at contact);
+   otherwise not at fault when the agent is behind (its centre more than 150 deg from the ego
+   heading, seen from the ego rear axle); otherwise at fault when the ego's front bumper touches
+   it, or, for a lateral contact, when the ego is in several lanes or off-road. At fault scores 0
+   against a vehicle, pedestrian or bicycle and 0.5 against a static object. Agents touching the
+   ego at t=0 are scored like any other (``ignore_initial_contacts=True`` drops them instead).
+4. Areas (per step, from the four ego corners, strictly inside a polygon): off-road when a
+   corner lies in no drivable polygon (``drivable_area`` and ``intersections``); in several lanes
+   when corners lie in more than one lane polygon and no lane holds all four. DAC = 0 when the
+   ego is off-road at any step.
+5. TTC: at each step whose ego speed is >= 5e-3 m/s, the ego box is moved forward along its
+   heading at its current speed by 0, 0.3, 0.6 and 0.9 s and tested against the agents at the
+   matching time (agents past 4 s move on at constant velocity). The first hit of each agent in
+   (step, offset) order decides: TTC = 0 when the agent's centre is ahead of the ego rear axle
+   (< 30 deg from the heading), or when it is not behind (<= 150 deg) and the ego is in several
+   lanes, off-road, or has its rear axle inside an intersection polygon.
+6. EP: progress of the ego box centre along the route (end minus start projection, clipped at
+   0), times NC * DAC, divided by the larger of that and the reference's likewise; when that
+   maximum is <= 5 m, EP = 1 (0 where NC * DAC = 0).
+7. C: 1 only if all six comfort signals of the 41 states lie strictly inside NAVSIM's bounds
+   (Savitzky-Golay filters as NAVSIM v1.1 computes them, see :func:`comfort_metrics`).
 
-Deviations from NAVSIM (also in data_cards/navsim.md):
+Deviations from NAVSIM v1.1 (measured effects in data_cards/navsim.md):
 
-- no traffic lights (no red-light "agents"), no DDC (its weight is 0 in PDMS anyway);
-- lanes for "ego in several lanes" are the scene's ``lanes`` polygons (a corner in more than one
-  lane and no lane holding all four corners); with ``lanes: []`` the ego is never in several
-  lanes; the drivable area is the scene's ``drivable_area`` polygons;
-- the reference for EP is ``reference`` or, when null, the expert (NAVSIM uses PDM-Closed);
-- the tracker's reference velocity and curvature come from finite differences of the 10 Hz
-  interpolation (nuPlan fits them by regularised least squares); the initial steering angle is 0
-  (the scene has no steering state);
-- an agent's "stopped" test uses its speed at the contact step (from its poses).
+- no driving-direction compliance (DDC; its weight in PDMS is 0);
+- the drivable area, lanes and intersections are the scene's polygons; polygons with holes are
+  filled;
+- EP's reference is the scene's ``reference`` or, when null, the expert (NAVSIM: PDM-Closed),
+  given as 8 poses and interpolated like a candidate (NAVSIM samples PDM-Closed at 0.1 s);
+- an agent's "stopped" test uses its first pose segment (NAVSIM: the logged velocity); agents
+  past 4 s are extrapolated at constant velocity (NAVSIM: logged up to 5 s).
 
-Speed: numpy over K and time (one sequential loop over the 40 simulation steps, which is a
-recurrence); collisions by separating-axis tests on the pairs that pass a distance pre-filter.
-``scripts/bench_pdms.py`` measures trajectories per second.
+Speed: numpy over K and time; one sequential loop over the 40 simulation steps (a recurrence),
+whose lateral LQR is folded into a handful of (K,) operations per step; the least-squares
+speed fit is one fixed 40 x 40 matrix for all trajectories, the curvature fit a tridiagonal
+solve vectorised over K; collisions by separating-axis tests on the pairs that pass a distance
+pre-filter. ``scripts/bench_pdms.py`` measures trajectories per second.
 """
 
 from __future__ import annotations
@@ -60,11 +72,9 @@ from typing import Any
 import numpy as np
 
 from laviplan.metrics.geometry import (
-    agent_speeds_at,
     agent_states_at,
     box_corners,
     boxes_overlap,
-    polyline_project,
     segment_box_overlap,
     wrap_angle,
 )
@@ -74,7 +84,9 @@ __all__ = [
     "AHEAD_DEG",
     "BEHIND_DEG",
     "COMFORT_BOUNDS",
+    "check_trajectories",
     "interpolate_trajectories",
+    "tracker_reference_profiles",
     "simulate_trajectories",
     "comfort_metrics",
     "ego_boxes",
@@ -85,6 +97,7 @@ __all__ = [
 
 DT = 0.1
 N_STATES = 41
+N_POSES = 8
 WHEELBASE = 3.089
 FRONT, REAR, WIDTH = 4.049, 1.127, 2.297
 EGO = {"wheelbase": WHEELBASE, "front": FRONT, "rear": REAR, "width": WIDTH}
@@ -93,29 +106,33 @@ HALF_W = WIDTH / 2
 CENTER_OFFSET = FRONT - HALF_L  # rear axle -> box centre
 EGO_RADIUS = float(np.hypot(HALF_L, HALF_W))
 
-EGO_STOPPED = 5e-2  # m/s: collisions while the ego is slower are not at fault
-AGENT_STOPPED = 5e-2
-TTC_MIN_SPEED = 5e-3
-BEHIND_DEG = 150.0
-AHEAD_DEG = 20.0  # REFERENCES.md section 5 ("within 20 deg of heading")
-TTC_STEPS = (0, 3, 6, 9)
+EGO_STOPPED = 5e-2  # m/s: collisions while the ego is this slow are not at fault
+AGENT_STOPPED = 5e-2  # m/s: nuPlan's is_track_stopped threshold
+TTC_MIN_SPEED = 5e-3  # m/s: TTC is not checked at steps where the ego is slower
+AHEAD_DEG = 30.0  # nuPlan's is_agent_ahead default
+BEHIND_DEG = 150.0  # nuPlan's is_agent_behind default
+TTC_STEPS = (0, 3, 6, 9)  # 0, 0.3, 0.6, 0.9 s
 PROGRESS_THRESHOLD = 5.0
 STATIC_PENALTY = 0.5
 
+#: Strict bounds: a signal passes when lo < value < hi at every state.
 COMFORT_BOUNDS = {
     "lon_acc": (-4.05, 2.40),
-    "lat_acc": 4.89,
-    "jerk": 8.37,
-    "lon_jerk": 4.13,
-    "yaw_rate": 0.95,
-    "yaw_acc": 1.93,
+    "lat_acc": (-4.89, 4.89),
+    "jerk": (-8.37, 8.37),
+    "lon_jerk": (-4.13, 4.13),
+    "yaw_rate": (-0.95, 0.95),
+    "yaw_acc": (-1.93, 1.93),
 }
 
-# nuPlan LQR tracker settings.
+# nuPlan / NAVSIM batch LQR tracker and kinematic bicycle settings.
 _TRACK_HORIZON = 10
 _Q_LON, _R_LON = 10.0, 1.0
 _Q_LAT = np.array([1.0, 10.0, 0.0])
 _R_LAT = 1.0
+_JERK_PENALTY = 1e-4
+_CURVATURE_RATE_PENALTY = 1e-2
+_INITIAL_CURVATURE_PENALTY = 1e-10
 _STOP_GAIN, _STOP_V = 0.5, 0.2
 _TAU_ACC, _TAU_STEER = 0.2, 0.05
 _MAX_STEER = np.pi / 3
@@ -124,15 +141,60 @@ _MAX_STEER = np.pi / 3
 # --------------------------------------------------------------------------- trajectories
 
 
+def check_trajectories(trajectories) -> tuple[np.ndarray, list[str | None]]:
+    """Candidates as a (K, 8, 3) float array and, per candidate, why it cannot be scored (or None).
+
+    Accepts a (K, 8, 3) array, one (8, 3) trajectory, or a sequence of K per-candidate arrays
+    (which may differ in shape). A candidate is unscorable when it is not numeric, not (8, 3),
+    or holds NaN or inf; its rows in the returned array are zeros. Never raises.
+
+    >>> arr, why = check_trajectories([np.zeros((8, 3)), np.zeros((7, 3)), np.full((8, 3), np.nan)])
+    >>> arr.shape, why
+    ((3, 8, 3), [None, 'shape (7, 3), expected (8, 3)', 'contains NaN or inf'])
+    """
+    items: list[Any]
+    try:
+        arr = np.asarray(trajectories, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is not None and arr.ndim == 3 and arr.shape[1:] == (N_POSES, 3):  # the common case, vectorised
+        finite = np.isfinite(arr).all(axis=(1, 2))
+        if finite.all():
+            return arr, [None] * len(arr)
+        return np.where(finite[:, None, None], arr, 0.0), [None if f else "contains NaN or inf" for f in finite]
+    if arr is not None and arr.ndim == 2:
+        items = [arr]
+    elif arr is not None and arr.ndim >= 3:
+        items = list(arr)
+    elif isinstance(trajectories, (list, tuple)) or (arr is None and hasattr(trajectories, "__len__")):
+        items = list(trajectories)
+    else:
+        items = [trajectories]
+    out = np.zeros((len(items), N_POSES, 3))
+    reasons: list[str | None] = []
+    for i, item in enumerate(items):
+        try:
+            t = np.asarray(item, dtype=np.float64)
+        except (TypeError, ValueError):
+            reasons.append("not a numeric array")
+            continue
+        if t.shape != (N_POSES, 3):
+            reasons.append(f"shape {t.shape}, expected ({N_POSES}, 3)")
+        elif not np.isfinite(t).all():
+            reasons.append("contains NaN or inf")
+        else:
+            out[i] = t
+            reasons.append(None)
+    return out, reasons
+
+
 def _as_trajectories(trajectories) -> np.ndarray:
-    t = np.asarray(trajectories, dtype=np.float64)
-    if t.ndim == 2:
-        t = t[None]
-    if t.ndim != 3 or t.shape[1:] != (8, 3):
-        raise ValueError(f"trajectories must be (K, 8, 3), got shape {t.shape}")
-    if not np.isfinite(t).all():
-        raise ValueError("trajectories contain NaN or inf")
-    return t
+    arr, reasons = check_trajectories(trajectories)
+    bad = [i for i, r in enumerate(reasons) if r is not None]
+    if bad:
+        more = f" (+{len(bad) - 1} more)" if len(bad) > 1 else ""
+        raise ValueError(f"trajectories must be (K, 8, 3) finite poses: trajectory {bad[0]}: {reasons[bad[0]]}{more}")
+    return arr
 
 
 def interpolate_trajectories(trajectories) -> np.ndarray:
@@ -147,7 +209,7 @@ def interpolate_trajectories(trajectories) -> np.ndarray:
     full = np.concatenate([np.zeros((k, 1, 3)), t], axis=1)  # (K, 9, 3)
     h = np.unwrap(full[..., 2], axis=1)
     u = np.arange(N_STATES) / 5.0
-    i = np.minimum(np.floor(u).astype(int), 7)
+    i = np.minimum(np.floor(u).astype(int), N_POSES - 1)
     w = (u - i)[None, :]
     out = np.empty((k, N_STATES, 3))
     out[..., 0] = full[:, i, 0] * (1 - w) + full[:, i + 1, 0] * w
@@ -156,28 +218,106 @@ def interpolate_trajectories(trajectories) -> np.ndarray:
     return out
 
 
-def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[str, np.ndarray]:
-    """Track (K, 41, 3) reference states with the LQR + kinematic bicycle; returns (K, 41) arrays
-    ``x, y, heading, v, a, steer, yaw_rate`` (rear-axle states, t = 0 .. 4 s)."""
+# --------------------------------------------------------------------------- tracker
+
+
+@lru_cache(maxsize=8)
+def _speed_fit_matrix(m: int, dt: float = DT, jerk_penalty: float = _JERK_PENALTY) -> np.ndarray:
+    """(m, m) map from the m pose displacements along the heading to the fitted speed profile.
+
+    nuPlan's fit has the unknowns ``[v_0, a_0 .. a_{m-2}]``, speeds ``v_j = v_0 + dt * sum_{i<j}
+    a_i`` and displacements ``dt * v_j * (cos h_j, sin h_j)``, with a penalty on the differences
+    of consecutive accelerations (jerk). As ``cos^2 + sin^2 = 1`` its normal equations do not
+    depend on the headings: the fit is this fixed matrix applied to the displacements projected
+    on the headings.
+    """
+    integrate = np.tril(np.ones((m, m))) * dt
+    integrate[:, 0] = 1.0  # speed profile = integrate @ [v_0, a_0, ...]
+    displace = dt * integrate
+    rows = np.arange(m - 2)
+    jerk = np.zeros((m - 2, m))
+    jerk[rows, rows + 1] = -1.0
+    jerk[rows, rows + 2] = 1.0
+    normal = displace.T @ displace + jerk_penalty * jerk.T @ jerk
+    out = integrate @ np.linalg.pinv(normal) @ displace.T
+    out.flags.writeable = False
+    return out
+
+
+def _fit_curvature(heading_change: np.ndarray, speed: np.ndarray, dt: float = DT) -> np.ndarray:
+    """Curvature profiles (K, m) from heading changes and fitted speeds (K, m).
+
+    nuPlan's fit: unknowns ``[kappa_0, kappa_rate_0 .. kappa_rate_{m-2}]``, heading changes
+    ``dt * v_j * kappa_j``, penalties 1e-2 on each curvature rate and 1e-10 on the initial
+    curvature. Written in the curvatures themselves (``kappa_rate_i = (kappa_{i+1} - kappa_i) /
+    dt``), its normal equations are tridiagonal; they are solved here by the Thomas algorithm,
+    vectorised over K (time-major arrays).
+    """
+    k, m = heading_change.shape
+    g = (speed * dt).T  # (m, K): heading change per unit curvature
+    rhs = g * heading_change.T
+    mu = _CURVATURE_RATE_PENALTY / dt**2
+    diag = g * g + 2.0 * mu
+    diag[0] -= mu
+    diag[-1] -= mu
+    diag[0] += _INITIAL_CURVATURE_PENALTY
+    c = np.empty((m, k))
+    r = np.empty((m, k))
+    c[0] = -mu / diag[0]
+    r[0] = rhs[0] / diag[0]
+    for j in range(1, m):
+        den = diag[j] + mu * c[j - 1]
+        c[j] = -mu / den
+        r[j] = (rhs[j] + mu * r[j - 1]) / den
+    kappa = np.empty((m, k))
+    kappa[-1] = r[-1]
+    for j in range(m - 2, -1, -1):
+        kappa[j] = r[j] - c[j] * kappa[j + 1]
+    return kappa.T
+
+
+def tracker_reference_profiles(poses) -> tuple[np.ndarray, np.ndarray]:
+    """The tracker's reference speed and curvature, (K, N-1) each, of poses (K, N, 3) at 0.1 s.
+
+    Regularised least squares as nuPlan's ``get_velocity_curvature_profiles_with_derivatives_
+    from_poses``: speeds from the displacements (jerk-penalised), then curvatures from the
+    heading changes given those speeds (curvature-rate-penalised).
+
+    >>> p = np.stack([np.arange(41) * 0.5, np.zeros(41), np.zeros(41)], 1)[None]   # 5 m/s, straight
+    >>> v, kappa = tracker_reference_profiles(p)
+    >>> bool(np.allclose(v, 5.0) and np.allclose(kappa, 0.0))
+    True
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    d = np.diff(poses, axis=1)
+    h = poses[:, :-1, 2]
+    along = d[..., 0] * np.cos(h) + d[..., 1] * np.sin(h)
+    speed = along @ _speed_fit_matrix(d.shape[1]).T
+    curvature = _fit_curvature(wrap_angle(d[..., 2]), speed)
+    return speed, curvature
+
+
+def simulate_trajectories(
+    ref: np.ndarray, v0: float, a0: float = 0.0, *, vy0: float = 0.0, ay0: float = 0.0, steer0: float = 0.0
+) -> dict[str, np.ndarray]:
+    """Track (K, 41, 3) reference states with the LQR + kinematic bicycle.
+
+    Returns (K, 41) arrays ``x, y, heading, v, vy, a, ay, steer, yaw_rate`` (rear-axle states,
+    t = 0 .. 4 s; ``v``/``a`` longitudinal, ``vy``/``ay`` lateral: the initial values at t=0 and
+    0 afterwards, as the bicycle model has no lateral motion).
+    """
     ref = np.asarray(ref, dtype=np.float64)
     k, n = ref.shape[:2]
-    # Reference speed and curvature of the 40 segments of the interpolation (nuPlan fits them by
-    # regularised least squares; finite differences here). As nuPlan's BatchLQRTracker, the
-    # lookahead index is clamped to the last segment and the curvature window is padded with it.
-    hr = np.unwrap(ref[..., 2], axis=1)
-    d = np.diff(ref[..., :2], axis=1)
-    seg_v = (d[..., 0] * np.cos(hr[:, :-1]) + d[..., 1] * np.sin(hr[:, :-1])) / DT  # (K, n-1)
-    ds = np.hypot(d[..., 0], d[..., 1])
-    dh = np.diff(hr, axis=1)
-    kappa = np.where(ds > 1e-3, dh / np.maximum(ds, 1e-3), 0.0)
-    kappa = np.where(seg_v < 0, -kappa, kappa)
-    kappa = np.concatenate([kappa, np.repeat(kappa[:, -1:], _TRACK_HORIZON, axis=1)], axis=1)
+    nh = _TRACK_HORIZON
+    speed_ref, kappa = tracker_reference_profiles(ref)  # (K, n-1)
+    # The lookahead index is clamped to the last profile entry and the curvature window is padded
+    # with that entry, as in the batch tracker.
+    kappa = np.concatenate([kappa, np.repeat(kappa[:, -1:], nh, axis=1)], axis=1)
 
     # The lateral LQR rolls the error state [lateral, heading, steering] forward 10 steps with the
     # velocity profile v_m = v + a_cmd*DT*m and the reference curvatures. Every term of that
     # rollout is a quadratic form in (v, w = a_cmd*DT) with constant or per-step coefficients,
     # precomputed here, so each simulation step is a handful of (K,) operations.
-    nh = _TRACK_HORIZON
     m = np.arange(nh, dtype=np.float64)
     q = DT / WHEELBASE
     s1, s2 = m.sum(), (m**2).sum()
@@ -196,9 +336,9 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     k0n, k1n = sums[4], sums[5]
     # Time-major reference arrays (rows are contiguous).
     xr, yr = np.ascontiguousarray(ref[..., 0].T), np.ascontiguousarray(ref[..., 1].T)
-    hrt = np.ascontiguousarray(hr.T)
+    hrt = np.ascontiguousarray(ref[..., 2].T)
     ch, sh = np.cos(hrt), np.sin(hrt)
-    v_ref_t = np.ascontiguousarray(seg_v[:, np.minimum(np.arange(n - 1) + nh, n - 2)].T)  # (n-1, K)
+    v_ref_t = np.ascontiguousarray(speed_ref[:, np.minimum(np.arange(n - 1) + nh, n - 2)].T)  # (n-1, K)
     qa, qh = _Q_LAT[0], _Q_LAT[1]
     b_lon = nh * DT
     gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
@@ -213,17 +353,21 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
     h = np.zeros(k)
     v = np.full(k, float(v0))
     a = np.full(k, float(a0))
-    steer = np.zeros(k)
+    steer = np.full(k, float(steer0))
     yaw = v * np.tan(steer) / WHEELBASE
     keys = ("x", "y", "heading", "v", "a", "steer", "yaw_rate")
     rows = {key: np.empty((n, k)) for key in keys}
     for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
         rows[key][0] = val
     for i in range(n - 1):
-        # Longitudinal: one-step LQR towards the reference speed 1 s ahead (or the stopper).
+        # Longitudinal: one-step LQR towards the reference speed 1 s ahead, or the stopper.
         v_ref = v_ref_t[i]
+        err = v_ref - v
+        acc_cmd = gain_lon * err
         stop = (v_ref <= _STOP_V) & (v <= _STOP_V)
-        acc_cmd = np.where(stop, _STOP_GAIN, gain_lon) * (v_ref - v)
+        any_stop = stop.any()
+        if any_stop:
+            acc_cmd[stop] = _STOP_GAIN * err[stop]
         # Lateral: error state w.r.t. the reference pose at step i.
         ey = ch[i] * (y - yr[i]) - sh[i] * (x - xr[i])
         eh = (h - hrt[i] + np.pi) % two_pi - np.pi
@@ -238,7 +382,8 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
         b_ey = c_ey[0] * vv + c_ey[1] * vw + c_ey[2] * ww
         b_eh = DT * q * (v * dn1 + w * dn2)
         steer_rate_cmd = (qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey * b_ey + qh * b_eh * b_eh + _R_LAT)
-        steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
+        if any_stop:
+            steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
         # Kinematic bicycle with first-order actuator lags, Euler step (old v, heading, steering).
         a = a + alpha_a * (acc_cmd - a)
         x = x + v * np.cos(h) * DT
@@ -251,64 +396,89 @@ def simulate_trajectories(ref: np.ndarray, v0: float, a0: float = 0.0) -> dict[s
             rows[key][i + 1] = val
     out = {key: rows[key].T for key in keys}
     out["heading"] = wrap_angle(out["heading"])
+    out["vy"] = _initial_only(k, n, vy0)
+    out["ay"] = _initial_only(k, n, ay0)
     return out
 
 
-def _kinematics_from_poses(states: np.ndarray, v0: float, a0: float) -> dict[str, np.ndarray]:
-    """``simulate=False``: speeds and accelerations of the interpolated poses."""
+def _initial_only(k: int, n: int, value: float) -> np.ndarray:
+    out = np.zeros((k, n))
+    out[:, 0] = value
+    return out
+
+
+def _kinematics_from_poses(states: np.ndarray, v0: float, a0: float, *, vy0: float = 0.0, ay0: float = 0.0,
+                           steer0: float = 0.0) -> dict[str, np.ndarray]:
+    """``simulate=False``: the interpolated poses, speeds and accelerations by finite differences."""
+    k, n = states.shape[:2]
     d = np.diff(states[..., :2], axis=1)
     v = np.concatenate(
-        [np.full((len(states), 1), float(v0)),
+        [np.full((k, 1), float(v0)),
          (d[..., 0] * np.cos(states[:, :-1, 2]) + d[..., 1] * np.sin(states[:, :-1, 2])) / DT],
         axis=1,
     )
     a = np.gradient(v, DT, axis=1)
     a[:, 0] = a0
-    return {"x": states[..., 0], "y": states[..., 1], "heading": states[..., 2], "v": v, "a": a}
+    return {"x": states[..., 0], "y": states[..., 1], "heading": states[..., 2], "v": v, "a": a,
+            "vy": _initial_only(k, n, vy0), "ay": _initial_only(k, n, ay0)}
 
 
 # --------------------------------------------------------------------------- comfort
 
 
-@lru_cache(maxsize=32)
-def _savgol_matrix(n: int, window: int, poly: int, deriv: int, delta: float) -> np.ndarray:
-    """(n, n) operator of a Savitzky-Golay filter with polynomial edge fits (scipy's 'interp')."""
-    window = min(window, n)
-    m = np.zeros((n, n))
-    fact = float(np.prod(np.arange(1, deriv + 1))) if deriv else 1.0
-    for i in range(n):
-        start = int(np.clip(i - window // 2, 0, n - window))
-        tau = np.arange(start, start + window) - i
-        vander = np.vander(tau.astype(np.float64), poly + 1, increasing=True)
-        m[i, start : start + window] = np.linalg.pinv(vander)[deriv] * fact / delta**deriv
-    return m
+def _phase_unwrap(headings: np.ndarray) -> np.ndarray:
+    """Headings made continuous: each step's jump is moved by the multiple of 2 pi nearest to it."""
+    two_pi = 2.0 * np.pi
+    adjust = np.zeros_like(headings)
+    adjust[..., 1:] = np.cumsum(np.round(np.diff(headings, axis=-1) / two_pi), axis=-1)
+    return headings - two_pi * adjust
 
 
-def _savgol(y: np.ndarray, window: int, poly: int, deriv: int = 0) -> np.ndarray:
-    return y @ _savgol_matrix(y.shape[-1], window, poly, deriv, DT).T
+def comfort_metrics(states: dict[str, np.ndarray], dt: float = DT) -> dict[str, np.ndarray]:
+    """NAVSIM v1.1's six comfort signals (K, T) of states with ``a``, ``heading`` and optionally
+    ``ay`` (lateral acceleration, 0 when absent), each rounded to 8 decimals.
 
+    The Savitzky-Golay filters (``scipy.signal.savgol_filter``, mode ``interp``) are those NAVSIM
+    v1.1 computes (T = 41 states; several window arguments of its helpers are not passed on, and
+    these are the windows that result):
 
-def comfort_metrics(states: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """NAVSIM's six comfort signals (K, T) from states with ``a`` and ``heading`` (lateral acc is
-    0 for the kinematic bicycle)."""
-    lon_acc = np.round(_savgol(states["a"], 8, 2), 8)
-    heading = np.unwrap(states["heading"], axis=1)
+    - ``lon_acc`` / ``lat_acc``: the acceleration states smoothed with window T, order 2;
+    - ``jerk`` / ``lon_jerk``: the acceleration magnitude / longitudinal acceleration smoothed
+      with window 8, order 2, then differentiated with window T, order 2;
+    - ``yaw_rate``: first derivative of the unwrapped heading, window 5, order 2;
+    - ``yaw_acc``: second derivative of the unwrapped heading, window 5, order 3.
+    """
+    from scipy.signal import savgol_filter
+
+    ax = np.asarray(states["a"], dtype=np.float64)
+    ay = np.asarray(states["ay"], dtype=np.float64) if "ay" in states else np.zeros_like(ax)
+    n = ax.shape[-1]
+    delta = float(np.diff(np.arange(n, dtype=np.float64) * dt).mean())
+
+    def smooth(y, window, poly, deriv=0):
+        window = min(window, n)
+        if deriv:
+            return np.round(savgol_filter(y, window_length=window, polyorder=poly, deriv=deriv, delta=delta, axis=-1), 8)
+        return np.round(savgol_filter(y, window_length=window, polyorder=poly, axis=-1), 8)
+
+    heading = _phase_unwrap(np.asarray(states["heading"], dtype=np.float64))
     return {
-        "lon_acc": lon_acc,
-        "lat_acc": np.zeros_like(lon_acc),
-        "jerk": np.round(_savgol(np.abs(lon_acc), 15, 2, 1), 8),
-        "lon_jerk": np.round(_savgol(lon_acc, 15, 2, 1), 8),
-        "yaw_rate": np.round(_savgol(heading, 15, 2, 1), 8),
-        "yaw_acc": np.round(_savgol(heading, 15, 3, 2), 8),
+        "lon_acc": smooth(ax, n, 2),
+        "lat_acc": smooth(ay, n, 2),
+        "jerk": smooth(smooth(np.hypot(ax, ay), 8, 2), n, 2, deriv=1),
+        "lon_jerk": smooth(smooth(ax, 8, 2), n, 2, deriv=1),
+        "yaw_rate": smooth(heading, 5, 2, deriv=1),
+        "yaw_acc": smooth(heading, 5, 3, deriv=2),
     }
 
 
 def _comfortable(states: dict[str, np.ndarray]) -> np.ndarray:
-    m = comfort_metrics(states)
-    lo, hi = COMFORT_BOUNDS["lon_acc"]
-    ok = ((m["lon_acc"] >= lo) & (m["lon_acc"] <= hi)).all(1)
-    for key in ("lat_acc", "jerk", "lon_jerk", "yaw_rate", "yaw_acc"):
-        ok &= (np.abs(m[key]) <= COMFORT_BOUNDS[key]).all(1)
+    if len(states["a"]) == 0:
+        return np.zeros(0)
+    signals = comfort_metrics(states)
+    ok = np.ones(len(states["a"]), dtype=bool)
+    for key, (lo, hi) in COMFORT_BOUNDS.items():
+        ok &= ((signals[key] > lo) & (signals[key] < hi)).all(axis=-1)
     return ok.astype(np.float64)
 
 
@@ -403,27 +573,56 @@ def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndar
     return out
 
 
-# --------------------------------------------------------------------------- scoring
+def _inside_any(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Is each point (x, y) strictly inside at least one of the (prepared) polygons? (boundary
+    points are outside, as shapely's ``contains``)."""
+    import shapely
+
+    out = np.zeros(x.shape, dtype=bool)
+    if len(polygons) == 1:
+        return shapely.contains_xy(polygons[0], x, y)
+    for poly in polygons:
+        x0, y0, x1, y1 = poly.bounds
+        idx = np.nonzero(~out & (x > x0) & (x < x1) & (y > y0) & (y < y1))[0]
+        if idx.size:
+            out[idx] = shapely.contains_xy(poly, x[idx], y[idx])
+    return out
 
 
-def _lane_flags(scene, corners: np.ndarray) -> np.ndarray:
-    """'Ego in several lanes' for boxes (M, 4, 2): a corner in > 1 lane and no lane with all 4."""
+def _in_several_lanes(scene, corners: np.ndarray) -> np.ndarray:
+    """'Ego in several lanes' for boxes (M, 4, 2): corners strictly inside more than one lane
+    polygon, and no lane polygon holding all four corners."""
     import shapely
 
     m = len(corners)
     if m == 0 or not scene.lanes:
         return np.zeros(m, dtype=bool)
     flat = corners.reshape(-1, 2)
-    inside = np.stack([shapely.intersects_xy(p, flat[:, 0], flat[:, 1]) for p in scene.lane_polygons])
+    inside = np.stack([shapely.contains_xy(p, flat[:, 0], flat[:, 1]) for p in scene.lane_polygons])
     inside = inside.reshape(len(scene.lanes), m, 4)
     touched = inside.any(-1).sum(0) > 1
     whole = inside.all(-1).any(0)
     return touched & ~whole
 
 
+def _in_intersection(scene, points: np.ndarray) -> np.ndarray:
+    """Is each point (M, 2) strictly inside an intersection polygon?"""
+    if len(points) == 0 or not scene.intersections:
+        return np.zeros(len(points), dtype=bool)
+    return _inside_any(scene.intersection_polygons, points[:, 0], points[:, 1])
+
+
 def _relative_angle(ego_pose: np.ndarray, point: np.ndarray) -> np.ndarray:
-    ang = np.arctan2(point[..., 1] - ego_pose[..., 1], point[..., 0] - ego_pose[..., 0])
-    return np.abs(wrap_angle(ang - ego_pose[..., 2]))
+    """Angle (rad, in [0, pi]) between the ego heading and the direction from the ego reference
+    point to ``point``, as nuPlan's ``get_agent_relative_angle`` computes it (arccos of the dot
+    product with the normalised direction): NaN when the points coincide or the dot product
+    rounds past 1, and NaN is neither ahead nor behind."""
+    dx = point[..., 0] - ego_pose[..., 0]
+    dy = point[..., 1] - ego_pose[..., 1]
+    norm = np.sqrt(dx * dx + dy * dy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.cos(ego_pose[..., 2]) * (dx / norm) + np.sin(ego_pose[..., 2]) * (dy / norm)
+        return np.arccos(cos)
 
 
 def pdms_from_subscores(nc, dac, ttc, ep, c):
@@ -435,116 +634,180 @@ def pdms_from_subscores(nc, dac, ttc, ep, c):
     return np.asarray(nc) * np.asarray(dac) * (5 * np.asarray(ttc) + 5 * np.asarray(ep) + 2 * np.asarray(c)) / 12
 
 
-def score_scene(scene, trajectories, simulate: bool = True, details: bool = False) -> dict[str, Any]:
+# --------------------------------------------------------------------------- scoring
+
+_SCORE_KEYS = ("nc", "dac", "ttc", "ep", "c", "pdms")
+
+
+def score_scene(
+    scene,
+    trajectories,
+    simulate: bool = True,
+    details: bool = False,
+    invalid: str = "raise",
+    ignore_initial_contacts: bool = False,
+) -> dict[str, Any]:
     """PDM sub-scores of K candidate trajectories (K, 8, 3) in one scene; each value is (K,).
 
-    Keys ``nc, dac, ttc, ep, c, pdms``; with ``details=True`` also ``states`` (the simulated or
-    interpolated (K, 41, 3) rear-axle states), ``collision_step`` (K,) (first at-fault step, -1
-    if none), ``progress`` (K,) in metres and ``off_road`` (K, 41).
+    Keys ``nc, dac, ttc, ep, c, pdms``. With ``details=True`` also ``states`` (the simulated or
+    interpolated (K, 41, 3) rear-axle states), ``speed`` and ``acceleration`` (K, 41),
+    ``collision_step`` (K,) (first at-fault step, -1 if none), ``progress`` (K,) in metres,
+    ``off_road`` (K, 41), ``reference_states`` (41, 3) and ``invalid`` (K,) (why a candidate
+    could not be scored, or None).
+
+    ``invalid="raise"`` raises ``ValueError`` for a candidate that is not (8, 3) or holds NaN
+    or inf; ``invalid="fail"`` scores such a candidate 0 on every key instead (the reason in
+    ``details["invalid"]``). ``ignore_initial_contacts=True`` leaves agents that touch the ego
+    box at t=0 out of NC and TTC (nuPlan's closed-loop observation does this; NAVSIM v1.1's
+    metric cache, the default here, does not).
 
     >>> from laviplan.data.scenes import Scene, example_scene_dict
     >>> s = Scene.model_validate(example_scene_dict())
     >>> {k: float(v[0]) for k, v in score_scene(s, [s.expert]).items()}
     {'nc': 1.0, 'dac': 1.0, 'ttc': 1.0, 'ep': 1.0, 'c': 1.0, 'pdms': 1.0}
+    >>> float(score_scene(s, [np.full((8, 3), np.nan)], invalid="fail")["pdms"][0])
+    0.0
     """
+    if invalid not in ("raise", "fail"):
+        raise ValueError(f"invalid must be 'raise' or 'fail', got {invalid!r}")
+    cand, reasons = check_trajectories(trajectories)
+    ok = np.array([r is None for r in reasons], dtype=bool)
+    if invalid == "raise" and not ok.all():
+        _as_trajectories(trajectories)  # raises, naming the first bad candidate
+    res = _score_valid(scene, cand[ok], simulate, ignore_initial_contacts)
+    if ok.all():
+        out = {key: res[key] for key in _SCORE_KEYS}
+        if details:
+            out.update({key: res[key] for key in res if key not in _SCORE_KEYS}, invalid=reasons)
+        return out
+    k = len(cand)
+    out = {}
+    for key, val in res.items():
+        if key == "reference_states":
+            out[key] = val
+            continue
+        fill = -1 if key == "collision_step" else False if val.dtype == bool else 0.0 if key in _SCORE_KEYS else np.nan
+        full = np.full((k,) + val.shape[1:], fill, dtype=val.dtype)
+        full[ok] = val
+        out[key] = full
+    if not details:
+        return {key: out[key] for key in _SCORE_KEYS}
+    out["invalid"] = reasons
+    return out
+
+
+def _score_valid(scene, cand: np.ndarray, simulate: bool, ignore_initial_contacts: bool) -> dict[str, Any]:
+    """All scores and details of valid candidates (K, 8, 3); the reference is scored with them."""
     import shapely
 
-    cand = _as_trajectories(trajectories)
     k = len(cand)
     allt = np.concatenate([cand, scene.reference_array[None]], axis=0)  # reference scored last
     kk = k + 1
     ref = interpolate_trajectories(allt)
-    v0 = float(scene.ego.velocity[0])
-    a0 = float(scene.ego.acceleration[0])
-    st = simulate_trajectories(ref, v0, a0) if simulate else _kinematics_from_poses(ref, v0, a0)
+    ego = scene.ego
+    init = {"v0": float(ego.velocity[0]), "a0": float(ego.acceleration[0]), "vy0": float(ego.velocity[1]),
+            "ay0": float(ego.acceleration[1]), "steer0": float(ego.steering_angle)}
+    st = simulate_trajectories(ref, **init) if simulate else _kinematics_from_poses(ref, **init)
     poses = np.stack([st["x"], st["y"], st["heading"]], axis=-1)  # (K+1, 41, 3)
-    speed = np.abs(st["v"])
+    speed = np.hypot(st["v"], st["vy"])
     centers = ego_boxes(poses)
-    corners = box_corners(poses, HALF_L, HALF_W, CENTER_OFFSET)  # (K+1, 41, 4, 2)
+    corners = box_corners(poses, HALF_L, HALF_W, CENTER_OFFSET)  # (K+1, 41, 4, 2): FL, RL, RR, FR
 
-    # DAC.
+    # Off-road per step, and DAC.
     flat = corners.reshape(-1, 2)
-    on_road = shapely.intersects_xy(scene.drivable_union, flat[:, 0], flat[:, 1]).reshape(kk, N_STATES, 4)
+    on_road = _inside_any(scene.drivable_polygons, flat[:, 0], flat[:, 1]).reshape(kk, N_STATES, 4)
     off_road = ~on_road.all(-1)
     dac = (~off_road.any(1)).astype(np.float64)
 
     nc = np.ones(kk)
-    ttc = np.ones(kk)
+    ttc = np.ones(k)
     collision_step = np.full(kk, -1)
-    n_agents = len(scene.agents)
-    if n_agents:
-        types = scene.agent_types
-        half = scene.agent_sizes / 2
-        times = DT * np.arange(N_STATES + TTC_STEPS[-1])
-        ag = agent_states_at(scene.agent_poses, times)  # (N, 50, 3)
-        ag_speed = agent_speeds_at(scene.agent_poses, times)  # (N, 50)
-        ag_t = ag.transpose(1, 0, 2)  # (50, N, 3)
-        # Agents touching the ego at t=0 are ignored (NAVSIM's initially collided tracks).
-        initial = np.zeros(n_agents, dtype=bool)
-        initial[_overlap_hits(centers[:1, :1], ag_t[:1], half)[2]] = True
+    if scene.agents:
+        ag = agent_states_at(scene.agent_poses, DT * np.arange(N_STATES + TTC_STEPS[-1]))  # (N, 50, 3)
+        keep = np.ones(len(scene.agents), dtype=bool)
+        if ignore_initial_contacts:
+            keep[_overlap_hits(centers[:1, :1], ag[:, :1].transpose(1, 0, 2), scene.agent_sizes / 2)[2]] = False
+        nc, collision_step = _no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off_road)
+        ttc = _time_to_collision(scene, ag, keep, poses[:k], speed[:k], centers[:k], corners[:k], off_road[:k])
 
-        # ---- NC: the first contact of each (trajectory, agent) decides.
-        hk, hm, hn = _overlap_hits(centers, ag_t[:N_STATES], half)
-        keep = ~initial[hn]
-        pk, pn, pt = _first_hits(hk[keep], hm[keep], hn[keep], n_agents)
-        if pk.size:
-            ego_p = poses[pk, pt]
-            a_p = ag[pn, pt]
-            ego_stopped = speed[pk, pt] <= EGO_STOPPED
-            agent_stopped = (types[pn] == "static") | (ag_speed[pn, pt] <= AGENT_STOPPED)
-            behind = _relative_angle(ego_p, a_p) > np.radians(BEHIND_DEG)
-            cc = corners[pk, pt]
-            front = segment_box_overlap(cc[:, 0], cc[:, 3], a_p, half[pn])
-            lateral_fault = _lane_flags(scene, cc) | off_road[pk, pt]
-            fault = ~ego_stopped & (agent_stopped | (~behind & (front | lateral_fault)))
-            value = np.where(types[pn] == "static", STATIC_PENALTY, 0.0)
-            np.minimum.at(nc, pk[fault], value[fault])
-            step = np.full(kk, N_STATES)
-            np.minimum.at(step, pk[fault], pt[fault])
-            collision_step = np.where(step < N_STATES, step, -1)
-
-        # ---- TTC: ego boxes moved forward by s*0.1 s at the current velocity, agents at t+s;
-        # the first hit of each agent in (t, s) order decides.
-        steps = np.asarray(TTC_STEPS)
-        ns = len(steps)
-        dxy = np.stack([np.cos(poses[..., 2]) * st["v"], np.sin(poses[..., 2]) * st["v"]], -1)
-        proj = np.repeat(centers[:, :, None], ns, axis=2)  # (K+1, 41, 4, 3)
-        proj[..., :2] += dxy[:, :, None] * (steps * DT)[None, None, :, None]
-        tidx = np.arange(N_STATES)[:, None] + steps[None]  # (41, 4)
-        hk, hm, hn = _overlap_hits(proj.reshape(kk, N_STATES * ns, 3), ag_t[tidx].reshape(N_STATES * ns, n_agents, 3), half)
-        keep = ~initial[hn] & (speed[hk, hm // ns] >= TTC_MIN_SPEED)
-        pk, pn, first = _first_hits(hk[keep], hm[keep], hn[keep], n_agents)
-        if pk.size:
-            pt, ps = first // ns, first % ns
-            ego_p = poses[pk, pt]
-            a_p = ag[pn, pt + steps[ps]]
-            ang = _relative_angle(ego_p, a_p)
-            ahead = ang < np.radians(AHEAD_DEG)
-            behind = ang > np.radians(BEHIND_DEG)
-            several = _lane_flags(scene, corners[pk, pt]) | off_road[pk, pt]
-            zero = ahead | (several & ~behind)
-            ttc[pk[zero]] = 0.0
-
-    # ---- EP
-    route = scene.route_array
-    start = polyline_project(route, centers[:1, 0, :2])[0]
-    end = polyline_project(route, centers[:, -1, :2])
+    # EP: progress of the box centre along the route, against the reference's.
+    route = scene.route_line
+    start = shapely.line_locate_point(route, shapely.points(centers[0, 0, :2]))
+    end = shapely.line_locate_point(route, shapely.points(centers[:, -1, :2]))
     progress = np.clip(end - start, 0.0, None)
     multi = nc * dac
     raw = progress * multi
     best = np.maximum(raw[:k], raw[k])
-    ep = np.where(best > PROGRESS_THRESHOLD, raw[:k] / np.maximum(best, 1e-9), np.where(multi[:k] > 0, 1.0, 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ep = np.where(best > PROGRESS_THRESHOLD, raw[:k] / best, np.where(multi[:k] > 0, 1.0, 0.0))
 
-    c = _comfortable(st)
-    out: dict[str, Any] = {
-        "nc": nc[:k],
-        "dac": dac[:k],
-        "ttc": ttc[:k],
-        "ep": ep,
-        "c": c[:k],
-    }
+    c = _comfortable({key: val[:k] for key, val in st.items()})
+    out: dict[str, Any] = {"nc": nc[:k], "dac": dac[:k], "ttc": ttc, "ep": ep, "c": c}
     out["pdms"] = pdms_from_subscores(out["nc"], out["dac"], out["ttc"], out["ep"], out["c"])
-    if details:
-        out.update(states=poses[:k], collision_step=collision_step[:k], progress=progress[:k],
-                   off_road=off_road[:k], reference_states=poses[k])
+    out.update(states=poses[:k], speed=speed[:k], acceleration=st["a"][:k], collision_step=collision_step[:k],
+               progress=progress[:k], off_road=off_road[:k], reference_states=poses[k])
     return out
+
+
+def _no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off_road):
+    """NC (K,) and the first at-fault step (K,) (-1 if none)."""
+    kk = len(poses)
+    n_agents = len(scene.agents)
+    types = scene.agent_types
+    half = scene.agent_sizes / 2
+    nc = np.ones(kk)
+    collision_step = np.full(kk, -1)
+    hk, hm, hn = _overlap_hits(centers, ag[:, :N_STATES].transpose(1, 0, 2), half)
+    sel = keep[hn]
+    pk, pn, pt = _first_hits(hk[sel], hm[sel], hn[sel], n_agents)
+    if pk.size == 0:
+        return nc, collision_step
+    # An agent's "stopped" state is judged as it first appears: its first 0.1 s pose segment.
+    first_speed = np.hypot(*(scene.agent_poses[:, 1, :2] - scene.agent_poses[:, 0, :2]).T) / DT
+    static = types == "static"
+    agent_stopped = static | (first_speed <= AGENT_STOPPED)
+    a_p = ag[pn, pt]
+    ego_stopped = speed[pk, pt] <= EGO_STOPPED
+    behind = _relative_angle(poses[pk, pt], a_p) > np.deg2rad(BEHIND_DEG)
+    cc = corners[pk, pt]
+    front = segment_box_overlap(cc[:, 0], cc[:, 3], a_p, half[pn])  # front bumper: FL - FR
+    lateral_fault = _in_several_lanes(scene, cc) | off_road[pk, pt]
+    fault = ~ego_stopped & (agent_stopped[pn] | (~behind & (front | lateral_fault)))
+    value = np.where(static[pn], STATIC_PENALTY, 0.0)
+    np.minimum.at(nc, pk[fault], value[fault])
+    step = np.full(kk, N_STATES)
+    np.minimum.at(step, pk[fault], pt[fault])
+    collision_step = np.where(step < N_STATES, step, -1)
+    return nc, collision_step
+
+
+def _time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road):
+    """TTC (K,): ego boxes moved forward by 0, 0.3, 0.6, 0.9 s at the current speed, agents at the
+    matching time; the first hit of each agent in (step, offset) order decides."""
+    k = len(poses)
+    n_agents = len(scene.agents)
+    ttc = np.ones(k)
+    if k == 0:
+        return ttc
+    steps = np.asarray(TTC_STEPS)
+    ns = len(steps)
+    dxy = np.stack([np.cos(poses[..., 2]) * speed, np.sin(poses[..., 2]) * speed], -1)
+    proj = np.repeat(centers[:, :, None], ns, axis=2)  # (K, 41, 4, 3)
+    proj[..., :2] += dxy[:, :, None] * (steps * DT)[None, None, :, None]
+    tidx = np.arange(N_STATES)[:, None] + steps[None]  # (41, 4)
+    ag_t = ag.transpose(1, 0, 2)  # (50, N, 3)
+    hk, hm, hn = _overlap_hits(proj.reshape(k, N_STATES * ns, 3), ag_t[tidx].reshape(N_STATES * ns, n_agents, 3),
+                               scene.agent_sizes / 2)
+    sel = keep[hn] & (speed[hk, hm // ns] >= TTC_MIN_SPEED)
+    pk, pn, first = _first_hits(hk[sel], hm[sel], hn[sel], n_agents)
+    if pk.size == 0:
+        return ttc
+    pt, ps = first // ns, first % ns
+    ego_p = poses[pk, pt]
+    ang = _relative_angle(ego_p, ag[pn, pt + steps[ps]])
+    ahead = ang < np.deg2rad(AHEAD_DEG)
+    behind = ang > np.deg2rad(BEHIND_DEG)
+    area = _in_several_lanes(scene, corners[pk, pt]) | off_road[pk, pt] | _in_intersection(scene, ego_p[:, :2])
+    zero = ahead | (area & ~behind)
+    ttc[pk[zero]] = 0.0
+    return ttc

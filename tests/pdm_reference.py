@@ -1,0 +1,325 @@
+"""A slow, literal statement of NAVSIM v1.1's PDM score, to check the vectorised scorer against.
+
+Written from NAVSIM v1.1's ``navsim/evaluate/pdm_score.py``, its simulator (``pdm_simulator.py``,
+``batch_lqr.py``, ``batch_lqr_utils.py``, ``batch_kinematic_bicycle.py``), scorer
+(``pdm_scorer.py``, ``pdm_scorer_utils.py``), comfort metrics (``pdm_comfort_metrics.py``) and
+the nuPlan helpers they call (``is_agent_ahead`` / ``is_agent_behind`` / ``is_track_stopped``).
+It keeps their structure rather than speed: the dense least-squares fits solved with ``pinv``,
+the lateral LQR rolled out as 3x3 matrix products, one shapely polygon per box, the scorer's
+per-step loops with their collided-track bookkeeping. The comfort filters are computed by explicit
+polynomial fits (``np.polyfit``), independently of ``scipy.signal.savgol_filter``. It shares no
+code with ``laviplan.metrics.pdms``.
+
+The ego is the Pacifica; states are ``[x, y, heading, vx, vy, ax, ay, steer, steer_rate]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from shapely import LineString, Point, Polygon, STRtree
+
+DT = 0.1
+WHEELBASE, FRONT, REAR, WIDTH = 3.089, 4.049, 1.127, 2.297
+X, Y, H, VX, VY, AX, AY, STEER, STEER_RATE = range(9)
+
+
+def _wrap(a):
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def interpolate(traj8: np.ndarray) -> np.ndarray:
+    """(8, 3) poses at 0.5 s -> (41, 3) at 0.1 s, the start pose prepended (nuPlan's
+    InterpolatedTrajectory: linear states linearly, the heading unwrapped first)."""
+    knots = np.vstack([np.zeros(3), traj8])
+    t_knots = np.arange(9) * 0.5
+    t = np.arange(41) * DT
+    heading = np.unwrap(knots[:, 2])
+    return np.stack([np.interp(t, t_knots, knots[:, 0]), np.interp(t, t_knots, knots[:, 1]),
+                     _wrap(np.interp(t, t_knots, heading))], 1)
+
+
+# ----------------------------------------------------------------------------- tracker
+
+
+def profiles(poses: np.ndarray, jerk_penalty=1e-4, curvature_rate_penalty=1e-2):
+    """Speed and curvature (40,) each by the two regularised least-squares fits, dense and pinv."""
+    d = np.diff(poses, axis=0)
+    m = len(d)
+    y = d[:, :2].reshape(-1)
+    a = np.zeros((2 * m, m))
+    for j in range(m):
+        direction = np.array([np.cos(poses[j, 2]), np.sin(poses[j, 2])])
+        a[2 * j:2 * j + 2, 0] = direction * DT
+        a[2 * j:2 * j + 2, 1:j + 1] = direction[:, None] * DT**2
+    r = np.zeros((m - 2, m))
+    for i in range(m - 2):
+        r[i, i + 1], r[i, i + 2] = -1.0, 1.0
+    x = np.linalg.pinv(a.T @ a + jerk_penalty * r.T @ r) @ a.T @ y
+    speed = x[0] + np.concatenate([[0.0], np.cumsum(x[1:] * DT)])
+    dh = _wrap(d[:, 2])
+    b = np.tril(np.ones((m, m)))
+    b[:, 0] = speed * DT
+    b[1:, 1:] *= (speed[1:] * DT**2)[:, None]
+    q = curvature_rate_penalty * np.eye(m)
+    q[0, 0] = 1e-10
+    z = np.linalg.pinv(b.T @ b + q) @ b.T @ dh
+    curvature = z[0] + np.concatenate([[0.0], np.cumsum(z[1:] * DT)])
+    return speed, curvature
+
+
+def simulate(reference: np.ndarray, initial: np.ndarray) -> np.ndarray:
+    """Track one (41, 3) reference from ``initial`` (9,): returns (41, 9) states."""
+    speed, curvature = profiles(reference)
+    n = len(reference)
+    states = np.zeros((n, 9))
+    states[0] = initial
+    for i in range(n - 1):
+        s = states[i]
+        # Initial errors w.r.t. the reference pose at step i.
+        ex, ey = s[X] - reference[i, 0], s[Y] - reference[i, 1]
+        href = reference[i, 2]
+        lateral = -ex * np.sin(href) + ey * np.cos(href)
+        heading_err = _wrap(s[H] - href)
+        v = s[VX]
+        ref_idx = min(i + 10, len(speed) - 1)
+        v_ref = speed[ref_idx]
+        kappa = np.zeros(10)
+        length = ref_idx - i
+        kappa[:length] = curvature[i:ref_idx]
+        kappa[length:] = curvature[ref_idx]
+        if v_ref <= 0.2 and v <= 0.2:
+            accel, steer_rate = -0.5 * (v - v_ref), 0.0
+        else:
+            bl = 10 * DT
+            accel = -1.0 / (bl * 10.0 * bl + 1.0) * bl * 10.0 * (v - v_ref)
+            vel = v + accel * DT * np.arange(10)
+            a_mat, b_vec, g_vec = np.eye(3), np.zeros(3), np.zeros(3)
+            for k in range(10):
+                step = np.eye(3)
+                step[0, 1] = vel[k] * DT
+                step[1, 2] = vel[k] * DT / WHEELBASE
+                a_mat = step @ a_mat
+                b_vec = step @ b_vec + np.array([0.0, 0.0, DT])
+                g_vec = step @ g_vec + np.array([0.0, -vel[k] * kappa[k] * DT, 0.0])
+            err = a_mat @ np.array([lateral, heading_err, s[STEER]]) + g_vec
+            err[1:] = _wrap(err[1:])
+            qd = np.array([1.0, 10.0, 0.0])
+            steer_rate = -(b_vec * qd) @ err / ((b_vec * qd) @ b_vec + 1.0)
+        # Kinematic bicycle: lagged commands, then one Euler step.
+        new_accel = DT / (DT + 0.2) * (accel - s[AX]) + s[AX]
+        ideal_steer = DT * steer_rate + s[STEER]
+        new_steer = DT / (DT + 0.05) * (ideal_steer - s[STEER]) + s[STEER]
+        rate = (new_steer - s[STEER]) / DT
+        out = s.copy()
+        out[X] = s[X] + v * np.cos(s[H]) * DT
+        out[Y] = s[Y] + v * np.sin(s[H]) * DT
+        out[H] = _wrap(s[H] + v * np.tan(s[STEER]) / WHEELBASE * DT)
+        out[VX] = v + new_accel * DT
+        out[VY] = 0.0
+        out[STEER] = np.clip(s[STEER] + rate * DT, -np.pi / 3, np.pi / 3)
+        out[AX], out[AY] = new_accel, 0.0
+        out[STEER_RATE] = rate
+        states[i + 1] = out
+    return states
+
+
+# ----------------------------------------------------------------------------- comfort
+
+
+def savgol(y: np.ndarray, window: int, poly: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    """Savitzky-Golay by explicit fits: the first and last ``window // 2`` outputs from fits over
+    the first / last window at their own positions; every other output from the fit over the
+    window around it (odd windows centred on the point; an even window w covers i - w/2 + 1 ..
+    i + w/2 and is evaluated at its centre i + 0.5)."""
+    n = len(y)
+    w = min(window, n)
+    half = w // 2
+    t = np.arange(n, dtype=np.float64)
+
+    def value(lo, at):
+        c = np.polyfit(t[lo:lo + w], y[lo:lo + w], poly)
+        for _ in range(deriv):
+            c = np.polyder(c)
+        return np.polyval(c, at) / delta**deriv
+
+    out = np.empty(n)
+    for i in range(n):
+        if i < half:
+            out[i] = value(0, i)
+        elif i >= n - half:
+            out[i] = value(n - w, i)
+        elif w % 2:
+            out[i] = value(i - half, i)
+        else:
+            out[i] = value(i - half + 1, i + 0.5)
+    return out
+
+
+def comfortable(states: np.ndarray) -> bool:
+    n = len(states)
+    r8 = lambda v: np.round(v, 8)  # noqa: E731
+    heading = np.unwrap(states[:, H])
+    lon = r8(savgol(states[:, AX], n, 2))
+    lat = r8(savgol(states[:, AY], n, 2))
+    mag8 = r8(savgol(np.hypot(states[:, AX], states[:, AY]), 8, 2))
+    lon8 = r8(savgol(states[:, AX], 8, 2))
+    jerk = r8(savgol(mag8, n, 2, 1, DT))
+    lon_jerk = r8(savgol(lon8, n, 2, 1, DT))
+    yaw_rate = r8(savgol(heading, 5, 2, 1, DT))
+    yaw_acc = r8(savgol(heading, 5, 3, 2, DT))
+    checks = [((lon > -4.05) & (lon < 2.40)), np.abs(lat) < 4.89, np.abs(jerk) < 8.37, np.abs(lon_jerk) < 4.13,
+              np.abs(yaw_rate) < 0.95, np.abs(yaw_acc) < 1.93]
+    return bool(all(c.all() for c in checks))
+
+
+# ----------------------------------------------------------------------------- scorer
+
+
+def _box(x, y, h, length, width) -> Polygon:
+    c, s = np.cos(h), np.sin(h)
+    pts = [(x + lo * c - la * s, y + lo * s + la * c) for lo, la in
+           ((length / 2, width / 2), (-length / 2, width / 2), (-length / 2, -width / 2), (length / 2, -width / 2))]
+    return Polygon(pts)  # FL, RL, RR, FR
+
+
+def _ego_corners(state):
+    cx = state[X] + (FRONT - (FRONT + REAR) / 2) * np.cos(state[H])
+    cy = state[Y] + (FRONT - (FRONT + REAR) / 2) * np.sin(state[H])
+    return np.asarray(_box(cx, cy, state[H], FRONT + REAR, WIDTH).exterior.coords)[:4], (cx, cy)
+
+
+def _angle(ego, point) -> float:
+    vec = np.array([point[0] - ego[0], point[1] - ego[1]])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return float(np.arccos(np.dot(np.array([np.cos(ego[2]), np.sin(ego[2])]), vec / np.linalg.norm(vec))))
+
+
+def agent_track(poses: np.ndarray, n: int = 50) -> np.ndarray:
+    """41 poses, then constant velocity along the last segment up to ``n`` steps."""
+    poses = np.asarray(poses, dtype=np.float64)
+    out = np.empty((n, 3))
+    out[:41] = poses
+    for j in range(41, n):
+        out[j, :2] = poses[40, :2] + (poses[40, :2] - poses[39, :2]) * (j - 40)
+        out[j, 2] = poses[40, 2]
+    return out
+
+
+def score(scene, trajectories, simulate_states: bool = True) -> dict[str, np.ndarray]:
+    """NAVSIM's per-prediction scores of each candidate (K, 8, 3): each scored with the reference."""
+    ego = scene.ego
+    initial = np.zeros(9)
+    initial[VX], initial[VY] = ego.velocity
+    initial[AX], initial[AY] = ego.acceleration
+    initial[STEER] = ego.steering_angle
+    ref_states = simulate(interpolate(scene.reference_array), initial)
+    cand_states = [simulate(interpolate(t), initial) for t in trajectories]
+    if not simulate_states:
+        raise NotImplementedError("the reference follows NAVSIM, which always simulates")
+    states = np.stack([ref_states] + cand_states)  # the reference is proposal 0
+    p, n = states.shape[:2]
+    corners = np.zeros((p, n, 4, 2))
+    centers = np.zeros((p, n, 2))
+    for i in range(p):
+        for t in range(n):
+            corners[i, t], centers[i, t] = _ego_corners(states[i, t])
+    ego_polys = [[Polygon(corners[i, t]) for t in range(n)] for i in range(p)]
+
+    # Ego areas (strictly inside a polygon, as shapely's contains).
+    drivable = [Polygon(q) for q in scene.drivable_area] + [Polygon(q) for q in scene.intersections]
+    lanes = [Polygon(lane.polygon) for lane in scene.lanes]
+    inters = [Polygon(q) for q in scene.intersections]
+
+    def inside(polys, pts):
+        return np.array([shapely.contains_xy(q, pts[:, 0], pts[:, 1]) for q in polys]).reshape(len(polys), -1)
+
+    several = np.zeros((p, n), bool)
+    off_road = np.zeros((p, n), bool)
+    for i in range(p):
+        for t in range(n):
+            if lanes:
+                in_lane = inside(lanes, corners[i, t])  # (lanes, 4)
+                several[i, t] = (in_lane.sum(-1) > 0).sum() > 1 and np.all(in_lane.sum(-1) != 4)
+            off_road[i, t] = (inside(drivable, corners[i, t]).sum(0) > 0).sum() < 4
+
+    tracks = [agent_track(a.poses) for a in scene.agents]
+    agent_polys = [[_box(*tr[t], a.length, a.width) for a, tr in zip(scene.agents, tracks)] for t in range(50)]
+    trees = [STRtree(polys) if polys else None for polys in agent_polys]
+    first_speed = [np.hypot(*(np.asarray(a.poses[1][:2]) - np.asarray(a.poses[0][:2]))) / DT for a in scene.agents]
+    speeds = np.hypot(states[..., VX], states[..., VY])
+
+    # NC.
+    nc = np.ones(p)
+    collided = [set() for _ in range(p)]
+    for t in range(n):
+        if trees[t] is None:
+            break
+        for i in range(p):
+            for j in trees[t].query(ego_polys[i][t], predicate="intersects"):
+                if j in collided[i]:
+                    continue
+                agent, poly = scene.agents[j], agent_polys[t][j]
+                rear_axle = states[i, t, :3]
+                centroid = (poly.centroid.x, poly.centroid.y)
+                if speeds[i, t] <= 0.05:
+                    kind = "stopped_ego"
+                elif agent.type == "static" or first_speed[j] <= 0.05:
+                    kind = "stopped_track"
+                elif _angle(rear_axle, centroid) > np.deg2rad(150):
+                    kind = "rear"
+                elif LineString([corners[i, t, 0], corners[i, t, 3]]).intersects(poly):
+                    kind = "front"
+                else:
+                    kind = "lateral"
+                if kind in ("front", "stopped_track") or (kind == "lateral" and (several[i, t] or off_road[i, t])):
+                    nc[i] = min(nc[i], 0.5 if agent.type == "static" else 0.0)
+                else:
+                    collided[i].add(j)
+    dac = (~off_road.any(1)).astype(float)
+
+    # EP.
+    route = LineString(scene.route_array)
+    progress = np.array([max(route.project(Point(*centers[i, -1])) - route.project(Point(*centers[i, 0])), 0.0)
+                         for i in range(p)])
+
+    # TTC.
+    ttc = np.ones(p)
+    collided = [set() for _ in range(p)]
+    for t in range(n):
+        for s in (0, 3, 6, 9):
+            if trees[t + s] is None:
+                continue
+            for i in range(p):
+                shift = speeds[i, t] * s * DT * np.array([np.cos(states[i, t, H]), np.sin(states[i, t, H])])
+                for j in trees[t + s].query(Polygon(corners[i, t] + shift), predicate="intersects"):
+                    if j in collided[i] or speeds[i, t] < 5e-3:
+                        continue
+                    rear_axle = states[i, t, :3]
+                    c = agent_polys[t + s][j].centroid
+                    in_inter = any(Point(*rear_axle[:2]).within(q) for q in inters)
+                    ang = _angle(rear_axle, (c.x, c.y))
+                    if ang < np.deg2rad(30) or ((several[i, t] or off_road[i, t] or in_inter) and not ang > np.deg2rad(150)):
+                        ttc[i] = 0.0
+                    else:
+                        collided[i].add(j)
+
+    comfort = np.array([float(comfortable(states[i])) for i in range(p)])
+    out = {key: [] for key in ("nc", "dac", "ttc", "ep", "c", "pdms")}
+    for i in range(1, p):  # each candidate with the reference, as pdm_score()
+        pair = [0, i]
+        multi = nc[pair] * dac[pair]
+        raw = progress[pair] * multi
+        if raw.max() > 5.0:
+            ep = raw / raw.max()
+        else:
+            ep = np.where(multi == 0.0, 0.0, 1.0)
+        out["nc"].append(nc[i])
+        out["dac"].append(dac[i])
+        out["ttc"].append(ttc[i])
+        out["ep"].append(ep[1])
+        out["c"].append(comfort[i])
+        out["pdms"].append(nc[i] * dac[i] * (5 * ttc[i] + 5 * ep[1] + 2 * comfort[i]) / 12)
+    res = {key: np.asarray(val) for key, val in out.items()}
+    res["states"] = states[1:]
+    return res
