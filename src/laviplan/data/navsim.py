@@ -1,20 +1,31 @@
 """Convert NAVSIM v1.1 metric caches (and, optionally, devkit scenes) into our BEV scene schema.
 
-This is an optional extra: it needs the ``navsim`` devkit (and ``nuplan-devkit``) importable, and
-a metric cache built with NAVSIM's ``run_metric_caching.py`` (that step needs the nuPlan maps).
-``data_cards/navsim.md`` says how to install them and run the conversion. Without the devkit,
-:func:`convert_metric_cache` raises a clear error; the geometric helpers here are pure numpy.
+:func:`convert_metric_cache` reads a loaded ``MetricCache`` object by attribute access only, so
+it needs no import of the devkit; reading a cache folder (:func:`convert_cache_dir`) needs the
+``navsim`` devkit (and ``nuplan-devkit``) importable, and building a metric cache needs NAVSIM's
+``run_metric_caching.py`` and the nuPlan maps. ``data_cards/navsim.md`` says how to install them
+and run the conversion.
 
-What is taken from a metric cache (``MetricCache``; one per scene token):
+What is taken from a metric cache (one per scene token), as NAVSIM v1.1 defines its fields:
 
-- ``ego_state``: the t=0 rear-axle pose (the frame of the scene), velocity and acceleration;
-- ``observation``: the PDM observation (occupancy maps at 0.1 s): every tracked object's box
-  polygon per step -> an agent with 41 centre poses (steps where it is missing hold the nearest
-  known pose); traffic-light pseudo-objects are dropped (we have no traffic lights);
-- ``drivable_area_map``: its polygons (lanes, lane connectors, car parks) -> ``drivable_area``
-  and ``lanes`` (a lane's centerline is the long axis of its minimum rotated rectangle);
-- ``centerline``: the route centerline -> ``route``;
-- ``trajectory``: the PDM-Closed trajectory -> ``reference`` (as in NAVSIM's EP);
+- ``ego_state`` (nuPlan ``EgoState``): the t=0 rear-axle pose (the frame of the scene), the
+  rear-axle velocity and acceleration, and the tire steering angle;
+- ``observation`` (``PDMObservation``): ``observation[t]`` is the occupancy map (``PDMOccupancyMap``)
+  of step t at 0.1 s, whose ``tokens`` name box polygons looked up by token (``occupancy[token]``);
+  each polygon is an oriented box with corners front-left, rear-left, rear-right, front-right, so
+  every step gives the agent's centre and heading. ``unique_objects[token]`` (the tracked object
+  as it first appears) gives the type and the box length and width. Steps 0 .. 40 become the 41
+  poses; a token missing at a step holds its nearest known pose there. Types: vehicle,
+  pedestrian and bicycle keep their type, everything else is ``static``;
+- ``drivable_area_map`` (``PDMDrivableMap``): its ``tokens`` and ``map_types`` name polygons
+  looked up by token. LANE and LANE_CONNECTOR polygons become ``lanes`` (a lane's centerline is the
+  long axis of its minimum rotated rectangle); ROADBLOCK, DRIVABLE_AREA and CARPARK_AREA polygons
+  become ``drivable_area``; INTERSECTION polygons become ``intersections`` and are added to
+  ``drivable_area`` too (NAVSIM's drivable-area test uses ROADBLOCK, INTERSECTION, DRIVABLE_AREA and
+  CARPARK_AREA). Polygons are taken by their exterior ring (holes are filled);
+- ``centerline`` (``PDMPath``): its ``discrete_path`` -> ``route``;
+- ``trajectory`` (the PDM-Closed ``InterpolatedTrajectory``): its rear-axle poses at 0.5 .. 4 s ->
+  ``reference`` (NAVSIM's EP normalises by it);
 - the expert: the human future from a devkit ``Scene`` when one is given
   (``scene.get_future_trajectory(8)``), else the PDM-Closed trajectory.
 
@@ -31,10 +42,23 @@ import numpy as np
 
 from laviplan.metrics.geometry import wrap_angle
 
-__all__ = ["navsim_available", "to_local", "polygon_pose", "agent_tracks", "convert_metric_cache", "convert_cache_dir"]
+__all__ = [
+    "navsim_available",
+    "to_local",
+    "polygon_pose",
+    "box_pose",
+    "agent_tracks",
+    "convert_metric_cache",
+    "convert_cache_dir",
+]
 
 _COMMANDS = ("left", "straight", "right", "unknown")
 _TYPES = {"vehicle": "vehicle", "pedestrian": "pedestrian", "bicycle": "bicycle"}
+_LANE_LAYERS = ("LANE", "LANE_CONNECTOR")
+_DRIVABLE_LAYERS = ("ROADBLOCK", "DRIVABLE_AREA", "CARPARK_AREA")
+_INTERSECTION_LAYER = "INTERSECTION"
+_RED_LIGHT = "red_light"  # PDMObservation's token prefix of red-light pseudo-objects
+_N_STEPS = 41
 
 
 def navsim_available() -> bool:
@@ -71,7 +95,8 @@ def to_local(poses, origin) -> np.ndarray:
 
 
 def polygon_pose(coords) -> tuple[float, float, float, float, float]:
-    """Centre, heading (of the long side), length and width of a box polygon's exterior."""
+    """Centre, heading (of the long side, ambiguous by pi), length and width of a polygon's
+    minimum rotated rectangle."""
     import shapely
 
     rect = shapely.Polygon(coords).minimum_rotated_rectangle
@@ -82,92 +107,139 @@ def polygon_pose(coords) -> tuple[float, float, float, float, float]:
     return float(c[0]), float(c[1]), float(np.arctan2(long_[1], long_[0])), float(np.hypot(*long_)), float(np.hypot(*short))
 
 
-def agent_tracks(steps: list[dict[str, np.ndarray]], n: int = 41) -> dict[str, np.ndarray]:
+def box_pose(coords) -> tuple[float, float, float]:
+    """Centre and heading of a nuPlan box polygon, whose ring is front-left, rear-left, rear-right,
+    front-right (``OrientedBox.geometry``).
+
+    >>> box_pose([[2, 1], [-2, 1], [-2, -1], [2, -1], [2, 1]])   # heading 0, centre at the origin
+    (0.0, 0.0, 0.0)
+    >>> round(box_pose([[-1, 2], [-1, -2], [1, -2], [1, 2]])[2], 6)   # nose towards +y
+    1.570796
+    """
+    pts = np.asarray(coords, dtype=np.float64)[:4]
+    front, rear = (pts[0] + pts[3]) / 2, (pts[1] + pts[2]) / 2
+    c = pts.mean(0)
+    return float(c[0]), float(c[1]), float(np.arctan2(front[1] - rear[1], front[0] - rear[0]))
+
+
+def agent_tracks(steps: list[dict[str, np.ndarray]], n: int = _N_STEPS) -> dict[str, np.ndarray]:
     """Per-token (n, 3) pose tracks from per-step ``{token: (x, y, heading)}`` dicts.
 
-    A token missing at some steps holds its nearest known pose there; headings are kept continuous
-    (a box heading is ambiguous by pi, so each step picks the branch closest to the previous one).
+    A token missing at some steps holds its nearest known pose there.
 
-    >>> agent_tracks([{"a": np.array([0.0, 0, 0])}, {}, {"a": np.array([2.0, 0, np.pi])}], n=3)["a"][:, 0].tolist()
-    [0.0, 0.0, 2.0]
+    >>> agent_tracks([{"a": np.array([0.0, 0, 0])}, {}, {"a": np.array([2.0, 0, 1.0])}], n=3)["a"].tolist()
+    [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [2.0, 0.0, 1.0]]
     """
     tokens = sorted({t for st in steps[:n] for t in st})
     tracks = {}
     for tok in tokens:
-        known = [i for i in range(min(n, len(steps))) if tok in steps[i]]
+        known = np.array([i for i in range(min(n, len(steps))) if tok in steps[i]])
         arr = np.empty((n, 3))
         for i in range(n):
-            j = min(known, key=lambda k: abs(k - i))
-            arr[i] = steps[j][tok]
-        h = arr[:, 2].copy()
-        for i in range(1, n):
-            d = wrap_angle(h[i] - h[i - 1])
-            if abs(d) > np.pi / 2:
-                h[i] = h[i] - np.pi * np.sign(d)
-        arr[:, 2] = wrap_angle(h)
+            arr[i] = steps[int(known[np.argmin(np.abs(known - i))])][tok]
         tracks[tok] = arr
     return tracks
 
 
-def _xy(state) -> tuple[float, float, float]:
+def _xyh(state) -> tuple[float, float, float]:
     return float(state.x), float(state.y), float(state.heading)
 
 
-def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[str, Any]:
-    """One NAVSIM ``MetricCache`` (and optional devkit ``Scene``) -> a scene dict of our schema."""
-    _require_navsim()
+def _layer_name(layer) -> str:
+    return str(getattr(layer, "name", layer)).upper()
+
+
+def _rings(geom, origin) -> list[np.ndarray]:
+    """Exterior rings (local frame, closing point dropped) of a polygon or multipolygon."""
     import shapely
 
-    ego = cache.ego_state
-    origin = _xy(ego.rear_axle)
-    vel = ego.dynamic_car_state.rear_axle_velocity_2d
-    acc = ego.dynamic_car_state.rear_axle_acceleration_2d
-    obs = cache.observation
-    steps, sizes, kinds = [], {}, {}
-    for t in range(41):
-        occ = obs[t]
+    if not geom.is_valid:
+        geom = shapely.make_valid(geom)
+    out = []
+    for g in getattr(geom, "geoms", [geom]):
+        if g.geom_type != "Polygon" or g.area <= 1e-9:
+            continue
+        ring = to_local(np.asarray(g.exterior.coords)[:-1, :2], origin)
+        if len(ring) >= 3 and shapely.Polygon(ring).is_valid:
+            out.append(ring)
+    return out
+
+
+def _lane_centerline(ring: np.ndarray) -> list[list[float]]:
+    import shapely
+
+    rect = np.asarray(shapely.Polygon(ring).minimum_rotated_rectangle.exterior.coords)[:4]
+    e1, e2 = rect[1] - rect[0], rect[2] - rect[1]
+    if np.hypot(*e1) >= np.hypot(*e2):
+        line = [(rect[0] + rect[3]) / 2, (rect[1] + rect[2]) / 2]
+    else:
+        line = [(rect[0] + rect[1]) / 2, (rect[2] + rect[3]) / 2]
+    return np.asarray(line).tolist()
+
+
+def _agents(obs, origin) -> list[dict[str, Any]]:
+    steps: list[dict[str, np.ndarray]] = []
+    sizes: dict[str, tuple[float, float]] = {}
+    kinds: dict[str, str] = {}
+    for t in range(_N_STEPS):
+        occupancy = obs[t]
         step = {}
-        for i, tok in enumerate(occ.tokens):
-            if "red_light" in tok:
+        for tok in occupancy.tokens:
+            if _RED_LIGHT in tok:
                 continue
-            x, y, h, length, width = polygon_pose(np.asarray(occ[i].exterior.coords))
+            coords = np.asarray(occupancy[tok].exterior.coords)
             obj = obs.unique_objects.get(tok)
-            if obj is not None:  # the box heading is unambiguous
-                h = float(obj.box.center.heading)
+            if len(coords) == 5:  # an oriented box: front-left, rear-left, rear-right, front-right
+                x, y, h = box_pose(coords)
+                length, width = float(np.hypot(*(coords[0] - coords[1]))), float(np.hypot(*(coords[0] - coords[3])))
+            else:
+                x, y, h, length, width = polygon_pose(coords)
+            if obj is not None:
                 length, width = float(obj.box.length), float(obj.box.width)
             step[tok] = to_local([x, y, h], origin)
-            sizes[tok] = (length, width)
-            name = str(getattr(getattr(obj, "tracked_object_type", None), "fullname", "static")).lower()
-            kinds[tok] = _TYPES.get(name, "static")
+            sizes.setdefault(tok, (length, width))
+            kind = getattr(getattr(obj, "tracked_object_type", None), "fullname", "static")
+            kinds.setdefault(tok, _TYPES.get(str(kind).lower(), "static"))
         steps.append(step)
-    agents = [
+    return [
         {"id": tok, "type": kinds[tok], "length": sizes[tok][0], "width": sizes[tok][1], "poses": track.tolist()}
         for tok, track in agent_tracks(steps).items()
     ]
-    polys = []
-    dmap = cache.drivable_area_map
-    for i, tok in enumerate(dmap.tokens):
-        geom = dmap[i]
-        for g in getattr(geom, "geoms", [geom]):
-            ring = to_local(np.asarray(g.exterior.coords)[:-1], origin)
-            if shapely.Polygon(ring).is_valid and len(ring) >= 3:
-                polys.append((str(tok), ring))
-    lanes = []
-    for tok, ring in polys:
-        rect = np.asarray(shapely.Polygon(ring).minimum_rotated_rectangle.exterior.coords)[:4]
-        e1, e2 = rect[1] - rect[0], rect[2] - rect[1]
-        if np.hypot(*e1) >= np.hypot(*e2):
-            line = [(rect[0] + rect[3]) / 2, (rect[1] + rect[2]) / 2]
-        else:
-            line = [(rect[0] + rect[1]) / 2, (rect[2] + rect[3]) / 2]
-        lanes.append({"id": tok, "polygon": ring.tolist(), "centerline": np.asarray(line).tolist()})
-    route = to_local(np.array([_xy(s)[:2] for s in cache.centerline.discrete_path]), origin)
+
+
+def _map_polygons(dmap, origin) -> tuple[list, list, list]:
+    drivable, lanes, intersections = [], [], []
+    seen: dict[str, int] = {}
+    for tok, layer in zip(dmap.tokens, dmap.map_types):
+        name = _layer_name(layer)
+        if name not in _LANE_LAYERS + _DRIVABLE_LAYERS + (_INTERSECTION_LAYER,):
+            continue
+        for ring in _rings(dmap[tok], origin):
+            if name in _LANE_LAYERS:
+                lane_id = str(tok) if str(tok) not in seen else f"{tok}#{seen[str(tok)]}"
+                seen[str(tok)] = seen.get(str(tok), 0) + 1
+                lanes.append({"id": lane_id, "polygon": ring.tolist(), "centerline": _lane_centerline(ring)})
+            elif name == _INTERSECTION_LAYER:
+                intersections.append(ring.tolist())
+                drivable.append(ring.tolist())
+            else:
+                drivable.append(ring.tolist())
+    return drivable, lanes, intersections
+
+
+def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[str, Any]:
+    """One NAVSIM v1.1 ``MetricCache`` (and optional devkit ``Scene``) -> a scene dict of our schema."""
+    ego = cache.ego_state
+    origin = _xyh(ego.rear_axle)
+    vel = ego.dynamic_car_state.rear_axle_velocity_2d
+    acc = ego.dynamic_car_state.rear_axle_acceleration_2d
+    drivable, lanes, intersections = _map_polygons(cache.drivable_area_map, origin)
+    route = to_local(np.array([_xyh(s)[:2] for s in cache.centerline.discrete_path]), origin)
     t0 = cache.trajectory.start_time  # a nuPlan TimePoint
-    ref = []
-    for k in range(1, 9):
-        st = cache.trajectory.get_state_at_time(type(t0)(int(t0.time_us + 500_000 * k)))
-        ref.append(to_local(_xy(st.rear_axle), origin))
-    reference = np.asarray(ref)
+    reference = np.asarray([
+        to_local(_xyh(cache.trajectory.get_state_at_time(type(t0)(int(t0.time_us + 500_000 * k))).rear_axle), origin)
+        for k in range(1, 9)
+    ])
     command = "unknown"
     if devkit_scene is not None:
         expert = np.asarray(devkit_scene.get_future_trajectory(num_trajectory_frames=8).poses, dtype=np.float64)
@@ -181,12 +253,14 @@ def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[st
         "token": token,
         "dt": 0.1,
         "horizon": 4.0,
-        "ego": {"velocity": [float(vel.x), float(vel.y)], "acceleration": [float(acc.x), float(acc.y)]},
+        "ego": {"velocity": [float(vel.x), float(vel.y)], "acceleration": [float(acc.x), float(acc.y)],
+                "steering_angle": float(getattr(ego, "tire_steering_angle", 0.0))},
         "command": command,
-        "drivable_area": [ring.tolist() for _, ring in polys],
+        "drivable_area": drivable,
         "lanes": lanes,
         "route": route.tolist(),
-        "agents": agents,
+        "intersections": intersections,
+        "agents": _agents(cache.observation, origin),
         "expert": expert.tolist(),
         "reference": reference.tolist(),
     }

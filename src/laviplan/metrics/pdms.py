@@ -73,7 +73,6 @@ import numpy as np
 
 from laviplan.metrics.geometry import (
     agent_states_at,
-    box_corners,
     boxes_overlap,
     segment_box_overlap,
     wrap_angle,
@@ -324,7 +323,6 @@ def simulate_trajectories(
     t1, t2 = (m * (m - 1) / 2).sum(), (m * m * (m - 1) / 2).sum()
     u1 = ((m - 1) * m * (2 * m - 1) / 6).sum()
     u2 = (m * (m - 1) * m * (2 * m - 1) / 6).sum()
-    cn1, cn2 = nh, nh * (nh - 1) / 2  # C_N = q (v cn1 + w cn2)
     dn1, dn2 = nh * (nh - 1) / 2, (nh - 1) * nh * (2 * nh - 1) / 6  # D_N = q (v dn1 + w dn2)
     # Windowed curvature sums: K0[m] = sum_{j<m} kappa_j, K1[m] = sum_{j<m} j kappa_j and their
     # sums over m, as dot products of each 10-step window with fixed weights.
@@ -334,18 +332,28 @@ def simulate_trajectories(
     sums = np.ascontiguousarray((win @ weights).transpose(2, 1, 0))  # (6, n-1, K), time-major
     p0, p12, p3 = sums[0], sums[1] + sums[2], sums[3]
     k0n, k1n = sums[4], sums[5]
+    # Per step, the rollout terms are products of z = [v, w, v*v, v*w, w*w] with constant weights
+    # (one small matrix product, rows below) and with per-trajectory weights (per_step).
+    lin_weights = np.array([
+        [DT * nh, DT * s1, 0.0, 0.0, 0.0],  # DT * sum_m v_m (heading-error term of the lateral error)
+        [0.0, 0.0, DT * q * s1, DT * q * (t1 + s2), DT * q * t2],  # steering term of the lateral error
+        [q * nh, q * nh * (nh - 1) / 2, 0.0, 0.0, 0.0],  # steering term of the heading error
+        [0.0, 0.0, DT**2 * q * t1, DT**2 * q * (u1 + t2), DT**2 * q * u2],  # input -> lateral error
+        [DT * q * dn1, DT * q * dn2, 0.0, 0.0, 0.0],  # input -> heading error
+    ])
+    per_step = -np.stack([DT * k0n, DT * k1n, DT**2 * p0, DT**2 * p12, DT**2 * p3], axis=1)  # (n-1, 5, K)
     # Time-major reference arrays (rows are contiguous).
     xr, yr = np.ascontiguousarray(ref[..., 0].T), np.ascontiguousarray(ref[..., 1].T)
     hrt = np.ascontiguousarray(ref[..., 2].T)
     ch, sh = np.cos(hrt), np.sin(hrt)
     v_ref_t = np.ascontiguousarray(speed_ref[:, np.minimum(np.arange(n - 1) + nh, n - 2)].T)  # (n-1, K)
+    slow_ref = v_ref_t <= _STOP_V  # the stopping controller needs a slow reference (and a slow ego)
+    slow_any = slow_ref.any(axis=1)
     qa, qh = _Q_LAT[0], _Q_LAT[1]
     b_lon = nh * DT
     gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
     alpha_a = DT / (DT + _TAU_ACC)
-    alpha_s = DT / (DT + _TAU_STEER)
-    c_vc = (q * s1, q * (t1 + s2), q * t2)
-    c_ey = (DT**2 * q * t1, DT**2 * q * (u1 + t2), DT**2 * q * u2)
+    steer_step = DT * DT / (DT + _TAU_STEER)
     two_pi = 2 * np.pi
 
     x = np.zeros(k)
@@ -359,38 +367,40 @@ def simulate_trajectories(
     rows = {key: np.empty((n, k)) for key in keys}
     for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
         rows[key][0] = val
+    z = np.empty((5, k))
     for i in range(n - 1):
         # Longitudinal: one-step LQR towards the reference speed 1 s ahead, or the stopper.
-        v_ref = v_ref_t[i]
-        err = v_ref - v
+        err = v_ref_t[i] - v
         acc_cmd = gain_lon * err
-        stop = (v_ref <= _STOP_V) & (v <= _STOP_V)
-        any_stop = stop.any()
-        if any_stop:
+        stop = slow_ref[i] & (v <= _STOP_V) if slow_any[i] else None
+        if stop is not None:
             acc_cmd[stop] = _STOP_GAIN * err[stop]
-        # Lateral: error state w.r.t. the reference pose at step i.
+        # Lateral: error state w.r.t. the reference pose at step i, rolled out 10 steps.
         ey = ch[i] * (y - yr[i]) - sh[i] * (x - xr[i])
-        eh = (h - hrt[i] + np.pi) % two_pi - np.pi
-        w = acc_cmd * DT
-        vv, vw, ww = v * v, v * w, w * w
-        sum_v = nh * v + w * s1
-        sum_vc = c_vc[0] * vv + c_vc[1] * vw + c_vc[2] * ww
-        sum_vg = DT * (vv * p0[i] + vw * p12[i] + ww * p3[i])
-        x_ey = ey + DT * (eh * sum_v + steer * sum_vc - sum_vg)
-        x_eh = eh + steer * q * (v * cn1 + w * cn2) - DT * (v * k0n[i] + w * k1n[i])
-        x_eh = (x_eh + np.pi) % two_pi - np.pi
-        b_ey = c_ey[0] * vv + c_ey[1] * vw + c_ey[2] * ww
-        b_eh = DT * q * (v * dn1 + w * dn2)
+        eh = h - hrt[i]
+        eh -= two_pi * np.rint(eh / two_pi)
+        z[0] = v
+        np.multiply(acc_cmd, DT, out=z[1])
+        np.multiply(v, v, out=z[2])
+        np.multiply(v, z[1], out=z[3])
+        np.multiply(z[1], z[1], out=z[4])
+        lin = lin_weights @ z
+        per = z * per_step[i]
+        x_ey = ey + eh * lin[0] + steer * lin[1] + (per[2] + per[3] + per[4])
+        x_eh = eh + steer * lin[2] + (per[0] + per[1])
+        x_eh -= two_pi * np.rint(x_eh / two_pi)
+        b_ey, b_eh = lin[3], lin[4]
         steer_rate_cmd = (qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey * b_ey + qh * b_eh * b_eh + _R_LAT)
-        if any_stop:
+        if stop is not None:
             steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
         # Kinematic bicycle with first-order actuator lags, Euler step (old v, heading, steering).
         a = a + alpha_a * (acc_cmd - a)
-        x = x + v * np.cos(h) * DT
-        y = y + v * np.sin(h) * DT
+        v_dt = v * DT
+        x = x + v_dt * np.cos(h)
+        y = y + v_dt * np.sin(h)
         h = h + yaw * DT  # unwrapped inside the loop, wrapped on output
         v = v + a * DT
-        steer = np.clip(steer - alpha_s * DT * steer_rate_cmd, -_MAX_STEER, _MAX_STEER)
+        steer = np.minimum(np.maximum(steer - steer_step * steer_rate_cmd, -_MAX_STEER), _MAX_STEER)
         yaw = v * np.tan(steer) / WHEELBASE
         for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
             rows[key][i + 1] = val
@@ -434,6 +444,24 @@ def _phase_unwrap(headings: np.ndarray) -> np.ndarray:
     return headings - two_pi * adjust
 
 
+@lru_cache(maxsize=32)
+def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> np.ndarray:
+    """(n, n) matrix of ``scipy.signal.savgol_filter`` (mode ``interp``) on signals of length n.
+
+    The filter is linear in its input, so its matrix is the filter applied to the identity; one
+    matrix product then filters K signals at once with the same result as K filter calls (up to
+    floating-point rounding) at a fraction of the cost (scipy fits the edges with one least-squares
+    solve per call).
+    """
+    from scipy.signal import savgol_filter
+
+    window = min(window, n)
+    kwargs = {"deriv": deriv, "delta": delta} if deriv else {}
+    out = savgol_filter(np.eye(n), window_length=window, polyorder=poly, axis=-1, **kwargs)
+    out.flags.writeable = False
+    return out  # row j: the filtered j-th unit signal; filtered(y) = y @ out
+
+
 def comfort_metrics(states: dict[str, np.ndarray], dt: float = DT) -> dict[str, np.ndarray]:
     """NAVSIM v1.1's six comfort signals (K, T) of states with ``a``, ``heading`` and optionally
     ``ay`` (lateral acceleration, 0 when absent), each rounded to 8 decimals.
@@ -447,19 +475,18 @@ def comfort_metrics(states: dict[str, np.ndarray], dt: float = DT) -> dict[str, 
       with window 8, order 2, then differentiated with window T, order 2;
     - ``yaw_rate``: first derivative of the unwrapped heading, window 5, order 2;
     - ``yaw_acc``: second derivative of the unwrapped heading, window 5, order 3.
-    """
-    from scipy.signal import savgol_filter
 
+    An even window (8) is evaluated by scipy half a step late in the interior (the fit over
+    i - 3 .. i + 4 at i + 0.5), while the first and last four outputs come from the fits over the
+    first and last eight states at their own times.
+    """
     ax = np.asarray(states["a"], dtype=np.float64)
     ay = np.asarray(states["ay"], dtype=np.float64) if "ay" in states else np.zeros_like(ax)
     n = ax.shape[-1]
     delta = float(np.diff(np.arange(n, dtype=np.float64) * dt).mean())
 
     def smooth(y, window, poly, deriv=0):
-        window = min(window, n)
-        if deriv:
-            return np.round(savgol_filter(y, window_length=window, polyorder=poly, deriv=deriv, delta=delta, axis=-1), 8)
-        return np.round(savgol_filter(y, window_length=window, polyorder=poly, axis=-1), 8)
+        return np.round(y @ _savgol_operator(n, window, poly, deriv, delta if deriv else 1.0), 8)
 
     heading = _phase_unwrap(np.asarray(states["heading"], dtype=np.float64))
     return {
@@ -485,6 +512,23 @@ def _comfortable(states: dict[str, np.ndarray]) -> np.ndarray:
 # --------------------------------------------------------------------------- geometry
 
 
+def _ego_geometry(poses: np.ndarray):
+    """Box centres (..., 3), corners (..., 4, 2) (front-left, rear-left, rear-right, front-right)
+    and heading cosines and sines (...) of ego rear-axle poses (..., 3)."""
+    c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    centers = np.empty(poses.shape)
+    cx = centers[..., 0] = poses[..., 0] + CENTER_OFFSET * c
+    cy = centers[..., 1] = poses[..., 1] + CENTER_OFFSET * s
+    centers[..., 2] = poses[..., 2]
+    lc, ls, wc, ws = HALF_L * c, HALF_L * s, HALF_W * c, HALF_W * s
+    corners = np.empty(poses.shape[:-1] + (4, 2))
+    corners[..., 0, 0], corners[..., 0, 1] = cx + lc - ws, cy + ls + wc
+    corners[..., 1, 0], corners[..., 1, 1] = cx - lc - ws, cy - ls + wc
+    corners[..., 2, 0], corners[..., 2, 1] = cx - lc + ws, cy - ls - wc
+    corners[..., 3, 0], corners[..., 3, 1] = cx + lc + ws, cy + ls - wc
+    return centers, corners, c, s
+
+
 def ego_boxes(states) -> np.ndarray:
     """Ego box centre poses (..., 3) from rear-axle states (..., 3)."""
     s = np.asarray(states, dtype=np.float64)
@@ -494,38 +538,48 @@ def ego_boxes(states) -> np.ndarray:
     return c
 
 
+_CHUNK = 8  # time steps per chunk of the swept-box pre-filter
+
+
 def _overlap_hits(ego_c: np.ndarray, agents: np.ndarray, agent_half: np.ndarray):
     """Where ego boxes (K, M, 3) overlap agent boxes (M, N, 3) (half sizes (N, 2)): the index
     arrays ``(k, m, n)`` of every touching triple (sparse; the boxes touch or intersect).
 
-    Pre-filters: a (trajectory, agent) pair is examined only when their swept bounding boxes come
-    within the two box radii, and a step only when the centres do; the separating-axis test runs
-    on what is left.
+    Pre-filters: the M steps are cut into chunks of 8; a (trajectory, chunk, agent) triple is
+    examined only when the boxes' swept bounding boxes over the chunk come within the two box
+    radii, and a step only when the centres do; the separating-axis test runs on what is left.
     """
     empty = (np.zeros(0, int),) * 3
     k, m = ego_c.shape[:2]
     n = agents.shape[1]
-    if n == 0 or k == 0:
+    if n == 0 or k == 0 or m == 0:
         return empty
     radius = EGO_RADIUS + np.hypot(agent_half[:, 0], agent_half[:, 1])  # (N,)
-    ex, ey = ego_c[..., 0], ego_c[..., 1]  # per-column reductions are much faster than [..., :2]
-    e_lo = np.stack([ex.min(1), ey.min(1)], -1)  # (K, 2)
-    e_hi = np.stack([ex.max(1), ey.max(1)], -1)
-    ax, ay = agents[..., 0], agents[..., 1]
-    a_lo = np.stack([ax.min(0), ay.min(0)], -1)  # (N, 2)
-    a_hi = np.stack([ax.max(0), ay.max(0)], -1)
-    r = radius[None, :, None]
-    near = ((e_lo[:, None] <= a_hi[None] + r) & (e_hi[:, None] >= a_lo[None] - r)).all(-1)
-    kk, nn = np.nonzero(near)
+    n_chunks = -(-m // _CHUNK)
+    pad = n_chunks * _CHUNK - m  # padded steps repeat the last one; their hits are dropped
+    if pad:
+        ego_c = np.concatenate([ego_c, np.repeat(ego_c[:, -1:], pad, axis=1)], axis=1)
+        agents = np.concatenate([agents, np.repeat(agents[-1:], pad, axis=0)], axis=0)
+    e = ego_c.reshape(k, n_chunks, _CHUNK, 3)
+    a = agents.reshape(n_chunks, _CHUNK, n, 3)
+    r = radius[None, None, :]
+    near = np.ones((k, n_chunks, n), dtype=bool)
+    for axis in (0, 1):
+        ec, ac = e[..., axis], a[..., axis]
+        near &= ec.min(2)[:, :, None] <= ac.max(1)[None] + r
+        near &= ec.max(2)[:, :, None] >= ac.min(1)[None] - r
+    kk, cc, nn = np.nonzero(near)
     if kk.size == 0:
         return empty
-    e = ego_c[kk]  # (P, M, 3)
-    a = agents[:, nn].transpose(1, 0, 2)  # (P, M, 3)
-    dist = np.hypot(a[..., 0] - e[..., 0], a[..., 1] - e[..., 1])
-    pi, mi = np.nonzero(dist <= radius[nn][:, None])
+    ee = e[kk, cc]  # (P, CHUNK, 3)
+    aa = a[cc, :, nn]  # (P, CHUNK, 3)
+    dist = np.hypot(aa[..., 0] - ee[..., 0], aa[..., 1] - ee[..., 1])
+    pi, li = np.nonzero(dist <= radius[nn][:, None])
     if pi.size == 0:
         return empty
-    hit = boxes_overlap(e[pi, mi], (HALF_L, HALF_W), a[pi, mi], agent_half[nn[pi]])
+    hit = boxes_overlap(ee[pi, li], (HALF_L, HALF_W), aa[pi, li], agent_half[nn[pi]])
+    mi = cc[pi] * _CHUNK + li
+    hit &= mi < m
     return kk[pi[hit]], mi[hit], nn[pi[hit]]
 
 
@@ -710,8 +764,7 @@ def _score_valid(scene, cand: np.ndarray, simulate: bool, ignore_initial_contact
     st = simulate_trajectories(ref, **init) if simulate else _kinematics_from_poses(ref, **init)
     poses = np.stack([st["x"], st["y"], st["heading"]], axis=-1)  # (K+1, 41, 3)
     speed = np.hypot(st["v"], st["vy"])
-    centers = ego_boxes(poses)
-    corners = box_corners(poses, HALF_L, HALF_W, CENTER_OFFSET)  # (K+1, 41, 4, 2): FL, RL, RR, FR
+    centers, corners, cos_h, sin_h = _ego_geometry(poses)  # corners (K+1, 41, 4, 2): FL, RL, RR, FR
 
     # Off-road per step, and DAC.
     flat = corners.reshape(-1, 2)
@@ -728,7 +781,8 @@ def _score_valid(scene, cand: np.ndarray, simulate: bool, ignore_initial_contact
         if ignore_initial_contacts:
             keep[_overlap_hits(centers[:1, :1], ag[:, :1].transpose(1, 0, 2), scene.agent_sizes / 2)[2]] = False
         nc, collision_step = _no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off_road)
-        ttc = _time_to_collision(scene, ag, keep, poses[:k], speed[:k], centers[:k], corners[:k], off_road[:k])
+        ttc = _time_to_collision(scene, ag, keep, poses[:k], speed[:k], centers[:k], corners[:k], off_road[:k],
+                                 cos_h[:k], sin_h[:k])
 
     # EP: progress of the box centre along the route, against the reference's.
     route = scene.route_line
@@ -781,7 +835,7 @@ def _no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off
     return nc, collision_step
 
 
-def _time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road):
+def _time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road, cos_h, sin_h):
     """TTC (K,): ego boxes moved forward by 0, 0.3, 0.6, 0.9 s at the current speed, agents at the
     matching time; the first hit of each agent in (step, offset) order decides."""
     k = len(poses)
@@ -791,15 +845,17 @@ def _time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road
         return ttc
     steps = np.asarray(TTC_STEPS)
     ns = len(steps)
-    dxy = np.stack([np.cos(poses[..., 2]) * speed, np.sin(poses[..., 2]) * speed], -1)
-    proj = np.repeat(centers[:, :, None], ns, axis=2)  # (K, 41, 4, 3)
-    proj[..., :2] += dxy[:, :, None] * (steps * DT)[None, None, :, None]
-    tidx = np.arange(N_STATES)[:, None] + steps[None]  # (41, 4)
-    ag_t = ag.transpose(1, 0, 2)  # (50, N, 3)
-    hk, hm, hn = _overlap_hits(proj.reshape(k, N_STATES * ns, 3), ag_t[tidx].reshape(N_STATES * ns, n_agents, 3),
-                               scene.agent_sizes / 2)
-    sel = keep[hn] & (speed[hk, hm // ns] >= TTC_MIN_SPEED)
-    pk, pn, first = _first_hits(hk[sel], hm[sel], hn[sel], n_agents)
+    shift = (steps * DT)[None, :, None]  # (1, offsets, 1)
+    proj = np.empty((k, ns, N_STATES, 3))  # offset-major, so that each chunk of the pre-filter is one offset
+    proj[..., 0] = centers[:, None, :, 0] + (cos_h * speed)[:, None] * shift
+    proj[..., 1] = centers[:, None, :, 1] + (sin_h * speed)[:, None] * shift
+    proj[..., 2] = centers[:, None, :, 2]
+    tidx = steps[:, None] + np.arange(N_STATES)[None]  # (offsets, 41): the agents' step
+    ag_t = ag.transpose(1, 0, 2)[tidx].reshape(ns * N_STATES, n_agents, 3)
+    hk, hm, hn = _overlap_hits(proj.reshape(k, ns * N_STATES, 3), ag_t, scene.agent_sizes / 2)
+    ht, hs = hm % N_STATES, hm // N_STATES
+    sel = keep[hn] & (speed[hk, ht] >= TTC_MIN_SPEED)
+    pk, pn, first = _first_hits(hk[sel], (ht * ns + hs)[sel], hn[sel], n_agents)
     if pk.size == 0:
         return ttc
     pt, ps = first // ns, first % ns

@@ -11,6 +11,8 @@ do not take trl's ``completions`` signature and live in their own table
   agent box; :func:`scene_safety_reward` gets the overlaps from the PDM scorer's own geometry
   (``laviplan.metrics.pdms.collision_overlap`` on the trajectory interpolated to 0.1 s, t = 0.1 .. 4 s;
   raw occupancy overlap, no at-fault rules).
+- :func:`scene_pdms_reward`: the PDM score. It and :func:`scene_safety_reward` score a candidate
+  that is not (8, 3) or holds NaN or inf as a failure (PDMS 0, r_safe -1) and never raise for it.
 - :func:`smoothness_reward` (r_smooth): minus the mean jerk magnitude over a jerk scale.
 
 >>> import numpy as np
@@ -156,18 +158,31 @@ def scene_smoothness_reward(scene, trajectories, advice=None, jerk_scale: float 
 
 
 def scene_safety_reward(scene, trajectories, advice=None, **params) -> np.ndarray:
-    """r_safe for one scene, with the ego-agent overlaps from the PDM scorer's geometry."""
-    from laviplan.metrics.pdms import collision_overlap, interpolate_trajectories  # numpy + shapely
+    """r_safe for one scene, with the ego-agent overlaps from the PDM scorer's geometry.
 
-    states = interpolate_trajectories(np.asarray(trajectories, dtype=np.float64))  # (K, 41, 3) at 0.1 s
-    return safety_reward(collision_overlap(scene, states[:, 1:], dt=0.1, t0=0.1))  # t = 0 is given
+    A candidate that is not (8, 3) or holds NaN or inf scores -1 (overlap at every step); the
+    call never raises for such input.
+    """
+    from laviplan.metrics.pdms import check_trajectories, collision_overlap, interpolate_trajectories  # numpy + shapely
+
+    cand, reasons = check_trajectories(trajectories)
+    ok = np.array([r is None for r in reasons], dtype=bool)
+    out = np.full(len(cand), -1.0)
+    if ok.any():
+        states = interpolate_trajectories(cand[ok])  # (K, 41, 3) at 0.1 s
+        out[ok] = safety_reward(collision_overlap(scene, states[:, 1:], dt=0.1, t0=0.1))  # t = 0 is given
+    return out
 
 
 def scene_pdms_reward(scene, trajectories, advice=None, simulate: bool = True, **params) -> np.ndarray:
-    """The optional PDMS reward: the scene's PDM score of each trajectory (the project's scorer)."""
+    """The optional PDMS reward: the scene's PDM score of each trajectory (the project's scorer).
+
+    A candidate that is not (8, 3) or holds NaN or inf scores 0 (the scorer's ``invalid="fail"``);
+    the call never raises for such input.
+    """
     from laviplan.metrics.pdms import score_scene
 
-    return np.asarray(score_scene(scene, np.asarray(trajectories, dtype=np.float64), simulate=simulate)["pdms"], dtype=np.float64)
+    return np.asarray(score_scene(scene, trajectories, simulate=simulate, invalid="fail")["pdms"], dtype=np.float64)
 
 
 TrajectoryReward = Callable[..., np.ndarray]

@@ -5,7 +5,9 @@ Layouts (right-hand traffic, lanes 3.5 m wide, everything in the ego rear-axle f
 - ``straight``: 1-3 lanes in the ego direction, 0-2 oncoming lanes, optional parking strip;
 - ``curve``: the same road bending left or right (radius 30-120 m) after a short straight;
 - ``intersection``: a 4-way crossing 12-40 m ahead; the route turns left, right or goes straight
-  (the driving ``command``), sometimes behind a stop line with cross traffic.
+  (the driving ``command``), sometimes behind a stop line with cross traffic. The crossing box
+  (where the roads overlap) is the scene's ``intersections`` polygon, which switches on the PDM
+  score's intersection rule for TTC.
 
 Agents: lead vehicles (moving or stopped), vehicles in the other lanes, oncoming traffic, parked
 cars, crossing pedestrians, and work-zone objects (cones, a barrier) blocking the ego lane. Their
@@ -147,6 +149,7 @@ class _Layout:
     ego_lane: int = 0
     curve: float = 0.0
     x0: float = 0.0  # intersection centre distance
+    intersections: list[np.ndarray] = field(default_factory=list)  # INTERSECTION polygons (the box)
 
 
 def _lane_dict(lid: str, path: Path2D, lo: float, hi: float) -> dict[str, Any]:
@@ -291,7 +294,8 @@ def _intersection_layout(rng: np.random.Generator, stop: bool = False, turn: boo
     lanes.append(_lane_dict("connector", conn, 0, 1e9))
     s0 = _shift(ego, 0)
     lay = _Layout("intersection", drivable, lanes, ego, lane_paths, oncoming, None, cross, command=command,
-                  n_same=n_same, ego_lane=e, x0=x0)
+                  n_same=n_same, ego_lane=e, x0=x0,
+                  intersections=[_box(x0 - a_cross, x0 + a_cross, yc - a_ego, yc + a_ego)])
     lay.box_s = xe - back  # the route starts at x = back
     lay.stop_s = lay.box_s - 1.0
     lay._s0 = s0  # type: ignore[attr-defined]
@@ -594,6 +598,7 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
         "drivable_area": [np.round(p, 3).tolist() for p in lay.drivable],
         "lanes": lay.lanes,
         "route": np.round(route, 3).tolist(),
+        "intersections": [np.round(p, 3).tolist() for p in lay.intersections],
         "agents": [{"id": a.id, "type": a.type, "length": round(a.length, 3), "width": round(a.width, 3),
                     "poses": np.round(a.poses, 4).tolist()} for a in agents],
         "expert": np.round(expert, 4).tolist(),
