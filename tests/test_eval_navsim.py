@@ -62,3 +62,11 @@ def test_cli_table_and_exit_code(scenes_file, tmp_path):
                               "--predictions", str(preds), "--size", "128"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "v" / "second.png").stat().st_size > 1000
+
+
+def test_non_finite_prediction_exits_2_naming_the_token(scenes_file, tmp_path):
+    ok = {"token": "example", "trajectory": example_scene_dict()["expert"]}
+    bad = {"token": "second", "trajectory": [[float("nan"), 0.0, 0.0]] + ok["trajectory"][1:]}
+    preds = write_preds(tmp_path / "nan.jsonl", [ok, bad])  # json writes NaN, which json reads back
+    res = CliRunner().invoke(app, ["eval", "navsim", "--scenes", str(scenes_file), "--predictions", str(preds)])
+    assert res.exit_code == 2 and "token 'second'" in res.output and "finite" in res.output
