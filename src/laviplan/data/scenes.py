@@ -1,4 +1,4 @@
-"""BEV scenes: the JSONL schema of DESIGN.md section 3.3 as strict pydantic models.
+"""BEV scenes: the project's JSONL scene schema as strict pydantic models.
 
 All coordinates are metres in the ego rear-axle frame at t=0 (x forward, y left, heading in
 radians, counter-clockwise). One scene per line::

@@ -142,18 +142,19 @@ def agent_speeds_at(poses, times, dt: float = 0.1):
 
 
 def polyline_project(line, points):
-    """Arc length (M,) of the closest point on polyline ``line`` (S, 2) to each point (M, 2)."""
+    """Arc length (M,) of the closest point on polyline ``line`` (S, 2) to each point (M, 2)
+    (shapely's ``LineString.project``: ends clamp, the first of equally close segments wins)."""
     line = np.asarray(line, dtype=np.float64)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    a = line[:-1]
-    d = line[1:] - line[:-1]
-    seg_len = np.hypot(d[:, 0], d[:, 1])
+    ax, ay = line[:-1, 0], line[:-1, 1]
+    dx, dy = line[1:, 0] - ax, line[1:, 1] - ay
+    seg2 = dx * dx + dy * dy
+    seg_len = np.sqrt(seg2)
     cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-    rel = pts[:, None, :] - a[None]
-    tt = np.clip((rel * d[None]).sum(-1) / np.maximum(seg_len**2, 1e-12), 0.0, 1.0)
-    closest = a[None] + tt[..., None] * d[None]
-    dist2 = ((pts[:, None, :] - closest) ** 2).sum(-1)
-    j = np.argmin(dist2, axis=1)
+    rx, ry = pts[:, :1] - ax, pts[:, 1:] - ay  # (M, S)
+    tt = np.clip((rx * dx + ry * dy) / np.maximum(seg2, 1e-300), 0.0, 1.0)
+    ex, ey = rx - tt * dx, ry - tt * dy
+    j = np.argmin(ex * ex + ey * ey, axis=1)
     return cum[j] + tt[np.arange(len(pts)), j] * seg_len[j]
 
 

@@ -74,6 +74,7 @@ import numpy as np
 from laviplan.metrics.geometry import (
     agent_states_at,
     boxes_overlap,
+    polyline_project,
     segment_box_overlap,
     wrap_angle,
 )
@@ -541,46 +542,59 @@ def ego_boxes(states) -> np.ndarray:
 _CHUNK = 8  # time steps per chunk of the swept-box pre-filter
 
 
-def _overlap_hits(ego_c: np.ndarray, agents: np.ndarray, agent_half: np.ndarray):
-    """Where ego boxes (K, M, 3) overlap agent boxes (M, N, 3) (half sizes (N, 2)): the index
-    arrays ``(k, m, n)`` of every touching triple (sparse; the boxes touch or intersect).
+def _overlap_hits(ego: tuple, agents: tuple, agent_half: np.ndarray):
+    """Where ego boxes overlap agent boxes: the index arrays ``(k, m, n)`` of every touching
+    (trajectory, step, agent) triple (sparse; touching counts).
 
-    Pre-filters: the M steps are cut into chunks of 8; a (trajectory, chunk, agent) triple is
+    ``ego`` is the ego box centres' (x, y, heading), each (M, K) (time-major); ``agents`` the
+    agents' (x, y, heading), each (M, N); ``agent_half`` (N, 2) half lengths and widths.
+
+    Pre-filters: the M steps are cut into chunks of 8; a (chunk, trajectory, agent) triple is
     examined only when the boxes' swept bounding boxes over the chunk come within the two box
     radii, and a step only when the centres do; the separating-axis test runs on what is left.
     """
     empty = (np.zeros(0, int),) * 3
-    k, m = ego_c.shape[:2]
-    n = agents.shape[1]
+    m, k = ego[0].shape
+    n = agents[0].shape[1]
     if n == 0 or k == 0 or m == 0:
         return empty
     radius = EGO_RADIUS + np.hypot(agent_half[:, 0], agent_half[:, 1])  # (N,)
     n_chunks = -(-m // _CHUNK)
-    pad = n_chunks * _CHUNK - m  # padded steps repeat the last one; their hits are dropped
-    if pad:
-        ego_c = np.concatenate([ego_c, np.repeat(ego_c[:, -1:], pad, axis=1)], axis=1)
-        agents = np.concatenate([agents, np.repeat(agents[-1:], pad, axis=0)], axis=0)
-    e = ego_c.reshape(k, n_chunks, _CHUNK, 3)
-    a = agents.reshape(n_chunks, _CHUNK, n, 3)
-    r = radius[None, None, :]
-    near = np.ones((k, n_chunks, n), dtype=bool)
-    for axis in (0, 1):
-        ec, ac = e[..., axis], a[..., axis]
-        near &= ec.min(2)[:, :, None] <= ac.max(1)[None] + r
-        near &= ec.max(2)[:, :, None] >= ac.min(1)[None] - r
-    kk, cc, nn = np.nonzero(near)
-    if kk.size == 0:
+    m_pad = n_chunks * _CHUNK
+
+    def chunked(a):  # (M, X) -> (chunks, 8, X); padded steps repeat the last one (their hits are dropped)
+        out = np.empty((m_pad, a.shape[1]))
+        out[:m] = a
+        out[m:] = a[-1]
+        return out.reshape(n_chunks, _CHUNK, a.shape[1])
+
+    e = [chunked(a) for a in ego]
+    g = [chunked(a) for a in agents]
+    near = np.ones((n_chunks, k, n), dtype=bool)
+    for ec, gc in zip(e[:2], g[:2]):
+        near &= ec.min(1)[:, :, None] <= gc.max(1)[:, None, :] + radius
+        near &= ec.max(1)[:, :, None] >= gc.min(1)[:, None, :] - radius
+    cc, kk, nn = np.nonzero(near)
+    if cc.size == 0:
         return empty
-    ee = e[kk, cc]  # (P, CHUNK, 3)
-    aa = a[cc, :, nn]  # (P, CHUNK, 3)
-    dist = np.hypot(aa[..., 0] - ee[..., 0], aa[..., 1] - ee[..., 1])
-    pi, li = np.nonzero(dist <= radius[nn][:, None])
+    ex, ey = e[0][cc, :, kk], e[1][cc, :, kk]  # (P, 8)
+    gx, gy = g[0][cc, :, nn], g[1][cc, :, nn]  # (P, 8)
+    dx, dy = gx - ex, gy - ey
+    pi, li = np.nonzero(dx * dx + dy * dy <= (radius[nn] ** 2)[:, None])
     if pi.size == 0:
         return empty
-    hit = boxes_overlap(ee[pi, li], (HALF_L, HALF_W), aa[pi, li], agent_half[nn[pi]])
-    mi = cc[pi] * _CHUNK + li
+    pc, pk, pn = cc[pi], kk[pi], nn[pi]
+    e_pose = np.stack([ex[pi, li], ey[pi, li], e[2][pc, li, pk]], -1)
+    g_pose = np.stack([gx[pi, li], gy[pi, li], g[2][pc, li, pn]], -1)
+    hit = boxes_overlap(e_pose, (HALF_L, HALF_W), g_pose, agent_half[pn])
+    mi = pc * _CHUNK + li
     hit &= mi < m
-    return kk[pi[hit]], mi[hit], nn[pi[hit]]
+    return pk[hit], mi[hit], pn[hit]
+
+
+def _time_major(poses: np.ndarray) -> tuple:
+    """(x, y, heading) of poses (A, M, 3), each as an (M, A) array."""
+    return tuple(poses[..., i].T for i in range(3))
 
 
 def _first_hits(k_idx: np.ndarray, m_idx: np.ndarray, n_idx: np.ndarray, n_agents: int):
@@ -621,7 +635,7 @@ def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndar
         return np.zeros((k, t), dtype=bool)
     times = t0 + dt * np.arange(t)
     ag = agent_states_at(scene.agent_poses, times).transpose(1, 0, 2)  # (T, N, 3)
-    hk, hm, _ = _overlap_hits(ego_boxes(st), ag, scene.agent_sizes / 2)
+    hk, hm, _ = _overlap_hits(_time_major(ego_boxes(st)), tuple(ag[..., i] for i in range(3)), scene.agent_sizes / 2)
     out = np.zeros((k, t), dtype=bool)
     out[hk, hm] = True
     return out
@@ -752,8 +766,6 @@ def score_scene(
 
 def _score_valid(scene, cand: np.ndarray, simulate: bool, ignore_initial_contacts: bool) -> dict[str, Any]:
     """All scores and details of valid candidates (K, 8, 3); the reference is scored with them."""
-    import shapely
-
     k = len(cand)
     allt = np.concatenate([cand, scene.reference_array[None]], axis=0)  # reference scored last
     kk = k + 1
@@ -779,15 +791,14 @@ def _score_valid(scene, cand: np.ndarray, simulate: bool, ignore_initial_contact
         ag = agent_states_at(scene.agent_poses, DT * np.arange(N_STATES + TTC_STEPS[-1]))  # (N, 50, 3)
         keep = np.ones(len(scene.agents), dtype=bool)
         if ignore_initial_contacts:
-            keep[_overlap_hits(centers[:1, :1], ag[:, :1].transpose(1, 0, 2), scene.agent_sizes / 2)[2]] = False
+            keep[_overlap_hits(_time_major(centers[:1, :1]), _time_major(ag[:, :1]), scene.agent_sizes / 2)[2]] = False
         nc, collision_step = _no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off_road)
         ttc = _time_to_collision(scene, ag, keep, poses[:k], speed[:k], centers[:k], corners[:k], off_road[:k],
                                  cos_h[:k], sin_h[:k])
 
     # EP: progress of the box centre along the route, against the reference's.
-    route = scene.route_line
-    start = shapely.line_locate_point(route, shapely.points(centers[0, 0, :2]))
-    end = shapely.line_locate_point(route, shapely.points(centers[:, -1, :2]))
+    start = polyline_project(scene.route_array, centers[0, 0, :2])[0]
+    end = polyline_project(scene.route_array, centers[:, -1, :2])
     progress = np.clip(end - start, 0.0, None)
     multi = nc * dac
     raw = progress * multi
@@ -811,7 +822,7 @@ def _no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off
     half = scene.agent_sizes / 2
     nc = np.ones(kk)
     collision_step = np.full(kk, -1)
-    hk, hm, hn = _overlap_hits(centers, ag[:, :N_STATES].transpose(1, 0, 2), half)
+    hk, hm, hn = _overlap_hits(_time_major(centers), _time_major(ag[:, :N_STATES]), half)
     sel = keep[hn]
     pk, pn, pt = _first_hits(hk[sel], hm[sel], hn[sel], n_agents)
     if pk.size == 0:
@@ -845,14 +856,15 @@ def _time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road
         return ttc
     steps = np.asarray(TTC_STEPS)
     ns = len(steps)
-    shift = (steps * DT)[None, :, None]  # (1, offsets, 1)
-    proj = np.empty((k, ns, N_STATES, 3))  # offset-major, so that each chunk of the pre-filter is one offset
-    proj[..., 0] = centers[:, None, :, 0] + (cos_h * speed)[:, None] * shift
-    proj[..., 1] = centers[:, None, :, 1] + (sin_h * speed)[:, None] * shift
-    proj[..., 2] = centers[:, None, :, 2]
-    tidx = steps[:, None] + np.arange(N_STATES)[None]  # (offsets, 41): the agents' step
-    ag_t = ag.transpose(1, 0, 2)[tidx].reshape(ns * N_STATES, n_agents, 3)
-    hk, hm, hn = _overlap_hits(proj.reshape(k, ns * N_STATES, 3), ag_t, scene.agent_sizes / 2)
+    # Projected box centres, offset-major so that each chunk of the pre-filter is one offset:
+    # rows s * 41 + t, columns the K trajectories.
+    shift = (steps * DT)[:, None, None]  # (offsets, 1, 1)
+    proj_x = (centers[..., 0].T[None] + (cos_h * speed).T[None] * shift).reshape(ns * N_STATES, k)
+    proj_y = (centers[..., 1].T[None] + (sin_h * speed).T[None] * shift).reshape(ns * N_STATES, k)
+    proj_h = np.broadcast_to(centers[..., 2].T[None], (ns, N_STATES, k)).reshape(ns * N_STATES, k)
+    tidx = (steps[:, None] + np.arange(N_STATES)[None]).reshape(-1)  # the agents' step of each row
+    agents = tuple(ag[:, tidx, i].T for i in range(3))
+    hk, hm, hn = _overlap_hits((proj_x, proj_y, proj_h), agents, scene.agent_sizes / 2)
     ht, hs = hm % N_STATES, hm // N_STATES
     sel = keep[hn] & (speed[hk, ht] >= TTC_MIN_SPEED)
     pk, pn, first = _first_hits(hk[sel], (ht * ns + hs)[sel], hn[sel], n_agents)
