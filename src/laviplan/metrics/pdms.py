@@ -335,12 +335,17 @@ def simulate_trajectories(
     k0n, k1n = sums[4], sums[5]
     # Per step, the rollout terms are products of z = [v, w, v*v, v*w, w*w] with constant weights
     # (one small matrix product, rows below) and with per-trajectory weights (per_step).
-    lin_weights = np.array([
+    qa, qh = _Q_LAT[0], _Q_LAT[1]
+    to_lateral = np.array([0.0, 0.0, DT**2 * q * t1, DT**2 * q * (u1 + t2), DT**2 * q * u2])  # input -> lateral error
+    to_heading = np.array([DT * q * dn1, DT * q * dn2, 0.0, 0.0, 0.0])  # input -> heading error
+    lin_weights = np.stack([
         [DT * nh, DT * s1, 0.0, 0.0, 0.0],  # DT * sum_m v_m (heading-error term of the lateral error)
         [0.0, 0.0, DT * q * s1, DT * q * (t1 + s2), DT * q * t2],  # steering term of the lateral error
         [q * nh, q * nh * (nh - 1) / 2, 0.0, 0.0, 0.0],  # steering term of the heading error
-        [0.0, 0.0, DT**2 * q * t1, DT**2 * q * (u1 + t2), DT**2 * q * u2],  # input -> lateral error
-        [DT * q * dn1, DT * q * dn2, 0.0, 0.0, 0.0],  # input -> heading error
+        qa * to_lateral,
+        qh * to_heading,
+        to_lateral,
+        to_heading,
     ])
     per_step = -np.stack([DT * k0n, DT * k1n, DT**2 * p0, DT**2 * p12, DT**2 * p3], axis=1)  # (n-1, 5, K)
     # Time-major reference arrays (rows are contiguous).
@@ -350,24 +355,18 @@ def simulate_trajectories(
     v_ref_t = np.ascontiguousarray(speed_ref[:, np.minimum(np.arange(n - 1) + nh, n - 2)].T)  # (n-1, K)
     slow_ref = v_ref_t <= _STOP_V  # the stopping controller needs a slow reference (and a slow ego)
     slow_any = slow_ref.any(axis=1)
-    qa, qh = _Q_LAT[0], _Q_LAT[1]
     b_lon = nh * DT
     gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
     alpha_a = DT / (DT + _TAU_ACC)
     steer_step = DT * DT / (DT + _TAU_STEER)
+    yaw_step = DT / WHEELBASE
     two_pi = 2 * np.pi
 
-    x = np.zeros(k)
-    y = np.zeros(k)
-    h = np.zeros(k)
-    v = np.full(k, float(v0))
-    a = np.full(k, float(a0))
-    steer = np.full(k, float(steer0))
-    yaw = v * np.tan(steer) / WHEELBASE
-    keys = ("x", "y", "heading", "v", "a", "steer", "yaw_rate")
-    rows = {key: np.empty((n, k)) for key in keys}
-    for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
-        rows[key][0] = val
+    # States, time-major (n, K); each step writes row i + 1 in place.
+    keys = ("x", "y", "heading", "v", "a", "steer")
+    rows = {key: np.zeros((n, k)) for key in keys}
+    rows["v"][0], rows["a"][0], rows["steer"][0] = float(v0), float(a0), float(steer0)
+    x, y, h, v, a, steer = (rows[key][0] for key in keys)
     z = np.empty((5, k))
     for i in range(n - 1):
         # Longitudinal: one-step LQR towards the reference speed 1 s ahead, or the stopper.
@@ -390,22 +389,20 @@ def simulate_trajectories(
         x_ey = ey + eh * lin[0] + steer * lin[1] + (per[2] + per[3] + per[4])
         x_eh = eh + steer * lin[2] + (per[0] + per[1])
         x_eh -= two_pi * np.rint(x_eh / two_pi)
-        b_ey, b_eh = lin[3], lin[4]
-        steer_rate_cmd = (qa * b_ey * x_ey + qh * b_eh * x_eh) / (qa * b_ey * b_ey + qh * b_eh * b_eh + _R_LAT)
+        steer_rate_cmd = (lin[3] * x_ey + lin[4] * x_eh) / (lin[3] * lin[5] + lin[4] * lin[6] + _R_LAT)
         if stop is not None:
             steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
         # Kinematic bicycle with first-order actuator lags, Euler step (old v, heading, steering).
-        a = a + alpha_a * (acc_cmd - a)
         v_dt = v * DT
-        x = x + v_dt * np.cos(h)
-        y = y + v_dt * np.sin(h)
-        h = h + yaw * DT  # unwrapped inside the loop, wrapped on output
-        v = v + a * DT
-        steer = np.minimum(np.maximum(steer - steer_step * steer_rate_cmd, -_MAX_STEER), _MAX_STEER)
-        yaw = v * np.tan(steer) / WHEELBASE
-        for key, val in zip(keys, (x, y, h, v, a, steer, yaw)):
-            rows[key][i + 1] = val
+        x = np.add(x, v_dt * np.cos(h), out=rows["x"][i + 1])
+        y = np.add(y, v_dt * np.sin(h), out=rows["y"][i + 1])
+        h = np.add(h, yaw_step * v * np.tan(steer), out=rows["heading"][i + 1])  # unwrapped; wrapped on output
+        a = np.add(a, alpha_a * (acc_cmd - a), out=rows["a"][i + 1])
+        v = np.add(v, a * DT, out=rows["v"][i + 1])
+        steer = np.maximum(steer - steer_step * steer_rate_cmd, -_MAX_STEER)
+        steer = np.minimum(steer, _MAX_STEER, out=rows["steer"][i + 1])
     out = {key: rows[key].T for key in keys}
+    out["yaw_rate"] = out["v"] * np.tan(out["steer"]) / WHEELBASE
     out["heading"] = wrap_angle(out["heading"])
     out["vy"] = _initial_only(k, n, vy0)
     out["ay"] = _initial_only(k, n, ay0)
