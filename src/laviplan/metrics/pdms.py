@@ -31,6 +31,8 @@ The pipeline follows NAVSIM v1.1's ``pdm_score`` (simulator, scorer and comfort 
    it, or, for a lateral contact, when the ego is in several lanes or off-road. At fault scores 0
    against a vehicle, pedestrian or bicycle and 0.5 against a static object. Agents touching the
    ego at t=0 are scored like any other (``ignore_initial_contacts=True`` drops them instead).
+   The ego's speed, here and in TTC, is the norm of its velocity state (the scene's [vx, vy] at
+   t=0, the bicycle's speed after).
 4. Areas (per step, from the four ego corners, strictly inside a polygon): off-road when a
    corner lies in no drivable polygon (``drivable_area`` and ``intersections``); in several lanes
    when corners lie in more than one lane polygon and no lane holds all four. DAC = 0 when the
@@ -49,7 +51,8 @@ The pipeline follows NAVSIM v1.1's ``pdm_score`` (simulator, scorer and comfort 
 
 Deviations from NAVSIM v1.1 (measured effects in data_cards/navsim.md):
 
-- no driving-direction compliance (DDC; its weight in PDMS is 0);
+- no driving-direction compliance (DDC; its weight in PDMS is 0); no traffic lights (NAVSIM
+  v1.1's metric-cache observations hold none either);
 - the drivable area, lanes and intersections are the scene's polygons; polygons with holes are
   filled;
 - EP's reference is the scene's ``reference`` or, when null, the expert (NAVSIM: PDM-Closed),
