@@ -79,7 +79,6 @@ from laviplan.metrics.geometry import (
     boxes_overlap,
     polyline_project,
     segment_box_overlap,
-    wrap_angle,
 )
 
 __all__ = [
@@ -142,6 +141,11 @@ _MAX_STEER = np.pi / 3
 
 
 # --------------------------------------------------------------------------- trajectories
+
+
+def _principal(a: np.ndarray) -> np.ndarray:
+    """Angles to [-pi, pi) (nuPlan's ``principal_value``), without trigonometric functions."""
+    return a - 2 * np.pi * np.floor((a + np.pi) / (2 * np.pi))
 
 
 def check_trajectories(trajectories) -> tuple[np.ndarray, list[str | None]]:
@@ -208,16 +212,25 @@ def interpolate_trajectories(trajectories) -> np.ndarray:
     [0.0, 0.4, 0.8]
     """
     t = _as_trajectories(trajectories)
-    k = len(t)
-    full = np.concatenate([np.zeros((k, 1, 3)), t], axis=1)  # (K, 9, 3)
-    h = np.unwrap(full[..., 2], axis=1)
+    full = np.concatenate([np.zeros((len(t), 1, 3)), t], axis=1)  # (K, 9, 3)
+    weights = _interpolation_weights()
+    out = np.empty((len(t), N_STATES, 3))
+    out[..., 0] = full[..., 0] @ weights
+    out[..., 1] = full[..., 1] @ weights
+    out[..., 2] = _principal(np.unwrap(full[..., 2], axis=1) @ weights)
+    return out
+
+
+@lru_cache(maxsize=1)
+def _interpolation_weights() -> np.ndarray:
+    """(9, 41) linear-interpolation weights from the poses at 0, 0.5, .., 4 s to 0, 0.1, .., 4 s."""
     u = np.arange(N_STATES) / 5.0
     i = np.minimum(np.floor(u).astype(int), N_POSES - 1)
-    w = (u - i)[None, :]
-    out = np.empty((k, N_STATES, 3))
-    out[..., 0] = full[:, i, 0] * (1 - w) + full[:, i + 1, 0] * w
-    out[..., 1] = full[:, i, 1] * (1 - w) + full[:, i + 1, 1] * w
-    out[..., 2] = wrap_angle(h[:, i] * (1 - w) + h[:, i + 1] * w)
+    w = u - i
+    out = np.zeros((N_POSES + 1, N_STATES))
+    out[i, np.arange(N_STATES)] = 1 - w
+    out[i + 1, np.arange(N_STATES)] += w
+    out.flags.writeable = False
     return out
 
 
@@ -296,7 +309,7 @@ def tracker_reference_profiles(poses) -> tuple[np.ndarray, np.ndarray]:
     h = poses[:, :-1, 2]
     along = d[..., 0] * np.cos(h) + d[..., 1] * np.sin(h)
     speed = along @ _speed_fit_matrix(d.shape[1]).T
-    curvature = _fit_curvature(wrap_angle(d[..., 2]), speed)
+    curvature = _fit_curvature(_principal(d[..., 2]), speed)
     return speed, curvature
 
 
@@ -307,7 +320,8 @@ def simulate_trajectories(
 
     Returns (K, 41) arrays ``x, y, heading, v, vy, a, ay, steer, yaw_rate`` (rear-axle states,
     t = 0 .. 4 s; ``v``/``a`` longitudinal, ``vy``/``ay`` lateral: the initial values at t=0 and
-    0 afterwards, as the bicycle model has no lateral motion).
+    0 afterwards, as the bicycle model has no lateral motion) and ``cos_heading`` /
+    ``sin_heading`` (computed by the loop anyway, reused for the box geometry).
     """
     ref = np.asarray(ref, dtype=np.float64)
     k, n = ref.shape[:2]
@@ -366,10 +380,10 @@ def simulate_trajectories(
     two_pi = 2 * np.pi
 
     # States, time-major (n, K); each step writes row i + 1 in place.
-    keys = ("x", "y", "heading", "v", "a", "steer")
+    keys = ("x", "y", "heading", "v", "a", "steer", "cos_heading", "sin_heading")
     rows = {key: np.zeros((n, k)) for key in keys}
     rows["v"][0], rows["a"][0], rows["steer"][0] = float(v0), float(a0), float(steer0)
-    x, y, h, v, a, steer = (rows[key][0] for key in keys)
+    x, y, h, v, a, steer = (rows[key][0] for key in keys[:6])
     z = np.empty((5, k))
     for i in range(n - 1):
         # Longitudinal: one-step LQR towards the reference speed 1 s ahead, or the stopper.
@@ -397,16 +411,18 @@ def simulate_trajectories(
             steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
         # Kinematic bicycle with first-order actuator lags, Euler step (old v, heading, steering).
         v_dt = v * DT
-        x = np.add(x, v_dt * np.cos(h), out=rows["x"][i + 1])
-        y = np.add(y, v_dt * np.sin(h), out=rows["y"][i + 1])
+        x = np.add(x, v_dt * np.cos(h, out=rows["cos_heading"][i]), out=rows["x"][i + 1])
+        y = np.add(y, v_dt * np.sin(h, out=rows["sin_heading"][i]), out=rows["y"][i + 1])
         h = np.add(h, yaw_step * v * np.tan(steer), out=rows["heading"][i + 1])  # unwrapped; wrapped on output
         a = np.add(a, alpha_a * (acc_cmd - a), out=rows["a"][i + 1])
         v = np.add(v, a * DT, out=rows["v"][i + 1])
         steer = np.maximum(steer - steer_step * steer_rate_cmd, -_MAX_STEER)
         steer = np.minimum(steer, _MAX_STEER, out=rows["steer"][i + 1])
+    np.cos(h, out=rows["cos_heading"][-1])
+    np.sin(h, out=rows["sin_heading"][-1])
     out = {key: rows[key].T for key in keys}
     out["yaw_rate"] = out["v"] * np.tan(out["steer"]) / WHEELBASE
-    out["heading"] = wrap_angle(out["heading"])
+    out["heading"] = _principal(out["heading"])
     out["vy"] = _initial_only(k, n, vy0)
     out["ay"] = _initial_only(k, n, ay0)
     return out
@@ -513,10 +529,12 @@ def _comfortable(states: dict[str, np.ndarray]) -> np.ndarray:
 # --------------------------------------------------------------------------- geometry
 
 
-def _ego_geometry(poses: np.ndarray):
+def _ego_geometry(poses: np.ndarray, c: np.ndarray | None = None, s: np.ndarray | None = None):
     """Box centres (..., 3), corners (..., 4, 2) (front-left, rear-left, rear-right, front-right)
-    and heading cosines and sines (...) of ego rear-axle poses (..., 3)."""
-    c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
+    and heading cosines and sines (...) of ego rear-axle poses (..., 3) (cosines and sines are
+    computed unless given)."""
+    if c is None or s is None:
+        c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
     centers = np.empty(poses.shape)
     cx = centers[..., 0] = poses[..., 0] + CENTER_OFFSET * c
     cy = centers[..., 1] = poses[..., 1] + CENTER_OFFSET * s
@@ -643,17 +661,95 @@ def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndar
 
 def _inside_any(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Is each point (x, y) strictly inside at least one of the (prepared) polygons? (boundary
-    points are outside, as shapely's ``contains``)."""
+    points are outside, as shapely's ``contains``).
+
+    Many points (the DAC test of K x 41 x 4 corners) go through :func:`_inside_any_grid`, which
+    settles the points far from every polygon boundary on a grid and tests the rest exactly.
+    """
+    if x.size >= _GRID_MIN_POINTS:
+        return _inside_any_grid(polygons, x, y)
+    return _inside_any_exact(polygons, x, y)
+
+
+def _inside_any_exact(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     import shapely
 
-    out = np.zeros(x.shape, dtype=bool)
     if len(polygons) == 1:
         return shapely.contains_xy(polygons[0], x, y)
+    out = np.zeros(x.shape, dtype=bool)
     for poly in polygons:
         x0, y0, x1, y1 = poly.bounds
         idx = np.nonzero(~out & (x > x0) & (x < x1) & (y > y0) & (y < y1))[0]
         if idx.size:
             out[idx] = shapely.contains_xy(poly, x[idx], y[idx])
+    return out
+
+
+_GRID_MIN_POINTS = 4000
+_GRID_CELL = 0.25  # m
+_GRID_MAX_CELLS = 400_000
+
+
+def _inside_any_grid(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """:func:`_inside_any_exact`'s answer, with most points settled on a grid of 0.25 m cells.
+
+    Every polygon boundary is sampled at most one cell apart (both ends of each edge included), so
+    each boundary point lies in a cell next to (or holding) a sample; the cells holding samples,
+    dilated by two cells, are "dirty". A clean cell is then at least one cell width away from every
+    boundary, so all of it lies on one side: each run of clean cells along a grid row is settled by
+    one exact test of its first cell's centre. Points in clean cells take their run's answer;
+    points in dirty cells (within about 0.75 m of a boundary) are tested exactly.
+    """
+    x0, y0 = float(x.min()) - 3 * _GRID_CELL, float(y.min()) - 3 * _GRID_CELL
+    nx = int((float(x.max()) - x0) / _GRID_CELL) + 4
+    ny = int((float(y.max()) - y0) / _GRID_CELL) + 4
+    if nx * ny > _GRID_MAX_CELLS:
+        return _inside_any_exact(polygons, x, y)
+    # Boundary samples -> dirty cells.
+    dirty = np.zeros((ny, nx), dtype=bool)
+    x1, y1 = x0 + nx * _GRID_CELL, y0 + ny * _GRID_CELL
+    for poly in polygons:
+        for ring in [poly.exterior, *poly.interiors]:
+            pts = np.asarray(ring.coords)[:, :2]
+            a, b = pts[:-1], pts[1:]
+            near = ((np.minimum(a[:, 0], b[:, 0]) <= x1) & (np.maximum(a[:, 0], b[:, 0]) >= x0)
+                    & (np.minimum(a[:, 1], b[:, 1]) <= y1) & (np.maximum(a[:, 1], b[:, 1]) >= y0))
+            a, d = a[near], (b - a)[near]
+            if not len(a):
+                continue
+            n = np.ceil(np.hypot(d[:, 0], d[:, 1]) / _GRID_CELL).astype(int) + 1  # samples per edge
+            seg = np.repeat(np.arange(len(d)), n)
+            t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
+            sx = np.floor((a[seg, 0] + t * d[seg, 0] - x0) / _GRID_CELL).astype(int)
+            sy = np.floor((a[seg, 1] + t * d[seg, 1] - y0) / _GRID_CELL).astype(int)
+            keep = (sx >= 0) & (sx < nx) & (sy >= 0) & (sy < ny)
+            dirty[sy[keep], sx[keep]] = True
+    for _ in range(2):  # dilate by one cell (8-neighbourhood), twice
+        grown = dirty.copy()
+        grown[1:] |= dirty[:-1]
+        grown[:-1] |= dirty[1:]
+        dirty = grown.copy()
+        dirty[:, 1:] |= grown[:, :-1]
+        dirty[:, :-1] |= grown[:, 1:]
+    # Runs of clean cells along rows, each settled by its first cell.
+    clean = ~dirty
+    first = clean.copy()
+    first[:, 1:] &= dirty[:, :-1]
+    first, clean = first.ravel(), clean.ravel()
+    starts = np.nonzero(first)[0]
+    run = np.cumsum(first) - 1
+    cx = x0 + (starts % nx + 0.5) * _GRID_CELL
+    cy = y0 + (starts // nx + 0.5) * _GRID_CELL
+    cell = np.full(clean.size, -1, dtype=np.int8)  # -1 dirty, 0 outside, 1 inside
+    cell[clean] = _inside_any_exact(polygons, cx, cy)[run[clean]]
+    # Points.
+    ix = np.floor((x - x0) / _GRID_CELL).astype(int)
+    iy = np.floor((y - y0) / _GRID_CELL).astype(int)
+    where = cell[iy * nx + ix]
+    out = where == 1
+    near = np.nonzero(where < 0)[0]
+    if near.size:
+        out[near] = _inside_any_exact(polygons, x[near], y[near])
     return out
 
 
@@ -776,7 +872,7 @@ def _score_valid(scene, cand: np.ndarray, simulate: bool, ignore_initial_contact
     st = simulate_trajectories(ref, **init) if simulate else _kinematics_from_poses(ref, **init)
     poses = np.stack([st["x"], st["y"], st["heading"]], axis=-1)  # (K+1, 41, 3)
     speed = np.hypot(st["v"], st["vy"])
-    centers, corners, cos_h, sin_h = _ego_geometry(poses)  # corners (K+1, 41, 4, 2): FL, RL, RR, FR
+    centers, corners, cos_h, sin_h = _ego_geometry(poses, st.get("cos_heading"), st.get("sin_heading"))  # FL, RL, RR, FR
 
     # Off-road per step, and DAC.
     flat = corners.reshape(-1, 2)
