@@ -41,3 +41,12 @@ def recording_reward(completions, **kwargs):
     with open(path, "a") as fh:
         fh.write(json.dumps(record, default=str) + "\n")
     return [float(len(str(c))) for c in completions]
+
+
+def prompt_recorder(completions, id, trainer_state, **kwargs):
+    """A zero-weight reward that records, per process and global step, the prompt ids it scored
+    (one line per call to ``LAVIPLAN_TEST_RECORD``), for the multi-process tests."""
+    record = {"rank": int(os.environ.get("RANK", "0")), "step": trainer_state.global_step, "ids": list(id)}
+    with open(os.environ["LAVIPLAN_TEST_RECORD"], "a") as fh:
+        fh.write(json.dumps(record) + "\n")
+    return [0.0] * len(completions)

@@ -274,6 +274,17 @@ class MetricsLogger:
             fh.write(json.dumps(record, default=_json_default) + "\n")
 
     @staticmethod
+    def drop_after(path: str | os.PathLike, step: int) -> None:
+        """Keep only the records of steps ``<= step`` (a resumed run logs the later ones again)."""
+        p = Path(path)
+        if not p.is_file():
+            return
+        lines = [line for line in p.read_text(encoding="utf-8").splitlines() if line.strip()]
+        kept = [line for line in lines if json.loads(line).get("step", 0) <= step]
+        if len(kept) != len(lines):
+            write_text_atomic(p, "".join(line + "\n" for line in kept))
+
+    @staticmethod
     def read(path: str | os.PathLike) -> list[dict[str, Any]]:
         rows = []
         with open(path, encoding="utf-8") as fh:

@@ -341,19 +341,44 @@ class DiffusionPlanner(nn.Module):
     ):
         """Epsilon-MSE on ``batch["trajectory"]`` (B, H, 3, metres) -> ``(loss, {"loss": float})``.
 
+        The timesteps and noise are ``batch["t"]`` / ``batch["noise"]`` when given (a data-parallel
+        rank passes its slice of one global draw, see :meth:`training_noise`), else drawn from
+        ``generator``.
+
         With ``chain`` (and ``timesteps``, ``eta``) it returns :meth:`chain_log_probs` instead, so
         that RL gradients also flow through ``forward`` (what DDP wrappers synchronise).
         """
         if chain is not None:
             return self.chain_log_probs(batch, chain, timesteps, eta, sampler)
         x0 = self.traj_norm.normalize(batch["trajectory"].float())
-        b = x0.shape[0]
-        t = torch.randint(0, self.schedule.num_train_timesteps, (b,), generator=generator).to(x0.device)
-        noise = torch.randn(x0.shape, generator=generator).to(x0.device)
+        if "t" in batch and "noise" in batch:
+            t, noise = batch["t"], batch["noise"]
+        else:
+            t, noise = self.training_noise(x0.shape[0], generator)
+        t, noise = t.to(x0.device), noise.to(x0.device)
         x_t = self.schedule.add_noise(x0, noise, t)
         ctx, cvec = self.encode(batch)
         loss = F.mse_loss(self.denoise(x_t, t, ctx, cvec), noise)
         return loss, {"loss": float(loss.detach())}
+
+    def training_noise(self, n: int, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The timesteps (n,) and noise (n, H, 3) :meth:`forward` draws for ``n`` trajectories, on
+        the CPU and in the same order. Drawn for a global batch and sliced, rank r of W gets exactly
+        the rows a single process would use for the same samples."""
+        t = torch.randint(0, self.schedule.num_train_timesteps, (n,), generator=generator)
+        noise = torch.randn((n, self.config.horizon, self.config.pose_dim), generator=generator)
+        return t, noise
+
+    def sampling_noise(
+        self, n: int, num_steps: int, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x_T`` (n, H, 3) and the per-step noise (n, num_steps, H, 3) that :meth:`sample` with
+        eta > 0 draws for ``n`` chains, on the CPU and in the same order (x_T, then one draw per
+        step), for :meth:`sample`'s ``x_T`` / ``step_noise`` (sliced per data-parallel rank)."""
+        shape = (n, self.config.horizon, self.config.pose_dim)
+        x_T = torch.randn(shape, generator=generator)
+        steps = [torch.randn(shape, generator=generator) for _ in range(num_steps)]
+        return x_T, torch.stack(steps, dim=1)
 
     # ----------------------------------------------------------------- sampling
 
@@ -425,11 +450,13 @@ class DiffusionPlanner(nn.Module):
         sampler: SamplerConfig | None = None,
         x_T: torch.Tensor | None = None,
         num_samples: int = 1,
+        step_noise: torch.Tensor | None = None,
     ) -> SampleOutput:
         """DDIM sampling. ``eta = 0``: deterministic (evaluation); ``eta > 0``: stochastic, with log-probs.
 
         ``num_samples`` chains per condition (a GRPO group), returned contiguously: (B * G, ...).
-        Noise is drawn on the CPU from ``generator``, so a seed gives the same trajectory anywhere.
+        Noise is drawn on the CPU from ``generator``, so a seed gives the same trajectory anywhere;
+        ``x_T`` and ``step_noise`` (B * G, T, H, 3) replace those draws (:meth:`sampling_noise`).
         """
         s = sampler or self.config.sampler
         num_steps = num_steps or s.num_steps
@@ -449,7 +476,8 @@ class DiffusionPlanner(nn.Module):
                 x, eps, self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev), eta, self.config.clip_sample
             )
             if eta > 0:
-                z = torch.randn(shape, generator=generator).to(device).clamp(-s.noise_clip, s.noise_clip)
+                z = step_noise[:, i] if step_noise is not None else torch.randn(shape, generator=generator)
+                z = z.to(device).clamp(-s.noise_clip, s.noise_clip)
                 x = mean + sig_sample[i] * z
                 log_probs.append(gaussian_log_prob(x, mean, sig_logp[i]))
             else:

@@ -2,8 +2,8 @@
 
 * :func:`trainer_args`: the arguments every trl config shares, from the config sections of
   :mod:`laviplan.train.sections` (re-exported here);
-* the run directory on rank 0 only, shared with the other ranks (:func:`prepare_run`), the resolved
-  config written next to it, one seed for everything, and resume detection that refuses a resume
+* the run directory on rank 0 only, shared with the other ranks (:func:`prepare_run`, over
+  :func:`laviplan.train.launch.prepare_run_dir`), the resolved config written next to it, one seed for everything, and resume detection that refuses a resume
   request without a checkpoint (:func:`find_resume_checkpoint`);
 * :class:`JsonlMetricsCallback`: a ``TrainerCallback`` writing namespaced metrics
   (``train/loss``, ``train/rewards/format/mean``) to ``metrics.jsonl``, rank 0 only;
@@ -27,7 +27,8 @@ import re
 from pathlib import Path
 from typing import Any, Callable
 
-from laviplan.config import ConfigError, dump_config, make_run_dir, write_json_atomic, write_text_atomic
+from laviplan.config import ConfigError, MetricsLogger, dump_config, write_json_atomic, write_text_atomic
+from laviplan.train.launch import has_accelerator, is_main_process, prepare_run_dir
 from laviplan.train.sections import DataSection, LoraSection, ModelSection, RunSection, TrainSection
 
 logger = logging.getLogger(__name__)
@@ -59,26 +60,11 @@ __all__ = [
     "save_final",
     "read_data_section",
     "is_main_process",
+    "has_accelerator",
 ]
 
 
 # ----------------------------------------------------------------------------- run dir, seed, resume
-
-
-def is_main_process() -> bool:
-    """True on rank 0 (or without a distributed launch)."""
-    return int(os.environ.get("RANK", os.environ.get("LOCAL_RANK", "0"))) == 0
-
-
-def has_accelerator() -> bool:
-    """True when torch sees a CUDA (or other accelerator) device. Without one, runs use the CPU
-    explicitly, which is what makes a multi-process CPU launch a real gloo DDP run."""
-    import torch
-
-    acc = getattr(torch, "accelerator", None)
-    if acc is not None and hasattr(acc, "is_available"):
-        return bool(acc.is_available())
-    return torch.cuda.is_available()
 
 
 def seed_everything(seed: int) -> None:
@@ -91,30 +77,20 @@ def seed_everything(seed: int) -> None:
 def prepare_run(command: str, cfg: Any) -> Path:
     """Create (rank 0) or find the run directory and share its path with every rank.
 
-    Writes ``config.yaml`` (the resolved config) on rank 0. ``cfg`` needs ``name``, ``output_dir``,
-    ``output_root`` and ``resume``. Under ``accelerate launch`` the path is broadcast so all ranks
-    agree on one timestamped folder.
+    :func:`laviplan.train.launch.prepare_run_dir` (rank 0 makes the folder and writes
+    ``config.yaml``; every rank gets its path and checks it resolved the same config), plus, on
+    rank 0, the ``data`` section next to it (``laviplan_data.json``: the prompt, for evaluating
+    checkpoints of this run). On resume, metrics logged after the last complete checkpoint are
+    dropped from ``metrics.jsonl``, since the resumed run logs those steps again.
     """
-    from accelerate import PartialState
-    from accelerate.utils import broadcast_object_list
-
-    state = PartialState(cpu=not has_accelerator())
-    holder: list[Any] = [None]
-    if state.is_main_process:
-        try:
-            holder[0] = str(make_run_dir(command, cfg.name, cfg.output_dir, cfg.resume, cfg.output_root))
-        except ConfigError as exc:
-            holder[0] = exc
-    if state.num_processes > 1:
-        broadcast_object_list(holder, from_process=0)
-    if isinstance(holder[0], ConfigError):
-        raise holder[0]
-    run = Path(holder[0])
-    if state.is_main_process:
-        write_text_atomic(run / "config.yaml", dump_config(cfg))
+    run = prepare_run_dir(command, cfg)
+    if is_main_process():
         data = getattr(cfg, "data", None)
-        if isinstance(data, DataSection):  # the prompt, for evaluating checkpoints of this run
+        if isinstance(data, DataSection):
             write_json_atomic(run / DATA_CARD_FILE, data.model_dump(mode="json"))
+        ckpt = last_complete_checkpoint(run) if cfg.resume else None
+        if ckpt is not None:
+            MetricsLogger.drop_after(run / "metrics.jsonl", int(ckpt.name.split("-")[1]))
     return run
 
 

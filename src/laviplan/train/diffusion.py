@@ -9,6 +9,12 @@ Determinism and resume: the batch indices and the noise of step ``s`` come from 
 by ``(seed, s)``, so a run resumed from a checkpoint at step ``s`` continues exactly as the
 uninterrupted run would (model, AdamW state and step are in the checkpoint; no pickles).
 
+Multi-process (``accelerate launch``, DDP; gloo on the CPU): rank 0 alone makes the run folder
+and writes files; every rank draws the step's *global* batch and noise from the same ``(seed, s)``
+generators and keeps its slice, so W processes x batch b train like 1 process x batch W*b, and the
+logged metrics are averaged over the ranks. What "the same" means for each loop is in the
+docstrings of :func:`epsilon_mse_pretrain` and :func:`diffusion_grpo`.
+
 GRPO (:func:`diffusion_grpo`, in the style of DDPO / DPPO / ReCogDrive's DiffGRPO): per step, ``scenes_per_step`` scenes x ``G``
 stochastic DDIM chains (eta > 0) from the policy; rewards on the final x0; advantages
 ``(r - mean) / (std + eps)`` within each scene's group; a PPO-clip (or REINFORCE) loss per
@@ -33,7 +39,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
-from laviplan.config import ConfigError, MetricsLogger, dump_config, make_run_dir, write_json_atomic, write_text_atomic
+from laviplan.config import ConfigError, MetricsLogger, dump_config, write_json_atomic
 from laviplan.models.diffusion import NO_ADVICE, DiffusionPlanner
 from laviplan.models.diffusion_inputs import SceneTensors
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
@@ -162,20 +168,61 @@ def load_checkpoint(ckpt: Path, model: DiffusionPlanner, opt: torch.optim.Optimi
 
 
 
-def _resume(run_dir: Path, model, opt) -> int:
-    """Load the newest complete checkpoint of ``run_dir`` into ``model``/``opt``; its step, or 0."""
-    ckpt = latest_checkpoint(run_dir)
-    if ckpt is None:
+def _resume(accelerator, run_dir: Path, model, opt) -> int:
+    """Load the newest complete checkpoint of ``run_dir`` into ``model``/``opt``; its step, or 0.
+
+    Rank 0 picks the checkpoint and every rank loads that same one. Metrics logged after it (by a
+    run killed later) are dropped from ``metrics.jsonl``: the resumed run logs those steps again.
+    """
+    from accelerate.utils import broadcast_object_list
+
+    found = latest_checkpoint(run_dir)
+    holder = [str(found) if found is not None else None]
+    if accelerator.num_processes > 1:
+        broadcast_object_list(holder, from_process=0)
+    if holder[0] is None:
         return 0
+    ckpt = Path(holder[0])
     start = load_checkpoint(ckpt, model, opt)
+    if accelerator.is_main_process:
+        MetricsLogger.drop_after(Path(run_dir) / "metrics.jsonl", start)
     log.info("resumed from %s (step %d)", ckpt, start)
     return start
 
+
 def _start_run(command: str, cfg) -> Path:
-    run_dir = make_run_dir(command, cfg.name, cfg.output_dir, cfg.resume, root=cfg.output_root)
-    write_text_atomic(run_dir / "config.yaml", dump_config(cfg))
-    log.info("run folder %s\n%s", run_dir, dump_config(cfg))
+    """Rank 0 makes the run folder and writes ``config.yaml``; every rank gets its path."""
+    from laviplan.train.launch import is_main_process, prepare_run_dir
+
+    run_dir = prepare_run_dir(command, cfg)
+    if is_main_process():
+        log.info("run folder %s\n%s", run_dir, dump_config(cfg))
     return run_dir
+
+
+def _accelerator(mixed_precision: str):
+    """An ``accelerate.Accelerator``; without a GPU it runs on the CPU (gloo DDP under a launch)."""
+    from accelerate import Accelerator
+
+    from laviplan.train.launch import has_accelerator
+
+    return Accelerator(mixed_precision=mixed_precision, cpu=not has_accelerator())
+
+
+def _mean_over_ranks(accelerator, values: dict[str, float]) -> dict[str, float]:
+    """Each value averaged over the processes (every rank holds the same number of samples, so
+    the mean of the per-rank means is the mean over the global batch). Keys are sorted, so every
+    rank reduces them in the same order."""
+    if accelerator.num_processes == 1 or not values:
+        return dict(values)
+    keys = sorted(values)
+    local = torch.tensor([float(values[k]) for k in keys], dtype=torch.float64, device=accelerator.device)
+    return dict(zip(keys, accelerator.reduce(local, reduction="mean").tolist()))
+
+
+def _rank_rows(accelerator, per_rank: int) -> slice:
+    """This rank's rows of a global draw of ``per_rank x num_processes`` items."""
+    return slice(accelerator.process_index * per_rank, (accelerator.process_index + 1) * per_rank)
 
 
 def _progress(total: int, initial: int, desc: str, enabled: bool):
@@ -207,34 +254,46 @@ def eval_eps_mse(model: DiffusionPlanner, data: SceneTensors, seed: int, batch_s
 def epsilon_mse_pretrain(
     cfg: DiffusionPretrainConfig, train: SceneTensors, val: SceneTensors | None, run_dir: Path
 ) -> dict[str, Any]:
-    """Epsilon-MSE pretraining on ``train`` (expert trajectories, expert primitive as advice)."""
-    from accelerate import Accelerator
+    """Epsilon-MSE pretraining on ``train`` (expert trajectories, expert primitive as advice).
 
+    Data parallel: ``train.batch_size`` is per process. At each step every rank draws the same
+    global batch of ``batch_size x processes`` scenes, advice-dropout flags, timesteps and noise
+    from ``_step_rng(seed, step)`` and trains on its slice (rank r: rows ``r*b .. (r+1)*b``).
+    DDP averages the gradients, so W processes x batch b take the same step as 1 process x batch
+    W*b from the same seed: the same logged losses and the same parameters up to float rounding
+    (tested: 2 CPU processes vs 1). Logged losses are averaged over the ranks; rank 0 alone
+    evaluates, logs and writes checkpoints.
+    """
     t = cfg.train
-    accelerator = Accelerator(mixed_precision=t.mixed_precision)
+    accelerator = _accelerator(t.mixed_precision)
     torch.manual_seed(cfg.seed)
     model = DiffusionPlanner(cfg.model)
     model.traj_norm.fit(train.trajectory)
     model.ego_norm.fit(train.ego)
     opt = torch.optim.AdamW(model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-    start = _resume(run_dir, model, opt)
+    start = _resume(accelerator, run_dir, model, opt)
     model, opt = accelerator.prepare(model, opt)
     core: DiffusionPlanner = accelerator.unwrap_model(model)
-    metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=accelerator.is_main_process)
-    bar = _progress(t.steps, start, "diffusion pretrain", accelerator.is_main_process)
+    main = accelerator.is_main_process
+    metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=main)
+    bar = _progress(t.steps, start, "diffusion pretrain", main)
+    world_batch = t.batch_size * accelerator.num_processes
+    mine = _rank_rows(accelerator, t.batch_size)
     result: dict[str, Any] = {}
     model.train()
     t0, window = time.perf_counter(), []
     for step in range(start, t.steps):
         rng, gen = _step_rng(cfg.seed, step)
-        idx = rng.choice(len(train), size=t.batch_size, replace=len(train) < t.batch_size)
+        idx = rng.choice(len(train), size=world_batch, replace=len(train) < world_batch)
         for g in opt.param_groups:
             g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=True)
-        batch = train.batch(idx, accelerator.device)
+        batch = train.batch(idx[mine], accelerator.device)
         if t.advice_dropout > 0:
-            drop = torch.from_numpy(rng.random(len(idx)) < t.advice_dropout).to(accelerator.device)
+            drop = torch.from_numpy(rng.random(world_batch)[mine] < t.advice_dropout).to(accelerator.device)
             batch["advice"] = torch.where(drop, torch.full_like(batch["advice"], NO_ADVICE), batch["advice"])
-        loss, info = model(batch, generator=gen)
+        steps_t, noise = core.training_noise(world_batch, gen)
+        batch["t"], batch["noise"] = steps_t[mine], noise[mine]
+        loss, info = model(batch)
         accelerator.backward(loss)
         grad_norm = accelerator.clip_grad_norm_(model.parameters(), t.grad_clip)
         opt.step()
@@ -244,20 +303,22 @@ def epsilon_mse_pretrain(
         bar.update(1)
         bar.set_postfix(loss=f"{info['loss']:.4f}")
         if done % t.log_every == 0 or done == t.steps:
-            metrics.log({"step": done, "train/loss": float(np.mean(window)), "train/grad_norm": float(grad_norm),
+            mean_loss = _mean_over_ranks(accelerator, {"loss": float(np.mean(window))})["loss"]
+            metrics.log({"step": done, "train/loss": mean_loss, "train/grad_norm": float(grad_norm),
                          "train/lr": opt.param_groups[0]["lr"], "time_s": round(time.perf_counter() - t0, 2)})
-            result["train/loss"] = float(np.mean(window))
+            result["train/loss"] = mean_loss
             window = []
-        if val is not None and len(val) and (done % t.eval_every == 0 or done == t.steps):
+        if main and val is not None and len(val) and (done % t.eval_every == 0 or done == t.steps):
             result["eval/loss"] = eval_eps_mse(core, val, cfg.seed)
             metrics.log({"step": done, "eval/loss": result["eval/loss"]})
-        if accelerator.is_main_process and (done % t.save_every == 0 or done == t.steps):
+        if main and (done % t.save_every == 0 or done == t.steps):
             save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
     bar.close()
-    if accelerator.is_main_process:
+    if main:
         core.save_pretrained(run_dir / "model")
         result.update(steps=t.steps, model_dir=str(run_dir / "model"))
         write_json_atomic(run_dir / "metrics.json", result)
+    accelerator.wait_for_everyone()  # no rank returns before the final model is on disk
     return result
 
 
@@ -312,6 +373,29 @@ def evaluate_rewards(
     return res
 
 
+class GRPOObjective(torch.nn.Module):
+    """The policy's whole GRPO forward as one module call: the step log-probs of the stored chains
+    and, with ``bc_batch``, the behaviour-cloning epsilon-MSE on expert trajectories.
+
+    Under DDP, gradients are synchronised per forward/backward pair of the wrapped module: a
+    second forward through the wrapper (the BC term) before the single backward is outside that
+    contract (DDP's reducer expects one forward per backward, or ``find_unused_parameters``).
+    Both terms therefore run inside this one forward, and the sum of the losses gets one backward.
+    ``accelerator.no_sync`` would not help (the gradients must be reduced for this very step),
+    and ``find_unused_parameters`` would add a graph traversal per step for parameters that are
+    all used anyway.
+    """
+
+    def __init__(self, planner: DiffusionPlanner):
+        super().__init__()
+        self.planner = planner
+
+    def forward(self, cond, chain, timesteps, eta, sampler, bc_batch=None):
+        logp, means, sig = self.planner(cond, chain=chain, timesteps=timesteps, eta=eta, sampler=sampler)
+        bc = self.planner(bc_batch)[0] if bc_batch is not None else None
+        return logp, means, sig, bc
+
+
 def diffusion_grpo(
     cfg: DiffusionRFTConfig,
     train: SceneTensors,
@@ -320,11 +404,21 @@ def diffusion_grpo(
     val: SceneTensors | None = None,
     val_reward_fn: RewardFn | None = None,
 ) -> dict[str, Any]:
-    """GRPO of a copy of the pretrained head (``cfg.init_from``) against its frozen original."""
-    from accelerate import Accelerator
+    """GRPO of a copy of the pretrained head (``cfg.init_from``) against its frozen original.
 
+    Data parallel: ``train.scenes_per_step`` and ``train.bc_batch_size`` are per process. At each
+    step every rank draws the same global scene set, chain noise (``x_T`` and every denoising
+    step's noise), BC batch and BC noise from ``_step_rng(seed, step)`` and keeps its slice: rank
+    r owns scenes ``r*B .. (r+1)*B`` with all G chains of each, so a group (and its advantage
+    normalisation) never spans ranks. DDP averages the gradients of the per-rank mean losses, so
+    W processes x B scenes take the same step as 1 process x W*B scenes from the same seed (equal
+    up to float rounding; a reward that thresholds a trajectory can flip on such a difference, so
+    long runs drift apart like any two GRPO runs). The logged loss, KL, BC, reward means,
+    within-group std and clip fraction are averaged over the ranks; rank 0 alone evaluates, logs
+    and writes checkpoints.
+    """
     t, s = cfg.train, cfg.sampler
-    accelerator = Accelerator(mixed_precision=t.mixed_precision)
+    accelerator = _accelerator(t.mixed_precision)
     torch.manual_seed(cfg.seed)
     init = resolve_model_dir(cfg.init_from)
     policy = DiffusionPlanner.from_pretrained(init)
@@ -332,14 +426,19 @@ def diffusion_grpo(
         raise ConfigError(f"{init}: dropout must be 0 for GRPO (the old and new log-probs must agree)")
     reference = DiffusionPlanner.from_pretrained(init).requires_grad_(False).eval()
     opt = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-    start = _resume(run_dir, policy, opt)
-    policy, opt = accelerator.prepare(policy, opt)
+    start = _resume(accelerator, run_dir, policy, opt)
+    objective, opt = accelerator.prepare(GRPOObjective(policy), opt)
     reference.to(accelerator.device)
-    core: DiffusionPlanner = accelerator.unwrap_model(policy)
+    core: DiffusionPlanner = accelerator.unwrap_model(objective).planner
     device = accelerator.device
-    metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=accelerator.is_main_process)
-    bar = _progress(t.steps, start, "diffusion rft", accelerator.is_main_process)
-    B, G, T = min(t.scenes_per_step, len(train)), t.group_size, s.num_steps
+    main, world = accelerator.is_main_process, accelerator.num_processes
+    metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=main)
+    bar = _progress(t.steps, start, "diffusion rft", main)
+    B, G, T = min(t.scenes_per_step, len(train) // world), t.group_size, s.num_steps
+    if B < 1:
+        raise ConfigError(f"data.train_split: {len(train)} training scenes cannot be shared by {world} processes")
+    n_bc = min(t.bc_batch_size, len(train) // world)
+    scenes_mine, chains_mine, bc_mine = (_rank_rows(accelerator, n) for n in (B, B * G, n_bc))
     step_w = torch.tensor([t.step_discount ** (T - 1 - i) for i in range(T)], device=device)
     step_w = step_w / step_w.sum()
     result: dict[str, Any] = {}
@@ -347,7 +446,7 @@ def diffusion_grpo(
     t0 = time.perf_counter()
 
     def maybe_eval(done: int) -> None:
-        if val is None or val_reward_fn is None or not len(val):
+        if not main or val is None or val_reward_fn is None or not len(val):
             return
         ev = evaluate_rewards(core, val, val_reward_fn, eval_idx, cfg.seed, T)
         metrics.log({"step": done, **ev})
@@ -359,13 +458,15 @@ def diffusion_grpo(
         maybe_eval(0)
     for step in range(start, t.steps):
         rng, gen = _step_rng(cfg.seed, step)
-        idx = rng.choice(len(train), size=B, replace=False)
+        idx = rng.choice(len(train), size=world * B, replace=False)[scenes_mine]
         for g in opt.param_groups:
             g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=False)
         # 1. Sample G chains per scene with the current policy (eta > 0).
         cond = train.condition(idx, device)  # B scenes; the G chains of a scene share its encoding
-        policy.eval()
-        out = core.sample(cond, num_steps=T, eta=s.eta, generator=gen, sampler=s, num_samples=G)
+        objective.eval()
+        x_T, step_noise = core.sampling_noise(world * B * G, T, gen)
+        out = core.sample(cond, num_steps=T, eta=s.eta, sampler=s, num_samples=G,
+                          x_T=x_T[chains_mine], step_noise=step_noise[chains_mine])
         chain, old_logp = out.chain, out.log_probs
         # 2. Rewards on x0 and group-normalised advantages.
         traj = out.trajectory.cpu().numpy().reshape(B, G, *out.trajectory.shape[1:])
@@ -375,9 +476,15 @@ def diffusion_grpo(
         with torch.no_grad():
             ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
         # 3. Policy updates on the stored chains.
-        policy.train()
+        objective.train()
         for _ in range(t.ppo_epochs):
-            logp, means, sig = policy(cond, chain=chain, timesteps=out.timesteps, eta=s.eta, sampler=s)
+            bc_batch = None
+            if t.bc_coef > 0:
+                bc_idx = rng.choice(len(train), size=world * n_bc, replace=False)[bc_mine]
+                bc_batch = train.batch(bc_idx, device)
+                bc_t, bc_noise = core.training_noise(world * n_bc, gen)
+                bc_batch["t"], bc_batch["noise"] = bc_t[bc_mine], bc_noise[bc_mine]
+            logp, means, sig, bc = objective(cond, chain, out.timesteps, s.eta, s, bc_batch)
             ratio = torch.exp(logp - old_logp)
             a = adv[:, None]
             if t.loss == "ppo":
@@ -387,13 +494,12 @@ def diffusion_grpo(
             pg_loss = (pg * step_w).sum(1).mean()
             kl = (((means - ref_means) ** 2).sum(dim=(-1, -2)) / (2 * sig**2) * step_w).sum(1).mean()
             loss = pg_loss + t.kl_coef * kl
-            bc = torch.zeros((), device=device)
-            if t.bc_coef > 0:
-                bc_idx = rng.choice(len(train), size=min(t.bc_batch_size, len(train)), replace=False)
-                bc, _ = policy(train.batch(bc_idx, device), generator=gen)
+            if bc is None:
+                bc = torch.zeros((), device=device)
+            else:
                 loss = loss + t.bc_coef * bc
             accelerator.backward(loss)
-            grad_norm = accelerator.clip_grad_norm_(policy.parameters(), t.grad_clip)
+            grad_norm = accelerator.clip_grad_norm_(objective.parameters(), t.grad_clip)
             opt.step()
             opt.zero_grad(set_to_none=True)
         loss, pg_loss, kl, bc = (v.detach() for v in (loss, pg_loss, kl, bc))
@@ -401,8 +507,7 @@ def diffusion_grpo(
         bar.update(1)
         bar.set_postfix(reward=f"{rewards.mean():.3f}", kl=f"{float(kl):.3f}")
         if done % t.log_every == 0 or done == t.steps:
-            rec = {
-                "step": done,
+            local = {
                 "train/loss": float(loss),
                 "train/pg_loss": float(pg_loss),
                 "train/kl": float(kl),
@@ -410,26 +515,27 @@ def diffusion_grpo(
                 "train/reward": float(rewards.mean()),
                 "train/reward_std_in_group": float(rewards.std(axis=1).mean()),
                 "train/clip_frac": float(((ratio - 1).abs() > t.clip_range).float().mean()),
-                "train/grad_norm": float(grad_norm),
-                "time_s": round(time.perf_counter() - t0, 2),
             }
             for name in scored[0][1]:
-                rec[f"train/{name}"] = float(np.mean([c[name] for _, c in scored]))
+                local[f"train/{name}"] = float(np.mean([c[name] for _, c in scored]))
             if "safe" in scored[0][1]:
-                rec["train/collision_share"] = float(np.mean([c["safe"] < 0 for _, c in scored]))
+                local["train/collision_share"] = float(np.mean([c["safe"] < 0 for _, c in scored]))
+            rec = {"step": done, **_mean_over_ranks(accelerator, local), "train/grad_norm": float(grad_norm),
+                   "time_s": round(time.perf_counter() - t0, 2)}
             metrics.log(rec)
             result.update({k: v for k, v in rec.items() if k.startswith("train/")})
         if done % t.eval_every == 0 or done == t.steps:
             maybe_eval(done)
-        if accelerator.is_main_process and (done % t.save_every == 0 or done == t.steps):
+        if main and (done % t.save_every == 0 or done == t.steps):
             save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
     bar.close()
-    if accelerator.is_main_process:
+    if main:
         # The saved head samples deterministically (eta = 0) with the T it was refined with.
         core.config.sampler = s.model_copy(update={"eta": 0.0})
         core.save_pretrained(run_dir / "model")
         result.update(steps=t.steps, model_dir=str(run_dir / "model"), reference_dir=str(init))
         write_json_atomic(run_dir / "metrics.json", result)
+    accelerator.wait_for_everyone()  # no rank returns before the final model is on disk
     return result
 
 
@@ -448,12 +554,15 @@ def _load_split(data_cfg, split: str | None, key: str, raster_size: int, limit: 
 
 
 def run_diffusion_pretrain(cfg: DiffusionPretrainConfig) -> dict[str, Any]:
-    """``laviplan diffusion pretrain``: scenes -> run folder -> :func:`epsilon_mse_pretrain`."""
-    run_dir = _start_run("diffusion-pretrain", cfg)
+    """``laviplan diffusion pretrain``: launch check -> scenes -> run folder -> :func:`epsilon_mse_pretrain`."""
+    from laviplan.train.launch import check_launch
+
+    check_launch()
     _, train = _load_split(cfg.data, cfg.data.train_split, "data.train_split", cfg.model.raster_size, cfg.data.max_scenes)
     if train is None:
         raise ConfigError(f"data.train_split: no scenes with split '{cfg.data.train_split}' in {cfg.data.scenes}")
     _, val = _load_split(cfg.data, cfg.data.val_split, "data.val_split", cfg.model.raster_size)
+    run_dir = _start_run("diffusion-pretrain", cfg)
     log.info("pretraining on %d scenes (%d val)", len(train), len(val) if val is not None else 0)
     result = epsilon_mse_pretrain(cfg, train, val, run_dir)
     result["run_dir"] = str(run_dir)
@@ -461,18 +570,21 @@ def run_diffusion_pretrain(cfg: DiffusionPretrainConfig) -> dict[str, Any]:
 
 
 def run_diffusion_rft(cfg: DiffusionRFTConfig) -> dict[str, Any]:
-    """``laviplan diffusion rft``: scenes -> run folder -> :func:`diffusion_grpo` with :class:`SceneRewarder`."""
+    """``laviplan diffusion rft``: launch check -> scenes -> run folder -> :func:`diffusion_grpo` with
+    :class:`SceneRewarder`."""
     from laviplan.models.diffusion_config import DiTConfig
+    from laviplan.train.launch import check_launch
 
+    check_launch()
     init = resolve_model_dir(cfg.init_from)
     size = DiTConfig.model_validate(
         {k: v for k, v in json.loads((init / "config.json").read_text()).items() if k != "model_type"}
     ).raster_size
-    run_dir = _start_run("diffusion-rft", cfg)
     scenes, train = _load_split(cfg.data, cfg.data.train_split, "data.train_split", size, cfg.data.max_scenes)
     if train is None:
         raise ConfigError(f"data.train_split: no scenes with split '{cfg.data.train_split}' in {cfg.data.scenes}")
     val_scenes, val = _load_split(cfg.data, cfg.data.val_split, "data.val_split", size)
+    run_dir = _start_run("diffusion-rft", cfg)
     reward = SceneRewarder(scenes, train.actions, cfg.reward)
     val_reward = SceneRewarder(val_scenes, val.actions, cfg.reward) if val is not None else None
     result = diffusion_grpo(cfg, train, reward, run_dir, val, val_reward)

@@ -39,7 +39,7 @@ class _SceneRunConfig(RunSection):
 
 class PretrainTrainConfig(StrictModel):
     steps: int = Field(1000, ge=1, description="optimizer steps")
-    batch_size: int = Field(64, ge=1, description="scenes per step")
+    batch_size: int = Field(64, ge=1, description="scenes per step and process (global batch: batch_size x processes)")
     lr: float = Field(1e-3, gt=0.0, description="AdamW learning rate (cosine decay to 10% after warm-up)")
     weight_decay: float = Field(1e-4, ge=0.0, description="AdamW weight decay")
     warmup_steps: int = Field(50, ge=0, description="linear warm-up steps")
@@ -80,7 +80,7 @@ class RewardWeights(StrictModel):
 
 class RFTTrainConfig(StrictModel):
     steps: int = Field(200, ge=1, description="GRPO steps (each: sample, score, update)")
-    scenes_per_step: int = Field(8, ge=1, description="scenes per step")
+    scenes_per_step: int = Field(8, ge=1, description="scenes per step and process (each with its G chains)")
     group_size: int = Field(8, ge=2, description="G chains per scene (ReCogDrive: 8)")
     loss: Literal["ppo", "reinforce"] = Field("ppo", description="PPO-clip per denoising step, or REINFORCE")
     ppo_epochs: int = Field(2, ge=1, description="updates on each batch of chains (1 for REINFORCE)")
@@ -90,7 +90,7 @@ class RFTTrainConfig(StrictModel):
     )
     kl_coef: float = Field(0.05, ge=0.0, description="per-step Gaussian KL to the frozen reference")
     bc_coef: float = Field(0.1, ge=0.0, description="behaviour cloning: epsilon-MSE on expert trajectories")
-    bc_batch_size: int = Field(32, ge=1, description="expert trajectories per BC term")
+    bc_batch_size: int = Field(32, ge=1, description="expert trajectories per BC term and process")
     adv_eps: float = Field(1e-4, gt=0.0, description="added to the group std of the advantage")
     lr: float = Field(1e-4, gt=0.0, description="AdamW learning rate (constant after warm-up)")
     weight_decay: float = Field(0.0, ge=0.0, description="AdamW weight decay")

@@ -5,7 +5,14 @@
   ``time/step``).
 * :class:`RewardMonitor`: wraps the reward functions given to trl; logs the reward std *within*
   groups (``reward_group_std``: 0 means no learning signal) and the share of well-formed
-  completions (``completions/well_formed``).
+  completions (``completions/well_formed``), both over the completions of *all* processes.
+
+Under ``accelerate launch``, trl (1.20) already reduces its own metrics over the processes: it
+gathers every reward before computing the group advantages and the ``rewards/*/mean`` / ``reward``
+/ ``reward_std`` logs, and reduces ``kl``, ``entropy`` and the clip ratios with a global masked
+mean. Values handed to its ``log_metric`` are only averaged over the processes, so the monitor
+gathers the per-completion totals and flags itself and computes its statistics on the whole
+generation batch. The ``time/*`` split is rank 0's own.
 """
 
 from __future__ import annotations
@@ -100,6 +107,18 @@ def _nan(v: Any) -> float:
     return float("nan") if v is None else float(v)
 
 
+def _gather_across_ranks(values: list[float]) -> list[float]:
+    """``values`` of every process, concatenated in rank order (accelerate's ``gather_object``);
+    ``values`` itself without a multi-process launch. Every rank must call it, in the same order."""
+    import torch.distributed as dist
+
+    if not (dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1):
+        return values
+    from accelerate.utils import gather_object
+
+    return list(gather_object(list(values)))
+
+
 class RewardMonitor:
     """Wraps trl reward functions to time them and to log group statistics.
 
@@ -168,10 +187,14 @@ class RewardMonitor:
                 totals.append(float("nan"))
             else:
                 totals.append(sum(w * v for w, v in vals if not math.isnan(v)))
-        stats = {"reward_group_std": self.group_std(totals)}
+        # Under a multi-process launch each rank scores its own completions: gather them (in rank
+        # order, which is trl's layout, so a prompt's completions stay adjacent) and compute the
+        # statistics over the whole generation batch, as trl does for its reward means.
+        stats = {"reward_group_std": self.group_std(_gather_across_ranks(totals))}
         if self.well_formed is not None:
-            flags = self.well_formed(**kwargs)
-            stats["completions/well_formed"] = sum(1.0 for f in flags if f is not None and f > 0) / max(1, len(flags))
+            flags = [1.0 if f is not None and f > 0 else 0.0 for f in self.well_formed(**kwargs)]
+            flags = _gather_across_ranks(flags)
+            stats["completions/well_formed"] = sum(flags) / max(1, len(flags))
         self.last = stats
         log_metric = kwargs.get("log_metric")
         if callable(log_metric):

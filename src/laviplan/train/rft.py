@@ -21,6 +21,20 @@ What is logged per step (``metrics.jsonl``; trl's names, namespaced ``train/...`
     ``time/generation``, ``time/reward``, ``time/optimisation``, ``time/step`` (seconds per
     optimiser step, averaged over the logging window). The monitors are in
     :mod:`laviplan.train.monitoring`.
+
+Several processes (``accelerate launch``, DDP; gloo on the CPU)
+    ``train.per_device_batch_size`` counts completions per process, and the config requires it
+    (times the steps per generation) to be a multiple of ``grpo.num_generations``, so each
+    process holds whole groups. trl's sampler draws the prompts of a generation batch with the
+    run's seed on every process and deals consecutive groups to consecutive processes, and trl
+    gathers all rewards before normalising the advantages within each group. Hence W processes x
+    b completions see the same prompts at every global step as 1 process x W*b completions from
+    the same seed, with the same advantage formula over whole groups; only the sampled
+    completions differ (trl seeds each process's sampling with seed + rank), so the models agree
+    *up to sampling* and the reward means agree within sampling noise (tested on 2 CPU
+    processes). Every metric in ``metrics.jsonl`` is over all processes' completions (trl reduces
+    its own; :class:`~laviplan.train.monitoring.RewardMonitor` gathers for its two) and is
+    written once per logging step, by rank 0.
 """
 
 from __future__ import annotations
@@ -183,8 +197,10 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
         write_metrics,
         write_model_card,
     )
+    from laviplan.train.launch import check_launch
 
-    # 1. inputs: every config error before a run dir exists or a model loads
+    # 1. launch and inputs: every config error before a run dir exists or a model loads
+    check_launch()
     resolve_model_path(cfg.model.name_or_path)
     inherit_prompt(cfg)
     rewards = build_reward_functions(cfg)

@@ -66,8 +66,10 @@ def run_sft(cfg: SFTRunConfig) -> Path:
     from trl import SFTConfig, SFTTrainer
 
     from laviplan.models.vlm import load_processor, load_vlm, model_family, resolve_model_path, wrap_collator_for
+    from laviplan.train.launch import check_launch
 
-    # 1. inputs: fail fast, before any model loads
+    # 1. launch and inputs: fail fast, before any model loads
+    check_launch()
     model_path = resolve_model_path(cfg.model.name_or_path)
     train_ds = build_dataset(cfg.data, cfg.seed, with_completion=True)
 
