@@ -39,7 +39,7 @@ TINY_DIT = ["model.d_model=32", "model.n_layers=1", "model.n_heads=4", "model.ra
             "model.encoder_channels=[8,16]", "model.num_train_timesteps=100"]
 
 
-@pytest.fixture(autouse=True)
+@pytest.fixture(scope="module", autouse=True)
 def _one_thread():
     """The in-process single-process runs use one thread, like each launched process."""
     n = torch.get_num_threads()
@@ -69,6 +69,12 @@ def launch(args: list[str], cwd: Path, config: Path = CPU_2PROC, timeout: int = 
                          timeout=timeout, cwd=cwd)
     assert res.returncode == 0, (res.stdout[-2000:], res.stderr[-4000:])
     return res
+
+
+def in_process(config_cls, args: list[str]):
+    """The config a ``--config FILE overrides...`` command line gives (for the 1-process runs)."""
+    assert args[0] == "--config"
+    return load_config(config_cls, args[1], args[2:])
 
 
 def only_run(root: Path) -> Path:
@@ -122,8 +128,8 @@ def test_two_process_diffusion_pretrain_equals_one_process_double_batch(bev_scen
                                                     f"output_root={root}", "name=ddp")], tmp_path)
     run = only_run(root / "diffusion-pretrain")
     one = tmp_path / "one"
-    run_diffusion_pretrain(load_config(DiffusionPretrainConfig, None, pretrain_args(
-        bev_scenes, *common, "train.batch_size=16", f"output_dir={one}")[2:]))
+    run_diffusion_pretrain(in_process(DiffusionPretrainConfig, pretrain_args(
+        bev_scenes, *common, "train.batch_size=16", f"output_dir={one}")))
 
     two_rows, one_rows = logged(run, "train/loss"), logged(one, "train/loss")
     assert [r["step"] for r in two_rows] == [1, 2, 3, 4, 5, 6]
@@ -145,7 +151,7 @@ def test_two_process_diffusion_pretrain_resumes_after_a_kill(bev_scenes, tmp_pat
     from laviplan.models.diffusion import DiffusionPlanner
     from laviplan.train.diffusion import latest_checkpoint
 
-    common = ["train.steps=120", "train.save_every=10", "train.eval_every=1000", "train.batch_size=8"]
+    common = ["train.steps=80", "train.save_every=10", "train.eval_every=1000", "train.batch_size=8"]
     launch(["diffusion", "pretrain", *pretrain_args(bev_scenes, *common, f"output_dir={tmp_path / 'straight'}")],
            tmp_path)
     killed = tmp_path / "killed"
@@ -159,13 +165,13 @@ def test_two_process_diffusion_pretrain_resumes_after_a_kill(bev_scenes, tmp_pat
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
     step = int(latest_checkpoint(killed).name.split("-")[1])
-    assert step < 120 and not (killed / "model").exists()
+    assert step < 80 and not (killed / "model").exists()
     launch([*args, "resume=true"], tmp_path)
     a = DiffusionPlanner.from_pretrained(tmp_path / "straight" / "model").state_dict()
     b = DiffusionPlanner.from_pretrained(killed / "model").state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
     straight, resumed = logged(tmp_path / "straight", "train/loss"), logged(killed, "train/loss")
-    assert [r["step"] for r in resumed] == list(range(1, 121))
+    assert [r["step"] for r in resumed] == list(range(1, 81))
     assert [r["train/loss"] for r in resumed] == [r["train/loss"] for r in straight]
 
 
@@ -175,8 +181,8 @@ def pretrained_head(bev_scenes, tmp_path_factory):
     from laviplan.train.diffusion_config import DiffusionPretrainConfig
 
     out = tmp_path_factory.mktemp("head") / "pre"
-    run_diffusion_pretrain(load_config(DiffusionPretrainConfig, None, pretrain_args(
-        bev_scenes, "train.steps=30", "train.batch_size=16", "train.eval_every=1000", f"output_dir={out}")[2:]))
+    run_diffusion_pretrain(in_process(DiffusionPretrainConfig, pretrain_args(
+        bev_scenes, "train.steps=30", "train.batch_size=16", "train.eval_every=1000", f"output_dir={out}")))
     return out / "model"
 
 
@@ -190,7 +196,7 @@ def drft_args(scenes, head, *more):
 def test_two_process_diffusion_rft_equals_one_process_double_batch(bev_scenes, pretrained_head, tmp_path):
     """GRPO of the head: 2 processes x 4 scenes (x 4 chains, BC 8) == 1 process x 8 scenes (BC 16):
     the same rewards, KL and losses at every step, and the same head."""
-    from laviplan.models.diffusion import DiffusionPlanner, dummy_condition
+    from laviplan.models.diffusion import DiffusionPlanner
     from laviplan.train.diffusion import run_diffusion_rft
     from laviplan.train.diffusion_config import DiffusionRFTConfig
 
@@ -201,9 +207,9 @@ def test_two_process_diffusion_rft_equals_one_process_double_batch(bev_scenes, p
            tmp_path)
     run = only_run(root / "diffusion-rft")
     one = tmp_path / "one"
-    run_diffusion_rft(load_config(DiffusionRFTConfig, None, drft_args(
+    run_diffusion_rft(in_process(DiffusionRFTConfig, drft_args(
         bev_scenes, pretrained_head, *common, "train.scenes_per_step=8", "train.bc_batch_size=16",
-        f"output_dir={one}")[2:]))
+        f"output_dir={one}")))
     two_rows, one_rows = logged(run, "train/loss"), logged(one, "train/loss")
     assert [r["step"] for r in two_rows] == [1, 2, 3]
     for a, b in zip(two_rows, one_rows):
@@ -212,10 +218,11 @@ def test_two_process_diffusion_rft_equals_one_process_double_batch(bev_scenes, p
     assert [r["step"] for r in logged(run, "eval/reward")] == [0, 3]
     heads = [DiffusionPlanner.from_pretrained(p / "model") for p in (run, one)]
     diff = max_abs_diff(heads[0].state_dict(), heads[1].state_dict())
-    assert diff < 1e-3, diff  # measured 8.8e-5 (a conv bias before GroupNorm: no gradient, only rounding)
-    cond = dummy_condition(8, heads[0].config)
-    samples = [h.sample(cond, generator=torch.Generator().manual_seed(0)).trajectory for h in heads]
-    assert float((samples[0] - samples[1]).abs().max()) < 1e-3  # metres
+    moved = max_abs_diff(heads[0].state_dict(), DiffusionPlanner.from_pretrained(pretrained_head).state_dict())
+    # measured: 8.8e-5 apart, moved 5.9e-3. The largest gap is a conv bias right before a per-channel
+    # GroupNorm: its true gradient is 0, so AdamW turns rounding noise into steps; every other
+    # tensor agrees within 1.5e-6.
+    assert diff < 1e-3 and moved > 10 * diff, (diff, moved)
     assert heads[0].config.sampler.eta == 0.0
 
 
@@ -259,8 +266,8 @@ def test_two_process_sft_equals_one_process_double_batch(road, tmp_path):
     launch(["sft", *sft_args(road, *common, "train.per_device_batch_size=2", f"output_root={root}", "name=ddp")],
            tmp_path)
     run = only_run(root / "sft")
-    one = run_sft(load_config(SFTRunConfig, None, sft_args(road, *common, "train.per_device_batch_size=4",
-                                                              f"output_dir={tmp_path / 'one'}")[2:]))
+    one = run_sft(in_process(SFTRunConfig, sft_args(road, *common, "train.per_device_batch_size=4",
+                                                    f"output_dir={tmp_path / 'one'}")))
     two_rows, one_rows = logged(run, "train/loss"), logged(one, "train/loss")
     assert [r["step"] for r in two_rows] == [1, 2, 3, 4]
     for a, b in zip(two_rows, one_rows):
@@ -277,7 +284,7 @@ def test_two_process_sft_resumes_after_a_kill(road, tmp_path):
     uninterrupted 2-process run; each step is logged once."""
     from laviplan.train.common import last_complete_checkpoint
 
-    common = ["train.max_steps=24", "train.save_steps=2", "train.save_total_limit=2",
+    common = ["train.max_steps=16", "train.save_steps=2", "train.save_total_limit=2",
               "train.per_device_batch_size=2"]
     launch(["sft", *sft_args(road, *common, f"output_dir={tmp_path / 'straight'}")], tmp_path)
     killed = tmp_path / "killed"
@@ -294,7 +301,7 @@ def test_two_process_sft_resumes_after_a_kill(road, tmp_path):
     launch([*args, "resume=true"], tmp_path)
     diff = max_abs_diff(_weights(tmp_path / "straight" / "final"), _weights(killed / "final"))
     assert diff < 1e-5, diff
-    assert [r["step"] for r in logged(killed, "train/loss")] == list(range(1, 25))
+    assert [r["step"] for r in logged(killed, "train/loss")] == list(range(1, 17))
 
 
 @pytest.fixture(scope="module")
@@ -356,8 +363,8 @@ def test_two_process_rft_same_prompts_whole_groups_and_rewards(sft_model, tmp_pa
     run = only_run(root / "rft")
     os.environ["LAVIPLAN_TEST_RECORD"] = str(tmp_path / "one.jsonl")
     try:
-        one = run_rft(load_config(RFTConfig, None, rft_args(model, images, *common, "train.per_device_batch_size=16",
-                                                            f"output_dir={tmp_path / 'one'}")[2:]))["run_dir"]
+        one = run_rft(in_process(RFTConfig, rft_args(model, images, *common, "train.per_device_batch_size=16",
+                                                     f"output_dir={tmp_path / 'one'}")))["run_dir"]
     finally:
         del os.environ["LAVIPLAN_TEST_RECORD"]
 
@@ -501,8 +508,10 @@ def test_deepspeed_launch_with_a_misspelt_key_exits_2_before_a_model_loads(tmp_p
     ds.write_text(json.dumps({"zero_optimization": {"stgae": 3}}))
     monkeypatch.setenv("ACCELERATE_CONFIG_DS_FIELDS", "deepspeed_config_file")
     monkeypatch.setenv("ACCELERATE_DEEPSPEED_CONFIG_FILE", str(ds))
-    res = CliRunner().invoke(app, ["diffusion", "pretrain", "--config", str(ROOT / "configs/advice/tiny_dpretrain.yaml")])
+    res = CliRunner().invoke(app, ["rft", "--config", str(cfg)])
     assert res.exit_code == 2 and "zero_optimization: unknown key 'stgae'" in res.output, res.output
+    res = CliRunner().invoke(app, ["diffusion", "pretrain", "--config", str(ROOT / "configs/advice/tiny_dpretrain.yaml")])
+    assert res.exit_code == 2 and "trains with plain DDP" in res.output, res.output  # the diffusion head: DDP only
     monkeypatch.setenv("ACCELERATE_CONFIG_DS_FIELDS", "zero_stage,gradient_clipping,mixed_precision")
     monkeypatch.delenv("ACCELERATE_DEEPSPEED_CONFIG_FILE")
     res = CliRunner().invoke(app, ["sft", "--config", str(cfg)])

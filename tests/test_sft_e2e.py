@@ -3,6 +3,7 @@
 
 import json
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -87,8 +88,12 @@ def test_two_process_cpu_accelerate(synth, tmp_path):
     two gloo processes on the CPU; both train, rank 0 writes. (``--cpu --num_processes 2`` starts a
     single process in accelerate 1.16 unless MPI is set up; see configs/accelerate/cpu_2proc.yaml.)"""
     root = tmp_path / "outputs"
+    with socket.socket() as s:  # a free port: other runs on this machine may hold accelerate's default
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
     cmd = [sys.executable, "-m", "accelerate.commands.launch", "--config_file",
-           str(ROOT / "configs" / "accelerate" / "cpu_2proc.yaml"), "-m", "laviplan.cli", "sft", "--config", str(TINY_SFT),
+           str(ROOT / "configs" / "accelerate" / "cpu_2proc.yaml"), "--main_process_port", str(port),
+           "-m", "laviplan.cli", "sft", "--config", str(TINY_SFT),
            *overrides(synth, "train.max_steps=2", "train.save_steps=1", f"output_root={root}", "name=ddp")]
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "OMP_NUM_THREADS": "1"}
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600, cwd=tmp_path)

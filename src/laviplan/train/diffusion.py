@@ -557,7 +557,7 @@ def run_diffusion_pretrain(cfg: DiffusionPretrainConfig) -> dict[str, Any]:
     """``laviplan diffusion pretrain``: launch check -> scenes -> run folder -> :func:`epsilon_mse_pretrain`."""
     from laviplan.train.launch import check_launch
 
-    check_launch()
+    check_launch(sharded=False)
     _, train = _load_split(cfg.data, cfg.data.train_split, "data.train_split", cfg.model.raster_size, cfg.data.max_scenes)
     if train is None:
         raise ConfigError(f"data.train_split: no scenes with split '{cfg.data.train_split}' in {cfg.data.scenes}")
@@ -575,7 +575,7 @@ def run_diffusion_rft(cfg: DiffusionRFTConfig) -> dict[str, Any]:
     from laviplan.models.diffusion_config import DiTConfig
     from laviplan.train.launch import check_launch
 
-    check_launch()
+    check_launch(sharded=False)
     init = resolve_model_dir(cfg.init_from)
     size = DiTConfig.model_validate(
         {k: v for k, v in json.loads((init / "config.json").read_text()).items() if k != "model_type"}

@@ -13,6 +13,7 @@ Every training command (``sft``, ``rft``, ``diffusion pretrain``, ``diffusion rf
   (accelerate itself drops unknown keys of that section without a word). An FSDP launch on a
   machine without an accelerator is refused: accelerate 1.16 only enables FSDP for GPU-like
   devices and otherwise runs the launch as plain CPU DDP (``MULTI_CPU``), without sharding.
+  The diffusion loops refuse DeepSpeed and FSDP launches altogether (DDP only).
 * :func:`validate_accelerate_config`: the same checks on a launcher YAML file (and its DeepSpeed
   JSON), plus its ``fsdp_config`` section, for tests and for checking a file before a launch.
 
@@ -213,8 +214,12 @@ def validate_accelerate_config(path: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
-def check_launch() -> None:
+def check_launch(sharded: bool = True) -> None:
     """Refuse a launch that would not run as configured, before any model loads.
+
+    ``sharded=False`` (the diffusion loops, whose head is a few million parameters and whose
+    checkpoints hold plain tensors) refuses DeepSpeed and FSDP launches outright: single process
+    or DDP only.
 
     * DeepSpeed launch (``ACCELERATE_USE_DEEPSPEED=true``): every key of the launcher YAML's
       ``deepspeed_config`` section (accelerate passes their names in ``ACCELERATE_CONFIG_DS_FIELDS``)
@@ -223,13 +228,20 @@ def check_launch() -> None:
       1.16 would run it as unsharded CPU DDP.
     """
     env = os.environ
-    if env.get("ACCELERATE_USE_DEEPSPEED", "false").lower() == "true":
+    deepspeed = env.get("ACCELERATE_USE_DEEPSPEED", "false").lower() == "true"
+    fsdp = env.get("ACCELERATE_USE_FSDP", "false").lower() == "true"
+    if not sharded and (deepspeed or fsdp):
+        raise ConfigError(
+            f"this command trains with plain DDP: launch it with one process, multi_gpu_ddp.yaml or "
+            f"cpu_2proc.yaml, not {'DeepSpeed' if deepspeed else 'FSDP'}"
+        )
+    if deepspeed:
         fields = [f.strip() for f in env.get("ACCELERATE_CONFIG_DS_FIELDS", "").split(",") if f.strip()]
         _unknown(fields, ACCELERATE_DEEPSPEED_KEYS | {"mixed_precision"}, "accelerate config deepspeed_config")
         ds_file = env.get("ACCELERATE_DEEPSPEED_CONFIG_FILE")
         if ds_file:
             validate_deepspeed_json(ds_file)
-    if env.get("ACCELERATE_USE_FSDP", "false").lower() == "true" and not has_accelerator():
+    if fsdp and not has_accelerator():
         raise ConfigError(
             "FSDP launch without a GPU: accelerate 1.16 enables FSDP only on GPU-like devices and would run "
             "this as unsharded CPU DDP; on the CPU use configs/accelerate/cpu_2proc.yaml"
