@@ -51,3 +51,12 @@ def rows_with_num_points(data, seed, with_completion=True):
 def misspelt_column_reward(completions, trajectories=None, **kwargs):
     """A user reward that reads a misspelt column (the data has ``trajectory``): None for every row."""
     return [None if trajectories is None else 0.0 for _ in completions]
+
+
+def prompt_recorder(completions, id, trainer_state, **kwargs):
+    """A zero-weight reward that records, per process and global step, the prompt ids it scored
+    (one line per call to ``LAVIPLAN_TEST_RECORD``), for the multi-process tests."""
+    record = {"rank": int(os.environ.get("RANK", "0")), "step": trainer_state.global_step, "ids": list(id)}
+    with open(os.environ["LAVIPLAN_TEST_RECORD"], "a") as fh:
+        fh.write(json.dumps(record) + "\n")
+    return [0.0] * len(completions)
