@@ -134,3 +134,51 @@ def test_rft_changes_policy_not_reference(tmp_path, loss):
     saved = DiffusionPlanner.from_pretrained(res["model_dir"]).config.sampler
     assert saved.eta == 0.0 and saved.num_steps == 4
     assert "eval/reward" in res and "eval_initial/reward" in res
+
+
+def test_control_arm_trains_by_bc_alone_with_the_same_updates(tmp_path):
+    """policy_gradient=false: the equal-budget control moves by BC only (no chains, no rewards)."""
+    data = synthetic_tensors(64)
+    epsilon_mse_pretrain(pretrain_cfg(tmp_path, "pre", steps=10), data, None, tmp_path / "pre")
+    ref_dir = tmp_path / "pre" / "model"
+    calls = []
+
+    def reward_fn(i, traj):
+        calls.append(i)
+        return np.zeros(len(traj)), {}
+
+    cfg = DiffusionRFTConfig.model_validate(
+        {"name": "same", "output_dir": str(tmp_path / "same"), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
+         "sampler": {"num_steps": 4, "eta": 1.0},
+         "train": {"steps": 3, "scenes_per_step": 4, "group_size": 4, "ppo_epochs": 2, "lr": 1e-3, "warmup_steps": 0,
+                   "log_every": 1, "save_every": 3, "bc_batch_size": 8, "policy_gradient": False}})
+    diffusion_grpo(cfg, data, reward_fn, tmp_path / "same")
+    assert not calls  # no chains were sampled, so nothing was rewarded
+    rows = [r for r in MetricsLogger.read(tmp_path / "same" / "metrics.jsonl") if "train/loss" in r]
+    assert len(rows) == 3 and all(r["train/pg_loss"] == 0.0 and r["train/kl"] == 0.0 and r["train/bc"] > 0 for r in rows)
+    assert all(r["train/loss"] == pytest.approx(0.1 * r["train/bc"]) for r in rows)
+    pol = DiffusionPlanner.from_pretrained(tmp_path / "same" / "model").state_dict()
+    ref = DiffusionPlanner.from_pretrained(ref_dir).state_dict()
+    assert any(not torch.equal(pol[k], ref[k]) for k in pol)
+    with pytest.raises(ValueError, match="bc_coef must be > 0"):
+        DiffusionRFTConfig.model_validate({**cfg.model_dump(), "train": {**cfg.train.model_dump(), "bc_coef": 0.0}})
+
+
+def test_a_diverged_trajectory_scores_the_floor_and_never_raises():
+    from laviplan.data.scenes import Scene
+    from laviplan.data.synth.bev import generate_scenes
+    from laviplan.models.diffusion_inputs import scene_advice
+    from laviplan.train.diffusion import SceneRewarder
+    from laviplan.train.diffusion_config import RewardWeights
+
+    dicts, _ = generate_scenes(2, seed=5)
+    scenes = [Scene.model_validate(d) for d in dicts]
+    rew = SceneRewarder(scenes, [scene_advice(s) for s in scenes], RewardWeights(pdms=1.0))
+    good = scenes[0].expert_array
+    nan, inf = good.copy(), good.copy()
+    nan[3, 0], inf[5, 1] = np.nan, np.inf
+    total, comps = rew(0, np.stack([good, nan, inf]))
+    assert np.isfinite(total).all() and comps["nonfinite"].tolist() == [0.0, 1.0, 1.0]
+    floor = 1.0 * 0.0 + 5.0 * -1.0 + 0.2 * -10.0 + 1.0 * 0.0
+    assert total[1] == total[2] == pytest.approx(floor) and total[0] > floor
+    assert comps["pdms"][0] == pytest.approx(1.0) and comps["align"][0] == 1.0

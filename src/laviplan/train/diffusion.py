@@ -20,7 +20,14 @@ stochastic DDIM chains (eta > 0) from the policy; rewards on the final x0; advan
 ``(r - mean) / (std + eps)`` within each scene's group; a PPO-clip (or REINFORCE) loss per
 denoising step on the Gaussian step log-probs, plus the exact per-step KL to the frozen reference
 ``|mu_theta - mu_ref|^2 / (2 sigma^2)`` and an optional behaviour-cloning epsilon-MSE on expert
-trajectories (RL of diffusion planners games progress otherwise).
+trajectories (RL of diffusion planners games progress otherwise), with pretraining's advice
+dropout (``train.bc_advice_dropout``). The chains' last denoising step is deterministic (see
+:mod:`laviplan.models.diffusion`), so the rewards score exactly the trajectory the policy outputs
+for that chain; a NaN / inf trajectory scores every component's floor and is counted
+(``train/nonfinite``), never raises. ``train.policy_gradient: false`` is the equal-budget control
+(``reference_same_steps``): the same number of updates, lr schedule and BC batches from the same
+reference, without the policy-gradient and KL terms, so a GRPO gain can be told apart from the
+extra supervised training it gets.
 """
 
 from __future__ import annotations
@@ -334,10 +341,18 @@ class SceneRewarder:
     advice: Sequence[Any]
     weights: Any  # RewardWeights
 
+    #: Each component's floor: what a NaN / inf trajectory scores (the worst value it can take).
+    FLOORS = {"align": 0.0, "safe": -1.0, "smooth": -10.0, "pdms": 0.0}
+
     def __call__(self, i: int, trajectories: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Total and components for one scene's group; never raises on a diverged trajectory: a
+        NaN / inf one gets every component's floor and ``nonfinite`` = 1 (counted in the logs)."""
         from laviplan.rewards.diffusion import get_trajectory_reward
 
         w = self.weights
+        trajectories = np.asarray(trajectories, dtype=np.float64)
+        bad = ~np.isfinite(trajectories).reshape(len(trajectories), -1).all(axis=1)
+        safe_traj = np.where(bad[:, None, None], 0.0, trajectories)  # scored, then overwritten
         comps: dict[str, np.ndarray] = {}
         total = np.zeros(len(trajectories))
         for name, weight, params in (
@@ -348,8 +363,10 @@ class SceneRewarder:
         ):
             if name == "pdms" and weight == 0:
                 continue
-            comps[name] = get_trajectory_reward(name)(self.scenes[i], trajectories, self.advice[i], **params)
+            value = np.asarray(get_trajectory_reward(name)(self.scenes[i], safe_traj, self.advice[i], **params), float)
+            comps[name] = np.where(bad | ~np.isfinite(value), self.FLOORS[name], value)
             total = total + weight * comps[name]
+        comps["nonfinite"] = bad.astype(float)
         return total, comps
 
 
@@ -392,7 +409,9 @@ class GRPOObjective(torch.nn.Module):
         self.planner = planner
 
     def forward(self, cond, chain, timesteps, eta, sampler, bc_batch=None):
-        logp, means, sig = self.planner(cond, chain=chain, timesteps=timesteps, eta=eta, sampler=sampler)
+        logp = means = sig = None
+        if chain is not None:  # None: the equal-budget control (BC only, no chains)
+            logp, means, sig = self.planner(cond, chain=chain, timesteps=timesteps, eta=eta, sampler=sampler)
         bc = self.planner(bc_batch)[0] if bc_batch is not None else None
         return logp, means, sig, bc
 
@@ -465,26 +484,30 @@ def diffusion_grpo(
         idx = rng.choice(len(train), size=world * B, replace=False)[scenes_mine]
         for g in opt.param_groups:
             g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=False)
-        # 1. Sample G chains per scene with the current policy (eta > 0).
-        cond = train.condition(idx, device)  # B scenes; the G chains of a scene share its encoding
-        objective.eval()
-        x_T, step_noise = core.sampling_noise(world * B * G, T, gen)
-        out = core.sample(cond, num_steps=T, eta=s.eta, sampler=s, num_samples=G,
-                          x_T=x_T[chains_mine], step_noise=step_noise[chains_mine])
-        chain, old_logp = out.chain, out.log_probs
-        # 2. Rewards on x0 and group-normalised advantages.
-        traj = out.trajectory.cpu().numpy().reshape(B, G, *out.trajectory.shape[1:])
-        scored = [reward_fn(int(i), traj[b]) for b, i in enumerate(idx)]
-        rewards = np.stack([r for r, _ in scored])
-        if step == start:  # the loud first step: each component's None / non-finite share and group std
-            health = report_reward_health(
-                {name: np.concatenate([c[name] for _, c in scored]).tolist() for name in scored[0][1]}, G)
-            metrics.log({"step": step + 1, **{f"train/reward_check/{n}/{k}": v for n, h in health.items()
-                                              for k, v in h.items() if not math.isnan(v)}})
-        adv = torch.tensor(group_advantages(rewards, t.adv_eps).reshape(-1), dtype=torch.float32, device=device)
-        with torch.no_grad():
-            ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
-        # 3. Policy updates on the stored chains.
+        pg_on = t.policy_gradient
+        zero = torch.zeros((), device=device)
+        rewards, scored, ratio, chain, cond, out = None, None, None, None, None, None
+        if pg_on:
+            # 1. Sample G chains per scene with the current policy (eta > 0).
+            cond = train.condition(idx, device)  # B scenes; the G chains of a scene share its encoding
+            objective.eval()
+            x_T, step_noise = core.sampling_noise(world * B * G, T, gen)
+            out = core.sample(cond, num_steps=T, eta=s.eta, sampler=s, num_samples=G,
+                              x_T=x_T[chains_mine], step_noise=step_noise[chains_mine])
+            chain, old_logp = out.chain, out.log_probs
+            # 2. Rewards on the chains' outputs and group-normalised advantages.
+            traj = out.trajectory.cpu().numpy().reshape(B, G, *out.trajectory.shape[1:])
+            scored = [reward_fn(int(i), traj[b]) for b, i in enumerate(idx)]
+            rewards = np.stack([r for r, _ in scored])
+            if step == start:  # the loud first step: each component's None / non-finite share and group std
+                health = report_reward_health(
+                    {name: np.concatenate([c[name] for _, c in scored]).tolist() for name in scored[0][1]}, G)
+                metrics.log({"step": step + 1, **{f"train/reward_check/{n}/{k}": v for n, h in health.items()
+                                                  for k, v in h.items() if not math.isnan(v)}})
+            adv = torch.tensor(group_advantages(rewards, t.adv_eps).reshape(-1), dtype=torch.float32, device=device)
+            with torch.no_grad():
+                ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
+        # 3. Policy updates on the stored chains (the control arm: the same updates, BC only).
         objective.train()
         for _ in range(t.ppo_epochs):
             bc_batch = None
@@ -493,18 +516,24 @@ def diffusion_grpo(
                 bc_batch = train.batch(bc_idx, device)
                 bc_t, bc_noise = core.training_noise(world * n_bc, gen)
                 bc_batch["t"], bc_batch["noise"] = bc_t[bc_mine], bc_noise[bc_mine]
-            logp, means, sig, bc = objective(cond, chain, out.timesteps, s.eta, s, bc_batch)
-            ratio = torch.exp(logp - old_logp)
-            a = adv[:, None]
-            if t.loss == "ppo":
-                pg = torch.maximum(-a * ratio, -a * ratio.clamp(1 - t.clip_range, 1 + t.clip_range))
-            else:
-                pg = -a * logp
-            pg_loss = (pg * step_w).sum(1).mean()
-            kl = (DiffusionPlanner.step_kl(means, ref_means, sig) * step_w).sum(1).mean()
+                if t.bc_advice_dropout > 0:  # as in pretraining, so "no advice" keeps its meaning
+                    drop = torch.from_numpy(rng.random(world * n_bc)[bc_mine] < t.bc_advice_dropout).to(device)
+                    bc_batch["advice"] = torch.where(drop, torch.full_like(bc_batch["advice"], NO_ADVICE),
+                                                     bc_batch["advice"])
+            logp, means, sig, bc = objective(cond, chain, out.timesteps if pg_on else None, s.eta, s, bc_batch)
+            pg_loss = kl = zero
+            if pg_on:
+                ratio = torch.exp(logp - old_logp)
+                a = adv[:, None]
+                if t.loss == "ppo":
+                    pg = torch.maximum(-a * ratio, -a * ratio.clamp(1 - t.clip_range, 1 + t.clip_range))
+                else:
+                    pg = -a * logp
+                pg_loss = (pg * step_w).sum(1).mean()
+                kl = (DiffusionPlanner.step_kl(means, ref_means, sig) * step_w).sum(1).mean()
             loss = pg_loss + t.kl_coef * kl
             if bc is None:
-                bc = torch.zeros((), device=device)
+                bc = zero
             else:
                 loss = loss + t.bc_coef * bc
             accelerator.backward(loss)
@@ -514,21 +543,20 @@ def diffusion_grpo(
         loss, pg_loss, kl, bc = (v.detach() for v in (loss, pg_loss, kl, bc))
         done = step + 1
         bar.update(1)
-        bar.set_postfix(reward=f"{rewards.mean():.3f}", kl=f"{float(kl):.3f}")
+        bar.set_postfix(**({"reward": f"{rewards.mean():.3f}", "kl": f"{float(kl):.3f}"} if pg_on else {"bc": f"{float(bc):.4f}"}))
         if done % t.log_every == 0 or done == t.steps:
-            local = {
-                "train/loss": float(loss),
-                "train/pg_loss": float(pg_loss),
-                "train/kl": float(kl),
-                "train/bc": float(bc),
-                "train/reward": float(rewards.mean()),
-                "train/reward_std_in_group": float(rewards.std(axis=1).mean()),
-                "train/clip_frac": float(((ratio - 1).abs() > t.clip_range).float().mean()),
-            }
-            for name in scored[0][1]:
-                local[f"train/{name}"] = float(np.mean([c[name] for _, c in scored]))
-            if "safe" in scored[0][1]:
-                local["train/collision_share"] = float(np.mean([c["safe"] < 0 for _, c in scored]))
+            local = {"train/loss": float(loss), "train/pg_loss": float(pg_loss), "train/kl": float(kl),
+                     "train/bc": float(bc)}
+            if pg_on:
+                local.update({
+                    "train/reward": float(rewards.mean()),
+                    "train/reward_std_in_group": float(rewards.std(axis=1).mean()),
+                    "train/clip_frac": float(((ratio - 1).abs() > t.clip_range).float().mean()),
+                })
+                for name in scored[0][1]:
+                    local[f"train/{name}"] = float(np.mean([c[name] for _, c in scored]))
+                if "safe" in scored[0][1]:
+                    local["train/collision_share"] = float(np.mean([c["safe"] < 0 for _, c in scored]))
             rec = {"step": done, **_mean_over_ranks(accelerator, local), "train/grad_norm": float(grad_norm),
                    "time_s": round(time.perf_counter() - t0, 2)}
             metrics.log(rec)

@@ -91,6 +91,15 @@ class RFTTrainConfig(StrictModel):
     kl_coef: float = Field(0.05, ge=0.0, description="exact per-step Gaussian KL to the frozen reference")
     bc_coef: float = Field(0.1, ge=0.0, description="behaviour cloning: epsilon-MSE on expert trajectories")
     bc_batch_size: int = Field(32, ge=1, description="expert trajectories per BC term and process")
+    bc_advice_dropout: float = Field(
+        0.1, ge=0.0, lt=1.0,
+        description="share of BC samples trained with 'no advice', as pretraining's advice_dropout (keep them equal)",
+    )
+    policy_gradient: bool = Field(
+        True,
+        description="false: the equal-budget control (reference_same_steps): the same updates, lr schedule and "
+        "BC batches from the same reference, without the policy-gradient and KL terms (no chains sampled)",
+    )
     adv_eps: float = Field(1e-4, gt=0.0, description="added to the group std of the advantage")
     lr: float = Field(1e-4, gt=0.0, description="AdamW learning rate (constant after warm-up)")
     weight_decay: float = Field(0.0, ge=0.0, description="AdamW weight decay")
@@ -107,6 +116,8 @@ class RFTTrainConfig(StrictModel):
     def _reinforce_one_epoch(self) -> "RFTTrainConfig":
         if self.loss == "reinforce" and self.ppo_epochs != 1:
             raise ValueError("loss 'reinforce' is on-policy: set ppo_epochs to 1")
+        if not self.policy_gradient and self.bc_coef <= 0:
+            raise ValueError("policy_gradient false (the control arm) trains by BC alone: bc_coef must be > 0")
         return self
 
 
