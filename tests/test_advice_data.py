@@ -103,10 +103,16 @@ def test_demo_advice_stage_end_to_end_and_rerunnable(tmp_path):
     stale = tmp_path / "advice" / "sip"
     stale.mkdir(parents=True)
     (stale / "config.yaml").write_text("from an earlier run\n")  # a re-run must not be refused
-    res = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--stage", "advice"])
+    res = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--stage", "advice", "--stage", "planner"])
     assert res.exit_code == 0, res.output
-    summary = json.loads((tmp_path / "summary.json").read_text())["advice"]
+    full = json.loads((tmp_path / "summary.json").read_text())
+    summary = full["advice"]
     for key in ("sip", "dag_regex", "dag_bar"):
         assert 0.0 <= summary[key]["all_match"] <= 1.0 and summary[key]["n"] > 0
     assert summary["diagnostics"]["dag_bar"]["steps"] == summary["setup"]["dag_steps"]
     assert (tmp_path / "advice" / "table.md").exists() and (tmp_path / "advice" / "confusion_dag_bar.png").exists()
+    # the joint table: the advisor of the same scene set answers the planner's test scenes
+    joint = full["joint"]
+    assert set(joint) == {"none", "advisor", "expert"}
+    assert all(set(joint[a]) == {"reference", "reference_same_steps", "rft"} for a in joint)
+    assert summary["scenes"] == str(tmp_path / "scenes" / "scenes.jsonl")

@@ -136,11 +136,31 @@ def test_cli_config_errors_exit_2(tmp_path):
     assert res.exit_code == 2 and "scenes file not found" in res.output
 
 
-def test_demo_planner_stage(tmp_path):
+def test_demo_planner_stage_and_honest_reuse(tmp_path, capsys):
     from laviplan.demo import planner
 
-    out = planner.run(tmp_path, 0, {})
-    for row in ("constant_velocity", "reference", "rft", "expert"):
-        assert set(out[row]) >= {"nc", "dac", "ttc", "ep", "c", "pdms", "collision_rate"}
-    assert out["expert"]["pdms"] == pytest.approx(1.0)
+    summary: dict = {}
+    out = planner.run(tmp_path, 0, summary)
+    joint = summary["joint"]
+    assert set(joint) == {"none", "expert"}  # no advisor of this scene set: its row is left out, not faked
+    for advice in joint:
+        assert set(joint[advice]) == {"reference", "reference_same_steps", "rft"}
+        for cell in joint[advice].values():
+            assert set(cell) == {"nc", "dac", "ttc", "ep", "c", "pdms", "collision_rate", "alignment"}
+    assert joint["none"]["rft"]["alignment"] is None and joint["expert"]["rft"]["alignment"] is not None
+    assert out["baselines"]["expert"]["pdms"] == pytest.approx(1.0)
     assert (tmp_path / "planner_report.md").is_file() and (tmp_path / "planner" / "test_scenes.png").is_file()
+    # the equal-budget control moved away from the reference, by BC alone
+    from laviplan.models.diffusion import DiffusionPlanner
+
+    a = DiffusionPlanner.from_pretrained(tmp_path / "planner" / "pretrain" / "model").state_dict()
+    b = DiffusionPlanner.from_pretrained(tmp_path / "planner" / "reference_same_steps" / "model").state_dict()
+    assert any(not torch.equal(a[k], b[k]) for k in a)
+    capsys.readouterr()
+    # a re-run with the same seed, sizes and code reuses, and says so; another seed recomputes
+    planner.run(tmp_path, 0, {})
+    said = capsys.readouterr().out
+    assert "reusing diffusion rft" in said and "reusing the synth-bev scenes" in said
+    planner.run(tmp_path, 1, {})
+    said = capsys.readouterr().out
+    assert "reusing" not in said

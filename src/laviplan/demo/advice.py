@@ -1,6 +1,7 @@
 """Demo stage ``advice``: the motion advisor of Driving with Advice, in miniature, on the CPU.
 
-synth-bev scenes -> template-teacher QA labels -> tiny Qwen2-VL -> SIP (QA SFT, the shipped
+The demo's shared synth-bev scenes (:func:`laviplan.demo.reuse.shared_scenes`, also the planner
+stage's) -> template-teacher QA labels on the train split -> tiny Qwen2-VL -> SIP (QA SFT, the shipped
 ``configs/advice/tiny_sip.yaml``) -> DAG with the binary alignment reward (``tiny_dag.yaml``)
 and, as the paper's ablation, DAG with the partial regex reward (``tiny_regex_dag.yaml``), both
 from the same SIP model for the same number of GRPO steps. Each model is evaluated greedily on
@@ -11,14 +12,15 @@ Returns ``summary["advice"]``::
     {"sip": {"all_match", "direction_acc", "speed_acc", "parse_rate"}, "dag_regex": {...},
      "dag_bar": {...}, "diagnostics": {...}, "setup": {...}}
 
-and writes ``<out>/advice/`` (scenes, QA, runs, predictions, confusion PNGs, ``table.md``).
+and writes ``<out>/advice/`` (QA, runs, predictions, confusion PNGs, ``table.md``). A re-run
+reuses the stage's results only when seed, sizes and code match (and says so); the DAG-BAR advisor
+(``advisor_model``) is what the planner stage's joint table asks for advice.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -26,8 +28,6 @@ log = logging.getLogger(__name__)
 
 #: Sizes of the miniature. Every number is copied into the summary.
 SETUP: dict[str, Any] = {
-    "scenes": 400,  # 80 % train, 10 % val, 10 % test (the generator's split)
-    "image_size": 112,
     "sip_epochs": 2,
     "dag_steps": 30,
     "dag_prompts_per_step": 2,
@@ -40,7 +40,7 @@ SETUP: dict[str, Any] = {
 
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"scenes": 30, "image_size": 56, "sip_epochs": 1, "dag_steps": 2, "num_generations": 4}
+QUICK: dict[str, Any] = {"sip_epochs": 1, "dag_steps": 2, "num_generations": 4}
 
 
 def _setup() -> dict[str, Any]:
@@ -125,17 +125,19 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
 def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     from laviplan.data.advice import ego_status_text, template_qa
     from laviplan.data.scenes import read_scenes
-    from laviplan.data.synth.bev import synth_bev
     from laviplan.data.teacher import TeacherConfig, label_scenes
+    from laviplan.demo.reuse import reusable, shared_scenes, write_stamp
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
     setup = _setup()
+    scenes = shared_scenes(out, seed)
     root = Path(out) / "advice"
-    shutil.rmtree(root, ignore_errors=True)  # a re-run of the demo (any seed) starts afresh
-    root.mkdir(parents=True)
-    bev = root / "bev"
-    scenes = bev / "scenes.jsonl"
-    synth_bev(bev, n=setup["scenes"], seed=seed, image_size=setup["image_size"], progress=False)
+    sizes = {**setup, "scenes": str(scenes)}
+    if reusable(root, seed, sizes, "the advisor stage") and (root / "result.json").is_file():
+        result = json.loads((root / "result.json").read_text())
+        print("\n" + (root / "table.md").read_text())
+        return result
+    root.mkdir(parents=True, exist_ok=True)
     qa = root / "qa_template.jsonl"
     train_scenes = [s for s in read_scenes(scenes) if s.split == "train"]
     label_scenes(train_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
@@ -164,4 +166,8 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     text = f"Motion advisor on {n_test} held-out synth-bev scenes (greedy)\n\n" + "\n".join(table) + "\n"
     (root / "table.md").write_text(text)
     print("\n" + text)
-    return {**results, "diagnostics": diagnostics, "setup": setup}
+    result = {**results, "diagnostics": diagnostics, "setup": setup, "scenes": str(scenes),
+              "advisor_model": str(root / "dag_bar" / "final")}
+    (root / "result.json").write_text(json.dumps(result, indent=2))
+    write_stamp(root, seed, sizes)
+    return result

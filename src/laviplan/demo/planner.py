@@ -1,10 +1,14 @@
-"""Demo stage ``planner``: the advice-following diffusion head, end to end on synthetic BEV scenes.
+"""Demo stage ``planner``: the advice-following diffusion head and the joint advisor -> planner table.
 
-synth-bev (small) -> ``diffusion pretrain`` (the reference head) -> ``diffusion rft`` (GRPO over
-denoising chains) -> the joint evaluation on the test split with the expert primitive as advice:
-constant velocity, reference, RFT and expert rows of the PDMS table, plus the collision rate and
-the alignment with the advice. Writes ``<out>/planner/`` (scenes, runs, PNGs) and
-``<out>/planner_report.md``; returns the ``summary["planner"]`` block.
+The demo's shared synth-bev scenes (the advice stage's) -> ``diffusion pretrain`` (the reference
+head) -> two arms with the same extra budget from it: ``diffusion rft`` (GRPO over denoising chains)
+and ``reference_same_steps`` (the same number of updates with the same supervised BC term and no
+policy gradient) -> the joint evaluation on the test split: planner {reference,
+reference_same_steps, rft} x advice {none, advisor (the advice stage's DAG-BAR model answers each
+test scene), expert (the expert's own primitive: an oracle upper bound)}, plus constant-velocity
+and expert baselines. ``summary["joint"][advice][planner]`` holds NC, DAC, TTC, EP, C, PDMS, the
+collision rate and the alignment with the advice. Writes ``<out>/planner/`` (runs, evals, PNGs) and
+``<out>/planner_report.md``. Each run is reused only when seed, sizes and code match.
 """
 
 from __future__ import annotations
@@ -21,28 +25,32 @@ log = logging.getLogger(__name__)
 
 
 
-def _sizes() -> tuple[int, int, int]:
-    """(scenes, pretraining steps, GRPO steps): about 3-4 minutes on 2 CPU cores by default.
+def _sizes() -> tuple[int, int]:
+    """(pretraining steps, GRPO steps): a few minutes on 2 CPU cores by default.
 
     ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite) shrinks the stage to seconds;
-    ``LAVIPLAN_DEMO_PLANNER_SCENES`` / ``_PRETRAIN_STEPS`` / ``_RFT_STEPS`` override each size.
+    ``LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS`` / ``_RFT_STEPS`` override each size.
     """
     quick = os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
     env = os.environ.get
-    return (int(env("LAVIPLAN_DEMO_PLANNER_SCENES", 60 if quick else 600)),
-            int(env("LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS", 20 if quick else 600)),
+    return (int(env("LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS", 20 if quick else 600)),
             int(env("LAVIPLAN_DEMO_PLANNER_RFT_STEPS", 3 if quick else 100)))
 
-ROWS = ("constant_velocity", "reference", "rft", "expert")
+
+HEADS = ("reference", "reference_same_steps", "rft")
+ADVICE = ("none", "advisor", "expert")
+JOINT_KEYS = ("nc", "dac", "ttc", "ep", "c", "pdms", "collision_rate", "alignment")
 LABELS = {"constant_velocity": "Constant velocity", "reference": "Reference (pretrained DiT)",
-          "rft": "RFT (GRPO-refined DiT)", "expert": "Expert (rule-based driver)"}
+          "reference_same_steps": "Reference + same steps, BC only", "rft": "RFT (GRPO-refined DiT)",
+          "expert": "Expert (rule-based driver)"}
+ADVICE_LABELS = {"none": "no advice", "advisor": "advisor (DAG-BAR)", "expert": "expert primitive (oracle)"}
 
 
-def _configs(work: Path, seed: int, pretrain_steps: int, rft_steps: int):
+def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps: int):
     from laviplan.models.diffusion_config import DiTConfig, SamplerConfig
     from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
-    data = {"scenes": str(work / "scenes"), "train_split": "train", "val_split": "val"}
+    data = {"scenes": str(scenes), "train_split": "train", "val_split": "val"}
     pre = DiffusionPretrainConfig.model_validate({
         "name": "demo", "seed": seed, "output_dir": str(work / "pretrain"), "data": data,
         "model": DiTConfig(d_model=64, n_layers=2, n_heads=4, raster_size=64, encoder_channels=[16, 32, 64]).model_dump(),
@@ -58,7 +66,10 @@ def _configs(work: Path, seed: int, pretrain_steps: int, rft_steps: int):
                   "kl_coef": 0.05, "bc_coef": 0.1, "log_every": 5, "eval_every": max(rft_steps // 2, 1),
                   "eval_scenes": 60, "save_every": rft_steps},
     })
-    return pre, rft
+    # The equal-budget control: the same updates, lr and BC batches, no policy-gradient (or KL) term.
+    same = rft.model_copy(deep=True, update={"output_dir": str(work / "reference_same_steps")})
+    same.train.policy_gradient = False
+    return pre, rft, same
 
 
 def _draw(scenes, trajs: dict[str, np.ndarray], path: Path, n: int = 6, size: int = 224) -> None:
@@ -103,48 +114,87 @@ def _curve(rows: list[dict], keys: list[str], path: Path, w: int = 480, h: int =
     cv2.imwrite(str(path), img[..., ::-1])
 
 
-def _table(results: dict[str, dict[str, float]]) -> str:
-    head = "| Method | NC | DAC | TTC | EP | C | PDMS | collision rate | alignment |\n|---|---|---|---|---|---|---|---|---|\n"
+def _cell(m: dict[str, Any], key: str) -> str:
+    v = m.get(key)
+    return "-" if v is None else f"{100 * v:.1f}"
+
+
+def _joint_table(joint: dict[str, dict[str, dict[str, Any]]], baselines: dict[str, dict[str, Any]]) -> str:
+    head = ("| Advice | Planner | NC | DAC | TTC | EP | C | PDMS | collision % | alignment % |\n"
+            "|---|---|---|---|---|---|---|---|---|---|\n")
     body = ""
-    for name in ROWS:
-        m = results[name]
-        body += f"| {LABELS[name]} | " + " | ".join(f"{100 * m[k]:.1f}" for k in ("nc", "dac", "ttc", "ep", "c", "pdms"))
-        body += f" | {100 * m['collision_rate']:.1f}% | {100 * m.get('alignment', float('nan')):.1f}% |\n"
+    for advice in ADVICE:
+        for planner in HEADS:
+            m = joint.get(advice, {}).get(planner)
+            if m is None:
+                continue
+            body += f"| {ADVICE_LABELS[advice]} | {LABELS[planner]} | " + " | ".join(_cell(m, k) for k in JOINT_KEYS) + " |\n"
+    for name, m in baselines.items():
+        body += f"| (baseline) | {LABELS[name]} | " + " | ".join(_cell(m, k) for k in JOINT_KEYS[:-1]) + " | - |\n"
     return head + body
+
+
+def _train_heads(work: Path, scenes: Path, seed: int) -> tuple[Any, Any, Any]:
+    """Pretrain the reference, then the two equal-budget arms (each reused only if stamped)."""
+    from laviplan.demo.reuse import reusable, write_stamp
+    from laviplan.train.diffusion import run_diffusion_pretrain, run_diffusion_rft
+
+    pretrain_steps, rft_steps = _sizes()
+    pre_cfg, rft_cfg, same_cfg = _configs(work, scenes, seed, pretrain_steps, rft_steps)
+    for cfg, run_stage, folder in ((pre_cfg, run_diffusion_pretrain, "pretrain"), (rft_cfg, run_diffusion_rft, "rft"),
+                                   (same_cfg, run_diffusion_rft, "reference_same_steps")):
+        sizes = {"config": cfg.model_dump(mode="json"), "scenes": str(scenes)}
+        if folder != "pretrain":  # the arms depend on the reference they start from
+            sizes["reference"] = json.loads((work / "pretrain" / "stamp.json").read_text())
+        if reusable(work / folder, seed, sizes, f"diffusion {folder}"):
+            continue
+        print(f"\nplanner: diffusion {folder} ({cfg.train.steps} steps)")
+        run_stage(cfg)
+        write_stamp(work / folder, seed, sizes)
+    return pre_cfg, rft_cfg, same_cfg
 
 
 def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     from laviplan.config import MetricsLogger, write_text_atomic
-    from laviplan.data.synth.bev import synth_bev
+    from laviplan.demo.reuse import shared_scenes
     from laviplan.eval.planner import evaluate_planners
     from laviplan.models.diffusion_inputs import load_scenes
-    from laviplan.train.diffusion import run_diffusion_pretrain, run_diffusion_rft
 
     work = Path(out) / "planner"
+    work.mkdir(parents=True, exist_ok=True)
+    scenes = shared_scenes(out, seed)
+    advisor = (summary.get("advice") or {}).get("advisor_model")
+    if advisor and (summary["advice"].get("scenes") != str(scenes) or not Path(advisor).is_dir()):
+        advisor = None  # trained on other scenes (or gone): not this scene set's advisor
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # 2 shared cores: one thread is much faster than two here
     try:
-        n_scenes, pretrain_steps, rft_steps = _sizes()
-        if not (work / "scenes" / "scenes.jsonl").is_file():
-            synth_bev(work / "scenes", n=n_scenes, seed=seed, image_size=128, progress=False)
-        pre_cfg, rft_cfg = _configs(work, seed, pretrain_steps, rft_steps)
-        for cfg, run_stage, folder in ((pre_cfg, run_diffusion_pretrain, "pretrain"), (rft_cfg, run_diffusion_rft, "rft")):
-            if (work / folder / "model" / "config.json").is_file() and (work / folder / "metrics.json").is_file():
-                continue  # a finished stage of an earlier demo run in the same folder
-            if (work / folder).exists():
-                cfg = cfg.model_copy(update={"resume": True})
-            print(f"\nplanner: diffusion {folder} ({cfg.train.steps} steps)")
-            run_stage(cfg)
-
-        # The joint pipeline, as `laviplan eval navsim --split test --planner ... --advice expert`.
-        planners = ["constant_velocity", f"reference={work / 'pretrain'}", f"rft={work / 'rft'}", "expert"]
-        results = evaluate_planners(work / "scenes", planners, advice="expert", output=work / "eval", split="test", seed=seed)
-        test = load_scenes(work / "scenes", split="test")
+        pre_cfg, rft_cfg, same_cfg = _train_heads(work, scenes, seed)
+        heads = [f"reference={work / 'pretrain'}", f"reference_same_steps={work / 'reference_same_steps'}",
+                 f"rft={work / 'rft'}"]
+        joint: dict[str, dict[str, dict[str, Any]]] = {}
+        sources = {"none": "none", "expert": "expert"}
+        if advisor:
+            sources["advisor"] = f"advisor:{advisor}"
+        else:
+            print("planner: no advisor of this scene set (run the advice stage first): the advisor row is left out")
+        baselines = {}
+        for advice in ADVICE:
+            if advice not in sources:
+                continue
+            extra = ["constant_velocity", "expert"] if advice == "expert" else []
+            res = evaluate_planners(scenes, heads + extra, advice=sources[advice], output=work / "eval" / advice,
+                                    split="test", seed=seed)
+            joint[advice] = {h: {k: (round(res[h][k], 4) if res[h].get(k) is not None else None) for k in JOINT_KEYS}
+                             for h in HEADS}
+            for name in extra:
+                baselines[name] = {k: round(res[name][k], 4) for k in JOINT_KEYS if k in res[name]}
+        test = load_scenes(scenes, split="test")
         trajs = {name: np.stack([np.asarray(json.loads(line)["trajectory"]) for line in
-                                 (work / "eval" / name / "predictions.jsonl").read_text().splitlines()])
-                 for name in ROWS}
+                                 (work / "eval" / "expert" / name / "predictions.jsonl").read_text().splitlines()])
+                 for name in ("expert", "reference", "rft")}
     finally:
         torch.set_num_threads(threads)
 
@@ -157,26 +207,35 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
         "train_reward_last": float(train_rows[-1]["train/reward"]),
         "train_collision_share_mean": float(np.mean([r.get("train/collision_share", 0.0) for r in train_rows])),
         "rft_steps": rft_cfg.train.steps, "pretrain_steps": pre_cfg.train.steps,
+        "updates_per_arm": rft_cfg.train.steps * rft_cfg.train.ppo_epochs,
         "test_scenes": len(test), "reward_weights": rft_cfg.reward.model_dump(),
     }
     _draw(test, trajs, work / "test_scenes.png")
     _curve(rft_rows, ["train/reward", "train/align", "train/pdms", "train/kl", "eval/pdms"], work / "rft_curves.png")
 
-    table = _table(results)
-    print(f"\nDriving with Advice planner on {len(test)} synthetic test scenes (advice = expert primitive), in %")
+    table = _joint_table(joint, baselines)
+    print(f"\nDriving with Advice, advisor -> planner on {len(test)} synthetic test scenes, in %")
     print(table)
+    verdict = None
+    if "advisor" in joint:
+        a = joint["advisor"]
+        verdict = {"rft_pdms": a["rft"]["pdms"], "reference_same_steps_pdms": a["reference_same_steps"]["pdms"],
+                   "rft_beats_same_steps": a["rft"]["pdms"] > a["reference_same_steps"]["pdms"]}
     print(f"RFT diagnostics: mean in-group reward std {diag['reward_std_in_group']:.3f}, final KL "
           f"{diag['kl_final']:.3f}, train reward {diag['train_reward_first']:.3f} -> {diag['train_reward_last']:.3f}")
     write_text_atomic(Path(out) / "planner_report.md", (
-        "# Driving with Advice: the diffusion planner\n\n"
-        f"{n_scenes} synth-bev scenes (seed {seed}); pretraining {pre_cfg.train.steps} steps, GRPO "
-        f"{rft_cfg.train.steps} steps (G = {rft_cfg.train.group_size}, T = {rft_cfg.sampler.num_steps}, "
-        f"eta = {rft_cfg.sampler.eta}, reward weights {rft_cfg.reward.model_dump()}); evaluated with eta = 0 on the "
-        f"{len(test)} test scenes, advice = the expert primitive.\n\n## PDMS (in %)\n\n" + table +
+        "# Driving with Advice: advisor -> planner\n\n"
+        f"Scenes {scenes} (seed {seed}); pretraining {pre_cfg.train.steps} steps; then two arms with "
+        f"{diag['updates_per_arm']} updates each from the reference: GRPO ({rft_cfg.train.steps} steps, "
+        f"G = {rft_cfg.train.group_size}, T = {rft_cfg.sampler.num_steps}, eta = {rft_cfg.sampler.eta}, reward weights "
+        f"{rft_cfg.reward.model_dump()}) and the same BC updates without the policy gradient. Evaluated with eta = 0 "
+        f"on the {len(test)} test scenes. The expert-primitive row is an oracle upper bound; the advisor row is "
+        "the system.\n\n## PDMS (in %)\n\n" + table +
         "\n## GRPO diagnostics\n\n| quantity | value |\n|---|---|\n" +
         "".join(f"| {k} | {v:.4f} |\n" for k, v in diag.items() if isinstance(v, float)) +
         "\n## Figures\n\n![test scenes: expert white, reference yellow, RFT magenta](planner/test_scenes.png)\n\n"
         "![GRPO curves](planner/rft_curves.png)\n"
     ))
-    return {**{name: {k: round(v, 4) if isinstance(v, float) else v for k, v in results[name].items()} for name in ROWS},
-            "diagnostics": diag, "report": str(Path(out) / "planner_report.md")}
+    summary["joint"] = joint
+    return {"joint": joint, "baselines": baselines, "advisor_vs_same_steps": verdict, "diagnostics": diag,
+            "report": str(Path(out) / "planner_report.md")}
