@@ -324,13 +324,6 @@ class Scene(BaseModel):
         """Prepared shapely polygons of the drivable area: ``drivable_area`` then ``intersections``."""
         return _prepared(self.drivable_area) + self.intersection_polygons
 
-    @cached_property
-    def route_line(self):
-        """The route as a shapely LineString (for progress along it)."""
-        import shapely
-
-        return shapely.LineString(self.route_array)
-
     # ----------------------------------------------------------------- queries
 
     def agents_at(self, t: float) -> list[dict[str, Any]]:
