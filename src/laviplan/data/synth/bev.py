@@ -582,12 +582,17 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
     if not shapely.intersects_xy(area, corners[:, 0], corners[:, 1]).all():
         return None
     expert = poses[5::5]
-    primitive = format_action(classify_trajectory(expert, dt=0.5, v0=v0))
-    command = lay.command
-    if kind != "intersection":
-        turn = expert[-1, 2]
-        command = "left" if turn > np.radians(20) else "right" if turn < -np.radians(20) else "straight"
-    route = path.pts[path.cum >= _shift(path, 0) - 30.0]
+    action = classify_trajectory(expert, dt=0.5, v0=v0)
+    primitive = format_action(action)
+    if side and action.direction.value not in ("left_change", "right_change"):
+        return None  # the lane change is not done within 4 s: its label would not say lane change
+    # The route is lane-level, as NAVSIM's centerline: the ego's current lane continued along the
+    # lanes the route takes (through the intersection to the command's exit), never the expert's
+    # own path (a lane change is the expert's choice, not part of the route). The command comes
+    # from the route's layout: which exit it takes at an intersection, or where the road turns.
+    command = lay.command if kind == "intersection" else _route_command(lay.ego_path)
+    lane = lay.ego_path
+    route = lane.pts[lane.cum >= _shift(lane, 0) - 30.0]
     route = route[:: max(1, len(route) // 80)]
     if len(route) < 2:
         return None
@@ -608,6 +613,10 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
         "primitive": primitive,
     }
     facts.update(facts_extra)
+    # Whether the scene shows why the expert changes lanes (a blocking work zone, a queue there);
+    # a free change has no visible reason: a fair, hard scene, kept and counted.
+    visible = scenario in ("workzone", "change_stop")
+    scene["lane_change"] = None if not side else ("visible_reason" if visible else "no_visible_reason")
     facts.update({"kind": kind, "scenario": scenario, "command": command, "n_same": lay.n_same,
                   "v0": v0, "v_end": float((s_t[-1] - s_t[-2]) / DT), "agents": agents,
                   "box": (lay.x0 - 0.0) if kind == "intersection" else None, "curve": lay.curve})
@@ -620,6 +629,21 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
     if score_scene(checked, [checked.expert_array])["pdms"][0] < 1.0 - 1e-9:
         return None
     return scene, facts
+
+
+#: The command's look-ahead along the route (m) and its turn threshold.
+COMMAND_LOOKAHEAD, COMMAND_TURN_DEG = 30.0, 20.0
+
+
+def _route_command(route: Path2D) -> str:
+    """``left`` / ``right`` when the route's heading ``COMMAND_LOOKAHEAD`` m ahead of the ego differs
+    from its heading at the ego by more than ``COMMAND_TURN_DEG``; else ``straight``. It reads the
+    road only, not where the expert goes."""
+    s0 = _shift(route, 0)
+    _, _, h0 = route.at(s0)
+    _, _, h1 = route.at(s0 + COMMAND_LOOKAHEAD)
+    turn = float(wrap_angle(h1 - h0))
+    return "left" if turn > np.radians(COMMAND_TURN_DEG) else "right" if turn < -np.radians(COMMAND_TURN_DEG) else "straight"
 
 
 def _lane_offset(lay: _Layout, agent: _Agent) -> float:
@@ -667,9 +691,12 @@ def _qa(f: dict[str, Any], primitive: str) -> list[dict[str, str]]:
             ans = f"No, the route goes {f['command']}" + (", not " + turn + "." if f["command"] != "unknown" else ".")
         qa.append({"family": "driving", "question": f"Should the ego vehicle prepare for a {turn} turn? Why?", "answer": ans})
     if "change" in f:
-        reason = "to pass the work zone blocking its lane" if "workzone" in f else "to follow the route"
+        # Only a visible reason is given: the work zone blocking the lane, or the queue in the target
+        # lane after it; a free lane change has none in the scene, so the label states none.
+        reason = (", to pass the work zone blocking its lane" if "workzone" in f
+                  else ", then stop behind the queue there" if f["scenario"] == "change_stop" else "")
         qa.append({"family": "driving", "question": "Should the ego vehicle change lanes? Why?",
-                   "answer": f"Yes, to the {f['change']}, {reason}."})
+                   "answer": f"Yes, to the {f['change']}{reason}."})
     else:
         reason = ("the neighbouring lanes cannot be used" if "workzone" in f else "its lane leads along the route")
         qa.append({"family": "driving", "question": "Should the ego vehicle change lanes? Why?",
@@ -744,6 +771,7 @@ def synth_bev(out: str | Path, n: int = 2000, seed: int = 0, image_size: int = 2
         "image_size": image_size,
         "meters": meters,
         "splits": dict(Counter(s.split for s in validated)),
+        "lane_changes": dict(Counter(str(d.get("lane_change")) for d in scenes if d.get("lane_change"))),
         "primitives": dict(sorted(prim.items(), key=lambda kv: -kv[1])),
         "directions": dict(Counter(p.split(",")[0].strip("<") for p in prim.elements())),
         "speeds": dict(Counter(p.split(",")[1].strip(" >") for p in prim.elements())),
