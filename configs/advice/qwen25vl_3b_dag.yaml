@@ -19,7 +19,7 @@ data:
   annotations: data/navsim/navtrain_scenes.jsonl
   split: all
   options:
-    scene_split: all
+    scene_split: dag        # the other 20 %: scenes the SIP model never saw (rft checks its train_ids.json)
 rewards:
   - {name: advice_format, weight: 1.0}
   - {name: binary_alignment, weight: 1.0}

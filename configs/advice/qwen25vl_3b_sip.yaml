@@ -23,7 +23,7 @@ data:
   split: all
   options:
     qa: data/navsim/qa_internvl3.jsonl
-    scene_split: all
+    scene_split: sip        # sha256(token) < sip_fraction 0.8; scenes marked val / test are never used
     rationale: [traffic_ahead, stop]
 train:
   epochs: 1

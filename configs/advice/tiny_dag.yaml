@@ -14,7 +14,7 @@ data:
   annotations: data/synth_bev/scenes.jsonl
   split: all
   options:
-    scene_split: train
+    scene_split: dag        # the DAG pool: train scenes the SIP model never saw (sha256(token) >= 0.8)
 rewards:
   - {name: advice_format, weight: 1.0}       # <think>..</think><answer><D, S></answer>
   - {name: binary_alignment, weight: 1.0}    # BAR: 1 iff direction AND speed match the expert

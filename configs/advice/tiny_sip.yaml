@@ -18,7 +18,7 @@ data:
   split: all
   options:
     qa: data/synth_bev/qa_template.jsonl
-    scene_split: train
+    scene_split: sip        # the SIP pool: train scenes with sha256(token) < sip_fraction 0.8; DAG gets the rest
     rationale: [traffic_ahead]
     qa_questions: [traffic_ahead, stop]   # CPU budget: two QA families' rows plus the decision rows
 train:

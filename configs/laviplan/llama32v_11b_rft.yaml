@@ -7,8 +7,9 @@
 # Paper settings (LaViPlan): max response 1024 tokens, batch 128, GRPO mini-batch 4, top-p 0.95,
 # temperature 1.2, repetition penalty 1.2, R = R_format + R_planning, KL to the frozen SFT model.
 # Read here as: 128 completions per optimiser step = per_device_batch_size 4 ("mini-batch 4") x
-# gradient_accumulation_steps 4 x 8 processes; with group size 8 that is 16 prompts per step, 68 steps for the
-# 1,086 RFT prompts.
+# gradient_accumulation_steps 4 x 8 processes; with group size 8 that is 16 prompts per step: one epoch over the
+# 6:4 set of the RFT pool (at most the pool's ~623 prompts; `laviplan data roadwork-info` prints the count) is
+# about 35 steps (68 for the 1,086 prompts of the pooled protocol).
 # Not given by the paper (lost in the source text), chosen here:
 #   grpo.beta 0.04              the KL coefficient of DeepSeekMath's GRPO (and trl's former default)
 #   grpo.num_generations 8      the usual GRPO group size; 4 gives too little reward spread per group
@@ -29,10 +30,12 @@ lora:
   dropout: 0.05
 data:
   builder: roadwork
-  # the same pooled file list, seed and fraction as the SFT recipe, so sft / rft do not overlap
-  annotations:
-    - data/roadwork/pathways/annotations/trajectories_train_equidistant.json
-    - data/roadwork/pathways/annotations/trajectories_val_equidistant.json
+  # The same files, protocol and sft_fraction as the SFT recipe: the RFT set is drawn from the RFT
+  # pool only, so no prompt is an SFT row (rft refuses an overlap with the SFT model's
+  # final/train_ids.json unless data.allow_overlap=true). The official val file is the held-out test.
+  protocol: official
+  annotations: data/roadwork/pathways/annotations/trajectories_train_equidistant.json
+  val_annotations: data/roadwork/pathways/annotations/trajectories_val_equidistant.json
   images_root: data/roadwork/pathways
   split: rft
   rft_easy_hard: [6, 4]

@@ -17,10 +17,13 @@ lora:
   dropout: 0.05
 data:
   builder: roadwork
-  # LaViPlan pools the official train + val and re-splits 80/20 (sft 4,344 / rft 1,086).
-  annotations:
-    - data/roadwork/pathways/annotations/trajectories_train_equidistant.json
-    - data/roadwork/pathways/annotations/trajectories_val_equidistant.json
+  # Held-out test = the official val file (2,313 samples, gps split). The official train file
+  # (3,117) is split by a sha256 of each id: SFT pool = ids below sft_fraction 0.8 (about 2,494),
+  # RFT pool = the rest (about 623); the same pools for every seed and RFT ratio.
+  # The paper's protocol (train + val pooled, 4,344 / 1,086, NO held-out test): data.protocol=pooled.
+  protocol: official
+  annotations: data/roadwork/pathways/annotations/trajectories_train_equidistant.json
+  val_annotations: data/roadwork/pathways/annotations/trajectories_val_equidistant.json
   images_root: data/roadwork/pathways
   split: sft
   prompt:

@@ -15,10 +15,11 @@ lora:
 data:
   builder: roadwork
   annotations: data/synth_road/annotations/trajectories_train_equidistant.json
+  val_annotations: data/synth_road/annotations/trajectories_val_equidistant.json   # the held-out test set: never a training row
   images_root: data/synth_road
-  split: all
+  split: sft   # the SFT pool (sha256 of the id < 0.8): 1,291 of the 1,600 train scenes; RFT draws from the rest
 train:
-  epochs: 3   # 600 steps of batch 8 on the 1,600 synthetic train scenes
+  max_steps: 600   # batch 8: 3.7 epochs of the 1,291-row SFT pool
   per_device_batch_size: 8
   gradient_accumulation_steps: 1
   lr: 2.0e-3

@@ -1,7 +1,7 @@
 # Tiny twin of qwen2vl_2b_rft.yaml: same code path, CPU-sized (`make demo` runs these settings).
 #   laviplan data synth-road --out data/synth_road
 #   laviplan model tiny --out models/tiny
-#   laviplan sft --config configs/laviplan/tiny_sft.yaml data.split=sft     # SFT on the SFT part only
+#   laviplan sft --config configs/laviplan/tiny_sft.yaml     # SFT on the SFT pool only
 # run:
 #   laviplan rft --config configs/laviplan/tiny_rft.yaml model.name_or_path=outputs/sft/<timestamp>_tiny_sft/final
 # then: laviplan eval roadwork --data data/synth_road/annotations/trajectories_val_equidistant.json --images-root data/synth_road --model <run>/final
@@ -18,6 +18,7 @@ lora:
 data:
   builder: roadwork
   annotations: data/synth_road/annotations/trajectories_train_equidistant.json
+  val_annotations: data/synth_road/annotations/trajectories_val_equidistant.json   # the held-out test set: never a training row
   images_root: data/synth_road
   split: rft
   rft_easy_hard: [6, 4]

@@ -5,9 +5,10 @@
 #   laviplan sft --config configs/laviplan/tiny_sft.yaml
 # then: laviplan eval roadwork --data data/synth_road/annotations/trajectories_val_equidistant.json --images-root data/synth_road --model <run>/final
 # The tiny model is random, so it is fully fine-tuned (lora.enabled=false) at a large learning rate.
-# Measured on 2 CPU cores (2026-12-14): 2,000 steps in 557-662 s; on the 400 val scenes parse rate
-# 99.8 %, ADE 11.9 px / FDE 13.6 px vs the straight baseline's 16.1 / 18.7 (easy 4.9 vs 5.9, hard
-# 22.7 vs 31.8), reasoning-action consistency 95 %. The image is read late: at 600 steps the
+# Measured on 2 CPU cores (2026-12-14), when this recipe trained on all 1,600 train scenes (now the
+# 1,291-scene SFT pool, same 2,000 steps): 557-662 s; on the 400 val scenes parse rate 99.8 %, ADE
+# 11.9 px / FDE 13.6 px vs the straight baseline's 16.1 / 18.7 (easy 4.9 vs 5.9, hard 22.7 vs 31.8),
+# reasoning-action consistency 95 %. The image is read late: at 600 steps the
 # model still answered one manoeuvre for every scene (scripts/probe_image_use.py shows it).
 name: tiny_sft
 seed: 0
@@ -19,14 +20,15 @@ lora:
 data:
   builder: roadwork
   annotations: data/synth_road/annotations/trajectories_train_equidistant.json
+  val_annotations: data/synth_road/annotations/trajectories_val_equidistant.json   # the held-out test set: never a training row
   images_root: data/synth_road
-  split: all
+  split: sft   # the SFT pool (sha256 of the id < 0.8): 1,291 of the 1,600 train scenes; RFT draws from the rest
   prompt:
     # shorter than the default instruction (fewer tokens per step on a CPU); same facts: image
     # size, point count and order, answer format
     instruction: "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: <think>reason</think><answer>points</answer>."
 train:
-  epochs: 10   # 2,000 steps of batch 8 on the 1,600 synthetic train scenes
+  max_steps: 2000   # batch 8: 12.4 epochs of the 1,291-row SFT pool
   per_device_batch_size: 8
   gradient_accumulation_steps: 1
   lr: 2.0e-3

@@ -23,7 +23,9 @@ def label(
         help="template | endpoint:<base_url>@<model> (OpenAI-compatible, e.g. vLLM) | hf:<model dir> | teacher.yaml",
     ),
     out: Path = typer.Option(..., "--out", help="QA JSONL to write; an existing file is resumed"),
-    split: str = typer.Option("train", help="scene split to label: train | val | test | all"),
+    split: str = typer.Option(
+        "train", help="scenes to label: train (both training pools) | sip (the SIP pool only) | dag | val | test | all"
+    ),
     limit: Optional[int] = typer.Option(None, help="label at most this many scenes"),
     overrides: list[str] = typer.Argument(None, help="teacher overrides, e.g. temperature=0.2 max_retries=8"),
 ) -> None:
@@ -32,7 +34,7 @@ def label(
     Each answer is appended and flushed at once; re-running the same command skips what is done.
     """
     from laviplan.config import ConfigError
-    from laviplan.data.advice import ego_status_text, template_qa
+    from laviplan.data.advice import ego_status_text, select_scenes, template_qa
     from laviplan.data.scenes import read_scenes
     from laviplan.data.teacher import label_scenes, parse_teacher_spec
 
@@ -40,9 +42,9 @@ def label(
     cfg = parse_teacher_spec(teacher, overrides or [])
     if not scenes.is_file():
         raise ConfigError(f"--scenes: file not found: {scenes}")
-    items = read_scenes(scenes)
-    if split != "all":
-        items = [s for s in items if s.split == split]
+    if split not in ("train", "val", "test", "all", "sip", "dag"):
+        raise ConfigError(f"--split must be train, val, test, all, sip or dag, got {split!r}")
+    items = select_scenes(read_scenes(scenes), split)
     items = items[:limit] if limit else items
     if not items:
         raise ConfigError(f"--split {split}: no scenes in {scenes}")
@@ -75,7 +77,9 @@ def eval_advice(
     scenes: Path = typer.Option(..., "--scenes", help="BEV scenes JSONL with expert primitives"),
     model: Optional[Path] = typer.Option(None, "--model", help="advisor folder (final/ of an sft or rft run)"),
     predictions: Optional[Path] = typer.Option(None, "--predictions", help='JSONL {"token", "completion" | "primitive"}'),
-    split: str = typer.Option("test", help="scene split to score: train | val | test | all"),
+    split: str = typer.Option(
+        "test", help="scenes to score: test (held out) | val | train | all | sip / dag (the hashed training pools)"
+    ),
     output: Optional[Path] = typer.Option(None, "--output", help="folder for metrics.json, predictions.jsonl, confusion.png"),
     batch_size: int = typer.Option(16, help="generation batch size (--model)"),
     max_new_tokens: int = typer.Option(96, help="longest completion (--model)"),
@@ -88,7 +92,7 @@ def eval_advice(
     from laviplan.actions import parse_action
     from laviplan.answers import read_action
     from laviplan.config import ConfigError, write_json_atomic, write_text_atomic
-    from laviplan.data.advice import dag_rows
+    from laviplan.data.advice import dag_prompt_rows, load_scene_split
     from laviplan.eval.advice import advise_scenes, draw_confusion, score_advice
 
     setup_logging()
@@ -96,8 +100,9 @@ def eval_advice(
         raise ConfigError("give exactly one of --model or --predictions")
     from types import SimpleNamespace
 
-    data = SimpleNamespace(annotations=str(scenes), images_root=None, options={"scene_split": split})
-    rows = dag_rows(data, seed=0)
+    if split not in ("train", "val", "test", "all", "sip", "dag"):
+        raise ConfigError(f"--split must be train, val, test, all, sip or dag, got {split!r}")
+    rows = dag_prompt_rows(*load_scene_split(SimpleNamespace(annotations=str(scenes), images_root=None), split))
     targets = {r["id"]: parse_action(r["primitive"]) for r in rows}
     if model is not None:
         if not model.exists():

@@ -225,21 +225,26 @@ def roadwork_info(
         None, "--scene", help="instances_*_gps_split.json scene annotations to join; repeatable"
     ),
     val: Path = typer.Option(
-        None, "--val", help="official val file: also show the split=official partition"
+        None, "--val", help="official val file: the held-out test set (protocol=official), or pooled (protocol=pooled)"
     ),
+    sft_fraction: float = typer.Option(0.8, "--sft-fraction", help="SFT pool: ids with split_unit(id) below this"),
     num_points: int = typer.Option(20, "--num-points", help="points per path after resampling"),
     hard_threshold: float = typer.Option(0.04, "--hard-threshold", help="Easy/Hard threshold"),
     on_bad_record: str = typer.Option("fail", "--on-bad-record", help="fail or skip bad records"),
 ) -> None:
-    """Check a ROADWork download: counts, Easy/Hard, image sizes, and the SFT/RFT split sizes.
+    """Check a ROADWork download: counts, Easy/Hard, image sizes, and the SFT / RFT / test sizes.
 
-    Reads every record exactly as training does, so bad records are reported here first.
+    Reads every record exactly as training does, so bad records are reported here first. The
+    pools come from a sha256 of each id (laviplan.data.splits): the same for every seed and ratio.
     """
     import collections
 
-    from laviplan.data.splits import laviplan_split, split_counts
+    from laviplan.config import ConfigError
+    from laviplan.data.splits import PAPER_RATIOS, check_disjoint, laviplan_split, split_counts
 
     setup_logging()
+    if not 0 < sft_fraction < 1:
+        raise ConfigError(f"--sft-fraction must be in (0, 1), got {sft_fraction}")
     samples = _load(data, images_root, num_points, on_bad_record, scene)
     hard = sum(s.is_hard(hard_threshold) for s in samples)
     sizes = collections.Counter(f"{s.width}x{s.height}" for s in samples)
@@ -251,11 +256,23 @@ def roadwork_info(
         f"{sum(s.scene is not None for s in samples)}"
     )
     held = _load([val], images_root, num_points, on_bad_record, scene) if val is not None else []
-    parts = laviplan_split(samples + held, hard_threshold=hard_threshold)
-    typer.echo(f"split=laviplan (all files pooled): {split_counts(parts, hard_threshold)}")
+    check_disjoint((s.id for s in samples), (s.id for s in held), f"--val {val}")
+
+    def show(label: str, pool: list, test: list | None) -> None:
+        parts = laviplan_split(pool, sft_fraction, hard_threshold=hard_threshold)
+        counts = split_counts({"sft": parts["sft"], "rft_pool": parts["rft_pool"],
+                               **({"test": test} if test is not None else {})}, hard_threshold)
+        typer.echo(f"{label}: {counts}")
+        sets = {f"{e}:{h}": split_counts({"rft": laviplan_split(pool, sft_fraction, (e, h),
+                                                                hard_threshold=hard_threshold)["rft"]},
+                                         hard_threshold)["rft"] for e, h in PAPER_RATIOS}
+        typer.echo(f"  RFT sets (easy:hard, drawn from the RFT pool only): {sets}")
+
+    show("protocol=official (--data hashed into SFT / RFT pools"
+         + ("; --val held out as the test set)" if held else "; no --val: no test set shown)"), samples,
+         held if held else None)
     if held:
-        parts = {**laviplan_split(samples, hard_threshold=hard_threshold), "val": held}
-        typer.echo(f"split=official (--val held out): {split_counts(parts, hard_threshold)}")
+        show("protocol=pooled (--data and --val pooled, the paper's protocol: NO held-out test)", samples + held, None)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

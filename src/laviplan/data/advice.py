@@ -13,6 +13,15 @@ same ``laviplan sft`` / ``laviplan rft`` commands and trainers run them:
 
 ``data.annotations`` is the scenes JSONL; options (``data.options``) are validated strictly by
 :class:`AdviceDataOptions`.
+
+Which scenes (:func:`scene_pool`, a rule that cannot leak): a scene whose ``split`` field is
+``test`` (or ``val``) is held out and never becomes a SIP or DAG row; every other scene (``train``,
+or no ``split``, as in converted NAVSIM) is in the **SIP pool** iff
+:func:`laviplan.data.splits.split_unit` of its token (sha256) is below ``sip_fraction`` (0.8),
+otherwise in the **DAG pool**. SIP trains on the SIP pool and DAG on the DAG pool by default, so the
+GRPO prompts are scenes the SIP model never saw; ``laviplan rft`` also checks the DAG prompts
+against the SIP model's ``train_ids.json`` (scene tokens) and refuses an overlap unless
+``data.allow_overlap``.
 """
 
 from __future__ import annotations
@@ -36,6 +45,9 @@ __all__ = [
     "sip_rows",
     "dag_rows",
     "load_scene_split",
+    "scene_pool",
+    "select_scenes",
+    "dag_prompt_rows",
 ]
 
 DAG_INSTRUCTION = (
@@ -61,8 +73,14 @@ class AdviceDataOptions(StrictModel):
     """``data.options`` of the advice builders."""
 
     qa: str | None = Field(None, description="SIP: teacher QA JSONL from `laviplan advisor label`")
-    scene_split: Literal["train", "val", "test", "all"] = Field(
-        "train", description="which scenes (the generator's `split` field); all = every scene"
+    scene_split: Literal["sip", "dag", "train", "val"] | None = Field(
+        None,
+        description="which scenes: sip / dag = the hashed pools of the non-held-out scenes (default: the "
+        "builder's own pool, so SIP and DAG never share a scene); train = both pools; val = the generator's val "
+        "scenes. Test scenes are never training rows",
+    )
+    sip_fraction: float = Field(
+        0.8, gt=0, lt=1, description="share of non-held-out scenes (by sha256 of the token) in the SIP pool"
     )
     rationale: list[str] = Field(
         default_factory=lambda: ["traffic_ahead", "stop"],
@@ -120,16 +138,38 @@ def _user(text: str) -> list[dict[str, Any]]:
     return [{"role": "user", "content": [{"type": "image"}, {"type": "text", "text": text}]}]
 
 
-def load_scene_split(data: Any, split: str) -> tuple[list[Any], Path]:
-    """Scenes of ``data.annotations`` in ``split`` (with images), and the scenes file's folder."""
+def scene_pool(scene: Any, sip_fraction: float = 0.8) -> str:
+    """``test`` / ``val`` (the scene's own ``split`` field: held out), else ``sip`` iff
+    ``split_unit(token) < sip_fraction``, else ``dag``."""
+    from laviplan.data.splits import split_unit
+
+    if scene.split in ("test", "val"):
+        return scene.split
+    return "sip" if split_unit(scene.token) < sip_fraction else "dag"
+
+
+def select_scenes(scenes: list[Any], split: str, sip_fraction: float = 0.8) -> list[Any]:
+    """The scenes in ``split``: ``sip`` / ``dag`` (:func:`scene_pool`), ``train`` (both pools:
+    every scene not marked val or test), ``val`` / ``test`` (the scenes' ``split`` field) or
+    ``all``."""
+    if split in ("sip", "dag"):
+        return [s for s in scenes if scene_pool(s, sip_fraction) == split]
+    if split == "train":
+        return [s for s in scenes if s.split not in ("val", "test")]
+    if split == "all":
+        return list(scenes)
+    return [s for s in scenes if s.split == split]
+
+
+def load_scene_split(data: Any, split: str, sip_fraction: float = 0.8) -> tuple[list[Any], Path]:
+    """Scenes of ``data.annotations`` in ``split`` (:func:`select_scenes`; with images), and the
+    scenes file's folder."""
     from laviplan.data.scenes import read_scenes
 
     path = Path(data.annotations if isinstance(data.annotations, str) else data.annotations[0])
     if not path.is_file():
         raise ConfigError(f"data.annotations: scenes file not found: {path}")
-    scenes = read_scenes(path)
-    if split != "all":
-        scenes = [s for s in scenes if s.split == split]
+    scenes = select_scenes(read_scenes(path), split, sip_fraction)
     if not scenes:
         raise ConfigError(f"0 scenes after filtering: data.annotations={path} -> data.options.scene_split={split}")
     root = Path(data.images_root) if data.images_root else path.parent
@@ -141,6 +181,12 @@ def load_scene_split(data: Any, split: str) -> tuple[list[Any], Path]:
     return scenes, root
 
 
+def _training_scenes(data: Any, opts: AdviceDataOptions, default: str) -> tuple[list[Any], Path, str]:
+    split = opts.scene_split or default
+    scenes, root = load_scene_split(data, split, opts.sip_fraction)
+    return scenes, root, split
+
+
 def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
     """SIP rows: teacher QA (``data.options.qa``) joined to scenes by token (see module doc)."""
     from laviplan.data.teacher import read_qa
@@ -150,7 +196,7 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
         raise ConfigError("data.options.qa: the SIP builder needs the teacher QA file (laviplan advisor label)")
     if not Path(opts.qa).is_file():
         raise ConfigError(f"data.options.qa: file not found: {opts.qa}")
-    scenes, root = load_scene_split(data, opts.scene_split)
+    scenes, root, split = _training_scenes(data, opts, "sip")
     by_token = {s.token: s for s in scenes}
     answers: dict[str, dict[str, dict[str, Any]]] = defaultdict(dict)
     for r in read_qa(opts.qa):
@@ -167,6 +213,7 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
                     continue
                 rows.append({
                     "id": f"{token}/{qid}",
+                    "source_id": token,
                     "prompt": _user(f"{status}\n{r['question']}"),
                     "images": image,
                     "completion": [{"role": "assistant", "content": r["answer"]}],
@@ -178,23 +225,23 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
 
             rows.append({
                 "id": f"{token}/decision",
+                "source_id": token,
                 "prompt": _user(dag_prompt_text(scene)),
                 "images": image,
                 "completion": [{"role": "assistant", "content": format_completion(think, format_action(action))}],
             })
     if not rows:
-        raise ConfigError(f"0 SIP rows: no QA line of {opts.qa} matches a scene of {data.annotations} ({opts.scene_split})")
+        raise ConfigError(f"0 SIP rows: no QA line of {opts.qa} matches a scene of {data.annotations} ({split})")
     return rows
 
 
-def dag_rows(data: Any, seed: int, with_completion: bool = False) -> list[dict[str, Any]]:
-    """DAG rows: one prompt per scene, expert primitive in the ``primitive`` column."""
-    opts = _options(data)
-    scenes, root = load_scene_split(data, opts.scene_split)
+def dag_prompt_rows(scenes: list[Any], root: Path) -> list[dict[str, Any]]:
+    """One DAG prompt row per scene (``id`` = token), expert primitive in ``primitive``; also the
+    rows ``eval advice`` generates from."""
+    from laviplan.actions import classify_trajectory, format_action
+
     rows = []
     for s in scenes:
-        from laviplan.actions import classify_trajectory, format_action
-
         primitive = s.primitive or format_action(classify_trajectory(s.expert_array, dt=0.5, v0=s.ego.speed))
         rows.append({
             "id": s.token,
@@ -203,3 +250,10 @@ def dag_rows(data: Any, seed: int, with_completion: bool = False) -> list[dict[s
             "primitive": primitive,
         })
     return rows
+
+
+def dag_rows(data: Any, seed: int, with_completion: bool = False) -> list[dict[str, Any]]:
+    """DAG rows: one prompt per scene of the DAG pool (``data.options.scene_split``, default ``dag``)."""
+    opts = _options(data)
+    scenes, root, _ = _training_scenes(data, opts, "dag")
+    return dag_prompt_rows(scenes, root)

@@ -196,7 +196,12 @@ def samples_to_dataset(samples: Sequence[Any], cfg: PromptConfig | None = None, 
 
 def roadwork_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
     """The ``roadwork`` row builder of ``laviplan sft`` / ``rft``: ROADWork pathways -> trl rows
-    (load, LaViPlan split, easy/hard filter, cap, prompts).
+    (load, split by :mod:`laviplan.data.splits`, easy/hard filter, cap, prompts).
+
+    ``data.protocol=official``: ``data.annotations`` (the official train file) is hashed into the
+    SFT / RFT pools; ``data.val_annotations`` (the official val file), if given, is the held-out
+    test set: it is checked to share no id with the training files and never becomes a row.
+    ``pooled``: ``annotations`` and ``val_annotations`` are pooled (the paper; no held-out test).
 
     ``data`` is the config's ``data`` section (:class:`laviplan.train.sections.DataSection`; any
     object with its fields). Errors are :class:`ConfigError` naming the ``data.*`` key."""
@@ -207,19 +212,27 @@ def roadwork_rows(data: Any, seed: int, with_completion: bool = True) -> list[di
     for f in files:
         if not Path(f).is_file():
             raise ConfigError(f"data.annotations: file not found: {f}")
+    protocol = getattr(data, "protocol", "official")
+    val = getattr(data, "val_annotations", None)
+    if val is not None and not Path(val).is_file():
+        raise ConfigError(f"data.val_annotations: file not found: {val}")
+    if protocol == "pooled" and val is not None:
+        files = files + [val]
     if data.images_root is not None and not Path(data.images_root).is_dir():
         raise ConfigError(f"data.images_root: folder not found: {data.images_root}")
     from laviplan.data.roadwork import load_roadwork
 
-    samples = []
-    for f in files:
-        try:
-            samples += load_roadwork(f, images_root=data.images_root, num_points=data.prompt.num_points,
-                                     on_bad_record=data.on_bad_record)
-        except (ValueError, FileNotFoundError) as exc:
-            raise ConfigError(f"data.annotations: {exc}") from None
+    try:
+        samples = load_roadwork(files, images_root=data.images_root, num_points=data.prompt.num_points,
+                                on_bad_record=data.on_bad_record)
+    except (ValueError, FileNotFoundError) as exc:
+        raise ConfigError(f"data.annotations: {exc}") from None
+    if protocol == "official" and val is not None:
+        from laviplan.data.splits import check_disjoint, read_record_ids
+
+        check_disjoint((s.id for s in samples), read_record_ids(val), f"data.val_annotations={val}")
     ann = ", ".join(files)
-    where = [f"data.annotations={ann} ({len(samples)} samples)"]
+    where = [f"data.annotations={ann} ({len(samples)} samples, protocol {protocol})"]
     if data.split != "all":
         from laviplan.data.splits import laviplan_split
 

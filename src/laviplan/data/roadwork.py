@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any, Literal, Sequence
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from laviplan.config import ConfigError, StrictModel
 from laviplan.metrics import HARD_THRESHOLD, is_hard, lateral_std
@@ -110,21 +110,35 @@ class RoadworkDataConfig(StrictModel):
     hard_threshold: float = Field(
         default=HARD_THRESHOLD, gt=0, description="Hard iff std(x / W) of the path exceeds this"
     )
-    split: Literal["laviplan", "official"] = Field(
-        default="laviplan",
-        description="laviplan: pool every file, SFT/RFT = 80/20 by x-variance (the paper; "
-        "near-duplicate leakage possible); official: SFT/RFT from 'annotations', 'val' from "
-        "'val_annotations' (gps split, no image within 100 m across splits)",
+    protocol: Literal["official", "pooled"] = Field(
+        default="official",
+        description="official: SFT/RFT pools hashed from 'annotations' (the official train file), "
+        "'val_annotations' (the official val file) held out as the test set; pooled: the paper's "
+        "protocol, every file pooled and hashed into SFT/RFT, no held-out test set",
     )
     val_annotations: Path | None = Field(
         default=None,
-        description="official val file, held out when split=official (pooled when split=laviplan)",
+        description="official val file: the held-out test set (protocol=official) or pooled (protocol=pooled)",
     )
-    sft_fraction: float = Field(default=0.8, gt=0, lt=1, description="share of the pool for SFT")
+    sft_fraction: float = Field(
+        default=0.8, gt=0, lt=1, description="SFT pool: ids with split_unit(id) < this (sha256 of the id)"
+    )
     rft_easy_hard: tuple[int, int] = Field(
-        default=(6, 4), description="easy:hard ratio of the RFT split (paper's best: 6:4)"
+        default=(6, 4), description="easy:hard ratio of the RFT set, drawn from the RFT pool only (paper's best: 6:4)"
     )
-    seed: int = Field(default=0, description="seed of the split")
+    seed: int = Field(default=0, description="which RFT-pool rows fill the ratio (never moves a row between pools)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _legacy_split(cls, v: Any) -> Any:
+        """``split: laviplan | official`` (before ``protocol``) still loads: laviplan = pooled."""
+        if isinstance(v, dict) and "split" in v and "protocol" not in v:
+            v = dict(v)
+            old = v.pop("split")
+            if old not in ("laviplan", "official"):
+                raise ValueError(f"split must be laviplan or official (now: protocol official | pooled), got {old!r}")
+            v["protocol"] = "pooled" if old == "laviplan" else "official"
+        return v
 
     @field_validator("rft_easy_hard")
     @classmethod

@@ -87,12 +87,12 @@ def _evaluate(model: Path, scenes: Path, out: Path, name: str, setup: dict[str, 
     from types import SimpleNamespace
 
     from laviplan.actions import parse_action
-    from laviplan.data.advice import dag_rows
+    from laviplan.data.advice import dag_prompt_rows, load_scene_split
     from laviplan.eval.advice import advise_scenes, draw_confusion, score_advice
     from laviplan.eval.generate import GenerationConfig
 
-    data = SimpleNamespace(annotations=str(scenes), images_root=None, options={"scene_split": setup["eval_split"]})
-    rows = dag_rows(data, seed=0)
+    rows = dag_prompt_rows(*load_scene_split(SimpleNamespace(annotations=str(scenes), images_root=None),
+                                             setup["eval_split"]))
     comps = advise_scenes(str(model), rows, GenerationConfig(batch_size=20, max_new_tokens=64))
     preds = {r["id"]: c for r, c in zip(rows, comps)}
     (out / f"predictions_{name}.jsonl").write_text("".join(json.dumps({"token": k, "completion": v}) + "\n" for k, v in preds.items()))

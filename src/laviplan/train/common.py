@@ -9,7 +9,11 @@
   (``train/loss``, ``train/rewards/format/mean``) to ``metrics.jsonl``, rank 0 only;
 * :func:`build_dataset`: the ``data`` section -> a ``datasets.Dataset`` of trl rows, with every
   filter checked (zero rows is a :class:`ConfigError` naming the filter) *before* a model loads;
-* :func:`write_model_card` and :func:`save_final`.
+* :func:`write_model_card` and :func:`save_final`;
+* the training-row record (:data:`TRAIN_IDS_FILE`, ``train_ids.json``): ``laviplan sft`` writes
+  the ids of every row it trained on (plus those its starting model had trained on) next to the
+  weights, and ``laviplan rft`` refuses prompts that overlap them (:func:`check_prompt_overlap`)
+  unless ``data.allow_overlap``.
 
 The task-specific part of a stage (which rows, which prompt) is the ``data.builder``: a registry
 name (``roadwork``) or a dotted path ``package.module:function`` taking the :class:`DataSection`
@@ -35,6 +39,8 @@ logger = logging.getLogger(__name__)
 #: Written next to saved weights (and in the run dir): the data section, so evaluation rebuilds the
 #: training prompt and answer frame.
 DATA_CARD_FILE = "laviplan_data.json"
+#: Written next to saved weights (and in the run dir): the ids of the rows the weights trained on.
+TRAIN_IDS_FILE = "train_ids.json"
 
 __all__ = [
     "ModelSection",
@@ -51,6 +57,15 @@ __all__ = [
     "JsonlMetricsCallback",
     "namespace_metrics",
     "build_dataset",
+    "build_rows",
+    "rows_to_dataset",
+    "row_ids",
+    "TRAIN_IDS_FILE",
+    "ids_digest",
+    "train_ids_record",
+    "read_train_ids",
+    "write_train_ids",
+    "check_prompt_overlap",
     "register_data_builder",
     "DATA_BUILDERS",
     "peft_config_from",
@@ -285,25 +300,129 @@ def _resolve_builder(name: str) -> Callable[..., list[dict[str, Any]]]:
         ) from None
 
 
-def build_dataset(data: DataSection, seed: int, with_completion: bool = True):
-    """The ``data`` section -> ``datasets.Dataset`` of trl rows (images decode to PIL on access).
+def build_rows(data: DataSection, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
+    """The ``data`` section -> trl rows (the builder's output, capped at ``data.max_samples``).
 
     Raises :class:`ConfigError` naming the file or filter when nothing is left.
     """
-    import datasets
-
     builder = _resolve_builder(data.builder)
     rows = builder(data, seed if data.seed is None else data.seed, with_completion=with_completion)
     if not rows:
         raise ConfigError(f"data.builder '{data.builder}' returned 0 rows from {data.annotations}")
     if data.max_samples is not None:
         rows = rows[: data.max_samples]
+    return rows
+
+
+def row_ids(rows: list[dict[str, Any]]) -> list[str] | None:
+    """The sample (or scene) each row comes from: its ``source_id`` if it has one, else its ``id``;
+    None when a row has neither (then nothing can be checked for overlap)."""
+    out = []
+    for r in rows:
+        v = r.get("source_id", r.get("id"))
+        if v is None:
+            return None
+        out.append(str(v))
+    return out
+
+
+def rows_to_dataset(rows: list[dict[str, Any]]):
+    """trl rows -> ``datasets.Dataset`` (images decode to PIL on access; ``source_id`` dropped)."""
+    import datasets
+
+    rows = [{k: v for k, v in r.items() if k != "source_id"} for r in rows]
     ds = datasets.Dataset.from_list(rows)
     if "images" in ds.column_names:
         ds = ds.cast_column("images", datasets.List(datasets.Image()))
     elif "image" in ds.column_names:
         ds = ds.cast_column("image", datasets.Image())
     return ds
+
+
+def build_dataset(data: DataSection, seed: int, with_completion: bool = True):
+    """The ``data`` section -> ``datasets.Dataset`` of trl rows (:func:`build_rows`,
+    :func:`rows_to_dataset`)."""
+    return rows_to_dataset(build_rows(data, seed, with_completion))
+
+
+# ----------------------------------------------------------------------------- training-row record
+
+
+def ids_digest(ids) -> str:
+    """sha256 (hex) of the sorted, distinct ids joined by newlines: the set's fingerprint."""
+    import hashlib
+
+    return hashlib.sha256("\n".join(sorted(set(ids))).encode("utf-8")).hexdigest()
+
+
+def train_ids_record(ids: list[str] | None, *, stage: str, data: DataSection,
+                     init: dict[str, Any] | None = None, init_path: str | None = None) -> dict[str, Any]:
+    """The ``train_ids.json`` content: ``ids`` (sorted, distinct) of this stage's rows united with
+    what the starting model had trained on (``init``, its own record), their count and sha256.
+
+    ``ids=None`` (rows without ids) gives ``ids: null``: nothing can be checked downstream."""
+    stage_part = None if ids is None else {"n": len(set(ids)), "sha256": ids_digest(ids)}
+    union: list[str] | None = None
+    if ids is not None:
+        inherited = set(init["ids"]) if init and init.get("ids") is not None else set()
+        union = sorted(set(ids) | inherited)
+    return {
+        "n": None if union is None else len(union),
+        "sha256": None if union is None else ids_digest(union),
+        "stage": stage,
+        "this_stage": {**(stage_part or {"n": None, "sha256": None}), "builder": data.builder,
+                       "split": data.split, "protocol": data.protocol, "sft_fraction": data.sft_fraction},
+        "init": None if not init else {"path": init_path, "n": init.get("n"), "sha256": init.get("sha256")},
+        "ids": union,
+    }
+
+
+def read_train_ids(model_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The ``train_ids.json`` record of a saved model (in the folder, or for a ``checkpoint-N``
+    folder in its run directory); None when there is none (e.g. a hub model)."""
+    for p in (Path(model_dir) / TRAIN_IDS_FILE, Path(model_dir).parent / TRAIN_IDS_FILE):
+        if p.is_file():
+            try:
+                record = json.loads(p.read_text())
+            except json.JSONDecodeError as exc:
+                raise ConfigError(f"{p}: invalid JSON ({exc.msg})") from None
+            if not isinstance(record, dict) or "ids" not in record:
+                raise ConfigError(f"{p}: not a training-row record (no 'ids')")
+            return record
+    return None
+
+
+def write_train_ids(folder: str | os.PathLike, record: dict[str, Any]) -> Path:
+    """``folder/train_ids.json`` (atomic)."""
+    return write_json_atomic(Path(folder) / TRAIN_IDS_FILE, record)
+
+
+def check_prompt_overlap(ids: list[str] | None, model_dir: str, allow: bool) -> dict[str, Any]:
+    """Refuse (ConfigError, exit 2 on the CLI) prompt rows the model in ``model_dir`` trained on.
+
+    Returns ``{"checked", "overlap", "n", "init"}``; with ``allow`` an overlap is only a warning.
+    Nothing to compare (no record, or rows without ids) is a warning, not an error.
+    """
+    record = read_train_ids(model_dir)
+    if record is None or record.get("ids") is None or ids is None:
+        why = "rows have no 'id'" if ids is None else f"{model_dir} has no {TRAIN_IDS_FILE} with ids"
+        logger.warning("prompt overlap with the starting model not checked: %s", why)
+        return {"checked": False, "overlap": None, "n": None if ids is None else len(ids), "init": record}
+    trained = set(record["ids"])
+    prompts = set(ids)
+    both = sorted(prompts & trained)
+    out = {"checked": True, "overlap": len(both), "n": len(prompts), "init": record}
+    if both:
+        msg = (f"{len(both)} of the {len(prompts)} prompt rows are rows the model in model.name_or_path={model_dir} "
+               f"trained on ({TRAIN_IDS_FILE}: {len(trained)} ids), e.g. {', '.join(both[:3])}")
+        if not allow:
+            raise ConfigError(
+                f"data: {msg}; train on disjoint rows (laviplan: SFT with data.split=sft, RFT with data.split=rft "
+                "on the same files and data.sft_fraction; advisor: scene_split sip / dag), or set "
+                "data.allow_overlap=true"
+            )
+        logger.warning("data.allow_overlap=true: %s", msg)
+    return out
 
 
 # ----------------------------------------------------------------------------- trainer pieces
@@ -402,11 +521,13 @@ def read_data_section(model_dir: str | os.PathLike) -> DataSection | None:
     return None
 
 
-def save_final(trainer, processor, run_dir: Path, lora: LoraSection, data: DataSection | None = None) -> Path:
+def save_final(trainer, processor, run_dir: Path, lora: LoraSection, data: DataSection | None = None,
+               train_ids: dict[str, Any] | None = None) -> Path:
     """Save the adapter (or full model) + processor to ``run_dir/final``; with
     ``lora.merge_on_save`` also ``run_dir/final_merged``. The ``data`` section (prompt and answer
-    frame) goes to ``laviplan_data.json``, so evaluation rebuilds the training prompt. Rank 0
-    writes; the other ranks wait."""
+    frame) goes to ``laviplan_data.json``, so evaluation rebuilds the training prompt, and the
+    training-row record (``train_ids``) to ``train_ids.json``, so the next stage can check its rows
+    against it. Rank 0 writes; the other ranks wait."""
     final = run_dir / "final"
     trainer.save_model(str(final))
     if trainer.is_world_process_zero():
@@ -417,9 +538,11 @@ def save_final(trainer, processor, run_dir: Path, lora: LoraSection, data: DataS
             merged.save_pretrained(str(run_dir / "final_merged"))
             processor.save_pretrained(str(run_dir / "final_merged"))
             folders.append(run_dir / "final_merged")
-        if data is not None:
-            for folder in folders:
+        for folder in folders:
+            if data is not None:
                 write_json_atomic(folder / DATA_CARD_FILE, data.model_dump(mode="json"))
+            if train_ids is not None:
+                write_train_ids(folder, train_ids)
     trainer.accelerator.wait_for_everyone()
     return final
 

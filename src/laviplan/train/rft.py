@@ -1,8 +1,10 @@
 """``laviplan rft``: GRPO with verifiable rewards over trl's public ``GRPOTrainer`` API.
 
-The recipe reads top to bottom (:func:`run_rft`): config -> run directory, seed, resume detection
--> rows -> rewards -> policy (the SFT output) and reference -> trl.GRPOTrainer -> train -> final
-model, metrics, model card. It is the GRPO plumbing of every stage: LaViPlan's RFT and the
+The recipe reads top to bottom (:func:`run_rft`): config -> rewards -> rows -> the overlap check
+(prompts that the starting model trained on, by its ``train_ids.json``, are a ConfigError unless
+``data.allow_overlap``) -> run directory, seed, resume detection -> policy (the SFT output) and
+reference -> trl.GRPOTrainer -> train -> final model (with ``train_ids.json``: the SFT model's ids
+plus these prompts), metrics, model card. It is the GRPO plumbing of every stage: LaViPlan's RFT and the
 advisor's DAG differ only in ``data.builder``, ``rewards`` and ``monitor`` (the config).
 
 Policy and reference
@@ -56,8 +58,8 @@ def build_reward_functions(cfg: RFTConfig) -> tuple[list[Callable[..., list]], l
 def prepare_policy(cfg: RFTConfig, run_dir: Path) -> str:
     """The folder the policy (and trl's reference) loads from: the SFT output, or its adapter merged.
 
-    An adapter folder is merged into its base model and saved, with its processor, to
-    ``<run>/policy_init`` (reused on resume).
+    An adapter folder is merged into its base model and saved, with its processor and its
+    ``laviplan_data.json`` / ``train_ids.json`` records, to ``<run>/policy_init`` (reused on resume).
     """
     from laviplan.models.vlm import resolve_model_path
 
@@ -78,6 +80,13 @@ def prepare_policy(cfg: RFTConfig, run_dir: Path) -> str:
         tmp = target.with_name(target.name + ".tmp")
         merged.save_pretrained(str(tmp))
         load_processor(str(src)).save_pretrained(str(tmp))
+        import shutil
+
+        from laviplan.train.common import DATA_CARD_FILE, TRAIN_IDS_FILE
+
+        for name in (DATA_CARD_FILE, TRAIN_IDS_FILE):  # the records travel with the merged weights
+            if (src / name).is_file():
+                shutil.copy2(src / name, tmp / name)
         tmp.rename(target)
     state.wait_for_everyone()
     return str(target)
@@ -177,22 +186,31 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
     from laviplan.models.vlm import resolve_model_path
     from laviplan.train.common import (
         JsonlMetricsCallback,
-        build_dataset,
+        build_rows,
+        check_prompt_overlap,
         find_resume_checkpoint,
         prepare_run,
+        row_ids,
+        rows_to_dataset,
         save_final,
         seed_everything,
+        train_ids_record,
         train_resumable,
         write_metrics,
         write_model_card,
     )
 
     # 1. inputs: every config error before a run dir exists or a model loads
-    resolve_model_path(cfg.model.name_or_path)
+    model_path = resolve_model_path(cfg.model.name_or_path)
     inherit_prompt(cfg)
     rewards = build_reward_functions(cfg)
-    dataset = build_dataset(cfg.data, cfg.seed, with_completion=False)
+    rows = build_rows(cfg.data, cfg.seed, with_completion=False)
+    dataset = rows_to_dataset(rows)
     _check_rows(dataset, cfg)
+    # prompts the SFT model trained on are refused (exit 2) unless data.allow_overlap
+    ids = row_ids(rows)
+    overlap = check_prompt_overlap(ids, model_path, cfg.data.allow_overlap)
+    train_ids = train_ids_record(ids, stage="rft", data=cfg.data, init=overlap["init"], init_path=model_path)
 
     # 2. run dir, resolved config, resume, seed
     run_dir = prepare_run("rft", cfg)
@@ -211,8 +229,8 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
         weights_path=weights,
     )
     result = train_resumable(trainer, run_dir, checkpoint)
-    final = save_final(trainer, processor, run_dir, cfg.lora, cfg.data)
-    metrics = {**jsonl.last, "train_runtime": result.metrics.get("train_runtime"), "global_step": trainer.state.global_step}
+    final = save_final(trainer, processor, run_dir, cfg.lora, cfg.data, train_ids=train_ids)
+    metrics = {**jsonl.last, "data/prompt_overlap_with_init": overlap["overlap"], "train_runtime": result.metrics.get("train_runtime"), "global_step": trainer.state.global_step}
     if timer.history:
         for key in ("time/step", "time/generation", "time/reward", "time/optimisation"):
             metrics[f"mean/{key}"] = sum(h[key] for h in timer.history) / len(timer.history)

@@ -77,18 +77,35 @@ class DataSection(StrictModel):
         ..., description="annotations file, or a list pooled in order (ROADWork pathways JSON for 'roadwork')"
     )
     images_root: str | None = Field(None, description="folder that image paths are relative to")
-    split: Literal["all", "sft", "rft"] = Field(
-        "sft", description="LaViPlan re-split part: sft (80%), rft (20%) or all"
+    protocol: Literal["official", "pooled"] = Field(
+        "official",
+        description="official: 'annotations' (the train file) is hashed into SFT/RFT pools and "
+        "'val_annotations' (the official val file) is the held-out test set; pooled: the paper's "
+        "protocol, annotations + val_annotations pooled and hashed, no held-out test set",
     )
-    sft_fraction: float = Field(0.8, gt=0, lt=1, description="share of samples in the sft part")
+    val_annotations: str | None = Field(
+        None, description="official val file: held out as the test set (official) or pooled (pooled)"
+    )
+    split: Literal["all", "sft", "rft"] = Field(
+        "sft",
+        description="sft: the SFT pool (ids with sha256 unit < sft_fraction; the same for every seed "
+        "and ratio); rft: the rft_easy_hard set drawn from the RFT pool; all: both pools",
+    )
+    sft_fraction: float = Field(0.8, gt=0, lt=1, description="share of ids (by hash) in the SFT pool")
     rft_easy_hard: tuple[int, int] = Field(
-        (6, 4), description="easy:hard ratio of the rft part (the paper's best: 6:4; ablation 10:0, 0:10)"
+        (6, 4), description="easy:hard ratio of the rft set, drawn from the RFT pool only (the paper's best: 6:4; "
+        "ablation 10:0, 0:10)"
+    )
+    allow_overlap: bool = Field(
+        False, description="rft: run even if prompts are rows the starting model trained on (its train_ids.json)"
     )
     subset: Literal["all", "easy", "hard"] = Field("all", description="keep only easy or hard samples")
     max_samples: int | None = Field(None, gt=0, description="keep at most this many rows (after the filters)")
     on_bad_record: Literal["fail", "skip"] = Field("fail", description="a malformed annotation: stop or skip it")
     prompt: PromptConfig = Field(default_factory=PromptConfig, description="prompt and answer format")
-    seed: int | None = Field(None, description="split seed (None: the run's seed)")
+    seed: int | None = Field(
+        None, description="which RFT-pool rows fill the ratio (None: the run's seed); never moves a row between pools"
+    )
     options: dict[str, Any] = Field(
         default_factory=dict, description="builder-specific options, validated strictly by the builder"
     )

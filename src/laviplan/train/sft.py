@@ -2,7 +2,8 @@
 
 The recipe reads top to bottom: check the model path and build the rows (both fail before a model
 loads), run directory + resolved config, resume detection, seed, load, train, save the adapter (or
-model) + processor, model card, metrics. Rows are trl's conversational prompt/completion format
+model) + processor, the training-row record ``train_ids.json`` (the ids of every row trained on, with
+their sha256; ``laviplan rft`` checks its prompts against it), model card, metrics. Rows are trl's conversational prompt/completion format
 with an ``images`` column (see :mod:`laviplan.data.prompts`); which rows and which prompt is the
 ``data`` section's business, so the same trainer serves LaViPlan phase 1 and the advisor's QA SFT.
 
@@ -21,17 +22,23 @@ from typing import Any
 from laviplan.config import ConfigError, dump_config
 from laviplan.train.common import (
     JsonlMetricsCallback,
-    build_dataset,
+    build_rows,
     find_resume_checkpoint,
     freeze_parameters,
+    is_main_process,
     peft_config_from,
     prepare_run,
+    read_train_ids,
+    row_ids,
+    rows_to_dataset,
     save_final,
     seed_everything,
+    train_ids_record,
     train_resumable,
     trainer_args,
     write_metrics,
     write_model_card,
+    write_train_ids,
 )
 from laviplan.train.sft_config import SFTRunConfig
 
@@ -69,10 +76,16 @@ def run_sft(cfg: SFTRunConfig) -> Path:
 
     # 1. inputs: fail fast, before any model loads
     model_path = resolve_model_path(cfg.model.name_or_path)
-    train_ds = build_dataset(cfg.data, cfg.seed, with_completion=True)
+    rows = build_rows(cfg.data, cfg.seed, with_completion=True)
+    # the rows' ids (and what the starting model trained on) go to train_ids.json next to the weights
+    train_ids = train_ids_record(row_ids(rows), stage="sft", data=cfg.data, init=read_train_ids(model_path),
+                                 init_path=model_path)
+    train_ds = rows_to_dataset(rows)
 
     # 2. run dir, resolved config, resume, seed
     run_dir = prepare_run("sft", cfg)
+    if is_main_process():
+        write_train_ids(run_dir, train_ids)  # checkpoint-N folders find it in their run dir
     ckpt = find_resume_checkpoint(run_dir, cfg.resume)
     logger.info("run dir %s%s\n%s", run_dir, f" (resuming {ckpt.name})" if ckpt else "", dump_config(cfg))
     seed_everything(cfg.seed)
@@ -119,11 +132,12 @@ def run_sft(cfg: SFTRunConfig) -> Path:
     elapsed = time.perf_counter() - t0
 
     # 5. save, model card, metrics
-    final = save_final(trainer, processor, run_dir, cfg.lora, cfg.data)
+    final = save_final(trainer, processor, run_dir, cfg.lora, cfg.data, train_ids=train_ids)
     metrics: dict[str, Any] = {
         "train/loss": result.training_loss,
         "train/steps": result.global_step,
         "train/rows": len(train_ds),
+        "train/ids_sha256": train_ids["this_stage"]["sha256"],
         "train/seconds": round(elapsed, 2),
         "train/longest_prompt_tokens": longest_prompt,
         **{k: v for k, v in metrics_cb.last.items() if k.startswith("train/")},
