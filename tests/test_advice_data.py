@@ -45,8 +45,8 @@ def test_label_is_resumable_via_cli(bev):
 
 
 def test_sip_rows(bev):
-    rows = sip_rows(data(bev, scene_split="all"), seed=0)
-    scenes = read_scenes(bev / "scenes.jsonl")
+    rows = sip_rows(data(bev, scene_split="train"), seed=0)
+    scenes = [s for s in read_scenes(bev / "scenes.jsonl") if s.split == "train"]
     decisions = [r for r in rows if r["id"].endswith("/decision")]
     assert len(decisions) == len(scenes)
     d = decisions[0]
@@ -57,7 +57,9 @@ def test_sip_rows(bev):
     scene = next(s for s in scenes if s.token == token)
     assert parse_action(target) == parse_action(scene.primitive)
     qa_rows = [r for r in rows if not r["id"].endswith("/decision")]
-    assert len(qa_rows) == sum(1 for _ in open(bev / "qa.jsonl"))
+    train = {s.token for s in scenes}
+    assert len(qa_rows) == sum(json.loads(x)["token"] in train for x in open(bev / "qa.jsonl"))
+    assert all(r["source_id"] == r["id"].split("/")[0] for r in rows)  # the scene, for the overlap check
     assert all((bev / "images").exists() and r["images"][0].endswith(".png") for r in rows)
 
 
@@ -67,6 +69,56 @@ def test_dag_rows_carry_the_expert_primitive(bev):
     assert {r["id"] for r in rows} == set(scenes)
     assert all(r["primitive"] == scenes[r["id"]].primitive for r in rows)
     assert "completion" not in rows[0]
+
+
+def test_sip_dag_and_test_scenes_never_meet(bev):
+    """SIP on the SIP pool, DAG on the DAG pool (by default), test scenes in neither; the pools come
+    from a sha256 of the token, so they do not move when scenes are added or reordered."""
+    from laviplan.data.advice import scene_pool, select_scenes
+    from laviplan.data.splits import split_unit
+    from laviplan.train.common import row_ids
+
+    scenes = read_scenes(bev / "scenes.jsonl")
+    sip = set(row_ids(sip_rows(data(bev), seed=0)))
+    dag = set(row_ids(dag_rows(data(bev), seed=0)))
+    test = {s.token for s in scenes if s.split == "test"}
+    held = {s.token for s in scenes if s.split in ("val", "test")}
+    assert sip and dag and test and not sip & dag and not (sip | dag) & held
+    assert sip == {s.token for s in scenes if s.split == "train" and split_unit(s.token) < 0.8}
+    assert sip | dag == {s.token for s in scenes if s.split == "train"}
+    # other seeds and fractions never move a held-out scene into a pool; the pools are nested
+    assert not {r["id"] for r in dag_rows(data(bev, sip_fraction=0.5), seed=7)} & held
+    assert {s.token for s in select_scenes(scenes[::-1], "sip")} == sip
+    assert all(scene_pool(s) in ("sip", "dag") for s in scenes if s.token in sip | dag)
+    for bad in ("test", "all"):
+        with pytest.raises(ConfigError, match="data.options.scene_split"):
+            dag_rows(data(bev, scene_split=bad), seed=0)
+        with pytest.raises(ConfigError, match="data.options.scene_split"):
+            sip_rows(data(bev, scene_split=bad), seed=0)
+
+
+def test_dag_refuses_scenes_the_sip_model_trained_on(bev, tmp_path):
+    """``laviplan rft`` with a DAG config: prompts that are SIP scenes -> exit 2 naming the count,
+    before any model loads; the shipped pools pass."""
+    from laviplan.train.common import check_prompt_overlap, row_ids, train_ids_record, write_train_ids
+    from laviplan.train.sections import DataSection
+
+    sip_model = tmp_path / "sip_final"
+    sip_model.mkdir()
+    (sip_model / "config.json").write_text("{}")  # a model folder; nothing is loaded before the check
+    sip_ids = row_ids(sip_rows(data(bev, scene_split="train"), seed=0))  # SIP trained on every train scene
+    section = DataSection(builder="advice_sip", annotations=str(bev / "scenes.jsonl"))
+    write_train_ids(sip_model, train_ids_record(sip_ids, stage="sft", data=section))
+    n_dag = len(dag_rows(data(bev), seed=0))
+    args = ["rft", "--config", "configs/advice/tiny_dag.yaml", f"model.name_or_path={sip_model}",
+            f"data.annotations={bev / 'scenes.jsonl'}", f"output_dir={tmp_path / 'dag'}"]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert f"{n_dag} of the {n_dag} prompt rows" in res.output and "data.allow_overlap" in res.output
+    assert not (tmp_path / "dag").exists()  # refused before a run dir exists
+    # SIP on its own pool (the shipped tiny_sip.yaml): the default DAG pool does not overlap
+    write_train_ids(sip_model, train_ids_record(row_ids(sip_rows(data(bev), seed=0)), stage="sft", data=section))
+    assert check_prompt_overlap(row_ids(dag_rows(data(bev), seed=0)), str(sip_model), allow=False)["overlap"] == 0
 
 
 def test_bad_options_name_the_key(bev):

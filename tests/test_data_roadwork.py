@@ -224,7 +224,7 @@ def test_scene_annotations_join_by_image_name(pathways):
 def test_config_is_strict_and_loads(pathways):
     root, ann, _ = pathways
     cfg = RoadworkDataConfig(annotations=ann, num_points=4)
-    assert cfg.hard_threshold == 0.04 and cfg.split == "laviplan"
+    assert cfg.hard_threshold == 0.04 and cfg.protocol == "official"
     assert all(s.trajectory.shape == (4, 2) for s in load_roadwork_config(cfg))
     with pytest.raises(Exception, match="extra"):
         RoadworkDataConfig(annotations=ann, num_point=4)

@@ -52,7 +52,8 @@ def rft_cfg(model, tmp_path, *overrides):
 
     base = [
         f"model.name_or_path={model}", "data.builder=rft_helpers:rows", f"data.annotations={tmp_path / 'images'}",
-        "data.split=all", "data.max_samples=8", *SHORT,
+        # the SFT fixture trained on these same 8 rows: allowed here, refused by default (see below)
+        "data.split=all", "data.max_samples=8", "data.allow_overlap=true", *SHORT,
         "rewards=[{name: format, params: {num_points: 4}}, {name: planning}]",
         "monitor.well_formed={name: format, params: {num_points: 4}}",
         "train.per_device_batch_size=8", "train.lr=1e-4", "train.max_steps=4", "train.logging_steps=1",
@@ -107,6 +108,33 @@ def test_rft_has_signal_and_logs_everything(rft_run, sft_model):
     before, after = _weights(sft_model), _weights(rft_run["final"])
     assert any(not (before[k] == after[k]).all() for k in before if k in after)
     assert (rft_run["final"] / "README.md").is_file() and (rft_run["run_dir"] / "config.yaml").is_file()
+    # data.allow_overlap=true ran, and says how many prompts the SFT model had trained on
+    assert rft_run["metrics"]["data/prompt_overlap_with_init"] == 8
+    record = json.loads((rft_run["final"] / "train_ids.json").read_text())
+    sft_record = json.loads((sft_model / "train_ids.json").read_text())
+    assert record["ids"] == sft_record["ids"] == [f"s{i}" for i in range(8)]
+    assert record["stage"] == "rft" and record["init"]["sha256"] == sft_record["sha256"]
+
+
+def test_prompts_the_sft_model_trained_on_are_refused(sft_model, tmp_path, monkeypatch):
+    """Exit 2 / ConfigError naming the count, before a run dir exists or a model loads."""
+    from typer.testing import CliRunner
+
+    from laviplan.cli import app
+    from laviplan.train import rft as rft_module
+
+    monkeypatch.setattr("laviplan.models.vlm.load_vlm", lambda *a, **k: pytest.fail("a model was loaded"))
+    with pytest.raises(ConfigError, match=r"data: 8 of the 8 prompt rows are rows the model .* trained on"):
+        rft_module.run_rft(rft_cfg(sft_model, tmp_path, "data.allow_overlap=false"))
+    with pytest.raises(ConfigError, match=r"data: 3 of the 3 prompt rows .*set data.allow_overlap=true"):
+        rft_module.run_rft(rft_cfg(sft_model, tmp_path, "data.allow_overlap=false", "data.max_samples=3"))
+    assert not (tmp_path / "run").exists()
+    config = tmp_path / "rft.yaml"
+    config.write_text("rewards: [{name: format, params: {num_points: 4}}]\n")
+    args = [f"model.name_or_path={sft_model}", "data.builder=rft_helpers:rows",
+            f"data.annotations={tmp_path / 'images'}", "data.max_samples=8", *SHORT, f"output_dir={tmp_path / 'run'}"]
+    res = CliRunner().invoke(app, ["rft", "--config", str(config), *args])
+    assert res.exit_code == 2 and "8 of the 8 prompt rows" in res.output, res.output
 
 
 def test_reference_is_the_frozen_sft_model(rft_run, sft_model):
@@ -233,6 +261,10 @@ def test_demo_stage_writes_the_table(tmp_path):
         for sub in ("easy", "hard"):
             assert set(res[name][sub]) >= {"ade_pct", "fde_pct", "parse_rate"}
     assert res["rft_diagnostics"]["steps"] == 2
+    # common ground: one set of scenes for every row, and the same steps / samples for both arms
+    assert res["common_ground"]["n"] == 8 and all(res[n]["all"]["n"] == res["common_ground"]["n_common"] for n in
+                                                  ("sft", "sft_same_samples", "rft"))
+    assert res["arms"]["equal"] and res["arms"]["rft"]["steps"] == res["arms"]["sft_same_samples"]["steps"] == 2
     assert (tmp_path / "laviplan_reward_curves.png").is_file() and list(tmp_path.glob("laviplan_overlays_rft_*.png"))
     assert "| SFT + RFT" in (tmp_path / "laviplan" / "table.md").read_text()
 
@@ -255,6 +287,11 @@ def test_an_sft_adapter_is_merged_into_the_policy_init(sft_model, tmp_path):
     cfg = rft_cfg(adapter, tmp_path)
     path = prepare_policy(cfg, tmp_path / "run")
     assert path == str(tmp_path / "run" / "policy_init") and prepare_policy(cfg, tmp_path / "run") == path
+    # the records travel with the merged weights: an rft from policy_init is checked the same way
+    from laviplan.train.common import read_train_ids
+
+    assert read_train_ids(path) == read_train_ids(adapter) and read_train_ids(path)["n"] == 8
+    assert (Path(path) / "laviplan_data.json").is_file()
     merged, with_adapter = load_vlm(path, dtype="float32"), load_vlm(str(adapter), dtype="float32")
     ids = torch.tensor([[5, 17, 42, 9]])
     with torch.no_grad():

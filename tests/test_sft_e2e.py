@@ -32,6 +32,7 @@ def overrides(synth, *more):
     return [
         f"model.name_or_path={synth / 'model'}",
         f"data.annotations={synth / 'road' / 'annotations' / 'trajectories_train_equidistant.json'}",
+        f"data.val_annotations={synth / 'road' / 'annotations' / 'trajectories_val_equidistant.json'}",
         f"data.images_root={synth / 'road'}",
         "train.per_device_batch_size=2",
         "train.progress_bar=false",
@@ -65,6 +66,16 @@ def test_sft_then_eval_from_saved_folder(synth, tmp_path):
                                                                             f"output_dir={run}")])
     assert res.exit_code == 0, res.output
     val = synth / "road" / "annotations" / "trajectories_val_equidistant.json"
+    # the training-row record: the SFT pool of the train file (by the id hash), never a val id
+    from laviplan.data.splits import split_unit
+    from laviplan.train.common import ids_digest
+
+    train = json.loads((synth / "road" / "annotations" / "trajectories_train_equidistant.json").read_text())
+    record = json.loads((run / "final" / "train_ids.json").read_text())
+    assert record["ids"] == sorted(r["id"] for r in train if split_unit(r["id"]) < 0.8)
+    assert record["n"] == len(record["ids"]) and record["sha256"] == ids_digest(record["ids"])
+    assert record["stage"] == "sft" and record["init"] is None and (run / "train_ids.json").is_file()
+    assert not set(record["ids"]) & {r["id"] for r in json.loads(val.read_text())}
     out = tmp_path / "eval"
     res = CliRunner().invoke(app, ["eval", "roadwork", "--data", str(val), "--images-root", str(synth / "road"),
                                    "--model", str(run / "final"), "--output", str(out), "--max-new-tokens", "8",
@@ -99,7 +110,7 @@ def test_two_process_cpu_accelerate(synth, tmp_path):
     logs = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     steps = [r["step"] for r in logs if "train/loss" in r]
     assert steps == [1, 2]  # written once per step, by rank 0 only
-    n_rows = len(json.loads((synth / "road" / "annotations" / "trajectories_train_equidistant.json").read_text()))
+    n_rows = json.loads((run / "final" / "train_ids.json").read_text())["n"]  # the SFT pool
     epoch = [r["epoch"] for r in logs if r.get("step") == 2 and "train/loss" in r][0]
     assert epoch == pytest.approx(2 * 2 * 2 / n_rows, rel=0.2)  # 2 steps x 2 rows x 2 processes
     assert (run / "final" / "model.safetensors").is_file() and (run / "checkpoint-2").is_dir()

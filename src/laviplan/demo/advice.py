@@ -1,7 +1,8 @@
 """Demo stage ``advice``: the motion advisor of Driving with Advice, in miniature, on the CPU.
 
-synth-bev scenes -> template-teacher QA labels -> tiny Qwen2-VL -> SIP (QA SFT, the shipped
-``configs/advice/tiny_sip.yaml``) -> DAG with the binary alignment reward (``tiny_dag.yaml``)
+synth-bev scenes -> template-teacher QA labels (the SIP pool) -> tiny Qwen2-VL -> SIP (QA SFT on the
+SIP pool, the shipped ``configs/advice/tiny_sip.yaml``) -> DAG on the DAG pool (train scenes SIP never
+saw, :func:`laviplan.data.advice.scene_pool`) with the binary alignment reward (``tiny_dag.yaml``)
 and, as the paper's ablation, DAG with the partial regex reward (``tiny_regex_dag.yaml``), both
 from the same SIP model for the same number of GRPO steps. Each model is evaluated greedily on
 the held-out test scenes. The shipped configs run with path and size overrides only.
@@ -26,7 +27,7 @@ log = logging.getLogger(__name__)
 
 #: Sizes of the miniature. Every number is copied into the summary.
 SETUP: dict[str, Any] = {
-    "scenes": 400,  # 80 % train, 10 % val, 10 % test (the generator's split)
+    "scenes": 400,  # 80 % train (hashed 80/20 into the SIP / DAG pools), 10 % val, 10 % test (the generator's split)
     "image_size": 112,
     "sip_epochs": 2,
     "dag_steps": 30,
@@ -123,7 +124,7 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
 
 
 def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
-    from laviplan.data.advice import ego_status_text, template_qa
+    from laviplan.data.advice import ego_status_text, select_scenes, template_qa
     from laviplan.data.scenes import read_scenes
     from laviplan.data.synth.bev import synth_bev
     from laviplan.data.teacher import TeacherConfig, label_scenes
@@ -137,8 +138,8 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     scenes = bev / "scenes.jsonl"
     synth_bev(bev, n=setup["scenes"], seed=seed, image_size=setup["image_size"], progress=False)
     qa = root / "qa_template.jsonl"
-    train_scenes = [s for s in read_scenes(scenes) if s.split == "train"]
-    label_scenes(train_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
+    sip_scenes = select_scenes(read_scenes(scenes), "sip")  # SIP's pool; DAG prompts come from the other one
+    label_scenes(sip_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
 
     tiny = root / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed), tiny)
@@ -161,7 +162,10 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
         table.append(f"| {label} | {100 * r['all_match']:.1f}% | {100 * r['direction_acc']:.1f}% | "
                      f"{100 * r['speed_acc']:.1f}% | {100 * r['parse_rate']:.1f}% |")
     n_test = results["sip"]["n"]
-    text = f"Motion advisor on {n_test} held-out synth-bev scenes (greedy)\n\n" + "\n".join(table) + "\n"
+    text = (f"Motion advisor on {n_test} held-out synth-bev scenes (greedy)\n\n" + "\n".join(table) + "\n\n"
+            f"Every row is scored on the same {n_test} test scenes (an unparsed answer counts as wrong); both DAG "
+            f"runs start from the SIP model with {setup['dag_steps']} GRPO steps of {setup['dag_prompts_per_step']} "
+            "prompts from the DAG pool, scenes SIP never trained on.\n")
     (root / "table.md").write_text(text)
     print("\n" + text)
     return {**results, "diagnostics": diagnostics, "setup": setup}

@@ -1,20 +1,31 @@
 """Demo stage ``laviplan``: the LaViPlan result reproduced in miniature, end to end, on the CPU.
 
-synth-road data -> tiny Qwen2-VL -> SFT on the SFT split -> GRPO (RFT) on the RFT split, and, for a
-fair comparison, the same SFT model trained on the *same RFT prompts for the same number of samples*
-with their ground-truth completions ("SFT + same samples"). All three are evaluated greedily on the
-held-out synth-road val file: ADE% / FDE% on Easy / Hard (the paper's table), parse rate,
-reasoning-action consistency. One seed drives data, model init, sampling and order.
+synth-road data -> tiny Qwen2-VL -> SFT on the SFT pool -> GRPO (RFT) on the 6:4 RFT set (drawn
+from the RFT pool, which the SFT model never saw: :mod:`laviplan.data.splits`), and, for a fair
+comparison, the same SFT model trained on the *same RFT prompts for the same number of samples and
+steps* with their ground-truth completions ("SFT + same samples"). All three are evaluated greedily
+on the held-out synth-road val file (never a training row): ADE% / FDE% on Easy / Hard (the paper's
+table), parse rate, reasoning-action consistency. One seed drives data, model init, sampling and
+order.
 
-"Same total samples seen": RFT makes ``steps x prompts_per_step`` prompt visits to the RFT split
-(each with ``num_generations`` sampled completions); the SFT baseline makes the same number of
-row visits to the same prompts, with their labels. Both start from the same SFT checkpoint.
+Common ground: the table's ADE/FDE are means over the test scenes that *all three* models parsed
+(:func:`laviplan.eval.compare.compare_on_common_ground`), with each model's own parse rate beside
+them; each model's means over its own parsed answers are kept under ``own_parsed``.
+
+"Same samples seen, same steps": RFT makes ``steps x prompts_per_step`` prompt visits to the RFT
+set (each with ``num_generations`` sampled completions); the SFT baseline runs the same number of
+optimiser steps with ``prompts_per_step`` rows per step, so it makes the same number of row visits
+to the same prompts, with their labels. Both start from the same SFT checkpoint; ``arms`` in the
+summary holds the measured steps and samples of each.
 
 Writes ``<out>/laviplan/`` (runs, predictions, ``table.md``), ``<out>/laviplan_overlays_*.png``
 and ``<out>/laviplan_reward_curves.png``. Returns the ``summary["laviplan"]`` block::
 
-    {"sft": {"easy": {"ade_pct", "fde_pct", "parse_rate"}, "hard": {...}, "consistency": ...},
-     "sft_same_samples": {...}, "rft": {...}, "rft_diagnostics": {...}, "setup": {...}}
+    {"sft": {"easy": {"ade_pct", "fde_pct", "n", "parse_rate", ...}, "hard": {...}, "all": {...},
+             "consistency": ..., "own_parsed": {...}},
+     "sft_same_samples": {...}, "rft": {...}, "common_ground": {"n", "n_common", "common"},
+     "arms": {"sft_same_samples": {"steps", "samples_seen"}, "rft": {"steps", "samples_seen", ...}},
+     "rft_diagnostics": {...}, "setup": {...}}
 """
 
 from __future__ import annotations
@@ -60,10 +71,11 @@ def _set_threads():
     torch.set_num_threads(1)
 
 
-def _data_section(ann: Path, root: Path, split: str, seed: int, **more: Any) -> dict[str, Any]:
+def _data_section(ann: Path, val: Path, root: Path, split: str, seed: int, **more: Any) -> dict[str, Any]:
     return {
         "builder": "roadwork",
         "annotations": str(ann),
+        "val_annotations": str(val),
         "images_root": str(root),
         "split": split,
         "seed": seed,
@@ -73,7 +85,7 @@ def _data_section(ann: Path, root: Path, split: str, seed: int, **more: Any) -> 
 
 
 def _sft(model: Path, data: dict, out: Path, seed: int, epochs: float = 0, max_steps: int = -1, lr: float = 2e-3,
-         scheduler: str = "cosine") -> Path:
+         scheduler: str = "cosine", batch_size: int = 8) -> Path:
     from laviplan.train.sft import run_sft
     from laviplan.train.sft_config import SFTRunConfig
 
@@ -82,7 +94,7 @@ def _sft(model: Path, data: dict, out: Path, seed: int, epochs: float = 0, max_s
         "model": {"name_or_path": str(model), "dtype": "float32"},
         "lora": {"enabled": False},
         "data": data,
-        "train": {"epochs": epochs or 1, "max_steps": max_steps, "per_device_batch_size": 8, "lr": lr,
+        "train": {"epochs": epochs or 1, "max_steps": max_steps, "per_device_batch_size": batch_size, "lr": lr,
                   "lr_scheduler": scheduler, "warmup_ratio": 0.03 if scheduler == "cosine" else 0.0,
                   "precision": "fp32", "logging_steps": 10, "save_steps": 10_000, "save_total_limit": 1,
                   "progress_bar": True},
@@ -118,34 +130,14 @@ def _evaluate(model: Path, samples: list, out: Path, name: str) -> tuple[dict[st
     preds = {x["id"]: parse_trajectory(x["completion"]) if "completion" in x else x["trajectory"] for x in lines}
     metrics = score_predictions(samples, preds)
     reasoning = score_reasoning(samples, {x["id"]: x["completion"] for x in lines if "completion" in x})
-    block: dict[str, Any] = {
-        sub: {k: metrics[sub][k] for k in ("ade_pct", "fde_pct", "parse_rate", "ade_px", "fde_px", "n")}
+    block: dict[str, Any] = {"own_parsed": {
+        sub: {k: metrics[sub][k] for k in ("ade_pct", "fde_pct", "parse_rate", "ade_px", "fde_px", "n", "n_parsed")}
         for sub in ("easy", "hard", "all")
-    }
+    }}
     block["consistency"] = reasoning["all"]["consistency"]["rate"]
     block["hazard_recall"] = reasoning["all"]["hazard_recall"]["recall"]
     block["distinct_reasonings"] = len({x.get("completion", "").split("</think>")[0] for x in lines})
     return block, preds
-
-
-def _common_subset(samples: list, preds: dict[str, dict]) -> dict[str, Any]:
-    """ADE% / FDE% on the scenes that every model parsed: the means above are over each model's own
-    parsed answers, so a model that parses more is averaged over harder cases."""
-    from laviplan.eval.roadwork import score_rows
-
-    rows = {name: {r["id"]: r for r in score_rows(samples, p)} for name, p in preds.items()}
-    common = [s.id for s in samples if all(rows[n][s.id]["parsed"] for n in rows)]
-    out: dict[str, Any] = {"n": len(common)}
-    for name, by_id in rows.items():
-        out[name] = {}
-        for sub in ("easy", "hard"):
-            chosen = [by_id[i] for i in common if by_id[i]["subset"] == sub]
-            out[name][sub] = {
-                "n": len(chosen),
-                "ade_pct": sum(r["ade_pct"] for r in chosen) / len(chosen) if chosen else None,
-                "fde_pct": sum(r["fde_pct"] for r in chosen) / len(chosen) if chosen else None,
-            }
-    return out
 
 
 def _diagnostics(run_dir: Path) -> dict[str, Any]:
@@ -210,26 +202,42 @@ def _reward_curves(run_dir: Path, path: Path) -> None:
     img.save(path)
 
 
-def _table(results: dict[str, dict], extra_samples: int) -> str:
-    head = "| Method | ADE% Easy | ADE% Hard | FDE% Easy | FDE% Hard | parse rate | consistency |"
-    lines = [head, "|" + "---|" * 7]
-    labels = {"sft": "SFT", "sft_same_samples": f"SFT + {extra_samples} samples (RFT split, labels)",
-              "rft": f"SFT + RFT ({extra_samples} prompt visits)"}
+def _labels(extra_samples: int) -> dict[str, str]:
+    return {"sft": "SFT", "sft_same_samples": f"SFT + {extra_samples} samples (RFT set, labels)",
+            "rft": f"SFT + RFT ({extra_samples} prompt visits)"}
 
-    def f(v, pct=False):
-        return "-" if v is None else (f"{100 * v:.1f}%" if pct else f"{v:.2f}")
 
-    for key, label in labels.items():
-        r = results[key]
-        lines.append(
-            f"| {label} | {f(r['easy']['ade_pct'])} | {f(r['hard']['ade_pct'])} | {f(r['easy']['fde_pct'])} | "
-            f"{f(r['hard']['fde_pct'])} | {f(r['all']['parse_rate'], True)} | {f(r['consistency'], True)} |"
-        )
-    lines.append("")
-    lines.append("ADE/FDE: means over each model's parsed answers (see common_parsed_subset in summary.json for "
-                 "the scenes every model parsed); consistency: laviplan.metrics.text; distinct reasonings: "
-                 + ", ".join(f"{labels[k].split(' (')[0]} {results[k]['distinct_reasonings']}" for k in labels))
-    return "\n".join(lines)
+def _table(common: dict[str, Any], results: dict[str, dict], extra_samples: int, arms: dict[str, Any]) -> str:
+    """The paper's table on common ground (:func:`laviplan.eval.compare.format_comparison_table`)."""
+    from laviplan.eval.compare import format_comparison_table
+
+    labels = _labels(extra_samples)
+    extra = {k: {"consistency": "-" if results[k]["consistency"] is None else f"{100 * results[k]['consistency']:.1f}%"}
+             for k in labels}
+    text = format_comparison_table(common, labels, extra)
+    a, b = arms["sft_same_samples"], arms["rft"]
+    return (text + f" Both arms from the SFT model: {a['steps']} / {b['steps']} optimiser steps and "
+            f"{a['samples_seen']} / {b['samples_seen']} samples seen (SFT + samples / SFT + RFT; RFT samples "
+            f"{b['completions']} completions for them); consistency: laviplan.metrics.text; distinct reasonings: "
+            + ", ".join(f"{labels[k].split(' (')[0]} {results[k]['distinct_reasonings']}" for k in labels))
+
+
+def _arms(sft_more_run: Path, rft: dict[str, Any], s: dict[str, Any]) -> dict[str, Any]:
+    """Measured steps and samples seen of the two arms that start from the SFT model."""
+    sft_metrics = json.loads((sft_more_run / "metrics.json").read_text())
+    sft_steps = int(sft_metrics["train/steps"])
+    rft_steps = int(rft["trainer"].state.global_step)
+    arms = {
+        "sft_same_samples": {"steps": sft_steps, "batch": s["rft_prompts_per_step"],
+                             "samples_seen": sft_steps * s["rft_prompts_per_step"]},
+        "rft": {"steps": rft_steps, "prompts_per_step": s["rft_prompts_per_step"],
+                "samples_seen": rft_steps * s["rft_prompts_per_step"],
+                "completions": rft_steps * s["rft_prompts_per_step"] * s["num_generations"]},
+    }
+    arms["equal"] = (sft_steps == rft_steps and arms["sft_same_samples"]["samples_seen"] == arms["rft"]["samples_seen"])
+    if not arms["equal"]:
+        log.warning("the compared arms differ: %s", arms)
+    return arms
 
 
 def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -250,40 +258,47 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     times: dict[str, float] = {}
     t0 = time.perf_counter()
 
-    # 1. data: ROADWork-format synthetic scenes; the val file is the held-out test split
+    # 1. data: ROADWork-format synthetic scenes; the val file is the held-out test set (never a training row)
     data = work / "synth_road"
     generate_road_dataset(data, SynthRoadConfig(n=s["scenes"], seed=seed, width=s["width"], height=s["height"]),
                           progress=False)
     train_ann = data / "annotations" / "trajectories_train_equidistant.json"
-    test = load_roadwork(data / "annotations" / "trajectories_val_equidistant.json", images_root=data)[
-        : s["eval_samples"]]
+    val_ann = data / "annotations" / "trajectories_val_equidistant.json"
+    test = load_roadwork(val_ann, images_root=data)[: s["eval_samples"]]
     times["data"] = time.perf_counter() - t0
 
     # 2. tiny model
     tiny = work / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed, **s["model"]), tiny)
 
-    # 3. SFT on the SFT split
+    # 3. SFT on the SFT pool
     t = time.perf_counter()
-    sft = _sft(tiny, _data_section(train_ann, data, "sft", seed), work / "sft", seed, epochs=s["sft_epochs"],
-               lr=s["sft_lr"])
+    sft = _sft(tiny, _data_section(train_ann, val_ann, data, "sft", seed), work / "sft", seed,
+               epochs=s["sft_epochs"], lr=s["sft_lr"])
     times["sft"] = time.perf_counter() - t
 
-    # 4. RFT on the RFT split, and the equal-samples SFT baseline on the same prompts
+    # 4. RFT on the RFT set (from the RFT pool: rft refuses SFT rows), and the SFT baseline on the same
+    #    prompts for the same steps and samples (prompts_per_step rows per step)
     visits = s["rft_steps"] * s["rft_prompts_per_step"]
     t = time.perf_counter()
-    rft = _rft(sft, _data_section(train_ann, data, "rft", seed), work / "rft", seed, s)
+    rft = _rft(sft, _data_section(train_ann, val_ann, data, "rft", seed), work / "rft", seed, s)
     times["rft"] = time.perf_counter() - t
     t = time.perf_counter()
-    sft_more = _sft(sft, _data_section(train_ann, data, "rft", seed), work / "sft_same_samples", seed,
-                    max_steps=-(-visits // 8), lr=s["rft_lr"], scheduler="constant")
+    sft_more = _sft(sft, _data_section(train_ann, val_ann, data, "rft", seed), work / "sft_same_samples", seed,
+                    max_steps=s["rft_steps"], lr=s["rft_lr"], scheduler="constant",
+                    batch_size=s["rft_prompts_per_step"])
     times["sft_same_samples"] = time.perf_counter() - t
+    arms = _arms(work / "sft_same_samples", rft, s)
 
-    # 5. evaluation on the held-out split
+    # 5. evaluation on the held-out test set, compared on the scenes all three parsed
+    from laviplan.eval.compare import compare_on_common_ground
+
     t = time.perf_counter()
-    results, preds = {}, {}
+    own, preds = {}, {}
     for name, folder in (("sft", sft), ("sft_same_samples", sft_more), ("rft", rft["final"])):
-        results[name], preds[name] = _evaluate(folder, test, work, name)
+        own[name], preds[name] = _evaluate(folder, test, work, name)
+    common = compare_on_common_ground(test, preds)
+    results = {name: {**common["models"][name], **own[name]} for name in own}
     times["eval"] = time.perf_counter() - t
 
     # 6. table, overlays, reward curves
@@ -294,8 +309,7 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
                                            max_images=8, tile_width=320)):
             p.replace(out / f"laviplan_overlays_{name}_{i}.png")
     _reward_curves(rft["run_dir"], out / "laviplan_reward_curves.png")
-    table = _table(results, visits)
-    common = _common_subset(test, preds)
+    table = _table(common, results, visits, arms)
     (work / "table.md").write_text(table + "\n")
     diag = _diagnostics(rft["run_dir"])
     wins = {
@@ -306,17 +320,15 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     }
     print(f"\nLaViPlan in miniature (synth-road val, {len(test)} scenes, greedy decoding, seed {seed})")
     print(table)
-    print("RFT beats SFT at equal samples on: " + ", ".join(k for k, v in wins.items() if v) or "none")
-    print(f"on the {common['n']} scenes all three parse (ADE% / FDE%, easy | hard): " + "; ".join(
-        f"{n} {c['easy']['ade_pct'] or float('nan'):.2f}/{c['easy']['fde_pct'] or float('nan'):.2f} | "
-        f"{c['hard']['ade_pct'] or float('nan'):.2f}/{c['hard']['fde_pct'] or float('nan'):.2f}"
-        for n, c in common.items() if n != "n"))
+    print("RFT beats SFT at equal samples (on common ground) on: "
+          + (", ".join(k for k, v in wins.items() if v) or "none"))
     print(f"RFT diagnostics: {json.dumps(diag)}")
     times["total"] = time.perf_counter() - t0
     return {
         **results,
         "rft_beats_sft_same_samples": wins,
-        "common_parsed_subset": common,
+        "common_ground": {k: common[k] for k in ("n", "n_common", "common", "common_ids")},
+        "arms": arms,
         "rft_diagnostics": diag,
         "setup": {**s, "seed": seed, "extra_samples": visits, "test_samples": len(test)},
         "seconds": {k: round(v, 1) for k, v in times.items()},
