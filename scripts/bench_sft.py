@@ -58,6 +58,7 @@ def main() -> None:
         build_tiny_vlm(None, tmp / "model")
         overrides += [f"model.name_or_path={tmp / 'model'}",
                       f"data.annotations={tmp / 'road/annotations/trajectories_train_equidistant.json'}",
+                      f"data.val_annotations={tmp / 'road/annotations/trajectories_val_equidistant.json'}",
                       f"data.images_root={tmp / 'road'}"]
     cfg = load_config(SFTRunConfig, args.config, overrides)
     bs = cfg.train.per_device_batch_size

@@ -1,6 +1,7 @@
 # Driving with Advice, stage 1 (SIP): QA SFT of Qwen2.5-VL-3B-Instruct with LoRA on teacher answers.
 # Teacher labels first, e.g. InternVL3-78B served by vLLM (OpenAI-compatible):
-#   laviplan advisor label --scenes data/navsim/navtrain_scenes.jsonl --teacher endpoint:http://localhost:8000/v1@OpenGVLab/InternVL3-78B --out data/navsim/qa_internvl3.jsonl
+#   laviplan advisor label --scenes data/navsim/navtrain_scenes.jsonl --split sip --teacher endpoint:http://localhost:8000/v1@OpenGVLab/InternVL3-78B --out data/navsim/qa_internvl3.jsonl
+# (--split sip: only the SIP pool is labelled; the DAG pool, sha256(token) >= 0.8, is kept for GRPO)
 # laviplan sft --config configs/advice/qwen25vl_3b_sip.yaml   (one process)
 # 8 GPUs:  accelerate launch --config_file configs/accelerate/multi_gpu_ddp.yaml -m laviplan.cli sft --config configs/advice/qwen25vl_3b_sip.yaml
 # The paper gives the model, LoRA and the two query families; lr, epochs and batch are our choices

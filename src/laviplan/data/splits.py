@@ -207,7 +207,8 @@ def check_disjoint(train_ids: Iterable[str], test_ids: Iterable[str], where: str
 
 
 def split_roadwork(cfg: RoadworkDataConfig) -> dict[str, list[RoadworkSample]]:
-    """Load and split ROADWork as ``cfg`` says: ``{"sft", "rft", "rft_pool", "test"}``.
+    """Load and split ROADWork as ``cfg`` says: ``{"sft", "rft", "rft_pool", "test"}`` (and ``"val"``,
+    the same list as ``"test"``, for callers of the older API).
 
     ``protocol="official"``: ``annotations`` (the official train file) is hashed into the pools and
     ``val_annotations`` (the official val file) is the held-out ``test``. ``protocol="pooled"``
@@ -234,6 +235,7 @@ def split_roadwork(cfg: RoadworkDataConfig) -> dict[str, list[RoadworkSample]]:
         test = []
     parts = laviplan_split(pool, cfg.sft_fraction, cfg.rft_easy_hard, cfg.seed, cfg.hard_threshold)
     parts["test"] = test
+    parts["val"] = test  # the same list under its older name
     return parts
 
 
