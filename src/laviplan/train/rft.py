@@ -189,6 +189,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
         build_rows,
         check_prompt_overlap,
         find_resume_checkpoint,
+        is_main_process,
         prepare_run,
         row_ids,
         rows_to_dataset,
@@ -198,6 +199,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
         train_resumable,
         write_metrics,
         write_model_card,
+        write_train_ids,
     )
 
     # 1. inputs: every config error before a run dir exists or a model loads
@@ -214,6 +216,8 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
 
     # 2. run dir, resolved config, resume, seed
     run_dir = prepare_run("rft", cfg)
+    if is_main_process():
+        write_train_ids(run_dir, train_ids)  # checkpoint-N folders find it in their run dir
     checkpoint = find_resume_checkpoint(run_dir, cfg.resume)
     seed_everything(cfg.seed)
 
