@@ -60,15 +60,15 @@ def advise_with_model(model_dir: str | os.PathLike, scenes: Sequence[Any], scene
     the DAG prompt (scene image + ego status + command; nothing of the expert's future)."""
     from types import SimpleNamespace
 
-    from laviplan.data.advice import dag_rows
+    from laviplan.data.advice import dag_prompt_rows, load_scene_split
     from laviplan.eval.advice import advise_scenes
     from laviplan.eval.generate import GenerationConfig
 
     folder = Path(model_dir)
     if not (folder / "config.json").is_file() and not (folder / "adapter_config.json").is_file():
         raise ConfigError(f"{key}: advisor folder not found or not a saved model: {folder}")
-    data = SimpleNamespace(annotations=str(scenes_path), images_root=None, options={"scene_split": "all"})
-    by_id = {r["id"]: r for r in dag_rows(data, seed=0)}
+    data = SimpleNamespace(annotations=str(scenes_path), images_root=None)
+    by_id = {r["id"]: r for r in dag_prompt_rows(*load_scene_split(data, "all"))}
     rows = [{k: v for k, v in by_id[str(sc.token)].items() if k != "primitive"} for sc in scenes]
     return advise_scenes(str(folder), rows, GenerationConfig(batch_size=batch_size, max_new_tokens=64))
 
