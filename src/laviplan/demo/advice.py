@@ -1,8 +1,9 @@
 """Demo stage ``advice``: the motion advisor of Driving with Advice, in miniature, on the CPU.
 
 The demo's shared synth-bev scenes (:func:`laviplan.demo.reuse.shared_scenes`, also the planner
-stage's) -> template-teacher QA labels on the train split -> tiny Qwen2-VL -> SIP (QA SFT, the shipped
-``configs/advice/tiny_sip.yaml``) -> DAG with the binary alignment reward (``tiny_dag.yaml``)
+stage's) -> template-teacher QA labels (the SIP pool) -> tiny Qwen2-VL -> SIP (QA SFT on the SIP
+pool, the shipped ``configs/advice/tiny_sip.yaml``) -> DAG on the DAG pool (train scenes SIP never
+saw, :func:`laviplan.data.advice.scene_pool`) with the binary alignment reward (``tiny_dag.yaml``)
 and, as the paper's ablation, DAG with the partial regex reward (``tiny_regex_dag.yaml``), both
 from the same SIP model for the same number of GRPO steps. Each model is evaluated greedily on
 the held-out test scenes. The shipped configs run with path and size overrides only.
@@ -87,12 +88,12 @@ def _evaluate(model: Path, scenes: Path, out: Path, name: str, setup: dict[str, 
     from types import SimpleNamespace
 
     from laviplan.actions import parse_action
-    from laviplan.data.advice import dag_rows
+    from laviplan.data.advice import dag_prompt_rows, load_scene_split
     from laviplan.eval.advice import advise_scenes, draw_confusion, score_advice
     from laviplan.eval.generate import GenerationConfig
 
-    data = SimpleNamespace(annotations=str(scenes), images_root=None, options={"scene_split": setup["eval_split"]})
-    rows = dag_rows(data, seed=0)
+    rows = dag_prompt_rows(*load_scene_split(SimpleNamespace(annotations=str(scenes), images_root=None),
+                                             setup["eval_split"]))
     comps = advise_scenes(str(model), rows, GenerationConfig(batch_size=20, max_new_tokens=64))
     preds = {r["id"]: c for r, c in zip(rows, comps)}
     (out / f"predictions_{name}.jsonl").write_text("".join(json.dumps({"token": k, "completion": v}) + "\n" for k, v in preds.items()))
@@ -123,7 +124,7 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
 
 
 def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
-    from laviplan.data.advice import ego_status_text, template_qa
+    from laviplan.data.advice import ego_status_text, select_scenes, template_qa
     from laviplan.data.scenes import read_scenes
     from laviplan.data.teacher import TeacherConfig, label_scenes
     from laviplan.demo.reuse import reusable, shared_scenes, write_stamp
@@ -139,8 +140,8 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
         return result
     root.mkdir(parents=True, exist_ok=True)
     qa = root / "qa_template.jsonl"
-    train_scenes = [s for s in read_scenes(scenes) if s.split == "train"]
-    label_scenes(train_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
+    sip_scenes = select_scenes(read_scenes(scenes), "sip")  # SIP's pool; DAG prompts come from the other one
+    label_scenes(sip_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
 
     tiny = root / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed), tiny)
@@ -163,7 +164,10 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
         table.append(f"| {label} | {100 * r['all_match']:.1f}% | {100 * r['direction_acc']:.1f}% | "
                      f"{100 * r['speed_acc']:.1f}% | {100 * r['parse_rate']:.1f}% |")
     n_test = results["sip"]["n"]
-    text = f"Motion advisor on {n_test} held-out synth-bev scenes (greedy)\n\n" + "\n".join(table) + "\n"
+    text = (f"Motion advisor on {n_test} held-out synth-bev scenes (greedy)\n\n" + "\n".join(table) + "\n\n"
+            f"Every row is scored on the same {n_test} test scenes (an unparsed answer counts as wrong); both DAG "
+            f"runs start from the SIP model with {setup['dag_steps']} GRPO steps of {setup['dag_prompts_per_step']} "
+            "prompts from the DAG pool, scenes SIP never trained on.\n")
     (root / "table.md").write_text(text)
     print("\n" + text)
     result = {**results, "diagnostics": diagnostics, "setup": setup, "scenes": str(scenes),
