@@ -20,7 +20,7 @@ __all__ = ["code_version", "reusable", "write_stamp", "shared_scenes", "SCENES",
 
 #: The one synth-bev scene set of the ``advice`` and ``planner`` stages: the advisor trains on its
 #: train split, the planner on its train split, and the joint table reports its test split.
-SCENES: dict[str, Any] = {"n": 600, "image_size": 112}
+SCENES: dict[str, Any] = {"n": 400, "image_size": 112}
 QUICK_SCENES: dict[str, Any] = {"n": 60, "image_size": 56}
 
 
