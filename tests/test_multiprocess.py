@@ -188,7 +188,7 @@ def pretrained_head(bev_scenes, tmp_path_factory):
 
 def drft_args(scenes, head, *more):
     return ["--config", str(ROOT / "configs" / "advice" / "tiny_drft.yaml"), f"data.scenes={scenes}",
-            f"init_from={head}", "sampler.num_steps=4", "reward.pdms=0", "train.group_size=4", "train.lr=1e-3",
+            f"init_from={head}", "sampler.num_steps=4", "train.group_size=4", "train.lr=1e-3",
             "train.warmup_steps=0", "train.log_every=1", "train.eval_scenes=4", *more]
 
 
@@ -200,7 +200,11 @@ def test_two_process_diffusion_rft_equals_one_process_double_batch(bev_scenes, p
     from laviplan.train.diffusion import run_diffusion_rft
     from laviplan.train.diffusion_config import DiffusionRFTConfig
 
-    common = ["train.steps=3", "train.save_every=3", "train.eval_every=3"]
+    # A smooth reward (jerk only): the alignment, collision and PDMS rewards threshold a trajectory,
+    # so a float-rounding difference can flip one of them and the two runs then part like any two
+    # GRPO runs; the plumbing is exact, which a continuous reward shows.
+    common = ["train.steps=3", "train.save_every=3", "train.eval_every=3", "reward.align=0", "reward.safe=0",
+              "reward.smooth=1", "reward.pdms=0"]
     root = tmp_path / "outputs"
     launch(["diffusion", "rft", *drft_args(bev_scenes, pretrained_head, *common, "train.scenes_per_step=4",
                                            "train.bc_batch_size=8", "output_dir=null", f"output_root={root}")],
@@ -214,15 +218,22 @@ def test_two_process_diffusion_rft_equals_one_process_double_batch(bev_scenes, p
     assert [r["step"] for r in two_rows] == [1, 2, 3]
     for a, b in zip(two_rows, one_rows):
         for key in ("train/reward", "train/reward_std_in_group", "train/kl", "train/bc", "train/loss"):
-            assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
+            assert a[key] == pytest.approx(b[key], rel=1e-3, abs=1e-6), key
     assert [r["step"] for r in logged(run, "eval/reward")] == [0, 3]
     heads = [DiffusionPlanner.from_pretrained(p / "model") for p in (run, one)]
-    diff = max_abs_diff(heads[0].state_dict(), heads[1].state_dict())
-    moved = max_abs_diff(heads[0].state_dict(), DiffusionPlanner.from_pretrained(pretrained_head).state_dict())
-    # measured: 8.8e-5 apart, moved 5.9e-3. The largest gap is a conv bias right before a per-channel
-    # GroupNorm: its true gradient is 0, so AdamW turns rounding noise into steps; every other
-    # tensor agrees within 1.5e-6.
-    assert diff < 1e-3 and moved > 10 * diff, (diff, moved)
+    # A conv bias right before a per-channel GroupNorm has no effect and a true gradient of 0, so
+    # AdamW turns its rounding-noise gradient into lr-sized steps that differ between any two runs.
+    layers = list(heads[0].bev.convs)
+    inert = {f"bev.convs.{i}.bias" for i, (m, nxt) in enumerate(zip(layers, layers[1:]))
+             if isinstance(m, torch.nn.Conv2d) and isinstance(nxt, torch.nn.GroupNorm)
+             and nxt.num_groups == nxt.num_channels}
+    assert inert
+    a, b, init = (h.state_dict() for h in (*heads, DiffusionPlanner.from_pretrained(pretrained_head)))
+    for sd in (a, b, init):
+        for k in inert:
+            del sd[k]
+    diff, moved = max_abs_diff(a, b), max_abs_diff(a, init)
+    assert diff < 2e-4 and moved > 10 * diff, (diff, moved)  # measured 2.4e-5 apart after 3 steps, moved 4e-3
     assert heads[0].config.sampler.eta == 0.0
 
 

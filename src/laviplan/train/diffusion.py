@@ -302,15 +302,17 @@ def epsilon_mse_pretrain(
         done = step + 1
         bar.update(1)
         bar.set_postfix(loss=f"{info['loss']:.4f}")
+        rec: dict[str, Any] = {}
         if done % t.log_every == 0 or done == t.steps:
             mean_loss = _mean_over_ranks(accelerator, {"loss": float(np.mean(window))})["loss"]
-            metrics.log({"step": done, "train/loss": mean_loss, "train/grad_norm": float(grad_norm),
-                         "train/lr": opt.param_groups[0]["lr"], "time_s": round(time.perf_counter() - t0, 2)})
+            rec.update({"train/loss": mean_loss, "train/grad_norm": float(grad_norm),
+                        "train/lr": opt.param_groups[0]["lr"], "time_s": round(time.perf_counter() - t0, 2)})
             result["train/loss"] = mean_loss
             window = []
         if main and val is not None and len(val) and (done % t.eval_every == 0 or done == t.steps):
-            result["eval/loss"] = eval_eps_mse(core, val, cfg.seed)
-            metrics.log({"step": done, "eval/loss": result["eval/loss"]})
+            rec["eval/loss"] = result["eval/loss"] = eval_eps_mse(core, val, cfg.seed)
+        if rec:  # one line per step
+            metrics.log({"step": done, **rec})
         if main and (done % t.save_every == 0 or done == t.steps):
             save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
     bar.close()
@@ -445,17 +447,19 @@ def diffusion_grpo(
     eval_idx = np.arange(min(t.eval_scenes, len(val))) if val is not None else None
     t0 = time.perf_counter()
 
-    def maybe_eval(done: int) -> None:
+    def maybe_eval(done: int) -> dict[str, float]:
         if not main or val is None or val_reward_fn is None or not len(val):
-            return
+            return {}
         ev = evaluate_rewards(core, val, val_reward_fn, eval_idx, cfg.seed, T)
-        metrics.log({"step": done, **ev})
         result.update(ev)
         if done == start:
             result.update({k.replace("eval/", "eval_initial/"): v for k, v in ev.items()})
+        return ev
 
     if start == 0:
-        maybe_eval(0)
+        initial = maybe_eval(0)
+        if initial:
+            metrics.log({"step": 0, **initial})
     for step in range(start, t.steps):
         rng, gen = _step_rng(cfg.seed, step)
         idx = rng.choice(len(train), size=world * B, replace=False)[scenes_mine]
@@ -506,6 +510,7 @@ def diffusion_grpo(
         done = step + 1
         bar.update(1)
         bar.set_postfix(reward=f"{rewards.mean():.3f}", kl=f"{float(kl):.3f}")
+        rec: dict[str, Any] = {}
         if done % t.log_every == 0 or done == t.steps:
             local = {
                 "train/loss": float(loss),
@@ -520,12 +525,13 @@ def diffusion_grpo(
                 local[f"train/{name}"] = float(np.mean([c[name] for _, c in scored]))
             if "safe" in scored[0][1]:
                 local["train/collision_share"] = float(np.mean([c["safe"] < 0 for _, c in scored]))
-            rec = {"step": done, **_mean_over_ranks(accelerator, local), "train/grad_norm": float(grad_norm),
-                   "time_s": round(time.perf_counter() - t0, 2)}
-            metrics.log(rec)
+            rec.update(_mean_over_ranks(accelerator, local))
+            rec.update({"train/grad_norm": float(grad_norm), "time_s": round(time.perf_counter() - t0, 2)})
             result.update({k: v for k, v in rec.items() if k.startswith("train/")})
         if done % t.eval_every == 0 or done == t.steps:
-            maybe_eval(done)
+            rec.update(maybe_eval(done))
+        if rec:  # one line per step
+            metrics.log({"step": done, **rec})
         if main and (done % t.save_every == 0 or done == t.steps):
             save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
     bar.close()
