@@ -85,11 +85,12 @@ def only_run(root: Path) -> Path:
 
 
 def logged(run: Path, key: str) -> list[dict]:
-    """Records holding ``key``, checked to be one per step (rank 0 alone writes)."""
-    rows = [r for r in MetricsLogger.read(run / "metrics.jsonl") if key in r]
+    """Records holding ``key``; the whole file is checked to hold one line per step (rank 0 alone
+    writes, once)."""
+    rows = MetricsLogger.read(run / "metrics.jsonl")
     steps = [r["step"] for r in rows]
     assert steps == sorted(set(steps)), steps
-    return rows
+    return [r for r in rows if key in r]
 
 
 def max_abs_diff(a: dict, b: dict) -> float:
@@ -569,3 +570,27 @@ def test_metrics_after_a_checkpoint_are_dropped_on_resume(tmp_path):
         log.log({"step": step, "train/loss": float(step)})
     MetricsLogger.drop_after(tmp_path / "metrics.jsonl", 3)
     assert [r["step"] for r in MetricsLogger.read(tmp_path / "metrics.jsonl")] == [1, 2, 3, 3]
+
+
+def test_trainer_summary_is_merged_into_the_last_step_line(tmp_path):
+    """metrics.jsonl of the trl stages holds one line per step: the Trainer's end-of-training log
+    (same step as the last step's log) is merged into that line."""
+    from types import SimpleNamespace
+
+    from laviplan.train.common import JsonlMetricsCallback
+
+    cb = JsonlMetricsCallback(tmp_path / "metrics.jsonl")
+    state = SimpleNamespace(is_world_process_zero=True, global_step=1)
+    cb.on_log(None, state, None, logs={"loss": 2.0})
+    state.global_step = 2
+    cb.on_log(None, state, None, logs={"loss": 1.0})
+    cb.on_log(None, state, None, logs={"train_runtime": 3.0, "train_loss": 1.5})
+    rows = MetricsLogger.read(tmp_path / "metrics.jsonl")
+    assert rows == [{"step": 1, "train/loss": 2.0},
+                    {"step": 2, "train/loss": 1.0, "train/runtime": 3.0, "train/loss_mean": 1.5}]
+    other = JsonlMetricsCallback(tmp_path / "m2.jsonl")
+    other.on_log(None, state, None, logs={"train_runtime": 3.0})  # summary without a step log
+    assert MetricsLogger.read(tmp_path / "m2.jsonl") == [{"step": 2, "train/runtime": 3.0}]
+    state.is_world_process_zero = False
+    other.on_log(None, state, None, logs={"loss": 9.0})  # other ranks write nothing
+    assert len(MetricsLogger.read(tmp_path / "m2.jsonl")) == 1

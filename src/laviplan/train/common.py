@@ -3,10 +3,11 @@
 * :func:`trainer_args`: the arguments every trl config shares, from the config sections of
   :mod:`laviplan.train.sections` (re-exported here);
 * the run directory on rank 0 only, shared with the other ranks (:func:`prepare_run`, over
-  :func:`laviplan.train.launch.prepare_run_dir`), the resolved config written next to it, one seed for everything, and resume detection that refuses a resume
-  request without a checkpoint (:func:`find_resume_checkpoint`);
+  :func:`laviplan.train.launch.prepare_run_dir`), the resolved config written next to it, one
+  seed for everything, and resume detection that refuses a resume request without a checkpoint
+  (:func:`find_resume_checkpoint`);
 * :class:`JsonlMetricsCallback`: a ``TrainerCallback`` writing namespaced metrics
-  (``train/loss``, ``train/rewards/format/mean``) to ``metrics.jsonl``, rank 0 only;
+  (``train/loss``, ``train/rewards/format/mean``) to ``metrics.jsonl``, one line per step, rank 0 only;
 * :func:`build_dataset`: the ``data`` section -> a ``datasets.Dataset`` of trl rows, with every
   filter checked (zero rows is a :class:`ConfigError` naming the filter) *before* a model loads;
 * :func:`write_model_card` and :func:`save_final`.
@@ -212,24 +213,30 @@ def _callback_base():
 
 
 class JsonlMetricsCallback(_callback_base()):  # type: ignore[misc]
-    """Append every Trainer log as one namespaced JSON line to ``path`` (rank 0 only)."""
+    """Write every Trainer log as a namespaced JSON line to ``path``, one line per step, rank 0 only.
+
+    A second log at the same step (the Trainer's end-of-training summary: ``train/runtime``,
+    ``train/loss_mean``, ...) is merged into that step's line instead of adding another.
+    """
 
     def __init__(self, path: str | os.PathLike):
-        from laviplan.config import MetricsLogger
-
         self.path = Path(path)
         self._logger: MetricsLogger | None = None
-        self._factory = MetricsLogger
+        self._previous: dict[str, Any] | None = None
         self.last: dict[str, Any] = {}
 
     def on_log(self, args, state, control, logs=None, **kwargs):
         if not state.is_world_process_zero or not logs:
             return
         if self._logger is None:
-            self._logger = self._factory(self.path)
+            self._logger = MetricsLogger(self.path)
         record = {"step": state.global_step, **namespace_metrics(logs)}
         self.last.update(record)
+        if self._previous is not None and self._previous["step"] == record["step"]:
+            record = {**self._previous, **record}
+            MetricsLogger.drop_after(self.path, record["step"] - 1)
         self._logger.log(record)
+        self._previous = record
 
 
 # ----------------------------------------------------------------------------- data
