@@ -568,6 +568,8 @@ def test_metrics_after_a_checkpoint_are_dropped_on_resume(tmp_path):
     log = MetricsLogger(tmp_path / "metrics.jsonl")
     for step in (1, 2, 3, 3, 4):
         log.log({"step": step, "train/loss": float(step)})
+    with open(tmp_path / "metrics.jsonl", "a") as fh:
+        fh.write('{"step": 5, "train/lo')  # a line cut by a kill
     MetricsLogger.drop_after(tmp_path / "metrics.jsonl", 3)
     assert [r["step"] for r in MetricsLogger.read(tmp_path / "metrics.jsonl")] == [1, 2, 3, 3]
 

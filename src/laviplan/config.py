@@ -275,12 +275,20 @@ class MetricsLogger:
 
     @staticmethod
     def drop_after(path: str | os.PathLike, step: int) -> None:
-        """Keep only the records of steps ``<= step`` (a resumed run logs the later ones again)."""
+        """Keep only the records of steps ``<= step`` (a resumed run logs the later ones again);
+        a line cut short by a killed process is dropped too."""
         p = Path(path)
         if not p.is_file():
             return
         lines = [line for line in p.read_text(encoding="utf-8").splitlines() if line.strip()]
-        kept = [line for line in lines if json.loads(line).get("step", 0) <= step]
+
+        def keep(line: str) -> bool:
+            try:
+                return json.loads(line).get("step", 0) <= step
+            except json.JSONDecodeError:
+                return False
+
+        kept = [line for line in lines if keep(line)]
         if len(kept) != len(lines):
             write_text_atomic(p, "".join(line + "\n" for line in kept))
 

@@ -180,13 +180,11 @@ def _resume(accelerator, run_dir: Path, model, opt) -> int:
     holder = [str(found) if found is not None else None]
     if accelerator.num_processes > 1:
         broadcast_object_list(holder, from_process=0)
-    if holder[0] is None:
-        return 0
-    ckpt = Path(holder[0])
-    start = load_checkpoint(ckpt, model, opt)
-    if accelerator.is_main_process:
-        MetricsLogger.drop_after(Path(run_dir) / "metrics.jsonl", start)
-    log.info("resumed from %s (step %d)", ckpt, start)
+    start = 0 if holder[0] is None else load_checkpoint(Path(holder[0]), model, opt)
+    if accelerator.is_main_process:  # a fresh start (step 0) keeps nothing
+        MetricsLogger.drop_after(Path(run_dir) / "metrics.jsonl", start if start else -1)
+    if start:
+        log.info("resumed from %s (step %d)", holder[0], start)
     return start
 
 
