@@ -377,13 +377,15 @@ class GRPOObjective(torch.nn.Module):
     """The policy's whole GRPO forward as one module call: the step log-probs of the stored chains
     and, with ``bc_batch``, the behaviour-cloning epsilon-MSE on expert trajectories.
 
-    Under DDP, gradients are synchronised per forward/backward pair of the wrapped module: a
-    second forward through the wrapper (the BC term) before the single backward is outside that
-    contract (DDP's reducer expects one forward per backward, or ``find_unused_parameters``).
-    Both terms therefore run inside this one forward, and the sum of the losses gets one backward.
-    ``accelerator.no_sync`` would not help (the gradients must be reduced for this very step),
-    and ``find_unused_parameters`` would add a graph traversal per step for parameters that are
-    all used anyway.
+    DDP prepares its gradient reducer at every forward of the wrapped module for the one backward
+    that follows. A second forward through the wrapper (the BC term) before the single backward
+    is outside that contract: with every parameter used in both passes and the default
+    ``find_unused_parameters=False`` it happens to average correctly (checked on torch 2.13,
+    gloo), but with ``find_unused_parameters=True`` and a parameter unused in one pass it raises
+    "Expected to mark a variable ready only once". Both terms therefore run inside this one
+    forward and the summed loss gets one backward: the simplest pattern DDP supports as
+    documented. ``accelerator.no_sync`` does not apply (this step's gradients must be reduced),
+    and ``find_unused_parameters`` would only add a graph traversal per step.
     """
 
     def __init__(self, planner: DiffusionPlanner):
