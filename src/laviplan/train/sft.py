@@ -6,6 +6,13 @@ model) + processor, model card, metrics. Rows are trl's conversational prompt/co
 with an ``images`` column (see :mod:`laviplan.data.prompts`); which rows and which prompt is the
 ``data`` section's business, so the same trainer serves LaViPlan phase 1 and the advisor's QA SFT.
 
+Several processes (``accelerate launch``, DDP; gloo on the CPU): rank 0 alone makes the run
+directory and writes files, and ``train.per_device_batch_size`` is per process. The Trainer's
+seeded sampler deals the same rows to W processes x b as to 1 process x W*b at every optimizer
+step, and transformers normalises the loss by the token count over all processes, so both train
+the same model up to float rounding (tested: 2 CPU processes x 2 rows vs 1 x 4: same token counts
+and losses per step, weights within 1.3e-5). Logged losses are over all processes.
+
 The loss covers completion tokens only; ``sft.max_length`` is None by default (trl's default of
 1024 would silently cut sequences), and when set, a prompt that does not fit is an error, so image
 tokens are never truncated.
