@@ -296,7 +296,7 @@ def test_two_process_sft_resumes_after_a_kill(road, tmp_path):
     uninterrupted 2-process run; each step is logged once."""
     from laviplan.train.common import last_complete_checkpoint
 
-    common = ["train.max_steps=16", "train.save_steps=2", "train.save_total_limit=2",
+    common = ["train.max_steps=40", "train.save_steps=2", "train.save_total_limit=2",
               "train.per_device_batch_size=2"]
     launch(["sft", *sft_args(road, *common, f"output_dir={tmp_path / 'straight'}")], tmp_path)
     killed = tmp_path / "killed"
@@ -309,11 +309,12 @@ def test_two_process_sft_resumes_after_a_kill(road, tmp_path):
     assert proc.poll() is None, "the run ended before it could be killed"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
-    assert not (killed / "final").exists()
+    step = int(last_complete_checkpoint(killed).name.split("-")[1])
+    assert step < 40 and not (killed / "final").exists()
     launch([*args, "resume=true"], tmp_path)
     diff = max_abs_diff(_weights(tmp_path / "straight" / "final"), _weights(killed / "final"))
     assert diff < 1e-5, diff
-    assert [r["step"] for r in logged(killed, "train/loss")] == list(range(1, 17))
+    assert [r["step"] for r in logged(killed, "train/loss")] == list(range(1, 41))
 
 
 @pytest.fixture(scope="module")
@@ -590,6 +591,10 @@ def test_trainer_summary_is_merged_into_the_last_step_line(tmp_path):
     rows = MetricsLogger.read(tmp_path / "metrics.jsonl")
     assert rows == [{"step": 1, "train/loss": 2.0},
                     {"step": 2, "train/loss": 1.0, "train/runtime": 3.0, "train/loss_mean": 1.5}]
+    resumed = JsonlMetricsCallback(tmp_path / "metrics.jsonl")  # a resumed run's summary at step 2
+    resumed.on_log(None, state, None, logs={"train_runtime": 0.1})
+    assert MetricsLogger.read(tmp_path / "metrics.jsonl")[-1]["train/runtime"] == 0.1
+    assert len(MetricsLogger.read(tmp_path / "metrics.jsonl")) == 2
     other = JsonlMetricsCallback(tmp_path / "m2.jsonl")
     other.on_log(None, state, None, logs={"train_runtime": 3.0})  # summary without a step log
     assert MetricsLogger.read(tmp_path / "m2.jsonl") == [{"step": 2, "train/runtime": 3.0}]

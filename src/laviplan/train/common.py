@@ -216,7 +216,8 @@ class JsonlMetricsCallback(_callback_base()):  # type: ignore[misc]
     """Write every Trainer log as a namespaced JSON line to ``path``, one line per step, rank 0 only.
 
     A second log at the same step (the Trainer's end-of-training summary: ``train/runtime``,
-    ``train/loss_mean``, ...) is merged into that step's line instead of adding another.
+    ``train/loss_mean``, ...) is merged into that step's line instead of adding another, also
+    when that line was written before a resume.
     """
 
     def __init__(self, path: str | os.PathLike):
@@ -230,6 +231,8 @@ class JsonlMetricsCallback(_callback_base()):  # type: ignore[misc]
             return
         if self._logger is None:
             self._logger = MetricsLogger(self.path)
+            earlier = MetricsLogger.read(self.path) if self.path.is_file() else []
+            self._previous = earlier[-1] if earlier else None
         record = {"step": state.global_step, **namespace_metrics(logs)}
         self.last.update(record)
         if self._previous is not None and self._previous["step"] == record["step"]:
