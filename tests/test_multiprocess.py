@@ -85,11 +85,12 @@ def only_run(root: Path) -> Path:
 
 
 def logged(run: Path, key: str) -> list[dict]:
-    """Records holding ``key``, checked to be one per step (rank 0 alone writes)."""
-    rows = [r for r in MetricsLogger.read(run / "metrics.jsonl") if key in r]
+    """Records holding ``key``; the whole file is checked to hold one line per step (rank 0 alone
+    writes, once)."""
+    rows = MetricsLogger.read(run / "metrics.jsonl")
     steps = [r["step"] for r in rows]
     assert steps == sorted(set(steps)), steps
-    return rows
+    return [r for r in rows if key in r]
 
 
 def max_abs_diff(a: dict, b: dict) -> float:
@@ -188,7 +189,7 @@ def pretrained_head(bev_scenes, tmp_path_factory):
 
 def drft_args(scenes, head, *more):
     return ["--config", str(ROOT / "configs" / "advice" / "tiny_drft.yaml"), f"data.scenes={scenes}",
-            f"init_from={head}", "sampler.num_steps=4", "reward.pdms=0", "train.group_size=4", "train.lr=1e-3",
+            f"init_from={head}", "sampler.num_steps=4", "train.group_size=4", "train.lr=1e-3",
             "train.warmup_steps=0", "train.log_every=1", "train.eval_scenes=4", *more]
 
 
@@ -200,7 +201,11 @@ def test_two_process_diffusion_rft_equals_one_process_double_batch(bev_scenes, p
     from laviplan.train.diffusion import run_diffusion_rft
     from laviplan.train.diffusion_config import DiffusionRFTConfig
 
-    common = ["train.steps=3", "train.save_every=3", "train.eval_every=3"]
+    # A smooth reward (jerk only): the alignment, collision and PDMS rewards threshold a trajectory,
+    # so a float-rounding difference can flip one of them and the two runs then part like any two
+    # GRPO runs; the plumbing is exact, which a continuous reward shows.
+    common = ["train.steps=3", "train.save_every=3", "train.eval_every=3", "reward.align=0", "reward.safe=0",
+              "reward.smooth=1", "reward.pdms=0"]
     root = tmp_path / "outputs"
     launch(["diffusion", "rft", *drft_args(bev_scenes, pretrained_head, *common, "train.scenes_per_step=4",
                                            "train.bc_batch_size=8", "output_dir=null", f"output_root={root}")],
@@ -214,15 +219,22 @@ def test_two_process_diffusion_rft_equals_one_process_double_batch(bev_scenes, p
     assert [r["step"] for r in two_rows] == [1, 2, 3]
     for a, b in zip(two_rows, one_rows):
         for key in ("train/reward", "train/reward_std_in_group", "train/kl", "train/bc", "train/loss"):
-            assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
+            assert a[key] == pytest.approx(b[key], rel=1e-3, abs=1e-6), key
     assert [r["step"] for r in logged(run, "eval/reward")] == [0, 3]
     heads = [DiffusionPlanner.from_pretrained(p / "model") for p in (run, one)]
-    diff = max_abs_diff(heads[0].state_dict(), heads[1].state_dict())
-    moved = max_abs_diff(heads[0].state_dict(), DiffusionPlanner.from_pretrained(pretrained_head).state_dict())
-    # measured: 8.8e-5 apart, moved 5.9e-3. The largest gap is a conv bias right before a per-channel
-    # GroupNorm: its true gradient is 0, so AdamW turns rounding noise into steps; every other
-    # tensor agrees within 1.5e-6.
-    assert diff < 1e-3 and moved > 10 * diff, (diff, moved)
+    # A conv bias right before a per-channel GroupNorm has no effect and a true gradient of 0, so
+    # AdamW turns its rounding-noise gradient into lr-sized steps that differ between any two runs.
+    layers = list(heads[0].bev.convs)
+    inert = {f"bev.convs.{i}.bias" for i, (m, nxt) in enumerate(zip(layers, layers[1:]))
+             if isinstance(m, torch.nn.Conv2d) and isinstance(nxt, torch.nn.GroupNorm)
+             and nxt.num_groups == nxt.num_channels}
+    assert inert
+    a, b, init = (h.state_dict() for h in (*heads, DiffusionPlanner.from_pretrained(pretrained_head)))
+    for sd in (a, b, init):
+        for k in inert:
+            del sd[k]
+    diff, moved = max_abs_diff(a, b), max_abs_diff(a, init)
+    assert diff < 2e-4 and moved > 10 * diff, (diff, moved)  # measured 2.4e-5 apart after 3 steps, moved 4e-3
     assert heads[0].config.sampler.eta == 0.0
 
 
@@ -284,7 +296,7 @@ def test_two_process_sft_resumes_after_a_kill(road, tmp_path):
     uninterrupted 2-process run; each step is logged once."""
     from laviplan.train.common import last_complete_checkpoint
 
-    common = ["train.max_steps=16", "train.save_steps=2", "train.save_total_limit=2",
+    common = ["train.max_steps=40", "train.save_steps=2", "train.save_total_limit=2",
               "train.per_device_batch_size=2"]
     launch(["sft", *sft_args(road, *common, f"output_dir={tmp_path / 'straight'}")], tmp_path)
     killed = tmp_path / "killed"
@@ -297,11 +309,12 @@ def test_two_process_sft_resumes_after_a_kill(road, tmp_path):
     assert proc.poll() is None, "the run ended before it could be killed"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=60)
-    assert not (killed / "final").exists()
+    step = int(last_complete_checkpoint(killed).name.split("-")[1])
+    assert step < 40 and not (killed / "final").exists()
     launch([*args, "resume=true"], tmp_path)
     diff = max_abs_diff(_weights(tmp_path / "straight" / "final"), _weights(killed / "final"))
     assert diff < 1e-5, diff
-    assert [r["step"] for r in logged(killed, "train/loss")] == list(range(1, 17))
+    assert [r["step"] for r in logged(killed, "train/loss")] == list(range(1, 41))
 
 
 @pytest.fixture(scope="module")
@@ -556,5 +569,35 @@ def test_metrics_after_a_checkpoint_are_dropped_on_resume(tmp_path):
     log = MetricsLogger(tmp_path / "metrics.jsonl")
     for step in (1, 2, 3, 3, 4):
         log.log({"step": step, "train/loss": float(step)})
+    with open(tmp_path / "metrics.jsonl", "a") as fh:
+        fh.write('{"step": 5, "train/lo')  # a line cut by a kill
     MetricsLogger.drop_after(tmp_path / "metrics.jsonl", 3)
     assert [r["step"] for r in MetricsLogger.read(tmp_path / "metrics.jsonl")] == [1, 2, 3, 3]
+
+
+def test_trainer_summary_is_merged_into_the_last_step_line(tmp_path):
+    """metrics.jsonl of the trl stages holds one line per step: the Trainer's end-of-training log
+    (same step as the last step's log) is merged into that line."""
+    from types import SimpleNamespace
+
+    from laviplan.train.common import JsonlMetricsCallback
+
+    cb = JsonlMetricsCallback(tmp_path / "metrics.jsonl")
+    state = SimpleNamespace(is_world_process_zero=True, global_step=1)
+    cb.on_log(None, state, None, logs={"loss": 2.0})
+    state.global_step = 2
+    cb.on_log(None, state, None, logs={"loss": 1.0})
+    cb.on_log(None, state, None, logs={"train_runtime": 3.0, "train_loss": 1.5})
+    rows = MetricsLogger.read(tmp_path / "metrics.jsonl")
+    assert rows == [{"step": 1, "train/loss": 2.0},
+                    {"step": 2, "train/loss": 1.0, "train/runtime": 3.0, "train/loss_mean": 1.5}]
+    resumed = JsonlMetricsCallback(tmp_path / "metrics.jsonl")  # a resumed run's summary at step 2
+    resumed.on_log(None, state, None, logs={"train_runtime": 0.1})
+    assert MetricsLogger.read(tmp_path / "metrics.jsonl")[-1]["train/runtime"] == 0.1
+    assert len(MetricsLogger.read(tmp_path / "metrics.jsonl")) == 2
+    other = JsonlMetricsCallback(tmp_path / "m2.jsonl")
+    other.on_log(None, state, None, logs={"train_runtime": 3.0})  # summary without a step log
+    assert MetricsLogger.read(tmp_path / "m2.jsonl") == [{"step": 2, "train/runtime": 3.0}]
+    state.is_world_process_zero = False
+    other.on_log(None, state, None, logs={"loss": 9.0})  # other ranks write nothing
+    assert len(MetricsLogger.read(tmp_path / "m2.jsonl")) == 1

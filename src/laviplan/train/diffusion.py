@@ -188,13 +188,11 @@ def _resume(accelerator, run_dir: Path, model, opt) -> int:
     holder = [str(found) if found is not None else None]
     if accelerator.num_processes > 1:
         broadcast_object_list(holder, from_process=0)
-    if holder[0] is None:
-        return 0
-    ckpt = Path(holder[0])
-    start = load_checkpoint(ckpt, model, opt)
-    if accelerator.is_main_process:
-        MetricsLogger.drop_after(Path(run_dir) / "metrics.jsonl", start)
-    log.info("resumed from %s (step %d)", ckpt, start)
+    start = 0 if holder[0] is None else load_checkpoint(Path(holder[0]), model, opt)
+    if accelerator.is_main_process:  # a fresh start (step 0) keeps nothing
+        MetricsLogger.drop_after(Path(run_dir) / "metrics.jsonl", start if start else -1)
+    if start:
+        log.info("resumed from %s (step %d)", holder[0], start)
     return start
 
 
@@ -310,15 +308,17 @@ def epsilon_mse_pretrain(
         done = step + 1
         bar.update(1)
         bar.set_postfix(loss=f"{info['loss']:.4f}")
+        rec: dict[str, Any] = {}
         if done % t.log_every == 0 or done == t.steps:
             mean_loss = _mean_over_ranks(accelerator, {"loss": float(np.mean(window))})["loss"]
-            metrics.log({"step": done, "train/loss": mean_loss, "train/grad_norm": float(grad_norm),
-                         "train/lr": opt.param_groups[0]["lr"], "time_s": round(time.perf_counter() - t0, 2)})
+            rec.update({"train/loss": mean_loss, "train/grad_norm": float(grad_norm),
+                        "train/lr": opt.param_groups[0]["lr"], "time_s": round(time.perf_counter() - t0, 2)})
             result["train/loss"] = mean_loss
             window = []
         if main and val is not None and len(val) and (done % t.eval_every == 0 or done == t.steps):
-            result["eval/loss"] = eval_eps_mse(core, val, cfg.seed)
-            metrics.log({"step": done, "eval/loss": result["eval/loss"]})
+            rec["eval/loss"] = result["eval/loss"] = eval_eps_mse(core, val, cfg.seed)
+        if rec:  # one line per step
+            metrics.log({"step": done, **rec})
         if main and (done % t.save_every == 0 or done == t.steps):
             save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
     bar.close()
@@ -395,13 +395,15 @@ class GRPOObjective(torch.nn.Module):
     """The policy's whole GRPO forward as one module call: the step log-probs of the stored chains
     and, with ``bc_batch``, the behaviour-cloning epsilon-MSE on expert trajectories.
 
-    Under DDP, gradients are synchronised per forward/backward pair of the wrapped module: a
-    second forward through the wrapper (the BC term) before the single backward is outside that
-    contract (DDP's reducer expects one forward per backward, or ``find_unused_parameters``).
-    Both terms therefore run inside this one forward, and the sum of the losses gets one backward.
-    ``accelerator.no_sync`` would not help (the gradients must be reduced for this very step),
-    and ``find_unused_parameters`` would add a graph traversal per step for parameters that are
-    all used anyway.
+    DDP prepares its gradient reducer at every forward of the wrapped module for the one backward
+    that follows. A second forward through the wrapper (the BC term) before the single backward
+    is outside that contract: with every parameter used in both passes and the default
+    ``find_unused_parameters=False`` it happens to average correctly (checked on torch 2.13,
+    gloo), but with ``find_unused_parameters=True`` and a parameter unused in one pass it raises
+    "Expected to mark a variable ready only once". Both terms therefore run inside this one
+    forward and the summed loss gets one backward: the simplest pattern DDP supports as
+    documented. ``accelerator.no_sync`` does not apply (this step's gradients must be reduced),
+    and ``find_unused_parameters`` would only add a graph traversal per step.
     """
 
     def __init__(self, planner: DiffusionPlanner):
@@ -468,17 +470,19 @@ def diffusion_grpo(
     eval_idx = np.arange(min(t.eval_scenes, len(val))) if val is not None else None
     t0 = time.perf_counter()
 
-    def maybe_eval(done: int) -> None:
+    def maybe_eval(done: int) -> dict[str, float]:
         if not main or val is None or val_reward_fn is None or not len(val):
-            return
+            return {}
         ev = evaluate_rewards(core, val, val_reward_fn, eval_idx, cfg.seed, T)
-        metrics.log({"step": done, **ev})
         result.update(ev)
         if done == start:
             result.update({k.replace("eval/", "eval_initial/"): v for k, v in ev.items()})
+        return ev
 
     if start == 0:
-        maybe_eval(0)
+        initial = maybe_eval(0)
+        if initial:
+            metrics.log({"step": 0, **initial})
     for step in range(start, t.steps):
         rng, gen = _step_rng(cfg.seed, step)
         idx = rng.choice(len(train), size=world * B, replace=False)[scenes_mine]
@@ -486,6 +490,7 @@ def diffusion_grpo(
             g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=False)
         pg_on = t.policy_gradient
         zero = torch.zeros((), device=device)
+        first_check: dict[str, float] = {}
         rewards, scored, ratio, chain, cond, out = None, None, None, None, None, None
         if pg_on:
             # 1. Sample G chains per scene with the current policy (eta > 0).
@@ -502,8 +507,8 @@ def diffusion_grpo(
             if step == start:  # the loud first step: each component's None / non-finite share and group std
                 health = report_reward_health(
                     {name: np.concatenate([c[name] for _, c in scored]).tolist() for name in scored[0][1]}, G)
-                metrics.log({"step": step + 1, **{f"train/reward_check/{n}/{k}": v for n, h in health.items()
-                                                  for k, v in h.items() if not math.isnan(v)}})
+                first_check = {f"train/reward_check/{n}/{k}": v for n, h in health.items()
+                               for k, v in h.items() if not math.isnan(v)}
             adv = torch.tensor(group_advantages(rewards, t.adv_eps).reshape(-1), dtype=torch.float32, device=device)
             with torch.no_grad():
                 ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
@@ -544,6 +549,8 @@ def diffusion_grpo(
         done = step + 1
         bar.update(1)
         bar.set_postfix(**({"reward": f"{rewards.mean():.3f}", "kl": f"{float(kl):.3f}"} if pg_on else {"bc": f"{float(bc):.4f}"}))
+        rec: dict[str, Any] = first_check  # the first step's reward check goes into its line
+        first_check = {}
         if done % t.log_every == 0 or done == t.steps:
             local = {"train/loss": float(loss), "train/pg_loss": float(pg_loss), "train/kl": float(kl),
                      "train/bc": float(bc)}
@@ -557,12 +564,13 @@ def diffusion_grpo(
                     local[f"train/{name}"] = float(np.mean([c[name] for _, c in scored]))
                 if "safe" in scored[0][1]:
                     local["train/collision_share"] = float(np.mean([c["safe"] < 0 for _, c in scored]))
-            rec = {"step": done, **_mean_over_ranks(accelerator, local), "train/grad_norm": float(grad_norm),
-                   "time_s": round(time.perf_counter() - t0, 2)}
-            metrics.log(rec)
+            rec.update(_mean_over_ranks(accelerator, local))
+            rec.update({"train/grad_norm": float(grad_norm), "time_s": round(time.perf_counter() - t0, 2)})
             result.update({k: v for k, v in rec.items() if k.startswith("train/")})
         if done % t.eval_every == 0 or done == t.steps:
-            maybe_eval(done)
+            rec.update(maybe_eval(done))
+        if rec:  # one line per step
+            metrics.log({"step": done, **rec})
         if main and (done % t.save_every == 0 or done == t.steps):
             save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
     bar.close()
