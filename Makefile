@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.install-stamp
 TORCH  := torch==2.13.0
 
-.PHONY: demo test test-slow bench lint install clean
+.PHONY: demo test test-slow bench lint install clean reproduce
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/laviplan demo
+
+# The papers' claims over 3 seeds with 95 % intervals (outputs/reproduce/reproduce.json).
+reproduce: $(STAMP)
+	$(BIN)/laviplan reproduce --config configs/reproduce.yaml --out outputs/reproduce
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -38,6 +38,7 @@ COMMAND_CONFIGS = {
     "laviplan rft": "laviplan.train.rft_config:RFTConfig",
     "laviplan diffusion pretrain": "laviplan.train.diffusion_config:DiffusionPretrainConfig",
     "laviplan diffusion rft": "laviplan.train.diffusion_config:DiffusionRFTConfig",
+    "laviplan reproduce": "laviplan.reproduce.config:ReproduceConfig",
 }
 #: Configs that no command reads whole (loaded in Python).
 PYTHON_CONFIGS = {"configs/laviplan/default_rewards.yaml": "laviplan.rewards.config:RewardsConfig"}
@@ -94,7 +95,7 @@ def test_metrics_import_nothing_from_rewards():
 #: module-level or inside a function).
 LAYERS = {
     "config": 0, "actions": 0, "answers": 1, "metrics": 2, "data": 3, "rewards": 3,
-    "models": 4, "viz": 4, "train": 5, "eval": 6, "demo": 7, "cli": 8,
+    "models": 4, "viz": 4, "train": 5, "eval": 6, "demo": 7, "reproduce": 8, "cli": 9,
 }
 
 

@@ -64,6 +64,7 @@ def _train_sip(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup:
     cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
         f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
         f"data.options.qa={qa}", f"train.epochs={setup['sip_epochs']}", "train.save_steps=100000",
+        *([f"train.max_steps={setup['sip_max_steps']}"] if setup.get("sip_max_steps") else []),
     ])
     return run_sft(cfg) / "final"
 
@@ -123,15 +124,18 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
     }
 
 
-def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
+def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None,
+        scenes: Path | None = None) -> dict[str, Any]:
+    """The advisor stage; ``setup`` overrides :data:`SETUP` key by key and ``scenes`` replaces the
+    demo's shared scene set (``laviplan reproduce`` passes both)."""
     from laviplan.data.advice import ego_status_text, select_scenes, template_qa
     from laviplan.data.scenes import read_scenes
     from laviplan.data.teacher import TeacherConfig, label_scenes
     from laviplan.demo.reuse import reusable, shared_scenes, write_stamp
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
-    setup = _setup()
-    scenes = shared_scenes(out, seed)
+    setup = {**_setup(), **(setup or {})}
+    scenes = Path(scenes) if scenes is not None else shared_scenes(out, seed)
     root = Path(out) / "advice"
     sizes = {**setup, "scenes": str(scenes)}
     if reusable(root, seed, sizes, "the advisor stage") and (root / "result.json").is_file():
@@ -144,7 +148,7 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     label_scenes(sip_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
 
     tiny = root / "tiny"
-    build_tiny_vlm(TinyVLMConfig(seed=seed), tiny)
+    build_tiny_vlm(TinyVLMConfig(seed=seed, **setup.get("model", {})), tiny)
 
     sip = _train_sip(tiny, scenes, qa, root / "sip", seed, setup)
     results = {"sip": _evaluate(sip, scenes, root, "sip", setup)}
@@ -171,7 +175,9 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     (root / "table.md").write_text(text)
     print("\n" + text)
     result = {**results, "diagnostics": diagnostics, "setup": setup, "scenes": str(scenes),
-              "advisor_model": str(root / "dag_bar" / "final")}
+              "advisor_model": str(root / "dag_bar" / "final"),
+              "models": {"sip": str(sip), "dag_regex": str(root / "dag_regex" / "final"),
+                         "dag_bar": str(root / "dag_bar" / "final")}}
     (root / "result.json").write_text(json.dumps(result, indent=2))
     write_stamp(root, seed, sizes)
     return result

@@ -25,7 +25,10 @@ and ``<out>/laviplan_reward_curves.png``. Returns the ``summary["laviplan"]`` bl
              "consistency": ..., "own_parsed": {...}},
      "sft_same_samples": {...}, "rft": {...}, "common_ground": {"n", "n_common", "common"},
      "arms": {"sft_same_samples": {"steps", "samples_seen"}, "rft": {"steps", "samples_seen", ...}},
-     "rft_diagnostics": {...}, "setup": {...}}
+     "rft_diagnostics": {...}, "setup": {...}, "models": {name: folder}}
+
+``setup`` overrides :data:`SETUP` key by key; ``setup["data_dir"]`` names an existing synth-road
+folder to use instead of generating one (every seed of ``laviplan reproduce`` shares one).
 """
 
 from __future__ import annotations
@@ -258,10 +261,14 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     times: dict[str, float] = {}
     t0 = time.perf_counter()
 
-    # 1. data: ROADWork-format synthetic scenes; the val file is the held-out test set (never a training row)
-    data = work / "synth_road"
-    generate_road_dataset(data, SynthRoadConfig(n=s["scenes"], seed=seed, width=s["width"], height=s["height"]),
-                          progress=False)
+    # 1. data: ROADWork-format synthetic scenes; the val file is the held-out test set (never a training row).
+    #    ``data_dir`` (set by ``laviplan reproduce``) reuses one generated set for every seed.
+    if s.get("data_dir"):
+        data = Path(s["data_dir"])
+    else:
+        data = work / "synth_road"
+        generate_road_dataset(data, SynthRoadConfig(n=s["scenes"], seed=seed, width=s["width"], height=s["height"]),
+                              progress=False)
     train_ann = data / "annotations" / "trajectories_train_equidistant.json"
     val_ann = data / "annotations" / "trajectories_val_equidistant.json"
     test = load_roadwork(val_ann, images_root=data)[: s["eval_samples"]]
@@ -326,6 +333,8 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     times["total"] = time.perf_counter() - t0
     return {
         **results,
+        "models": {"sft": str(sft), "sft_same_samples": str(sft_more), "rft": str(rft["final"]),
+                   "rft_run_dir": str(rft["run_dir"]), "predictions": str(work)},
         "rft_beats_sft_same_samples": wins,
         "common_ground": {k: common[k] for k in ("n", "n_common", "common", "common_ids")},
         "arms": arms,

@@ -134,12 +134,14 @@ def _joint_table(joint: dict[str, dict[str, dict[str, Any]]], baselines: dict[st
     return head + body
 
 
-def _train_heads(work: Path, scenes: Path, seed: int) -> tuple[Any, Any, Any]:
+def _train_heads(work: Path, scenes: Path, seed: int, setup: dict[str, Any] | None = None) -> tuple[Any, Any, Any]:
     """Pretrain the reference, then the two equal-budget arms (each reused only if stamped)."""
     from laviplan.demo.reuse import reusable, write_stamp
     from laviplan.train.diffusion import run_diffusion_pretrain, run_diffusion_rft
 
     pretrain_steps, rft_steps = _sizes()
+    pretrain_steps = int((setup or {}).get("pretrain_steps", pretrain_steps))
+    rft_steps = int((setup or {}).get("rft_steps", rft_steps))
     pre_cfg, rft_cfg, same_cfg = _configs(work, scenes, seed, pretrain_steps, rft_steps)
     for cfg, run_stage, folder in ((pre_cfg, run_diffusion_pretrain, "pretrain"), (rft_cfg, run_diffusion_rft, "rft"),
                                    (same_cfg, run_diffusion_rft, "reference_same_steps")):
@@ -154,7 +156,10 @@ def _train_heads(work: Path, scenes: Path, seed: int) -> tuple[Any, Any, Any]:
     return pre_cfg, rft_cfg, same_cfg
 
 
-def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
+def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None,
+        scenes: Path | None = None) -> dict[str, Any]:
+    """The planner stage; ``setup`` (``pretrain_steps``, ``rft_steps``) overrides the sizes and
+    ``scenes`` replaces the demo's shared scene set (``laviplan reproduce`` passes both)."""
     import torch
 
     from laviplan.config import MetricsLogger, write_text_atomic
@@ -164,14 +169,14 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
 
     work = Path(out) / "planner"
     work.mkdir(parents=True, exist_ok=True)
-    scenes = shared_scenes(out, seed)
+    scenes = Path(scenes) if scenes is not None else shared_scenes(out, seed)
     advisor = (summary.get("advice") or {}).get("advisor_model")
     if advisor and (summary["advice"].get("scenes") != str(scenes) or not Path(advisor).is_dir()):
         advisor = None  # trained on other scenes (or gone): not this scene set's advisor
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # 2 shared cores: one thread is much faster than two here
     try:
-        pre_cfg, rft_cfg, same_cfg = _train_heads(work, scenes, seed)
+        pre_cfg, rft_cfg, same_cfg = _train_heads(work, scenes, seed, setup)
         heads = [f"reference={work / 'pretrain'}", f"reference_same_steps={work / 'reference_same_steps'}",
                  f"rft={work / 'rft'}"]
         joint: dict[str, dict[str, dict[str, Any]]] = {}
@@ -238,4 +243,4 @@ def run(out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
     ))
     summary["joint"] = joint
     return {"joint": joint, "baselines": baselines, "advisor_vs_same_steps": verdict, "diagnostics": diag,
-            "report": str(Path(out) / "planner_report.md")}
+            "report": str(Path(out) / "planner_report.md"), "eval_dir": str(work / "eval")}

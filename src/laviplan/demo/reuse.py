@@ -16,7 +16,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-__all__ = ["code_version", "reusable", "write_stamp", "shared_scenes", "SCENES", "QUICK_SCENES"]
+__all__ = ["code_version", "reusable", "stamp_for", "write_stamp", "shared_scenes", "SCENES", "QUICK_SCENES"]
 
 #: The one synth-bev scene set of the ``advice`` and ``planner`` stages: the advisor trains on its
 #: train split, the planner on its train split, and the joint table reports its test split.
@@ -35,7 +35,7 @@ def code_version() -> str:
     return h.hexdigest()[:12]
 
 
-def _stamp(seed: int, sizes: dict[str, Any]) -> dict[str, Any]:
+def stamp_for(seed: int, sizes: dict[str, Any]) -> dict[str, Any]:
     return {"seed": seed, "sizes": sizes, "code": code_version()}
 
 
@@ -48,7 +48,7 @@ def reusable(folder: Path, seed: int, sizes: dict[str, Any], what: str) -> bool:
             old = json.loads(stamp_file.read_text())
         except json.JSONDecodeError:
             old = None
-        if old == json.loads(json.dumps(_stamp(seed, sizes))):
+        if old == json.loads(json.dumps(stamp_for(seed, sizes))):
             print(f"reusing {what} from an earlier run in {folder} (same seed {seed}, sizes and code {old['code']})")
             return True
     if Path(folder).exists():
@@ -60,7 +60,7 @@ def write_stamp(folder: Path, seed: int, sizes: dict[str, Any]) -> None:
     """Mark ``folder`` as a finished result of this seed, these sizes and this code."""
     from laviplan.config import write_json_atomic
 
-    write_json_atomic(Path(folder) / "stamp.json", _stamp(seed, sizes))
+    write_json_atomic(Path(folder) / "stamp.json", stamp_for(seed, sizes))
 
 
 def _quick() -> bool:

@@ -16,7 +16,14 @@ from laviplan.config import StrictModel
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["GenerationConfig", "generate_completions", "load_for_generation", "predict_roadwork", "prompt_config_for"]
+__all__ = [
+    "GenerationConfig",
+    "generate_completions",
+    "load_for_generation",
+    "predict_roadwork",
+    "prompt_config_for",
+    "prompt_texts",
+]
 
 
 class GenerationConfig(StrictModel):
@@ -44,7 +51,8 @@ def load_for_generation(model_dir: str, dtype: str = "auto", device: str | None 
     return model, processor
 
 
-def _prompt_texts(rows: Sequence[dict[str, Any]], processor) -> tuple[list[str], list[list[Any]]]:
+def prompt_texts(rows: Sequence[dict[str, Any]], processor) -> tuple[list[str], list[list[Any]]]:
+    """Each row's chat-templated prompt text (with its image placeholders) and its RGB images."""
     from trl.data_utils import apply_chat_template, prepare_multimodal_messages
 
     texts, images = [], []
@@ -93,7 +101,7 @@ def generate_completions(
     starts = range(0, len(rows), cfg.batch_size)
     for start in tqdm(starts, desc="generate", disable=not progress):
         batch = rows[start : start + cfg.batch_size]
-        texts, images = _prompt_texts(batch, processor)
+        texts, images = prompt_texts(batch, processor)
         has_images = any(images)
         inputs = processor(
             images=images if has_images else None,

@@ -1,0 +1,93 @@
+"""Does a trained VLM read its image? Teacher-forced answer NLL with true vs shuffled images.
+
+Each row (trl-style: ``prompt``, ``images``, ``completion``) is scored twice, teacher-forced: with
+its own images and with the images of the row ``roll`` places further on (another scene of the
+same set). The NLL is the mean per-token negative log-likelihood of the completion, split at the
+``<answer>`` tag into the reasoning part and the answer part (the answer includes the tag, the
+closing tag and EOS). A model whose answer depends on the image has a clearly lower answer NLL
+with the true images: ``gap = NLL(shuffled) - NLL(true)`` per row, with a bootstrap 95 % interval
+of its mean. The gap is ``clearly above 0`` when that whole interval is above 0.
+
+>>> summarise_gap([0.5, 0.7, 0.6], [0.9, 1.2, 1.0], n_boot=200)["clearly_above_zero"]
+True
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from laviplan.answers import ANSWER_OPEN
+
+__all__ = ["completion_nll", "image_use", "summarise_gap"]
+
+
+def completion_nll(model, processor, rows: Sequence[dict[str, Any]], images: Sequence[list[Any]],
+                   batch_size: int = 8) -> tuple[list[float], list[float]]:
+    """Per row, the mean NLL of the completion's reasoning tokens and of its answer tokens.
+
+    ``images[i]`` replaces row ``i``'s own images (opened PIL images). The reasoning NLL is NaN for
+    a completion with nothing before ``<answer>``.
+    """
+    import torch
+
+    from laviplan.eval.generate import prompt_texts
+
+    tok = processor.tokenizer
+    think, answer = [], []
+    for i in range(0, len(rows), batch_size):
+        batch, ims = list(rows[i : i + batch_size]), list(images[i : i + batch_size])
+        prompts, _ = prompt_texts([dict(r, images=im) for r, im in zip(batch, ims)], processor)
+        completions = [r["completion"][0]["content"] + tok.eos_token for r in batch]
+        kw = dict(images=ims, return_tensors="pt", padding=True, padding_side="right", add_special_tokens=False)
+        prompt_len = processor(text=prompts, **kw)["attention_mask"].sum(1)
+        full = processor(text=[p + c for p, c in zip(prompts, completions)], **kw)
+        with torch.no_grad():
+            logp = model(**full).logits[:, :-1].float().log_softmax(-1)
+        nll = -logp.gather(-1, full["input_ids"][:, 1:, None])[..., 0]
+        for j, c in enumerate(completions):
+            start, end = int(prompt_len[j]), int(full["attention_mask"][j].sum())
+            head = c.split(ANSWER_OPEN)[0]
+            n_think = len(tok.encode(head, add_special_tokens=False)) if head else 0
+            seq = nll[j, start - 1 : end - 1]
+            think.append(seq[:n_think].mean().item() if n_think else float("nan"))
+            answer.append(seq[n_think:].mean().item())
+    return think, answer
+
+
+def summarise_gap(true_nll: Sequence[float], shuffled_nll: Sequence[float], n_boot: int = 2000,
+                  seed: int = 0) -> dict[str, Any]:
+    """Mean answer NLL with true / shuffled images, the mean gap, its bootstrap 95 % interval over
+    rows and whether the interval lies above 0."""
+    t, s = np.asarray(true_nll, float), np.asarray(shuffled_nll, float)
+    gap = s - t
+    rng = np.random.default_rng(seed)
+    means = gap[rng.integers(0, len(gap), size=(n_boot, len(gap)))].mean(1)
+    lo, hi = (float(x) for x in np.percentile(means, [2.5, 97.5]))
+    return {"nll_true": round(float(t.mean()), 4), "nll_shuffled": round(float(s.mean()), 4),
+            "gap": round(float(gap.mean()), 4), "gap_ci95": [round(lo, 4), round(hi, 4)],
+            "n": int(len(gap)), "clearly_above_zero": bool(lo > 0)}
+
+
+def image_use(model_dir: str, rows: Sequence[dict[str, Any]], roll: int = 7, batch_size: int = 8) -> dict[str, Any]:
+    """:func:`summarise_gap` of the answer NLL of ``rows`` (image paths in ``images``) with their
+    own images against the images ``roll`` rows further on, for the model in ``model_dir``; also
+    the reasoning NLLs."""
+    from PIL import Image
+
+    from laviplan.config import ConfigError
+    from laviplan.eval.generate import load_for_generation
+
+    if len(rows) <= roll:
+        raise ConfigError(f"image_use: {len(rows)} rows, need more than roll={roll}")
+    model, processor = load_for_generation(model_dir, device="cpu")
+    images = [[Image.open(p).convert("RGB") for p in r["images"]] for r in rows]
+    rolled = images[roll:] + images[:roll]
+    t_think, t_answer = completion_nll(model, processor, rows, images, batch_size)
+    s_think, s_answer = completion_nll(model, processor, rows, rolled, batch_size)
+    out = summarise_gap(t_answer, s_answer)
+    out["think_nll_true"] = round(float(np.nanmean(t_think)), 4) if not np.all(np.isnan(t_think)) else None
+    out["think_nll_shuffled"] = round(float(np.nanmean(s_think)), 4) if not np.all(np.isnan(s_think)) else None
+    out["roll"] = roll
+    return out

@@ -1,0 +1,160 @@
+"""Claims from the per-seed results: ``reproduce.json``, ``reproduce.md`` and one PNG per system.
+
+A claim pairs a baseline arm ``a`` with the method ``b`` on the same test scenes of each seed and
+is summarised by :func:`laviplan.reproduce.stats.paired_bootstrap`. Which scenes pair:
+
+- LaViPlan (ADE% / FDE%, Easy / Hard; lower is better): the test scenes of the subset on which
+  both arms' answers parsed (each arm's parse rate is in the diagnostics);
+- the advisor (all-match, higher is better): every test scene; an unparsed answer counts as wrong;
+- the planner (PDMS, higher is better): every test scene, with the advisor's advice.
+
+A VLM claim uses only the seeds whose SFT model passed the gate (:mod:`laviplan.reproduce.gate`);
+the same claim over every seed is kept under ``all_seeds``, so a failed gate never hides a number.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from laviplan.reproduce.stats import paired_bootstrap
+
+__all__ = ["CLAIMS", "build_claims", "format_markdown", "draw_system"]
+
+#: claim -> (system, baseline arm, method arm, per-scene value, subset, better)
+CLAIMS: dict[str, tuple[str, str, str, str, str | None, str]] = {
+    "laviplan.ade_easy": ("laviplan", "sft_same_samples", "rft", "ade_pct", "easy", "lower"),
+    "laviplan.ade_hard": ("laviplan", "sft_same_samples", "rft", "ade_pct", "hard", "lower"),
+    "laviplan.fde_easy": ("laviplan", "sft_same_samples", "rft", "fde_pct", "easy", "lower"),
+    "laviplan.fde_hard": ("laviplan", "sft_same_samples", "rft", "fde_pct", "hard", "lower"),
+    "advisor.bar_vs_regex": ("advisor", "dag_regex", "dag_bar", "match", None, "higher"),
+    "advisor.bar_vs_sip": ("advisor", "sip", "dag_bar", "match", None, "higher"),
+    "planner.rft_vs_same_steps": ("planner", "reference_same_steps", "rft", "pdms", None, "higher"),
+}
+
+LABELS = {
+    "laviplan.ade_easy": "LaViPlan: RFT vs SFT + same samples, ADE % (Easy)",
+    "laviplan.ade_hard": "LaViPlan: RFT vs SFT + same samples, ADE % (Hard)",
+    "laviplan.fde_easy": "LaViPlan: RFT vs SFT + same samples, FDE % (Easy)",
+    "laviplan.fde_hard": "LaViPlan: RFT vs SFT + same samples, FDE % (Hard)",
+    "advisor.bar_vs_regex": "Advisor: DAG-BAR vs DAG-regex, all-match",
+    "advisor.bar_vs_sip": "Advisor: DAG-BAR vs SIP, all-match",
+    "planner.rft_vs_same_steps": "Planner: RFT vs reference + same steps (BC only), PDMS",
+}
+
+
+def _pairs(result: dict[str, Any], a: str, b: str, key: str, subset: str | None) -> tuple[list[float], list[float]]:
+    rows_a = {r["id"]: r for r in result["scenes"][a]}
+    xs, ys = [], []
+    for rb in result["scenes"][b]:
+        ra = rows_a.get(rb["id"])
+        if ra is None or (subset is not None and rb.get("subset") != subset):
+            continue
+        if ra.get(key) is None or rb.get(key) is None:  # an unparsed LaViPlan answer: not common ground
+            continue
+        xs.append(float(ra[key]))
+        ys.append(float(rb[key]))
+    return xs, ys
+
+
+def build_claims(results: dict[str, dict[int, dict[str, Any]]], n_boot: int = 10_000) -> dict[str, Any]:
+    """``{claim: {...paired bootstrap..., "seeds", "gate_failed_seeds", "all_seeds"}}`` for every
+    claim whose system has results (``results[system][seed]``)."""
+    claims: dict[str, Any] = {}
+    for name, (system, a, b, key, subset, better) in CLAIMS.items():
+        per_seed = results.get(system) or {}
+        if not per_seed:
+            continue
+        pairs = {s: _pairs(r, a, b, key, subset) for s, r in sorted(per_seed.items())}
+        gated = [s for s, r in sorted(per_seed.items()) if r.get("gate") is None or r["gate"]["passed"]]
+        claim = paired_bootstrap({s: pairs[s] for s in gated}, better, n_boot=n_boot)
+        claim.update({"seeds": gated, "gate_failed_seeds": [s for s in sorted(per_seed) if s not in gated],
+                      "arms": [a, b], "value": key, "subset": subset})
+        if claim["gate_failed_seeds"]:
+            claim["all_seeds"] = paired_bootstrap(pairs, better, n_boot=n_boot)
+        claims[name] = claim
+    return claims
+
+
+def _num(v: Any, pct: bool = False) -> str:
+    if v is None:
+        return "-"
+    return f"{100 * v:.1f}" if pct else f"{v:.3f}"
+
+
+def format_markdown(report: dict[str, Any]) -> str:
+    """The claims table (and the gate's numbers per seed) as Markdown."""
+    lines = [
+        f"Seeds {report['seeds']}; paired bootstrap over test scenes within seeds ({report['n_boot']} draws); "
+        "a = baseline arm, b = method, diff = b - a.",
+        "",
+        "| Claim | better | a | b | diff | 95% CI | n | holds | seeds (gate failed) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, c in report["claims"].items():
+        pct = c["value"] == "match" or c["value"] == "pdms"
+        ci = "-" if c["ci95"][0] is None else f"[{_num(c['ci95'][0], pct)}, {_num(c['ci95'][1], pct)}]"
+        failed = f" ({', '.join(map(str, c['gate_failed_seeds']))})" if c["gate_failed_seeds"] else ""
+        lines.append(f"| {LABELS[name]} | {c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | "
+                     f"{_num(c['diff'], pct)} | {ci} | {c['n']} | {'yes' if c['holds'] else 'no'} | "
+                     f"{', '.join(map(str, c['seeds'])) or 'none'}{failed} |")
+        if "all_seeds" in c:
+            a = c["all_seeds"]
+            ci = "-" if a["ci95"][0] is None else f"[{_num(a['ci95'][0], pct)}, {_num(a['ci95'][1], pct)}]"
+            lines.append(f"| (same, every seed, gate ignored) | {a['better']} | {_num(a['a'], pct)} | {_num(a['b'], pct)} | "
+                         f"{_num(a['diff'], pct)} | {ci} | {a['n']} | {'yes' if a['holds'] else 'no'} | all |")
+    lines += ["", "All-match and PDMS in %; ADE / FDE in % of resolution.", "",
+              "Gate of each SFT model (answer-NLL gap shuffled - true images, 95% CI; distinct answered classes / "
+              "classes with 5% support; accuracy / majority share):", "",
+              "| System | seed | NLL gap | CI | distinct / classes | accuracy | majority | passed |",
+              "|---|---|---|---|---|---|---|---|"]
+    for system, seeds in report["gate"].items():
+        for seed, g in seeds.items():
+            im, cl = g["image_use"], g["classes"]
+            lines.append(f"| {system} | {seed} | {im['gap']:.4f} | [{im['gap_ci95'][0]:.4f}, {im['gap_ci95'][1]:.4f}] | "
+                         f"{cl['n_distinct']} / {cl['n_classes']} | {cl['accuracy']:.3f} | {cl['majority_share']:.3f} | "
+                         f"{'yes' if g['passed'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
+def draw_system(report: dict[str, Any], system: str, path: Path) -> Path | None:
+    """One PNG per system: each claim's difference (dot), its 95 % interval (bar) and the per-seed
+    differences (small ticks), against 0; green where the claim holds."""
+    from PIL import Image, ImageDraw
+
+    claims = {k: c for k, c in report["claims"].items() if k.startswith(system + ".")}
+    if not claims:
+        return None
+    w, row_h, left, pad = 760, 46, 300, 20
+    h = pad * 3 + row_h * len(claims)
+    img = Image.new("RGB", (w, h), "white")
+    d = ImageDraw.Draw(img)
+    vals = [0.0]
+    for c in claims.values():
+        src = c if c["diff"] is not None else c.get("all_seeds", c)
+        vals += [v for v in (src["diff"], *src["ci95"]) if v is not None]
+        vals += [p["diff"] for p in src["per_seed"].values()]
+    lo, hi = min(vals), max(vals)
+    span = (hi - lo) or 1.0
+    lo, hi = lo - 0.08 * span, hi + 0.08 * span
+
+    def x(v: float) -> float:  # noqa: E306
+        return left + (w - left - pad) * (v - lo) / (hi - lo)
+
+    d.line([(x(0), pad), (x(0), h - 2 * pad)], fill=(120, 120, 120))
+    d.text((x(0) - 3, h - 2 * pad + 4), "0", fill=(0, 0, 0))
+    d.text((left, h - pad), f"diff = method - baseline   [{lo:.3g}, {hi:.3g}]", fill=(0, 0, 0))
+    for i, (name, c) in enumerate(claims.items()):
+        y = pad + row_h * i + row_h // 2
+        src, note = (c, "") if c["diff"] is not None else (c.get("all_seeds", c), " (gate failed: every seed)")
+        d.text((6, y - 12), LABELS[name].split(": ", 1)[1][:44], fill=(0, 0, 0))
+        d.text((6, y + 2), f"better {c['better']}, holds {'yes' if c['holds'] else 'no'}{note}"[:48], fill=(90, 90, 90))
+        if src["diff"] is None:
+            continue
+        colour = (30, 150, 60) if c["holds"] else (200, 60, 40)
+        d.line([(x(src["ci95"][0]), y), (x(src["ci95"][1]), y)], fill=colour, width=3)
+        d.ellipse([x(src["diff"]) - 5, y - 5, x(src["diff"]) + 5, y + 5], fill=colour)
+        for p in src["per_seed"].values():
+            d.line([(x(p["diff"]), y - 9), (x(p["diff"]), y - 4)], fill=(0, 0, 0), width=2)
+    img.save(path)
+    return path

@@ -1,0 +1,208 @@
+"""Run every (system, seed) job as its own process, then build the report.
+
+Layout of ``DIR``::
+
+    config.yaml                       the resolved ReproduceConfig
+    data/synth_road/, data/synth_bev/ the shared datasets (generated once, stamped)
+    <system>/seed<k>/result.json      one job's per-scene values, gate and diagnostics (stamped)
+    <system>/seed<k>.log              its output
+    reproduce.json, reproduce.md, reproduce_<system>.png
+
+A job whose ``result.json`` carries a stamp of the same seed, sizes and code is reused (a killed
+``reproduce`` resumes with the jobs it had not finished); any code change recomputes it. Jobs run
+``jobs`` at a time, each a process with one torch thread (on 2 shared cores, one thread per
+process is faster than two threads in one). A planner job waits for its seed's advisor job (it
+asks that advisor for advice). A failed job is reported with its log; the others go on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from laviplan.config import ConfigError, dump_config, write_json_atomic, write_text_atomic
+from laviplan.reproduce.config import SYSTEMS, ReproduceConfig
+
+__all__ = ["run_reproduce", "run_job", "prepare_data", "job_folder"]
+
+
+def job_folder(out: Path, system: str, seed: int) -> Path:
+    return Path(out) / system / f"seed{seed}"
+
+
+def _sizes(cfg: ReproduceConfig, system: str) -> dict[str, Any]:
+    """What a job's result depends on besides its seed and the code."""
+    shared = {"data_seed": cfg.data_seed, "gate": cfg.gate.model_dump()}
+    if system == "laviplan":
+        return {**shared, "laviplan": cfg.laviplan.model_dump()}
+    bev = {"bev_scenes": cfg.bev_scenes, "bev_image_size": cfg.bev_image_size}
+    if system == "advisor":
+        return {**shared, **bev, "advisor": cfg.advisor.model_dump()}
+    return {**shared, **bev, "advisor": cfg.advisor.model_dump(), "planner": cfg.planner.model_dump()}
+
+
+def prepare_data(cfg: ReproduceConfig, out: Path) -> dict[str, Path]:
+    """The shared datasets: synth-road (LaViPlan) and synth-bev (advisor and planner)."""
+    from laviplan.demo.laviplan import SETUP
+    from laviplan.demo.reuse import reusable, write_stamp
+
+    paths: dict[str, Path] = {}
+    if "laviplan" in cfg.systems:
+        from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
+
+        s = {**SETUP, **cfg.laviplan.setup}
+        road = SynthRoadConfig(n=cfg.laviplan.scenes, seed=cfg.data_seed, width=s["width"], height=s["height"])
+        folder = Path(out) / "data" / "synth_road"
+        if not reusable(folder, cfg.data_seed, road.model_dump(), "the synth-road scenes"):
+            print(f"reproduce: synth-road, {road.n} scenes")
+            generate_road_dataset(folder, road, progress=False)
+            write_stamp(folder, cfg.data_seed, road.model_dump())
+        n_val = len(json.loads((folder / "annotations" / "trajectories_val_equidistant.json").read_text()))
+        if n_val < cfg.laviplan.test_scenes:
+            raise ConfigError(f"laviplan.test_scenes={cfg.laviplan.test_scenes} but the val file has {n_val} scenes "
+                              f"(raise laviplan.scenes)")
+        paths["synth_road"] = folder
+    if "advisor" in cfg.systems:
+        from laviplan.data.synth.bev import synth_bev
+
+        sizes = {"n": cfg.bev_scenes, "image_size": cfg.bev_image_size}
+        folder = Path(out) / "data" / "synth_bev"
+        if not reusable(folder, cfg.data_seed, sizes, "the synth-bev scenes"):
+            print(f"reproduce: synth-bev, {cfg.bev_scenes} scenes")
+            synth_bev(folder, n=cfg.bev_scenes, seed=cfg.data_seed, image_size=cfg.bev_image_size, progress=False)
+            write_stamp(folder, cfg.data_seed, sizes)
+        paths["synth_bev"] = folder / "scenes.jsonl"
+    return paths
+
+
+def run_job(cfg: ReproduceConfig, out: Path, system: str, seed: int) -> dict[str, Any]:
+    """One job, in this process: reuse its stamped result or compute and stamp it."""
+    import torch
+
+    from laviplan.demo.reuse import code_version, stamp_for
+    from laviplan.reproduce import systems
+
+    torch.set_num_threads(1)
+    folder = job_folder(out, system, seed)
+    result_file = folder / "result.json"
+    stamp = json.loads(json.dumps(stamp_for(seed, _sizes(cfg, system))))
+    if result_file.is_file():
+        old = json.loads(result_file.read_text())
+        if old.get("stamp") == stamp:
+            print(f"reproduce: reusing {system} seed {seed} (same sizes and code {code_version()})")
+            return old
+    data = {"synth_road": Path(out) / "data" / "synth_road", "synth_bev": Path(out) / "data" / "synth_bev" / "scenes.jsonl"}
+    if system == "laviplan":
+        result = systems.run_laviplan(cfg, seed, folder, data["synth_road"])
+    elif system == "advisor":
+        result = systems.run_advisor(cfg, seed, folder, data["synth_bev"])
+    elif system == "planner":
+        advisor = json.loads((job_folder(out, "advisor", seed) / "result.json").read_text())
+        result = systems.run_planner(cfg, seed, folder, data["synth_bev"], Path(advisor["models"]["dag_bar"]))
+    else:
+        raise ConfigError(f"unknown system {system!r}; known: {', '.join(SYSTEMS)}")
+    result["stamp"] = stamp
+    write_json_atomic(result_file, result)
+    return result
+
+
+def _jobs(cfg: ReproduceConfig) -> list[tuple[str, int]]:
+    """Every job, in report order."""
+    order = [s for s in SYSTEMS if s in cfg.systems]
+    return [(system, seed) for system in order for seed in cfg.seeds]
+
+
+def _schedule(cfg: ReproduceConfig) -> list[tuple[str, int]]:
+    """Start order: the two long VLM systems alternate seed by seed; planners (which wait for their
+    seed's advisor) last."""
+    first = [(system, seed) for seed in cfg.seeds for system in ("advisor", "laviplan") if system in cfg.systems]
+    return first + [("planner", seed) for seed in cfg.seeds if "planner" in cfg.systems]
+
+
+def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) -> dict[str, Any]:
+    """Every job (``cfg.jobs`` processes at a time), then ``reproduce.json`` / ``.md`` / PNGs.
+
+    ``report_only``: run no job; rebuild the report from the ``result.json`` files in ``out``
+    (whatever code wrote them: the report lists each job's code version).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if report_only:
+        done = {job: 0.0 for job in _jobs(cfg) if (job_folder(out, *job) / "result.json").is_file()}
+        if not done:
+            raise ConfigError(f"--report-only: no job result in {out}")
+        return _report(cfg, out, done, {}, t0)
+    write_text_atomic(out / "config.yaml", dump_config(cfg))
+    prepare_data(cfg, out)
+    pending, running, done, failed = _schedule(cfg), {}, {}, {}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TOKENIZERS_PARALLELISM": "false"}
+    while pending or running:
+        for job in list(pending):
+            if len(running) >= cfg.jobs:
+                break
+            system, seed = job
+            if system == "planner" and ("advisor", seed) not in done:
+                if ("advisor", seed) in failed:
+                    pending.remove(job)
+                    failed[job] = "its advisor job failed"
+                continue
+            log = out / system / f"seed{seed}.log"
+            log.parent.mkdir(parents=True, exist_ok=True)
+            cmd = [sys.executable, "-m", "laviplan.reproduce.job", "--out", str(out), "--system", system, "--seed", str(seed)]
+            print(f"reproduce: start {system} seed {seed} (log {log})", flush=True)
+            running[job] = (subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env),
+                            time.perf_counter())
+            pending.remove(job)
+        time.sleep(1.0)
+        for job, (proc, started) in list(running.items()):
+            if proc.poll() is None:
+                continue
+            del running[job]
+            took = time.perf_counter() - started
+            if proc.returncode == 0:
+                done[job] = took
+                print(f"reproduce: {job[0]} seed {job[1]} done in {took:.0f} s", flush=True)
+            else:
+                failed[job] = f"exit {proc.returncode}; see {out / job[0] / f'seed{job[1]}.log'}"
+                print(f"reproduce: {job[0]} seed {job[1]} FAILED ({failed[job]})", flush=True)
+    return _report(cfg, out, done, failed, t0)
+
+
+def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float) -> dict[str, Any]:
+    from laviplan.reproduce.report import build_claims, draw_system, format_markdown
+
+    results: dict[str, dict[int, dict[str, Any]]] = {}
+    for system, seed in _jobs(cfg):
+        f = job_folder(out, system, seed) / "result.json"
+        if (system, seed) in done and f.is_file():
+            results.setdefault(system, {})[seed] = json.loads(f.read_text())
+    report = {
+        "seeds": cfg.seeds,
+        "n_boot": cfg.n_boot,
+        "claims": build_claims(results, cfg.n_boot),
+        "gate": {system: {str(seed): r["gate"] for seed, r in per.items() if r.get("gate")}
+                 for system, per in results.items() if system != "planner"},
+        "diagnostics": {system: {str(seed): r["diagnostics"] for seed, r in per.items()} for system, per in results.items()},
+        "arms": {system: {str(seed): r.get("arms") for seed, r in per.items()} for system, per in results.items()},
+        "test_scenes": {system: {str(seed): len(next(iter(r["scenes"].values()))) for seed, r in per.items()}
+                        for system, per in results.items()},
+        "failed": {f"{s}/seed{k}": why for (s, k), why in failed.items()},
+        "seconds": {"total": round(time.perf_counter() - t0, 1),
+                    "jobs": {f"{s}/seed{k}": round(t, 1) for (s, k), t in done.items()}},
+        "jobs": cfg.jobs,
+        "code": {f"{s}/seed{k}": r.get("stamp", {}).get("code") for s, per in results.items() for k, r in per.items()},
+        "job_seconds": {f"{s}/seed{k}": r.get("seconds") for s, per in results.items() for k, r in per.items()},
+    }
+    write_json_atomic(out / "reproduce.json", report)
+    write_text_atomic(out / "reproduce.md", "# laviplan reproduce\n\n" + format_markdown(report))
+    for system in results:
+        draw_system(report, system, out / f"reproduce_{system}.png")
+    print("\n" + format_markdown(report))
+    print(f"reproduce: {out / 'reproduce.json'} ({report['seconds']['total']:.0f} s)")
+    return report
