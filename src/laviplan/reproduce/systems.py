@@ -190,8 +190,10 @@ def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
     truth = [format_action(gold[t]) for t in gold]
     sip = block["models"]["sip"]
     from laviplan.data.advice import AdviceDataOptions
+    from laviplan.train.common import read_data_section
 
-    rationale = AdviceDataOptions.model_validate({"rationale": ["traffic_ahead"]}).rationale
+    trained = read_data_section(sip)  # the probe's targets use the SIP run's own rationale questions
+    rationale = AdviceDataOptions.model_validate(getattr(trained, "options", None) or {}).rationale
     probe = _probe_rows(rows[: cfg.gate.probe_rows], scenes_path, rationale)
     gate = gate_verdict(image_use(sip, probe, roll=cfg.gate.roll), class_stats(answered["sip"], truth, cfg.gate.support))
     diagnostics = {"dag": block["diagnostics"],
