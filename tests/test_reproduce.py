@@ -122,9 +122,19 @@ def test_report_markdown_and_png(tmp_path):
                "gate": gate} for s in (0, 1)}
     claims = build_claims({"advisor": adv}, n_boot=500)
     assert claims["advisor.bar_vs_sip"]["diff"] == 0.5 and claims["advisor.bar_vs_sip"]["n"] == 8
-    report = {"seeds": [0, 1], "n_boot": 500, "claims": claims, "gate": {"advisor": {"0": gate, "1": gate}}}
+    from laviplan.reproduce.report import build_context
+
+    context = build_context({"advisor": adv}, n_boot=500)
+    assert context["advisor.regex_vs_sip"]["diff"] == 0.25 and context["advisor.regex_vs_sip"]["n"] == 8
+    diag = {"dag": {"dag_bar": {"reward_group_std_mean": 0.4, "frac_reward_zero_std_mean": 0.1, "kl_mean": 0.05}},
+            "distinct_answers": {"sip": 4, "dag_regex": 3, "dag_bar": 2},
+            "sip_sampling": {"greedy_accuracy": 0.25, "pass_at_g": 0.75, "greedy_wrong_but_sampled_right": 0.5}}
+    report = {"seeds": [0, 1], "n_boot": 500, "claims": claims, "context": context,
+              "gate": {"advisor": {"0": gate, "1": gate}}, "diagnostics": {"advisor": {"0": diag}}}
     text = format_markdown(report)
     assert "| Advisor: DAG-BAR vs SIP, all-match | higher | 25.0 | 75.0 | 50.0 |" in text
+    assert "| Advisor: DAG-regex vs SIP, all-match | higher | 25.0 | 50.0 | 25.0 |" in text
+    assert "| 0 | 0.400 / - | 0.100 / - | 0.0500 / - | 4 / 3 / 2 | 0.250 / 0.750 | 0.500 |" in text
     assert "| advisor | 1 | 0.2000 |" in text
     png = draw_system(report, "advisor", tmp_path / "advisor.png")
     from PIL import Image

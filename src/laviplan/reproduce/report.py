@@ -19,7 +19,7 @@ from typing import Any
 
 from laviplan.reproduce.stats import paired_bootstrap
 
-__all__ = ["CLAIMS", "build_claims", "format_markdown", "draw_system"]
+__all__ = ["CLAIMS", "CONTEXT", "build_claims", "build_context", "format_markdown", "draw_system"]
 
 #: claim -> (system, baseline arm, method arm, per-scene value, subset, better)
 CLAIMS: dict[str, tuple[str, str, str, str, str | None, str]] = {
@@ -32,6 +32,18 @@ CLAIMS: dict[str, tuple[str, str, str, str, str | None, str]] = {
     "planner.rft_vs_same_steps": ("planner", "reference_same_steps", "rft", "pdms", None, "higher"),
 }
 
+#: Context, not claims: each arm against its common starting point (every seed, gate ignored), so
+#: a reader can tell a method that improves from a baseline arm that degrades.
+CONTEXT: dict[str, tuple[str, str, str, str, str | None, str]] = {
+    "laviplan.rft_vs_sft.ade_easy": ("laviplan", "sft", "rft", "ade_pct", "easy", "lower"),
+    "laviplan.rft_vs_sft.ade_hard": ("laviplan", "sft", "rft", "ade_pct", "hard", "lower"),
+    "laviplan.same_samples_vs_sft.ade_easy": ("laviplan", "sft", "sft_same_samples", "ade_pct", "easy", "lower"),
+    "laviplan.same_samples_vs_sft.ade_hard": ("laviplan", "sft", "sft_same_samples", "ade_pct", "hard", "lower"),
+    "advisor.regex_vs_sip": ("advisor", "sip", "dag_regex", "match", None, "higher"),
+    "planner.rft_vs_reference": ("planner", "reference", "rft", "pdms", None, "higher"),
+    "planner.same_steps_vs_reference": ("planner", "reference", "reference_same_steps", "pdms", None, "higher"),
+}
+
 LABELS = {
     "laviplan.ade_easy": "LaViPlan: RFT vs SFT + same samples, ADE % (Easy)",
     "laviplan.ade_hard": "LaViPlan: RFT vs SFT + same samples, ADE % (Hard)",
@@ -40,6 +52,13 @@ LABELS = {
     "advisor.bar_vs_regex": "Advisor: DAG-BAR vs DAG-regex, all-match",
     "advisor.bar_vs_sip": "Advisor: DAG-BAR vs SIP, all-match",
     "planner.rft_vs_same_steps": "Planner: RFT vs reference + same steps (BC only), PDMS",
+    "laviplan.rft_vs_sft.ade_easy": "LaViPlan: RFT vs SFT, ADE % (Easy)",
+    "laviplan.rft_vs_sft.ade_hard": "LaViPlan: RFT vs SFT, ADE % (Hard)",
+    "laviplan.same_samples_vs_sft.ade_easy": "LaViPlan: SFT + same samples vs SFT, ADE % (Easy)",
+    "laviplan.same_samples_vs_sft.ade_hard": "LaViPlan: SFT + same samples vs SFT, ADE % (Hard)",
+    "advisor.regex_vs_sip": "Advisor: DAG-regex vs SIP, all-match",
+    "planner.rft_vs_reference": "Planner: RFT vs reference, PDMS",
+    "planner.same_steps_vs_reference": "Planner: reference + same steps vs reference, PDMS",
 }
 
 
@@ -76,6 +95,18 @@ def build_claims(results: dict[str, dict[int, dict[str, Any]]], n_boot: int = 10
     return claims
 
 
+def build_context(results: dict[str, dict[int, dict[str, Any]]], n_boot: int = 10_000) -> dict[str, Any]:
+    """:data:`CONTEXT` comparisons over every seed (no gate), like claims but never claimed."""
+    out: dict[str, Any] = {}
+    for name, (system, a, b, key, subset, better) in CONTEXT.items():
+        per_seed = results.get(system) or {}
+        if per_seed:
+            pairs = {s: _pairs(r, a, b, key, subset) for s, r in sorted(per_seed.items())}
+            out[name] = {**paired_bootstrap(pairs, better, n_boot=n_boot), "arms": [a, b], "value": key,
+                         "subset": subset, "seeds": sorted(per_seed)}
+    return out
+
+
 def _num(v: Any, pct: bool = False) -> str:
     if v is None:
         return "-"
@@ -88,13 +119,13 @@ def format_markdown(report: dict[str, Any]) -> str:
         f"Seeds {report['seeds']}; paired bootstrap over test scenes within seeds ({report['n_boot']} draws); "
         "a = baseline arm, b = method, diff = b - a.",
         "",
-        "| Claim | better | a | b | diff | 95% CI | n | holds | seeds (gate failed) |",
+        "| Claim | better | a | b | diff | 95% CI | n | holds | seeds used |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, c in report["claims"].items():
         pct = c["value"] == "match" or c["value"] == "pdms"
         ci = "-" if c["ci95"][0] is None else f"[{_num(c['ci95'][0], pct)}, {_num(c['ci95'][1], pct)}]"
-        failed = f" ({', '.join(map(str, c['gate_failed_seeds']))})" if c["gate_failed_seeds"] else ""
+        failed = f"; gate failed: {', '.join(map(str, c['gate_failed_seeds']))}" if c["gate_failed_seeds"] else ""
         lines.append(f"| {LABELS[name]} | {c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | "
                      f"{_num(c['diff'], pct)} | {ci} | {c['n']} | {'yes' if c['holds'] else 'no'} | "
                      f"{', '.join(map(str, c['seeds'])) or 'none'}{failed} |")
@@ -103,6 +134,14 @@ def format_markdown(report: dict[str, Any]) -> str:
             ci = "-" if a["ci95"][0] is None else f"[{_num(a['ci95'][0], pct)}, {_num(a['ci95'][1], pct)}]"
             lines.append(f"| (same, every seed, gate ignored) | {a['better']} | {_num(a['a'], pct)} | {_num(a['b'], pct)} | "
                          f"{_num(a['diff'], pct)} | {ci} | {a['n']} | {'yes' if a['holds'] else 'no'} | all |")
+    if report.get("context"):
+        lines += ["", "Context (not claims; every seed, gate ignored): each arm against its starting point.", "",
+                  "| Comparison | better | a | b | diff | 95% CI | n |", "|---|---|---|---|---|---|---|"]
+        for name, c in report["context"].items():
+            pct = c["value"] in ("match", "pdms")
+            ci = "-" if c["ci95"][0] is None else f"[{_num(c['ci95'][0], pct)}, {_num(c['ci95'][1], pct)}]"
+            lines.append(f"| {LABELS[name]} | {c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | "
+                         f"{_num(c['diff'], pct)} | {ci} | {c['n']} |")
     lines += ["", "All-match and PDMS in %; ADE / FDE in % of resolution.", "",
               "Gate of each SFT model (answer-NLL gap shuffled - true images, 95% CI; distinct answered classes / "
               "classes with 5% support; accuracy / majority share):", "",
@@ -114,7 +153,61 @@ def format_markdown(report: dict[str, Any]) -> str:
             lines.append(f"| {system} | {seed} | {im['gap']:.4f} | [{im['gap_ci95'][0]:.4f}, {im['gap_ci95'][1]:.4f}] | "
                          f"{cl['n_distinct']} / {cl['n_classes']} | {cl['accuracy']:.3f} | {cl['majority_share']:.3f} | "
                          f"{'yes' if g['passed'] else 'no'} |")
+    lines += diagnosis_lines(report)
     return "\n".join(lines) + "\n"
+
+
+def _get(d: dict[str, Any] | None, *keys: str) -> Any:
+    for k in keys:
+        if not isinstance(d, dict):
+            return None
+        d = d.get(k)
+    return d
+
+
+def _f(v: Any, digits: int = 3) -> str:
+    return "-" if v is None else f"{v:.{digits}f}" if isinstance(v, float) else str(v)
+
+
+def diagnosis_lines(report: dict[str, Any]) -> list[str]:
+    """Per system and seed: the reward's spread within GRPO groups, the KL, distinct answers and
+    whether the starting policy ever samples a better answer than its greedy one."""
+    diag = report.get("diagnostics") or {}
+    lines: list[str] = []
+    if diag.get("laviplan"):
+        lines += ["", "LaViPlan RFT diagnosis per seed (reward std within groups; KL last / max; distinct answer "
+                  "manoeuvres SFT / SFT + same / RFT on the test scenes; the SFT policy's samples: share of prompts "
+                  "with a sample better than greedy, mean best-of-G ADE% vs greedy ADE%; parse rates):", "",
+                  "| seed | reward std | KL last / max | distinct | better sample | best-of-G vs greedy ADE% | parse SFT / same / RFT |",
+                  "|---|---|---|---|---|---|---|"]
+        for seed, d in diag["laviplan"].items():
+            da, pr, sm = d.get("distinct_answers", {}), d.get("parse_rate", {}), d.get("sft_sampling") or {}
+            lines.append(f"| {seed} | {_f(d.get('reward_group_std_mean'))} | {_f(d.get('kl_last'), 4)} / {_f(d.get('kl_max'), 4)} | "
+                         f"{da.get('sft')} / {da.get('sft_same_samples')} / {da.get('rft')} | "
+                         f"{_f(sm.get('share_with_a_better_sample'))} | {_f(sm.get('best_of_g_ade_pct'), 2)} vs "
+                         f"{_f(sm.get('greedy_ade_pct'), 2)} | " + " / ".join(_f(pr.get(k)) for k in ("sft", "sft_same_samples", "rft")) + " |")
+    if diag.get("advisor"):
+        lines += ["", "Advisor DAG diagnosis per seed (DAG-BAR / DAG-regex: reward std within groups, share of groups "
+                  "with zero std, mean KL; distinct primitives SIP / regex / BAR on the test scenes; the SIP policy's "
+                  "samples: greedy accuracy, pass@G, share of greedy-wrong prompts where a sample is right):", "",
+                  "| seed | reward std | zero-std groups | KL | distinct | greedy / pass@G | wrong but sampled right |",
+                  "|---|---|---|---|---|---|---|"]
+        for seed, d in diag["advisor"].items():
+            bar, rgx, da, sm = _get(d, "dag", "dag_bar"), _get(d, "dag", "dag_regex"), d.get("distinct_answers", {}), d.get("sip_sampling") or {}
+            lines.append(f"| {seed} | {_f(_get(bar, 'reward_group_std_mean'))} / {_f(_get(rgx, 'reward_group_std_mean'))} | "
+                         f"{_f(_get(bar, 'frac_reward_zero_std_mean'))} / {_f(_get(rgx, 'frac_reward_zero_std_mean'))} | "
+                         f"{_f(_get(bar, 'kl_mean'), 4)} / {_f(_get(rgx, 'kl_mean'), 4)} | "
+                         f"{da.get('sip')} / {da.get('dag_regex')} / {da.get('dag_bar')} | "
+                         f"{_f(sm.get('greedy_accuracy'))} / {_f(sm.get('pass_at_g'))} | {_f(sm.get('greedy_wrong_but_sampled_right'))} |")
+    if diag.get("planner"):
+        lines += ["", "Planner GRPO diagnosis per seed:", "",
+                  "| seed | reward std in group | KL final | train reward first -> last | train collision share |",
+                  "|---|---|---|---|---|"]
+        for seed, d in diag["planner"].items():
+            lines.append(f"| {seed} | {_f(d.get('reward_std_in_group'))} | {_f(d.get('kl_final'))} | "
+                         f"{_f(d.get('train_reward_first'))} -> {_f(d.get('train_reward_last'))} | "
+                         f"{_f(d.get('train_collision_share_mean'))} |")
+    return lines
 
 
 def draw_system(report: dict[str, Any], system: str, path: Path) -> Path | None:
@@ -141,6 +234,8 @@ def draw_system(report: dict[str, Any], system: str, path: Path) -> Path | None:
     def x(v: float) -> float:  # noqa: E306
         return left + (w - left - pad) * (v - lo) / (hi - lo)
 
+    d.text((6, 3), f"{system}: diff (dot), 95% CI (bar), per-seed diffs (ticks); seeds {report.get('seeds')}",
+           fill=(0, 0, 0))
     d.line([(x(0), pad), (x(0), h - 2 * pad)], fill=(120, 120, 120))
     d.text((x(0) - 3, h - 2 * pad + 4), "0", fill=(0, 0, 0))
     d.text((left, h - pad), f"diff = method - baseline   [{lo:.3g}, {hi:.3g}]", fill=(0, 0, 0))

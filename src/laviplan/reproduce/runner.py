@@ -175,7 +175,7 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
 
 
 def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float) -> dict[str, Any]:
-    from laviplan.reproduce.report import build_claims, draw_system, format_markdown
+    from laviplan.reproduce.report import build_claims, build_context, draw_system, format_markdown
 
     results: dict[str, dict[int, dict[str, Any]]] = {}
     for system, seed in _jobs(cfg):
@@ -186,6 +186,7 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
         "seeds": cfg.seeds,
         "n_boot": cfg.n_boot,
         "claims": build_claims(results, cfg.n_boot),
+        "context": build_context(results, cfg.n_boot),
         "gate": {system: {str(seed): r["gate"] for seed, r in per.items() if r.get("gate")}
                  for system, per in results.items() if system != "planner"},
         "diagnostics": {system: {str(seed): r["diagnostics"] for seed, r in per.items()} for system, per in results.items()},
