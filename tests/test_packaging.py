@@ -165,3 +165,16 @@ def test_demo_writes_summary(tmp_path):
     assert "laviplan" not in summary  # only the requested stage ran
     res = CliRunner().invoke(app, ["demo", "--out", str(tmp_path), "--stage", "nope"])
     assert res.exit_code == 2 and "unknown demo stage" in res.output
+
+
+def test_demo_runs_the_laviplan_stage_in_a_second_process(tmp_path):
+    """On 2+ cores the laviplan stage runs beside the others; its block lands in the summary in
+    stage order, with its own seconds and its log."""
+    from laviplan.demo import run_demo
+
+    summary = run_demo(tmp_path, seed=0, stages=["laviplan", "rewards"], parallel=True)
+    assert list(summary)[:3] == ["seed", "laviplan", "rewards"]
+    assert summary["laviplan"]["rft_diagnostics"]["steps"] == 2 and summary["laviplan"]["arms"]["equal"]
+    assert summary["seconds"]["laviplan"] > 0 and summary["seconds"]["wall"] > 0
+    assert (tmp_path / "laviplan_stage.log").is_file()
+    assert json.loads((tmp_path / "summary.json").read_text())["laviplan"]["common_ground"]["n"] == 8

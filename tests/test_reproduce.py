@@ -135,7 +135,7 @@ def test_report_markdown_and_png(tmp_path):
     assert "| Advisor: DAG-BAR vs SIP, all-match | higher | 25.0 | 75.0 | 50.0 |" in text
     assert "| Advisor: DAG-regex vs SIP, all-match | higher | 25.0 | 50.0 | 25.0 |" in text
     assert "| 0 | 0.400 / - | 0.100 / - | 0.0500 / - | 4 / 3 / 2 | 0.250 / 0.750 | 0.500 |" in text
-    assert "| advisor | 1 | 0.2000 |" in text
+    assert "| advisor | 1 | 0.2000 | [0.1000, 0.3000] | - |" in text
     png = draw_system(report, "advisor", tmp_path / "advisor.png")
     from PIL import Image
 

@@ -46,6 +46,10 @@ def demo(
     stage: list[str] = typer.Option(
         None, "--stage", help="run only these stages (repeatable), e.g. --stage rewards; default: all"
     ),
+    parallel: bool = typer.Option(
+        None, "--parallel/--sequential",
+        help="run the laviplan stage in a second process beside the others (default: with 2+ CPU cores)",
+    ),
 ) -> None:
     """Run the whole pipeline on embedded synthetic data, on the CPU, and print the tables.
 
@@ -56,7 +60,7 @@ def demo(
     from laviplan.demo import run_demo
 
     setup_logging()
-    run_demo(out, seed=seed, stages=stage or None)
+    run_demo(out, seed=seed, stages=stage or None, parallel=parallel)
 
 
 def register(app: typer.Typer, groups: dict[str, typer.Typer]) -> None:

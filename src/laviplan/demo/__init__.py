@@ -3,13 +3,16 @@
 Each stage is a module ``laviplan.demo.<stage>`` with ``run(out, seed, summary) -> dict``; its result
 becomes the top-level key ``<stage>`` of ``<out>/summary.json`` (written after every stage, so a
 stopped demo keeps what it finished). Stages run in :data:`STAGES` order and may read what earlier
-stages put in ``summary``.
+stages put in ``summary``; the ``laviplan`` stage reads nothing of the others, so on a machine with
+two or more cores it runs in a second process (:mod:`laviplan.demo.one_stage`, output in
+``<out>/laviplan_stage.log``) beside the other stages, each process on one torch thread.
 """
 
 from __future__ import annotations
 
 import importlib
 import logging
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -21,8 +24,11 @@ log = logging.getLogger(__name__)
 STAGES: list[str] = ["laviplan", "rewards", "advice", "planner"]
 
 
-def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None) -> dict[str, Any]:
-    """Run ``stages`` (default :data:`STAGES`) in order; unknown names are a ConfigError."""
+def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None, parallel: bool | None = None) -> dict[str, Any]:
+    """Run ``stages`` (default :data:`STAGES`) in order; unknown names are a ConfigError.
+
+    ``parallel`` (default: two or more CPU cores) runs the ``laviplan`` stage in a second process.
+    """
     from laviplan.config import ConfigError
 
     unknown = [s for s in stages or [] if s not in STAGES]
@@ -31,11 +37,59 @@ def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None) -> dict[
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {"seed": seed}
-    for name in stages or STAGES:
-        t0 = time.perf_counter()
-        module = importlib.import_module(f"laviplan.demo.{name}")
-        summary[name] = module.run(out, seed, summary)
-        summary.setdefault("seconds", {})[name] = round(time.perf_counter() - t0, 1)
-        write_json_atomic(out / "summary.json", summary)
+    todo = list(stages or STAGES)
+    if parallel is None:
+        parallel = (os.cpu_count() or 1) >= 2
+    side = None
+    if parallel and "laviplan" in todo and len(todo) > 1:
+        import torch
+
+        torch.set_num_threads(1)  # two processes on two cores: one thread each (oversubscribed is far slower)
+        side = _start_side_stage(out, seed, "laviplan")
+        todo.remove("laviplan")
+    t_all = time.perf_counter()
+    try:
+        for name in todo:
+            t0 = time.perf_counter()
+            module = importlib.import_module(f"laviplan.demo.{name}")
+            summary[name] = module.run(out, seed, summary)
+            summary.setdefault("seconds", {})[name] = round(time.perf_counter() - t0, 1)
+            write_json_atomic(out / "summary.json", summary)
+    except BaseException:
+        if side is not None:
+            side[0].kill()
+        raise
+    if side is not None:
+        summary["laviplan"], seconds = _finish_side_stage(out, "laviplan", side)
+        summary.setdefault("seconds", {})["laviplan"] = seconds
+        summary = {"seed": seed, **{k: summary[k] for k in STAGES if k in summary}, "seconds": summary["seconds"]}
+    summary["seconds"]["wall"] = round(time.perf_counter() - t_all, 1)
+    write_json_atomic(out / "summary.json", summary)
     print(f"\nsummary: {out / 'summary.json'}")
     return summary
+
+
+def _start_side_stage(out: Path, seed: int, name: str):
+    import subprocess
+    import sys
+
+    log = out / f"{name}_stage.log"
+    (out / f"{name}_result.json").unlink(missing_ok=True)
+    print(f"demo: the {name} stage runs in a second process (output: {log})", flush=True)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "laviplan.demo.one_stage", "--out", str(out), "--seed", str(seed), "--stage", name]
+    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env), log
+
+
+def _finish_side_stage(out: Path, name: str, side) -> tuple[dict[str, Any], float]:
+    import json
+
+    proc, log = side
+    if proc.wait() != 0:
+        tail = "".join(Path(log).read_text(errors="replace").splitlines(True)[-20:])
+        raise RuntimeError(f"the demo's {name} stage failed (exit {proc.returncode}); the end of {log}:\n{tail}")
+    done = json.loads((out / f"{name}_result.json").read_text())
+    table = out / name / "table.md"
+    if table.is_file():
+        print(f"\n{name} stage (second process):\n{table.read_text()}")
+    return done["block"], done["seconds"]

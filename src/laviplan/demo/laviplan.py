@@ -60,6 +60,9 @@ SETUP: dict[str, Any] = {
     "eval_samples": 96,
 }
 
+#: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
+QUICK: dict[str, Any] = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
+
 INSTRUCTION = (
     "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: "
     "<think>reason</think><answer>points</answer>."
@@ -249,7 +252,10 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
-    s = {**SETUP, **(setup or {})}
+    import os
+
+    quick = os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
+    s = {**SETUP, **(QUICK if quick else {}), **(setup or {})}
     _set_threads()
     out = Path(out)
     work = out / "laviplan"

@@ -143,14 +143,18 @@ def format_markdown(report: dict[str, Any]) -> str:
             lines.append(f"| {LABELS[name]} | {c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | "
                          f"{_num(c['diff'], pct)} | {ci} | {c['n']} |")
     lines += ["", "All-match and PDMS in %; ADE / FDE in % of resolution.", "",
-              "Gate of each SFT model (answer-NLL gap shuffled - true images, 95% CI; distinct answered classes / "
-              "classes with 5% support; accuracy / majority share):", "",
-              "| System | seed | NLL gap | CI | distinct / classes | accuracy | majority | passed |",
-              "|---|---|---|---|---|---|---|---|"]
+              "Gate of each SFT model (answer-NLL gap shuffled - true images, 95% CI, teacher-forced after the true "
+              "reasoning; the reasoning tokens' gap for context; distinct answered classes / classes with 5% support; "
+              "accuracy / majority share):", "",
+              "| System | seed | answer NLL gap | CI | reasoning NLL gap | distinct / classes | accuracy | majority | passed |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for system, seeds in report["gate"].items():
         for seed, g in seeds.items():
             im, cl = g["image_use"], g["classes"]
+            think = (None if im.get("think_nll_true") is None or im.get("think_nll_shuffled") is None
+                     else im["think_nll_shuffled"] - im["think_nll_true"])
             lines.append(f"| {system} | {seed} | {im['gap']:.4f} | [{im['gap_ci95'][0]:.4f}, {im['gap_ci95'][1]:.4f}] | "
+                         f"{_f(think, 4)} | "
                          f"{cl['n_distinct']} / {cl['n_classes']} | {cl['accuracy']:.3f} | {cl['majority_share']:.3f} | "
                          f"{'yes' if g['passed'] else 'no'} |")
     lines += diagnosis_lines(report)
