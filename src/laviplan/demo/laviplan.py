@@ -248,11 +248,11 @@ def _arms(sft_more_run: Path, rft: dict[str, Any], s: dict[str, Any]) -> dict[st
 
 def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run the miniature reproduction; see the module docstring."""
+    import os
+
     from laviplan.data.roadwork import load_roadwork
     from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
-
-    import os
 
     quick = os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
     s = {**SETUP, **(QUICK if quick else {}), **(setup or {})}
