@@ -200,6 +200,10 @@ def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path):
     run_reproduce(cfg, tmp_path)
     assert "reusing laviplan seed 0" in (tmp_path / "laviplan" / "seed0.log").read_text()
     assert (tmp_path / "laviplan" / "seed0" / "result.json").stat().st_mtime == mtime
+    # a report-only rebuild keeps the claims and the seconds of the run that computed the jobs
+    rebuilt = run_reproduce(cfg, tmp_path, report_only=True)
+    assert rebuilt["report_only"] and rebuilt["seconds"] == saved["seconds"]
+    assert rebuilt["claims"]["laviplan.ade_easy"] == saved["claims"]["laviplan.ade_easy"]
 
 
 @pytest.mark.slow

@@ -137,7 +137,9 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
         done = {job: 0.0 for job in _jobs(cfg) if (job_folder(out, *job) / "result.json").is_file()}
         if not done:
             raise ConfigError(f"--report-only: no job result in {out}")
-        return _report(cfg, out, done, {}, t0)
+        old = out / "reproduce.json"
+        timing = json.loads(old.read_text()).get("seconds") if old.is_file() else None
+        return _report(cfg, out, done, {}, t0, timing=timing)
     write_text_atomic(out / "config.yaml", dump_config(cfg))
     prepare_data(cfg, out)
     pending, running, done, failed = _schedule(cfg), {}, {}, {}
@@ -174,7 +176,10 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
     return _report(cfg, out, done, failed, t0)
 
 
-def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float) -> dict[str, Any]:
+def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float,
+            timing: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Claims, context, gate and diagnostics of the finished jobs. ``timing``: the seconds of the
+    run that computed the jobs (a report-only rebuild keeps them and says so)."""
     from laviplan.reproduce.report import build_claims, build_context, draw_system, format_markdown
 
     results: dict[str, dict[int, dict[str, Any]]] = {}
@@ -194,8 +199,9 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
         "test_scenes": {system: {str(seed): len(next(iter(r["scenes"].values()))) for seed, r in per.items()}
                         for system, per in results.items()},
         "failed": {f"{s}/seed{k}": why for (s, k), why in failed.items()},
-        "seconds": {"total": round(time.perf_counter() - t0, 1),
-                    "jobs": {f"{s}/seed{k}": round(t, 1) for (s, k), t in done.items()}},
+        "seconds": timing or {"total": round(time.perf_counter() - t0, 1),
+                              "jobs": {f"{s}/seed{k}": round(t, 1) for (s, k), t in done.items()}},
+        "report_only": timing is not None,
         "jobs": cfg.jobs,
         "code": {f"{s}/seed{k}": r.get("stamp", {}).get("code") for s, per in results.items() for k, r in per.items()},
         "job_seconds": {f"{s}/seed{k}": r.get("seconds") for s, per in results.items() for k, r in per.items()},
