@@ -201,8 +201,9 @@ def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path):
     assert "reusing laviplan seed 0" in (tmp_path / "laviplan" / "seed0.log").read_text()
     assert (tmp_path / "laviplan" / "seed0" / "result.json").stat().st_mtime == mtime
     # a report-only rebuild keeps the claims and the seconds of the run that computed the jobs
+    before = json.loads((tmp_path / "reproduce.json").read_text())  # written by the resumed run
     rebuilt = run_reproduce(cfg, tmp_path, report_only=True)
-    assert rebuilt["report_only"] and rebuilt["seconds"] == saved["seconds"]
+    assert rebuilt["report_only"] and not before["report_only"] and rebuilt["seconds"] == before["seconds"]
     assert rebuilt["claims"]["laviplan.ade_easy"] == saved["claims"]["laviplan.ade_easy"]
 
 
