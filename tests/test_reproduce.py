@@ -228,3 +228,25 @@ def test_reproduce_all_systems_two_seeds(tmp_path):
     assert report["claims"]["planner.rft_vs_same_steps"]["n"] == 2 * report["test_scenes"]["planner"]["0"]
     for system in ("laviplan", "advisor", "planner"):
         assert (tmp_path / f"reproduce_{system}.png").is_file()
+
+
+def test_text_only_advice_baseline_hand_built(tmp_path, monkeypatch):
+    """The lookup learns primitive by (command, speed bin, acceleration sign) from train scenes
+    and is scored on the test scenes only."""
+    from types import SimpleNamespace
+
+    from laviplan.reproduce import baselines
+
+    def scene(split, cmd, v, a, prim):
+        return SimpleNamespace(split=split, command=cmd, primitive=prim,
+                               ego=SimpleNamespace(speed=v, acceleration=[a, 0.0]))
+
+    fake = [scene("train", "left", 4.0, -1.0, "<Left, Dec>"), scene("train", "left", 4.2, -0.9, "<Left, Dec>"),
+            scene("train", "left", 4.1, -0.8, "<Left, Keep>"), scene("train", "straight", 10.0, 0.0, "<Straight, Keep>"),
+            scene("test", "left", 3.9, -1.2, "<Left, Dec>"),      # key seen: Dec (2 of 3) -> right
+            scene("test", "straight", 10.1, 0.1, "<Straight, Acc>"),  # key seen: Keep -> wrong
+            scene("test", "right", 6.0, 1.0, "<Left, Dec>")]       # unseen key: overall majority Dec -> right
+    monkeypatch.setattr("laviplan.data.scenes.read_scenes", lambda path: fake)
+    res = baselines.text_only_advice(tmp_path / "scenes.jsonl")
+    assert res["n"] == 3 and res["keys"] == 2 and res["all_match"] == pytest.approx(2 / 3, abs=1e-4)
+    assert res["majority_share"] == pytest.approx(2 / 3, abs=1e-4)

@@ -165,6 +165,12 @@ def format_markdown(report: dict[str, Any]) -> str:
                          f"{_f(think, 4)} | "
                          f"{cl['n_distinct']} / {cl['n_classes']} | {cl['accuracy']:.3f} | {cl['majority_share']:.3f} | "
                          f"{'yes' if g['passed'] else 'no'} |")
+    text_only = (report.get("baselines") or {}).get("advisor.text_only_lookup")
+    if text_only and text_only.get("all_match") is not None:
+        lines += ["", f"Advisor baseline without the image: the train scenes' most common primitive per (driving "
+                  f"command, speed in 2 m/s bins, acceleration sign at +-0.3 m/s^2), all of it in the prompt's text, "
+                  f"scores {100 * text_only['all_match']:.1f}% all-match on the {text_only['n']} test scenes "
+                  f"({text_only['keys']} keys; majority class {100 * text_only['majority_share']:.1f}%)."]
     lines += diagnosis_lines(report)
     return "\n".join(lines) + "\n"
 

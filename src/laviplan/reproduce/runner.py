@@ -176,6 +176,16 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
     return _report(cfg, out, done, failed, t0)
 
 
+def _baselines(cfg: ReproduceConfig, out: Path, results: dict[str, Any]) -> dict[str, Any]:
+    """Image-free baselines on the same test scenes (:mod:`laviplan.reproduce.baselines`)."""
+    from laviplan.reproduce.baselines import text_only_advice
+
+    scenes = Path(out) / "data" / "synth_bev" / "scenes.jsonl"
+    if "advisor" in results and scenes.is_file():
+        return {"advisor.text_only_lookup": text_only_advice(scenes)}
+    return {}
+
+
 def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float,
             timing: dict[str, Any] | None = None) -> dict[str, Any]:
     """Claims, context, gate and diagnostics of the finished jobs. ``timing``: the seconds of the
@@ -198,6 +208,7 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
         "arms": {system: {str(seed): r.get("arms") for seed, r in per.items()} for system, per in results.items()},
         "test_scenes": {system: {str(seed): len(next(iter(r["scenes"].values()))) for seed, r in per.items()}
                         for system, per in results.items()},
+        "baselines": _baselines(cfg, out, results),
         "failed": {f"{s}/seed{k}": why for (s, k), why in failed.items()},
         "seconds": timing or {"total": round(time.perf_counter() - t0, 1),
                               "jobs": {f"{s}/seed{k}": round(t, 1) for (s, k), t in done.items()}},
