@@ -157,6 +157,7 @@ def test_config_errors_name_the_key(tmp_path):
         load_config(ReproduceConfig, None, ["seeds=[1,1]"])
     shipped = load_config(ReproduceConfig, Path(__file__).resolve().parents[1] / "configs" / "reproduce.yaml")
     assert shipped.seeds == [0, 1, 2] and shipped.laviplan.test_scenes >= 300 and shipped.bev_scenes // 10 >= 300
+    assert shipped == ReproduceConfig()  # the defaults are the shipped protocol
 
 
 def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):

@@ -22,7 +22,10 @@ def _seeds(text: str | None) -> list[int] | None:
 
 @exits_on_config_error
 def reproduce(
-    config: Path = typer.Option(Path("configs/reproduce.yaml"), "--config", help="ReproduceConfig YAML"),
+    config: Path = typer.Option(
+        Path("configs/reproduce.yaml"), "--config",
+        help="ReproduceConfig YAML (if the default path is absent: the built-in defaults, the same protocol)",
+    ),
     seeds: str = typer.Option(None, "--seeds", help="comma-separated run seeds (default: the config's, 0,1,2)"),
     out: Path = typer.Option(Path("outputs/reproduce"), "--out", help="folder for jobs and the report"),
     jobs: int = typer.Option(None, "--jobs", help="jobs in parallel (default: the config's)"),

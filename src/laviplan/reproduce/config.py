@@ -1,7 +1,8 @@
 """``laviplan reproduce`` settings (``configs/reproduce.yaml``): seeds, sizes of each system, gate.
 
 pydantic only, so the file validates without torch. Every size is a field with its reason; the
-shipped file is the measured protocol (3 seeds, at least 300 test scenes per system).
+defaults are the shipped file, the measured protocol (3 seeds, at least 300 test scenes per system),
+so a run without the file is the same run.
 """
 
 from __future__ import annotations
@@ -24,11 +25,11 @@ class LaViPlanSizes(StrictModel):
     scenes: int = Field(2000, gt=0, description="synth-road scenes (20 % form the val file, the test set)")
     test_scenes: int = Field(300, gt=0, description="test scenes scored per seed (the first of the val file)")
     setup: dict[str, Any] = Field(
-        default_factory=dict,
+        default_factory=lambda: {"sft_epochs": 6, "rft_steps": 40, "rft_prompts_per_step": 2, "num_generations": 4},
         description="overrides of laviplan.demo.laviplan.SETUP (model, sft_epochs, rft_steps, ...)",
     )
     sample_prompts: int = Field(
-        32, ge=0, description="diagnostic: prompts on which the SFT model samples num_generations completions"
+        24, ge=0, description="diagnostic: prompts on which the SFT model samples num_generations completions"
     )
 
 
@@ -36,10 +37,12 @@ class AdvisorSizes(StrictModel):
     """The advisor on synth-bev: SIP on the SIP pool, DAG (BAR / regex) on the DAG pool."""
 
     setup: dict[str, Any] = Field(
-        default_factory=dict, description="overrides of laviplan.demo.advice.SETUP (sip_epochs, dag_steps, ...)"
+        default_factory=lambda: {"sip_epochs": 1, "sip_max_steps": 120, "dag_steps": 24, "dag_prompts_per_step": 2,
+                                 "num_generations": 8},
+        description="overrides of laviplan.demo.advice.SETUP (sip_epochs, dag_steps, ...)",
     )
     sample_prompts: int = Field(
-        64, ge=0, description="diagnostic: test prompts on which the SIP model samples num_generations answers"
+        32, ge=0, description="diagnostic: test prompts on which the SIP model samples num_generations answers"
     )
 
 
