@@ -11,10 +11,10 @@ from typer.testing import CliRunner
 
 from laviplan.config import ConfigError, load_config
 from laviplan.eval.image_use import summarise_gap
+from laviplan.metrics.bootstrap import paired_bootstrap
 from laviplan.reproduce.config import ReproduceConfig
 from laviplan.reproduce.gate import class_stats, gate_verdict
 from laviplan.reproduce.report import build_claims, draw_system, format_markdown
-from laviplan.reproduce.stats import paired_bootstrap
 
 # --------------------------------------------------------------------------- paired bootstrap
 

@@ -8,6 +8,8 @@ import typer
 
 from laviplan.cli.common import exits_on_config_error, setup_logging
 
+DEFAULT_CONFIG = Path("configs/reproduce.yaml")
+
 
 def _seeds(text: str | None) -> list[int] | None:
     from laviplan.config import ConfigError
@@ -23,7 +25,7 @@ def _seeds(text: str | None) -> list[int] | None:
 @exits_on_config_error
 def reproduce(
     config: Path = typer.Option(
-        Path("configs/reproduce.yaml"), "--config",
+        DEFAULT_CONFIG, "--config",
         help="ReproduceConfig YAML (if the default path is absent: the built-in defaults, the same protocol)",
     ),
     seeds: str = typer.Option(None, "--seeds", help="comma-separated run seeds (default: the config's, 0,1,2)"),
@@ -51,8 +53,8 @@ def reproduce(
         extra.append(f"seeds=[{','.join(map(str, parsed))}]")
     if jobs is not None:
         extra.append(f"jobs={jobs}")
-    cfg = load_config(ReproduceConfig, config if config.is_file() or str(config) != "configs/reproduce.yaml" else None,
-                      extra)
+    default_absent = config == DEFAULT_CONFIG and not config.is_file()  # the defaults are the shipped file
+    cfg = load_config(ReproduceConfig, None if default_absent else config, extra)
     run_reproduce(cfg, out, report_only=report_only)
 
 

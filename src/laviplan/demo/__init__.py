@@ -70,15 +70,23 @@ def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None, parallel
 
 
 def _start_side_stage(out: Path, seed: int, name: str):
-    import subprocess
     import sys
 
     log = out / f"{name}_stage.log"
     (out / f"{name}_result.json").unlink(missing_ok=True)
     print(f"demo: the {name} stage runs in a second process (output: {log})", flush=True)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "laviplan.demo.one_stage", "--out", str(out), "--seed", str(seed), "--stage", name]
-    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env), log
+    return spawn_single_threaded(cmd, log), log
+
+
+def spawn_single_threaded(cmd: list[str], log: Path):
+    """Start ``cmd`` with one OpenMP / MKL thread, its stdout and stderr to ``log`` (a Popen).
+
+    Several such processes share the cores; threads beyond one per process oversubscribe them."""
+    import subprocess
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TOKENIZERS_PARALLELISM": "false"}
+    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env)
 
 
 def _finish_side_stage(out: Path, name: str, side) -> tuple[dict[str, Any], float]:

@@ -59,15 +59,13 @@ def completion_nll(model, processor, rows: Sequence[dict[str, Any]], images: Seq
 def summarise_gap(true_nll: Sequence[float], shuffled_nll: Sequence[float], n_boot: int = 2000,
                   seed: int = 0) -> dict[str, Any]:
     """Mean answer NLL with true / shuffled images, the mean gap, its bootstrap 95 % interval over
-    rows and whether the interval lies above 0."""
-    t, s = np.asarray(true_nll, float), np.asarray(shuffled_nll, float)
-    gap = s - t
-    rng = np.random.default_rng(seed)
-    means = gap[rng.integers(0, len(gap), size=(n_boot, len(gap)))].mean(1)
-    lo, hi = (float(x) for x in np.percentile(means, [2.5, 97.5]))
-    return {"nll_true": round(float(t.mean()), 4), "nll_shuffled": round(float(s.mean()), 4),
-            "gap": round(float(gap.mean()), 4), "gap_ci95": [round(lo, 4), round(hi, 4)],
-            "n": int(len(gap)), "clearly_above_zero": bool(lo > 0)}
+    rows (:func:`laviplan.metrics.bootstrap.paired_bootstrap`, one group) and whether the interval
+    lies above 0."""
+    from laviplan.metrics.bootstrap import paired_bootstrap
+
+    b = paired_bootstrap({0: (true_nll, shuffled_nll)}, better="higher", n_boot=n_boot, seed=seed)
+    return {"nll_true": b["a"], "nll_shuffled": b["b"], "gap": b["diff"], "gap_ci95": b["ci95"],
+            "n": b["n"], "clearly_above_zero": b["holds"]}
 
 
 def image_use(model_dir: str, rows: Sequence[dict[str, Any]], roll: int = 7, batch_size: int = 8) -> dict[str, Any]:

@@ -9,17 +9,11 @@ Three systems, each trained at tiny sizes for every seed on shared synthetic dat
 - the planner: the GRPO-refined diffusion head against the reference refined for the same updates
   without the policy gradient, PDMS, with the advisor's advice.
 
-Each claim is a paired bootstrap over test scenes within seeds (:mod:`.stats`); a VLM claim counts
+Each claim is a paired bootstrap over test scenes within seeds (:mod:`laviplan.metrics.bootstrap`); a VLM claim counts
 only the seeds whose SFT model passed the gate (:mod:`.gate`). See :mod:`.runner` for the files.
 """
 
 from laviplan.reproduce.config import ReproduceConfig
+from laviplan.reproduce.runner import run_reproduce
 
 __all__ = ["ReproduceConfig", "run_reproduce"]
-
-
-def run_reproduce(cfg: ReproduceConfig, out, report_only: bool = False):
-    """Run every job and write the report (:func:`laviplan.reproduce.runner.run_reproduce`)."""
-    from laviplan.reproduce.runner import run_reproduce as _run
-
-    return _run(cfg, out, report_only=report_only)

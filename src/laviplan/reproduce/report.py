@@ -1,7 +1,7 @@
 """Claims from the per-seed results: ``reproduce.json``, ``reproduce.md`` and one PNG per system.
 
 A claim pairs a baseline arm ``a`` with the method ``b`` on the same test scenes of each seed and
-is summarised by :func:`laviplan.reproduce.stats.paired_bootstrap`. Which scenes pair:
+is summarised by :func:`laviplan.metrics.bootstrap.paired_bootstrap`. Which scenes pair:
 
 - LaViPlan (ADE% / FDE%, Easy / Hard; lower is better): the test scenes of the subset on which
   both arms' answers parsed (each arm's parse rate is in the diagnostics);
@@ -17,7 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from laviplan.reproduce.stats import paired_bootstrap
+from laviplan.metrics.bootstrap import paired_bootstrap
 
 __all__ = ["CLAIMS", "CONTEXT", "build_claims", "build_context", "format_markdown", "draw_system"]
 
@@ -121,6 +121,13 @@ def _num(v: Any, pct: bool = False) -> str:
     return f"{100 * v:.1f}" if pct else f"{v:.3f}"
 
 
+def _cells(c: dict[str, Any], pct: bool) -> str:
+    """``better | a | b | diff | 95% CI | n`` of one paired-bootstrap result."""
+    lo, hi = c["ci95"]
+    ci = "-" if lo is None else f"[{_num(lo, pct)}, {_num(hi, pct)}]"
+    return f"{c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | {_num(c['diff'], pct)} | {ci} | {c['n']}"
+
+
 def format_markdown(report: dict[str, Any]) -> str:
     """The claims table (and the gate's numbers per seed) as Markdown."""
     lines = [
@@ -131,25 +138,18 @@ def format_markdown(report: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, c in report["claims"].items():
-        pct = c["value"] == "match" or c["value"] == "pdms"
-        ci = "-" if c["ci95"][0] is None else f"[{_num(c['ci95'][0], pct)}, {_num(c['ci95'][1], pct)}]"
+        pct = c["value"] in ("match", "pdms")
         failed = f"; gate failed: {', '.join(map(str, c['gate_failed_seeds']))}" if c["gate_failed_seeds"] else ""
-        lines.append(f"| {LABELS[name]} | {c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | "
-                     f"{_num(c['diff'], pct)} | {ci} | {c['n']} | {'yes' if c['holds'] else 'no'} | "
+        lines.append(f"| {LABELS[name]} | {_cells(c, pct)} | {'yes' if c['holds'] else 'no'} | "
                      f"{', '.join(map(str, c['seeds'])) or 'none'}{failed} |")
         if "all_seeds" in c:
             a = c["all_seeds"]
-            ci = "-" if a["ci95"][0] is None else f"[{_num(a['ci95'][0], pct)}, {_num(a['ci95'][1], pct)}]"
-            lines.append(f"| (same, every seed, gate ignored) | {a['better']} | {_num(a['a'], pct)} | {_num(a['b'], pct)} | "
-                         f"{_num(a['diff'], pct)} | {ci} | {a['n']} | {'yes' if a['holds'] else 'no'} | all |")
+            lines.append(f"| (same, every seed, gate ignored) | {_cells(a, pct)} | {'yes' if a['holds'] else 'no'} | all |")
     if report.get("context"):
         lines += ["", "Context (not claims; every seed, gate ignored): each arm against its starting point.", "",
                   "| Comparison | better | a | b | diff | 95% CI | n |", "|---|---|---|---|---|---|---|"]
         for name, c in report["context"].items():
-            pct = c["value"] in ("match", "pdms")
-            ci = "-" if c["ci95"][0] is None else f"[{_num(c['ci95'][0], pct)}, {_num(c['ci95'][1], pct)}]"
-            lines.append(f"| {LABELS[name]} | {c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | "
-                         f"{_num(c['diff'], pct)} | {ci} | {c['n']} |")
+            lines.append(f"| {LABELS[name]} | {_cells(c, c['value'] in ('match', 'pdms'))} |")
     lines += ["", "All-match and PDMS in %; ADE / FDE in % of resolution.", "",
               "Gate of each SFT model (answer-NLL gap shuffled - true images, 95% CI, teacher-forced after the true "
               "reasoning; the reasoning tokens' gap for context; distinct answered classes / classes with 5% support; "

@@ -18,21 +18,26 @@ asks that advisor for advice). A failed job is reported with its log; the others
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from laviplan.config import ConfigError, dump_config, write_json_atomic, write_text_atomic
+from laviplan.demo import spawn_single_threaded
 from laviplan.reproduce.config import SYSTEMS, ReproduceConfig
 
-__all__ = ["run_reproduce", "run_job", "prepare_data", "job_folder"]
+__all__ = ["run_reproduce", "run_job", "prepare_data", "job_folder", "data_paths"]
 
 
 def job_folder(out: Path, system: str, seed: int) -> Path:
     return Path(out) / system / f"seed{seed}"
+
+
+def data_paths(out: Path) -> dict[str, Path]:
+    """The shared datasets of a reproduce folder: the synth-road folder and the synth-bev scenes file."""
+    return {"synth_road": Path(out) / "data" / "synth_road",
+            "synth_bev": Path(out) / "data" / "synth_bev" / "scenes.jsonl"}
 
 
 def _sizes(cfg: ReproduceConfig, system: str) -> dict[str, Any]:
@@ -57,7 +62,7 @@ def prepare_data(cfg: ReproduceConfig, out: Path) -> dict[str, Path]:
 
         s = {**SETUP, **cfg.laviplan.setup}
         road = SynthRoadConfig(n=cfg.laviplan.scenes, seed=cfg.data_seed, width=s["width"], height=s["height"])
-        folder = Path(out) / "data" / "synth_road"
+        folder = data_paths(out)["synth_road"]
         if not reusable(folder, cfg.data_seed, road.model_dump(), "the synth-road scenes"):
             print(f"reproduce: synth-road, {road.n} scenes")
             generate_road_dataset(folder, road, progress=False)
@@ -71,7 +76,7 @@ def prepare_data(cfg: ReproduceConfig, out: Path) -> dict[str, Path]:
         from laviplan.data.synth.bev import synth_bev
 
         sizes = {"n": cfg.bev_scenes, "image_size": cfg.bev_image_size}
-        folder = Path(out) / "data" / "synth_bev"
+        folder = data_paths(out)["synth_bev"].parent
         if not reusable(folder, cfg.data_seed, sizes, "the synth-bev scenes"):
             print(f"reproduce: synth-bev, {cfg.bev_scenes} scenes")
             synth_bev(folder, n=cfg.bev_scenes, seed=cfg.data_seed, image_size=cfg.bev_image_size, progress=False)
@@ -96,7 +101,7 @@ def run_job(cfg: ReproduceConfig, out: Path, system: str, seed: int) -> dict[str
         if old.get("stamp") == stamp:
             print(f"reproduce: reusing {system} seed {seed} (same sizes and code {code_version()})")
             return old
-    data = {"synth_road": Path(out) / "data" / "synth_road", "synth_bev": Path(out) / "data" / "synth_bev" / "scenes.jsonl"}
+    data = data_paths(out)
     if system == "laviplan":
         result = systems.run_laviplan(cfg, seed, folder, data["synth_road"])
     elif system == "advisor":
@@ -143,7 +148,6 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
     write_text_atomic(out / "config.yaml", dump_config(cfg))
     prepare_data(cfg, out)
     pending, running, done, failed = _schedule(cfg), {}, {}, {}
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TOKENIZERS_PARALLELISM": "false"}
     while pending or running:
         for job in list(pending):
             if len(running) >= cfg.jobs:
@@ -158,7 +162,7 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
             log.parent.mkdir(parents=True, exist_ok=True)
             cmd = [sys.executable, "-m", "laviplan.reproduce.job", "--out", str(out), "--system", system, "--seed", str(seed)]
             print(f"reproduce: start {system} seed {seed} (log {log})", flush=True)
-            running[job] = (subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env),
+            running[job] = (spawn_single_threaded(cmd, log),
                             time.perf_counter())
             pending.remove(job)
         time.sleep(1.0)
@@ -180,7 +184,7 @@ def _baselines(cfg: ReproduceConfig, out: Path, results: dict[str, Any]) -> dict
     """Image-free baselines on the same test scenes (:mod:`laviplan.reproduce.baselines`)."""
     from laviplan.reproduce.baselines import text_only_advice
 
-    scenes = Path(out) / "data" / "synth_bev" / "scenes.jsonl"
+    scenes = data_paths(out)["synth_bev"]
     if "advisor" in results and scenes.is_file():
         return {"advisor.text_only_lookup": text_only_advice(scenes)}
     return {}

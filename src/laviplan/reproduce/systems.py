@@ -42,7 +42,7 @@ def _maneuver(traj: Any, w: float, h: float) -> str | None:
 # --------------------------------------------------------------------------- LaViPlan
 
 
-def _laviplan_sampling(model: str, samples: list, generations: int, seed: int) -> dict[str, Any]:
+def _laviplan_sampling(model: str, samples: list, generations: int, seed: int, max_new_tokens: int) -> dict[str, Any]:
     """Does the SFT policy ever sample a better answer than its greedy one? ``generations`` samples
     (temperature 1, top-p 0.95, the RFT settings) per prompt against the greedy answer, by ADE%."""
     import numpy as np
@@ -60,9 +60,9 @@ def _laviplan_sampling(model: str, samples: list, generations: int, seed: int) -
             out.append(float(ade_pct(pts, gt, sample.width, sample.height)) if ok else None)
         return out
 
-    greedy = predict_roadwork(model, samples, GenerationConfig(batch_size=16, max_new_tokens=320), progress=False)
+    greedy = predict_roadwork(model, samples, GenerationConfig(batch_size=16, max_new_tokens=max_new_tokens), progress=False)
     repeated = [s for s in samples for _ in range(generations)]
-    sampled = predict_roadwork(model, repeated, GenerationConfig(batch_size=16, max_new_tokens=320, do_sample=True,
+    sampled = predict_roadwork(model, repeated, GenerationConfig(batch_size=16, max_new_tokens=max_new_tokens, do_sample=True,
                                                                  temperature=1.0, top_p=0.95, seed=seed),
                                progress=False)
     g = ade_by_line(greedy, samples)
@@ -117,7 +117,7 @@ def run_laviplan(cfg: ReproduceConfig, seed: int, folder: Path, data_dir: Path) 
     extra = val[n : n + cfg.laviplan.sample_prompts] or test[: cfg.laviplan.sample_prompts]
     if cfg.laviplan.sample_prompts:
         g = int(block["setup"]["num_generations"])
-        diagnostics["sft_sampling"] = _laviplan_sampling(sft, extra, g, seed)
+        diagnostics["sft_sampling"] = _laviplan_sampling(sft, extra, g, seed, int(block["setup"]["max_completion_length"]))
     return {"system": "laviplan", "seed": seed, "scenes": scenes, "gate": gate, "diagnostics": diagnostics,
             "arms": block["arms"], "setup": block["setup"], "seconds": round(time.perf_counter() - t0, 1)}
 
