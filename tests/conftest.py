@@ -9,6 +9,8 @@ for _key, _val in {
     "HF_DATASETS_CACHE": os.path.join(_CACHE, "hf", "datasets"),
     "TRANSFORMERS_CACHE": os.path.join(_CACHE, "hf", "transformers"),
     "XDG_CACHE_HOME": os.path.join(_CACHE, "xdg"),
+    "MPLCONFIGDIR": os.path.join(_CACHE, "matplotlib"),
+    "MPLBACKEND": "Agg",
     "HF_HUB_OFFLINE": "1",
     "HF_DATASETS_OFFLINE": "1",
     "TRANSFORMERS_OFFLINE": "1",

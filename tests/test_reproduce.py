@@ -137,9 +137,7 @@ def test_report_markdown_and_png(tmp_path):
     assert "| 0 | 0.400 / - | 0.100 / - | 0.0500 / - | 4 / 3 / 2 | 0.250 / 0.750 | 0.500 |" in text
     assert "| advisor | 1 | 0.2000 | [0.1000, 0.3000] | - |" in text
     png = draw_system(report, "advisor", tmp_path / "advisor.png")
-    from PIL import Image
-
-    assert Image.open(png).size[0] == 760
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert draw_system(report, "planner", tmp_path / "planner.png") is None
 
 

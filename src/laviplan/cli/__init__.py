@@ -29,13 +29,13 @@ GROUP_HELP = {
     "data": "Generate synthetic datasets and convert real ones.",
     "model": "Build and inspect models (e.g. the tiny offline VLM).",
     "eval": "Score predictions or models: ROADWork ADE/FDE, NAVSIM-style PDMS, advice accuracy.",
-    "viz": "Draw trajectories and scenes as PNG.",
+    "viz": "Draw trajectories and scenes as PNG, and training curves of any run.",
     "advisor": "Driving with Advice: teacher labelling for the motion advisor.",
     "diffusion": "Driving with Advice: the diffusion trajectory head (pretrain, rft).",
 }
 
 # Modules that register commands, in --help order. Each defines register(app, groups).
-COMMAND_MODULES = ["core", "roadwork", "model", "train", "bev", "navsim", "advisor", "diffusion", "reproduce"]
+COMMAND_MODULES = ["core", "roadwork", "model", "train", "bev", "navsim", "advisor", "diffusion", "reproduce", "viz"]
 
 groups = {name: typer.Typer(help=text, no_args_is_help=True) for name, text in GROUP_HELP.items()}
 for _name in COMMAND_MODULES:

@@ -99,7 +99,7 @@ def _evaluate(model: Path, scenes: Path, out: Path, name: str, setup: dict[str, 
     preds = {r["id"]: c for r, c in zip(rows, comps)}
     (out / f"predictions_{name}.jsonl").write_text("".join(json.dumps({"token": k, "completion": v}) + "\n" for k, v in preds.items()))
     m = score_advice(preds, {r["id"]: parse_action(r["primitive"]) for r in rows})
-    draw_confusion(m["confusion"], out / f"confusion_{name}.png", title=f"advice confusion, {name} (rows: expert)")
+    draw_confusion(m["confusion"], out / f"confusion_{name}.png", title=f"advice confusion, {name}")
     return {k: m[k] for k in ("n", "all_match", "direction_acc", "speed_acc", "parse_rate")}
 
 

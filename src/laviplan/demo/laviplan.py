@@ -175,37 +175,12 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
 
 
 def _reward_curves(run_dir: Path, path: Path) -> None:
-    """A small PNG of the per-step rewards (total, planning, format x 10, well-formed x 10)."""
-    import numpy as np
-    from PIL import Image, ImageDraw
+    """The GRPO run's rewards, their spread within groups and the KL, one panel each."""
+    from laviplan.viz.plots import plot_runs
 
-    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
-    rows = [r for r in rows if "train/loss" in r]
-    curves = {
-        "reward (total)": ([r.get("train/reward") for r in rows], (200, 40, 40)),
-        "planning": ([r.get("train/rewards/planning_reward/mean") for r in rows], (40, 90, 200)),
-        "format": ([r.get("train/rewards/format_reward/mean") for r in rows], (40, 160, 60)),
-        "std within groups": ([r.get("train/reward_group_std") for r in rows], (150, 80, 160)),
-    }
-    w, h, pad = 640, 320, 40
-    img = Image.new("RGB", (w, h), "white")
-    d = ImageDraw.Draw(img)
-    vals = [v for ys, _ in curves.values() for v in ys if v is not None]
-    lo, hi = (min(vals), max(vals)) if vals else (0.0, 1.0)
-    hi = hi if hi > lo else lo + 1.0
-    d.rectangle([pad, pad // 2, w - pad // 2, h - pad], outline=(0, 0, 0))
-    n = max(1, len(rows) - 1)
-    for i, (label, (ys, color)) in enumerate(curves.items()):
-        pts = [(pad + (w - 1.5 * pad) * k / n, (h - pad) - (h - 1.5 * pad) * (v - lo) / (hi - lo))
-               for k, v in enumerate(ys) if v is not None]
-        if len(pts) > 1:
-            d.line(pts, fill=color, width=2)
-        d.text((pad + 8, pad // 2 + 4 + 12 * i), label, fill=color)
-    d.text((4, pad // 2), f"{hi:.2f}", fill=(0, 0, 0))
-    d.text((4, h - pad - 10), f"{lo:.2f}", fill=(0, 0, 0))
-    d.text((w // 2 - 40, h - pad + 8), f"GRPO step (1..{len(rows)})", fill=(0, 0, 0))
-    np.asarray(img)  # validates the image buffer
-    img.save(path)
+    keys = ["train/reward", "train/rewards/planning_reward/mean", "train/rewards/format_reward/mean",
+            "train/reward_group_std", "train/completions/well_formed", "train/kl"]
+    plot_runs([run_dir], path, keys=keys, title=f"LaViPlan GRPO on the RFT set ({Path(run_dir).name})")
 
 
 def _labels(extra_samples: int) -> dict[str, str]:

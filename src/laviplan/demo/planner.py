@@ -92,28 +92,6 @@ def _draw(scenes, trajs: dict[str, np.ndarray], path: Path, n: int = 6, size: in
     cv2.imwrite(str(path), np.concatenate(tiles, axis=1)[..., ::-1])
 
 
-def _curve(rows: list[dict], keys: list[str], path: Path, w: int = 480, h: int = 240) -> None:
-    """Line plot of metrics.jsonl ``keys`` over steps, each series scaled to its own range (cv2)."""
-    import cv2
-
-    img = np.full((h, w, 3), 255, np.uint8)
-    colours = [(200, 30, 30), (30, 130, 30), (30, 30, 200), (160, 100, 0), (120, 0, 160)]
-    series = [(k, [(r["step"], r[k]) for r in rows if k in r]) for k in keys]
-    series = [(k, s) for k, s in series if len(s) > 1]
-    if not series:
-        return
-    xs = [p[0] for _, s in series for p in s]
-    x0, x1 = min(xs), max(xs)
-    for j, (k, s) in enumerate(series):
-        y0, y1 = min(p[1] for p in s), max(p[1] for p in s)
-        y1 = y1 if y1 > y0 else y0 + 1
-        pts = np.array([[30 + (x - x0) / max(x1 - x0, 1) * (w - 40), h - 20 - (y - y0) / (y1 - y0) * (h - 60)] for x, y in s])
-        cv2.polylines(img, [np.round(pts).astype(np.int32)], False, colours[j % 5], 1, lineType=cv2.LINE_AA)
-        cv2.putText(img, f"{k}: {y0:.2f} .. {y1:.2f}", (35, 15 + 13 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colours[j % 5], 1)
-    cv2.putText(img, f"GRPO steps {x0}..{x1}", (w - 150, h - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1)
-    cv2.imwrite(str(path), img[..., ::-1])
-
-
 def _cell(m: dict[str, Any], key: str) -> str:
     v = m.get(key)
     return "-" if v is None else f"{100 * v:.1f}"
@@ -166,6 +144,7 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     from laviplan.demo.reuse import shared_scenes
     from laviplan.eval.planner import evaluate_planners
     from laviplan.models.diffusion_inputs import load_scenes
+    from laviplan.viz.plots import plot_runs
 
     work = Path(out) / "planner"
     work.mkdir(parents=True, exist_ok=True)
@@ -216,7 +195,9 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
         "test_scenes": len(test), "reward_weights": rft_cfg.reward.model_dump(),
     }
     _draw(test, trajs, work / "test_scenes.png")
-    _curve(rft_rows, ["train/reward", "train/align", "train/pdms", "train/kl", "eval/pdms"], work / "rft_curves.png")
+    plot_runs([work / "rft", work / "reference_same_steps"], work / "rft_curves.png",
+              keys=["train/reward", "train/align", "train/safe", "train/smooth", "train/kl", "train/bc"],
+              title="Diffusion head: GRPO (rft) vs the same BC updates without the policy gradient")
 
     table = _joint_table(joint, baselines)
     print(f"\nDriving with Advice, advisor -> planner on {len(test)} synthetic test scenes, in %")

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from laviplan.actions import ALL_ACTIONS, Action, Direction, Speed
+from laviplan.actions import ALL_ACTIONS, Action, Direction, Speed, format_action
 from laviplan.answers import read_action
 
 __all__ = ["score_advice", "confusion_matrix", "draw_confusion"]
@@ -78,37 +78,15 @@ def score_advice(predictions: Mapping[str, Any], targets: Mapping[str, Action]) 
     }
 
 
-def draw_confusion(matrix, path, title: str = "advice confusion (rows: expert, cols: advisor)") -> None:
-    """Write the confusion matrix as a PNG heat map with labelled axes (OpenCV, no matplotlib)."""
-    import cv2
+def draw_confusion(matrix, path, title: str = "advice confusion") -> None:
+    """Write the (20, 21) confusion matrix (:func:`confusion_matrix`) as a PNG: counts and
+    row-normalised shares, rows the expert's primitive, columns the advisor's ("none" = unparsed)."""
+    from laviplan.viz.plots import confusion_figure, save_figure
 
-    m = np.asarray(matrix, dtype=np.float64)
-    short = {"Straight": "Str", "LeftChange": "LChg", "RightChange": "RChg"}
-    labels = [short.get(a.direction.token, a.direction.token) + "/" + a.speed.token for a in ALL_ACTIONS]
-    cols = labels + ["none"]
-    cell, left, top = 28, 130, 150
-    h, w = top + cell * m.shape[0] + 10, left + cell * m.shape[1] + 10
-    img = np.full((h, w, 3), 255, np.uint8)
-    row_sum = m.sum(1, keepdims=True)
-    frac = np.divide(m, row_sum, out=np.zeros_like(m), where=row_sum > 0)
-    for i in range(m.shape[0]):
-        for j in range(m.shape[1]):
-            v = frac[i, j]
-            color = (int(255 - 200 * v), int(255 - 120 * v), 255) if j != i else (int(255 - 200 * v), 255, int(255 - 200 * v))
-            x0, y0 = left + j * cell, top + i * cell
-            cv2.rectangle(img, (x0, y0), (x0 + cell - 1, y0 + cell - 1), color, -1)
-            if m[i, j]:
-                cv2.putText(img, str(int(m[i, j])), (x0 + 3, y0 + 18), cv2.FONT_HERSHEY_PLAIN, 0.8, (0, 0, 0), 1)
-    for i, lab in enumerate(labels):
-        cv2.putText(img, lab, (4, top + i * cell + 18), cv2.FONT_HERSHEY_PLAIN, 0.8, (0, 0, 0), 1)
-    for j, lab in enumerate(cols):
-        # vertical column labels: draw on a strip and rotate
-        strip = np.full((cell, top - 30, 3), 255, np.uint8)
-        cv2.putText(strip, lab, (2, 18), cv2.FONT_HERSHEY_PLAIN, 0.8, (0, 0, 0), 1)
-        rot = cv2.rotate(strip, cv2.ROTATE_90_COUNTERCLOCKWISE)
-        img[30:top, left + j * cell : left + (j + 1) * cell] = rot
-    cv2.putText(img, title, (4, 18), cv2.FONT_HERSHEY_PLAIN, 1.0, (0, 0, 0), 1)
-    cv2.imwrite(str(path), img)
+    labels = [format_action(a) for a in ALL_ACTIONS]
+    fig = confusion_figure(matrix, labels, labels + ["none (unparsed)"], title,
+                           row_axis="expert primitive", col_axis="advisor's primitive")
+    save_figure(fig, path)
 
 
 def advise_scenes(model_dir: str, rows: list[dict[str, Any]], gen_cfg: Any = None) -> list[str]:

@@ -237,7 +237,21 @@ def evaluate_planners(
     if output is not None:
         write_json_atomic(Path(output) / "metrics.json", results)
         write_text_atomic(Path(output) / "table.md", format_rows(results) + "\n")
+        draw_summary(results, Path(output) / "summary.png")
     return results
+
+
+def draw_summary(results: dict[str, dict[str, Any]], path: str | os.PathLike) -> Path:
+    """The NAVSIM sub-scores and PDMS of every planner as grouped bars, in %."""
+    from laviplan.viz.plots import bars_figure, save_figure
+
+    names = {"nc": "NC", "dac": "DAC", "ttc": "TTC", "c": "Comf.", "ep": "EP", "pdms": "PDMS"}
+    values = {label: {names[k]: 100 * m[k] for k in names if m.get(k) is not None} for label, m in results.items()}
+    first = next(iter(results.values()), {})
+    oracle = " (advice: the expert's primitive, an oracle)" if first.get("advice_oracle") else ""
+    fig = bars_figure(values, f"PDM score and sub-scores on {first.get('count', 0)} scenes{oracle}", "score (%)",
+                      metrics=list(names.values()))
+    return save_figure(fig, path)[0]
 
 
 def format_rows(results: dict[str, dict[str, Any]]) -> str:

@@ -347,6 +347,24 @@ def _generate_predictions(cfg: EvalRoadworkConfig, samples: list[RoadworkSample]
     return run, path
 
 
+def draw_summary(metrics: dict[str, Any], baseline: dict[str, Any] | None, path: str | os.PathLike) -> Path:
+    """ADE % and FDE % of resolution on all / Easy / Hard as grouped bars, the predictions beside
+    the straight baseline on the same samples."""
+    from laviplan.viz.plots import bars_figure, save_figure
+
+    def cells(m: dict[str, Any]) -> dict[str, float | None]:
+        return {f"{k.split('_')[0].upper()} {name}": m[name][k] for k in ("ade_pct", "fde_pct") for name in SUBSETS}
+
+    values = {"predictions": cells(metrics)}
+    if baseline is not None:
+        values["straight baseline"] = cells(baseline)
+    n = metrics["all"]["n"]
+    fig = bars_figure(values, f"ROADWork displacement on {n} samples (parse rate "
+                      f"{100 * (metrics['all']['parse_rate'] or 0):.1f} %; means over parsed answers)",
+                      "% of image resolution")
+    return save_figure(fig, path)[0]
+
+
 def _reasoning_lines(reasoning: dict[str, Any]) -> list[str]:
     c, h = reasoning["all"]["consistency"], reasoning["all"]["hazard_recall"]
     rate = "-" if c["rate"] is None else f"{100 * c['rate']:.1f}%"
@@ -402,6 +420,7 @@ def run_eval_roadwork(cfg: EvalRoadworkConfig) -> tuple[dict[str, Any], Path, st
     rows = score_rows(scored, preds, cfg.hard_threshold, cfg.num_points)
     write_text_atomic(run / "per_sample.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
     write_json_atomic(run / "metrics.json", result)
+    draw_summary(metrics, baseline, run / "summary.png")
     if cfg.model is not None and cfg.overlays:
         from laviplan.viz.roadwork import render_grids
 

@@ -229,45 +229,18 @@ def diagnosis_lines(report: dict[str, Any]) -> list[str]:
 
 
 def draw_system(report: dict[str, Any], system: str, path: Path) -> Path | None:
-    """One PNG per system: each claim's difference (dot), its 95 % interval (bar) and the per-seed
-    differences (small ticks), against 0; green where the claim holds."""
-    from PIL import Image, ImageDraw
+    """One forest plot per system (:func:`laviplan.viz.plots.forest_figure`): each claim's headline
+    interval and difference, each seed's difference, 0 marked, the better side shaded, "holds"
+    written beside the row."""
+    from laviplan.viz.plots import forest_figure, save_figure
 
     claims = {k: c for k, c in report["claims"].items() if k.startswith(system + ".")}
     if not claims:
         return None
-    w, row_h, left, pad = 760, 46, 300, 20
-    h = pad * 3 + row_h * len(claims)
-    img = Image.new("RGB", (w, h), "white")
-    d = ImageDraw.Draw(img)
-    vals = [0.0]
-    for c in claims.values():
-        src = c if c["diff"] is not None else c.get("all_seeds", c)
-        vals += [v for v in (src["diff"], *src["ci95"]) if v is not None]
-        vals += [p["diff"] for p in src["per_seed"].values()]
-    lo, hi = min(vals), max(vals)
-    span = (hi - lo) or 1.0
-    lo, hi = lo - 0.08 * span, hi + 0.08 * span
-
-    def x(v: float) -> float:  # noqa: E306
-        return left + (w - left - pad) * (v - lo) / (hi - lo)
-
-    d.text((6, 3), f"{system}: diff (dot), 95% CI (bar), per-seed diffs (ticks); seeds {report.get('seeds')}",
-           fill=(0, 0, 0))
-    d.line([(x(0), pad), (x(0), h - 2 * pad)], fill=(120, 120, 120))
-    d.text((x(0) - 3, h - 2 * pad + 4), "0", fill=(0, 0, 0))
-    d.text((left, h - pad), f"diff = method - baseline   [{lo:.3g}, {hi:.3g}]", fill=(0, 0, 0))
-    for i, (name, c) in enumerate(claims.items()):
-        y = pad + row_h * i + row_h // 2
-        src, note = (c, "") if c["diff"] is not None else (c.get("all_seeds", c), " (gate failed: every seed)")
-        d.text((6, y - 12), LABELS[name].split(": ", 1)[1][:44], fill=(0, 0, 0))
-        d.text((6, y + 2), f"better {c['better']}, holds {'yes' if c['holds'] else 'no'}{note}"[:48], fill=(90, 90, 90))
-        if src["diff"] is None:
-            continue
-        colour = (30, 150, 60) if c["holds"] else (200, 60, 40)
-        d.line([(x(src["ci95"][0]), y), (x(src["ci95"][1]), y)], fill=colour, width=3)
-        d.ellipse([x(src["diff"]) - 5, y - 5, x(src["diff"]) + 5, y + 5], fill=colour)
-        for p in src["per_seed"].values():
-            d.line([(x(p["diff"]), y - 9), (x(p["diff"]), y - 4)], fill=(0, 0, 0), width=2)
-    img.save(path)
+    unit = {"laviplan": "difference in % of resolution (RFT - baseline arm)",
+            "advisor": "difference in all-match share (method - baseline arm)",
+            "planner": "difference in PDMS, 0-1 (method - baseline arm)"}.get(system, "difference (method - baseline)")
+    labels = {k: LABELS.get(k, k).split(": ", 1)[-1] for k in claims}
+    fig = forest_figure(claims, labels, title=f"{system}: claims over seeds {report.get('seeds')}", unit=unit)
+    save_figure(fig, path)
     return path

@@ -535,6 +535,9 @@ def save_final(trainer, processor, run_dir: Path, lora: LoraSection, data: DataS
 
 
 def write_metrics(run_dir: Path, metrics: dict[str, Any]) -> None:
-    """``metrics.json`` on rank 0."""
+    """``metrics.json`` and the training curves of ``metrics.jsonl`` (``curves.png``), on rank 0."""
     if is_main_process():
+        from laviplan.viz.plots import write_run_curves
+
         write_json_atomic(run_dir / "metrics.json", metrics)
+        write_run_curves(run_dir)

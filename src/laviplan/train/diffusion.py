@@ -51,6 +51,7 @@ from laviplan.models.diffusion import NO_ADVICE, DiffusionPlanner
 from laviplan.models.diffusion_inputs import SceneTensors
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 from laviplan.train.monitoring import report_reward_health
+from laviplan.viz.plots import write_run_curves
 
 log = logging.getLogger(__name__)
 
@@ -326,6 +327,7 @@ def epsilon_mse_pretrain(
         core.save_pretrained(run_dir / "model")
         result.update(steps=t.steps, model_dir=str(run_dir / "model"))
         write_json_atomic(run_dir / "metrics.json", result)
+        write_run_curves(run_dir)
     accelerator.wait_for_everyone()  # no rank returns before the final model is on disk
     return result
 
@@ -580,6 +582,7 @@ def diffusion_grpo(
         core.save_pretrained(run_dir / "model")
         result.update(steps=t.steps, model_dir=str(run_dir / "model"), reference_dir=str(init))
         write_json_atomic(run_dir / "metrics.json", result)
+        write_run_curves(run_dir)
     accelerator.wait_for_everyone()  # no rank returns before the final model is on disk
     return result
 
