@@ -38,9 +38,9 @@ def main() -> None:
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
     from laviplan.models.vlm import load_processor, load_vlm
     from laviplan.rewards import format_reward, planning_reward
-    from laviplan.train.common import trainer_args
     from laviplan.train.rft import run_rft
     from laviplan.train.rft_config import RFTConfig
+    from laviplan.train.trl_glue import trainer_args
 
     torch.set_num_threads(args.threads)
 
@@ -90,7 +90,7 @@ def main() -> None:
 
     def bare(i: int):
         cfg = cfg_for(f"bare{i}")
-        from laviplan.train.common import build_dataset
+        from laviplan.train.rows import build_dataset
 
         ds = build_dataset(cfg.data, cfg.seed, with_completion=False)
         targs = trainer_args(GRPOConfig, tmp / f"bare{i}", cfg.train, cfg.model, cfg.seed, **cfg.grpo.trl_kwargs())

@@ -42,7 +42,7 @@ def main() -> None:
     from laviplan.config import load_config
     from laviplan.models.tiny_vlm import build_tiny_vlm
     from laviplan.models.vlm import load_processor, load_vlm
-    from laviplan.train.common import build_dataset
+    from laviplan.train.rows import build_dataset
     from laviplan.train.sft import run_sft
     from laviplan.train.sft_config import SFTRunConfig
 

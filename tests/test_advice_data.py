@@ -76,7 +76,7 @@ def test_sip_dag_and_test_scenes_never_meet(bev):
     from a sha256 of the token, so they do not move when scenes are added or reordered."""
     from laviplan.data.advice import scene_pool, select_scenes
     from laviplan.data.splits import split_unit
-    from laviplan.train.common import row_ids
+    from laviplan.train.rows import row_ids
 
     scenes = read_scenes(bev / "scenes.jsonl")
     sip = set(row_ids(sip_rows(data(bev), seed=0)))
@@ -100,7 +100,8 @@ def test_sip_dag_and_test_scenes_never_meet(bev):
 def test_dag_refuses_scenes_the_sip_model_trained_on(bev, tmp_path):
     """``laviplan rft`` with a DAG config: prompts that are SIP scenes -> exit 2 naming the count,
     before any model loads; the shipped pools pass."""
-    from laviplan.train.common import check_prompt_overlap, row_ids, train_ids_record, write_train_ids
+    from laviplan.train.provenance import check_prompt_overlap, train_ids_record, write_train_ids
+    from laviplan.train.rows import row_ids
     from laviplan.train.sections import DataSection
 
     sip_model = tmp_path / "sip_final"

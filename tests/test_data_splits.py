@@ -212,8 +212,9 @@ def _section(cls, config, road, *more):
 
 def test_shipped_tiny_recipes_pass_the_overlap_check(road, tmp_path):
     """tiny_sft.yaml's rows -> train_ids.json; every tiny RFT recipe's prompts (any seed) avoid them."""
-    from laviplan.train.common import build_rows, check_prompt_overlap, row_ids, train_ids_record, write_train_ids
+    from laviplan.train.provenance import check_prompt_overlap, train_ids_record, write_train_ids
     from laviplan.train.rft_config import RFTConfig
+    from laviplan.train.rows import build_rows, row_ids
     from laviplan.train.sft_config import SFTRunConfig
 
     sft_data = _section(SFTRunConfig, ROOT / "configs/laviplan/tiny_sft.yaml", road)
@@ -243,7 +244,7 @@ def test_shipped_tiny_recipes_pass_the_overlap_check(road, tmp_path):
 
 
 def test_roadwork_builder_protocols(road):
-    from laviplan.train.common import build_rows, row_ids
+    from laviplan.train.rows import build_rows, row_ids
     from laviplan.train.sft_config import SFTRunConfig
 
     cfg = ROOT / "configs/laviplan/tiny_sft.yaml"

@@ -294,7 +294,7 @@ def test_two_process_sft_equals_one_process_double_batch(road, tmp_path):
 def test_two_process_sft_resumes_after_a_kill(road, tmp_path):
     """A 2-process sft killed after a checkpoint and resumed in 2 processes ends like the
     uninterrupted 2-process run; each step is logged once."""
-    from laviplan.train.common import last_complete_checkpoint
+    from laviplan.train.run_dir import last_complete_checkpoint
 
     common = ["train.max_steps=40", "train.save_steps=2", "train.save_total_limit=2",
               "train.per_device_batch_size=2"]
@@ -580,7 +580,7 @@ def test_trainer_summary_is_merged_into_the_last_step_line(tmp_path):
     (same step as the last step's log) is merged into that line."""
     from types import SimpleNamespace
 
-    from laviplan.train.common import JsonlMetricsCallback
+    from laviplan.train.run_dir import JsonlMetricsCallback
 
     cb = JsonlMetricsCallback(tmp_path / "metrics.jsonl")
     state = SimpleNamespace(is_world_process_zero=True, global_step=1)

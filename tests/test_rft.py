@@ -288,7 +288,7 @@ def test_an_sft_adapter_is_merged_into_the_policy_init(sft_model, tmp_path):
     path = prepare_policy(cfg, tmp_path / "run")
     assert path == str(tmp_path / "run" / "policy_init") and prepare_policy(cfg, tmp_path / "run") == path
     # the records travel with the merged weights: an rft from policy_init is checked the same way
-    from laviplan.train.common import read_train_ids
+    from laviplan.train.provenance import read_train_ids
 
     assert read_train_ids(path) == read_train_ids(adapter) and read_train_ids(path)["n"] == 8
     assert (Path(path) / "laviplan_data.json").is_file()

@@ -72,8 +72,8 @@ def test_sft_learns_and_saves(tiny_model, tmp_path):
 def test_lora_adapter_then_generate_from_folder(tiny_model, tmp_path):
     from laviplan.data.prompts import PromptConfig, samples_to_dataset
     from laviplan.eval.generate import GenerationConfig, generate_completions, load_for_generation
-    from laviplan.train.common import read_data_section
     from laviplan.train.sft import run_sft
+    from laviplan.train.trl_glue import read_data_section
 
     run = run_sft(sft_cfg(tiny_model, tmp_path, "train.max_steps=3", "lora.enabled=true", "lora.r=4",
                           "lora.alpha=8", "lora.merge_on_save=true"))
@@ -169,7 +169,7 @@ def test_ctrl_c_leaves_a_loadable_checkpoint_then_resumes(tiny_model, tmp_path):
     import time
 
     from laviplan.models.vlm import load_vlm
-    from laviplan.train.common import last_complete_checkpoint
+    from laviplan.train.run_dir import last_complete_checkpoint
     from laviplan.train.sft import run_sft
 
     recipe = tmp_path / "recipe.yaml"

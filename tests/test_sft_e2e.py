@@ -69,7 +69,7 @@ def test_sft_then_eval_from_saved_folder(synth, tmp_path):
     val = synth / "road" / "annotations" / "trajectories_val_equidistant.json"
     # the training-row record: the SFT pool of the train file (by the id hash), never a val id
     from laviplan.data.splits import split_unit
-    from laviplan.train.common import ids_digest
+    from laviplan.train.provenance import ids_digest
 
     train = json.loads((synth / "road" / "annotations" / "trajectories_train_equidistant.json").read_text())
     record = json.loads((run / "final" / "train_ids.json").read_text())

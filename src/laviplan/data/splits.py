@@ -18,7 +18,7 @@ The rule (one for every run, seed and easy:hard ratio):
 So the SFT set is the same for every seed and every ratio, every RFT set is a subset of the RFT
 pool, and adding, removing or reordering samples never moves another sample. ``laviplan sft``
 records the ids it trained on (``final/train_ids.json``) and ``laviplan rft`` refuses prompts that
-overlap them (:mod:`laviplan.train.common`).
+overlap them (:mod:`laviplan.train.provenance`).
 
 Two protocols (``data.protocol``), both with the rule above:
 

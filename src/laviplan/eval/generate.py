@@ -124,7 +124,7 @@ def generate_completions(
 def prompt_config_for(model_dir: str):
     """The prompt config a model was trained with (``laviplan_data.json``), else the default."""
     from laviplan.data.prompts import PromptConfig
-    from laviplan.train.common import read_data_section
+    from laviplan.train.trl_glue import read_data_section
 
     data = read_data_section(model_dir)
     return data.prompt if data is not None else PromptConfig()

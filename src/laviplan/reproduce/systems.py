@@ -190,7 +190,7 @@ def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
     truth = [format_action(gold[t]) for t in gold]
     sip = block["models"]["sip"]
     from laviplan.data.advice import AdviceDataOptions
-    from laviplan.train.common import read_data_section
+    from laviplan.train.trl_glue import read_data_section
 
     trained = read_data_section(sip)  # the probe's targets use the SIP run's own rationale questions
     rationale = AdviceDataOptions.model_validate(getattr(trained, "options", None) or {}).rationale

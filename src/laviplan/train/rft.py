@@ -96,7 +96,8 @@ def prepare_policy(cfg: RFTConfig, run_dir: Path) -> str:
         load_processor(str(src)).save_pretrained(str(tmp))
         import shutil
 
-        from laviplan.train.common import DATA_CARD_FILE, TRAIN_IDS_FILE
+        from laviplan.train.provenance import TRAIN_IDS_FILE
+        from laviplan.train.run_dir import DATA_CARD_FILE
 
         for name in (DATA_CARD_FILE, TRAIN_IDS_FILE):  # the records travel with the merged weights
             if (src / name).is_file():
@@ -136,7 +137,7 @@ def build_grpo_trainer(
     from trl import GRPOConfig, GRPOTrainer
 
     from laviplan.models.vlm import load_processor, load_vlm, model_family
-    from laviplan.train.common import freeze_parameters, peft_config_from, trainer_args
+    from laviplan.train.trl_glue import freeze_parameters, peft_config_from, trainer_args
 
     funcs, weights, well_formed = reward_funcs or build_reward_functions(cfg)
     timer = StepTimer()
@@ -171,7 +172,7 @@ def build_grpo_trainer(
 def inherit_prompt(cfg: RFTConfig) -> None:
     """Use the SFT model's prompt (its ``laviplan_data.json``) unless ``data.prompt`` is set, so the
     policy is asked exactly what it was trained on."""
-    from laviplan.train.common import read_data_section
+    from laviplan.train.trl_glue import read_data_section
 
     if "prompt" in cfg.data.model_fields_set:
         return
@@ -198,24 +199,18 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
     ``trainer.state.log_history``, ``trainer.ref_model``).
     """
     from laviplan.models.vlm import resolve_model_path
-    from laviplan.train.common import (
+    from laviplan.train.launch import check_launch, is_main_process
+    from laviplan.train.provenance import check_prompt_overlap, train_ids_record, write_train_ids
+    from laviplan.train.rows import build_rows, row_ids, rows_to_dataset
+    from laviplan.train.run_dir import (
         JsonlMetricsCallback,
-        build_rows,
-        check_prompt_overlap,
         find_resume_checkpoint,
-        is_main_process,
         prepare_run,
-        row_ids,
-        rows_to_dataset,
-        save_final,
         seed_everything,
-        train_ids_record,
         train_resumable,
         write_metrics,
-        write_model_card,
-        write_train_ids,
     )
-    from laviplan.train.launch import check_launch
+    from laviplan.train.trl_glue import save_final, write_model_card
 
     # 1. launch and inputs: every config error before a run dir exists or a model loads
     check_launch()

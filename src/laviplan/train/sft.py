@@ -27,27 +27,19 @@ from pathlib import Path
 from typing import Any
 
 from laviplan.config import ConfigError, dump_config
-from laviplan.train.common import (
+from laviplan.train.launch import is_main_process
+from laviplan.train.provenance import read_train_ids, train_ids_record, write_train_ids
+from laviplan.train.rows import build_rows, row_ids, rows_to_dataset
+from laviplan.train.run_dir import (
     JsonlMetricsCallback,
-    build_rows,
     find_resume_checkpoint,
-    freeze_parameters,
-    is_main_process,
-    peft_config_from,
     prepare_run,
-    read_train_ids,
-    row_ids,
-    rows_to_dataset,
-    save_final,
     seed_everything,
-    train_ids_record,
     train_resumable,
-    trainer_args,
     write_metrics,
-    write_model_card,
-    write_train_ids,
 )
 from laviplan.train.sft_config import SFTRunConfig
+from laviplan.train.trl_glue import freeze_parameters, peft_config_from, save_final, trainer_args, write_model_card
 
 logger = logging.getLogger(__name__)
 
