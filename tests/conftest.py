@@ -17,5 +17,6 @@ for _key, _val in {
     "WANDB_MODE": "disabled",
     "TOKENIZERS_PARALLELISM": "false",
     "LAVIPLAN_DEMO_QUICK": "1",  # demo stages shrink to seconds inside tests
+    "LAVIPLAN_THREADS": "1",  # every run one torch thread: the same numbers whatever else runs beside the tests
 }.items():
     os.environ[_key] = _val

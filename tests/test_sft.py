@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 pytest.importorskip("trl")
 
@@ -62,8 +63,9 @@ def test_sft_learns_and_saves(tiny_model, tmp_path):
     before, after = _params(tiny_model), _params(run / "final")
     changed = [k for k in before if k in after and not (before[k] == after[k]).all()]
     assert len(changed) > len(before) // 2
-    for name in ("config.yaml", "metrics.json", "checkpoint-6", "checkpoint-12"):
+    for name in ("config.yaml", "metrics.json", "checkpoint-6", "checkpoint-12", "curves.png"):
         assert (run / name).exists(), name
+    assert yaml.safe_load((run / "config.yaml").read_text())["threads"] == 1  # LAVIPLAN_THREADS=1 in the tests
     for name in ("README.md", "processor_config.json", "tokenizer.json", "laviplan_data.json"):
         assert (run / "final" / name).is_file(), name
     assert "base_model:" in (run / "final" / "README.md").read_text()

@@ -12,7 +12,7 @@ from typing import Optional
 
 import typer
 
-from laviplan.cli.common import exits_on_config_error, setup_logging
+from laviplan.cli.common import THREADS_HELP, exits_on_config_error, set_threads, setup_logging
 
 
 @exits_on_config_error
@@ -83,6 +83,7 @@ def eval_advice(
     output: Optional[Path] = typer.Option(None, "--output", help="folder for metrics.json, predictions.jsonl, confusion.png"),
     batch_size: int = typer.Option(16, help="generation batch size (--model)"),
     max_new_tokens: int = typer.Option(96, help="longest completion (--model)"),
+    threads: Optional[int] = typer.Option(None, "--threads", min=1, help=THREADS_HELP),
 ) -> None:
     """Advice accuracy: all-match, direction and speed accuracy, per-class precision/recall.
 
@@ -96,6 +97,7 @@ def eval_advice(
     from laviplan.eval.advice import advise_scenes, draw_confusion, score_advice
 
     setup_logging()
+    set_threads(threads)
     if (model is None) == (predictions is None):
         raise ConfigError("give exactly one of --model or --predictions")
     from types import SimpleNamespace

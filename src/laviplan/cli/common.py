@@ -1,4 +1,4 @@
-"""Shared CLI helpers: config-error handling (exit code 2) and logging set-up."""
+"""Shared CLI helpers: config-error handling (exit code 2), logging set-up and the thread count."""
 
 from __future__ import annotations
 
@@ -35,3 +35,24 @@ def setup_logging(level: int = logging.INFO) -> None:
         datefmt="%H:%M:%S",
         stream=sys.stderr,
     )
+
+
+#: Help of every eval command's ``--threads`` option.
+THREADS_HELP = ("torch CPU threads (default: this process's share of the cores no other process keeps busy; "
+                "LAVIPLAN_THREADS or OMP_NUM_THREADS when set)")
+
+
+def set_threads(requested: int | None) -> int:
+    """Set this command's torch threads (:func:`laviplan.threads.choose_threads`) for the rest of
+    the process and log the choice; returns the count. Before torch is imported this only sets the
+    environment torch reads at import, so a command that never needs torch never loads it."""
+    import os
+
+    from laviplan.threads import ENV, choose_threads
+
+    n, why = choose_threads(requested)
+    os.environ[ENV] = os.environ["OMP_NUM_THREADS"] = str(n)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(n)
+    logging.getLogger("laviplan").info("torch threads: %d (%s)", n, why)
+    return n

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from laviplan.cli.common import exits_on_config_error
+from laviplan.cli.common import THREADS_HELP, exits_on_config_error, set_threads
 from laviplan.config import ConfigError
 
 
@@ -37,6 +37,7 @@ def eval_navsim(
     no_simulate: bool = typer.Option(
         False, "--no-simulate", help="score the 10 Hz interpolation directly (no LQR + bicycle tracking)"
     ),
+    threads: Optional[int] = typer.Option(None, "--threads", min=1, help=THREADS_HELP),
 ) -> None:
     """Score trajectories with the NAVSIM-v1.1-style PDM score (NC, DAC, TTC, EP, comfort, PDMS).
 
@@ -47,6 +48,7 @@ def eval_navsim(
     """
     from laviplan.eval.navsim import PLANNERS, evaluate_navsim, format_table
 
+    set_threads(threads)
     heads = [p for p in planners or [] if p not in PLANNERS]
     if predictions is None and planners and (heads or len(planners) > 1 or split is not None):
         from laviplan.eval.planner import evaluate_planners, format_rows

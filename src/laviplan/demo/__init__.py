@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from laviplan.config import write_json_atomic
+from laviplan.threads import ENV, child_env
 
 log = logging.getLogger(__name__)
 
@@ -41,10 +42,13 @@ def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None, parallel
     if parallel is None:
         parallel = (os.cpu_count() or 1) >= 2
     side = None
+    # One torch thread per stage process: the tiny models gain little from a second thread, and two
+    # processes on two cores with two threads each are far slower (oversubscribed OpenMP).
+    os.environ.setdefault(ENV, "1")
     if parallel and "laviplan" in todo and len(todo) > 1:
         import torch
 
-        torch.set_num_threads(1)  # two processes on two cores: one thread each (oversubscribed is far slower)
+        torch.set_num_threads(int(os.environ[ENV]))
         side = _start_side_stage(out, seed, "laviplan")
         todo.remove("laviplan")
     t_all = time.perf_counter()
@@ -85,8 +89,7 @@ def spawn_single_threaded(cmd: list[str], log: Path):
     Several such processes share the cores; threads beyond one per process oversubscribe them."""
     import subprocess
 
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "TOKENIZERS_PARALLELISM": "false"}
-    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=env)
+    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=child_env(1))
 
 
 def _finish_side_stage(out: Path, name: str, side) -> tuple[dict[str, Any], float]:

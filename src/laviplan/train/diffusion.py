@@ -49,6 +49,7 @@ import torch
 from laviplan.config import ConfigError, MetricsLogger, dump_config, write_json_atomic
 from laviplan.models.diffusion import NO_ADVICE, DiffusionPlanner
 from laviplan.models.diffusion_inputs import SceneTensors
+from laviplan.threads import with_run_threads
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 from laviplan.train.monitoring import report_reward_health
 from laviplan.viz.plots import write_run_curves
@@ -601,6 +602,7 @@ def _load_split(data_cfg, split: str | None, key: str, raster_size: int, limit: 
     return scenes, (SceneTensors.from_scenes(scenes, raster_size) if scenes else None)
 
 
+@with_run_threads
 def run_diffusion_pretrain(cfg: DiffusionPretrainConfig) -> dict[str, Any]:
     """``laviplan diffusion pretrain``: launch check -> scenes -> run folder -> :func:`epsilon_mse_pretrain`."""
     from laviplan.train.launch import check_launch
@@ -617,6 +619,7 @@ def run_diffusion_pretrain(cfg: DiffusionPretrainConfig) -> dict[str, Any]:
     return result
 
 
+@with_run_threads
 def run_diffusion_rft(cfg: DiffusionRFTConfig) -> dict[str, Any]:
     """``laviplan diffusion rft``: launch check -> scenes -> run folder -> :func:`diffusion_grpo` with
     :class:`SceneRewarder`."""

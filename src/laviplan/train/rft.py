@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from laviplan.config import ConfigError
+from laviplan.threads import with_run_threads
 from laviplan.train.monitoring import RewardMonitor, StepTimer
 from laviplan.train.rft_config import RFTConfig
 
@@ -192,6 +193,7 @@ def _check_rows(ds: Any, cfg: RFTConfig) -> None:
     check_reward_columns(cfg.rewards, ds.column_names, key="rewards")
 
 
+@with_run_threads
 def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any]:
     """Run a GRPO stage from a validated config.
 

@@ -32,6 +32,10 @@ class RunSection(StrictModel):
     resume: bool = Field(
         False, description="continue the run in output_dir (or the newest run with this name) from its last checkpoint"
     )
+    threads: int | None = Field(
+        None, ge=1, description="torch CPU threads; null: this process's share of the cores no other process keeps "
+        "busy (LAVIPLAN_THREADS or OMP_NUM_THREADS when set); config.yaml records the value used"
+    )
 
 
 class ModelSection(StrictModel):

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from laviplan.config import ConfigError, dump_config
+from laviplan.threads import with_run_threads
 from laviplan.train.launch import is_main_process
 from laviplan.train.provenance import read_train_ids, train_ids_record, write_train_ids
 from laviplan.train.rows import build_rows, row_ids, rows_to_dataset
@@ -67,6 +68,7 @@ def check_prompt_fits(dataset, processor, max_length: int | None, n: int = 8) ->
     return longest
 
 
+@with_run_threads
 def run_sft(cfg: SFTRunConfig) -> Path:
     """Run one SFT stage from a validated config; returns the run directory."""
     from trl import SFTConfig, SFTTrainer
