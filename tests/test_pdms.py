@@ -217,7 +217,7 @@ def test_a_yaw_swerve_nuplan_windows_pass_and_navsim_fails():
 
 def test_comfort_bounds_are_strict():
     """A constant longitudinal acceleration equal to the 2.40 m/s^2 bound fails (NAVSIM: lo < a < hi)."""
-    from laviplan.metrics.pdms import _comfortable
+    from laviplan.metrics.pdm.comfort import comfortable as _comfortable
 
     n = 41
     states = {"heading": np.zeros((3, n)), "a": np.array([[2.40] * n, [2.39] * n, [-4.05] * n])}

@@ -22,6 +22,15 @@ DRIVABLE_AREA and CARPARK_AREA) and switch on the PDM score's intersection rule 
 steering state of the PDM score's tracker. Files written before these fields existed load and
 score unchanged.
 
+Optional fields for NAVSIM v2's EPDMS (``laviplan.metrics.pdm``, ``version="v2"``):
+``lanes[].on_route`` (the lane is on the ego's route: DDC, TLC; when no lane sets it, every lane
+counts as on route), ``lanes[].kind`` (``lane`` or ``lane_connector``), ``traffic_lights``
+(``[{"lane_id", "red": [bool x 9 at t = 0, 0.5, .., 4 s]}]``), ``log_name``, ``timestamp_us`` and
+``prev_token`` (the previous frame of the same drive, for the two-frame extended comfort),
+``scene_type`` (``original`` or ``synthetic``; synthetic frames skip the human filter) and
+``history`` (``{"ego": [[t, x, y, heading, vx, vy, ax, ay], ...] at t = -1.5, -1.0, -0.5 (and 0)
+s, "agents": {id: [[t, x, y, heading], ...]}}``; the ego rows feed the history comfort).
+
 Validation: finite numbers; 41 agent poses at 0.1 s; 8 expert (and reference) poses; polygons with
 at least 3 points that are valid (shapely) and non-degenerate; polylines of at least 2 points;
 unique agent and lane ids. Generator extras are optional typed fields (``image``, ``primitive``,
@@ -58,6 +67,8 @@ __all__ = [
     "Lane",
     "Agent",
     "QAPair",
+    "TrafficLight",
+    "History",
     "Scene",
     "read_scenes",
     "write_scenes",
@@ -150,6 +161,9 @@ class Lane(_Model):
     id: str = Field(min_length=1)
     polygon: list[list[float]]
     centerline: list[list[float]]
+    # Optional, for NAVSIM v2's EPDMS (see the v2 block below).
+    on_route: bool | None = Field(None, description="on the ego's route (DDC, TLC); unset: unknown")
+    kind: Literal["lane", "lane_connector"] | None = Field(None, description="unset: a lane")
 
     @field_validator("polygon")
     @classmethod
@@ -188,6 +202,55 @@ class QAPair(_Model):
     answer: str = Field(min_length=1)
 
 
+# --------------------------------------------------------------------------- NAVSIM v2 (EPDMS) fields
+# Optional and additive: files without them load and score as before.
+
+N_LIGHT_STATES = 9  # red or not at t = 0, 0.5, ..., 4.0 s
+
+
+class TrafficLight(_Model):
+    """The red status of the light controlling one lane (in NAVSIM a lane connector), at 2 Hz."""
+
+    lane_id: str = Field(min_length=1)
+    red: list[bool] = Field(description="red at t = 0, 0.5, ..., 4.0 s (9 values)")
+
+    @field_validator("red")
+    @classmethod
+    def _nine(cls, v):
+        if len(v) != N_LIGHT_STATES:
+            raise ValueError(f"expected {N_LIGHT_STATES} values (t = 0, 0.5, .., 4 s), got {len(v)}")
+        return v
+
+
+class History(_Model):
+    """The past: ego rows ``[t, x, y, heading, vx, vy, ax, ay]`` (t <= 0, increasing; NAVSIM's
+    frames at -1.5, -1.0, -0.5 s and optionally 0) and agent rows ``[t, x, y, heading]`` by id, in
+    the scene frame (the ego rear axle at t = 0)."""
+
+    ego: list[list[float]] = Field(default_factory=list)
+    agents: dict[str, list[list[float]]] = Field(default_factory=dict)
+
+    @field_validator("ego")
+    @classmethod
+    def _ego(cls, v):
+        return _past_rows(v, "history.ego", 8)
+
+    @field_validator("agents")
+    @classmethod
+    def _agents(cls, v):
+        return {key: _past_rows(rows, f"history.agents.{key}", 4) for key, rows in v.items()}
+
+
+def _past_rows(value: Any, name: str, cols: int) -> list:
+    if not value:
+        return []
+    rows = _finite_array(value, name, cols)
+    t = np.asarray(rows)[:, 0]
+    if (t > 0).any() or (np.diff(t) <= 0).any():
+        raise ValueError(f"{name}: times must increase and be <= 0, got {t.tolist()}")
+    return rows
+
+
 def _traj(v, name):
     v = _finite_array(v, name, 3)
     if len(v) != N_TRAJ_POSES:
@@ -217,6 +280,13 @@ class Scene(BaseModel):
     primitive: str | None = None
     qa: list[QAPair] | None = None
     split: Literal["train", "val", "test"] | None = None
+    # NAVSIM v2 (EPDMS), optional: traffic lights, the run a frame belongs to, the ego history.
+    traffic_lights: list[TrafficLight] = Field(default_factory=list)
+    log_name: str | None = None
+    timestamp_us: int | None = None
+    prev_token: str | None = Field(None, description="the previous frame of the same drive (EC pairing)")
+    scene_type: Literal["original", "synthetic"] | None = None
+    history: History | None = None
 
     @field_validator("dt")
     @classmethod
@@ -265,6 +335,10 @@ class Scene(BaseModel):
                 if it.id in seen:
                     raise ValueError(f"duplicate {what} id '{it.id}'")
                 seen.add(it.id)
+        lanes = {lane.id for lane in self.lanes}
+        for i, light in enumerate(self.traffic_lights):
+            if light.lane_id not in lanes:
+                raise ValueError(f"traffic light {i}: unknown lane id '{light.lane_id}'")
         return self
 
     # ----------------------------------------------------------------- arrays (cached)
@@ -350,9 +424,8 @@ class Scene(BaseModel):
 
     def to_json_dict(self) -> dict[str, Any]:
         """The scene as a JSON-ready dict (unset optional extras left out)."""
-        return self.model_dump(mode="json", exclude_none=True, exclude={"reference"}) | {
-            "reference": self.reference
-        }
+        skip = {"reference"} | ({"traffic_lights"} if not self.traffic_lights else set())
+        return self.model_dump(mode="json", exclude_none=True, exclude=skip) | {"reference": self.reference}
 
 
 def _prepared(polygons) -> list:

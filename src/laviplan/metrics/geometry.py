@@ -23,6 +23,7 @@ __all__ = [
     "agent_states_at",
     "agent_speeds_at",
     "polyline_project",
+    "polyline_distance",
     "resample_polyline",
     "polyline_headings",
 ]
@@ -141,9 +142,10 @@ def agent_speeds_at(poses, times, dt: float = 0.1):
     return seg[:, i]
 
 
-def polyline_project(line, points):
-    """Arc length (M,) of the closest point on polyline ``line`` (S, 2) to each point (M, 2)
-    (shapely's ``LineString.project``: ends clamp, the first of equally close segments wins)."""
+def _closest_on_polyline(line, points):
+    """Per point (M, 2): the index of the closest segment of ``line`` (S, 2) (the first of equally
+    close ones), the position along it in [0, 1], the squared distance, and the segment lengths and
+    cumulative lengths."""
     line = np.asarray(line, dtype=np.float64)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     ax, ay = line[:-1, 0], line[:-1, 1]
@@ -154,8 +156,26 @@ def polyline_project(line, points):
     rx, ry = pts[:, :1] - ax, pts[:, 1:] - ay  # (M, S)
     tt = np.clip((rx * dx + ry * dy) / np.maximum(seg2, 1e-300), 0.0, 1.0)
     ex, ey = rx - tt * dx, ry - tt * dy
-    j = np.argmin(ex * ex + ey * ey, axis=1)
-    return cum[j] + tt[np.arange(len(pts)), j] * seg_len[j]
+    d2 = ex * ex + ey * ey
+    j = np.argmin(d2, axis=1)
+    rows = np.arange(len(pts))
+    return j, tt[rows, j], d2[rows, j], seg_len, cum
+
+
+def polyline_project(line, points):
+    """Arc length (M,) of the closest point on polyline ``line`` (S, 2) to each point (M, 2)
+    (shapely's ``LineString.project``: ends clamp, the first of equally close segments wins)."""
+    j, t, _, seg_len, cum = _closest_on_polyline(line, points)
+    return cum[j] + t * seg_len[j]
+
+
+def polyline_distance(line, points):
+    """Distance (M,) of each point (M, 2) to polyline ``line`` (S, 2) (shapely's ``distance``).
+
+    >>> polyline_distance([[0, 0], [10, 0], [10, 10]], [[5, 2], [12, 5], [-3, -4]]).tolist()
+    [2.0, 2.0, 5.0]
+    """
+    return np.sqrt(_closest_on_polyline(line, points)[2])
 
 
 def resample_polyline(line, step: float):

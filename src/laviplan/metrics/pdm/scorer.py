@@ -1,0 +1,261 @@
+"""The scorer: K candidate trajectories per scene, NAVSIM v1.1's PDMS or v2's EPDMS.
+
+:func:`score_scenes` scores the candidates of many scenes in one call: the trajectories of all
+scenes (each scene's candidates, its reference and, for v2, the logged human trajectory) go
+through one interpolation, one 40-step tracker loop and one comfort filter; the map and agent
+tests then run per scene. :func:`score_scene` is the one-scene call. Each candidate is scored
+together with the scene's reference only (NAVSIM scores each prediction with the PDM-Closed
+trajectory): candidates never normalise one another, so a candidate's scores do not depend on
+what else is in the call.
+
+v1.1 (``version="v1.1"``, the default) returns ``nc, dac, ttc, ep, c, pdms``; v2 returns ``nc, dac,
+ddc, tlc, ep, ttc, lk, hc, ec, epdms`` with EC NaN (a single frame has no predecessor; see
+:mod:`laviplan.metrics.pdm.run` for EC over a run) and EPDMS over the weights that remain (14).
+v2 differs from v1.1 in: TTC checked at ego times 0 .. 3.1 s only; agents that touch the ego at
+t = 0 removed from every frame (NAVSIM's log replay); EP unmasked, clipped to 1, and 1 for all
+when the best masked progress is <= 5 m (mask NC DAC DDC TLC); HC instead of C (the ego history
+prepended; 1 without history); DDC, TLC and LK; and the human filter: the scene's expert (the
+logged human) is scored alone, without history, and every sub-score that is 0 for it is set to 1
+for the candidates (scenes with ``scene_type: synthetic`` are not filtered).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+
+from laviplan.metrics.geometry import agent_states_at, polyline_project
+from laviplan.metrics.pdm import comfort
+from laviplan.metrics.pdm.aggregation import (
+    V1_KEYS,
+    V2_KEYS,
+    V2_MULTIPLIERS,
+    apply_human_filter,
+    ego_progress,
+    epdms_from_subscores,
+    pdms_from_subscores,
+)
+from laviplan.metrics.pdm.collisions import initial_contacts, no_at_fault_collisions, time_to_collision
+from laviplan.metrics.pdm.compliance import (
+    driving_direction_compliance,
+    in_intersection_steps,
+    lane_keeping,
+    off_road_steps,
+    traffic_light_compliance,
+)
+from laviplan.metrics.pdm.constants import DT, N_STATES, TTC_LAST_STEP_V2, TTC_STEPS
+from laviplan.metrics.pdm.geometry import ego_geometry
+from laviplan.metrics.pdm.simulation import (
+    _as_trajectories,
+    check_trajectories,
+    interpolate_trajectories,
+    kinematics_from_poses,
+    simulate_trajectories,
+)
+
+__all__ = ["VERSIONS", "score_scene", "score_scenes", "score_keys"]
+
+VERSIONS = ("v1.1", "v2")
+_STATE_KEYS = ("x", "y", "heading", "v", "vy", "a", "ay", "yaw_rate", "cos_heading", "sin_heading")
+
+
+def score_keys(version: str) -> tuple[str, ...]:
+    """The score keys of a version: v1.1 ``nc dac ttc ep c pdms``, v2 ``nc dac ddc tlc ep ttc lk hc ec epdms``."""
+    _check_version(version)
+    return V1_KEYS if version == "v1.1" else V2_KEYS
+
+
+def _check_version(version: str) -> None:
+    if version not in VERSIONS:
+        raise ValueError(f"version must be one of {', '.join(VERSIONS)}, got {version!r}")
+
+
+def score_scene(
+    scene,
+    trajectories,
+    simulate: bool = True,
+    details: bool = False,
+    invalid: str = "raise",
+    ignore_initial_contacts: bool | None = None,
+    version: str = "v1.1",
+    human_filter: bool = True,
+) -> dict[str, Any]:
+    """PDM sub-scores of K candidate trajectories (K, 8, 3) in one scene; each value is (K,).
+
+    Keys: :func:`score_keys` of ``version``. With ``details=True`` also ``states`` (the simulated or
+    interpolated (K, 41, 3) rear-axle states), ``speed``, ``acceleration`` and
+    ``lateral_acceleration`` (K, 41), ``collision_step`` (K,) (first at-fault step, -1 if none),
+    ``progress`` (K,) in metres, ``off_road`` (K, 41), ``reference_states`` (41, 3), ``invalid``
+    (K,) (why a candidate could not be scored, or None) and, for v2, ``human`` (the human
+    trajectory's sub-scores, or None where the filter does not apply).
+
+    ``invalid="raise"`` raises ``ValueError`` for a candidate that is not (8, 3) or holds NaN
+    or inf; ``invalid="fail"`` scores such a candidate 0 on every key (EC stays NaN) instead (the
+    reason in ``details["invalid"]``). ``ignore_initial_contacts`` leaves agents that touch the ego
+    box at t=0 out of NC and TTC; by default False for v1.1 (NAVSIM v1.1's metric cache keeps
+    them) and True for v2 (its log replay removes them). ``human_filter=False`` turns v2's human
+    filter off.
+
+    >>> from laviplan.data.scenes import Scene, example_scene_dict
+    >>> s = Scene.model_validate(example_scene_dict())
+    >>> {k: float(v[0]) for k, v in score_scene(s, [s.expert]).items()}
+    {'nc': 1.0, 'dac': 1.0, 'ttc': 1.0, 'ep': 1.0, 'c': 1.0, 'pdms': 1.0}
+    >>> float(score_scene(s, [np.full((8, 3), np.nan)], invalid="fail")["pdms"][0])
+    0.0
+    >>> float(score_scene(s, [s.expert], version="v2")["epdms"][0])
+    1.0
+    """
+    return score_scenes([scene], [trajectories], simulate=simulate, details=details, invalid=invalid,
+                        ignore_initial_contacts=ignore_initial_contacts, version=version,
+                        human_filter=human_filter)[0]
+
+
+def score_scenes(
+    scenes: Sequence[Any],
+    trajectories: Sequence[Any],
+    simulate: bool = True,
+    details: bool = False,
+    invalid: str = "raise",
+    ignore_initial_contacts: bool | None = None,
+    version: str = "v1.1",
+    human_filter: bool = True,
+) -> list[dict[str, Any]]:
+    """:func:`score_scene` for many scenes in one call: ``trajectories[i]`` are the candidates
+    (K_i, 8, 3) of ``scenes[i]``; returns one result dict per scene, equal to scoring each scene
+    alone. The simulation of all scenes' trajectories runs as one batch (the fast path for a GRPO
+    step's groups or an evaluation run).
+    """
+    _check_version(version)
+    if invalid not in ("raise", "fail"):
+        raise ValueError(f"invalid must be 'raise' or 'fail', got {invalid!r}")
+    if len(scenes) != len(trajectories):
+        raise ValueError(f"got {len(scenes)} scenes but {len(trajectories)} candidate sets")
+    drop_initial = version == "v2" if ignore_initial_contacts is None else bool(ignore_initial_contacts)
+
+    # Rows of the batch, per scene: its valid candidates, its reference, [v2: the human].
+    blocks, rows, inits = [], [], []
+    for scene, traj in zip(scenes, trajectories):
+        cand, reasons = check_trajectories(traj)
+        ok = np.array([r is None for r in reasons], dtype=bool)
+        if invalid == "raise" and not ok.all():
+            try:
+                _as_trajectories(traj)
+            except ValueError as exc:
+                raise ValueError(f"scene '{scene.token}': {exc}") from None
+        human = version == "v2" and human_filter and getattr(scene, "scene_type", None) != "synthetic"
+        block = [cand[ok], scene.reference_array[None]] + ([scene.expert_array[None]] if human else [])
+        n_rows = sum(len(b) for b in block)
+        blocks.append((scene, cand, reasons, ok, human, n_rows))
+        rows.extend(block)
+        ego = scene.ego
+        inits.append(np.tile([ego.velocity[0], ego.acceleration[0], ego.velocity[1], ego.acceleration[1],
+                              ego.steering_angle], (n_rows, 1)))
+    init = np.concatenate(inits) if inits else np.zeros((0, 5))
+    init_kwargs = {"v0": init[:, 0], "a0": init[:, 1], "vy0": init[:, 2], "ay0": init[:, 3], "steer0": init[:, 4]}
+    ref = interpolate_trajectories(np.concatenate(rows)) if rows else np.zeros((0, N_STATES, 3))
+    st = simulate_trajectories(ref, **init_kwargs) if simulate else kinematics_from_poses(ref, **init_kwargs)
+    poses = np.stack([st["x"], st["y"], st["heading"]], axis=-1)
+    speed = np.hypot(st["v"], st["vy"])
+    geom = ego_geometry(poses, st.get("cos_heading"), st.get("sin_heading"))  # centres, corners, cos, sin
+    c_all = comfort.comfortable(st) if version == "v1.1" else None
+
+    out, start = [], 0
+    for scene, cand, reasons, ok, human, n_rows in blocks:
+        sl = slice(start, start + n_rows)
+        start += n_rows
+        part = {"st": {key: st[key][sl] for key in _STATE_KEYS if key in st}, "poses": poses[sl],
+                "speed": speed[sl], "geom": tuple(g[sl] for g in geom)}
+        res = _score_block(scene, int(ok.sum()), part, version, drop_initial, human,
+                           None if c_all is None else c_all[sl])
+        out.append(_assemble(res, cand, reasons, ok, details, version))
+    return out
+
+
+def _score_block(scene, k: int, part: dict, version: str, drop_initial: bool, human: bool, c) -> dict[str, Any]:
+    """All scores and details of one scene's rows: k candidates, the reference, [the human]."""
+    st, poses, speed = part["st"], part["poses"], part["speed"]
+    centers, corners, cos_h, sin_h = part["geom"]
+    kk = len(poses)
+    off_road = off_road_steps(scene, corners)
+    dac = (~off_road.any(1)).astype(np.float64)
+    n_eval = N_STATES if version == "v1.1" else TTC_LAST_STEP_V2 + 1
+    nc, ttc, collision_step = np.ones(kk), np.ones(kk), np.full(kk, -1)
+    if scene.agents:
+        ag = agent_states_at(scene.agent_poses, DT * np.arange(n_eval + TTC_STEPS[-1]))
+        keep = ~initial_contacts(scene, ag) if drop_initial else np.ones(len(scene.agents), dtype=bool)
+        nc, collision_step = no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off_road)
+        ttc = time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road, cos_h, sin_h, n_eval)
+    start = polyline_project(scene.route_array, centers[0, 0, :2])[0]
+    progress = np.clip(polyline_project(scene.route_array, centers[:, -1, :2]) - start, 0.0, None)
+    res: dict[str, Any] = {"states": poses[:k], "speed": speed[:k], "acceleration": st["a"][:k],
+                           "lateral_acceleration": st["ay"][:k], "collision_step": collision_step[:k],
+                           "progress": progress[:k], "off_road": off_road[:k], "reference_states": poses[k]}
+    if version == "v1.1":
+        multi = nc * dac
+        ep = ego_progress(progress[:k], multi[:k], progress[k], multi[k], version)
+        res.update(nc=nc[:k], dac=dac[:k], ttc=ttc[:k], ep=ep, c=c[:k])
+        res["pdms"] = pdms_from_subscores(res["nc"], res["dac"], res["ttc"], res["ep"], res["c"])
+        return res
+
+    inter = in_intersection_steps(scene, centers)
+    sub = {"nc": nc, "dac": dac, "ddc": driving_direction_compliance(scene, centers, inter),
+           "tlc": traffic_light_compliance(scene, corners), "ttc": ttc, "lk": lane_keeping(scene, centers, inter)}
+    multi = np.prod([sub[key] for key in V2_MULTIPLIERS], axis=0)
+    scores = {key: val[:k] for key, val in sub.items()}
+    scores["ep"] = ego_progress(progress[:k], multi[:k], progress[k], multi[k], version)
+    scores["hc"] = comfort.history_comfortable({key: st[key][:k] for key in ("a", "ay", "heading", "yaw_rate")},
+                                               _history_states(scene))
+    scores["ec"] = np.full(k, np.nan)
+    scores["epdms"] = epdms_from_subscores(*(scores[key] for key in V2_MULTIPLIERS), ep=scores["ep"],
+                                           ttc=scores["ttc"], lk=scores["lk"], hc=scores["hc"])
+    res["human"] = None
+    if human:
+        h = k + 1  # the human row, scored alone: its own progress is its reference; no history, HC = 1
+        res["human"] = {key: float(val[h]) for key, val in sub.items()}
+        res["human"]["ep"] = float(ego_progress(progress[h:h + 1], multi[h:h + 1], progress[h], multi[h], version)[0])
+        res["human"]["hc"] = 1.0
+        scores = apply_human_filter(scores, res["human"])
+    res.update(scores)
+    return res
+
+
+def _history_states(scene) -> np.ndarray | None:
+    """The ego history of the scene as HC prepends it, or None without one."""
+    history = getattr(scene, "history", None)
+    rows = np.asarray(history.ego if history is not None else [], dtype=np.float64).reshape(-1, 8)
+    past = rows[rows[:, 0] < 0]
+    if len(past) == 0:
+        return None
+    now = rows[rows[:, 0] == 0]
+    ego = scene.ego
+    ego_now = now[0] if len(now) else np.array([0.0, 0.0, 0.0, 0.0, *ego.velocity, *ego.acceleration])
+    return comfort.history_comfort_states(past, ego_now)
+
+
+def _assemble(res: dict, cand: np.ndarray, reasons: list, ok: np.ndarray, details: bool, version: str) -> dict:
+    """Scores (and details) of all K candidates: the unscorable ones filled with failures."""
+    keys = score_keys(version)
+    extra = ("human",) if version == "v2" else ()
+    if ok.all():
+        out = {key: res[key] for key in keys}
+        if details:
+            out.update({key: res[key] for key in res if key not in keys}, invalid=reasons)
+        return out
+    k = len(cand)
+    out = {}
+    for key, val in res.items():
+        if key in ("reference_states",) + extra:
+            out[key] = val
+            continue
+        if key in keys:
+            fill = np.nan if key == "ec" else 0.0
+        else:
+            fill = -1 if key == "collision_step" else False if val.dtype == bool else np.nan
+        full = np.full((k,) + val.shape[1:], fill, dtype=val.dtype)
+        full[ok] = val
+        out[key] = full
+    if not details:
+        return {key: out[key] for key in keys}
+    out["invalid"] = reasons
+    return out

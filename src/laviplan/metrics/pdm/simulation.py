@@ -1,0 +1,352 @@
+"""Simulation: interpolation to 10 Hz, nuPlan's batch LQR tracker and the kinematic bicycle.
+
+The same for NAVSIM v1.1 and v2: the 8 poses (with the start pose prepended) are interpolated
+linearly to 41 states; ``simulate=True`` tracks each interpolation with the LQR (reference speed
+and curvature from regularised least squares) driving a kinematic bicycle with first-order
+actuator lags; ``simulate=False`` scores the interpolation with finite-difference speeds. Arrays
+are vectorised over trajectories, and the initial state may differ per trajectory, so the
+trajectories of many scenes run through one 40-step loop (:func:`laviplan.metrics.pdm.score_scenes`).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from laviplan.metrics.pdm.constants import DT, N_POSES, N_STATES, WHEELBASE
+
+__all__ = [
+    "check_trajectories",
+    "interpolate_trajectories",
+    "tracker_reference_profiles",
+    "simulate_trajectories",
+    "kinematics_from_poses",
+]
+
+# nuPlan / NAVSIM batch LQR tracker and kinematic bicycle settings.
+_TRACK_HORIZON = 10
+_Q_LON, _R_LON = 10.0, 1.0
+_Q_LAT = np.array([1.0, 10.0, 0.0])
+_R_LAT = 1.0
+_JERK_PENALTY = 1e-4
+_CURVATURE_RATE_PENALTY = 1e-2
+_INITIAL_CURVATURE_PENALTY = 1e-10
+_STOP_GAIN, _STOP_V = 0.5, 0.2
+_TAU_ACC, _TAU_STEER = 0.2, 0.05
+_MAX_STEER = np.pi / 3
+
+
+
+# --------------------------------------------------------------------------- trajectories
+
+
+def _principal(a: np.ndarray) -> np.ndarray:
+    """Angles to [-pi, pi) (nuPlan's ``principal_value``), without trigonometric functions."""
+    return a - 2 * np.pi * np.floor((a + np.pi) / (2 * np.pi))
+
+
+def check_trajectories(trajectories) -> tuple[np.ndarray, list[str | None]]:
+    """Candidates as a (K, 8, 3) float array and, per candidate, why it cannot be scored (or None).
+
+    Accepts a (K, 8, 3) array, one (8, 3) trajectory, or a sequence of K per-candidate arrays
+    (which may differ in shape). A candidate is unscorable when it is not numeric, not (8, 3),
+    or holds NaN or inf; its rows in the returned array are zeros. Never raises.
+
+    >>> arr, why = check_trajectories([np.zeros((8, 3)), np.zeros((7, 3)), np.full((8, 3), np.nan)])
+    >>> arr.shape, why
+    ((3, 8, 3), [None, 'shape (7, 3), expected (8, 3)', 'contains NaN or inf'])
+    """
+    items: list[Any]
+    try:
+        arr = np.asarray(trajectories, dtype=np.float64)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is not None and arr.ndim == 3 and arr.shape[1:] == (N_POSES, 3):  # the common case, vectorised
+        finite = np.isfinite(arr).all(axis=(1, 2))
+        if finite.all():
+            return arr, [None] * len(arr)
+        return np.where(finite[:, None, None], arr, 0.0), [None if f else "contains NaN or inf" for f in finite]
+    if arr is not None and arr.ndim == 2:
+        items = [arr]
+    elif arr is not None and arr.ndim >= 3:
+        items = list(arr)
+    elif isinstance(trajectories, (list, tuple)) or (arr is None and hasattr(trajectories, "__len__")):
+        items = list(trajectories)
+    else:
+        items = [trajectories]
+    out = np.zeros((len(items), N_POSES, 3))
+    reasons: list[str | None] = []
+    for i, item in enumerate(items):
+        try:
+            t = np.asarray(item, dtype=np.float64)
+        except (TypeError, ValueError):
+            reasons.append("not a numeric array")
+            continue
+        if t.shape != (N_POSES, 3):
+            reasons.append(f"shape {t.shape}, expected ({N_POSES}, 3)")
+        elif not np.isfinite(t).all():
+            reasons.append("contains NaN or inf")
+        else:
+            out[i] = t
+            reasons.append(None)
+    return out, reasons
+
+
+def _as_trajectories(trajectories) -> np.ndarray:
+    arr, reasons = check_trajectories(trajectories)
+    bad = [i for i, r in enumerate(reasons) if r is not None]
+    if bad:
+        more = f" (+{len(bad) - 1} more)" if len(bad) > 1 else ""
+        raise ValueError(f"trajectories must be (K, 8, 3) finite poses: trajectory {bad[0]}: {reasons[bad[0]]}{more}")
+    return arr
+
+
+def interpolate_trajectories(trajectories) -> np.ndarray:
+    """(K, 8, 3) poses at 0.5 s -> (K, 41, 3) at 0.1 s from t=0 (start pose prepended).
+
+    >>> t = np.stack([np.arange(1, 9) * 2.0, np.zeros(8), np.zeros(8)], 1)
+    >>> interpolate_trajectories(t)[0, :3, 0].round(3).tolist()
+    [0.0, 0.4, 0.8]
+    """
+    t = _as_trajectories(trajectories)
+    full = np.concatenate([np.zeros((len(t), 1, 3)), t], axis=1)  # (K, 9, 3)
+    weights = _interpolation_weights()
+    out = np.empty((len(t), N_STATES, 3))
+    out[..., 0] = full[..., 0] @ weights
+    out[..., 1] = full[..., 1] @ weights
+    out[..., 2] = _principal(np.unwrap(full[..., 2], axis=1) @ weights)
+    return out
+
+
+@lru_cache(maxsize=1)
+def _interpolation_weights() -> np.ndarray:
+    """(9, 41) linear-interpolation weights from the poses at 0, 0.5, .., 4 s to 0, 0.1, .., 4 s."""
+    u = np.arange(N_STATES) / 5.0
+    i = np.minimum(np.floor(u).astype(int), N_POSES - 1)
+    w = u - i
+    out = np.zeros((N_POSES + 1, N_STATES))
+    out[i, np.arange(N_STATES)] = 1 - w
+    out[i + 1, np.arange(N_STATES)] += w
+    out.flags.writeable = False
+    return out
+
+
+# --------------------------------------------------------------------------- tracker
+
+
+@lru_cache(maxsize=8)
+def _speed_fit_matrix(m: int, dt: float = DT, jerk_penalty: float = _JERK_PENALTY) -> np.ndarray:
+    """(m, m) map from the m pose displacements along the heading to the fitted speed profile.
+
+    nuPlan's fit has the unknowns ``[v_0, a_0 .. a_{m-2}]``, speeds ``v_j = v_0 + dt * sum_{i<j}
+    a_i`` and displacements ``dt * v_j * (cos h_j, sin h_j)``, with a penalty on the differences
+    of consecutive accelerations (jerk). As ``cos^2 + sin^2 = 1`` its normal equations do not
+    depend on the headings: the fit is this fixed matrix applied to the displacements projected
+    on the headings.
+    """
+    integrate = np.tril(np.ones((m, m))) * dt
+    integrate[:, 0] = 1.0  # speed profile = integrate @ [v_0, a_0, ...]
+    displace = dt * integrate
+    rows = np.arange(m - 2)
+    jerk = np.zeros((m - 2, m))
+    jerk[rows, rows + 1] = -1.0
+    jerk[rows, rows + 2] = 1.0
+    normal = displace.T @ displace + jerk_penalty * jerk.T @ jerk
+    out = integrate @ np.linalg.pinv(normal) @ displace.T
+    out.flags.writeable = False
+    return out
+
+
+def _fit_curvature(heading_change: np.ndarray, speed: np.ndarray, dt: float = DT) -> np.ndarray:
+    """Curvature profiles (K, m) from heading changes and fitted speeds (K, m).
+
+    nuPlan's fit: unknowns ``[kappa_0, kappa_rate_0 .. kappa_rate_{m-2}]``, heading changes
+    ``dt * v_j * kappa_j``, penalties 1e-2 on each curvature rate and 1e-10 on the initial
+    curvature. Written in the curvatures themselves (``kappa_rate_i = (kappa_{i+1} - kappa_i) /
+    dt``), its normal equations are tridiagonal; they are solved here by the Thomas algorithm,
+    vectorised over K (time-major arrays).
+    """
+    k, m = heading_change.shape
+    g = (speed * dt).T  # (m, K): heading change per unit curvature
+    rhs = g * heading_change.T
+    mu = _CURVATURE_RATE_PENALTY / dt**2
+    diag = g * g + 2.0 * mu
+    diag[0] -= mu
+    diag[-1] -= mu
+    diag[0] += _INITIAL_CURVATURE_PENALTY
+    c = np.empty((m, k))
+    r = np.empty((m, k))
+    c[0] = -mu / diag[0]
+    r[0] = rhs[0] / diag[0]
+    for j in range(1, m):
+        den = diag[j] + mu * c[j - 1]
+        c[j] = -mu / den
+        r[j] = (rhs[j] + mu * r[j - 1]) / den
+    kappa = np.empty((m, k))
+    kappa[-1] = r[-1]
+    for j in range(m - 2, -1, -1):
+        kappa[j] = r[j] - c[j] * kappa[j + 1]
+    return kappa.T
+
+
+def tracker_reference_profiles(poses) -> tuple[np.ndarray, np.ndarray]:
+    """The tracker's reference speed and curvature, (K, N-1) each, of poses (K, N, 3) at 0.1 s.
+
+    Regularised least squares as nuPlan's ``get_velocity_curvature_profiles_with_derivatives_
+    from_poses``: speeds from the displacements (jerk-penalised), then curvatures from the
+    heading changes given those speeds (curvature-rate-penalised).
+
+    >>> p = np.stack([np.arange(41) * 0.5, np.zeros(41), np.zeros(41)], 1)[None]   # 5 m/s, straight
+    >>> v, kappa = tracker_reference_profiles(p)
+    >>> bool(np.allclose(v, 5.0) and np.allclose(kappa, 0.0))
+    True
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    d = np.diff(poses, axis=1)
+    h = poses[:, :-1, 2]
+    along = d[..., 0] * np.cos(h) + d[..., 1] * np.sin(h)
+    speed = along @ _speed_fit_matrix(d.shape[1]).T
+    curvature = _fit_curvature(_principal(d[..., 2]), speed)
+    return speed, curvature
+
+
+def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, steer0=0.0) -> dict[str, np.ndarray]:
+    """Track (K, 41, 3) reference states with the LQR + kinematic bicycle.
+
+    The initial state (``v0, a0, vy0, ay0, steer0``) is a scalar for all trajectories or a (K,)
+    array, one per trajectory.
+
+    Returns (K, 41) arrays ``x, y, heading, v, vy, a, ay, steer, yaw_rate`` (rear-axle states,
+    t = 0 .. 4 s; ``v``/``a`` longitudinal, ``vy``/``ay`` lateral: the initial values at t=0 and
+    0 afterwards, as the bicycle model has no lateral motion) and ``cos_heading`` /
+    ``sin_heading`` (computed by the loop anyway, reused for the box geometry).
+    """
+    ref = np.asarray(ref, dtype=np.float64)
+    k, n = ref.shape[:2]
+    nh = _TRACK_HORIZON
+    speed_ref, kappa = tracker_reference_profiles(ref)  # (K, n-1)
+    # The lookahead index is clamped to the last profile entry and the curvature window is padded
+    # with that entry, as in the batch tracker.
+    kappa = np.concatenate([kappa, np.repeat(kappa[:, -1:], nh, axis=1)], axis=1)
+
+    # The lateral LQR rolls the error state [lateral, heading, steering] forward 10 steps with the
+    # velocity profile v_m = v + a_cmd*DT*m and the reference curvatures. Every term of that
+    # rollout is a quadratic form in (v, w = a_cmd*DT) with constant or per-step coefficients,
+    # precomputed here, so each simulation step is a handful of (K,) operations.
+    m = np.arange(nh, dtype=np.float64)
+    q = DT / WHEELBASE
+    s1, s2 = m.sum(), (m**2).sum()
+    t1, t2 = (m * (m - 1) / 2).sum(), (m * m * (m - 1) / 2).sum()
+    u1 = ((m - 1) * m * (2 * m - 1) / 6).sum()
+    u2 = (m * (m - 1) * m * (2 * m - 1) / 6).sum()
+    dn1, dn2 = nh * (nh - 1) / 2, (nh - 1) * nh * (2 * nh - 1) / 6  # D_N = q (v dn1 + w dn2)
+    # Windowed curvature sums: K0[m] = sum_{j<m} kappa_j, K1[m] = sum_{j<m} j kappa_j and their
+    # sums over m, as dot products of each 10-step window with fixed weights.
+    tri = (nh - 1) * nh / 2 - m * (m + 1) / 2  # sum_{m'=j+1}^{N-1} m'
+    weights = np.stack([nh - 1 - m, m * (nh - 1 - m), tri, m * tri, np.ones(nh), m], axis=1)
+    win = np.lib.stride_tricks.sliding_window_view(kappa, nh, axis=1)[:, : n - 1]  # (K, n-1, 10)
+    sums = np.ascontiguousarray((win @ weights).transpose(2, 1, 0))  # (6, n-1, K), time-major
+    p0, p12, p3 = sums[0], sums[1] + sums[2], sums[3]
+    k0n, k1n = sums[4], sums[5]
+    # Per step, the rollout terms are products of z = [v, w, v*v, v*w, w*w] with constant weights
+    # (one small matrix product, rows below) and with per-trajectory weights (per_step).
+    qa, qh = _Q_LAT[0], _Q_LAT[1]
+    to_lateral = np.array([0.0, 0.0, DT**2 * q * t1, DT**2 * q * (u1 + t2), DT**2 * q * u2])  # input -> lateral error
+    to_heading = np.array([DT * q * dn1, DT * q * dn2, 0.0, 0.0, 0.0])  # input -> heading error
+    lin_weights = np.stack([
+        [DT * nh, DT * s1, 0.0, 0.0, 0.0],  # DT * sum_m v_m (heading-error term of the lateral error)
+        [0.0, 0.0, DT * q * s1, DT * q * (t1 + s2), DT * q * t2],  # steering term of the lateral error
+        [q * nh, q * nh * (nh - 1) / 2, 0.0, 0.0, 0.0],  # steering term of the heading error
+        qa * to_lateral,
+        qh * to_heading,
+        to_lateral,
+        to_heading,
+    ])
+    per_step = -np.stack([DT * k0n, DT * k1n, DT**2 * p0, DT**2 * p12, DT**2 * p3], axis=1)  # (n-1, 5, K)
+    # Time-major reference arrays (rows are contiguous).
+    xr, yr = np.ascontiguousarray(ref[..., 0].T), np.ascontiguousarray(ref[..., 1].T)
+    hrt = np.ascontiguousarray(ref[..., 2].T)
+    ch, sh = np.cos(hrt), np.sin(hrt)
+    v_ref_t = np.ascontiguousarray(speed_ref[:, np.minimum(np.arange(n - 1) + nh, n - 2)].T)  # (n-1, K)
+    slow_ref = v_ref_t <= _STOP_V  # the stopping controller needs a slow reference (and a slow ego)
+    slow_any = slow_ref.any(axis=1)
+    b_lon = nh * DT
+    gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
+    alpha_a = DT / (DT + _TAU_ACC)
+    steer_step = DT * DT / (DT + _TAU_STEER)
+    yaw_step = DT / WHEELBASE
+    two_pi = 2 * np.pi
+
+    # States, time-major (n, K); each step writes row i + 1 in place.
+    keys = ("x", "y", "heading", "v", "a", "steer", "cos_heading", "sin_heading")
+    rows = {key: np.zeros((n, k)) for key in keys}
+    rows["v"][0], rows["a"][0], rows["steer"][0] = v0, a0, steer0
+    x, y, h, v, a, steer = (rows[key][0] for key in keys[:6])
+    z = np.empty((5, k))
+    for i in range(n - 1):
+        # Longitudinal: one-step LQR towards the reference speed 1 s ahead, or the stopper.
+        err = v_ref_t[i] - v
+        acc_cmd = gain_lon * err
+        stop = slow_ref[i] & (v <= _STOP_V) if slow_any[i] else None
+        if stop is not None:
+            acc_cmd[stop] = _STOP_GAIN * err[stop]
+        # Lateral: error state w.r.t. the reference pose at step i, rolled out 10 steps.
+        ey = ch[i] * (y - yr[i]) - sh[i] * (x - xr[i])
+        eh = h - hrt[i]
+        eh -= two_pi * np.rint(eh / two_pi)
+        z[0] = v
+        np.multiply(acc_cmd, DT, out=z[1])
+        np.multiply(v, v, out=z[2])
+        np.multiply(v, z[1], out=z[3])
+        np.multiply(z[1], z[1], out=z[4])
+        lin = lin_weights @ z
+        per = z * per_step[i]
+        x_ey = ey + eh * lin[0] + steer * lin[1] + (per[2] + per[3] + per[4])
+        x_eh = eh + steer * lin[2] + (per[0] + per[1])
+        x_eh -= two_pi * np.rint(x_eh / two_pi)
+        steer_rate_cmd = (lin[3] * x_ey + lin[4] * x_eh) / (lin[3] * lin[5] + lin[4] * lin[6] + _R_LAT)
+        if stop is not None:
+            steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
+        # Kinematic bicycle with first-order actuator lags, Euler step (old v, heading, steering).
+        v_dt = v * DT
+        x = np.add(x, v_dt * np.cos(h, out=rows["cos_heading"][i]), out=rows["x"][i + 1])
+        y = np.add(y, v_dt * np.sin(h, out=rows["sin_heading"][i]), out=rows["y"][i + 1])
+        h = np.add(h, yaw_step * v * np.tan(steer), out=rows["heading"][i + 1])  # unwrapped; wrapped on output
+        a = np.add(a, alpha_a * (acc_cmd - a), out=rows["a"][i + 1])
+        v = np.add(v, a * DT, out=rows["v"][i + 1])
+        steer = np.maximum(steer - steer_step * steer_rate_cmd, -_MAX_STEER)
+        steer = np.minimum(steer, _MAX_STEER, out=rows["steer"][i + 1])
+    np.cos(h, out=rows["cos_heading"][-1])
+    np.sin(h, out=rows["sin_heading"][-1])
+    out = {key: rows[key].T for key in keys}
+    out["yaw_rate"] = out["v"] * np.tan(out["steer"]) / WHEELBASE
+    out["heading"] = _principal(out["heading"])
+    out["vy"] = _initial_only(k, n, vy0)
+    out["ay"] = _initial_only(k, n, ay0)
+    return out
+
+
+def _initial_only(k: int, n: int, value) -> np.ndarray:
+    out = np.zeros((k, n))
+    out[:, 0] = value
+    return out
+
+
+def kinematics_from_poses(states: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, steer0=0.0) -> dict[str, np.ndarray]:
+    """``simulate=False``: the interpolated poses, speeds and accelerations by finite differences
+    (the yaw rate too, from the unwrapped headings)."""
+    k, n = states.shape[:2]
+    d = np.diff(states[..., :2], axis=1)
+    v = np.concatenate(
+        [np.broadcast_to(np.asarray(v0, dtype=np.float64).reshape(-1, 1), (k, 1)),
+         (d[..., 0] * np.cos(states[:, :-1, 2]) + d[..., 1] * np.sin(states[:, :-1, 2])) / DT],
+        axis=1,
+    )
+    a = np.gradient(v, DT, axis=1)
+    a[:, 0] = a0
+    yaw_rate = np.gradient(np.unwrap(states[..., 2], axis=1), DT, axis=1)
+    return {"x": states[..., 0], "y": states[..., 1], "heading": states[..., 2], "v": v, "a": a,
+            "vy": _initial_only(k, n, vy0), "ay": _initial_only(k, n, ay0), "yaw_rate": yaw_rate}
+
