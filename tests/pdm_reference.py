@@ -323,3 +323,255 @@ def score(scene, trajectories, simulate_states: bool = True) -> dict[str, np.nda
     res = {key: np.asarray(val) for key, val in out.items()}
     res["states"] = states[1:]
     return res
+
+
+# ============================================================================= NAVSIM v2 (EPDMS)
+# Restated from NAVSIM v2.2's pdm_scorer.py, pdm_comfort_metrics.py, scene_aggregator.py and
+# evaluate/pdm_score.py (with log_replay_traffic_agents.py): per-step loops, shapely polygons, the
+# comfort filters by explicit polynomial fits. Shares no code with laviplan.metrics.pdm.
+
+
+def _angular(states: np.ndarray):
+    """Yaw rate (the bicycle's v tan(steer) / L at every state) and yaw acceleration (its change
+    over the previous step; 0 at the first state, where NAVSIM reads the logged value)."""
+    w = states[:, VX] * np.tan(states[:, STEER]) / WHEELBASE
+    alpha = np.zeros_like(w)
+    for i in range(1, len(w)):
+        alpha[i] = (w[i] - w[i - 1]) / DT
+    return w, alpha
+
+
+def comfortable_v2(ax, ay, heading, w, alpha) -> bool:
+    """v2's ego_is_comfortable: acceleration window 8, jerk 8 then 15, yaw 5 (order 2 / 3),
+    longitudinal acceleration moved to the box centre (nuPlan's get_acceleration_shifted)."""
+    r8 = lambda v: np.round(v, 8)  # noqa: E731
+    center = (FRONT - (FRONT + REAR) / 2)
+    lon_c = ax + center * w**2 + center * alpha
+    h = np.unwrap(heading)
+    lon = r8(savgol(lon_c, 8, 2))
+    lat = r8(savgol(ay, 8, 2))
+    jerk = r8(savgol(r8(savgol(np.hypot(ax, ay), 8, 2)), 15, 2, 1, DT))
+    lon_jerk = r8(savgol(lon, 15, 2, 1, DT))
+    yaw_rate = r8(savgol(h, 5, 2, 1, DT))
+    yaw_acc = r8(savgol(h, 5, 3, 2, DT))
+    checks = [(lon > -4.05) & (lon < 2.40), np.abs(lat) < 4.89, np.abs(jerk) < 8.37, np.abs(lon_jerk) < 4.13,
+              np.abs(yaw_rate) < 0.95, np.abs(yaw_acc) < 1.93]
+    return bool(all(c.all() for c in checks))
+
+
+def history_samples(scene) -> np.ndarray | None:
+    """The human past trajectory sampled as NAVSIM's HC does: every 0.1 s from its start, the end
+    excluded and then the last sample dropped; columns [x, y, heading, ax, ay] (yaw rate 0)."""
+    if scene.history is None:
+        return None
+    rows = [r for r in scene.history.ego if r[0] < 0]
+    if not rows:
+        return None
+    now = [r for r in scene.history.ego if r[0] == 0]
+    ego = scene.ego
+    knots = np.array(rows + (now or [[0.0, 0.0, 0.0, 0.0, *ego.velocity, *ego.acceleration]]), dtype=float)
+    start, end = int(round(knots[0, 0] * 1e6)), int(round(knots[-1, 0] * 1e6))
+    times = [t / 1e6 for t in range(start, end, 100_000)][:-1]
+    out = []
+    for t in times:
+        j = max(i for i in range(len(knots) - 1) if knots[i, 0] <= t)
+        u = (t - knots[j, 0]) / (knots[j + 1, 0] - knots[j, 0])
+        lerp = lambda c: knots[j, c] + u * (knots[j + 1, c] - knots[j, c])  # noqa: B023, E731
+        dh = _wrap(knots[j + 1, 3] - knots[j, 3])
+        out.append([lerp(1), lerp(2), knots[j, 3] + u * dh, lerp(6), lerp(7)])
+    return np.array(out)
+
+
+def _route_lane_polys(scene):
+    flags = [lane.on_route for lane in scene.lanes]
+    lanes = list(scene.lanes) if all(f is None for f in flags) else [ln for ln in scene.lanes if ln.on_route]
+    return lanes
+
+
+def _score_proposals_v2(scene, states: np.ndarray, history) -> dict[str, np.ndarray]:
+    """One score_proposals call of v2's PDMScorer on simulated proposals (P, 41, 9)."""
+    p, n = states.shape[:2]
+    corners = np.zeros((p, n, 4, 2))
+    centers = np.zeros((p, n, 2))
+    for i in range(p):
+        for t in range(n):
+            corners[i, t], centers[i, t] = _ego_corners(states[i, t])
+    ego_polys = [[Polygon(corners[i, t]) for t in range(n)] for i in range(p)]
+    drivable = [Polygon(q) for q in scene.drivable_area] + [Polygon(q) for q in scene.intersections]
+    lanes = [Polygon(lane.polygon) for lane in scene.lanes]
+    route_lanes = [Polygon(lane.polygon) for lane in _route_lane_polys(scene)]
+    inters = [Polygon(q) for q in scene.intersections]
+
+    def inside(polys, pts):
+        return np.array([shapely.contains_xy(q, pts[:, 0], pts[:, 1]) for q in polys]).reshape(len(polys), -1)
+
+    def in_inter(pt):
+        return any(Point(*pt).within(q) for q in inters)
+
+    several = np.zeros((p, n), bool)
+    off_road = np.zeros((p, n), bool)
+    oncoming = np.zeros((p, n), bool)
+    for i in range(p):
+        for t in range(n):
+            if lanes:
+                in_lane = inside(lanes, corners[i, t])
+                several[i, t] = (in_lane.sum(-1) > 0).sum() > 1 and np.all(in_lane.sum(-1) != 4)
+            off_road[i, t] = (inside(drivable, corners[i, t]).sum(0) > 0).sum() < 4
+            oncoming[i, t] = not route_lanes or inside(route_lanes, centers[i, t][None]).sum() == 0
+
+    # Log replay: agents whose box touches the ego box at t = 0 are removed from every frame.
+    ego0 = Polygon(_ego_corners(np.zeros(9))[0])
+    agents = [a for a in scene.agents if not _box(*np.asarray(a.poses[0]), a.length, a.width).intersects(ego0)]
+    tracks = [np.asarray(a.poses, dtype=float) for a in agents]
+    agent_polys = [[_box(*tr[t], a.length, a.width) for a, tr in zip(agents, tracks)] for t in range(n)]
+    trees = [STRtree(polys) if polys else None for polys in agent_polys]
+    first_speed = [np.hypot(*(np.asarray(a.poses[1][:2]) - np.asarray(a.poses[0][:2]))) / DT for a in agents]
+    speeds = np.hypot(states[..., VX], states[..., VY])
+
+    nc = np.ones(p)
+    collided = [set() for _ in range(p)]
+    for t in range(n):
+        if trees[t] is None:
+            break
+        for i in range(p):
+            for j in trees[t].query(ego_polys[i][t], predicate="intersects"):
+                if j in collided[i]:
+                    continue
+                agent, poly = agents[j], agent_polys[t][j]
+                centroid = (poly.centroid.x, poly.centroid.y)
+                if speeds[i, t] <= 0.05:
+                    kind = "stopped_ego"
+                elif agent.type == "static" or first_speed[j] <= 0.05:
+                    kind = "stopped_track"
+                elif _angle(states[i, t, :3], centroid) > np.deg2rad(150):
+                    kind = "rear"
+                elif LineString([corners[i, t, 0], corners[i, t, 3]]).intersects(poly):
+                    kind = "front"
+                else:
+                    kind = "lateral"
+                if kind in ("front", "stopped_track") or (kind == "lateral" and (several[i, t] or off_road[i, t])):
+                    nc[i] = min(nc[i], 0.5 if agent.type == "static" else 0.0)
+                else:
+                    collided[i].add(j)
+    dac = (~off_road.any(1)).astype(float)
+
+    # Driving direction: off-route travel outside intersections over 1 s windows.
+    ddc = np.ones(p)
+    for i in range(p):
+        step = np.zeros(n)
+        for t in range(1, n):
+            if oncoming[i, t] and not in_inter(centers[i, t]):
+                step[t] = np.linalg.norm(centers[i, t] - centers[i, t - 1])
+        worst = max(step[max(0, t - 10):t + 1].sum() for t in range(n))
+        ddc[i] = 1.0 if worst < 2.0 else 0.5 if worst < 6.0 else 0.0
+
+    # Traffic lights: red on-route lanes as red-light objects of each frame.
+    lane_by_id = {lane.id: lane for lane in scene.lanes}
+    route_ids = {lane.id for lane in _route_lane_polys(scene)}
+    tlc = np.ones(p)
+    for t in range(n):
+        red = [Polygon(lane_by_id[tl.lane_id].polygon) for tl in scene.traffic_lights
+               if tl.lane_id in route_ids and tl.red[min(t // 5, 8)]]
+        for i in range(p):
+            if any(ego_polys[i][t].intersects(q) for q in red):
+                tlc[i] = 0.0
+
+    # TTC: ego steps 0 .. 31, projections 0, 0.3, 0.6, 0.9 s.
+    ttc = np.ones(p)
+    collided = [set() for _ in range(p)]
+    for t in range(32):
+        for s in (0, 3, 6, 9):
+            if trees[t + s] is None:
+                continue
+            for i in range(p):
+                shift = speeds[i, t] * s * DT * np.array([np.cos(states[i, t, H]), np.sin(states[i, t, H])])
+                for j in trees[t + s].query(Polygon(corners[i, t] + shift), predicate="intersects"):
+                    if j in collided[i] or speeds[i, t] < 5e-3:
+                        continue
+                    c = agent_polys[t + s][j].centroid
+                    ang = _angle(states[i, t, :3], (c.x, c.y))
+                    zone = several[i, t] or off_road[i, t] or any(Point(*states[i, t, :2]).within(q) for q in inters)
+                    if ang < np.deg2rad(30) or (zone and not ang > np.deg2rad(150)):
+                        ttc[i] = 0.0
+                    else:
+                        collided[i].add(j)
+
+    # Lane keeping: > 0.5 m from the route centerline for 20 counted steps in a row.
+    route = LineString(scene.route_array)
+    lk = np.ones(p)
+    for i in range(p):
+        run = 0
+        for t in range(n):
+            if in_inter(centers[i, t]):
+                continue
+            run = run + 1 if Point(*centers[i, t]).distance(route) > 0.5 else 0
+            if run >= 20:
+                lk[i] = 0.0
+                break
+
+    progress = np.array([max(route.project(Point(*centers[i, -1])) - route.project(Point(*centers[i, 0])), 0.0)
+                         for i in range(p)])
+    hc = np.ones(p)
+    if history is not None:
+        for i in range(p):
+            w, alpha = _angular(states[i])
+            hc[i] = float(comfortable_v2(np.concatenate([history[:, 3], states[i, :, AX]]),
+                                         np.concatenate([history[:, 4], states[i, :, AY]]),
+                                         np.concatenate([history[:, 2], states[i, :, H]]),
+                                         np.concatenate([np.zeros(len(history)), w]),
+                                         np.concatenate([np.zeros(len(history)), alpha])))
+    multi = nc * dac * ddc * tlc
+    masked = progress * multi
+    if masked.max() > 5.0:
+        ep = np.clip(progress / masked.max(), 0.0, 1.0)
+    else:
+        ep = np.ones(p)
+    return {"nc": nc, "dac": dac, "ddc": ddc, "tlc": tlc, "ep": ep, "ttc": ttc, "lk": lk, "hc": hc}
+
+
+def score_v2(scene, trajectories, human_filter: bool = True) -> dict[str, np.ndarray]:
+    """NAVSIM v2.2's one-stage EPDMS of each candidate, scored with the reference (EC left out)."""
+    ego = scene.ego
+    initial = np.zeros(9)
+    initial[VX], initial[VY] = ego.velocity
+    initial[AX], initial[AY] = ego.acceleration
+    initial[STEER] = ego.steering_angle
+    ref_states = simulate(interpolate(scene.reference_array), initial)
+    history = history_samples(scene)
+    human = None
+    if human_filter and scene.scene_type != "synthetic":
+        human_states = simulate(interpolate(scene.expert_array), initial)
+        human = {k: v[0] for k, v in _score_proposals_v2(scene, human_states[None], None).items()}
+    keys = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc")
+    out = {key: [] for key in keys + ("epdms",)}
+    states = []
+    for traj in trajectories:
+        cand = simulate(interpolate(traj), initial)
+        states.append(cand)
+        sc = {k: v[1] for k, v in _score_proposals_v2(scene, np.stack([ref_states, cand]), history).items()}
+        if human is not None:
+            for k in keys:
+                if human[k] == 0:
+                    sc[k] = 1.0
+        for k in keys:
+            out[k].append(sc[k])
+        out["epdms"].append(sc["nc"] * sc["dac"] * sc["ddc"] * sc["tlc"]
+                            * (5 * sc["ep"] + 5 * sc["ttc"] + 2 * sc["lk"] + 2 * sc["hc"]) / 14)
+    res = {k: np.asarray(v) for k, v in out.items()}
+    res["states"] = np.stack(states)
+    return res
+
+
+def extended_comfort(current: np.ndarray, previous: np.ndarray, gap_s: float) -> float:
+    """scene_aggregator's two-frame comfort of simulated states (41, 9) of two frames gap_s apart."""
+    o = round(gap_s / DT)
+    a, b = current[:-o], previous[o:]
+
+    def features(s):
+        r8 = lambda v: np.round(v, 8)  # noqa: E731
+        acc = r8(savgol(np.hypot(s[:, AX], s[:, AY]), 8, 2))
+        h = np.unwrap(s[:, H])
+        return [acc, r8(savgol(acc, 15, 2, 1, DT)), r8(savgol(h, 5, 2, 1, DT)), r8(savgol(h, 5, 2, 2, DT))]
+
+    bounds = (0.7, 0.5, 0.1, 0.1)
+    return float(all(np.sqrt(np.mean((fa - fb) ** 2)) <= bd for fa, fb, bd in zip(features(a), features(b), bounds)))

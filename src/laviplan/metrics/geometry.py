@@ -24,6 +24,7 @@ __all__ = [
     "agent_speeds_at",
     "polyline_project",
     "polyline_distance",
+    "polyline_within",
     "resample_polyline",
     "polyline_headings",
 ]
@@ -176,6 +177,40 @@ def polyline_distance(line, points):
     [2.0, 2.0, 5.0]
     """
     return np.sqrt(_closest_on_polyline(line, points)[2])
+
+
+def polyline_within(line, points, distance: float, chunk: int = 16):
+    """Is each point (M, 2) within ``distance`` of polyline ``line`` (S, 2)? (distance <= bound, as
+    shapely's ``dwithin``.) Segments are grouped in chunks of ``chunk``; a point is tested exactly
+    only against the chunks whose bounding box, grown by ``distance``, holds it.
+
+    >>> polyline_within([[0, 0], [10, 0], [10, 10]], [[5, 0.5], [5, 0.6], [10.4, 5]], 0.5).tolist()
+    [True, False, True]
+    """
+    line = np.asarray(line, dtype=np.float64)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    out = np.zeros(len(pts), dtype=bool)
+    n_seg = len(line) - 1
+    if len(pts) == 0 or n_seg < 1:
+        return out
+    starts = np.arange(0, n_seg, chunk)
+    idx = np.minimum(starts[:, None] + np.arange(chunk + 1)[None], n_seg)  # vertices of each chunk
+    verts = line[idx]  # (C, chunk + 1, 2)
+    lo, hi = verts.min(axis=1) - distance, verts.max(axis=1) + distance
+    inside = ((pts[:, None, 0] >= lo[None, :, 0]) & (pts[:, None, 0] <= hi[None, :, 0])
+              & (pts[:, None, 1] >= lo[None, :, 1]) & (pts[:, None, 1] <= hi[None, :, 1]))
+    pi, ci = np.nonzero(inside)
+    if pi.size == 0:
+        return out
+    a, b = verts[ci, :-1], verts[ci, 1:]  # (P, chunk, 2): repeated last vertices give 0-length segments
+    d = b - a
+    r = pts[pi, None, :] - a
+    seg2 = (d * d).sum(-1)
+    t = np.clip((r * d).sum(-1) / np.maximum(seg2, 1e-300), 0.0, 1.0)
+    e = r - t[..., None] * d
+    near = ((e * e).sum(-1) <= distance * distance).any(axis=1)
+    np.logical_or.at(out, pi, near)
+    return out
 
 
 def resample_polyline(line, step: float):

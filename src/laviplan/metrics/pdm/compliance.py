@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from laviplan.metrics.geometry import polyline_distance
+from laviplan.metrics.geometry import polyline_within
 from laviplan.metrics.pdm.constants import (
     DDC_BOUNDS,
     DDC_WINDOW,
@@ -98,8 +98,8 @@ def traffic_light_compliance(scene, corners: np.ndarray) -> np.ndarray:
 def lane_keeping(scene, centers: np.ndarray, in_intersection: np.ndarray) -> np.ndarray:
     """LK (K,): 0 when the box centre is more than 0.5 m from the route centerline for 20
     consecutive steps; steps with the centre in an intersection neither count nor reset the run."""
-    far = polyline_distance(scene.route_array, centers[..., :2].reshape(-1, 2)).reshape(centers.shape[:2])
-    far = far > LANE_KEEPING_DEVIATION
+    near = polyline_within(scene.route_array, centers[..., :2].reshape(-1, 2), LANE_KEEPING_DEVIATION)
+    far = ~near.reshape(centers.shape[:2])
     counted = far & ~in_intersection
     reset = ~far & ~in_intersection
     run_total = np.cumsum(counted, axis=1)
