@@ -3,13 +3,11 @@ scorer, comfort metrics, scene aggregator and evaluate/pdm_score.py)."""
 
 import numpy as np
 import pytest
-from test_pdms import T8, T41, agent, crowded_scene, random_candidates, road, traj, trajectory_kinds
 
 from laviplan.data.scenes import Scene
 from laviplan.metrics.pdm import score_scene, score_scenes
 from laviplan.metrics.pdm.comfort import extended_comfortable
-
-CENTER = 4.049 - (4.049 + 1.127) / 2  # rear axle -> box centre, 1.461 m
+from test_pdms import T8, agent, crowded_scene, random_candidates, road, traj, trajectory_kinds
 
 
 def edit(scene, **changes):
@@ -163,8 +161,8 @@ def test_ec_jerk_bound():
     0.5), acceleration RMS difference 2 s * 1.039 (< 0.7): 2 s = 0.49 passes, 0.51 fails."""
     for two_s, ec in ((0.49, 1.0), (0.51, 0.0)):
         s = two_s / 2
-        cur_a, _ = shifted(lambda t: 1.0 + s * (t - 1.75))
-        _, prev_a = shifted(lambda t: 1.0 - s * (t - 1.75))
+        cur_a, _ = shifted(lambda t, s=s: 1.0 + s * (t - 1.75))
+        _, prev_a = shifted(lambda t, s=s: 1.0 - s * (t - 1.75))
         cur, prev = plans(cur_a, prev_a)
         assert extended_comfortable(cur, prev, 5)[0] == ec
 
@@ -184,7 +182,7 @@ def test_ec_yaw_acceleration_bound():
     5), and between -q and q near it. q = 0.099: RMS <= 0.099 passes; q = 0.12: RMS >= 0.12 *
     (31 / 36) ** 0.5 = 0.111 fails (bound 0.1)."""
     for q, ec in ((0.099, 1.0), (0.12, 0.0)):
-        def heading(t):
+        def heading(t, q=q):
             u = t - 1.75
             return np.where(u < 0, 0.5 * q * (u + 0.875) ** 2, q * 0.875**2 - 0.5 * q * (u - 0.875) ** 2)
         cur_h, _ = shifted(heading)
