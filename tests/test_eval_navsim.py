@@ -70,3 +70,43 @@ def test_non_finite_prediction_exits_2_naming_the_token(scenes_file, tmp_path):
     preds = write_preds(tmp_path / "nan.jsonl", [ok, bad])  # json writes NaN, which json reads back
     res = CliRunner().invoke(app, ["eval", "navsim", "--scenes", str(scenes_file), "--predictions", str(preds)])
     assert res.exit_code == 2 and "token 'second'" in res.output and "finite" in res.output
+
+
+def run_file(tmp_path, gaps_us=(0, 500_000, 1_100_000)):
+    """Three frames of one drive: b follows a 0.5 s after it, c follows b 0.6 s after (too far
+    apart for EC)."""
+    frames = []
+    for name, ts, prev in zip("abc", gaps_us, (None, "a", "b")):
+        d = example_scene_dict() | {"token": name, "log_name": "log0", "timestamp_us": ts, "prev_token": prev}
+        frames.append(d)
+    write_scenes(tmp_path / "run.jsonl", frames)
+    return tmp_path / "run.jsonl"
+
+
+def test_epdms_pairs_consecutive_frames_for_extended_comfort(tmp_path):
+    path = run_file(tmp_path)
+    m = evaluate_navsim(path, planner="expert", metric="epdms", output=tmp_path / "o")
+    assert m["count"] == 3 and m["ec_count"] == 1 and m["ec"] == 1.0 and m["epdms"] == 1.0
+    rows = [json.loads(x) for x in (tmp_path / "o" / "scenes.jsonl").read_text().splitlines()]
+    assert [r["ec"] for r in rows] == [None, 1.0, None]
+    # b brakes to a stop while a kept 5 m/s: their plans disagree (EC 0); b's EPDMS takes EC in.
+    preds = write_preds(tmp_path / "p.jsonl", [
+        {"token": "a", "trajectory": example_scene_dict()["expert"]},
+        {"token": "b", "trajectory": [[0.0, 0.0, 0.0]] * 8},
+        {"token": "c", "trajectory": example_scene_dict()["expert"]}])
+    evaluate_navsim(path, preds, metric="epdms", output=tmp_path / "o2")
+    b = [json.loads(x) for x in (tmp_path / "o2" / "scenes.jsonl").read_text().splitlines()][1]
+    weighted = 5 * b["ep"] + 5 * b["ttc"] + 2 * b["lk"] + 2 * b["hc"] + 2 * b["ec"]
+    assert b["ec"] == 0.0 and b["epdms"] == pytest.approx(b["nc"] * b["dac"] * b["ddc"] * b["tlc"] * weighted / 16)
+
+
+def test_epdms_cli_table_and_bad_pairs(tmp_path):
+    path = run_file(tmp_path)
+    res = CliRunner().invoke(app, ["eval", "navsim", "--scenes", str(path), "--planner", "stop", "--metric", "epdms"])
+    assert res.exit_code == 0, res.output
+    assert "EPDMS" in res.output and "  DDC |" in res.output and "EC over the 1 with a previous frame" in res.output
+    bad = run_file(tmp_path, gaps_us=(0, 0, 500_000))
+    res = CliRunner().invoke(app, ["eval", "navsim", "--scenes", str(bad), "--planner", "stop", "--metric", "epdms"])
+    assert res.exit_code == 2 and "scene 'b'" in res.output and "not after" in res.output
+    res = CliRunner().invoke(app, ["eval", "navsim", "--scenes", str(path), "--planner", "stop", "--metric", "cdms"])
+    assert res.exit_code == 2 and "unknown metric 'cdms'" in res.output

@@ -397,3 +397,13 @@ def test_v2_equals_the_restatement_on_1000_trajectories():
     n, fired = compare_with_restatement(cases)
     assert n >= 1000
     assert all(v >= 5 for v in fired.values()), fired  # every rule decided some trajectories
+
+
+def test_the_pdms_reward_takes_the_version():
+    from laviplan.rewards.diffusion import get_trajectory_reward
+
+    s, t = human_case("lk")
+    batch = np.stack([t, np.full((8, 3), np.nan)])
+    epdms = score_scene(s, t[None], version="v2", invalid="fail")["epdms"][0]
+    assert get_trajectory_reward("pdms")(s, batch, version="v2").tolist() == [epdms, 0.0]
+    assert get_trajectory_reward("pdms")(s, batch).tolist() == [score_scene(s, t[None])["pdms"][0], 0.0]

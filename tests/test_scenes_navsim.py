@@ -336,3 +336,87 @@ def test_converted_lanes_make_several_lanes_fire():
     roadblock_as_lane = {"id": "rb1", "polygon": d["drivable_area"][0], "centerline": [[-40, 1.75], [30, 1.75]]}
     old = Scene.model_validate(d | {"lanes": d["lanes"] + [roadblock_as_lane]})
     assert score_scene(old, change[None], simulate=False)["nc"][0] == 1.0
+
+
+# --------------------------------------------------------------------------- NAVSIM v2 fields
+
+
+class PastTrajectory:
+    """The ego's past (InterpolatedTrajectory of EgoStates): ``end_time`` (t = 0) and
+    ``get_state_at_time``; the ego did 8 m/s straight along its heading, braking at 0.5 m/s^2."""
+
+    def __init__(self, t0_us):
+        self._t0 = t0_us
+
+    @property
+    def end_time(self):
+        return TimePoint(self._t0)
+
+    def get_state_at_time(self, time_point):
+        t = (time_point.time_us - self._t0) / 1e6
+        assert -1.5 <= t <= 0.0
+        return EgoState(StateSE2(*to_global(8 * t - 0.25 * t**2, 0.0)), vel=(8.0 - 0.5 * t, 0.0), acc=(-0.5, 0.0))
+
+
+class SceneFrameType(Enum):
+    """navsim/common/enums.py: SceneFrameType."""
+
+    ORIGINAL = 0
+    SYNTHETIC = 1
+
+
+@dataclass
+class HumanTrajectory:
+    """navsim/common/dataclasses.py: Trajectory, ``poses`` (8, 3) in the ego frame."""
+
+    poses: np.ndarray
+
+
+def standin_cache_v2(t0_us=1_600_000_000_000_000):
+    """The v1.1 stand-in plus v2's fields, with the light of connector lc1 red from t = 1 s (a
+    red-light pseudo-object ``red_light_lc1`` in the observation from step 10 on)."""
+    cache = standin_cache()
+    for i, occ in enumerate(cache.observation._occupancy_maps):
+        if i >= 10:
+            poly = global_poly(rect(30, 44, -1.75, 1.75))
+            occ._tokens.append("red_light_lc1")
+            occ._geometries.append(poly)
+            occ._token_to_idx["red_light_lc1"] = len(occ._tokens) - 1
+    cache.route_lane_ids = ["lane1", "lc1"]
+    cache.log_name = "log-7"
+    cache.timepoint = TimePoint(t0_us)
+    cache.scene_type = SceneFrameType.ORIGINAL
+    cache.past_human_trajectory = PastTrajectory(t0_us)
+    cache.human_trajectory = HumanTrajectory(np.stack([7.5 * T8, np.zeros(8), np.zeros(8)], 1))
+    return cache
+
+
+def test_convert_v2_metric_cache_fields():
+    from laviplan.data.scenes import Scene
+    from laviplan.metrics.pdm import score_scene
+
+    scene = Scene.model_validate(nv.convert_metric_cache(standin_cache_v2(), "tok"))
+    lanes = {lane.id: lane for lane in scene.lanes}
+    assert (lanes["lane1"].on_route, lanes["lane2"].on_route, lanes["lc1"].on_route) == (True, False, True)
+    assert (lanes["lane1"].kind, lanes["lc1"].kind) == ("lane", "lane_connector")
+    assert [(tl.lane_id, tl.red) for tl in scene.traffic_lights] == [("lc1", [False, False] + [True] * 7)]
+    assert "red_light_lc1" not in {a.id for a in scene.agents}
+    assert (scene.log_name, scene.timestamp_us, scene.scene_type) == ("log-7", 1_600_000_000_000_000, "original")
+    # History rows at -1.5, -1.0, -0.5 s: x = 8 t - 0.25 t^2 along the ego heading, v = 8 - 0.5 t.
+    rows = np.asarray(scene.history.ego)
+    assert np.allclose(rows[:, 0], [-1.5, -1.0, -0.5]) and np.allclose(rows[:, 1], [-12.5625, -8.25, -4.0625])
+    assert np.allclose(rows[:, 2:4], 0, atol=1e-9) and np.allclose(rows[:, 4], [8.75, 8.5, 8.25])
+    assert np.allclose(rows[:, 6], -0.5)
+    assert np.allclose(scene.expert_array[:, 0], 7.5 * T8)  # the human, not PDM-Closed
+    # The ego at 8 m/s reaches the red connector (x >= 30 - 4.049) within 4 s: TLC 0.
+    r = score_scene(scene, scene.reference_array[None], version="v2", human_filter=False)
+    assert r["tlc"][0] == 0.0
+
+
+def test_link_frames_pairs_frames_of_one_log():
+    frames = [{"token": "a", "log_name": "L", "timestamp_us": 0},
+              {"token": "b", "log_name": "L", "timestamp_us": 500_000},
+              {"token": "c", "log_name": "M", "timestamp_us": 1_000_000},
+              {"token": "d", "log_name": "L", "timestamp_us": 1_060_000},
+              {"token": "e", "log_name": "L", "timestamp_us": 1_500_000, "scene_type": "synthetic"}]
+    assert [f.get("prev_token") for f in nv.link_frames(frames)] == [None, "a", None, None, None]

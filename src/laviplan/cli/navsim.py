@@ -37,8 +37,12 @@ def eval_navsim(
     no_simulate: bool = typer.Option(
         False, "--no-simulate", help="score the 10 Hz interpolation directly (no LQR + bicycle tracking)"
     ),
+    metric: str = typer.Option(
+        "pdms", "--metric", help="pdms (NAVSIM v1.1: NC, DAC, TTC, EP, C) or epdms (NAVSIM v2: also DDC, TLC, LK, "
+        "HC, and EC between consecutive frames paired by prev_token; one-stage mean)"
+    ),
 ) -> None:
-    """Score trajectories with the NAVSIM-v1.1-style PDM score (NC, DAC, TTC, EP, comfort, PDMS).
+    """Score trajectories with the NAVSIM-style PDM score: v1.1's PDMS or, with --metric epdms, v2's EPDMS.
 
     Give --predictions FILE or --planner NAME. Prints the paper's NAVSIM table; with --output
     writes metrics.json (means and count) and scenes.jsonl (per-scene scores).
@@ -51,8 +55,9 @@ def eval_navsim(
     if predictions is None and planners and (heads or len(planners) > 1 or split is not None):
         from laviplan.eval.planner import evaluate_planners, format_rows
 
-        if no_simulate:
-            raise ConfigError("--no-simulate is only available with --predictions or one built-in --planner")
+        if no_simulate or metric != "pdms":
+            raise ConfigError("--no-simulate and --metric epdms are only available with --predictions or one "
+                              "built-in --planner")
         rows = evaluate_planners(scenes, planners, advice=advice, output=output, split=split)
         typer.echo(format_rows(rows))
         if output is not None:
@@ -61,7 +66,8 @@ def eval_navsim(
     if advice != "expert":
         raise ConfigError("--advice applies to diffusion heads (--planner DIR) only")
     planner = planners[0] if planners else None
-    metrics = evaluate_navsim(scenes, predictions, planner, output, simulate=not no_simulate, progress=True)
+    metrics = evaluate_navsim(scenes, predictions, planner, output, simulate=not no_simulate, progress=True,
+                              metric=metric)
     name = planner or (predictions.stem if predictions else "predictions")
     typer.echo(format_table(metrics, name))
     if output is not None:

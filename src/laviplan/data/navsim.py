@@ -30,6 +30,20 @@ What is taken from a metric cache (one per scene token), as NAVSIM v1.1 defines 
   (``scene.get_future_trajectory(8)``), else the PDM-Closed trajectory.
 
 The driving command comes from the devkit scene's ego status when given, else ``unknown``.
+
+NAVSIM v2 fields (for EPDMS), filled where the cache has them:
+
+- ``lanes[].on_route``: the lane's token is in ``route_lane_ids``; ``lanes[].kind``: LANE ->
+  ``lane``, LANE_CONNECTOR -> ``lane_connector``;
+- ``traffic_lights``: the observation's red-light pseudo-objects (tokens ``red_light_<lane
+  connector id>``, only on-route connectors), read at steps 0, 5, .., 40 (t = 0, 0.5, .., 4 s);
+- ``log_name``, ``timestamp_us`` (``timepoint``), ``scene_type`` (``SceneFrameType`` name);
+- ``history.ego``: ``past_human_trajectory`` at -1.5, -1.0, -0.5 s before its end (t = 0): the
+  rear-axle pose in the scene frame and the rear-axle velocity and acceleration (the ego's own
+  frame at that time, as nuPlan's dynamic car state);
+- the expert: ``human_trajectory.poses`` when no devkit scene is given;
+- ``prev_token``: :func:`link_frames` links each frame to the previous one of its log (original
+  frames, sorted by time, at most 0.55 s apart), as NAVSIM's one-stage run pairs frames.
 """
 
 from __future__ import annotations
@@ -50,6 +64,7 @@ __all__ = [
     "agent_tracks",
     "convert_metric_cache",
     "convert_cache_dir",
+    "link_frames",
 ]
 
 _COMMANDS = ("left", "straight", "right", "unknown")
@@ -59,6 +74,9 @@ _DRIVABLE_LAYERS = ("ROADBLOCK", "DRIVABLE_AREA", "CARPARK_AREA")
 _INTERSECTION_LAYER = "INTERSECTION"
 _RED_LIGHT = "red_light"  # PDMObservation's token prefix of red-light pseudo-objects
 _N_STEPS = 41
+_LIGHT_STEPS = range(0, _N_STEPS, 5)  # t = 0, 0.5, .., 4 s
+_HISTORY_S = (-1.5, -1.0, -0.5)
+_MAX_GAP_S = 0.55
 
 
 def navsim_available() -> bool:
@@ -207,7 +225,7 @@ def _agents(obs, origin) -> list[dict[str, Any]]:
     ]
 
 
-def _map_polygons(dmap, origin) -> tuple[list, list, list]:
+def _map_polygons(dmap, origin, route_ids=()) -> tuple[list, list, list]:
     drivable, lanes, intersections = [], [], []
     seen: dict[str, int] = {}
     for tok, layer in zip(dmap.tokens, dmap.map_types):
@@ -218,7 +236,9 @@ def _map_polygons(dmap, origin) -> tuple[list, list, list]:
             if name in _LANE_LAYERS:
                 lane_id = str(tok) if str(tok) not in seen else f"{tok}#{seen[str(tok)]}"
                 seen[str(tok)] = seen.get(str(tok), 0) + 1
-                lanes.append({"id": lane_id, "polygon": ring.tolist(), "centerline": _lane_centerline(ring)})
+                lanes.append({"id": lane_id, "polygon": ring.tolist(), "centerline": _lane_centerline(ring),
+                              "on_route": str(tok) in route_ids,
+                              "kind": "lane" if name == "LANE" else "lane_connector"})
             elif name == _INTERSECTION_LAYER:
                 intersections.append(ring.tolist())
                 drivable.append(ring.tolist())
@@ -233,7 +253,8 @@ def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[st
     origin = _xyh(ego.rear_axle)
     vel = ego.dynamic_car_state.rear_axle_velocity_2d
     acc = ego.dynamic_car_state.rear_axle_acceleration_2d
-    drivable, lanes, intersections = _map_polygons(cache.drivable_area_map, origin)
+    route_ids = {str(t) for t in getattr(cache, "route_lane_ids", None) or []}
+    drivable, lanes, intersections = _map_polygons(cache.drivable_area_map, origin, route_ids)
     route = to_local(np.array([_xyh(s)[:2] for s in cache.centerline.discrete_path]), origin)
     t0 = cache.trajectory.start_time  # a nuPlan TimePoint
     reference = np.asarray([
@@ -247,9 +268,11 @@ def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[st
         onehot = np.asarray(status.driving_command)
         if onehot.size == 4 and onehot.max() > 0:
             command = _COMMANDS[int(np.argmax(onehot))]
+    elif getattr(cache, "human_trajectory", None) is not None:
+        expert = np.asarray(cache.human_trajectory.poses, dtype=np.float64)[:8]
     else:
         expert = reference
-    return {
+    scene = {
         "token": token,
         "dt": 0.1,
         "horizon": 4.0,
@@ -264,6 +287,62 @@ def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[st
         "expert": expert.tolist(),
         "reference": reference.tolist(),
     }
+    scene.update(_v2_fields(cache, origin, lanes))
+    return scene
+
+
+def _v2_fields(cache, origin, lanes: list[dict]) -> dict[str, Any]:
+    """The NAVSIM v2 fields a metric cache carries (see the module docstring); absent ones are left out."""
+    out: dict[str, Any] = {}
+    lane_ids = {lane["id"] for lane in lanes}
+    red: dict[str, list[bool]] = {}
+    for i, step in enumerate(_LIGHT_STEPS):
+        for tok in cache.observation[step].tokens:
+            if str(tok).startswith(_RED_LIGHT + "_"):
+                lane = str(tok)[len(_RED_LIGHT) + 1:]
+                if lane in lane_ids:
+                    red.setdefault(lane, [False] * len(_LIGHT_STEPS))[i] = True
+    if red:
+        out["traffic_lights"] = [{"lane_id": lane, "red": flags} for lane, flags in sorted(red.items())]
+    if getattr(cache, "log_name", None) is not None:
+        out["log_name"] = str(cache.log_name)
+    if getattr(cache, "timepoint", None) is not None:
+        out["timestamp_us"] = int(cache.timepoint.time_us)
+    if getattr(cache, "scene_type", None) is not None:
+        out["scene_type"] = str(getattr(cache.scene_type, "name", cache.scene_type)).lower()
+    past = getattr(cache, "past_human_trajectory", None)
+    if past is not None:
+        end = past.end_time
+        rows = []
+        for dt in _HISTORY_S:
+            state = past.get_state_at_time(type(end)(int(end.time_us + dt * 1e6)))
+            x, y, h = to_local(_xyh(state.rear_axle), origin)
+            vel = state.dynamic_car_state.rear_axle_velocity_2d
+            acc = state.dynamic_car_state.rear_axle_acceleration_2d
+            rows.append([dt, float(x), float(y), float(h), float(vel.x), float(vel.y), float(acc.x), float(acc.y)])
+        out["history"] = {"ego": rows, "agents": {}}
+    return out
+
+
+def link_frames(scenes: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Set ``prev_token`` on scene dicts: within each ``log_name``, original frames sorted by
+    ``timestamp_us`` are linked to the one before when at most 0.55 s apart (NAVSIM's one-stage
+    pairing for the two-frame extended comfort). Scenes without both fields are left as they are.
+
+    >>> s = [{"token": t, "log_name": "l", "timestamp_us": us} for t, us in (("b", 500_000), ("a", 0), ("c", 1_100_000))]
+    >>> [x.get("prev_token") for x in link_frames(s)]
+    ['a', None, None]
+    """
+    by_log: dict[str, list[dict[str, Any]]] = {}
+    for s in scenes:
+        if s.get("log_name") is not None and s.get("timestamp_us") is not None and s.get("scene_type") != "synthetic":
+            by_log.setdefault(s["log_name"], []).append(s)
+    for frames in by_log.values():
+        frames.sort(key=lambda f: f["timestamp_us"])
+        for prev, cur in zip(frames, frames[1:]):
+            if 0 < (cur["timestamp_us"] - prev["timestamp_us"]) / 1e6 <= _MAX_GAP_S:
+                cur["prev_token"] = prev["token"]
+    return scenes
 
 
 def convert_cache_dir(cache_dir: str | os.PathLike, out: str | os.PathLike, tokens: Iterable[str] | None = None,
@@ -280,4 +359,4 @@ def convert_cache_dir(cache_dir: str | os.PathLike, out: str | os.PathLike, toke
     for tok in chosen:
         devkit_scene = scene_loader.get_scene_from_token(tok) if scene_loader is not None else None
         scenes.append(convert_metric_cache(loader.get_from_token(tok), tok, devkit_scene))
-    return write_scenes(out, scenes)
+    return write_scenes(out, link_frames(scenes))

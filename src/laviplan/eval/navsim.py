@@ -1,5 +1,12 @@
 """``laviplan eval navsim``: PDM scores of planner predictions (or built-in baselines) on BEV scenes.
 
+``metric="pdms"`` (default) scores NAVSIM v1.1's PDMS; ``metric="epdms"`` NAVSIM v2's EPDMS
+(restated from NAVSIM v2.2's source, :mod:`laviplan.metrics.pdm`). For EPDMS, frames whose
+``prev_token`` is in the run at a gap of at most 0.55 s also get the two-frame extended comfort
+(EC) from the two simulated plans; the others are scored without it (weights 14 instead of 16).
+The one-stage mean of EPDMS over frames is the headline; EC's mean is over the paired frames.
+NAVSIM v2's two-stage pseudo closed loop needs its synthetic follow-up scenes and is out of scope.
+
 Predictions are JSONL lines ``{"token": str, "trajectory": [[x, y, heading] x 8]}`` (ego frame at
 t=0, poses at 0.5 .. 4 s). Every scene needs exactly one prediction: a missing or extra token, or a trajectory of the
 wrong shape, is a :class:`~laviplan.config.ConfigError` that names the token.
@@ -19,9 +26,12 @@ import numpy as np
 
 from laviplan.config import ConfigError, iter_jsonl, write_json_atomic, write_text_atomic
 
-__all__ = ["PLANNERS", "METRIC_KEYS", "baseline_trajectory", "read_predictions", "evaluate_navsim", "format_table"]
+__all__ = ["PLANNERS", "METRICS", "METRIC_KEYS", "EPDMS_KEYS", "baseline_trajectory", "read_predictions",
+           "evaluate_navsim", "format_table"]
 
 METRIC_KEYS = ("nc", "dac", "ttc", "ep", "c", "pdms")
+EPDMS_KEYS = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec", "epdms")
+METRICS = {"pdms": ("v1.1", METRIC_KEYS), "epdms": ("v2", EPDMS_KEYS)}
 PLANNERS = ("expert", "constant_velocity", "stop")
 
 
@@ -75,17 +85,21 @@ def evaluate_navsim(
     output: str | os.PathLike | None = None,
     simulate: bool = True,
     progress: bool = False,
+    metric: str = "pdms",
 ) -> dict[str, Any]:
-    """Score every scene; returns ``{"count", "nc", ..., "pdms"}`` (means), writes files if ``output``.
+    """Score every scene; returns the means of the metric's sub-scores and ``count`` (for EPDMS
+    also ``ec_count``, the frames with a predecessor), and writes files if ``output``.
 
     ``output/metrics.json`` holds the means and count; ``output/scenes.jsonl`` one line per scene
-    with its token and the six scores.
+    with its token and its scores (EC null where a frame has no predecessor).
     """
-    from tqdm import tqdm
-
     from laviplan.data.scenes import SceneError, read_scenes
-    from laviplan.metrics.pdms import score_scene
+    from laviplan.metrics.pdm import extended_comfort_over_run, score_scenes
+    from laviplan.metrics.pdm.aggregation import V2_MULTIPLIERS, epdms_from_subscores
 
+    if metric not in METRICS:
+        raise ConfigError(f"unknown metric '{metric}' (choose from {', '.join(METRICS)})")
+    version, keys = METRICS[metric]
     if (predictions is None) == (planner is None):
         raise ConfigError("give exactly one of --predictions or --planner")
     try:
@@ -98,25 +112,60 @@ def evaluate_navsim(
         preds = read_predictions(predictions, [s.token for s in scenes])
     else:
         preds = {s.token: baseline_trajectory(s, planner) for s in scenes}
-    rows = []
-    for s in tqdm(scenes, desc="eval navsim", disable=not progress):
-        r = score_scene(s, preds[s.token][None], simulate=simulate)
-        rows.append({"token": s.token, **{k: float(r[k][0]) for k in METRIC_KEYS}})
-    metrics: dict[str, Any] = {k: float(np.mean([r[k] for r in rows])) for k in METRIC_KEYS}
+    results = []
+    batch = 64
+    for start in _progress(range(0, len(scenes), batch), progress, len(scenes), batch):
+        part = scenes[start:start + batch]
+        results += score_scenes(part, [preds[s.token][None] for s in part], simulate=simulate,
+                                details=metric == "epdms", version=version)
+    rows = [{"token": s.token, **{k: float(r[k][0]) for k in keys}} for s, r in zip(scenes, results)]
+    metrics: dict[str, Any] = {}
+    if metric == "epdms":
+        plans = {s.token: {"a": r["acceleration"][0], "ay": r["lateral_acceleration"][0],
+                           "heading": r["states"][0, :, 2]} for s, r in zip(scenes, results)}
+        try:
+            ec = extended_comfort_over_run(scenes, plans)
+        except ValueError as exc:
+            raise ConfigError(f"{scenes_path}: {exc}") from None
+        for row in rows:
+            row["ec"] = ec.get(row["token"], float("nan"))
+            row["epdms"] = float(epdms_from_subscores(*(row[k] for k in V2_MULTIPLIERS), ep=row["ep"],
+                                                      ttc=row["ttc"], lk=row["lk"], hc=row["hc"], ec=row["ec"]))
+        metrics["ec_count"] = len(ec)
+    for k in keys:
+        vals = [r[k] for r in rows if not np.isnan(r[k])]
+        metrics[k] = float(np.mean(vals)) if vals else float("nan")
     metrics["count"] = len(rows)
+    metrics["metric"] = metric
     metrics["source"] = str(predictions) if predictions is not None else f"planner:{planner}"
     metrics["simulate"] = simulate
     if output is not None:
         out = Path(output)
         write_json_atomic(out / "metrics.json", metrics)
-        write_text_atomic(out / "scenes.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
+        lines = [json.dumps({k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in r.items()})
+                 for r in rows]
+        write_text_atomic(out / "scenes.jsonl", "".join(line + "\n" for line in lines))
     return metrics
 
 
+def _progress(it, show: bool, total: int, step: int):
+    from tqdm import tqdm
+
+    return tqdm(it, desc="eval navsim", disable=not show, total=-(-total // step), unit="batch")
+
+
 def format_table(metrics: dict[str, Any], name: str = "method") -> str:
-    """The paper's NAVSIM table layout: Method | NC | DAC | TTC | Comf. | EP | PDMS (percent)."""
-    head = f"| {'Method':<24} | {'NC':>5} | {'DAC':>5} | {'TTC':>5} | {'Comf.':>5} | {'EP':>5} | {'PDMS':>5} |"
-    sep = "|" + "-" * 26 + "|" + "|".join(["-" * 7] * 6) + "|"
-    vals = [metrics[k] * 100 for k in ("nc", "dac", "ttc", "c", "ep", "pdms")]
-    row = f"| {name[:24]:<24} | " + " | ".join(f"{v:5.1f}" for v in vals) + " |"
-    return "\n".join([head, sep, row, f"({metrics['count']} scenes)"])
+    """The NAVSIM table (percent): for PDMS the paper's Method | NC | DAC | TTC | Comf. | EP | PDMS;
+    for EPDMS Method | NC | DAC | DDC | TLC | EP | TTC | LK | HC | EC | EPDMS."""
+    if metrics.get("metric", "pdms") == "epdms":
+        cols = [("NC", "nc"), ("DAC", "dac"), ("DDC", "ddc"), ("TLC", "tlc"), ("EP", "ep"), ("TTC", "ttc"),
+                ("LK", "lk"), ("HC", "hc"), ("EC", "ec"), ("EPDMS", "epdms")]
+        foot = f"({metrics['count']} scenes; EC over the {metrics.get('ec_count', 0)} with a previous frame)"
+    else:
+        cols = [("NC", "nc"), ("DAC", "dac"), ("TTC", "ttc"), ("Comf.", "c"), ("EP", "ep"), ("PDMS", "pdms")]
+        foot = f"({metrics['count']} scenes)"
+    head = f"| {'Method':<24} | " + " | ".join(f"{c:>5}" for c, _ in cols) + " |"
+    sep = "|" + "-" * 26 + "|" + "|".join(["-" * 7] * len(cols)) + "|"
+    vals = [metrics[k] * 100 for _, k in cols]
+    row = f"| {name[:24]:<24} | " + " | ".join("    -" if np.isnan(v) else f"{v:5.1f}" for v in vals) + " |"
+    return "\n".join([head, sep, row, foot])

@@ -156,12 +156,12 @@ def score_planner(scenes: Sequence[Any], trajectories: np.ndarray, advice: Seque
     """Means of ``nc, dac, ttc, ep, c, pdms``, ``collision_rate`` (share of scenes with an at-fault
     collision, NC < 1), ``alignment`` (share whose trajectory's primitive equals the advice, when
     given) and per-scene rows."""
-    from laviplan.metrics.pdms import score_scene
+    from laviplan.metrics.pdm import score_scenes
     from laviplan.rewards.diffusion import scene_alignment_reward
 
     rows = []
-    for i, sc in enumerate(scenes):
-        s = score_scene(sc, trajectories[i : i + 1])
+    scored = score_scenes(list(scenes), [trajectories[i : i + 1] for i in range(len(scenes))])
+    for i, (sc, s) in enumerate(zip(scenes, scored)):
         row = {"token": str(sc.token), **{k: float(s[k][0]) for k in PDMS_KEYS}}
         if advice is not None and advice[i] is not None:
             row["aligned"] = float(scene_alignment_reward(sc, trajectories[i : i + 1], advice[i])[0])

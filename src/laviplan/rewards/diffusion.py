@@ -186,15 +186,19 @@ def scene_safety_reward(scene, trajectories, advice=None, **params) -> np.ndarra
     return out
 
 
-def scene_pdms_reward(scene, trajectories, advice=None, simulate: bool = True, **params) -> np.ndarray:
-    """The optional PDMS reward: the scene's PDM score of each trajectory (the project's scorer).
+def scene_pdms_reward(scene, trajectories, advice=None, simulate: bool = True, version: str = "v1.1",
+                      **params) -> np.ndarray:
+    """The optional PDMS reward: the scene's PDM score of each trajectory (the project's scorer):
+    NAVSIM v1.1's PDMS, or with ``version="v2"`` v2's one-stage EPDMS.
 
     A candidate that is not (8, 3) or holds NaN or inf scores 0 (the scorer's ``invalid="fail"``);
     the call never raises for such input.
     """
-    from laviplan.metrics.pdms import score_scene
+    from laviplan.metrics.pdm import score_scene
 
-    return np.asarray(score_scene(scene, trajectories, simulate=simulate, invalid="fail")["pdms"], dtype=np.float64)
+    key = "pdms" if version == "v1.1" else "epdms"
+    res = score_scene(scene, trajectories, simulate=simulate, invalid="fail", version=version)
+    return np.asarray(res[key], dtype=np.float64)
 
 
 TrajectoryReward = Callable[..., np.ndarray]

@@ -359,7 +359,7 @@ class SceneRewarder:
             ("align", w.align, {}),
             ("safe", w.safe, {}),
             ("smooth", w.smooth, {"jerk_scale": w.jerk_scale}),
-            ("pdms", w.pdms, {"simulate": w.pdms_simulate}),
+            ("pdms", w.pdms, {"simulate": w.pdms_simulate, "version": w.pdms_version}),
         ):
             if name == "pdms" and weight == 0:
                 continue

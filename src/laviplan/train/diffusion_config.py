@@ -70,6 +70,7 @@ class RewardWeights(StrictModel):
     pdms: float = Field(0.0, description="w4: the PDM score itself (optional; slower)")
     jerk_scale: float = Field(8.37, gt=0.0, description="jerk scale of r_smooth (m/s^3; NAVSIM comfort bound)")
     pdms_simulate: bool = Field(True, description="score the pdms reward on LQR-tracked states")
+    pdms_version: Literal["v1.1", "v2"] = Field("v1.1", description="the pdms reward: NAVSIM v1.1 PDMS or v2 EPDMS")
 
     @model_validator(mode="after")
     def _some_weight(self) -> "RewardWeights":

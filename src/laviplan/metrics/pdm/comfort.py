@@ -126,17 +126,22 @@ def comfortable(states: dict[str, np.ndarray]) -> np.ndarray:
     return _within_bounds(comfort_metrics(states))
 
 
+def _yaw_acceleration(yaw_rate: np.ndarray, dt: float) -> np.ndarray:
+    """The bicycle's yaw acceleration: the yaw rate's change over the previous step, 0 at the first
+    state (where NAVSIM reads the logged value, which the schema does not hold)."""
+    alpha = np.zeros_like(yaw_rate)
+    alpha[..., 1:] = np.diff(yaw_rate, axis=-1) / dt
+    return alpha
+
+
 def _v2_signals(states: dict[str, np.ndarray], dt: float) -> dict[str, np.ndarray]:
     """v2's six signals: acceleration window 8, jerk 8 then 15, longitudinal at the box centre.
 
-    ``states`` holds ``a``, ``ay``, ``heading`` and ``yaw_rate`` (K, T); the yaw acceleration is the
-    yaw rate's change over the previous step (0 at the first state), as the bicycle model sets it.
+    ``states`` holds ``a``, ``ay``, ``heading``, ``yaw_rate`` and ``yaw_acc`` (K, T).
     """
     ax = np.asarray(states["a"], dtype=np.float64)
     w = np.asarray(states["yaw_rate"], dtype=np.float64)
-    alpha = np.zeros_like(w)
-    alpha[..., 1:] = np.diff(w, axis=-1) / dt
-    lon = ax + CENTER_OFFSET * (w * w + alpha)
+    lon = ax + CENTER_OFFSET * (w * w + np.asarray(states["yaw_acc"], dtype=np.float64))
     return _signals(ax, _lateral(states, ax), np.asarray(states["heading"], dtype=np.float64), lon, 8, 15, dt)
 
 
@@ -174,12 +179,13 @@ def history_comfortable(states: dict[str, np.ndarray], history: np.ndarray | Non
         return np.zeros(0)
     h = np.asarray(history, dtype=np.float64)
 
-    def padded(key, col):
-        val = np.asarray(states[key], dtype=np.float64)
-        return np.concatenate([np.broadcast_to(h[:, col], (k, len(h))), val], axis=1)
+    def padded(past, val):
+        return np.concatenate([np.broadcast_to(past, (k, len(h))), np.asarray(val, dtype=np.float64)], axis=1)
 
-    full = {"a": padded("a", 4), "ay": padded("ay", 5), "heading": padded("heading", 3),
-            "yaw_rate": padded("yaw_rate", 6)}
+    w = np.asarray(states["yaw_rate"], dtype=np.float64)
+    full = {"a": padded(h[:, 4], states["a"]), "ay": padded(h[:, 5], states["ay"]),
+            "heading": padded(h[:, 3], states["heading"]), "yaw_rate": padded(h[:, 6], w),
+            "yaw_acc": padded(np.zeros(len(h)), _yaw_acceleration(w, dt))}
     return _within_bounds(_v2_signals(full, dt))
 
 
