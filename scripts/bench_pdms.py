@@ -1,16 +1,18 @@
-"""Throughput of the PDM scorer (``laviplan.metrics.pdms.score_scene``, simulate: true), one core.
+"""Throughput of the PDM scorers (``laviplan.metrics.pdm``, simulate on), v1.1 PDMS and v2 EPDMS, one core.
 
-Usage: python scripts/bench_pdms.py [--scenes 100] [--k 256] [--seed 0]
+Usage: python scripts/bench_pdms.py [--scenes 32] [--seed 0]
 
-Scenes come from the synth-bev generator. Each scene gets K candidate trajectories (the expert
-with random speed scaling, lateral offsets, swerves and braking) scored in one batched call. The
-same-run baseline is the same scorer called once per trajectory (on the first 5 scenes), which is
-how NAVSIM's scorer is usually driven. The process is pinned to one core; rates are given per
-second of that process's CPU time (what one core delivers, whatever else shares the machine) and
-per second of wall time. NAVSIM v1.1's own scorer, measured by the team on a 2-core machine on
-hand-built scenes of this schema, managed about 65 trajectories/s one call per trajectory and
-320-420/s with 256 variants of one scene simulated together; the ratio to those figures is
-printed too. Target: >= 5,000 trajectories/s per core.
+Scenes come from the synth-bev generator; each gets candidates perturbed from its expert (speed
+scaling, lateral offsets, swerves, braking). For each version the same run measures, in
+trajectories per second of this process's CPU time (pinned to one core):
+
+- K = 1: one ``score_scene`` call per trajectory (how NAVSIM's scorer is usually driven): the
+  baseline of every ratio below;
+- K = 8 (a GRPO group) and K = 256: one ``score_scene`` call per scene, and all scenes' groups in
+  one ``score_scenes`` call (the batch API);
+- the multi-scene batch: 64 scenes x 8 candidates in one call (a NAVSIM-scale GRPO step).
+
+Targets (v1.1, per core-second): K = 8 at least 10,000/s and K = 256 at least 50,000/s.
 """
 
 from __future__ import annotations
@@ -27,10 +29,9 @@ import numpy as np  # noqa: E402
 
 from laviplan.data.scenes import Scene  # noqa: E402
 from laviplan.data.synth.bev import generate_scenes  # noqa: E402
-from laviplan.metrics.pdms import score_scene  # noqa: E402
+from laviplan.metrics.pdm import score_scene, score_scenes  # noqa: E402
 
-NAVSIM_BATCHED = (320.0, 420.0)
-NAVSIM_SINGLE = 65.0
+TARGETS = {8: 10_000.0, 256: 50_000.0}
 
 
 def candidates(scene: Scene, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -47,47 +48,53 @@ def candidates(scene: Scene, k: int, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
+def rate(fn, n: int) -> float:
+    c0 = time.process_time()
+    fn()
+    return n / (time.process_time() - c0)
+
+
+def bench(version: str, scenes: list, rng: np.random.Generator) -> None:
+    few = scenes[:4]
+    single = [candidates(s, 16, rng) for s in few]
+    base = rate(lambda: [score_scene(s, t[None], version=version) for s, c in zip(few, single) for t in c],
+                sum(len(c) for c in single))
+    print(f"{version}: K=1, one call per trajectory (baseline): {base:,.0f}/s")
+    for k, n_scenes in ((8, len(scenes)), (256, max(2, len(scenes) // 4))):
+        part = scenes[:n_scenes]
+        cands = [candidates(s, k, rng) for s in part]
+        n = n_scenes * k
+        per_scene = rate(lambda: [score_scene(s, c, version=version) for s, c in zip(part, cands)], n)
+        batch = rate(lambda: score_scenes(part, cands, version=version), n)
+        line = (f"{version}: K={k}: one call per scene {per_scene:,.0f}/s ({per_scene / base:.1f}x), "
+                f"all {n_scenes} scenes in one call {batch:,.0f}/s ({batch / base:.1f}x)")
+        if version == "v1.1":
+            best = max(per_scene, batch)
+            line += f"; target {TARGETS[k]:,.0f}/s " + ("met" if best >= TARGETS[k] else "NOT met")
+        print(line)
+    grpo = (scenes * 2)[:64]
+    cands = [candidates(s, 8, rng) for s in grpo]
+    batch = rate(lambda: score_scenes(grpo, cands, version=version), 64 * 8)
+    loop = rate(lambda: [score_scene(s, c, version=version) for s, c in zip(grpo, cands)], 64 * 8)
+    print(f"{version}: multi-scene batch, 64 scenes x 8 in one call: {batch:,.0f}/s ({batch / base:.1f}x; "
+          f"{batch / loop:.1f}x the per-scene loop's {loop:,.0f}/s; {64 * 8 / batch * 1e3:.0f} ms per GRPO step)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", type=int, default=100)
-    ap.add_argument("--k", type=int, default=256)
+    ap.add_argument("--scenes", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-
     dicts, _ = generate_scenes(args.scenes, seed=args.seed)
     scenes = [Scene.model_validate(d) for d in dicts]
     rng = np.random.default_rng(args.seed)
-    cands = [candidates(s, args.k, rng) for s in scenes]
-    score_scene(scenes[0], cands[0][:4])  # warm caches (shapely preparation, filter matrices)
-
-    t0, c0 = time.perf_counter(), time.process_time()
-    results = [score_scene(s, c, simulate=True) for s, c in zip(scenes, cands)]
-    batched, batched_cpu = time.perf_counter() - t0, time.process_time() - c0
-    n = args.scenes * args.k
-    rate, rate_wall = n / batched_cpu, n / batched
-
-    few = scenes[:5]
-    t0, c0 = time.perf_counter(), time.process_time()
-    for s, c in zip(few, cands):
-        for traj in c:
-            score_scene(s, traj[None], simulate=True)
-    single_rate = len(few) * args.k / (time.process_time() - c0)
-    single_rate_wall = len(few) * args.k / (time.perf_counter() - t0)
-
-    pdms = np.concatenate([r["pdms"] for r in results])
-    expert = np.array([r["pdms"][0] for r in results])
-    print(f"scenes {args.scenes}, K={args.k}, simulate=True, one core")
-    print(f"batched score_scene: {rate:,.0f} trajectories/s per core ({batched_cpu / args.scenes * 1e3:.1f} ms "
-          f"CPU per scene; {rate_wall:,.0f}/s wall)")
-    print(f"same-run baseline, one call per trajectory: {single_rate:,.0f} trajectories/s per core "
-          f"({single_rate_wall:,.0f}/s wall) -> batched is {rate / single_rate:.1f}x")
-    print(f"vs NAVSIM v1.1 batched ({NAVSIM_BATCHED[0]:.0f}-{NAVSIM_BATCHED[1]:.0f}/s): "
-          f"{rate / NAVSIM_BATCHED[1]:.0f}x-{rate / NAVSIM_BATCHED[0]:.0f}x; "
-          f"vs NAVSIM one call per trajectory ({NAVSIM_SINGLE:.0f}/s): {rate / NAVSIM_SINGLE:.0f}x")
-    print(f"mean PDMS of the candidates {pdms.mean():.3f}; of the experts {expert.mean():.4f}")
-    print("target >= 5,000 trajectories/s per core:", "met" if rate >= 5000 else "NOT met")
+    for version in ("v1.1", "v2"):  # warm the per-scene caches (prepared polygons, filter matrices)
+        score_scenes(scenes, [candidates(s, 64, rng) for s in scenes], version=version)
+    print(f"{args.scenes} synth-bev scenes, simulate on, one core, rates per second of CPU time")
+    for version in ("v1.1", "v2"):
+        bench(version, scenes, rng)
 
 
 if __name__ == "__main__":

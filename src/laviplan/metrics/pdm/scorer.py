@@ -186,8 +186,8 @@ def _score_block(scene, k: int, part: dict, version: str, drop_initial: bool, hu
         keep = ~initial_contacts(scene, ag) if drop_initial else np.ones(len(scene.agents), dtype=bool)
         nc, collision_step = no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off_road)
         ttc = time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road, cos_h, sin_h, n_eval)
-    start = polyline_project(scene.route_array, centers[0, 0, :2])[0]
-    progress = np.clip(polyline_project(scene.route_array, centers[:, -1, :2]) - start, 0.0, None)
+    along = polyline_project(scene.route_array, np.concatenate([centers[:1, 0, :2], centers[:, -1, :2]]))
+    progress = np.clip(along[1:] - along[0], 0.0, None)
     res: dict[str, Any] = {"states": poses[:k], "speed": speed[:k], "acceleration": st["a"][:k],
                            "lateral_acceleration": st["ay"][:k], "collision_step": collision_step[:k],
                            "progress": progress[:k], "off_road": off_road[:k], "reference_states": poses[k]}
