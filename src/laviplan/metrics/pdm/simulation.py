@@ -165,30 +165,16 @@ def _fit_curvature(heading_change: np.ndarray, speed: np.ndarray, dt: float = DT
     nuPlan's fit: unknowns ``[kappa_0, kappa_rate_0 .. kappa_rate_{m-2}]``, heading changes
     ``dt * v_j * kappa_j``, penalties 1e-2 on each curvature rate and 1e-10 on the initial
     curvature. Written in the curvatures themselves (``kappa_rate_i = (kappa_{i+1} - kappa_i) /
-    dt``), its normal equations are tridiagonal; they are solved here by the Thomas algorithm,
-    vectorised over K (time-major arrays).
+    dt``), its normal equations are tridiagonal; they are solved by the Thomas algorithm, one
+    compiled pass per trajectory.
     """
-    k, m = heading_change.shape
-    g = (speed * dt).T  # (m, K): heading change per unit curvature
-    rhs = g * heading_change.T
-    mu = _CURVATURE_RATE_PENALTY / dt**2
-    diag = g * g + 2.0 * mu
-    diag[0] -= mu
-    diag[-1] -= mu
-    diag[0] += _INITIAL_CURVATURE_PENALTY
-    c = np.empty((m, k))
-    r = np.empty((m, k))
-    c[0] = -mu / diag[0]
-    r[0] = rhs[0] / diag[0]
-    for j in range(1, m):
-        den = diag[j] + mu * c[j - 1]
-        c[j] = -mu / den
-        r[j] = (rhs[j] + mu * r[j - 1]) / den
-    kappa = np.empty((m, k))
-    kappa[-1] = r[-1]
-    for j in range(m - 2, -1, -1):
-        kappa[j] = r[j] - c[j] * kappa[j + 1]
-    return kappa.T
+    from laviplan.metrics.pdm._tracker_kernel import solve_curvature
+
+    out = np.empty(heading_change.shape)
+    solve_curvature(np.ascontiguousarray(heading_change, dtype=np.float64),
+                    np.ascontiguousarray(speed, dtype=np.float64), float(dt), _CURVATURE_RATE_PENALTY / dt**2,
+                    _INITIAL_CURVATURE_PENALTY, out)
+    return out
 
 
 def tracker_reference_profiles(poses) -> tuple[np.ndarray, np.ndarray]:
@@ -245,13 +231,9 @@ def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, stee
     # Windowed curvature sums: K0[m] = sum_{j<m} kappa_j, K1[m] = sum_{j<m} j kappa_j and their
     # sums over m, as dot products of each 10-step window with fixed weights.
     tri = (nh - 1) * nh / 2 - m * (m + 1) / 2  # sum_{m'=j+1}^{N-1} m'
-    weights = np.stack([nh - 1 - m, m * (nh - 1 - m), tri, m * tri, np.ones(nh), m], axis=1)
-    win = np.lib.stride_tricks.sliding_window_view(kappa, nh, axis=1)[:, : n - 1]  # (K, n-1, 10)
-    sums = np.ascontiguousarray((win @ weights).transpose(2, 1, 0))  # (6, n-1, K), time-major
-    p0, p12, p3 = sums[0], sums[1] + sums[2], sums[3]
-    k0n, k1n = sums[4], sums[5]
+    window_weights = np.stack([nh - 1 - m, m * (nh - 1 - m), tri, m * tri, np.ones(nh), m], axis=1)
     # Per step, the rollout terms are products of z = [v, w, v*v, v*w, w*w] with constant weights
-    # (one small matrix product, rows below) and with per-trajectory weights (per_step).
+    # (the rows below) and with per-trajectory weights from the windowed sums.
     qa, qh = _Q_LAT[0], _Q_LAT[1]
     to_lateral = np.array([0.0, 0.0, DT**2 * q * t1, DT**2 * q * (u1 + t2), DT**2 * q * u2])  # input -> lateral error
     to_heading = np.array([DT * q * dn1, DT * q * dn2, 0.0, 0.0, 0.0])  # input -> heading error
@@ -264,63 +246,28 @@ def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, stee
         to_lateral,
         to_heading,
     ])
-    per_step = -np.stack([DT * k0n, DT * k1n, DT**2 * p0, DT**2 * p12, DT**2 * p3], axis=1)  # (n-1, 5, K)
-    # Time-major reference arrays (rows are contiguous).
-    xr, yr = np.ascontiguousarray(ref[..., 0].T), np.ascontiguousarray(ref[..., 1].T)
-    hrt = np.ascontiguousarray(ref[..., 2].T)
-    ch, sh = np.cos(hrt), np.sin(hrt)
-    v_ref_t = np.ascontiguousarray(speed_ref[:, np.minimum(np.arange(n - 1) + nh, n - 2)].T)  # (n-1, K)
-    slow_ref = v_ref_t <= _STOP_V  # the stopping controller needs a slow reference (and a slow ego)
-    slow_any = slow_ref.any(axis=1)
     b_lon = nh * DT
-    gain_lon = (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON)
-    alpha_a = DT / (DT + _TAU_ACC)
-    steer_step = DT * DT / (DT + _TAU_STEER)
-    yaw_step = DT / WHEELBASE
-    two_pi = 2 * np.pi
+    params = np.array([
+        DT,
+        (b_lon * _Q_LON) / (b_lon**2 * _Q_LON + _R_LON),  # longitudinal LQR gain
+        _STOP_GAIN, _STOP_V,
+        DT / (DT + _TAU_ACC),  # acceleration lag
+        DT * DT / (DT + _TAU_STEER),  # steering lag (per unit steering-rate command)
+        DT / WHEELBASE, _R_LAT, _MAX_STEER,
+    ])
 
-    # States, time-major (n, K); each step writes row i + 1 in place.
+    # The recurrence itself: one compiled pass per trajectory and step (the longitudinal LQR
+    # towards the fitted speed 1 s ahead or the stopping controller; the lateral LQR on the error
+    # state w.r.t. the reference pose at the step, rolled out 10 steps; the kinematic bicycle
+    # with first-order actuator lags, one Euler step from the old speed, heading and steering).
+    from laviplan.metrics.pdm._tracker_kernel import track
+
+    bcast = [np.ascontiguousarray(np.broadcast_to(np.asarray(val, dtype=np.float64), (k,))) for val in (v0, a0, steer0)]
+    states = np.empty((8, k, n))
+    track(np.ascontiguousarray(ref), np.ascontiguousarray(speed_ref), np.ascontiguousarray(kappa),
+          window_weights, lin_weights, *bcast, params, states)
     keys = ("x", "y", "heading", "v", "a", "steer", "cos_heading", "sin_heading")
-    rows = {key: np.zeros((n, k)) for key in keys}
-    rows["v"][0], rows["a"][0], rows["steer"][0] = v0, a0, steer0
-    x, y, h, v, a, steer = (rows[key][0] for key in keys[:6])
-    z = np.empty((5, k))
-    for i in range(n - 1):
-        # Longitudinal: one-step LQR towards the reference speed 1 s ahead, or the stopper.
-        err = v_ref_t[i] - v
-        acc_cmd = gain_lon * err
-        stop = slow_ref[i] & (v <= _STOP_V) if slow_any[i] else None
-        if stop is not None:
-            acc_cmd[stop] = _STOP_GAIN * err[stop]
-        # Lateral: error state w.r.t. the reference pose at step i, rolled out 10 steps.
-        ey = ch[i] * (y - yr[i]) - sh[i] * (x - xr[i])
-        eh = h - hrt[i]
-        eh -= two_pi * np.rint(eh / two_pi)
-        z[0] = v
-        np.multiply(acc_cmd, DT, out=z[1])
-        np.multiply(v, v, out=z[2])
-        np.multiply(v, z[1], out=z[3])
-        np.multiply(z[1], z[1], out=z[4])
-        lin = lin_weights @ z
-        per = z * per_step[i]
-        x_ey = ey + eh * lin[0] + steer * lin[1] + (per[2] + per[3] + per[4])
-        x_eh = eh + steer * lin[2] + (per[0] + per[1])
-        x_eh -= two_pi * np.rint(x_eh / two_pi)
-        steer_rate_cmd = (lin[3] * x_ey + lin[4] * x_eh) / (lin[3] * lin[5] + lin[4] * lin[6] + _R_LAT)
-        if stop is not None:
-            steer_rate_cmd[stop] = 0.0  # the stopping controller does not steer (sign folded below)
-        # Kinematic bicycle with first-order actuator lags, Euler step (old v, heading, steering).
-        v_dt = v * DT
-        x = np.add(x, v_dt * np.cos(h, out=rows["cos_heading"][i]), out=rows["x"][i + 1])
-        y = np.add(y, v_dt * np.sin(h, out=rows["sin_heading"][i]), out=rows["y"][i + 1])
-        h = np.add(h, yaw_step * v * np.tan(steer), out=rows["heading"][i + 1])  # unwrapped; wrapped on output
-        a = np.add(a, alpha_a * (acc_cmd - a), out=rows["a"][i + 1])
-        v = np.add(v, a * DT, out=rows["v"][i + 1])
-        steer = np.maximum(steer - steer_step * steer_rate_cmd, -_MAX_STEER)
-        steer = np.minimum(steer, _MAX_STEER, out=rows["steer"][i + 1])
-    np.cos(h, out=rows["cos_heading"][-1])
-    np.sin(h, out=rows["sin_heading"][-1])
-    out = {key: rows[key].T for key in keys}
+    out = dict(zip(keys, states))
     out["yaw_rate"] = out["v"] * np.tan(out["steer"]) / WHEELBASE
     out["heading"] = _principal(out["heading"])
     out["vy"] = _initial_only(k, n, vy0)
