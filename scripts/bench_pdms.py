@@ -64,8 +64,8 @@ def bench(version: str, scenes: list, rng: np.random.Generator) -> None:
         part = scenes[:n_scenes]
         cands = [candidates(s, k, rng) for s in part]
         n = n_scenes * k
-        per_scene = rate(lambda: [score_scene(s, c, version=version) for s, c in zip(part, cands)], n)
-        batch = rate(lambda: score_scenes(part, cands, version=version), n)
+        per_scene = rate(lambda p=part, c=cands: [score_scene(s, x, version=version) for s, x in zip(p, c)], n)
+        batch = rate(lambda p=part, c=cands: score_scenes(p, c, version=version), n)
         line = (f"{version}: K={k}: one call per scene {per_scene:,.0f}/s ({per_scene / base:.1f}x), "
                 f"all {n_scenes} scenes in one call {batch:,.0f}/s ({batch / base:.1f}x)")
         if version == "v1.1":

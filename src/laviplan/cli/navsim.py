@@ -1,5 +1,5 @@
-"""NAVSIM commands: ``eval navsim`` (the PDM score and the advisor -> planner table) and
-``data convert-navsim`` (a NAVSIM v1.1 metric cache -> scene JSONL)."""
+"""NAVSIM commands: ``eval navsim`` (the PDM scores and the advisor -> planner table) and
+``data convert-navsim`` (a NAVSIM metric cache -> scene JSONL)."""
 
 from __future__ import annotations
 
@@ -76,13 +76,15 @@ def eval_navsim(
 
 @exits_on_config_error
 def convert_navsim(
-    metric_cache: Path = typer.Option(..., "--metric-cache", help="NAVSIM v1.1 metric cache folder"),
+    metric_cache: Path = typer.Option(..., "--metric-cache", help="NAVSIM metric cache folder (v1.1, or v2 for EPDMS fields)"),
     out: Path = typer.Option(..., "--out", help="output scenes JSONL"),
     token: Optional[list[str]] = typer.Option(None, "--token", help="convert only these tokens (repeatable)"),
 ) -> None:
-    """Convert a NAVSIM v1.1 metric cache into our BEV scene JSONL (needs the navsim devkit;
-    see data_cards/navsim.md). The expert is then the PDM-Closed trajectory; use
-    laviplan.data.navsim.convert_cache_dir with a devkit SceneLoader for the human future."""
+    """Convert a NAVSIM metric cache into our BEV scene JSONL (needs the navsim devkit; see
+    data_cards/navsim.md). A v2 cache also fills the EPDMS fields (on-route lanes, red lights, log,
+    timestamps, history) and the expert is its human trajectory; a v1.1 cache's expert is the
+    PDM-Closed trajectory (use laviplan.data.navsim.convert_cache_dir with a devkit SceneLoader
+    for the human future)."""
     from laviplan.config import ConfigError
     from laviplan.data.navsim import convert_cache_dir
 

@@ -209,7 +209,7 @@ def polyline_within(line, points, distance: float, chunk: int = 16):
     t = np.clip((r * d).sum(-1) / np.maximum(seg2, 1e-300), 0.0, 1.0)
     e = r - t[..., None] * d
     near = ((e * e).sum(-1) <= distance * distance).any(axis=1)
-    np.logical_or.at(out, pi, near)
+    out[pi[near]] = True
     return out
 
 
