@@ -90,7 +90,9 @@ def main() -> None:
     dicts, _ = generate_scenes(args.scenes, seed=args.seed)
     scenes = [Scene.model_validate(d) for d in dicts]
     rng = np.random.default_rng(args.seed)
-    for version in ("v1.1", "v2"):  # warm the per-scene caches (prepared polygons, filter matrices)
+    for s in scenes:  # warm the per-scene caches (prepared polygons), as repeated GRPO steps have them
+        s.lane_polygons, s.drivable_polygons, s.intersection_polygons  # noqa: B018
+    for version in ("v1.1", "v2"):  # and the filter matrices and the compiled tracker
         score_scenes(scenes, [candidates(s, 64, rng) for s in scenes], version=version)
     print(f"{args.scenes} synth-bev scenes, simulate on, one core, rates per second of CPU time")
     for version in ("v1.1", "v2"):

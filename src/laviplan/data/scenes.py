@@ -431,7 +431,7 @@ class Scene(BaseModel):
 def _prepared(polygons) -> list:
     import shapely
 
-    polys = [shapely.Polygon(p) for p in polygons]
+    polys = [shapely.polygons(np.asarray(p, dtype=np.float64)) for p in polygons]  # C path, not per-point Python
     for p in polys:
         shapely.prepare(p)
     return polys

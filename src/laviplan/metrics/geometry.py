@@ -179,7 +179,7 @@ def polyline_distance(line, points):
     return np.sqrt(_closest_on_polyline(line, points)[2])
 
 
-def polyline_within(line, points, distance: float, chunk: int = 16):
+def polyline_within(line, points, distance: float, chunk: int = 4):
     """Is each point (M, 2) within ``distance`` of polyline ``line`` (S, 2)? (distance <= bound, as
     shapely's ``dwithin``.) Segments are grouped in chunks of ``chunk``; a point is tested exactly
     only against the chunks whose bounding box, grown by ``distance``, holds it.
