@@ -1,5 +1,5 @@
-"""NAVSIM commands: ``eval navsim`` (the PDM score and the advisor -> planner table) and
-``data convert-navsim`` (a NAVSIM v1.1 metric cache -> scene JSONL)."""
+"""NAVSIM commands: ``eval navsim`` (the PDM scores and the advisor -> planner table) and
+``data convert-navsim`` (a NAVSIM metric cache -> scene JSONL)."""
 
 from __future__ import annotations
 
@@ -38,8 +38,12 @@ def eval_navsim(
         False, "--no-simulate", help="score the 10 Hz interpolation directly (no LQR + bicycle tracking)"
     ),
     threads: Optional[int] = typer.Option(None, "--threads", min=1, help=THREADS_HELP),
+    metric: str = typer.Option(
+        "pdms", "--metric", help="pdms (NAVSIM v1.1: NC, DAC, TTC, EP, C) or epdms (NAVSIM v2: also DDC, TLC, LK, "
+        "HC, and EC between consecutive frames paired by prev_token; one-stage mean)"
+    ),
 ) -> None:
-    """Score trajectories with the NAVSIM-v1.1-style PDM score (NC, DAC, TTC, EP, comfort, PDMS).
+    """Score trajectories with the NAVSIM-style PDM score: v1.1's PDMS or, with --metric epdms, v2's EPDMS.
 
     Give --predictions FILE or --planner NAME. Prints the paper's NAVSIM table; with --output
     writes metrics.json (means and count) and scenes.jsonl (per-scene scores).
@@ -53,8 +57,9 @@ def eval_navsim(
     if predictions is None and planners and (heads or len(planners) > 1 or split is not None):
         from laviplan.eval.planner import evaluate_planners, format_rows
 
-        if no_simulate:
-            raise ConfigError("--no-simulate is only available with --predictions or one built-in --planner")
+        if no_simulate or metric != "pdms":
+            raise ConfigError("--no-simulate and --metric epdms are only available with --predictions or one "
+                              "built-in --planner")
         rows = evaluate_planners(scenes, planners, advice=advice, output=output, split=split)
         typer.echo(format_rows(rows))
         if output is not None:
@@ -63,7 +68,8 @@ def eval_navsim(
     if advice != "expert":
         raise ConfigError("--advice applies to diffusion heads (--planner DIR) only")
     planner = planners[0] if planners else None
-    metrics = evaluate_navsim(scenes, predictions, planner, output, simulate=not no_simulate, progress=True)
+    metrics = evaluate_navsim(scenes, predictions, planner, output, simulate=not no_simulate, progress=True,
+                              metric=metric)
     name = planner or (predictions.stem if predictions else "predictions")
     typer.echo(format_table(metrics, name))
     if output is not None:
@@ -72,13 +78,15 @@ def eval_navsim(
 
 @exits_on_config_error
 def convert_navsim(
-    metric_cache: Path = typer.Option(..., "--metric-cache", help="NAVSIM v1.1 metric cache folder"),
+    metric_cache: Path = typer.Option(..., "--metric-cache", help="NAVSIM metric cache folder (v1.1, or v2 for EPDMS fields)"),
     out: Path = typer.Option(..., "--out", help="output scenes JSONL"),
     token: Optional[list[str]] = typer.Option(None, "--token", help="convert only these tokens (repeatable)"),
 ) -> None:
-    """Convert a NAVSIM v1.1 metric cache into our BEV scene JSONL (needs the navsim devkit;
-    see data_cards/navsim.md). The expert is then the PDM-Closed trajectory; use
-    laviplan.data.navsim.convert_cache_dir with a devkit SceneLoader for the human future."""
+    """Convert a NAVSIM metric cache into our BEV scene JSONL (needs the navsim devkit; see
+    data_cards/navsim.md). A v2 cache also fills the EPDMS fields (on-route lanes, red lights, log,
+    timestamps, history) and the expert is its human trajectory; a v1.1 cache's expert is the
+    PDM-Closed trajectory (use laviplan.data.navsim.convert_cache_dir with a devkit SceneLoader
+    for the human future)."""
     from laviplan.config import ConfigError
     from laviplan.data.navsim import convert_cache_dir
 
