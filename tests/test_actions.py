@@ -7,9 +7,11 @@ from laviplan.actions import (
     ClassifyRules,
     Direction,
     Speed,
+    classify_on_route,
     classify_trajectory,
     format_action,
     parse_action,
+    route_offset,
 )
 
 T = np.arange(1, 9) * 0.5
@@ -78,3 +80,40 @@ def test_classify_bad_input():
         classify_trajectory(np.zeros((8, 4)))
     with pytest.raises(ValueError, match="NaN"):
         classify_trajectory(np.full((8, 3), np.nan))
+
+
+def _arc(radius, s):
+    """Points and headings at arc lengths ``s`` on a circle of ``radius`` through the origin
+    (heading 0 there), bending left for radius > 0."""
+    return np.stack([radius * np.sin(s / radius), radius * (1 - np.cos(s / radius)), s / radius], 1)
+
+
+def test_classify_on_route_reads_lanes_not_curvature():
+    """A 10 m/s drive of 40 m on a 150 m radius ends 5.3 m to the side at 15.3 deg: pose-only says
+    lane change. Against its own lane it is straight; against a straight route it is a change;
+    one lane (3.5 m) outside the curved route it is a change again, whatever the curvature."""
+    drive = _arc(150.0, 10 * T)
+    curved = _arc(150.0, np.linspace(-30, 120, 151))[:, :2]
+    assert drive[-1, 1] == pytest.approx(150 * (1 - np.cos(40 / 150)), abs=1e-9)
+    assert format_action(classify_trajectory(drive, v0=10.0)) == "<LeftChange, Keep>"
+    assert format_action(classify_on_route(drive, curved, v0=10.0)) == "<Straight, Keep>"
+    assert format_action(classify_on_route(drive, [[-30, 0], [120, 0]], v0=10.0)) == "<LeftChange, Keep>"
+    outside = _arc(150.0 + 3.5, 10 * T)  # the lane to the right: a circle 3.5 m wider, same centre
+    outside[:, 1] -= 3.5
+    assert route_offset(curved, outside[-1, :2]) == pytest.approx(-3.5, abs=0.01)
+    assert classify_on_route(outside, curved, v0=10.0).direction is Direction.RIGHT_CHANGE
+    # A turn that follows its route is a turn, as for pose-only.
+    turn = _arc(12.0, np.linspace(1.2, 9.6, 8))
+    route_turn = np.vstack([[[-30, 0]], _arc(12.0, np.linspace(0, 19, 40))[:, :2]])
+    assert classify_on_route(turn, route_turn).direction is Direction.LEFT
+    # The speed part is the pose-only rule's.
+    assert classify_on_route(poses(np.zeros_like(T), 0, 0), [[-30, 0], [120, 0]], v0=3.0).speed is Speed.STOP
+
+
+def test_route_offset_by_hand_and_bad_routes():
+    assert route_offset([[0, 0], [10, 0], [10, 10]], [12, 5]) == pytest.approx(-2.0)  # right of the up leg
+    assert route_offset([[0, 0], [10, 0], [10, 10]], [-5, 1]) == pytest.approx(1.0)  # before the start
+    with pytest.raises(ValueError, match="zero length"):
+        route_offset([[1, 1], [1, 1]], [0, 0])
+    with pytest.raises(ValueError, match=r"\(M >= 2, 2\)"):
+        route_offset([[1, 1]], [0, 0])

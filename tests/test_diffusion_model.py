@@ -111,7 +111,7 @@ def test_advice_changes_the_sample():
 def test_save_reload_sample_identical(tmp_path):
     m = tiny_model()
     m.traj_norm.fit(torch.randn(50, 8, 3) * 3 + 5)
-    m.ego_norm.fit(torch.randn(50, 4))
+    m.ego_norm.fit(torch.randn(50, m.config.ego_dim))
     cond = dummy_condition(3, m.config)
     m.save_pretrained(tmp_path / "head")
     assert {p.name for p in (tmp_path / "head").iterdir()} == {"config.json", "model.safetensors", "README.md"}

@@ -82,3 +82,22 @@ def test_scene_safety_uses_the_scorer_geometry():
     # overlapping at t = 2.8, 2.9, ..., 4.0 (13 of the 40 steps 0.1 .. 4.0 s); the expert never
     r = scene_safety_reward(scene, np.stack([fast, scene.expert_array]))
     assert r.tolist() == pytest.approx([-13 / 40, 0.0])
+
+
+def test_scene_alignment_reads_the_route_as_the_labels_do():
+    """On a road curving left (radius 150 m), a head that keeps its lane for 4 s at 10 m/s ends
+    5.3 m to the side at 15.3 deg. The scene's label reading (map-aware) calls it straight, so
+    r_align with the scene agrees with a <Straight, Keep> label; pose-only r_align would not."""
+    from laviplan.data.scenes import Scene, example_scene_dict, expert_action
+    from laviplan.rewards.diffusion import scene_alignment_reward
+
+    s = np.linspace(-30, 120, 151)
+    lane = np.stack([150 * np.sin(s / 150), 150 * (1 - np.cos(s / 150))], 1)
+    drive = np.stack([150 * np.sin(10 * T / 150), 150 * (1 - np.cos(10 * T / 150)), 10 * T / 150], 1)
+    d = example_scene_dict() | {"route": lane.tolist(), "expert": drive.tolist(), "ego": {"velocity": [10.0, 0.0]},
+                                "agents": [], "drivable_area": [(np.vstack([lane[:, :2] + [0, -3], lane[::-1] + [0, 3]])).tolist()]}
+    scene = Scene.model_validate(d)
+    assert str(expert_action(scene)) == "<Straight, Keep>"  # the label, read against the route
+    assert scene_alignment_reward(scene, drive[None], "<Straight, Keep>").tolist() == [1.0]
+    assert alignment_reward(drive[None], "<Straight, Keep>", v0=10.0).tolist() == [0.0]  # pose-only
+    assert alignment_reward(drive[None], "<LeftChange, Keep>", v0=10.0).tolist() == [1.0]

@@ -35,7 +35,7 @@ def synthetic_tensors(n: int, seed: int = 0) -> SceneTensors:
     traj = torch.stack([x, lat, torch.atan2(0.5 * (advice.float() - 1)[:, None] * t, speed[:, None])], -1)
     return SceneTensors(
         raster=(torch.rand(n, 3, 32, 32, generator=g) * 255).to(torch.uint8),
-        ego=torch.stack([speed, torch.zeros(n), torch.zeros(n), torch.zeros(n)], 1),
+        ego=torch.stack([speed, torch.zeros(n), torch.zeros(n), torch.zeros(n), torch.full((n,), 10.0)], 1),
         command=torch.full((n,), 1),
         advice=advice,
         trajectory=traj,

@@ -1,17 +1,27 @@
-"""Every model input is free of the answer: the expert's future changes nothing a model reads."""
+"""Every model input is free of the answer: the expert's future changes nothing a model reads.
+
+Two levels: the stored expert perturbed after generation, and the generator itself run from the
+same random stream with another intent of the expert (desired speed, lane change, stopping), so
+that nothing it computes from the expert's plan can reach an input. The expert's primitive, as
+advice, enters only where it is a label: training rows and the oracle row.
+"""
 
 import copy
+import dataclasses
+import json
 
 import numpy as np
-import torch
+import pytest
 
-from laviplan.data.advice import dag_prompt_text
+from laviplan.actions import parse_action
+from laviplan.data.advice import dag_prompt_rows, dag_prompt_text
 from laviplan.data.scenes import Scene, render_bev
-from laviplan.data.synth.bev import generate_scenes
+from laviplan.data.synth.bev import generate_scene, generate_scenes
 from laviplan.eval.navsim import baseline_trajectory
 from laviplan.models.diffusion_inputs import SceneTensors
 
 SCENES, _ = generate_scenes(40, seed=4)
+ADVISOR_ANSWER = parse_action("<Straight, Keep>")  # what an advisor answered from the inputs
 
 
 def _distance_to_polyline(line: np.ndarray, p: np.ndarray) -> float:
@@ -21,20 +31,136 @@ def _distance_to_polyline(line: np.ndarray, p: np.ndarray) -> float:
     return float(np.linalg.norm(a + t[:, None] * ab - p, axis=1).min())
 
 
-def test_changing_the_expert_future_changes_no_model_input():
+def model_inputs(d: dict, tmp_path) -> dict[str, bytes]:
+    """Everything a model reads of a scene, as bytes: the advisor's prompt, row and image; the DiT's
+    condition tensors on the none, advisor and default advice paths; the baselines' plans."""
+    s = Scene.model_validate(d | {"image": "images/x.png"})
+    row = {k: v for k, v in dag_prompt_rows([s], tmp_path)[0].items() if k != "primitive"}  # the label column
+    out = {"prompt": dag_prompt_text(s).encode(), "advisor_row": json.dumps(row, sort_keys=True).encode(),
+           "advisor_image": render_bev(s, size=112).tobytes()}
+    for path, advice in (("none", [None]), ("advisor", [ADVISOR_ANSWER]), ("default", None)):
+        cond = SceneTensors.from_scenes([s], 64, advice=advice).condition([0])
+        for key, value in cond.items():  # raster, ego, command, advice
+            out[f"dit/{path}/{key}"] = value.numpy().tobytes()
+    for planner in ("constant_velocity", "stop"):  # baselines plan from inputs only
+        out[f"baseline/{planner}"] = baseline_trajectory(s, planner).tobytes()
+    return out
+
+
+def test_changing_the_expert_future_changes_no_model_input(tmp_path):
     for d in SCENES[:12]:
         other = copy.deepcopy(d)
         other["expert"] = (np.asarray(d["expert"]) + [[4.0, -2.5, 0.4]]).tolist()
         other["primitive"] = "<Left, Stop>"
-        a, b = Scene.model_validate(d), Scene.model_validate(other)
-        assert dag_prompt_text(a) == dag_prompt_text(b)  # advisor prompt text
-        assert render_bev(a, size=112).tobytes() == render_bev(b, size=112).tobytes()  # advisor image
-        ta = SceneTensors.from_scenes([a], 64, advice=[None]).condition([0])
-        tb = SceneTensors.from_scenes([b], 64, advice=[None]).condition([0])
-        for key in ("raster", "ego", "command", "advice"):  # the DiT's condition tensors
-            assert torch.equal(ta[key], tb[key]), key
-        for planner in ("constant_velocity", "stop"):  # baselines plan from inputs only
-            assert np.array_equal(baseline_trajectory(a, planner), baseline_trajectory(b, planner))
+        assert model_inputs(d, tmp_path) == model_inputs(other, tmp_path)
+
+
+def test_changing_the_agents_future_changes_no_model_input(tmp_path):
+    """The DiT's motion channel and the present ego state come from the past: an agent's future
+    poses (t > 0) change nothing."""
+    moved = 0
+    for d in SCENES[:12]:
+        other = copy.deepcopy(d)
+        for a in other["agents"]:
+            poses = np.asarray(a["poses"])
+            poses[1:, :2] += np.linspace(0.5, 20.0, len(poses) - 1)[:, None] * [1.0, 0.3]
+            a["poses"] = poses.tolist()
+            moved += 1
+        assert model_inputs(d, tmp_path) == model_inputs(other, tmp_path)
+    assert moved > 20
+
+
+def _other_intents(intent):
+    """The expert's intent changed one part at a time: desired speed, lane change, stopping."""
+    yield dataclasses.replace(intent, desired_speed=intent.desired_speed + 4.0)
+    yield dataclasses.replace(intent, desired_speed=max(2.0, intent.desired_speed - 4.0))
+    yield dataclasses.replace(intent, stop=not intent.stop)
+    for change in (-1, 0, 1):
+        if change != intent.change:
+            yield dataclasses.replace(intent, change=change)
+
+
+def test_generator_inputs_do_not_depend_on_the_expert_intent(tmp_path):
+    """Same random stream, another intent: the expert's future changes, no model input does."""
+    tried = changed = 0
+    kinds = set()
+    for i in range(16):
+        base, facts = generate_scene(np.random.default_rng([7, i]), f"t{i}", intent_rng=np.random.default_rng([7, i, 1]),
+                                     check=False)
+        inputs = model_inputs(base, tmp_path)
+        for intent in _other_intents(facts["intent"]):
+            try:
+                other, _ = generate_scene(np.random.default_rng([7, i]), f"t{i}", intent=intent, check=False)
+            except ValueError as exc:  # a lane change into a lane the road does not have
+                assert "no lane on that side" in str(exc)
+                continue
+            tried += 1
+            if other["expert"] != base["expert"]:
+                changed += 1
+                kinds.add(facts["scenario"])
+            assert model_inputs(other, tmp_path) == inputs, (i, intent)
+    assert tried >= 50 and changed >= 0.6 * tried, (tried, changed)
+    assert len(kinds) >= 4  # several scenarios, not one
+
+
+def test_default_advice_is_used_only_where_it_is_labelled(tmp_path, monkeypatch):
+    """The expert primitive as advice: in training rows (pretraining / RFT data) and the oracle
+    row (``--advice expert``) only; never on the none, advisor, file or default paths."""
+    import laviplan.data.scenes as scenes_module
+    from laviplan.eval import planner
+    from laviplan.models.diffusion import NO_ADVICE
+    from laviplan.train import diffusion as train_diffusion
+
+    calls = []
+    original = scenes_module.expert_action
+
+    def spy(scene):
+        calls.append(scene.token)
+        return original(scene)
+
+    monkeypatch.setattr(scenes_module, "expert_action", spy)
+    scenes = [Scene.model_validate(d | {"image": f"images/{d['token']}.png"}) for d in SCENES[:4]]
+
+    default = SceneTensors.from_scenes(scenes, 32)
+    assert (default.advice == NO_ADVICE).all() and default.actions == [None] * 4
+    assert planner.load_advice("none", scenes)[0] == [None] * 4
+    advice_file = tmp_path / "advice.jsonl"
+    advice_file.write_text("".join(json.dumps({"token": s.token, "advice": "<Left, Acc>"}) + "\n" for s in scenes))
+    assert [str(a) for a in planner.load_advice(str(advice_file), scenes)[0]] == ["<Left, Acc>"] * 4
+    # The advisor reads its rows without the label column.
+    (tmp_path / "advisor").mkdir()
+    (tmp_path / "advisor" / "config.json").write_text("{}")
+    scenes_file = tmp_path / "scenes.jsonl"
+    from laviplan.data.scenes import write_scenes
+
+    write_scenes(scenes_file, scenes)
+    for s in scenes:
+        (tmp_path / s.image).parent.mkdir(exist_ok=True)
+        (tmp_path / s.image).write_bytes(b"")
+    seen_rows = []
+    monkeypatch.setattr("laviplan.eval.advice.advise_scenes",
+                        lambda model, rows, cfg: seen_rows.extend(rows) or ["<Right, Dec>"] * len(rows))
+    assert [str(a) for a in planner.load_advice(f"advisor:{tmp_path / 'advisor'}", scenes,
+                                                scenes_path=scenes_file)[0]] == ["<Right, Dec>"] * 4
+    assert seen_rows and all(set(r) == {"id", "prompt", "images"} for r in seen_rows)  # no "primitive"
+    calls.clear()
+
+    oracle, _ = planner.load_advice("expert", scenes)
+    assert calls == [s.token for s in scenes] and oracle == [original(s) for s in scenes]
+    calls.clear()
+    from types import SimpleNamespace
+
+    _, train = train_diffusion._load_split(SimpleNamespace(scenes=str(scenes_file)), "train", "data.train_split", 32)
+    assert len(train) == 4 and len(calls) == 4  # every training row carries its label
+    assert train.actions == [original(s) for s in scenes]
+
+
+def test_from_scenes_rejects_unknown_advice_names():
+    s = Scene.model_validate(SCENES[0])
+    with pytest.raises(ValueError, match="'expert'"):
+        SceneTensors.from_scenes([s], 32, advice="oracle")
+    with pytest.raises(ValueError, match="need 1 advice entries"):
+        SceneTensors.from_scenes([s], 32, advice=[None, None])
 
 
 def test_route_is_lane_level_and_never_the_lane_change():
@@ -43,7 +169,7 @@ def test_route_is_lane_level_and_never_the_lane_change():
     for d in changes:
         end = np.asarray(d["expert"])[-1, :2]
         assert _distance_to_polyline(np.asarray(d["route"]), end) >= 2.0, d["token"]
-        assert d["lane_change"] in ("visible_reason", "no_visible_reason")
+        assert d["lane_change"] in ("left", "right")
     # the command reads the road, not the expert: on straight layouts with a lane change it is straight
     for d in changes:
         heading_change = np.degrees(abs(np.arctan2(*np.diff(np.asarray(d["route"])[[0, -1]], axis=0)[0][::-1])))

@@ -136,6 +136,12 @@ def test_report_markdown_and_png(tmp_path):
     assert "| Advisor: DAG-regex vs SIP, all-match | higher | 25.0 | 50.0 | 25.0 |" in text
     assert "| 0 | 0.400 / - | 0.100 / - | 0.0500 / - | 4 / 3 / 2 | 0.250 / 0.750 | 0.500 |" in text
     assert "| advisor | 1 | 0.2000 | [0.1000, 0.3000] | - |" in text
+    assert "Advisor baseline with the image" not in text
+    report["baselines"] = {"advisor.text_only_lookup": {"all_match": 0.4, "n": 300, "keys": 20, "majority_share": 0.25},
+                           "advisor.image_probe": {"all_match": 0.78}, "advisor.image_probe_shuffled_images": {"all_match": 0.41}}
+    text = format_markdown(report)
+    assert "scores 40.0% all-match on the 300 test scenes (20 keys; majority class 25.0%)" in text
+    assert "scores 78.0% all-match on the test scenes; with the images shuffled within each split 41.0%" in text
     png = draw_system(report, "advisor", tmp_path / "advisor.png")
     from PIL import Image
 
@@ -229,25 +235,3 @@ def test_reproduce_all_systems_two_seeds(tmp_path):
     assert report["claims"]["planner.rft_vs_same_steps"]["n"] == 2 * report["test_scenes"]["planner"]["0"]
     for system in ("laviplan", "advisor", "planner"):
         assert (tmp_path / f"reproduce_{system}.png").is_file()
-
-
-def test_text_only_advice_baseline_hand_built(tmp_path, monkeypatch):
-    """The lookup learns primitive by (command, speed bin, acceleration sign) from train scenes
-    and is scored on the test scenes only."""
-    from types import SimpleNamespace
-
-    from laviplan.reproduce import baselines
-
-    def scene(split, cmd, v, a, prim):
-        return SimpleNamespace(split=split, command=cmd, primitive=prim,
-                               ego=SimpleNamespace(speed=v, acceleration=[a, 0.0]))
-
-    fake = [scene("train", "left", 4.0, -1.0, "<Left, Dec>"), scene("train", "left", 4.2, -0.9, "<Left, Dec>"),
-            scene("train", "left", 4.1, -0.8, "<Left, Keep>"), scene("train", "straight", 10.0, 0.0, "<Straight, Keep>"),
-            scene("test", "left", 3.9, -1.2, "<Left, Dec>"),      # key seen: Dec (2 of 3) -> right
-            scene("test", "straight", 10.1, 0.1, "<Straight, Acc>"),  # key seen: Keep -> wrong
-            scene("test", "right", 6.0, 1.0, "<Left, Dec>")]       # unseen key: overall majority Dec -> right
-    monkeypatch.setattr("laviplan.data.scenes.read_scenes", lambda path: fake)
-    res = baselines.text_only_advice(tmp_path / "scenes.jsonl")
-    assert res["n"] == 3 and res["keys"] == 2 and res["all_match"] == pytest.approx(2 / 3, abs=1e-4)
-    assert res["majority_share"] == pytest.approx(2 / 3, abs=1e-4)

@@ -94,3 +94,106 @@ def test_synth_bev_cli(tmp_path):
     scenes = read_scenes(tmp_path / "scenes.jsonl")
     assert len(scenes) == 6 and all((tmp_path / s.image).is_file() for s in scenes)
     assert json.loads((tmp_path / "summary.json").read_text())["n"] == 6
+
+
+# --------------------------------------------------------------------------- the past, stop lines, lights
+
+
+def _with_history(**extra):
+    """The example scene with a past: the ego at 5 m/s along x, the lead 20 m ahead at 5 m/s."""
+    ego = [[t, 5 * t, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0] for t in (-1.5, -1.0, -0.5, 0.0)]
+    lead = [[t, 20 + 5 * t, 0.0, 0.0] for t in (-1.5, -1.0, -0.5, 0.0)]
+    return example_scene_dict() | {"history": {"ego": ego, "agents": {"lead": lead}}} | extra
+
+
+@pytest.mark.parametrize(
+    "history, message",
+    [
+        ({"ego": [[-0.5, 0, 0, 0, 1, 0, 0]]}, r"history.ego: .*\(N, 8\)"),
+        ({"ego": [[0.5, 0, 0, 0, 1, 0, 0, 0]]}, "history times must be <= 0"),
+        ({"agents": {"lead": [[-0.5, 1, 2, 0], [-1.0, 1, 2, 0]]}}, r"agents\['lead'\]: history times must increase"),
+        ({"agents": {"lead": [[-0.5, 1, float("nan"), 0]]}}, "NaN or inf"),
+        ({"agents": [[-0.5, 1, 2, 0]]}, "must map agent ids"),
+    ],
+)
+def test_history_errors_name_the_field(tmp_path, history, message):
+    bad = example_scene_dict() | {"token": "broken", "history": history}
+    p = tmp_path / "s.jsonl"
+    p.write_text(json.dumps(bad) + "\n")
+    with pytest.raises(SceneError, match=rf"line 1 \(token 'broken'\): .*{message}"):
+        read_scenes(p)
+
+
+def test_old_files_load_and_score_the_same_with_history(tmp_path):
+    """History, stop lines, speed limit and lights are additive: a file without them loads, and
+    adding them changes no score."""
+    from laviplan.data.scenes import present_velocities
+
+    old, new = Scene.model_validate(example_scene_dict()), Scene.model_validate(_with_history(
+        speed_limit=13.9, stop_lines=[[[30, -1.75], [31, -1.75], [31, 1.75], [30, 1.75]]],
+        traffic_lights=[{"lane_id": "l0", "red": [True] * 9}]))
+    assert old.history is None and old.stop_lines == [] and old.speed_limit is None
+    assert present_velocities(old).tolist() == [[0.0, 0.0]]  # no past: no motion is claimed
+    assert present_velocities(new).tolist() == [[5.0, 0.0]]  # (20 - 17.5) / 0.5
+    traj = np.stack([5 * np.arange(1, 9) * 0.5, np.zeros(8), np.zeros(8)], 1)[None]
+    a, b = score_scene(old, traj), score_scene(new, traj)
+    assert all(np.array_equal(a[k], b[k]) for k in ("nc", "dac", "ttc", "ep", "c", "pdms"))
+    write_scenes(tmp_path / "s.jsonl", [new])
+    (again,) = read_scenes(tmp_path / "s.jsonl")
+    assert again.history == new.history and again.model_extra["traffic_lights"][0]["lane_id"] == "l0"
+
+
+def test_render_draws_the_past_stop_lines_lights_and_intersections():
+    """128 px over 64 m: 2 px per metre, the ego rear axle at row 96, column 64."""
+    moving = render_bev(Scene.model_validate(_with_history()), size=128)
+    # The lead at x = 20 (row 56) trails its past in blue: x = 17.5 (row 61), 15 (66), 12.5 (71).
+    assert moving[60:62, 62:66, 2].max() == 130 and moving[70:72, 62:66, 2].max() == 70
+    assert moving[66:67, 62:66, 2].max() == 100
+    # The ego's own past boxes lie behind it (rear axle 2.5 m back at -0.5 s: rows 101 - 106).
+    assert moving[104:106, 62:66, 2].max() == 130
+    stopped = _with_history()
+    stopped["history"]["agents"]["lead"] = [[t, 20.0, 0.0, 0.0] for t in (-1.5, -1.0, -0.5, 0.0)]
+    still = render_bev(Scene.model_validate(stopped), size=128)
+    assert still[60:62, 62:66, 2].max() == 130 and still[66:72, 62:66, 2].max() == 0  # under its box only
+    plain = render_bev(Scene.model_validate(example_scene_dict()), size=128)
+    assert plain[60:72, 62:66, 2].max() == 0  # no history, no trail
+    lit = Scene.model_validate(example_scene_dict() | {
+        "stop_lines": [[[30, -1.75], [31, -1.75], [31, 1.75], [30, 1.75]]],
+        "intersections": [[[34, -1.75], [44, -1.75], [44, 5.25], [34, 5.25]]],
+        "traffic_lights": [{"lane_id": "l1", "red": [True] * 9}]})
+    img = render_bev(lit, size=128)
+    assert img[34, 60, 1] == 200  # stop line at x = 30 .. 31 (rows 34 - 36)
+    assert img[16, 80, 1] == 110  # intersection box (x = 40, y = -8 -> row 16, column 80)
+    assert img[80, 55, 0] == 60 and img[80, 70, 0] == 0  # the red lane l1 (y 1.75 .. 5.25), not l0
+    green = Scene.model_validate(lit.model_dump() | {"traffic_lights": [{"lane_id": "l1", "red": [False] * 9}]})
+    assert render_bev(green, size=128)[80, 55, 0] == 0
+
+
+def test_generated_history_is_the_present_measured_from_the_past(generated):
+    """The ego's present velocity and acceleration are its history's t = 0 row, and its past poses
+    agree with that past speed; the agents' t = 0 history rows are their present poses."""
+    for d in generated[0]:
+        ego = np.asarray(d["history"]["ego"])
+        assert ego[:, 0].tolist() == [-1.5, -1.0, -0.5, 0.0]
+        assert ego[-1, 4:].tolist() == d["ego"]["velocity"] + d["ego"]["acceleration"]
+        assert np.allclose(ego[-1, 1:4], 0.0)
+        mean_speed = (ego[1:, 4] + ego[:-1, 4]) / 2  # constant acceleration over each 0.5 s, no stop in it
+        moved = np.hypot(*np.diff(ego[:, 1:3], axis=0).T) / 0.5
+        ok = (ego[:, 4] > 0).all()
+        assert not ok or np.allclose(moved, mean_speed, atol=0.02), d["token"]
+        for a in d["agents"]:
+            rows = np.asarray(d["history"]["agents"][a["id"]])
+            assert np.allclose(rows[-1, 1:], a["poses"][0], atol=1e-3), (d["token"], a["id"])
+
+
+def test_every_lane_change_label_ends_two_metres_from_the_route():
+    from laviplan.actions import route_offset
+
+    scenes, stats = generate_scenes(120, seed=11)
+    changes = [d for d in scenes if "Change" in d["primitive"]]
+    assert len(changes) >= 8
+    for d in changes:
+        side = route_offset(d["route"], d["expert"][-1][:2])
+        assert abs(side) >= 2.0 and (side > 0) == d["primitive"].startswith("<LeftChange"), d["token"]
+    assert all(d.get("lane_change") for d in changes)  # and every one is a change the expert meant
+    assert sum(stats["pose_only_differs"].values()) >= 1  # the pose-only reading would label some otherwise

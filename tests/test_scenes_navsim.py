@@ -336,3 +336,77 @@ def test_converted_lanes_make_several_lanes_fire():
     roadblock_as_lane = {"id": "rb1", "polygon": d["drivable_area"][0], "centerline": [[-40, 1.75], [30, 1.75]]}
     old = Scene.model_validate(d | {"lanes": d["lanes"] + [roadblock_as_lane]})
     assert score_scene(old, change[None], simulate=False)["nc"][0] == 1.0
+
+
+# A devkit Scene's fields that the converter reads (navsim/common/dataclasses.py, v1.1): frames
+# with ``ego_status`` (``ego_pose`` in the map frame, ``ego_velocity``, ``ego_acceleration``,
+# ``driving_command``) and ``annotations`` (``boxes`` [x, y, z, length, width, height, heading] in
+# the frame's ego frame, ``track_tokens``); ``scene_metadata.num_history_frames``.
+
+
+@dataclass
+class DevkitEgoStatus:
+    ego_pose: np.ndarray
+    ego_velocity: np.ndarray
+    ego_acceleration: np.ndarray
+    driving_command: np.ndarray
+
+
+@dataclass
+class DevkitAnnotations:
+    boxes: np.ndarray
+    track_tokens: list
+
+
+@dataclass
+class DevkitFrame:
+    ego_status: DevkitEgoStatus
+    annotations: DevkitAnnotations
+
+
+@dataclass
+class DevkitMetadata:
+    num_history_frames: int
+
+
+@dataclass
+class DevkitTrajectory:
+    poses: np.ndarray
+
+
+class DevkitScene:
+    """The ego drove along the local x axis at 8 m/s (braking at 0.5 m/s^2 in the last frame's
+    velocity), the car 15 m ahead in the left lane at 6 m/s."""
+
+    def __init__(self):
+        self.scene_metadata = DevkitMetadata(4)
+        self.frames = []
+        for i in range(4 + 8):
+            t = (i - 3) * 0.5
+            pose = np.asarray(to_global(8.0 * t, 0.0))
+            car_local = np.array([15 + 6 * t - 8 * t, 3.5])  # the car in this frame's ego frame
+            boxes = np.array([[*car_local, 0.8, 4.5, 1.9, 1.6, 0.0]])
+            self.frames.append(DevkitFrame(
+                DevkitEgoStatus(pose, np.array([8.0, 0.0]), np.array([-0.5 if t == 0 else 0.0, 0.0]), np.array([0, 1, 0, 0])),
+                DevkitAnnotations(boxes, ["car"])))
+
+    def get_future_trajectory(self, num_trajectory_frames=8):
+        return DevkitTrajectory(np.stack([8 * T8, 0 * T8, 0 * T8], 1))
+
+
+def test_convert_fills_the_history_from_a_devkit_scene():
+    from laviplan.data.scenes import Scene, present_velocities
+
+    d = nv.convert_metric_cache(standin_cache(), "tok", devkit_scene=DevkitScene())
+    scene = Scene.model_validate(d)
+    assert scene.command == "straight"
+    ego = np.asarray(scene.history.ego)
+    assert np.allclose(ego[:, :4], [[-1.5, -12, 0, 0], [-1.0, -8, 0, 0], [-0.5, -4, 0, 0], [0, 0, 0, 0]], atol=1e-9)
+    assert np.allclose(ego[:, 4:], [[8, 0, 0, 0]] * 3 + [[8, 0, -0.5, 0]])
+    car = np.asarray(scene.history.agents["car"])
+    assert np.allclose(car, [[t, 15 + 6 * t, 3.5, 0.0] for t in (-1.5, -1.0, -0.5, 0.0)], atol=1e-9)
+    # The present velocity of the car from its past: (15 - 12) / 0.5 = 6 m/s along x; the cache's
+    # car pose at t=0 is (15, 3.5).
+    v = present_velocities(scene)[[a.id for a in scene.agents].index("car")]
+    assert np.allclose(v, [6.0, 0.0], atol=1e-9)
+    assert "history" not in nv.convert_metric_cache(standin_cache(), "tok")  # a cache alone holds no past

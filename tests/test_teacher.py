@@ -116,3 +116,23 @@ def test_spec_errors():
         parse_teacher_spec("gpt")
     with pytest.raises(ConfigError, match="unique"):
         parse_teacher_spec("template", ["questions=[{id: a, family: semantic, text: x}, {id: a, family: driving, text: y}]"])
+
+
+def test_template_answers_name_only_what_the_inputs_show():
+    """The synth-bev QA counts only agents inside the 64 m picture, and a model teacher is told how
+    to read the picture and the prompt's status line, nothing else of the scene."""
+    from laviplan.data.advice import BEV_LEGEND, ego_status_text, teacher_context
+    from laviplan.data.scenes import Scene
+    from laviplan.data.synth.bev import VIEW, generate_scenes
+
+    scenes, _ = generate_scenes(40, seed=5)
+    seen_out_of_view = 0
+    for d in scenes:
+        s = Scene.model_validate(d)
+        onc = [a for a in s.agents if a.id.startswith("oncoming")]
+        inside = sum(VIEW[0] <= a.poses[0][0] <= VIEW[1] and abs(a.poses[0][1]) <= VIEW[2] for a in onc)
+        seen_out_of_view += len(onc) - inside
+        traffic = next(q.answer for q in s.qa if q.question == "What is the traffic condition ahead?")
+        assert (f"{inside} oncoming vehicle(s)" in traffic) == (inside > 0), (d["token"], traffic)
+        assert teacher_context(s) == f"{BEV_LEGEND}\n{ego_status_text(s)}"
+    assert seen_out_of_view > 0  # the test has out-of-view agents to leave out

@@ -21,6 +21,14 @@ offset (>= 2 m, about half a lane), which a straight drive does not reach. Their
 (STOP if max speed < 2 m/s, +-3 m/s for ACC/DEC) calls a car creeping at 1.9 m/s "stopped" and
 misses moderate braking over a 4 s horizon; we use the end speed for STOP (< 0.5 m/s) and
 +-1.5 m/s between start and end speed. Every threshold is a field of :class:`ClassifyRules`.
+
+Poses alone cannot tell a lane change from a road that curves: on a gentle curve the lane's own
+centreline ends 2 m or more to the side in the t=0 frame, with a final heading under 20 deg.
+Where the map is at hand, :func:`classify_on_route` reads the direction against the route (the
+centreline of the ego's lane along the route): a lane change is an end point in another lane than
+the route's (2 m or more to the side of it, about half a lane), a turn is a final heading of 20 deg
+or more, and everything else is straight. Labels and rewards use it whenever the scene is known,
+and :func:`classify_trajectory` only when it is not.
 """
 
 from __future__ import annotations
@@ -40,6 +48,8 @@ __all__ = [
     "format_action",
     "parse_action",
     "classify_trajectory",
+    "classify_on_route",
+    "route_offset",
 ]
 
 
@@ -181,21 +191,8 @@ def classify_trajectory(
     '<Straight, Dec>'
     """
     r = rules or ClassifyRules()
-    p = np.asarray(poses, dtype=np.float64)
-    if p.ndim != 2 or p.shape[0] < 1 or p.shape[1] not in (2, 3):
-        raise ValueError(f"poses must be (N, 3) or (N, 2), got shape {p.shape}")
-    if not np.isfinite(p).all():
-        raise ValueError("poses contain NaN or inf")
+    p, heading = _checked_poses(poses)
     xy = p[:, :2]
-    if p.shape[1] == 3:
-        heading = float(p[-1, 2])
-    else:
-        prev = xy[-2] if len(xy) > 1 else np.zeros(2)
-        seg = xy[-1] - prev
-        heading = float(np.arctan2(seg[1], seg[0])) if np.hypot(*seg) > 1e-6 else 0.0
-    heading = float(np.arctan2(np.sin(heading), np.cos(heading)))
-
-    # Direction.
     if np.hypot(*xy[-1]) < r.min_displacement:
         direction = Direction.STRAIGHT
     elif abs(np.degrees(heading)) >= r.turn_heading_deg:
@@ -204,18 +201,104 @@ def classify_trajectory(
         direction = Direction.LEFT_CHANGE if xy[-1, 1] > 0 else Direction.RIGHT_CHANGE
     else:
         direction = Direction.STRAIGHT
+    return Action(direction, _speed(xy, dt, v0, r))
 
-    # Speed, from segment speeds with p_0 = origin.
+
+def classify_on_route(
+    poses, route, dt: float = 0.5, v0: float | None = None, rules: ClassifyRules | None = None
+) -> Action:
+    """Label a trajectory with its motion primitive, reading the direction against the map.
+
+    ``route``: (M, 2) centreline of the ego's lane along the route, in the same frame as ``poses``
+    (a scene's ``route``). Direction: a lane change (left or right of the route) when the end point
+    lies ``rules.lane_change_lateral`` (2 m) or more from the route, i.e. in another lane than the
+    route's; else a turn when the final heading is ``rules.turn_heading_deg`` (20 deg) or more;
+    else straight. So a trajectory that follows its lane round a curve is never a lane change, and
+    one that changes lanes on a curve is. Speed as in :func:`classify_trajectory`.
+
+    >>> import numpy as np
+    >>> t = np.arange(1, 9) * 0.5
+    >>> curve = np.stack([200 * np.sin(t / 20), 200 * (1 - np.cos(t / 20)), t / 20], 1)  # 10 m/s, radius 200 m
+    >>> format_action(classify_trajectory(curve, v0=10.0))  # 4.0 m to the side at 11.5 deg: read as a change
+    '<LeftChange, Keep>'
+    >>> s = np.linspace(-30, 120, 151)
+    >>> lane = np.stack([200 * np.sin(s / 200), 200 * (1 - np.cos(s / 200))], 1)  # the route bends with the road
+    >>> format_action(classify_on_route(curve, lane, v0=10.0))
+    '<Straight, Keep>'
+    >>> change = np.stack([10 * t, 3.5 * (1 - np.cos(np.pi * t / 4)) / 2, 0 * t], 1)  # one lane to the left
+    >>> format_action(classify_on_route(change, [[-30, 0], [120, 0]], v0=10.0))
+    '<LeftChange, Keep>'
+    """
+    r = rules or ClassifyRules()
+    p, heading = _checked_poses(poses)
+    xy = p[:, :2]
+    offset = route_offset(route, xy[-1])
+    if np.hypot(*xy[-1]) < r.min_displacement:
+        direction = Direction.STRAIGHT
+    elif abs(offset) >= r.lane_change_lateral:
+        direction = Direction.LEFT_CHANGE if offset > 0 else Direction.RIGHT_CHANGE
+    elif abs(np.degrees(heading)) >= r.turn_heading_deg:
+        direction = Direction.LEFT if heading > 0 else Direction.RIGHT
+    else:
+        direction = Direction.STRAIGHT
+    return Action(direction, _speed(xy, dt, v0, r))
+
+
+def route_offset(route, point) -> float:
+    """Signed distance (m) of ``point`` from the ``route`` polyline: positive to the left of its
+    direction of travel. The nearest segment decides; past either end the end segment continues.
+
+    >>> route_offset([[0, 0], [10, 0], [20, 0]], [12, -3])
+    -3.0
+    >>> route_offset([[0, 0], [10, 0]], [15, 2])
+    2.0
+    """
+    line = np.asarray(route, dtype=np.float64)
+    q = np.asarray(point, dtype=np.float64)
+    if line.ndim != 2 or line.shape[1] != 2 or len(line) < 2 or not np.isfinite(line).all():
+        raise ValueError(f"route must be a finite (M >= 2, 2) polyline, got shape {line.shape}")
+    keep = np.append(True, np.hypot(*np.diff(line, axis=0).T) > 1e-9)
+    line = line[keep]
+    if len(line) < 2:
+        raise ValueError("route has zero length")
+    a, ab = line[:-1], np.diff(line, axis=0)
+    u = ((q - a) * ab).sum(1) / (ab * ab).sum(1)
+    lo, hi = np.zeros(len(u)), np.ones(len(u))
+    lo[0], hi[-1] = -np.inf, np.inf  # the end segments extend past the route's ends
+    u = np.clip(u, lo, hi)
+    near = a + u[:, None] * ab
+    k = int(np.argmin(np.hypot(*(q - near).T)))
+    d = q - near[k]
+    cross = ab[k, 0] * d[1] - ab[k, 1] * d[0]
+    return float(np.sign(cross) * np.hypot(*d))
+
+
+def _checked_poses(poses) -> tuple[np.ndarray, float]:
+    """The (N, 2|3) pose array, validated, and its final heading (from the last segment for (N, 2))."""
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim != 2 or p.shape[0] < 1 or p.shape[1] not in (2, 3):
+        raise ValueError(f"poses must be (N, 3) or (N, 2), got shape {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError("poses contain NaN or inf")
+    if p.shape[1] == 3:
+        heading = float(p[-1, 2])
+    else:
+        prev = p[-2, :2] if len(p) > 1 else np.zeros(2)
+        seg = p[-1, :2] - prev
+        heading = float(np.arctan2(seg[1], seg[0])) if np.hypot(*seg) > 1e-6 else 0.0
+    return p, float(np.arctan2(np.sin(heading), np.cos(heading)))
+
+
+def _speed(xy: np.ndarray, dt: float, v0: float | None, r: ClassifyRules) -> Speed:
+    """Speed class from segment speeds with p_0 = origin (end speed vs ``v0`` or the first segment's)."""
     pts = np.vstack([np.zeros((1, 2)), xy])
     v = np.hypot(*np.diff(pts, axis=0).T) / dt
     v_start = float(v0) if v0 is not None else float(v[0])
     v_end = float(v[-1])
     if v_end < r.stop_speed:
-        speed = Speed.STOP
-    elif v_end - v_start >= r.speed_delta:
-        speed = Speed.ACCELERATE
-    elif v_end - v_start <= -r.speed_delta:
-        speed = Speed.DECELERATE
-    else:
-        speed = Speed.KEEP
-    return Action(direction, speed)
+        return Speed.STOP
+    if v_end - v_start >= r.speed_delta:
+        return Speed.ACCELERATE
+    if v_end - v_start <= -r.speed_delta:
+        return Speed.DECELERATE
+    return Speed.KEEP

@@ -34,7 +34,7 @@ def label(
     Each answer is appended and flushed at once; re-running the same command skips what is done.
     """
     from laviplan.config import ConfigError
-    from laviplan.data.advice import ego_status_text, select_scenes, template_qa
+    from laviplan.data.advice import select_scenes, teacher_context, template_qa
     from laviplan.data.scenes import read_scenes
     from laviplan.data.teacher import label_scenes, parse_teacher_spec
 
@@ -64,11 +64,11 @@ def label(
 
         def hf_answer(chunk):
             rows = [{"prompt": [{"role": "user", "content": [{"type": "image"}, {"type": "text",
-                     "text": f"{ego_status_text(s)}\n{q.text}"}]}],
+                     "text": f"{teacher_context(s)}\n{q.text}"}]}],
                      "images": [Image.open(image_of(s)).convert("RGB")]} for s, q in chunk]
             return generate_completions(model, processor, rows, gen, progress=False)
 
-    stats = label_scenes(items, cfg, out, image_of, ego_status_text, template_qa=template_qa, hf_answer=hf_answer)
+    stats = label_scenes(items, cfg, out, image_of, teacher_context, template_qa=template_qa, hf_answer=hf_answer)
     typer.echo(f"{out}: {stats['answered']} answered, {stats['skipped']} already there (teacher {cfg.name})")
 
 

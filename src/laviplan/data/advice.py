@@ -40,6 +40,8 @@ __all__ = [
     "DAG_INSTRUCTION",
     "QUESTION_IDS",
     "ego_status_text",
+    "BEV_LEGEND",
+    "teacher_context",
     "template_qa",
     "dag_prompt_text",
     "sip_rows",
@@ -103,18 +105,37 @@ def _options(data: Any) -> AdviceDataOptions:
 
 
 def ego_status_text(scene: Any) -> str:
-    """One line of ego status for the prompt: speed, acceleration, driving command."""
+    """One line of ego status for the prompt: speed and acceleration (measured from the past), the
+    speed limit where the map gives one, and the driving command."""
     v = scene.ego.speed
     a = scene.ego.acceleration[0]
     cmd = {"left": "turn left", "right": "turn right", "straight": "go straight"}.get(scene.command, "none")
-    return f"Ego speed {v:.1f} m/s, acceleration {a:+.1f} m/s^2, driving command: {cmd}."
+    limit = "" if scene.speed_limit is None else f", speed limit {scene.speed_limit:.1f} m/s"
+    return f"Ego speed {v:.1f} m/s, acceleration {a:+.1f} m/s^2{limit}, driving command: {cmd}."
+
+
+#: How to read the BEV picture (:func:`laviplan.data.scenes.render_bev`), for a model teacher.
+BEV_LEGEND = (
+    "The image is a bird's-eye view around the ego vehicle, which is the blue box near the bottom, facing up. "
+    "Red: the other road users now (vehicles brightest, pedestrians dimmer, work-zone objects dim); a lane "
+    "tinted dim red has a red traffic light. Blue: where the ego and the others were 0.5, 1.0 and 1.5 s ago "
+    "(older is darker), so a box without a blue trail is standing still. Green: the road (dim), the "
+    "intersection box (brighter), lane edges, stop lines (bright bars) and the route (the brightest line)."
+)
+
+
+def teacher_context(scene: Any) -> str:
+    """What a model teacher is told besides the image: how to read it, and the ego status line of
+    the advisor's prompt. Nothing else of the scene (its facts, the expert) reaches the teacher."""
+    return f"{BEV_LEGEND}\n{ego_status_text(scene)}"
 
 
 def template_qa(scene: Any) -> list[tuple[str, str, str, str]]:
     """The template teacher: ``(question_id, family, question, answer)`` from scene ground truth.
 
     Synthetic scenes carry templated QA (``scene.qa``); they are the answers. A scene without
-    them (e.g. converted from NAVSIM) gets its expert primitive as the ``next_action`` answer.
+    them (e.g. converted from NAVSIM) gets its expert primitive (:func:`laviplan.data.scenes.expert_action`,
+    read against the map) as the ``next_action`` answer.
     """
     out = []
     seen: dict[str, int] = defaultdict(int)
@@ -123,10 +144,10 @@ def template_qa(scene: Any) -> list[tuple[str, str, str, str]]:
         seen[pair.family] += 1
         out.append((qid, pair.family, pair.question, pair.answer))
     if not any(q[0] == "next_action" for q in out):
-        from laviplan.actions import classify_trajectory, format_action
+        from laviplan.actions import format_action
+        from laviplan.data.scenes import expert_action
 
-        primitive = scene.primitive or format_action(classify_trajectory(scene.expert_array, dt=0.5, v0=scene.ego.speed))
-        out.append(("next_action", "driving", "What should the ego vehicle do next?", primitive))
+        out.append(("next_action", "driving", "What should the ego vehicle do next?", format_action(expert_action(scene))))
     return out
 
 
@@ -238,11 +259,12 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
 def dag_prompt_rows(scenes: list[Any], root: Path) -> list[dict[str, Any]]:
     """One DAG prompt row per scene (``id`` = token), expert primitive in ``primitive``; also the
     rows ``eval advice`` generates from."""
-    from laviplan.actions import classify_trajectory, format_action
+    from laviplan.actions import format_action
+    from laviplan.data.scenes import expert_action
 
     rows = []
     for s in scenes:
-        primitive = s.primitive or format_action(classify_trajectory(s.expert_array, dt=0.5, v0=s.ego.speed))
+        primitive = format_action(expert_action(s))
         rows.append({
             "id": s.token,
             "prompt": _user(dag_prompt_text(s)),

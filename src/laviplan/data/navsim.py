@@ -30,6 +30,14 @@ What is taken from a metric cache (one per scene token), as NAVSIM v1.1 defines 
   (``scene.get_future_trajectory(8)``), else the PDM-Closed trajectory.
 
 The driving command comes from the devkit scene's ego status when given, else ``unknown``.
+
+With a devkit ``Scene`` the past is filled too (:func:`scene_history`, the schema's ``history``):
+its history frames (``scene_metadata.num_history_frames``, NAVSIM's 4 at 2 Hz: t = -1.5 .. 0 s)
+give the ego rows (``ego_status.ego_pose`` in the map frame, moved into the scene's frame;
+``ego_velocity`` and ``ego_acceleration`` as the log measured them, in the ego's frame of that
+time) and the agent rows (``annotations.boxes`` x, y and heading, in the ego frame of their frame
+as NAVSIM's feature builders read them, by ``annotations.track_tokens``, the ids of the cache's
+tracked objects). A metric cache alone holds no past: ``history`` is then left out.
 """
 
 from __future__ import annotations
@@ -50,6 +58,7 @@ __all__ = [
     "agent_tracks",
     "convert_metric_cache",
     "convert_cache_dir",
+    "scene_history",
 ]
 
 _COMMANDS = ("left", "straight", "right", "unknown")
@@ -227,6 +236,28 @@ def _map_polygons(dmap, origin) -> tuple[list, list, list]:
     return drivable, lanes, intersections
 
 
+def scene_history(devkit_scene: Any, origin) -> dict[str, Any]:
+    """The schema's ``history`` from a devkit ``Scene``'s history frames, in the frame of ``origin``
+    (the t=0 rear-axle pose in the map frame): ego rows ``[t, x, y, heading, vx, vy, ax, ay]`` and
+    agent rows ``[t, x, y, heading]`` by track token, t = (frame - present frame) * 0.5 s."""
+    n = int(devkit_scene.scene_metadata.num_history_frames)
+    ego_rows, agents = [], {}
+    for i, frame in enumerate(devkit_scene.frames[:n]):
+        t = (i - (n - 1)) * 0.5
+        status = frame.ego_status
+        pose = np.asarray(status.ego_pose, dtype=np.float64)
+        x, y, h = to_local(pose[None], origin)[0]
+        vel, acc = np.asarray(status.ego_velocity, float), np.asarray(status.ego_acceleration, float)
+        ego_rows.append([t, x, y, h, vel[0], vel[1], acc[0], acc[1]])
+        boxes = np.asarray(frame.annotations.boxes, dtype=np.float64).reshape(-1, 7)
+        c, s_ = np.cos(pose[2]), np.sin(pose[2])
+        world = np.stack([pose[0] + c * boxes[:, 0] - s_ * boxes[:, 1], pose[1] + s_ * boxes[:, 0] + c * boxes[:, 1],
+                          pose[2] + boxes[:, 6]], 1)  # BoundingBoxIndex: x, y, z, length, width, height, heading
+        for tok, row in zip(frame.annotations.track_tokens, to_local(world, origin)):
+            agents.setdefault(str(tok), []).append([t, *row.tolist()])
+    return {"ego": ego_rows, "agents": agents}
+
+
 def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[str, Any]:
     """One NAVSIM v1.1 ``MetricCache`` (and optional devkit ``Scene``) -> a scene dict of our schema."""
     ego = cache.ego_state
@@ -249,7 +280,7 @@ def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[st
             command = _COMMANDS[int(np.argmax(onehot))]
     else:
         expert = reference
-    return {
+    scene = {
         "token": token,
         "dt": 0.1,
         "horizon": 4.0,
@@ -264,6 +295,9 @@ def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[st
         "expert": expert.tolist(),
         "reference": reference.tolist(),
     }
+    if devkit_scene is not None:
+        scene["history"] = scene_history(devkit_scene, origin)
+    return scene
 
 
 def convert_cache_dir(cache_dir: str | os.PathLike, out: str | os.PathLike, tokens: Iterable[str] | None = None,

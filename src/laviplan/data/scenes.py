@@ -22,6 +22,19 @@ DRIVABLE_AREA and CARPARK_AREA) and switch on the PDM score's intersection rule 
 steering state of the PDM score's tracker. Files written before these fields existed load and
 score unchanged.
 
+The past and the map's rules (optional; the scorer reads none of them):
+
+- ``history`` (:class:`History`): ``{"ego": [[t, x, y, heading, vx, vy, ax, ay], ...], "agents":
+  {id: [[t, x, y, heading], ...]}}``, rows at t <= 0 s in increasing time (NAVSIM gives 4 frames:
+  t = -1.5, -1.0, -0.5, 0), poses in the ego frame at t=0; the ego's velocity and acceleration are
+  in its own frame at that time, as odometry measures them (so the t = 0 row is ``ego``). Model
+  inputs take the agents' present velocities from here (:func:`present_velocities`), never from
+  their future poses;
+- ``stop_lines``: polygons of the map's stop lines;
+- ``speed_limit``: the ego lane's speed limit (m/s), as a map gives it;
+- ``traffic_lights`` (read by :func:`render_bev` when present):
+  ``[{"lane_id": str, "red": [bool at t = 0, 0.5, ..., 4 s]}]``, the state of the light of a lane.
+
 Validation: finite numbers; 41 agent poses at 0.1 s; 8 expert (and reference) poses; polygons with
 at least 3 points that are valid (shapely) and non-degenerate; polylines of at least 2 points;
 unique agent and lane ids. Generator extras are optional typed fields (``image``, ``primitive``,
@@ -55,6 +68,12 @@ __all__ = [
     "N_TRAJ_POSES",
     "SceneError",
     "EgoStatus",
+    "History",
+    "HISTORY_EGO_COLUMNS",
+    "HISTORY_AGENT_COLUMNS",
+    "present_velocities",
+    "red_lanes",
+    "expert_action",
     "Lane",
     "Agent",
     "QAPair",
@@ -144,6 +163,90 @@ class EgoStatus(_Model):
         return float(math.hypot(*self.velocity))
 
 
+# --------------------------------------------------------------------------- the past (history)
+
+HISTORY_EGO_COLUMNS = ("t", "x", "y", "heading", "vx", "vy", "ax", "ay")
+HISTORY_AGENT_COLUMNS = ("t", "x", "y", "heading")
+
+
+def _history_rows(value: Any, name: str, columns: tuple[str, ...]) -> list:
+    if len(value) == 0:
+        return []
+    arr = np.asarray(_finite_array(value, name, len(columns)))
+    t = arr[:, 0]
+    if (t > 1e-9).any():
+        raise ValueError(f"{name}: history times must be <= 0 s, got t = {float(t.max())}")
+    if (np.diff(t) <= 0).any():
+        raise ValueError(f"{name}: history times must increase strictly, got {t.tolist()}")
+    return arr.tolist()
+
+
+class History(_Model):
+    """The past of the scene: ego rows ``[t, x, y, heading, vx, vy, ax, ay]`` and, per agent id,
+    rows ``[t, x, y, heading]`` (box centre), at t <= 0 s in increasing time, in the ego frame at t=0.
+    The ego's velocity and acceleration are in its own frame at time t (as odometry measures them)."""
+
+    ego: list[list[float]] = Field(default_factory=list, description="rows [t, x, y, heading, vx, vy, ax, ay]")
+    agents: dict[str, list[list[float]]] = Field(default_factory=dict, description="id -> rows [t, x, y, heading]")
+
+    @field_validator("ego", mode="before")
+    @classmethod
+    def _ego(cls, v):
+        return _history_rows(v, "ego", HISTORY_EGO_COLUMNS)
+
+    @field_validator("agents", mode="before")
+    @classmethod
+    def _agents(cls, v):
+        if not isinstance(v, dict):
+            raise ValueError(f"agents must map agent ids to rows [t, x, y, heading], got {type(v).__name__}")
+        return {str(k): _history_rows(rows, f"agents['{k}']", HISTORY_AGENT_COLUMNS) for k, rows in v.items()}
+
+
+def present_velocities(scene: Any) -> np.ndarray:
+    """(N, 2) velocity of each agent at t=0 (m/s, ego frame), measured from the past: its box moved
+    from its latest history row before t = 0 to its pose at t = 0. Zero where the history holds no
+    earlier row of it (or the scene has no history). Never reads a future pose.
+
+    >>> d = example_scene_dict() | {"history": {"agents": {"lead": [[-0.5, 17.5, 0.0, 0.0]]}}}
+    >>> present_velocities(Scene.model_validate(d)).tolist()
+    [[5.0, 0.0]]
+    """
+    agents = scene.agents
+    out = np.zeros((len(agents), 2))
+    rows = scene.history.agents if scene.history is not None else {}
+    for i, a in enumerate(agents):
+        past = [r for r in rows.get(a.id, []) if r[0] < -1e-9]
+        if past:
+            t, x, y = past[-1][:3]
+            out[i] = (np.asarray(a.poses[0][:2]) - (x, y)) / -t
+    return out
+
+
+def red_lanes(scene: Any, t: float = 0.0) -> list[str]:
+    """Ids of the lanes whose light is red at time ``t`` (s) in the scene's ``traffic_lights``
+    (``[{"lane_id", "red": [bool at 0, 0.5, ..., 4 s]}]``; dicts or objects), nearest sample."""
+    out = []
+    lights = getattr(scene, "traffic_lights", None) or []
+    for light in lights:
+        lane = light["lane_id"] if isinstance(light, dict) else light.lane_id
+        red = light["red"] if isinstance(light, dict) else light.red
+        if red and bool(red[min(len(red) - 1, max(0, int(round(t / TRAJ_DT))))]):
+            out.append(str(lane))
+    return out
+
+
+def expert_action(scene: Any):
+    """The expert's motion primitive, the scene's label: its ``primitive`` text when it has one,
+    else its ``expert`` poses read against its ``route``
+    (:func:`laviplan.actions.classify_on_route`, the reading that r_align uses on a scene)."""
+    from laviplan.actions import classify_on_route, parse_action
+
+    action = parse_action(scene.primitive)
+    if action is None:
+        action = classify_on_route(scene.expert_array, scene.route_array, dt=TRAJ_DT, v0=scene.ego.speed)
+    return action
+
+
 class Lane(_Model):
     """A lane: its area (for 'ego in several lanes') and centerline."""
 
@@ -217,6 +320,15 @@ class Scene(BaseModel):
     primitive: str | None = None
     qa: list[QAPair] | None = None
     split: Literal["train", "val", "test"] | None = None
+    # The past and the map's rules (optional; see the module docstring).
+    history: History | None = None
+    stop_lines: list[list[list[float]]] = Field(default_factory=list)
+    speed_limit: float | None = Field(None, gt=0, description="the ego lane's speed limit in m/s")
+
+    @field_validator("stop_lines")
+    @classmethod
+    def _stop_lines(cls, v):
+        return [_polygon(p, f"stop line {i}") for i, p in enumerate(v)]
 
     @field_validator("dt")
     @classmethod
@@ -433,6 +545,10 @@ def example_scene_dict() -> dict[str, Any]:
 # --------------------------------------------------------------------------- BEV raster
 
 EGO_LENGTH_FRONT, EGO_LENGTH_REAR, EGO_WIDTH = 4.049, 1.127, 2.297
+#: How far back :func:`render_bev` draws the history (s).
+TRAIL_SECONDS = 2.0
+#: The smallest side (pixels) :func:`render_bev` draws an agent's box with.
+MIN_BOX_PIXELS = 2.0
 
 
 def world_to_pixels(xy, size: int = 224, meters: float = 64.0, ego_row: float = 0.75):
@@ -462,11 +578,18 @@ def render_bev(
     row ``ego_row * size`` (so 0.75 shows 48 m ahead, 16 m behind). The channels are separable for
     an encoder and still readable by eye:
 
-    - red: agents at time ``t`` (vehicles 255, bicycles 200, pedestrians 160, static objects 110);
-    - green: drivable area 70, lane boundaries 140, route centerline 255;
-    - blue: the ego box at t=0 255, and with ``expert=True`` the expert's 8 poses as dots (150).
+    - red: agents at time ``t`` (vehicles 255, bicycles 200, pedestrians 160, static objects 110;
+      each side drawn at least ``MIN_BOX_PIXELS``), over the lanes whose traffic light is red at
+      ``t`` (60);
+    - green: drivable area 70, intersection boxes 110, lane boundaries 140, stop lines 200, route
+      centerline 255;
+    - blue: the ego box at t=0 255; the past boxes of the ego and the agents from ``history``
+      back to ``TRAIL_SECONDS``, valued ``160 + 60 t`` (t = -1.5, -1.0, -0.5 s: 70, 100, 130), so a
+      moving agent trails its past and a stopped one does not; with ``expert=True`` the expert's 8 poses as dots (150).
     """
     import cv2
+
+    from laviplan.metrics.geometry import agent_states_at, box_corners
 
     img = np.zeros((size, size, 3), dtype=np.uint8)
     ppm = size / meters
@@ -474,33 +597,49 @@ def render_bev(
     def px(pts):
         return np.round(world_to_pixels(pts, size, meters, ego_row) * 4).astype(np.int32)  # 2 fractional bits
 
+    def fill(channel, polygons, value):
+        cv2.fillPoly(channel, [px(np.asarray(p)) for p in polygons], value, lineType=cv2.LINE_AA, shift=2)
+
     g = np.zeros((size, size), np.uint8)
-    areas = list(scene.drivable_area) + list(scene.intersections)
-    cv2.fillPoly(g, [px(np.asarray(p)) for p in areas], 70, lineType=cv2.LINE_AA, shift=2)
+    fill(g, scene.drivable_area, 70)
+    if scene.intersections:
+        fill(g, scene.intersections, 110)
     for lane in scene.lanes:
         cv2.polylines(g, [px(np.asarray(lane.polygon))], True, 140, 1, lineType=cv2.LINE_AA, shift=2)
+    if scene.stop_lines:
+        fill(g, scene.stop_lines, 200)
     cv2.polylines(g, [px(scene.route_array)], False, 255, max(1, int(round(0.6 * ppm))), lineType=cv2.LINE_AA, shift=2)
     img[..., 1] = g
 
     r = np.zeros((size, size), np.uint8)
+    red = set(red_lanes(scene, t))
+    if red:
+        fill(r, [lane.polygon for lane in scene.lanes if lane.id in red], 60)
+    # Boxes are drawn at least MIN_BOX_PIXELS wide, so a pedestrian stays visible on a small raster.
+    sizes = np.maximum(scene.agent_sizes, MIN_BOX_PIXELS / ppm) / 2
     if scene.agents:
-        from laviplan.metrics.geometry import agent_states_at, box_corners
-
         st = agent_states_at(scene.agent_poses, np.asarray([t]))[:, 0]
-        corners = box_corners(st, scene.agent_sizes[:, 0] / 2, scene.agent_sizes[:, 1] / 2)
+        corners = box_corners(st, sizes[:, 0], sizes[:, 1])
         value = {"vehicle": 255, "bicycle": 200, "pedestrian": 160, "static": 110}
         for c, kind in zip(corners, scene.agent_types):
-            cv2.fillPoly(r, [px(c)], value[kind], lineType=cv2.LINE_AA, shift=2)
+            fill(r, [c], value[kind])
     img[..., 0] = r
 
     b = np.zeros((size, size), np.uint8)
-    from laviplan.metrics.geometry import box_corners
-
     half_l = (EGO_LENGTH_FRONT + EGO_LENGTH_REAR) / 2
-    ego = box_corners(np.zeros(3), half_l, EGO_WIDTH / 2, EGO_LENGTH_FRONT - half_l)
-    cv2.fillPoly(b, [px(ego)], 255, lineType=cv2.LINE_AA, shift=2)
+    ego_box = (half_l, EGO_WIDTH / 2, EGO_LENGTH_FRONT - half_l)
+    if scene.history is not None:
+        half = {a.id: (hl, hw, 0.0) for a, (hl, hw) in zip(scene.agents, sizes)}
+        tracks = [(np.asarray(scene.history.ego)[:, :4], ego_box)] if scene.history.ego else []
+        tracks += [(np.asarray(rows), half[k]) for k, rows in scene.history.agents.items() if rows and k in half]
+        for rows, (hl, hw, off) in tracks:
+            for row in rows:
+                if -TRAIL_SECONDS - 1e-9 <= row[0] < -1e-9:  # older boxes darker, drawn first
+                    fill(b, [box_corners(row[1:4], hl, hw, off)], int(round(160 + 60 * row[0])))
+    fill(b, [box_corners(np.zeros(3), *ego_box)], 255)
     if expert:
         for p in px(scene.expert_array[:, :2]):
             cv2.circle(b, (int(p[0]), int(p[1])), max(4, int(4 * 0.5 * ppm)), 150, -1, lineType=cv2.LINE_AA, shift=2)
     img[..., 2] = b
     return img
+

@@ -6,7 +6,8 @@ become QA SFT rows for the compact advisor. Three teachers:
 
 - ``template``: answers from the scene's ground truth (offline default; no model needed). Its
   questions are the scene's own templated ones (:func:`laviplan.data.advice.template_qa`), with the
-  same ids as :data:`DEFAULT_QUESTIONS`;
+  same ids as :data:`DEFAULT_QUESTIONS`; synth-bev writes them naming only what its picture (the
+  64 m window) and the advisor prompt show, and the last answer is the expert's primitive;
 - ``endpoint``: any OpenAI-compatible chat endpoint, e.g. InternVL3-78B served by vLLM
   (``base_url`` + ``model``; retries with back-off);
 - ``hf``: a local Hugging Face VLM folder, batched greedy generation.
@@ -209,7 +210,9 @@ def label_scenes(
     """Ask the teacher every question about every scene; append answers to ``out_path``.
 
     Scenes need a ``token``. ``image_of(scene)`` gives the image sent to the teacher and
-    ``context_of(scene)`` the ego-status text put before each question. The template teacher takes
+    ``context_of(scene)`` the text put before each question (``laviplan advisor label`` uses
+    :func:`laviplan.data.advice.teacher_context`: how to read the image, and the advisor prompt's
+    ego status), so a model teacher knows only what the advisor's inputs show. The template teacher takes
     its questions and answers from ``template_qa(scene) -> [(id, family, question, answer)]``;
     the others ask ``cfg.questions``. Pairs already answered in ``out_path`` are skipped.
     Returns counts ``{"answered", "skipped"}``.

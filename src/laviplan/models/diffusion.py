@@ -6,7 +6,7 @@ What it is
   a :class:`Normalizer` whose mean/std are buffers of the module (so they live in
   ``model.safetensors`` beside the weights).
 - **Condition** (:meth:`DiffusionPlanner.encode`): a small CNN turns the BEV raster into a grid of
-  scene tokens; the ego status (vx, vy, ax, ay), the driving command and the advised primitive
+  scene tokens; the ego status (vx, vy, ax, ay, speed limit), the driving command and the advised primitive
   (index into :data:`laviplan.actions.ALL_ACTIONS`, or ``NO_ADVICE``) become three more tokens.
   The pose tokens cross-attend to all of them.
 - **Denoiser**: DiT blocks with adaLN-Zero timestep conditioning (self-attention over the 8 pose

@@ -69,7 +69,7 @@ class DiTConfig(StrictModel):
         default_factory=lambda: [16, 32, 64],
         description="conv channels of the BEV encoder; each stage halves the raster (tokens = (size/2^n)^2)",
     )
-    ego_dim: int = Field(4, ge=1, description="ego status features: vx, vy, ax, ay")
+    ego_dim: int = Field(5, ge=1, description="ego status features: vx, vy, ax, ay, speed limit (0: none)")
     num_commands: int = Field(4, ge=1, description="driving commands: left, straight, right, unknown")
     num_actions: int = Field(
         21, ge=1, description="advised primitives: the 20 Direction x Speed actions plus 'no advice'"

@@ -2,13 +2,13 @@
 
 :class:`SceneTensors` renders N scenes once (:func:`scene_raster`) and hands out condition
 batches for :class:`~laviplan.models.diffusion.DiffusionPlanner`; :func:`scene_advice` is a scene's
-expert primitive, the advice the head is pretrained with; :func:`load_scenes` reads a scene file
+expert primitive, the advice the head is pretrained with (a label: ``from_scenes`` uses it only when
+asked for ``advice="expert"``, for training rows and the oracle row); :func:`load_scenes` reads a scene file
 or a synth-bev folder.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +18,8 @@ import torch
 
 from laviplan.models.diffusion import COMMANDS, NO_ADVICE
 
-__all__ = ["SceneTensors", "load_scenes", "scene_advice", "scene_raster", "RASTER_METERS", "MOTION_LOOKAHEAD"]
+__all__ = ["SceneTensors", "load_scenes", "scene_advice", "scene_raster", "RASTER_METERS", "MOTION_LOOKAHEAD",
+           "EXPERT_ADVICE", "EGO_FEATURES"]
 
 def _get(scene: Any, name: str, default: Any = None) -> Any:
     if isinstance(scene, dict):
@@ -49,14 +50,11 @@ def load_scenes(path: str | os.PathLike, split: str | None = None, key: str = "s
 
 
 def scene_advice(scene: Any):
-    """The expert primitive of a scene: its ``primitive`` text, else ``classify_trajectory(expert)``."""
-    from laviplan.actions import classify_trajectory, parse_action
+    """The expert primitive of a scene, a label (:func:`laviplan.data.scenes.expert_action`): the
+    advice of training rows and of the oracle row only, never of a system's input."""
+    from laviplan.data.scenes import expert_action
 
-    action = parse_action(_get(scene, "primitive"))
-    if action is None:
-        vel = _get(_get(scene, "ego"), "velocity")
-        action = classify_trajectory(_as_array(_get(scene, "expert")), v0=float(math.hypot(*vel[:2])))
-    return action
+    return expert_action(scene)
 
 
 def _as_array(x: Any):
@@ -65,6 +63,10 @@ def _as_array(x: Any):
     return np.asarray(x, dtype=np.float64)
 
 
+#: The ego status columns of ``SceneTensors.ego`` (the DiT's ``ego_dim``).
+EGO_FEATURES = ("vx", "vy", "ax", "ay", "speed_limit")
+#: ``SceneTensors.from_scenes(..., advice=EXPERT_ADVICE)``: the expert's primitive, a label.
+EXPERT_ADVICE = "expert"
 #: Side of the BEV raster in metres (as synth-bev's PNGs: 48 m ahead, 16 m behind).
 RASTER_METERS = 64.0
 #: Look-ahead of the agents' motion channel (s).
@@ -72,28 +74,26 @@ MOTION_LOOKAHEAD = 1.0
 
 
 def scene_raster(scene: Any, size: int, meters: float = RASTER_METERS):
-    """The model's BEV input: a (size, size, 3) uint8 raster of an observable t=0 scene.
+    """The model's BEV input: a (size, size, 3) uint8 raster of the scene's present and past.
 
-    Red: agents at t=0; green: drivable area, lanes and route (both from
-    :func:`laviplan.data.scenes.render_bev`); blue: every agent moved ``MOTION_LOOKAHEAD`` s ahead
-    at its *current* velocity (from its first two poses), so the encoder sees motion without any
-    future ground truth. (render_bev's blue ego box is constant and is replaced.)
+    Red and green as :func:`laviplan.data.scenes.render_bev` (agents at t=0, red lights; drivable
+    area, intersections, lanes, stop lines, route); blue: every agent moved ``MOTION_LOOKAHEAD`` s
+    ahead at its present velocity, measured from its history
+    (:func:`laviplan.data.scenes.present_velocities`; an agent without history stays in place), so
+    the encoder sees motion without any future pose. (render_bev's blue ego box and trails are
+    replaced.)
     """
     import cv2
     import numpy as np
 
-    from laviplan.data.scenes import render_bev, world_to_pixels
+    from laviplan.data.scenes import present_velocities, render_bev, world_to_pixels
     from laviplan.metrics.geometry import box_corners
 
     img = np.array(render_bev(scene, size=size, meters=meters), dtype=np.uint8, copy=True)
     motion = np.zeros((size, size), np.uint8)
-    agents = _get(scene, "agents") or []
-    if agents:
-        poses = np.asarray(scene.agent_poses, dtype=np.float64)  # (N, 41, 3)
-        dt = float(_get(scene, "dt", 0.1))
-        vel = (poses[:, 1, :2] - poses[:, 0, :2]) / dt
-        ahead = poses[:, 0].copy()
-        ahead[:, :2] += vel * MOTION_LOOKAHEAD
+    if scene.agents:
+        ahead = np.asarray(scene.agent_poses, dtype=np.float64)[:, 0].copy()
+        ahead[:, :2] += present_velocities(scene) * MOTION_LOOKAHEAD
         half = np.asarray(scene.agent_sizes, dtype=np.float64) / 2
         corners = box_corners(ahead, half[:, 0], half[:, 1])
         for c in corners:
@@ -105,7 +105,8 @@ def scene_raster(scene: Any, size: int, meters: float = RASTER_METERS):
 
 @dataclass
 class SceneTensors:
-    """Model inputs of N scenes, built once: raster (N, C, S, S) uint8, ego (N, 4), command (N,),
+    """Model inputs of N scenes, built once: raster (N, C, S, S) uint8, ego (N, 5) (``EGO_FEATURES``:
+    the present state measured from the past, and the map's speed limit, 0 where none), command (N,),
     advice (N,) action indices, expert trajectory (N, H, 3), plus ``tokens`` and ``actions``."""
 
     raster: torch.Tensor
@@ -141,18 +142,28 @@ class SceneTensors:
         return SceneTensors(self.raster, self.ego, self.command, idx, self.trajectory, self.tokens, list(actions))
 
     @classmethod
-    def from_scenes(cls, scenes: list[Any], raster_size: int, advice: list[Any] | None = None) -> "SceneTensors":
-        """Render and collect model inputs; ``advice`` defaults to each scene's expert primitive."""
+    def from_scenes(cls, scenes: list[Any], raster_size: int, advice: list[Any] | str | None = None) -> "SceneTensors":
+        """Render and collect model inputs. ``advice``: one Action (or None) per scene; None (the
+        default) is no advice for any scene; ``"expert"`` is each scene's expert primitive
+        (:func:`scene_advice`), a label, for training rows and the oracle row only."""
         import numpy as np
 
         if not scenes:
             raise ValueError("no scenes")
-        actions = list(advice) if advice is not None else [scene_advice(sc) for sc in scenes]
+        if isinstance(advice, str):
+            if advice != EXPERT_ADVICE:
+                raise ValueError(f"advice must be a list of Actions, None or '{EXPERT_ADVICE}', got '{advice}'")
+            actions = [scene_advice(sc) for sc in scenes]
+        else:
+            actions = list(advice) if advice is not None else [None] * len(scenes)
+            if len(actions) != len(scenes):
+                raise ValueError(f"need {len(scenes)} advice entries, got {len(actions)}")
         rasters, egos, cmds, trajs = [], [], [], []
         for sc in scenes:
             rasters.append(scene_raster(sc, raster_size).transpose(2, 0, 1))
             ego = _get(sc, "ego")
-            egos.append([*_get(ego, "velocity")[:2], *_get(ego, "acceleration")[:2]])
+            limit = _get(sc, "speed_limit")
+            egos.append([*_get(ego, "velocity")[:2], *_get(ego, "acceleration")[:2], 0.0 if limit is None else limit])
             cmd = _get(sc, "command", "unknown")
             cmd = getattr(cmd, "value", cmd)
             cmds.append(COMMANDS.index(cmd) if cmd in COMMANDS else COMMANDS.index("unknown"))

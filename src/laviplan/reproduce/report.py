@@ -165,12 +165,19 @@ def format_markdown(report: dict[str, Any]) -> str:
                          f"{_f(think, 4)} | "
                          f"{cl['n_distinct']} / {cl['n_classes']} | {cl['accuracy']:.3f} | {cl['majority_share']:.3f} | "
                          f"{'yes' if g['passed'] else 'no'} |")
-    text_only = (report.get("baselines") or {}).get("advisor.text_only_lookup")
+    baselines = report.get("baselines") or {}
+    text_only = baselines.get("advisor.text_only_lookup")
     if text_only and text_only.get("all_match") is not None:
         lines += ["", f"Advisor baseline without the image: the train scenes' most common primitive per (driving "
-                  f"command, speed in 2 m/s bins, acceleration sign at +-0.3 m/s^2), all of it in the prompt's text, "
-                  f"scores {100 * text_only['all_match']:.1f}% all-match on the {text_only['n']} test scenes "
-                  f"({text_only['keys']} keys; majority class {100 * text_only['majority_share']:.1f}%)."]
+                  f"command, speed in 2 m/s bins, acceleration sign at +-0.3 m/s^2, speed limit), all of it in the "
+                  f"prompt's text, scores {100 * text_only['all_match']:.1f}% all-match on the {text_only['n']} test "
+                  f"scenes ({text_only['keys']} keys; majority class {100 * text_only['majority_share']:.1f}%)."]
+    probe, shuffled = baselines.get("advisor.image_probe"), baselines.get("advisor.image_probe_shuffled_images")
+    if probe and shuffled and probe.get("all_match") is not None:
+        lines += ["", f"Advisor baseline with the image: a small CNN on the advisor image plus the prompt's numbers, "
+                  f"trained on the train scenes (epoch chosen on val), scores {100 * probe['all_match']:.1f}% "
+                  f"all-match on the test scenes; with the images shuffled within each split "
+                  f"{100 * shuffled['all_match']:.1f}%. What the picture holds of the decision is the gap."]
     lines += diagnosis_lines(report)
     return "\n".join(lines) + "\n"
 

@@ -181,12 +181,13 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
 
 
 def _baselines(cfg: ReproduceConfig, out: Path, results: dict[str, Any]) -> dict[str, Any]:
-    """Image-free baselines on the same test scenes (:mod:`laviplan.reproduce.baselines`)."""
-    from laviplan.reproduce.baselines import text_only_advice
+    """The advisor's baselines on the same test scenes (:mod:`laviplan.reproduce.baselines`): the
+    text-only lookup and the image probe with true and shuffled images."""
+    from laviplan.reproduce.baselines import advisor_baselines
 
     scenes = data_paths(out)["synth_bev"]
     if "advisor" in results and scenes.is_file():
-        return {"advisor.text_only_lookup": text_only_advice(scenes)}
+        return advisor_baselines(scenes)
     return {}
 
 

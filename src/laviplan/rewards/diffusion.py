@@ -6,7 +6,9 @@ of K candidate trajectories ``(K, 8, 3)`` (x, y, heading at 0.5 s, ego frame) of
 do not take trl's ``completions`` signature and live in their own table
 (:data:`TRAJECTORY_REWARDS`, ``name -> f(scene, trajectories, advice, **params) -> (K,)``).
 
-- :func:`alignment_reward` (r_align): 1 if ``classify_trajectory(x0)`` equals the advice, else 0.
+- :func:`alignment_reward` (r_align): 1 if the primitive of x0 equals the advice, else 0; read
+  against the scene's route (:func:`laviplan.actions.classify_on_route`) when the scene is at hand
+  (:func:`scene_alignment_reward`), as the labels are, and from the poses alone when it is not.
 - :func:`safety_reward` (r_safe): minus the share of time steps at which the ego box overlaps an
   agent box; :func:`scene_safety_reward` gets the overlaps from the PDM scorer's own geometry
   (``laviplan.metrics.pdms.collision_overlap`` on the trajectory interpolated to 0.1 s, t = 0.1 .. 4 s;
@@ -33,7 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from laviplan.actions import Action, ClassifyRules, classify_trajectory, parse_action
+from laviplan.actions import Action, ClassifyRules, classify_on_route, classify_trajectory, parse_action
 
 __all__ = [
     "alignment_reward",
@@ -72,18 +74,24 @@ def _as_action(advice) -> Action:
 
 
 def alignment_reward(
-    trajectories, advice, v0: float | None = None, dt: float = 0.5, rules: ClassifyRules | None = None
+    trajectories, advice, v0: float | None = None, dt: float = 0.5, rules: ClassifyRules | None = None,
+    route=None,
 ) -> np.ndarray:
-    """r_align: 1.0 where ``classify_trajectory(trajectory, dt, v0)`` equals ``advice``, else 0.0.
+    """r_align: 1.0 where the trajectory's primitive equals ``advice``, else 0.0.
 
-    ``advice``: an :class:`~laviplan.actions.Action` or its text (``"<Left, Acc>"``). A trajectory
-    with NaN/inf scores 0. Returns shape (K,).
+    The primitive is read against the map, ``classify_on_route(trajectory, route, dt, v0)``, when
+    ``route`` (the scene's (M, 2) route) is given, as the scenes' labels are; pose-only
+    ``classify_trajectory(trajectory, dt, v0)`` when it is not. ``advice``: an
+    :class:`~laviplan.actions.Action` or its text (``"<Left, Acc>"``). A trajectory with NaN/inf
+    scores 0. Returns shape (K,).
     """
     target = _as_action(advice)
     out = np.zeros(len(_as_batch(trajectories)))
     for k, traj in enumerate(_as_batch(trajectories)):
         if np.isfinite(traj).all():
-            out[k] = float(classify_trajectory(traj, dt=dt, v0=v0, rules=rules) == target)
+            action = (classify_trajectory(traj, dt=dt, v0=v0, rules=rules) if route is None
+                      else classify_on_route(traj, route, dt=dt, v0=v0, rules=rules))
+            out[k] = float(action == target)
     return out
 
 
@@ -159,9 +167,11 @@ def scene_speed(scene: Any) -> tuple[float, float]:
 
 
 def scene_alignment_reward(scene, trajectories, advice, **params) -> np.ndarray:
-    """r_align for one scene (the ego start speed is the scene's)."""
+    """r_align for one scene: the ego start speed is the scene's, and the primitive is read against
+    its route (the map-aware reading of the scenes' labels)."""
     vx, vy = scene_speed(scene)
-    return alignment_reward(trajectories, advice, v0=float(np.hypot(vx, vy)), dt=params.get("dt", 0.5))
+    return alignment_reward(trajectories, advice, v0=float(np.hypot(vx, vy)), dt=params.get("dt", 0.5),
+                            route=np.asarray(_field(scene, "route"), dtype=np.float64))
 
 
 def scene_smoothness_reward(scene, trajectories, advice=None, jerk_scale: float = NAVSIM_MAX_JERK, **params) -> np.ndarray:

@@ -48,7 +48,7 @@ import torch
 
 from laviplan.config import ConfigError, MetricsLogger, dump_config, write_json_atomic
 from laviplan.models.diffusion import NO_ADVICE, DiffusionPlanner
-from laviplan.models.diffusion_inputs import SceneTensors
+from laviplan.models.diffusion_inputs import EXPERT_ADVICE, SceneTensors
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 from laviplan.train.monitoring import report_reward_health
 
@@ -595,7 +595,8 @@ def _load_split(data_cfg, split: str | None, key: str, raster_size: int, limit: 
     scenes = load_scenes(data_cfg.scenes, split=split, key=key)
     if limit is not None:
         scenes = scenes[:limit]
-    return scenes, (SceneTensors.from_scenes(scenes, raster_size) if scenes else None)
+    # Training and validation rows: the expert's primitive is their label (the advice to follow).
+    return scenes, (SceneTensors.from_scenes(scenes, raster_size, advice=EXPERT_ADVICE) if scenes else None)
 
 
 def run_diffusion_pretrain(cfg: DiffusionPretrainConfig) -> dict[str, Any]:

@@ -64,7 +64,7 @@ class DiffusionPretrainConfig(_SceneRunConfig):
 class RewardWeights(StrictModel):
     """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` (laviplan.rewards.diffusion)."""
 
-    align: float = Field(1.0, description="w1: classify_trajectory(x0) == advice (0/1)")
+    align: float = Field(1.0, description="w1: the primitive of x0 (read against the scene's route) == advice (0/1)")
     safe: float = Field(5.0, description="w2: minus the share of steps with ego-agent overlap (5 beat 1 on the val split)")
     smooth: float = Field(0.2, description="w3: minus mean |jerk| / jerk_scale")
     pdms: float = Field(0.0, description="w4: the PDM score itself (optional; slower)")

@@ -4,25 +4,42 @@ Layouts (right-hand traffic, lanes 3.5 m wide, everything in the ego rear-axle f
 
 - ``straight``: 1-3 lanes in the ego direction, 0-2 oncoming lanes, optional parking strip;
 - ``curve``: the same road bending left or right (radius 30-120 m) after a short straight;
-- ``intersection``: a 4-way crossing 12-40 m ahead; the route turns left, right or goes straight
-  (the driving ``command``), sometimes behind a stop line with cross traffic. The crossing box
-  (where the roads overlap) is the scene's ``intersections`` polygon, which switches on the PDM
-  score's intersection rule for TTC.
+- ``intersection``: a 4-way crossing 1-40 m ahead; the route turns left, right or goes straight
+  (the driving ``command``). The crossing box (where the roads overlap) is the scene's
+  ``intersections`` polygon, which switches on the PDM score's intersection rule for TTC; a stop
+  line at its entry (``stop_lines``) and the light of the route's connector lane
+  (``traffic_lights``, red in ``red_light`` scenes, with cross traffic, green otherwise).
 
-Agents: lead vehicles (moving or stopped), vehicles in the other lanes, oncoming traffic, parked
-cars, crossing pedestrians, and work-zone objects (cones, a barrier) blocking the ego lane. Their
-4 s futures are sampled at 0.1 s.
+Each lane has a speed limit (``speed_limit``, m/s, stated in the advisor prompt as a map gives it).
 
-The expert is a rule-based driver along a planned path (lane keeping, a lane change around a
-blocker or towards the route, or the turn of the command): an IDM speed controller (jerk-limited,
-braking capped at 3.8 m/s^2) that follows leads, stops for stopped leads, pedestrians in its
-corridor and stop lines, and slows for curvature (lateral acceleration <= 2.5 m/s^2). A scene
-whose expert ends up touching an agent or leaving the drivable area is re-drawn (the
-``rejected`` count in the summary says how often).
+A scene is drawn in two parts, from two random streams:
 
-Every scene carries the generator extras of the schema: ``image`` (BEV raster PNG), ``primitive``
-(``format_action(classify_trajectory(expert, dt=0.5, v0=speed))``), ``qa`` (templated semantic and
-driving questions answered from the ground truth) and ``split``.
+1. **The world** (:class:`_World`), everything a model may read: layout, scenario, speed limit,
+   agents (lead vehicles moving or stopped at the end of a queue, traffic in the other lanes,
+   oncoming traffic, parked cars, crossing pedestrians, work-zone drums and a barrier blocking the
+   ego lane, cross traffic), and the past. The ego drove its lane with a constant acceleration
+   (a driver's own variation, drawn in [-1, 1] m/s^2, 0 at rest), and the present ``ego``
+   velocity and acceleration are what that past measures at t = 0; agents keep their speed along
+   their paths. ``history`` stores both at t = -1.5, -1.0, -0.5, 0 s (NAVSIM's frames), and every
+   agent's track runs through the past into its 4 s future (41 poses at 0.1 s).
+2. **The expert's intent** (:class:`Intent`: desired speed, lane change, stopping), read off the
+   world by :func:`expert_intent`: the desired speed is the speed limit, a work zone is passed in
+   the free lane beside it (the left one where there is one), a red light is stopped for.
+
+The expert is a rule-based driver along its path (lane keeping, the lane change, or the turn of
+the command): an IDM speed controller from the present state (its acceleration moves from the
+present one at most 3 m/s^3; braking capped at 3.8 m/s^2) that follows leads, stops for stopped
+leads, pedestrians in its corridor, blockers and red lights, and slows for curvature (lateral
+acceleration <= 2.5 m/s^2). A draw whose expert touches an agent, leaves the drivable area, does
+not finish its lane change within 4 s or scores below PDMS 1 is re-drawn (the ``rejected`` count).
+
+Every scene carries the generator extras of the schema: ``image`` (the BEV raster PNG of
+:func:`laviplan.data.scenes.render_bev`), ``primitive`` (the label: the expert's 8 poses read
+against the route, :func:`laviplan.actions.classify_on_route`), ``lane_change`` (``left`` /
+``right`` when the expert changes lanes), ``qa`` (templated semantic and driving questions,
+answered naming only what the picture and the prompt show) and ``split``. The world is built so
+that later frames of the same drive (agents along their paths, the ego along the expert) and
+lights that change could be written too; neither is yet.
 """
 
 from __future__ import annotations
@@ -36,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from laviplan.actions import classify_trajectory, format_action
+from laviplan.actions import classify_on_route, classify_trajectory, format_action
 from laviplan.data.scenes import N_AGENT_POSES, Scene, render_bev, write_scenes
 from laviplan.metrics.geometry import polyline_project, wrap_angle
 from laviplan.metrics.pdms import FRONT as EGO_FRONT
@@ -51,6 +68,16 @@ LANE_W = 3.5
 DT = 0.1
 T_AGENT = np.arange(N_AGENT_POSES) * DT
 DS = 0.5  # path sampling (m)
+#: The history frames (s), as NAVSIM's: the present and 1.5 s back at 2 Hz.
+HISTORY_T = (-1.5, -1.0, -0.5, 0.0)
+N_PAST = len(HISTORY_T) - 1
+#: Times of an agent's track: the history frames before t=0, then the scene's 41 poses.
+T_TRACK = np.concatenate([HISTORY_T[:-1], T_AGENT])
+#: Speed limits of the map (km/h) by layout kind; the expert's desired speed is the limit.
+SPEED_LIMITS_KMH = {"road": (30, 40, 50, 60), "intersection": (30, 40, 50)}
+#: The picture's window in the ego frame (m): behind, ahead, to each side (``synth_bev``'s default
+#: 64 m square, 48 m ahead). The QA names only what lies in it.
+VIEW = (-16.0, 48.0, 32.0)
 
 
 # --------------------------------------------------------------------------- paths
@@ -115,20 +142,28 @@ class _Agent:
     type: str
     length: float
     width: float
-    poses: np.ndarray  # (41, 3)
+    track: np.ndarray  # (44, 3) box-centre poses at T_TRACK: the history frames before t=0, then t = 0 .. 4 s
     role: str = ""
 
+    @property
+    def poses(self) -> np.ndarray:
+        """(41, 3) poses at t = 0, 0.1, ..., 4 s (the scene's ``agents[].poses``)."""
+        return self.track[N_PAST:]
 
-def _along(path: Path2D, s0: float, v: float, a: float = 0.0) -> np.ndarray:
-    """Poses on a path from arc ``s0`` at speed ``v`` (accel ``a``, never reversing)."""
-    vt = np.clip(v + a * T_AGENT, 0, None)
-    s = s0 + np.concatenate([[0.0], np.cumsum((vt[1:] + vt[:-1]) / 2 * DT)])
-    x, y, h = path.at(s)
+    @property
+    def past(self) -> np.ndarray:
+        """(4, 3) poses at :data:`HISTORY_T` (the scene's ``history.agents``)."""
+        return self.track[: N_PAST + 1]
+
+
+def _along(path: Path2D, s0: float, v: float) -> np.ndarray:
+    """Track on a path through arc ``s0`` at t=0 at the constant speed ``v``, past and future."""
+    x, y, h = path.at(s0 + v * T_TRACK)
     return np.stack([x, y, wrap_angle(h)], 1)
 
 
 def _static(x: float, y: float, h: float) -> np.ndarray:
-    return np.tile([x, y, h], (N_AGENT_POSES, 1)).astype(np.float64)
+    return np.tile([x, y, h], (len(T_TRACK), 1)).astype(np.float64)
 
 
 # --------------------------------------------------------------------------- layouts
@@ -326,9 +361,10 @@ def _speed_limit_profile(path: Path2D, s_ego: float, v_max: float, a_lat: float 
     return s, cap
 
 
-def _drive(path: Path2D, v0: float, v_des: float, obst_s: np.ndarray, obst_active: np.ndarray,
-           rng: np.random.Generator):
-    """IDM along ``path`` from the origin; obstacles: arc of their rear end (N, 41), active mask.
+def _drive(path: Path2D, v0: float, a0: float, v_des: float, obst_s: np.ndarray, obst_active: np.ndarray):
+    """IDM along ``path`` from the origin at speed ``v0`` and acceleration ``a0`` (the present
+    state, from the past); obstacles: arc of their rear end (N, 41), active mask. The acceleration
+    moves from ``a0`` at most ``j_max`` m/s^3, from the first step on.
 
     Returns (s(t) at 0.1 s for t = 0..4 s, accelerations (41,)).
     """
@@ -337,7 +373,7 @@ def _drive(path: Path2D, v0: float, v_des: float, obst_s: np.ndarray, obst_activ
     grid, cap = _speed_limit_profile(path, s_ego0, v_des)
     s = s_ego0
     v = v0
-    a = 0.0
+    a = a0
     ss, aa = [s], []
     for t in range(N_AGENT_POSES):
         # Desired speed: curvature caps ahead, reachable with comfortable braking.
@@ -357,10 +393,7 @@ def _drive(path: Path2D, v0: float, v_des: float, obst_s: np.ndarray, obst_activ
                 if gap < s_min + 1.5 and v < 1.5:  # creeping up to a standstill: settle it
                     acc = min(acc, -v / 0.6)
         acc = float(np.clip(acc, -b_max, a_max))
-        if t == 0:
-            a = float(np.clip(acc, -2.0, 1.2))  # a plausible current acceleration
-        else:
-            a = a + float(np.clip(acc - a, -j_max * DT, j_max * DT))
+        a = a + float(np.clip(acc - a, -j_max * DT, j_max * DT))
         if v <= 0.0 and a < 0:
             a = 0.0
         aa.append(a)
@@ -407,27 +440,35 @@ def _vehicle_size(rng):
     return length + float(rng.uniform(-0.2, 0.2)), width
 
 
-def _populate(rng: np.random.Generator, lay: _Layout, v0: float, scenario: str) -> tuple[list[_Agent], dict]:
-    """Agents for a scenario; returns them and facts for the expert and the QA."""
+def _populate(rng: np.random.Generator, lay: _Layout, v0: float, a0: float, scenario: str,
+              clear: int = 0) -> tuple[list[_Agent], dict]:
+    """Agents for a scenario; returns them and facts for the expert and the QA. ``clear``: the
+    same-direction lane (+1 left, -1 right) kept free of background traffic (the lane a blocker
+    is passed in)."""
     agents: list[_Agent] = []
     facts: dict[str, Any] = {"scenario": scenario}
     base = lay.lane_paths.get(0, lay.ego_path)
     s_ego = _shift(base, 0)
     n = 0
 
-    def add(type_, length, width, poses, role):
+    def add(type_, length, width, track, role):
         nonlocal n
-        agents.append(_Agent(f"{role}_{n}", type_, length, width, poses, role))
+        agents.append(_Agent(f"{role}_{n}", type_, length, width, track, role))
         n += 1
 
-    stop_dist = v0 * v0 / (2 * 2.2) + 3.5 + float(rng.uniform(0, 4))
+    # Room to stop from the present state: comfortable braking, after the jerk-limited turn from a0.
+    stop_dist = v0 * v0 / (2 * 2.2) + v0 * max(0.0, a0 + 2.2) / 6.0 + 3.5 + float(rng.uniform(0, 4))
     if scenario == "stopped_lead":
+        # The end of a queue: a stopped car in the ego lane and one in every neighbour lane.
         g = stop_dist
-        length, width = _vehicle_size(rng)
-        add("vehicle", length, width, _along(base, s_ego + g + EGO_FRONT + length / 2, 0.0), "lead")
+        for off, p in lay.lane_paths.items():
+            length, width = _vehicle_size(rng)
+            gap = g if off == 0 else g + float(rng.uniform(-4, 4))
+            add("vehicle", length, width, _along(p, _shift(p, 0) + gap + EGO_FRONT + length / 2, 0.0),
+                "lead" if off == 0 else "queue")
         facts["lead"] = ("stopped", g)
     elif scenario == "lead":
-        g = float(rng.uniform(max(8.0, v0 * 1.2), 45))
+        g = float(rng.uniform(max(8.0, v0 * 1.2), 38))
         vl = float(rng.uniform(0.4, 1.2) * max(v0, 3.0))
         length, width = _vehicle_size(rng)
         add("vehicle", length, width, _along(base, s_ego + g + EGO_FRONT + length / 2, vl), "lead")
@@ -440,25 +481,25 @@ def _populate(rng: np.random.Generator, lay: _Layout, v0: float, scenario: str) 
         px, py = x - off * np.sin(h), y + off * np.cos(h)
         vp = float(rng.uniform(0.9, 1.5))
         hd = float(h) + (np.pi / 2 if side < 0 else -np.pi / 2)
-        poses = np.stack([px + vp * T_AGENT * np.cos(hd), py + vp * T_AGENT * np.sin(hd),
-                          np.full_like(T_AGENT, wrap_angle(hd))], 1)
-        add("pedestrian", 0.6, 0.6, poses, "pedestrian")
+        track = np.stack([px + vp * T_TRACK * np.cos(hd), py + vp * T_TRACK * np.sin(hd),
+                          np.full_like(T_TRACK, wrap_angle(hd))], 1)
+        add("pedestrian", 0.6, 0.6, track, "pedestrian")
         facts["pedestrian"] = g
-    elif scenario in ("workzone", "workzone_stop"):
-        g = stop_dist if scenario == "workzone_stop" else float(
-            rng.uniform(max(25.0, v0 * 3.2 + 8), max(30.0, v0 * 3.2 + 25)))
+    elif scenario == "workzone":
+        # Passed in the ``clear`` lane when there is one (room to change lanes first), else a stop.
+        g = float(rng.uniform(max(22.0, v0 * 2.2 + 10), 38)) if clear else stop_dist
         length = float(rng.uniform(8, 16))
         for k, d in enumerate(np.arange(0.0, length, 2.5)):
             x, y, h = base.at(s_ego + g + EGO_FRONT + d)
             lat = (k % 2 - 0.5) * 1.6
-            add("static", 0.5, 0.5, _static(x - lat * np.sin(h), y + lat * np.cos(h), float(h)), "cone")
+            add("static", 0.8, 0.8, _static(x - lat * np.sin(h), y + lat * np.cos(h), float(h)), "cone")
         x, y, h = base.at(s_ego + g + EGO_FRONT - 0.5)
-        add("static", 0.6, 3.0, _static(float(x), float(y), float(h) + np.pi / 2), "barrier")
+        add("static", 1.0, 3.2, _static(float(x), float(y), float(h) + np.pi / 2), "barrier")
         facts["workzone"] = g
 
     # Background traffic in other lanes, oncoming, parked, cross traffic (never in the ego's way).
     for off, p in lay.lane_paths.items():
-        if off == 0 or facts.get("change") == off:
+        if off == 0 or off == clear or scenario == "stopped_lead":
             continue
         if rng.random() < 0.5:
             sp = _shift(p, 0) + float(rng.choice([-1, 1])) * float(rng.uniform(8, 40))
@@ -474,7 +515,7 @@ def _populate(rng: np.random.Generator, lay: _Layout, v0: float, scenario: str) 
             sp = _shift(lay.parking, 0) + float(rng.uniform(-15, 70))
             x, y, h = lay.parking.at(sp)
             add("vehicle", 4.5, 1.9, _static(float(x), float(y), float(h)), "parked")
-    if lay.cross and scenario == "stop_line":
+    if lay.cross and scenario == "red_light":  # the cross road has green
         for p in lay.cross:
             if rng.random() < 0.7:
                 add("vehicle", *_vehicle_size(rng), _along(p, float(rng.uniform(20, 70)), float(rng.uniform(6, 12))),
@@ -497,95 +538,192 @@ def _agents_hit(path_poses: np.ndarray, agents: list[_Agent]) -> bool:
     return bool(boxes_overlap(c[None], ego_half, P, half).any())
 
 
-def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
-    """One scene dict (schema of :mod:`laviplan.data.scenes`, no image yet) and its facts, or None
-    when the rule-based expert failed on this draw (collision or leaving the road)."""
-    import shapely
+# --------------------------------------------------------------------------- the world and the expert's intent
 
+
+@dataclass
+class _World:
+    """Everything a scene shows, its present and its past: drawn before, and apart from, the
+    expert's intent, so the model inputs built from it cannot carry that intent."""
+
+    kind: str
+    scenario: str
+    lay: _Layout
+    v0: float  # present speed (m/s)
+    a0: float  # present acceleration (m/s^2): the past's, as odometry measures it
+    speed_limit: float  # m/s, of the ego lane (stated in the prompt, as a map gives it)
+    agents: list[_Agent]
+    facts: dict[str, Any]
+    ego_past: np.ndarray  # (4, 8) history rows [t, x, y, heading, vx, vy, ax, ay] at HISTORY_T
+    pass_side: int = 0  # the lane a blocker is passed in (+1 left, -1 right; 0: none)
+    red: bool | None = None  # the route's traffic light at the stop line (None: no light)
+
+
+@dataclass(frozen=True)
+class Intent:
+    """What the expert means to do: its desired speed, whether it changes lanes (``change`` +1
+    left, -1 right, 0 no) and how, and whether it stops at the stop line.
+
+    :func:`expert_intent` reads it off the world (the speed limit, a blocker with a free lane
+    beside it, a red light), so the picture and the prompt show its cause; a test may set it to
+    anything else, which changes the expert's future and nothing a model reads.
+    """
+
+    desired_speed: float
+    change: int = 0
+    stop: bool = False
+    change_start: float = 1.5  # m ahead of the ego
+    change_length: float = 20.0  # m
+
+
+def _ego_past(lane: Path2D, v0: float, a0: float) -> np.ndarray:
+    """History rows of the ego at HISTORY_T: it drove its lane with the constant acceleration ``a0``
+    (standing where that speed would be negative), reaching the origin at speed ``v0``."""
+    t = np.arange(-2.0, 1e-9, DT)
+    v = np.clip(v0 + a0 * t, 0.0, None)
+    dist = np.concatenate([np.cumsum(((v[1:] + v[:-1]) / 2 * DT)[::-1])[::-1], [0.0]])  # to the origin
+    arc = _shift(lane, 0) - dist
+    x, y, h = lane.at(arc)
+    kappa = np.interp(arc, lane.cum, np.gradient(lane.h, lane.cum))
+    a = np.where(v > 0, a0, 0.0)
+    rows = np.stack([t, x, y, wrap_angle(h), v, np.zeros_like(t), a, v * v * kappa], 1)
+    idx = [int(round((tk + 2.0) / DT)) for tk in HISTORY_T]
+    rows = rows[idx]
+    rows[:, 0] = HISTORY_T
+    rows[-1, 1:4] = 0.0  # the present pose is the frame's origin
+    return rows
+
+
+def _draw_world(rng: np.random.Generator) -> _World:
+    """Layout, scenario, speed limit, the present and past ego state and the agents."""
     kind = str(rng.choice(["straight", "straight", "curve", "intersection", "intersection"]))
     if kind == "intersection":
-        scenario = str(rng.choice(["free", "free", "lead", "stop_line", "pedestrian", "turn_stop"]))
-        lay = _intersection_layout(rng, stop=scenario == "stop_line", turn=scenario == "turn_stop")
+        scenario = str(rng.choice(["free", "free", "lead", "red_light", "pedestrian", "turn_stop"]))
+        lay = _intersection_layout(rng, stop=scenario == "red_light", turn=scenario == "turn_stop")
     else:
         lay = _road_layout(rng, kind)
-        scenario = str(rng.choice(["free", "free", "lead", "stopped_lead", "pedestrian", "workzone",
-                                   "workzone_stop", "change", "change", "change_stop"]))
-    v0 = float(rng.choice([0.0, rng.uniform(1, 5), rng.uniform(5, 10), rng.uniform(8, 15)], p=[0.1, 0.2, 0.35, 0.35]))
+        scenario = str(rng.choice(["free", "free", "lead", "stopped_lead", "pedestrian", "workzone", "workzone"]))
+    limit = float(rng.choice(SPEED_LIMITS_KMH["intersection" if kind == "intersection" else "road"])) / 3.6
+    regime = str(rng.choice(["rest", "below", "at", "above"], p=[0.1, 0.35, 0.35, 0.2]))
+    v0 = {"rest": 0.0, "below": limit * rng.uniform(0.25, 0.75), "at": limit * rng.uniform(0.88, 1.04),
+          "above": limit * rng.uniform(1.15, 1.35)}[regime]
     if kind == "intersection":
         v0 = min(v0, 10.0)
-    if scenario in ("stopped_lead", "pedestrian", "workzone_stop", "stop_line"):
+    if scenario in ("stopped_lead", "pedestrian", "red_light") or (scenario == "workzone" and len(lay.lane_paths) == 1):
         v0 = min(v0, float(rng.uniform(3, 9)))
-    if scenario in ("change_stop", "turn_stop"):
+    if scenario == "turn_stop":
         v0 = float(rng.uniform(2.5, 5.5))
-    speed_mode = str(rng.choice(["acc", "keep", "dec"]))
-    v_des = {"acc": v0 + rng.uniform(3, 7), "keep": v0 + rng.uniform(-0.5, 0.5), "dec": v0 - rng.uniform(3, 6)}[speed_mode]
-    v_des = float(np.clip(v_des, 2.0, 16.0))
-    path = lay.ego_path
-    facts_extra: dict[str, Any] = {}
-    # Lane change: around a work zone, towards the route, never into a missing lane.
-    side = 0
-    if kind != "intersection" and scenario in ("workzone", "change", "change_stop"):
-        sides = [sd for sd in (1, -1) if sd in lay.lane_paths]
-        if sides:
-            side = int(rng.choice(sides))
-        elif scenario == "workzone":
-            scenario = "workzone_stop"
-        else:
-            scenario = "free"
-    agents, facts = _populate(rng, lay, v0, "free" if scenario in ("change", "change_stop", "turn_stop") else scenario)
-    if side:
-        # The target lane is kept clear of background traffic near the ego.
-        agents = [a for a in agents if not (a.role == "neighbour" and abs(_lane_offset(lay, a) - side) < 0.5)]
-        v_lc = max(v0, 4.0)
-        change_len = float(np.clip(v_lc * (2.2 if scenario == "change_stop" else 2.6), 9, 35))
-        path = _lane_change_path(lay, side, float(rng.uniform(0, 3)), change_len)
-        facts_extra["change"] = "left" if side > 0 else "right"
-        if scenario == "workzone":
-            v_des = max(v_des, 4.0)
-    if scenario == "change_stop" and side:
-        # A queue in the target lane: the expert changes lanes, then stops behind a stopped car.
-        length, width = _vehicle_size(rng)
-        s_car = _shift(path, 0) + change_len + float(rng.uniform(1.5, 4)) + EGO_FRONT + length / 2
-        agents.append(_Agent("queue_q", "vehicle", length, width, _along(path, s_car, 0.0), "queue"))
-        facts["lead"] = ("stopped", s_car - _shift(path, 0) - EGO_FRONT - length / 2)
-    elif scenario == "change_stop":
-        scenario = "free"
+    if scenario == "red_light":
+        v0 = float(min(v0, math.sqrt(max(0.0, 2 * 2.0 * (lay.stop_s - _shift(lay.ego_path, 0) - EGO_FRONT - 3.0)))))
+    a0 = 0.0 if v0 < 0.1 else float(rng.uniform(-1.0, 1.0))
+    pass_side = 0
+    if scenario == "workzone":  # passed on the left where there is a lane, else on the right
+        pass_side = next((sd for sd in (1, -1) if sd in lay.lane_paths), 0)
+        if pass_side:
+            v0 = min(v0, 9.0)
+    agents, facts = _populate(rng, lay, v0, a0, scenario, clear=pass_side)
     if scenario == "turn_stop":
         # A pedestrian stepping onto the exit lane just after the turn: the expert stops mid-turn.
+        path = lay.ego_path
         turning = np.nonzero(np.abs(wrap_angle(path.h)) >= 0.01)[0]
         turned = np.nonzero(np.abs(wrap_angle(path.h)) >= np.pi / 2 - 0.02)[0]
-        a0, a1 = float(path.cum[turning[0]]), float(path.cum[turned[0]])
-        s_ped = a0 + 0.3 * (a1 - a0) + 7.5 + float(rng.uniform(0, 2))
+        s0, s1 = float(path.cum[turning[0]]), float(path.cum[turned[0]])
+        s_ped = s0 + 0.3 * (s1 - s0) + 7.5 + float(rng.uniform(0, 2))
         x, y, h = path.at(s_ped)
         agents.append(_Agent("pedestrian_p", "pedestrian", 0.6, 0.6, _static(float(x), float(y), float(h) + np.pi / 2),
                              "pedestrian"))
         facts["pedestrian"] = s_ped - _shift(path, 0)
-    if scenario == "stop_line":
-        # A stop line at the box entry: a virtual stopped obstacle for the whole horizon.
-        s_stop = lay.stop_s
-        v0 = float(min(v0, math.sqrt(max(0.0, 2 * 2.0 * (s_stop - _shift(path, 0) - EGO_FRONT - 3.0)))))
-    v_des = max(v_des, 2.0)
-    obst_s, obst_act = _obstacles(path, agents)
-    if scenario == "stop_line":
-        obst_s = np.vstack([obst_s, np.full((1, N_AGENT_POSES), lay.stop_s)])
-        obst_act = np.vstack([obst_act, np.ones((1, N_AGENT_POSES), bool)])
-    s_t, acc = _drive(path, v0, v_des, obst_s, obst_act, rng)
-    x, y, h = path.at(s_t)
-    poses = np.stack([x, y, wrap_angle(h)], 1)  # (41, 3) rear-axle states of the expert
-    if _agents_hit(poses, agents):
-        return None
-    # Stay on the road: every corner inside the drivable area.
+    red = None if kind != "intersection" else scenario == "red_light"
+    ego_past = _ego_past(lay.lane_paths.get(0, lay.ego_path), v0, a0)
+    return _World(kind, scenario, lay, v0, a0, limit, agents, facts, ego_past, pass_side, red)
+
+
+def expert_intent(world: _World, rng: np.random.Generator) -> Intent:
+    """The expert's intent, read off the world: the desired speed is the speed limit (within 3 %),
+    a blocker is passed in the free lane beside it, a red light is stopped for."""
+    v_lc = max(world.v0, 4.0)
+    return Intent(
+        desired_speed=world.speed_limit * float(rng.uniform(0.97, 1.03)),
+        change=world.pass_side,
+        stop=bool(world.red),
+        change_start=float(rng.uniform(0, 3)),
+        change_length=float(np.clip(v_lc * 2.2, 9, 30)),
+    )
+
+
+def generate_scene(rng: np.random.Generator, token: str, intent: Intent | None = None,
+                   intent_rng: np.random.Generator | None = None,
+                   check: bool = True) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """One scene dict (schema of :mod:`laviplan.data.scenes`, no image yet) and its facts, or None
+    when the rule-based expert failed on this draw (collision, leaving the road, a lane change not
+    done within 4 s, or a PDM score below 1 under the scorer).
+
+    ``rng`` draws the world (:class:`_World`: everything the scene shows, present and past); then
+    ``intent`` (default: :func:`expert_intent` drawn from ``intent_rng``, else from ``rng``) sets
+    the expert's plan. With ``check=False`` the scene is returned whatever the expert did.
+    """
+    import shapely
+
     from laviplan.metrics.geometry import box_corners
 
-    area = shapely.Polygon(lay.drivable[0])
-    corners = box_corners(poses, (EGO_FRONT + EGO_REAR) / 2, EGO_HALF_W, (EGO_FRONT - EGO_REAR) / 2).reshape(-1, 2)
-    if not shapely.intersects_xy(area, corners[:, 0], corners[:, 1]).all():
-        return None
+    world = _draw_world(rng)
+    if intent is None:
+        intent = expert_intent(world, intent_rng if intent_rng is not None else rng)
+    lay, v0 = world.lay, world.v0
+    path = lay.ego_path
+    if intent.change:
+        if intent.change not in lay.lane_paths:
+            raise ValueError(f"intent.change={intent.change}: scene {token} has no lane on that side")
+        path = _lane_change_path(lay, intent.change, intent.change_start, intent.change_length)
+    obst_s, obst_act = _obstacles(path, world.agents)
+    if intent.stop and lay.stop_s is not None:
+        # The stop line as a virtual stopped obstacle for the whole horizon.
+        obst_s = np.vstack([obst_s, np.full((1, N_AGENT_POSES), lay.stop_s)])
+        obst_act = np.vstack([obst_act, np.ones((1, N_AGENT_POSES), bool)])
+    s_t, _ = _drive(path, v0, world.a0, max(intent.desired_speed, 2.0), obst_s, obst_act)
+    x, y, h = path.at(s_t)
+    poses = np.stack([x, y, wrap_angle(h)], 1)  # (41, 3) rear-axle states of the expert
+    if check:
+        if _agents_hit(poses, world.agents):
+            return None
+        # Stay on the road: every corner inside the drivable area.
+        area = shapely.Polygon(lay.drivable[0])
+        corners = box_corners(poses, (EGO_FRONT + EGO_REAR) / 2, EGO_HALF_W, (EGO_FRONT - EGO_REAR) / 2).reshape(-1, 2)
+        if not shapely.intersects_xy(area, corners[:, 0], corners[:, 1]).all():
+            return None
+    scene = _scene_inputs(world, token)
     expert = poses[5::5]
-    action = classify_trajectory(expert, dt=0.5, v0=v0)
-    primitive = format_action(action)
-    if side and action.direction.value not in ("left_change", "right_change"):
+    action = classify_on_route(expert, np.asarray(scene["route"]), dt=0.5, v0=v0)
+    if check and intent.change and action.direction.value not in ("left_change", "right_change"):
         return None  # the lane change is not done within 4 s: its label would not say lane change
+    primitive = format_action(action)
+    scene["expert"] = np.round(expert, 4).tolist()
+    scene["primitive"] = primitive
+    if intent.change:
+        scene["lane_change"] = "left" if intent.change > 0 else "right"
+    facts = dict(world.facts)
+    if intent.change:
+        facts["change"] = scene["lane_change"]
+    facts.update({"kind": world.kind, "scenario": world.scenario, "command": scene["command"], "n_same": lay.n_same,
+                  "v0": v0, "v_end": float((s_t[-1] - s_t[-2]) / DT), "agents": world.agents, "red": world.red,
+                  "box": lay.x0 if world.kind == "intersection" else None, "curve": lay.curve,
+                  "speed_limit": world.speed_limit,
+                  "primitive_pose_only": format_action(classify_trajectory(expert, dt=0.5, v0=v0)), "intent": intent})
+    scene["qa"] = _qa(facts, primitive)
+    if check:
+        # The expert must drive well under the scorer's own tracker: re-draw when it would not score
+        # PDMS 1 (a tight turn tracked off the road, a lane change with a vehicle ahead in the target).
+        from laviplan.metrics.pdms import score_scene
+
+        checked = Scene.model_validate(scene)
+        if score_scene(checked, [checked.expert_array])["pdms"][0] < 1.0 - 1e-9:
+            return None
+    return scene, facts
+
+
+def _scene_inputs(world: _World, token: str) -> dict[str, Any]:
+    """The scene dict's present and past: map, route, command, ego state, agents, history, lights."""
+    lay, kind = world.lay, world.kind
     # The route is lane-level, as NAVSIM's centerline: the ego's current lane continued along the
     # lanes the route takes (through the intersection to the command's exit), never the expert's
     # own path (a lane change is the expert's choice, not part of the route). The command comes
@@ -594,41 +732,33 @@ def generate_scene(rng: np.random.Generator, token: str) -> tuple[dict[str, Any]
     lane = lay.ego_path
     route = lane.pts[lane.cum >= _shift(lane, 0) - 30.0]
     route = route[:: max(1, len(route) // 80)]
-    if len(route) < 2:
-        return None
-    scene = {
+    past = world.ego_past
+    scene: dict[str, Any] = {
         "token": token,
         "dt": 0.1,
         "horizon": 4.0,
-        "ego": {"velocity": [round(v0, 4), 0.0], "acceleration": [round(float(acc[0]), 4), 0.0]},
+        "ego": {"velocity": [round(float(past[-1, 4]), 4), round(float(past[-1, 5]), 4)],
+                "acceleration": [round(float(past[-1, 6]), 4), round(float(past[-1, 7]), 4)]},
         "command": command,
         "drivable_area": [np.round(p, 3).tolist() for p in lay.drivable],
         "lanes": lay.lanes,
         "route": np.round(route, 3).tolist(),
         "intersections": [np.round(p, 3).tolist() for p in lay.intersections],
         "agents": [{"id": a.id, "type": a.type, "length": round(a.length, 3), "width": round(a.width, 3),
-                    "poses": np.round(a.poses, 4).tolist()} for a in agents],
-        "expert": np.round(expert, 4).tolist(),
+                    "poses": np.round(a.poses, 4).tolist()} for a in world.agents],
         "reference": None,
-        "primitive": primitive,
+        "history": {"ego": np.round(past, 4).tolist(),
+                    "agents": {a.id: np.round(np.column_stack([HISTORY_T, a.past]), 4).tolist() for a in world.agents}},
+        "speed_limit": round(world.speed_limit, 4),
     }
-    facts.update(facts_extra)
-    # Whether the scene shows why the expert changes lanes (a blocking work zone, a queue there);
-    # a free change has no visible reason: a fair, hard scene, kept and counted.
-    visible = scenario in ("workzone", "change_stop")
-    scene["lane_change"] = None if not side else ("visible_reason" if visible else "no_visible_reason")
-    facts.update({"kind": kind, "scenario": scenario, "command": command, "n_same": lay.n_same,
-                  "v0": v0, "v_end": float((s_t[-1] - s_t[-2]) / DT), "agents": agents,
-                  "box": (lay.x0 - 0.0) if kind == "intersection" else None, "curve": lay.curve})
-    scene["qa"] = _qa(facts, primitive)
-    # The expert must drive well under the scorer's own tracker: re-draw when it would not score
-    # PDMS 1 (a tight turn tracked off the road, a lane change with a vehicle ahead in the target).
-    from laviplan.metrics.pdms import score_scene
-
-    checked = Scene.model_validate(scene)
-    if score_scene(checked, [checked.expert_array])["pdms"][0] < 1.0 - 1e-9:
-        return None
-    return scene, facts
+    if world.red is not None:
+        # The stop line at the box entry, across the ego-direction lanes, and the light of the
+        # route's connector lane (constant over the horizon).
+        x = float(lay.ego_path.at(lay.stop_s)[0])  # the approach is straight along x
+        y0, y1 = -LANE_W * lay.ego_lane - LANE_W / 2, LANE_W * (lay.n_same - 1 - lay.ego_lane) + LANE_W / 2
+        scene["stop_lines"] = [np.round(_box(x - 1.0, x, y0, y1), 3).tolist()]
+        scene["traffic_lights"] = [{"lane_id": "connector", "red": [bool(world.red)] * 9}]
+    return scene
 
 
 #: The command's look-ahead along the route (m) and its turn threshold.
@@ -646,17 +776,18 @@ def _route_command(route: Path2D) -> str:
     return "left" if turn > np.radians(COMMAND_TURN_DEG) else "right" if turn < -np.radians(COMMAND_TURN_DEG) else "straight"
 
 
-def _lane_offset(lay: _Layout, agent: _Agent) -> float:
-    base = lay.lane_paths[0]
-    s = polyline_project(base.pts, agent.poses[:1, :2])
-    x, y, h = base.at(s)
-    return float((-(np.sin(h)) * (agent.poses[0, 0] - x) + np.cos(h) * (agent.poses[0, 1] - y))[0] / LANE_W)
-
-
 # --------------------------------------------------------------------------- QA
 
 
+def _in_view(agent: _Agent) -> bool:
+    x, y = agent.poses[0, :2]
+    return bool(VIEW[0] <= x <= VIEW[1] and abs(y) <= VIEW[2])
+
+
 def _qa(f: dict[str, Any], primitive: str) -> list[dict[str, str]]:
+    """Templated QA from the world and what the expert did. Each answer names only what the picture
+    (within :data:`VIEW`) or the prompt (speed, acceleration, speed limit, command) shows; the last
+    answer is the expert's primitive, the label."""
     ahead = []
     if "lead" in f:
         state, g = f["lead"]
@@ -665,9 +796,13 @@ def _qa(f: dict[str, Any], primitive: str) -> list[dict[str, str]]:
         ahead.append(f"a pedestrian crossing about {f['pedestrian']:.0f} m ahead")
     if "workzone" in f:
         ahead.append(f"work-zone cones and a barrier blocking the ego lane {f['workzone']:.0f} m ahead")
-    if f["scenario"] == "stop_line":
-        ahead.append("a stop line at the intersection with cross traffic")
-    roles = Counter(a.role for a in f["agents"])
+    if f["red"] is True:
+        ahead.append("a red light at the stop line, with cross traffic")
+    elif f["red"] is False:
+        ahead.append("a green light at the stop line")
+    roles = Counter(a.role for a in f["agents"] if _in_view(a))
+    if roles.get("queue"):
+        ahead.append(f"{roles['queue']} stopped vehicle(s) in the other lane(s)")
     if roles.get("oncoming"):
         ahead.append(f"{roles['oncoming']} oncoming vehicle(s)")
     if roles.get("parked"):
@@ -691,24 +826,24 @@ def _qa(f: dict[str, Any], primitive: str) -> list[dict[str, str]]:
             ans = f"No, the route goes {f['command']}" + (", not " + turn + "." if f["command"] != "unknown" else ".")
         qa.append({"family": "driving", "question": f"Should the ego vehicle prepare for a {turn} turn? Why?", "answer": ans})
     if "change" in f:
-        # Only a visible reason is given: the work zone blocking the lane, or the queue in the target
-        # lane after it; a free lane change has none in the scene, so the label states none.
-        reason = (", to pass the work zone blocking its lane" if "workzone" in f
-                  else ", then stop behind the queue there" if f["scenario"] == "change_stop" else "")
         qa.append({"family": "driving", "question": "Should the ego vehicle change lanes? Why?",
-                   "answer": f"Yes, to the {f['change']}{reason}."})
+                   "answer": f"Yes, to the {f['change']}, to pass the work zone blocking its lane."})
     else:
-        reason = ("the neighbouring lanes cannot be used" if "workzone" in f else "its lane leads along the route")
+        reason = ("no lane beside it is free to pass the work zone" if "workzone" in f else
+                  "the other lanes are queued too" if roles.get("queue") else "its lane leads along the route")
         qa.append({"family": "driving", "question": "Should the ego vehicle change lanes? Why?",
                    "answer": f"No, {reason}."})
-    stopping = f["v_end"] < 0.5
-    if stopping:
+    if f["v_end"] < 0.5:
         cause = ("the stopped vehicle ahead" if f.get("lead", ("",))[0] == "stopped" else "the crossing pedestrian"
-                 if "pedestrian" in f else "the work zone" if "workzone" in f else "the stop line")
+                 if "pedestrian" in f else "the work zone" if "workzone" in f else "the red light"
+                 if f["red"] else "the vehicle ahead")
         qa.append({"family": "driving", "question": "Should the ego vehicle stop? Why?", "answer": f"Yes, for {cause}."})
     else:
+        v, limit = f["v0"], f["speed_limit"]
+        rel = "below" if v < limit - 1.0 else "above" if v > limit + 1.0 else "at"
         qa.append({"family": "driving", "question": "Should the ego vehicle stop? Why?",
-                   "answer": "No, its path is free to proceed."})
+                   "answer": f"No, its path is free to proceed; its speed {v:.1f} m/s is {rel} the "
+                             f"{limit:.1f} m/s speed limit."})
     qa.append({"family": "driving", "question": "What should the ego vehicle do next?",
                "answer": f"{primitive}"})
     return qa
@@ -723,13 +858,21 @@ def _split(i: int) -> str:
 
 
 def generate_scenes(n: int, seed: int = 0, max_tries: int = 20) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """``n`` scene dicts (no images) and generation stats. Deterministic in ``seed``."""
+    """``n`` scene dicts (no images) and generation stats. Deterministic in ``seed``: scene ``i``
+    draws its world from the stream ``[seed, i]`` and the expert's intent from ``[seed, i, 1]``.
+
+    Stats: ``rejected`` draws, ``layouts`` (kind/scenario counts) and ``pose_only_differs``, the
+    labels that the pose-only reading (:func:`laviplan.actions.classify_trajectory`) would give
+    differently, by ``"pose-only -> map-aware"`` pair.
+    """
     scenes, rejected = [], 0
     kinds: Counter = Counter()
+    changed: Counter = Counter()
     for i in range(n):
         rng = np.random.default_rng([seed, i])
+        intent_rng = np.random.default_rng([seed, i, 1])
         for _ in range(max_tries):
-            out = generate_scene(rng, f"synth-bev-{seed}-{i:06d}")
+            out = generate_scene(rng, f"synth-bev-{seed}-{i:06d}", intent_rng=intent_rng)
             if out is not None:
                 break
             rejected += 1
@@ -738,8 +881,11 @@ def generate_scenes(n: int, seed: int = 0, max_tries: int = 20) -> tuple[list[di
         scene, facts = out
         scene["split"] = _split(i)
         kinds[f"{facts['kind']}/{facts['scenario']}"] += 1
+        if facts["primitive_pose_only"] != scene["primitive"]:
+            changed[f"{facts['primitive_pose_only']} -> {scene['primitive']}"] += 1
         scenes.append(scene)
-    return scenes, {"rejected": rejected, "layouts": dict(sorted(kinds.items()))}
+    return scenes, {"rejected": rejected, "layouts": dict(sorted(kinds.items())),
+                    "pose_only_differs": dict(changed.most_common())}
 
 
 def synth_bev(out: str | Path, n: int = 2000, seed: int = 0, image_size: int = 224, meters: float = 64.0,
