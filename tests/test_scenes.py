@@ -146,15 +146,16 @@ def test_old_files_load_and_score_the_same_with_history(tmp_path):
 def test_render_draws_the_past_stop_lines_lights_and_intersections():
     """128 px over 64 m: 2 px per metre, the ego rear axle at row 96, column 64."""
     moving = render_bev(Scene.model_validate(_with_history()), size=128)
-    # The lead at x = 20 (row 56) trails its past in blue: x = 17.5 (row 61), 15 (66), 12.5 (71).
-    assert moving[60:62, 62:66, 2].max() == 130 and moving[70:72, 62:66, 2].max() == 70
-    assert moving[66:67, 62:66, 2].max() == 100
-    # The ego's own past boxes lie behind it (rear axle 2.5 m back at -0.5 s: rows 101 - 106).
-    assert moving[104:106, 62:66, 2].max() == 130
+    # The lead (4.5 m = 9 px long) at x = 20 (centre row 56) trails its past in blue, newer boxes
+    # over older ones: x = 17.5 (rows 56.5 - 65.5, value 130), 15 (61.5 - 70.5, 100), 12.5 (66.5 - 75.5, 70).
+    assert (moving[57:65, 62:66, 2] == 130).all() and (moving[68:70, 62:66, 2] == 100).all()
+    assert (moving[73:75, 62:66, 2] == 70).all() and moving[78:86, 62:66, 2].max() == 0
+    # The ego's own box at -0.5 s (x -3.6 .. 1.6) shows behind its present one (x -1.1 .. 4.0): rows 99 - 103.
+    assert (moving[100:103, 62:66, 2] == 130).all()
     stopped = _with_history()
     stopped["history"]["agents"]["lead"] = [[t, 20.0, 0.0, 0.0] for t in (-1.5, -1.0, -0.5, 0.0)]
     still = render_bev(Scene.model_validate(stopped), size=128)
-    assert still[60:62, 62:66, 2].max() == 130 and still[66:72, 62:66, 2].max() == 0  # under its box only
+    assert (still[53:60, 62:66, 2] == 130).all() and still[63:86, 62:66, 2].max() == 0  # under its box only
     plain = render_bev(Scene.model_validate(example_scene_dict()), size=128)
     assert plain[60:72, 62:66, 2].max() == 0  # no history, no trail
     lit = Scene.model_validate(example_scene_dict() | {
@@ -162,11 +163,11 @@ def test_render_draws_the_past_stop_lines_lights_and_intersections():
         "intersections": [[[34, -1.75], [44, -1.75], [44, 5.25], [34, 5.25]]],
         "traffic_lights": [{"lane_id": "l1", "red": [True] * 9}]})
     img = render_bev(lit, size=128)
-    assert img[34, 60, 1] == 200  # stop line at x = 30 .. 31 (rows 34 - 36)
-    assert img[16, 80, 1] == 110  # intersection box (x = 40, y = -8 -> row 16, column 80)
-    assert img[80, 55, 0] == 60 and img[80, 70, 0] == 0  # the red lane l1 (y 1.75 .. 5.25), not l0
+    assert img[35, 66, 1] == 200 and img[38, 66, 1] == 70  # stop line x = 30 .. 31 (rows 34 - 36), y = -1
+    assert img[16, 56, 1] == 110  # intersection box (x = 40, y = 4)
+    assert img[80, 56, 0] == 60 and img[80, 66, 0] == 0  # the red lane l1 (y 1.75 .. 5.25), not l0
     green = Scene.model_validate(lit.model_dump() | {"traffic_lights": [{"lane_id": "l1", "red": [False] * 9}]})
-    assert render_bev(green, size=128)[80, 55, 0] == 0
+    assert render_bev(green, size=128)[80, 56, 0] == 0
 
 
 def test_generated_history_is_the_present_measured_from_the_past(generated):
