@@ -228,6 +228,9 @@ def test_reproduce_all_systems_two_seeds(tmp_path):
     ])
     report = run_reproduce(cfg, tmp_path)
     assert not report["failed"]
+    assert set(report["baselines"]) == {"advisor.text_only_lookup", "advisor.image_probe",
+                                        "advisor.image_probe_shuffled_images"}
+    assert report["baselines"]["advisor.image_probe"]["n"] == 14  # the 14 test scenes of 140
     from laviplan.reproduce.report import CLAIMS
 
     assert set(report["claims"]) == set(CLAIMS)

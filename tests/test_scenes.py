@@ -31,6 +31,8 @@ def test_roundtrip_and_extras(tmp_path):
         (lambda d: d["agents"][0].__setitem__("type", "car"), "agents.0.type"),
         (lambda d: d.__setitem__("dt", 0.5), "dt must be 0.1"),
         (lambda d: d["agents"].append(dict(d["agents"][0])), "duplicate agent id"),
+        (lambda d: d.__setitem__("speed_limit", -3.0), "speed_limit"),
+        (lambda d: d.__setitem__("stop_lines", [[[0, 0], [1, 1], [1, 0], [0, 1]]]), "stop line 0 is not a valid polygon"),
     ],
 )
 def test_reader_errors_name_line_and_token(tmp_path, mutate, message):
@@ -114,6 +116,7 @@ def _with_history(**extra):
         ({"agents": {"lead": [[-0.5, 1, 2, 0], [-1.0, 1, 2, 0]]}}, r"agents\['lead'\]: history times must increase"),
         ({"agents": {"lead": [[-0.5, 1, float("nan"), 0]]}}, "NaN or inf"),
         ({"agents": [[-0.5, 1, 2, 0]]}, "must map agent ids"),
+        ({"ego": None}, "ego must be a list of rows"),
     ],
 )
 def test_history_errors_name_the_field(tmp_path, history, message):

@@ -170,6 +170,8 @@ HISTORY_AGENT_COLUMNS = ("t", "x", "y", "heading")
 
 
 def _history_rows(value: Any, name: str, columns: tuple[str, ...]) -> list:
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(f"{name} must be a list of rows [{', '.join(columns)}], got {type(value).__name__}")
     if len(value) == 0:
         return []
     arr = np.asarray(_finite_array(value, name, len(columns)))
@@ -323,7 +325,7 @@ class Scene(BaseModel):
     # The past and the map's rules (optional; see the module docstring).
     history: History | None = None
     stop_lines: list[list[list[float]]] = Field(default_factory=list)
-    speed_limit: float | None = Field(None, gt=0, description="the ego lane's speed limit in m/s")
+    speed_limit: float | None = Field(None, gt=0, allow_inf_nan=False, description="the ego lane's speed limit in m/s")
 
     @field_validator("stop_lines")
     @classmethod
