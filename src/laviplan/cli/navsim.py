@@ -75,8 +75,9 @@ def convert_navsim(
     token: Optional[list[str]] = typer.Option(None, "--token", help="convert only these tokens (repeatable)"),
 ) -> None:
     """Convert a NAVSIM v1.1 metric cache into our BEV scene JSONL (needs the navsim devkit;
-    see data_cards/navsim.md). The expert is then the PDM-Closed trajectory; use
-    laviplan.data.navsim.convert_cache_dir with a devkit SceneLoader for the human future."""
+    see data_cards/navsim.md). The expert is then the PDM-Closed trajectory and there is no history
+    (a metric cache holds no past); use laviplan.data.navsim.convert_cache_dir with a devkit
+    SceneLoader for the human future and the history frames."""
     from laviplan.config import ConfigError
     from laviplan.data.navsim import convert_cache_dir
 
