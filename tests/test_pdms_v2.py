@@ -328,9 +328,9 @@ def test_v2_fields_validate_and_old_files_score():
         edit(s, traffic_lights=[{"lane_id": "nope", "red": [True] * 9}])
     with pytest.raises(ValueError, match="expected 9 values"):
         edit(s, traffic_lights=[{"lane_id": "l0", "red": [True] * 8}])
-    with pytest.raises(ValueError, match="history.ego: times must increase and be <= 0"):
+    with pytest.raises(ValueError, match=r"history.ego\n.*history times must increase strictly"):
         edit(s, history={"ego": [[-1.0, 0, 0, 0, 0, 0, 0, 0], [-1.5, 0, 0, 0, 0, 0, 0, 0]]})
-    with pytest.raises(ValueError, match="history.ego must be a list of"):
+    with pytest.raises(ValueError, match=r"history.ego\n.*ego must be a list of \(N, 8\) numbers"):
         edit(s, history={"ego": [[-1.0, 0, 0]]})
     assert "traffic_lights" not in s.to_json_dict() and "kind" not in s.to_json_dict()["lanes"][0]
     assert v2(s, s.expert_array)["epdms"] == 1.0

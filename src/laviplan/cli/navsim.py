@@ -84,9 +84,10 @@ def convert_navsim(
 ) -> None:
     """Convert a NAVSIM metric cache into our BEV scene JSONL (needs the navsim devkit; see
     data_cards/navsim.md). A v2 cache also fills the EPDMS fields (on-route lanes, red lights, log,
-    timestamps, history) and the expert is its human trajectory; a v1.1 cache's expert is the
-    PDM-Closed trajectory (use laviplan.data.navsim.convert_cache_dir with a devkit SceneLoader
-    for the human future)."""
+    timestamps, the ego's history from its past trajectory) and the expert is its human trajectory;
+    a v1.1 cache's expert is the PDM-Closed trajectory and it holds no past. For the human future
+    and the history frames of every agent, use laviplan.data.navsim.convert_cache_dir with a devkit
+    SceneLoader."""
     from laviplan.config import ConfigError
     from laviplan.data.navsim import convert_cache_dir
 

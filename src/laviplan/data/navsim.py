@@ -44,6 +44,15 @@ NAVSIM v2 fields (for EPDMS), filled where the cache has them:
 - the expert: ``human_trajectory.poses`` when no devkit scene is given;
 - ``prev_token``: :func:`link_frames` links each frame to the previous one of its log (original
   frames, sorted by time, at most 0.55 s apart), as NAVSIM's one-stage run pairs frames.
+
+With a devkit ``Scene`` the past is filled too (:func:`scene_history`, the schema's ``history``):
+its history frames (``scene_metadata.num_history_frames``, NAVSIM's 4 at 2 Hz: t = -1.5 .. 0 s)
+give the ego rows (``ego_status.ego_pose`` in the map frame, moved into the scene's frame;
+``ego_velocity`` and ``ego_acceleration`` as the log measured them, in the ego's frame of that
+time) and the agent rows (``annotations.boxes`` x, y and heading, in the ego frame of their frame
+as NAVSIM's feature builders read them, by ``annotations.track_tokens``, the ids of the cache's
+tracked objects). Without a devkit scene, a v2 cache's ``past_human_trajectory`` gives the ego rows (above); a
+v1.1 metric cache alone holds no past: ``history`` is then left out.
 """
 
 from __future__ import annotations
@@ -65,6 +74,7 @@ __all__ = [
     "convert_metric_cache",
     "convert_cache_dir",
     "link_frames",
+    "scene_history",
 ]
 
 _COMMANDS = ("left", "straight", "right", "unknown")
@@ -247,6 +257,28 @@ def _map_polygons(dmap, origin, route_ids=()) -> tuple[list, list, list]:
     return drivable, lanes, intersections
 
 
+def scene_history(devkit_scene: Any, origin) -> dict[str, Any]:
+    """The schema's ``history`` from a devkit ``Scene``'s history frames, in the frame of ``origin``
+    (the t=0 rear-axle pose in the map frame): ego rows ``[t, x, y, heading, vx, vy, ax, ay]`` and
+    agent rows ``[t, x, y, heading]`` by track token, t = (frame - present frame) * 0.5 s."""
+    n = int(devkit_scene.scene_metadata.num_history_frames)
+    ego_rows, agents = [], {}
+    for i, frame in enumerate(devkit_scene.frames[:n]):
+        t = (i - (n - 1)) * 0.5
+        status = frame.ego_status
+        pose = np.asarray(status.ego_pose, dtype=np.float64)
+        x, y, h = to_local(pose[None], origin)[0]
+        vel, acc = np.asarray(status.ego_velocity, float), np.asarray(status.ego_acceleration, float)
+        ego_rows.append([t, x, y, h, vel[0], vel[1], acc[0], acc[1]])
+        boxes = np.asarray(frame.annotations.boxes, dtype=np.float64).reshape(-1, 7)
+        c, s_ = np.cos(pose[2]), np.sin(pose[2])
+        world = np.stack([pose[0] + c * boxes[:, 0] - s_ * boxes[:, 1], pose[1] + s_ * boxes[:, 0] + c * boxes[:, 1],
+                          pose[2] + boxes[:, 6]], 1)  # BoundingBoxIndex: x, y, z, length, width, height, heading
+        for tok, row in zip(frame.annotations.track_tokens, to_local(world, origin)):
+            agents.setdefault(str(tok), []).append([t, *row.tolist()])
+    return {"ego": ego_rows, "agents": agents}
+
+
 def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[str, Any]:
     """One NAVSIM v1.1 ``MetricCache`` (and optional devkit ``Scene``) -> a scene dict of our schema."""
     ego = cache.ego_state
@@ -288,6 +320,8 @@ def convert_metric_cache(cache, token: str, devkit_scene: Any = None) -> dict[st
         "reference": reference.tolist(),
     }
     scene.update(_v2_fields(cache, origin, lanes))
+    if devkit_scene is not None:  # the log's own history frames: ego and agents
+        scene["history"] = scene_history(devkit_scene, origin)
     return scene
 
 
