@@ -575,3 +575,51 @@ def extended_comfort(current: np.ndarray, previous: np.ndarray, gap_s: float) ->
 
     bounds = (0.7, 0.5, 0.1, 0.1)
     return float(all(np.sqrt(np.mean((fa - fb) ** 2)) <= bd for fa, fb, bd in zip(features(a), features(b), bounds)))
+
+
+# ============================================================================= the previous scorer
+
+
+def load_previous(commit: str):
+    """The scorer package ``laviplan.metrics.pdm`` (with ``laviplan.metrics.geometry``) as it was at
+    git ``commit``, imported as its own package, to compare a faster version with the one it
+    replaces in the same process; None where git or the commit is not at hand.
+
+    Its files are written once to the temporary directory (``laviplan-pdm-<commit>``), their imports
+    pointed at the copy; numba's cache of its kernels is kept there between runs.
+    """
+    import importlib
+    import re
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    name = f"laviplan_pdm_{re.sub('[^0-9a-zA-Z]', '_', commit)}"
+    if name in sys.modules:
+        return sys.modules[name]
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, check=True).stdout
+
+    try:
+        files = git("ls-tree", "-r", "--name-only", commit, "src/laviplan/metrics/pdm").split()
+        sources = {Path(f).name: git("show", f"{commit}:{f}") for f in files if f.endswith(".py")}
+        sources["_metrics_geometry.py"] = git("show", f"{commit}:src/laviplan/metrics/geometry.py")
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    base = Path(tempfile.gettempdir()) / f"laviplan-pdm-{commit}"
+    pkg = base / name
+    pkg.mkdir(parents=True, exist_ok=True)
+    for fname, text in sources.items():
+        text = re.sub(r"laviplan\.metrics\.geometry\b", f"{name}._metrics_geometry", text)
+        text = re.sub(r"laviplan\.metrics\.pdm\b", name, text)
+        path = pkg / fname
+        if not path.exists() or path.read_text() != text:
+            path.write_text(text)
+    sys.path.insert(0, str(base))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(base))

@@ -143,31 +143,26 @@ def agent_speeds_at(poses, times, dt: float = 0.1):
     return seg[:, i]
 
 
-def _closest_on_polyline(line, points):
-    """Per point (M, 2): the index of the closest segment of ``line`` (S, 2) (the first of equally
-    close ones), the position along it in [0, 1], the squared distance, and the segment lengths and
-    cumulative lengths."""
-    line = np.asarray(line, dtype=np.float64)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    ax, ay = line[:-1, 0], line[:-1, 1]
-    dx, dy = line[1:, 0] - ax, line[1:, 1] - ay
-    seg2 = dx * dx + dy * dy
-    seg_len = np.sqrt(seg2)
-    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-    rx, ry = pts[:, :1] - ax, pts[:, 1:] - ay  # (M, S)
-    tt = np.clip((rx * dx + ry * dy) / np.maximum(seg2, 1e-300), 0.0, 1.0)
-    ex, ey = rx - tt * dx, ry - tt * dy
-    d2 = ex * ex + ey * ey
-    j = np.argmin(d2, axis=1)
-    rows = np.arange(len(pts))
-    return j, tt[rows, j], d2[rows, j], seg_len, cum
+def _polyline_and_points(line, points):
+    return np.ascontiguousarray(line, dtype=np.float64), np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+
+
+def _project(line, points):
+    from laviplan.metrics.pdm._geometry_kernel import polyline_project as kernel
+
+    line, pts = _polyline_and_points(line, points)
+    if line.ndim != 2 or len(line) < 2:
+        raise ValueError(f"a polyline needs at least 2 points (S, 2), got shape {line.shape}")
+    along, dist2 = np.empty(len(pts)), np.empty(len(pts))
+    kernel(line, pts, along, dist2)
+    return along, dist2
 
 
 def polyline_project(line, points):
     """Arc length (M,) of the closest point on polyline ``line`` (S, 2) to each point (M, 2)
-    (shapely's ``LineString.project``: ends clamp, the first of equally close segments wins)."""
-    j, t, _, seg_len, cum = _closest_on_polyline(line, points)
-    return cum[j] + t * seg_len[j]
+    (shapely's ``LineString.project``: ends clamp, the first of equally close segments wins).
+    Compiled (numba)."""
+    return _project(line, points)[0]
 
 
 def polyline_distance(line, points):
@@ -176,40 +171,23 @@ def polyline_distance(line, points):
     >>> polyline_distance([[0, 0], [10, 0], [10, 10]], [[5, 2], [12, 5], [-3, -4]]).tolist()
     [2.0, 2.0, 5.0]
     """
-    return np.sqrt(_closest_on_polyline(line, points)[2])
+    return np.sqrt(_project(line, points)[1])
 
 
 def polyline_within(line, points, distance: float, chunk: int = 4):
     """Is each point (M, 2) within ``distance`` of polyline ``line`` (S, 2)? (distance <= bound, as
     shapely's ``dwithin``.) Segments are grouped in chunks of ``chunk``; a point is tested exactly
-    only against the chunks whose bounding box, grown by ``distance``, holds it.
+    only against the chunks whose bounding box, grown by ``distance``, holds it. Compiled (numba).
 
     >>> polyline_within([[0, 0], [10, 0], [10, 10]], [[5, 0.5], [5, 0.6], [10.4, 5]], 0.5).tolist()
     [True, False, True]
     """
-    line = np.asarray(line, dtype=np.float64)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    from laviplan.metrics.pdm._geometry_kernel import polyline_within as kernel
+
+    line, pts = _polyline_and_points(line, points)
     out = np.zeros(len(pts), dtype=bool)
-    n_seg = len(line) - 1
-    if len(pts) == 0 or n_seg < 1:
-        return out
-    starts = np.arange(0, n_seg, chunk)
-    idx = np.minimum(starts[:, None] + np.arange(chunk + 1)[None], n_seg)  # vertices of each chunk
-    verts = line[idx]  # (C, chunk + 1, 2)
-    lo, hi = verts.min(axis=1) - distance, verts.max(axis=1) + distance
-    inside = ((pts[:, None, 0] >= lo[None, :, 0]) & (pts[:, None, 0] <= hi[None, :, 0])
-              & (pts[:, None, 1] >= lo[None, :, 1]) & (pts[:, None, 1] <= hi[None, :, 1]))
-    pi, ci = np.nonzero(inside)
-    if pi.size == 0:
-        return out
-    a, b = verts[ci, :-1], verts[ci, 1:]  # (P, chunk, 2): repeated last vertices give 0-length segments
-    d = b - a
-    r = pts[pi, None, :] - a
-    seg2 = (d * d).sum(-1)
-    t = np.clip((r * d).sum(-1) / np.maximum(seg2, 1e-300), 0.0, 1.0)
-    e = r - t[..., None] * d
-    near = ((e * e).sum(-1) <= distance * distance).any(axis=1)
-    out[pi[near]] = True
+    if len(pts) and len(line) > 1:
+        kernel(line, pts, float(distance), int(chunk), out)
     return out
 
 

@@ -11,22 +11,44 @@ import numba
 import numpy as np
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _dot5(w, r, z0, z1, z2, z3, z4):  # pragma: no cover
+    """Row r of the (R, 5) weights times z, summed left to right from 0."""
+    acc = 0.0
+    acc += w[r, 0] * z0
+    acc += w[r, 1] * z1
+    acc += w[r, 2] * z2
+    acc += w[r, 3] * z3
+    acc += w[r, 4] * z4
+    return acc
+
+
 @numba.njit(cache=True, nogil=True)
-def track(ref, v_ref, kappa, window_weights, lin_weights, v0, a0, steer0, params, out):  # pragma: no cover
+def track(ref, v_ref, kappa, window_weights, lin_weights, params, v0, a0, steer0, out):  # pragma: no cover
     """Roll the tracker forward. ``ref`` (K, n, 3) reference poses; ``v_ref`` (K, n-1) fitted speeds;
-    ``kappa`` (K, n-1+10) fitted curvatures padded with the last; ``window_weights`` (10, 6) the
-    windowed curvature sums; ``lin_weights`` (7, 5); ``v0, a0, steer0`` (K,); ``params`` the
-    scalars ``dt, gain_lon, stop_gain, stop_v, alpha_a, steer_step, yaw_step, r_lat, max_steer``;
-    ``out`` (8, K, n): x, y, heading (unwrapped), v, a, steer, cos and sin of the heading."""
+    ``kappa`` (K, n-1) fitted curvatures (each 10-step window padded with the last, as in the
+    batch tracker); ``window_weights`` (10, 6) the windowed curvature sums; ``lin_weights`` (7, 5);
+    ``params`` the scalars ``dt, gain_lon, stop_gain, stop_v, alpha_a, steer_step, yaw_step, r_lat,
+    max_steer``; ``v0, a0, steer0`` (K,); ``out`` (8, K, n): x, y, heading (unwrapped), v, a,
+    steer, cos and sin of the heading."""
     dt, gain_lon, stop_gain, stop_v, alpha_a, steer_step, yaw_step, r_lat, max_steer = params
     two_pi = 2.0 * np.pi
     n_traj, n = ref.shape[0], ref.shape[1]
     nh = window_weights.shape[0]
-    sums = np.empty(6)
-    lin = np.empty(7)
-    z = np.empty(5)
-    per = np.empty(5)
+    sums = np.empty((n - 1, 6))
     for k in range(n_traj):
+        # The windowed curvature sums of every step first (they do not depend on the state).
+        for i in range(n - 1):
+            s0 = s1 = s2 = s3 = s4 = s5 = 0.0
+            for j in range(nh):
+                kj = kappa[k, min(i + j, n - 2)]
+                s0 += kj * window_weights[j, 0]
+                s1 += kj * window_weights[j, 1]
+                s2 += kj * window_weights[j, 2]
+                s3 += kj * window_weights[j, 3]
+                s4 += kj * window_weights[j, 4]
+                s5 += kj * window_weights[j, 5]
+            sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3], sums[i, 4], sums[i, 5] = s0, s1, s2, s3, s4, s5
         x, y, h, v, a, steer = 0.0, 0.0, 0.0, v0[k], a0[k], steer0[k]
         out[0, k, 0], out[1, k, 0], out[2, k, 0] = x, y, h
         out[3, k, 0], out[4, k, 0], out[5, k, 0] = v, a, steer
@@ -41,30 +63,27 @@ def track(ref, v_ref, kappa, window_weights, lin_weights, v0, a0, steer0, params
             ey = np.cos(hr) * (y - ref[k, i, 1]) - np.sin(hr) * (x - ref[k, i, 0])
             eh = h - hr
             eh -= two_pi * np.rint(eh / two_pi)
-            for c in range(6):
-                acc = 0.0
-                for j in range(nh):
-                    acc += kappa[k, i + j] * window_weights[j, c]
-                sums[c] = acc
-            z[0] = v
-            z[1] = acc_cmd * dt
-            z[2] = v * v
-            z[3] = v * z[1]
-            z[4] = z[1] * z[1]
-            for r in range(7):
-                acc = 0.0
-                for c in range(5):
-                    acc += lin_weights[r, c] * z[c]
-                lin[r] = acc
-            per[0] = z[0] * -(dt * sums[4])
-            per[1] = z[1] * -(dt * sums[5])
-            per[2] = z[2] * -(dt * dt * sums[0])
-            per[3] = z[3] * -(dt * dt * (sums[1] + sums[2]))
-            per[4] = z[4] * -(dt * dt * sums[3])
-            x_ey = ey + eh * lin[0] + steer * lin[1] + (per[2] + per[3] + per[4])
-            x_eh = eh + steer * lin[2] + (per[0] + per[1])
+            z0 = v
+            z1 = acc_cmd * dt
+            z2 = v * v
+            z3 = v * z1
+            z4 = z1 * z1
+            lin0 = _dot5(lin_weights, 0, z0, z1, z2, z3, z4)
+            lin1 = _dot5(lin_weights, 1, z0, z1, z2, z3, z4)
+            lin2 = _dot5(lin_weights, 2, z0, z1, z2, z3, z4)
+            lin3 = _dot5(lin_weights, 3, z0, z1, z2, z3, z4)
+            lin4 = _dot5(lin_weights, 4, z0, z1, z2, z3, z4)
+            lin5 = _dot5(lin_weights, 5, z0, z1, z2, z3, z4)
+            lin6 = _dot5(lin_weights, 6, z0, z1, z2, z3, z4)
+            per0 = z0 * -(dt * sums[i, 4])
+            per1 = z1 * -(dt * sums[i, 5])
+            per2 = z2 * -(dt * dt * sums[i, 0])
+            per3 = z3 * -(dt * dt * (sums[i, 1] + sums[i, 2]))
+            per4 = z4 * -(dt * dt * sums[i, 3])
+            x_ey = ey + eh * lin0 + steer * lin1 + (per2 + per3 + per4)
+            x_eh = eh + steer * lin2 + (per0 + per1)
             x_eh -= two_pi * np.rint(x_eh / two_pi)
-            rate = (lin[3] * x_ey + lin[4] * x_eh) / (lin[3] * lin[5] + lin[4] * lin[6] + r_lat)
+            rate = (lin3 * x_ey + lin4 * x_eh) / (lin3 * lin5 + lin4 * lin6 + r_lat)
             if stop:
                 rate = 0.0
             v_dt = v * dt
@@ -107,3 +126,22 @@ def solve_curvature(heading_change, speed, dt, mu, initial_penalty, out):  # pra
         out[k, m - 1] = r[m - 1]
         for j in range(m - 2, -1, -1):
             out[k, j] = r[j] - c[j] * out[k, j + 1]
+
+
+@numba.njit(cache=True, nogil=True)
+def unwrap_rows(p, out):  # pragma: no cover
+    """``numpy.unwrap(p, axis=1)`` of (K, n) angles, operation for operation; writes ``out``."""
+    pi, period = np.pi, 2.0 * np.pi
+    for k in range(p.shape[0]):
+        out[k, 0] = p[k, 0]
+        correction = 0.0
+        for i in range(1, p.shape[1]):
+            dd = p[k, i] - p[k, i - 1]
+            step = 0.0
+            if not abs(dd) < pi:
+                ddmod = (dd + pi) % period - pi
+                if ddmod == -pi and dd > 0:
+                    ddmod = pi
+                step = ddmod - dd
+            correction += step
+            out[k, i] = p[k, i] + correction

@@ -19,7 +19,7 @@ from laviplan.metrics.pdm.constants import (
     LANE_KEEPING_STEPS,
     LIGHT_STEPS,
 )
-from laviplan.metrics.pdm.geometry import boxes_touch_polygon, inside_any
+from laviplan.metrics.pdm.geometry import boxes_touch_polygon, in_intersection, inside_any, polygon_index, scene_cached
 
 __all__ = [
     "route_lane_indices",
@@ -38,30 +38,24 @@ def route_lane_indices(scene) -> list[int]:
     return [i for i, f in enumerate(flags) if f]
 
 
-def _points_inside(polygons: list, points: np.ndarray) -> np.ndarray:
-    """(...,) bool: each point (..., 2) strictly inside one of the polygons."""
-    if not polygons:
-        return np.zeros(points.shape[:-1], dtype=bool)
-    flat = points.reshape(-1, 2)
-    return inside_any(polygons, flat[:, 0], flat[:, 1]).reshape(points.shape[:-1])
-
-
 def off_road_steps(scene, corners: np.ndarray) -> np.ndarray:
     """(K, T) bool: a corner of the ego box (K, T, 4, 2) lies in no drivable polygon (DAC's test)."""
-    return ~_points_inside(scene.drivable_polygons, corners).all(-1)
+    index = scene_cached(scene, "drivable", lambda s: polygon_index(s.drivable_polygons))
+    return ~inside_any(index, corners).all(-1)
 
 
 def in_intersection_steps(scene, centers: np.ndarray) -> np.ndarray:
     """(K, T) bool: the box centre (K, T, 2+) strictly inside an intersection polygon."""
-    return _points_inside(scene.intersection_polygons, centers[..., :2])
+    return in_intersection(scene, centers[..., :2])
 
 
 def driving_direction_compliance(scene, centers: np.ndarray, in_intersection: np.ndarray) -> np.ndarray:
     """DDC (K,): the box centre's travel over each step, counted at steps where the centre is in no
     on-route lane and not in an intersection, summed over windows of the current and the previous
     10 steps; the largest window sum gives 1 below 2 m, 0.5 below 6 m, else 0."""
-    lanes = [scene.lane_polygons[i] for i in route_lane_indices(scene)]
-    off_route = ~_points_inside(lanes, centers[..., :2]) & ~in_intersection
+    index = scene_cached(scene, "route_lanes",
+                         lambda s: polygon_index([s.lane_polygons[i] for i in route_lane_indices(s)]))
+    off_route = ~inside_any(index, centers[..., :2]) & ~in_intersection
     step = np.zeros(centers.shape[:2])
     step[:, 1:] = np.hypot(*np.diff(centers[..., :2], axis=1).transpose(2, 0, 1))
     step[~off_route] = 0.0

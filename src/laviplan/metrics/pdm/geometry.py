@@ -8,12 +8,14 @@ counts, as shapely's ``intersects``.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from laviplan.metrics.pdm.constants import CENTER_OFFSET, HALF_L, HALF_W
 
-__all__ = ["ego_geometry", "ego_boxes", "inside_any", "in_several_lanes", "in_intersection", "relative_angle",
-           "boxes_touch_polygon"]
+__all__ = ["ego_geometry", "ego_boxes", "scene_cached", "PolygonArrays", "PolygonIndex", "polygon_index", "inside_any",
+           "in_several_lanes", "intersection_index", "in_intersection", "relative_angle", "boxes_touch_polygon"]
 
 
 def ego_geometry(poses: np.ndarray, c: np.ndarray | None = None, s: np.ndarray | None = None):
@@ -45,97 +47,139 @@ def ego_boxes(states) -> np.ndarray:
 
 
 
-def inside_any(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Is each point (x, y) strictly inside at least one of the (prepared) polygons? (boundary
-    points are outside, as shapely's ``contains``).
+def scene_cached(scene, name: str, build):
+    """``build(scene)``, computed once per scene object and kept beside its cached properties (the
+    scorer's per-scene geometry: polygon indexes, agent tracks). Like those, it assumes the scene
+    is not modified after it was first scored."""
+    store = scene.__dict__.setdefault("_pdm_cache", {})
+    if name not in store:
+        store[name] = build(scene)
+    return store[name]
 
-    Many points (the DAC test of K x 41 x 4 corners) go through :func:`_inside_any_grid`, which
-    settles the points far from every polygon boundary on a grid and tests the rest exactly.
+
+class PolygonArrays(NamedTuple):
+    """The arrays of the compiled point-in-polygon test (:func:`polygon_index`).
+
+    - ``xy`` (V, 2): each polygon's rings, closed, stacked; edge e runs from ``xy[e]`` to
+      ``xy[e + 1]``, and ``edges`` (E,) lists every e.
+    - Slabs: each polygon is cut into slabs across its longer side (about one per edge);
+      ``slab_edges[slab_ptr[j]:slab_ptr[j + 1]]`` are the edges that reach slab j. ``info`` (P, 3):
+      whether the slabs run along x (coordinates swapped), the number of slabs, the polygon's first
+      slab; ``bounds`` (P, 6): bounding box, the slabs' origin and width.
+    - A grid over the polygons' bounding box (``grid_box``: origin x, y and cell size): each cell 1
+      (inside a polygon), 0 (outside all) or 2 (a boundary passes near: test the point itself).
     """
-    if x.size >= _GRID_MIN_POINTS:
-        return _inside_any_grid(polygons, x, y)
-    return _inside_any_exact(polygons, x, y)
+
+    xy: np.ndarray
+    edges: np.ndarray
+    slab_edges: np.ndarray
+    slab_ptr: np.ndarray
+    info: np.ndarray
+    bounds: np.ndarray
+    grid: np.ndarray
+    grid_box: np.ndarray
 
 
-def _inside_any_exact(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+class PolygonIndex(NamedTuple):
+    """Polygons (shapely, possibly prepared) with their :class:`PolygonArrays`."""
+
+    polygons: list
+    arrays: PolygonArrays
+
+
+_MAX_SLABS = 1024
+_GRID_CELL = 0.5  # m
+_GRID_MAX_CELLS = 1 << 17  # the cell grows beyond this
+
+
+def _slabs(pts: np.ndarray, e: np.ndarray):
+    """One polygon's slabs: (swap, count, origin, width) and, per slab, its edges (e: edge starts
+    in ``pts``)."""
+    x0, y0 = pts.min(0)
+    x1, y1 = pts.max(0)
+    swap = bool(x1 - x0 > y1 - y0)  # slabs across the longer side
+    axis = 0 if swap else 1
+    lo, width = (x0, x1 - x0) if swap else (y0, y1 - y0)
+    n_slabs = int(min(max(len(e), 1), _MAX_SLABS)) if width > 0 else 1
+    step = width / n_slabs if width > 0 else 1.0
+    a, b = pts[e, axis], pts[e + 1, axis]
+    s0 = np.clip(np.floor((np.minimum(a, b) - lo) / step), 0, n_slabs - 1).astype(np.int64)
+    s1 = np.clip(np.floor((np.maximum(a, b) - lo) / step), 0, n_slabs - 1).astype(np.int64)
+    span = s1 - s0 + 1
+    slab = np.repeat(s0, span) + (np.arange(span.sum()) - np.repeat(np.cumsum(span) - span, span))
+    order = np.argsort(slab, kind="stable")
+    return (swap, n_slabs, lo, step), np.repeat(e, span)[order], np.bincount(slab, minlength=n_slabs)
+
+
+def polygon_index(polygons: list) -> PolygonIndex:
+    """The :class:`PolygonIndex` of shapely polygons (their rings' coordinates as shapely holds them)."""
     import shapely
 
-    if len(polygons) == 1:
-        return shapely.contains_xy(polygons[0], x, y)
+    from laviplan.metrics.pdm._geometry_kernel import fill_grid
+
+    xy, edges, slab_edges, counts, info, bounds = [], [], [], [], [], []
+    n_vertices = n_slabs_total = 0
+    for poly in polygons:
+        rings = [shapely.get_coordinates(r) for r in (poly.exterior, *poly.interiors)]
+        pts = np.concatenate(rings)
+        starts = np.cumsum([0] + [len(r) for r in rings])
+        e = np.concatenate([np.arange(a, b - 1) for a, b in zip(starts[:-1], starts[1:])])
+        (swap, n_slabs, lo, step), per_slab, count = _slabs(pts, e)
+        edges.append(e + n_vertices)
+        slab_edges.append(per_slab + n_vertices)
+        counts.append(count)
+        info.append((int(swap), n_slabs, n_slabs_total))
+        bounds.append((*pts.min(0), *pts.max(0), lo, step))
+        xy.append(pts)
+        n_vertices += len(pts)
+        n_slabs_total += n_slabs
+
+    def stacked(parts, shape, dtype):
+        return np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(shape), dtype=dtype)
+
+    xy = stacked(xy, (0, 2), np.float64)
+    slab_ptr = np.concatenate([[0], np.cumsum(stacked(counts, (0,), np.int64))]).astype(np.int64)
+    lo, hi = (xy.min(0), xy.max(0)) if len(xy) else (np.zeros(2), np.zeros(2))
+    cell = max(_GRID_CELL, float(np.sqrt((hi - lo).prod() / _GRID_MAX_CELLS)))
+    origin = lo - cell
+    nx, ny = (np.floor((hi - origin) / cell).astype(np.int64) + 2) if len(xy) else (0, 0)
+    arrays = PolygonArrays(xy, stacked(edges, (0,), np.int64), stacked(slab_edges, (0,), np.int64), slab_ptr,
+                           np.asarray(info, dtype=np.int64).reshape(-1, 3),
+                           np.asarray(bounds, dtype=np.float64).reshape(-1, 6), np.zeros((ny, nx), dtype=np.int8),
+                           np.array([origin[0], origin[1], cell]))
+    fill_grid(arrays)
+    return PolygonIndex(list(polygons), arrays)
+
+
+def inside_any(index: PolygonIndex, points: np.ndarray) -> np.ndarray:
+    """(...,) bool: is each point (..., 2) strictly inside at least one polygon of ``index``?
+    (Boundary points are outside, as shapely's ``contains``.)
+
+    Compiled: the grid settles the points far from every boundary, the crossing test the others
+    that doubles can decide exactly; the few it cannot (on an edge, or within rounding of one) are
+    left to shapely.
+    """
+    from laviplan.metrics.pdm._geometry_kernel import points_in_polygons
+
+    shape = points.shape[:-1]
+    if not index.polygons:
+        return np.zeros(shape, dtype=bool)
+    flat = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    state = np.empty(len(flat), dtype=np.int8)
+    points_in_polygons(index.arrays, flat, state)
+    out = state == 1
+    undecided = np.nonzero(state < 0)[0]
+    if undecided.size:
+        out[undecided] = _inside_any_shapely(index.polygons, flat[undecided, 0], flat[undecided, 1])
+    return out.reshape(shape)
+
+
+def _inside_any_shapely(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    import shapely
+
     out = np.zeros(x.shape, dtype=bool)
     for poly in polygons:
-        x0, y0, x1, y1 = poly.bounds
-        idx = np.nonzero(~out & (x > x0) & (x < x1) & (y > y0) & (y < y1))[0]
-        if idx.size:
-            out[idx] = shapely.contains_xy(poly, x[idx], y[idx])
-    return out
-
-
-_GRID_MIN_POINTS = 4000
-_GRID_CELL = 0.25  # m
-_GRID_MAX_CELLS = 400_000
-
-
-def _inside_any_grid(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """:func:`_inside_any_exact`'s answer, with most points settled on a grid of 0.25 m cells.
-
-    Every polygon boundary is sampled at most one cell apart (both ends of each edge included), so
-    each boundary point lies in a cell next to (or holding) a sample; the cells holding samples,
-    dilated by two cells, are "dirty". A clean cell is then at least one cell width away from every
-    boundary, so all of it lies on one side: each run of clean cells along a grid row is settled by
-    one exact test of its first cell's centre. Points in clean cells take their run's answer;
-    points in dirty cells (within about 0.75 m of a boundary) are tested exactly.
-    """
-    x0, y0 = float(x.min()) - 3 * _GRID_CELL, float(y.min()) - 3 * _GRID_CELL
-    nx = int((float(x.max()) - x0) / _GRID_CELL) + 4
-    ny = int((float(y.max()) - y0) / _GRID_CELL) + 4
-    if nx * ny > _GRID_MAX_CELLS:
-        return _inside_any_exact(polygons, x, y)
-    # Boundary samples -> dirty cells.
-    dirty = np.zeros((ny, nx), dtype=bool)
-    x1, y1 = x0 + nx * _GRID_CELL, y0 + ny * _GRID_CELL
-    for poly in polygons:
-        for ring in [poly.exterior, *poly.interiors]:
-            pts = np.asarray(ring.coords)[:, :2]
-            a, b = pts[:-1], pts[1:]
-            near = ((np.minimum(a[:, 0], b[:, 0]) <= x1) & (np.maximum(a[:, 0], b[:, 0]) >= x0)
-                    & (np.minimum(a[:, 1], b[:, 1]) <= y1) & (np.maximum(a[:, 1], b[:, 1]) >= y0))
-            a, d = a[near], (b - a)[near]
-            if not len(a):
-                continue
-            n = np.ceil(np.hypot(d[:, 0], d[:, 1]) / _GRID_CELL).astype(int) + 1  # samples per edge
-            seg = np.repeat(np.arange(len(d)), n)
-            t = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n - 1, n)
-            sx = np.floor((a[seg, 0] + t * d[seg, 0] - x0) / _GRID_CELL).astype(int)
-            sy = np.floor((a[seg, 1] + t * d[seg, 1] - y0) / _GRID_CELL).astype(int)
-            keep = (sx >= 0) & (sx < nx) & (sy >= 0) & (sy < ny)
-            dirty[sy[keep], sx[keep]] = True
-    for _ in range(2):  # dilate by one cell (8-neighbourhood), twice
-        grown = dirty.copy()
-        grown[1:] |= dirty[:-1]
-        grown[:-1] |= dirty[1:]
-        dirty = grown.copy()
-        dirty[:, 1:] |= grown[:, :-1]
-        dirty[:, :-1] |= grown[:, 1:]
-    # Runs of clean cells along rows, each settled by its first cell.
-    clean = ~dirty
-    first = clean.copy()
-    first[:, 1:] &= dirty[:, :-1]
-    first, clean = first.ravel(), clean.ravel()
-    starts = np.nonzero(first)[0]
-    run = np.cumsum(first) - 1
-    cx = x0 + (starts % nx + 0.5) * _GRID_CELL
-    cy = y0 + (starts // nx + 0.5) * _GRID_CELL
-    cell = np.full(clean.size, -1, dtype=np.int8)  # -1 dirty, 0 outside, 1 inside
-    cell[clean] = _inside_any_exact(polygons, cx, cy)[run[clean]]
-    # Points.
-    ix = np.floor((x - x0) / _GRID_CELL).astype(int)
-    iy = np.floor((y - y0) / _GRID_CELL).astype(int)
-    where = cell[iy * nx + ix]
-    out = where == 1
-    near = np.nonzero(where < 0)[0]
-    if near.size:
-        out[near] = _inside_any_exact(polygons, x[near], y[near])
+        out |= shapely.contains_xy(poly, x, y)
     return out
 
 
@@ -155,11 +199,14 @@ def in_several_lanes(scene, corners: np.ndarray) -> np.ndarray:
     return touched & ~whole
 
 
+def intersection_index(scene) -> PolygonIndex:
+    """The :class:`PolygonIndex` of the scene's intersections (cached)."""
+    return scene_cached(scene, "intersections", lambda s: polygon_index(s.intersection_polygons))
+
+
 def in_intersection(scene, points: np.ndarray) -> np.ndarray:
-    """Is each point (M, 2) strictly inside an intersection polygon?"""
-    if len(points) == 0 or not scene.intersections:
-        return np.zeros(len(points), dtype=bool)
-    return inside_any(scene.intersection_polygons, points[:, 0], points[:, 1])
+    """(...,) bool: is each point (..., 2) strictly inside an intersection polygon?"""
+    return inside_any(intersection_index(scene), points)
 
 
 def relative_angle(ego_pose: np.ndarray, point: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from laviplan.metrics.geometry import agent_states_at, polyline_project
+from laviplan.metrics.geometry import polyline_project
 from laviplan.metrics.pdm import comfort
 from laviplan.metrics.pdm.aggregation import (
     V1_KEYS,
@@ -36,7 +36,7 @@ from laviplan.metrics.pdm.aggregation import (
     epdms_from_subscores,
     pdms_from_subscores,
 )
-from laviplan.metrics.pdm.collisions import initial_contacts, no_at_fault_collisions, time_to_collision
+from laviplan.metrics.pdm.collisions import ego_box_rows, initial_contacts, no_at_fault_collisions, time_to_collision
 from laviplan.metrics.pdm.compliance import (
     driving_direction_compliance,
     in_intersection_steps,
@@ -44,7 +44,7 @@ from laviplan.metrics.pdm.compliance import (
     off_road_steps,
     traffic_light_compliance,
 )
-from laviplan.metrics.pdm.constants import DT, N_STATES, TTC_LAST_STEP_V2, TTC_STEPS
+from laviplan.metrics.pdm.constants import N_STATES, TTC_LAST_STEP_V2
 from laviplan.metrics.pdm.geometry import ego_geometry
 from laviplan.metrics.pdm.simulation import (
     _as_trajectories,
@@ -157,7 +157,8 @@ def score_scenes(
     st = simulate_trajectories(ref, **init_kwargs) if simulate else kinematics_from_poses(ref, **init_kwargs)
     poses = np.stack([st["x"], st["y"], st["heading"]], axis=-1)
     speed = np.hypot(st["v"], st["vy"])
-    geom = ego_geometry(poses, st.get("cos_heading"), st.get("sin_heading"))  # centres, corners, cos, sin
+    centers, corners, cos_h, sin_h = ego_geometry(poses, st.get("cos_heading"), st.get("sin_heading"))
+    geom = (centers, corners, ego_box_rows(centers, cos_h * speed, sin_h * speed))
     c_all = comfort.comfortable(st) if version == "v1.1" else None
 
     out, start = [], 0
@@ -175,17 +176,16 @@ def score_scenes(
 def _score_block(scene, k: int, part: dict, version: str, drop_initial: bool, human: bool, c) -> dict[str, Any]:
     """All scores and details of one scene's rows: k candidates, the reference, [the human]."""
     st, poses, speed = part["st"], part["poses"], part["speed"]
-    centers, corners, cos_h, sin_h = part["geom"]
+    centers, corners, boxes = part["geom"]
     kk = len(poses)
     off_road = off_road_steps(scene, corners)
     dac = (~off_road.any(1)).astype(np.float64)
     n_eval = N_STATES if version == "v1.1" else TTC_LAST_STEP_V2 + 1
     nc, ttc, collision_step = np.ones(kk), np.ones(kk), np.full(kk, -1)
     if scene.agents:
-        ag = agent_states_at(scene.agent_poses, DT * np.arange(n_eval + TTC_STEPS[-1]))
-        keep = ~initial_contacts(scene, ag) if drop_initial else np.ones(len(scene.agents), dtype=bool)
-        nc, collision_step = no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off_road)
-        ttc = time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road, cos_h, sin_h, n_eval)
+        keep = ~initial_contacts(scene) if drop_initial else None
+        nc, collision_step = no_at_fault_collisions(scene, keep, boxes, poses, speed, corners, off_road)
+        ttc = time_to_collision(scene, keep, boxes, poses, speed, corners, off_road, n_eval)
     along = polyline_project(scene.route_array, np.concatenate([centers[:1, 0, :2], centers[:, -1, :2]]))
     progress = np.clip(along[1:] - along[0], 0.0, None)
     res: dict[str, Any] = {"states": poses[:k], "speed": speed[:k], "acceleration": st["a"][:k],

@@ -116,7 +116,11 @@ def interpolate_trajectories(trajectories) -> np.ndarray:
     out = np.empty((len(t), N_STATES, 3))
     out[..., 0] = full[..., 0] @ weights
     out[..., 1] = full[..., 1] @ weights
-    out[..., 2] = _principal(np.unwrap(full[..., 2], axis=1) @ weights)
+    from laviplan.metrics.pdm._tracker_kernel import unwrap_rows
+
+    unwrapped = np.empty((len(t), N_POSES + 1))
+    unwrap_rows(np.ascontiguousarray(full[..., 2]), unwrapped)
+    out[..., 2] = _principal(unwrapped @ weights)
     return out
 
 
@@ -198,29 +202,16 @@ def tracker_reference_profiles(poses) -> tuple[np.ndarray, np.ndarray]:
     return speed, curvature
 
 
-def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, steer0=0.0) -> dict[str, np.ndarray]:
-    """Track (K, 41, 3) reference states with the LQR + kinematic bicycle.
+@lru_cache(maxsize=1)
+def _tracker_coefficients() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tracker's fixed coefficients: window weights (10, 6), rollout weights (7, 5), scalars.
 
-    The initial state (``v0, a0, vy0, ay0, steer0``) is a scalar for all trajectories or a (K,)
-    array, one per trajectory.
-
-    Returns (K, 41) arrays ``x, y, heading, v, vy, a, ay, steer, yaw_rate`` (rear-axle states,
-    t = 0 .. 4 s; ``v``/``a`` longitudinal, ``vy``/``ay`` lateral: the initial values at t=0 and
-    0 afterwards, as the bicycle model has no lateral motion) and ``cos_heading`` /
-    ``sin_heading`` (computed by the loop anyway, reused for the box geometry).
+    The lateral LQR rolls the error state [lateral, heading, steering] forward 10 steps with the
+    velocity profile v_m = v + a_cmd*DT*m and the reference curvatures. Every term of that rollout
+    is a quadratic form in (v, w = a_cmd*DT) with constant or per-step coefficients, precomputed
+    here, so each simulation step is a handful of operations.
     """
-    ref = np.asarray(ref, dtype=np.float64)
-    k, n = ref.shape[:2]
     nh = _TRACK_HORIZON
-    speed_ref, kappa = tracker_reference_profiles(ref)  # (K, n-1)
-    # The lookahead index is clamped to the last profile entry and the curvature window is padded
-    # with that entry, as in the batch tracker.
-    kappa = np.concatenate([kappa, np.repeat(kappa[:, -1:], nh, axis=1)], axis=1)
-
-    # The lateral LQR rolls the error state [lateral, heading, steering] forward 10 steps with the
-    # velocity profile v_m = v + a_cmd*DT*m and the reference curvatures. Every term of that
-    # rollout is a quadratic form in (v, w = a_cmd*DT) with constant or per-step coefficients,
-    # precomputed here, so each simulation step is a handful of (K,) operations.
     m = np.arange(nh, dtype=np.float64)
     q = DT / WHEELBASE
     s1, s2 = m.sum(), (m**2).sum()
@@ -255,6 +246,30 @@ def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, stee
         DT * DT / (DT + _TAU_STEER),  # steering lag (per unit steering-rate command)
         DT / WHEELBASE, _R_LAT, _MAX_STEER,
     ])
+    for a in (window_weights, lin_weights, params):
+        a.flags.writeable = False
+    return window_weights, lin_weights, params
+
+
+def _per_trajectory(value, k: int) -> np.ndarray:
+    """A scalar or (K,) initial value as a contiguous (K,) array."""
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=np.float64), (k,)))
+
+
+def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, steer0=0.0) -> dict[str, np.ndarray]:
+    """Track (K, 41, 3) reference states with the LQR + kinematic bicycle.
+
+    The initial state (``v0, a0, vy0, ay0, steer0``) is a scalar for all trajectories or a (K,)
+    array, one per trajectory.
+
+    Returns (K, 41) arrays ``x, y, heading, v, vy, a, ay, steer, yaw_rate`` (rear-axle states,
+    t = 0 .. 4 s; ``v``/``a`` longitudinal, ``vy``/``ay`` lateral: the initial values at t=0 and
+    0 afterwards, as the bicycle model has no lateral motion) and ``cos_heading`` /
+    ``sin_heading`` (computed by the loop anyway, reused for the box geometry).
+    """
+    ref = np.ascontiguousarray(ref, dtype=np.float64)
+    k, n = ref.shape[:2]
+    speed_ref, kappa = tracker_reference_profiles(ref)  # (K, n-1)
 
     # The recurrence itself: one compiled pass per trajectory and step (the longitudinal LQR
     # towards the fitted speed 1 s ahead or the stopping controller; the lateral LQR on the error
@@ -262,10 +277,9 @@ def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, stee
     # with first-order actuator lags, one Euler step from the old speed, heading and steering).
     from laviplan.metrics.pdm._tracker_kernel import track
 
-    bcast = [np.ascontiguousarray(np.broadcast_to(np.asarray(val, dtype=np.float64), (k,))) for val in (v0, a0, steer0)]
     states = np.empty((8, k, n))
-    track(np.ascontiguousarray(ref), np.ascontiguousarray(speed_ref), np.ascontiguousarray(kappa),
-          window_weights, lin_weights, *bcast, params, states)
+    track(ref, speed_ref, kappa, *_tracker_coefficients(), _per_trajectory(v0, k), _per_trajectory(a0, k),
+          _per_trajectory(steer0, k), states)
     keys = ("x", "y", "heading", "v", "a", "steer", "cos_heading", "sin_heading")
     out = dict(zip(keys, states))
     out["yaw_rate"] = out["v"] * np.tan(out["steer"]) / WHEELBASE
