@@ -141,6 +141,27 @@ def fill_grid(arr):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
+def ego_frames(poses, c, s, cos_p, sin_p, speed, offset, half_l, half_w, centers, corners, boxes):  # pragma: no cover
+    """Ego boxes of rear-axle poses (K, T, 3) with the heading's cosine and sine ``c, s`` (K, T):
+    writes the box ``centers`` (K, T, 3) (``offset`` ahead), ``corners`` (K, T, 4, 2)
+    (front-left, rear-left, rear-right, front-right) and ``boxes`` (K, T, 6) as
+    :func:`box_contacts` reads them (centre, ``cos_p, sin_p``, velocity ``c * speed, s * speed``)."""
+    for k in range(poses.shape[0]):
+        for t in range(poses.shape[1]):
+            ck, sk = c[k, t], s[k, t]
+            cx = poses[k, t, 0] + offset * ck
+            cy = poses[k, t, 1] + offset * sk
+            centers[k, t, 0], centers[k, t, 1], centers[k, t, 2] = cx, cy, poses[k, t, 2]
+            lc, ls, wc, ws = half_l * ck, half_l * sk, half_w * ck, half_w * sk
+            corners[k, t, 0, 0], corners[k, t, 0, 1] = cx + lc - ws, cy + ls + wc
+            corners[k, t, 1, 0], corners[k, t, 1, 1] = cx - lc - ws, cy - ls + wc
+            corners[k, t, 2, 0], corners[k, t, 2, 1] = cx - lc + ws, cy - ls - wc
+            corners[k, t, 3, 0], corners[k, t, 3, 1] = cx + lc + ws, cy + ls - wc
+            boxes[k, t, 0], boxes[k, t, 1], boxes[k, t, 2], boxes[k, t, 3] = cx, cy, cos_p[k, t], sin_p[k, t]
+            boxes[k, t, 4], boxes[k, t, 5] = ck * speed[k, t], sk * speed[k, t]
+
+
+@numba.njit(cache=True, nogil=True)
 def _separated(dx, dy, ca, sa, hla, hwa, cb, sb, hlb, hwb):  # pragma: no cover
     """The separating-axis test of two boxes (centre offset dx, dy; axis cosines and sines; half
     sizes), as :func:`laviplan.metrics.geometry.boxes_overlap` evaluates it: True when separated."""

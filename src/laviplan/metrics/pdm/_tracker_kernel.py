@@ -24,8 +24,10 @@ def _dot5(w, r, z0, z1, z2, z3, z4):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def track(ref, v_ref, kappa, window_weights, lin_weights, params, v0, a0, steer0, out):  # pragma: no cover
-    """Roll the tracker forward. ``ref`` (K, n, 3) reference poses; ``v_ref`` (K, n-1) fitted speeds;
+def track(ref, cos_ref, sin_ref, v_ref, kappa, window_weights, lin_weights, params, v0, a0, steer0,
+          out):  # pragma: no cover
+    """Roll the tracker forward. ``ref`` (K, n, 3) reference poses, ``cos_ref, sin_ref`` (K, n-1)
+    the cosines and sines of their headings (but the last); ``v_ref`` (K, n-1) fitted speeds;
     ``kappa`` (K, n-1) fitted curvatures (each 10-step window padded with the last, as in the
     batch tracker); ``window_weights`` (10, 6) the windowed curvature sums; ``lin_weights`` (7, 5);
     ``params`` the scalars ``dt, gain_lon, stop_gain, stop_v, alpha_a, steer_step, yaw_step, r_lat,
@@ -60,7 +62,7 @@ def track(ref, v_ref, kappa, window_weights, lin_weights, params, v0, a0, steer0
             if stop:
                 acc_cmd = stop_gain * err
             hr = ref[k, i, 2]
-            ey = np.cos(hr) * (y - ref[k, i, 1]) - np.sin(hr) * (x - ref[k, i, 0])
+            ey = cos_ref[k, i] * (y - ref[k, i, 1]) - sin_ref[k, i] * (x - ref[k, i, 0])
             eh = h - hr
             eh -= two_pi * np.rint(eh / two_pi)
             z0 = v

@@ -29,9 +29,9 @@ from laviplan.metrics.pdm.constants import (
     TTC_MIN_SPEED,
     TTC_STEPS,
 )
-from laviplan.metrics.pdm.geometry import ego_boxes, in_intersection, in_several_lanes, relative_angle, scene_cached
+from laviplan.metrics.pdm.geometry import ego_geometry, in_intersection, in_several_lanes, relative_angle, scene_cached
 
-__all__ = ["collision_overlap", "AgentTracks", "agent_tracks", "ego_box_rows", "first_contacts", "initial_contacts",
+__all__ = ["collision_overlap", "AgentTracks", "agent_tracks", "first_contacts", "initial_contacts",
            "no_at_fault_collisions", "time_to_collision"]
 
 
@@ -60,18 +60,11 @@ def agent_tracks(scene) -> AgentTracks:
                                                            s.agent_sizes / 2))
 
 
-def ego_box_rows(centers: np.ndarray, speed_cos: np.ndarray, speed_sin: np.ndarray) -> np.ndarray:
-    """(K, T, 6) ego boxes as :func:`first_contacts` reads them: centre x, y, heading cosine and
-    sine, and the velocity (x, y) that TTC projects them by."""
-    h = centers[..., 2]
-    return np.stack([centers[..., 0], centers[..., 1], np.cos(h), np.sin(h), speed_cos, speed_sin], -1)
-
-
 def first_contacts(ego: np.ndarray, agents: AgentTracks, keep=None, ok=None, erow=None, arow=None, shift=None,
                    key=None, touch: bool = False):
     """The first contact (touching counts) of each (trajectory, agent) pair over M rows.
 
-    ``ego`` (K, T, 6) from :func:`ego_box_rows`. Row r tests ego step ``erow[r]``, moved forward by
+    ``ego`` (K, T, 6): the boxes of :func:`laviplan.metrics.pdm.geometry.ego_geometry`. Row r tests ego step ``erow[r]``, moved forward by
     ``shift[r]`` seconds at its velocity, against the agents at step ``arow[r]`` (default: row r
     is step r, unmoved, for M = T); ``ok`` (K, T) the ego steps that count and ``keep`` (N,) the
     agents (default all). Returns (K, N) ints: the smallest ``key[r]`` (default r) of a contact,
@@ -131,23 +124,21 @@ def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndar
     if not scene.agents:
         return np.zeros((k, t), dtype=bool)
     agents = _tracks(agent_states_at(scene.agent_poses, t0 + dt * np.arange(t)), scene.agent_sizes / 2)
-    zero = np.zeros((k, t))
-    return first_contacts(ego_box_rows(ego_boxes(st), zero, zero), agents, touch=True)[1]
+    return first_contacts(ego_geometry(st)[2], agents, touch=True)[1]
 
 
 def initial_contacts(scene) -> np.ndarray:
     """(N,) bool: the agents whose box touches the ego box at t = 0 (the ego at the origin,
     heading 0; cached per scene)."""
     def build(s):
-        return first_contacts(ego_box_rows(ego_boxes(np.zeros((1, 1, 3))), np.zeros((1, 1)), np.zeros((1, 1))),
-                              agent_tracks(s))[0] >= 0
+        return first_contacts(ego_geometry(np.zeros((1, 1, 3)))[2], agent_tracks(s))[0] >= 0
 
     return scene_cached(scene, "initial_contacts", build)
 
 
 def no_at_fault_collisions(scene, keep, ego, poses, speed, corners, off_road):
     """NC (K,) and the first at-fault step (K,) (-1 if none), of ego boxes ``ego`` (K, 41, 6)
-    (:func:`ego_box_rows`) with rear-axle ``poses`` (K, 41, 3), ``speed`` and ``off_road`` (K, 41)
+    (:func:`~laviplan.metrics.pdm.geometry.ego_geometry`) with rear-axle ``poses`` (K, 41, 3), ``speed`` and ``off_road`` (K, 41)
     and box ``corners`` (K, 41, 4, 2)."""
     kk = len(poses)
     nc = np.ones(kk)

@@ -40,14 +40,6 @@ __all__ = [
 ]
 
 
-def _phase_unwrap(headings: np.ndarray) -> np.ndarray:
-    """Headings made continuous: each step's jump is moved by the multiple of 2 pi nearest to it."""
-    two_pi = 2.0 * np.pi
-    adjust = np.zeros_like(headings)
-    adjust[..., 1:] = np.cumsum(np.round(np.diff(headings, axis=-1) / two_pi), axis=-1)
-    return headings - two_pi * adjust
-
-
 @lru_cache(maxsize=64)
 def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> np.ndarray:
     """(n, n) matrix of ``scipy.signal.savgol_filter`` (mode ``interp``) on signals of length n.
@@ -67,38 +59,66 @@ def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -
 
 
 class _Filters:
-    """Rounded Savitzky-Golay filters on signals (K, n) sampled every ``dt``."""
+    """Rounded Savitzky-Golay filters on signals (K, n) sampled every ``dt`` (compiled)."""
 
     def __init__(self, n: int, dt: float):
         self.n = n
         self.delta = float(np.diff(np.arange(n, dtype=np.float64) * dt).mean())
 
+    def op(self, window: int, poly: int, deriv: int = 0) -> np.ndarray:
+        return _savgol_operator(self.n, window, poly, deriv, self.delta if deriv else 1.0)
+
     def __call__(self, y: np.ndarray, window: int, poly: int, deriv: int = 0) -> np.ndarray:
-        op = _savgol_operator(self.n, window, poly, deriv, self.delta if deriv else 1.0)
-        return np.round(y @ op, 8)
+        from laviplan.metrics.pdm._comfort_kernel import filter_rows
+
+        rows = _rows(y)
+        out = np.empty(rows.shape)
+        filter_rows(rows, self.op(window, poly, deriv), out)
+        return out.reshape(np.shape(y))
 
 
-def _signals(ax, ay, heading, lon_acc, acc_window: int, jerk_window: int, dt: float) -> dict[str, np.ndarray]:
-    """The six comfort signals; ``lon_acc`` is the longitudinal acceleration to smooth (rear axle
-    for v1.1, box centre for v2)."""
-    f = _Filters(ax.shape[-1], dt)
-    unwrapped = _phase_unwrap(heading)
-    return {
-        "lon_acc": f(lon_acc, acc_window, 2),
-        "lat_acc": f(ay, acc_window, 2),
-        "jerk": f(f(np.hypot(ax, ay), 8, 2), jerk_window, 2, deriv=1),
-        "lon_jerk": f(f(lon_acc, 8, 2), jerk_window, 2, deriv=1),
-        "yaw_rate": f(unwrapped, 5, 2, deriv=1),
-        "yaw_acc": f(unwrapped, 5, 3, deriv=2),
-    }
+def _rows(y) -> np.ndarray:
+    a = np.asarray(y, dtype=np.float64)
+    return np.ascontiguousarray(a.reshape(-1, a.shape[-1]))
 
 
-def _within_bounds(signals: dict[str, np.ndarray]) -> np.ndarray:
-    ok = None
-    for key, (lo, hi) in COMFORT_BOUNDS.items():
-        inside = ((signals[key] > lo) & (signals[key] < hi)).all(axis=-1)
-        ok = inside if ok is None else ok & inside
-    return ok.astype(np.float64)
+def _phase_unwrap(headings: np.ndarray) -> np.ndarray:
+    """Headings (K, T) made continuous: each step's jump is moved by the multiple of 2 pi nearest to
+    it (compiled)."""
+    from laviplan.metrics.pdm._comfort_kernel import phase_unwrap_rows
+
+    rows = _rows(headings)
+    out = np.empty(rows.shape)
+    phase_unwrap_rows(rows, out)
+    return out.reshape(np.shape(headings))
+
+
+@lru_cache(maxsize=8)
+def _filters(n: int, dt: float) -> _Filters:
+    return _Filters(n, dt)
+
+
+_SIGNALS = tuple(COMFORT_BOUNDS)  # lon_acc, lat_acc, jerk, lon_jerk, yaw_rate, yaw_acc
+_LOWER = np.array([lo for lo, _ in COMFORT_BOUNDS.values()])[:, None, None]
+_UPPER = np.array([hi for _, hi in COMFORT_BOUNDS.values()])[:, None, None]
+
+
+def _signals(ax, ay, heading, lon_acc, acc_window: int, jerk_window: int, dt: float) -> np.ndarray:
+    """The six comfort signals (6, K, T), in the order of :data:`COMFORT_BOUNDS`; ``lon_acc`` is
+    the longitudinal acceleration to smooth (rear axle for v1.1, box centre for v2)."""
+    from laviplan.metrics.pdm._comfort_kernel import comfort_signals
+
+    shape = np.shape(ax)
+    f = _filters(shape[-1], dt)
+    out = np.empty((6,) + _rows(ax).shape)
+    comfort_signals(_rows(ax), _rows(ay), _rows(heading), _rows(lon_acc), f.op(acc_window, 2), f.op(8, 2),
+                    f.op(jerk_window, 2, deriv=1), f.op(5, 2, deriv=1), f.op(5, 3, deriv=2), out)
+    return out.reshape((6,) + shape)
+
+
+def _within_bounds(signals: np.ndarray) -> np.ndarray:
+    """1.0 where all six signals (6, K, T) lie strictly inside their bounds at every state."""
+    return ((signals > _LOWER) & (signals < _UPPER)).all(axis=(0, 2)).astype(np.float64)
 
 
 def _lateral(states: dict[str, np.ndarray], ax: np.ndarray) -> np.ndarray:
@@ -114,6 +134,10 @@ def comfort_metrics(states: dict[str, np.ndarray], dt: float = DT) -> dict[str, 
     i - 3 .. i + 4 at i + 0.5), while the first and last four outputs come from the fits over the
     first and last eight states at their own times.
     """
+    return dict(zip(_SIGNALS, _v1_signals(states, dt)))
+
+
+def _v1_signals(states: dict[str, np.ndarray], dt: float) -> np.ndarray:
     ax = np.asarray(states["a"], dtype=np.float64)
     n = ax.shape[-1]
     return _signals(ax, _lateral(states, ax), np.asarray(states["heading"], dtype=np.float64), ax, n, n, dt)
@@ -123,7 +147,7 @@ def comfortable(states: dict[str, np.ndarray]) -> np.ndarray:
     """v1.1's C (K,): 1.0 when all six signals of :func:`comfort_metrics` stay inside the bounds."""
     if len(states["a"]) == 0:
         return np.zeros(0)
-    return _within_bounds(comfort_metrics(states))
+    return _within_bounds(_v1_signals(states, DT))
 
 
 def _yaw_acceleration(yaw_rate: np.ndarray, dt: float) -> np.ndarray:
@@ -134,7 +158,7 @@ def _yaw_acceleration(yaw_rate: np.ndarray, dt: float) -> np.ndarray:
     return alpha
 
 
-def _v2_signals(states: dict[str, np.ndarray], dt: float) -> dict[str, np.ndarray]:
+def _v2_signals(states: dict[str, np.ndarray], dt: float) -> np.ndarray:
     """v2's six signals: acceleration window 8, jerk 8 then 15, longitudinal at the box centre.
 
     ``states`` holds ``a``, ``ay``, ``heading``, ``yaw_rate`` and ``yaw_acc`` (K, T).
@@ -194,7 +218,7 @@ def extended_comfort_signals(states: dict[str, np.ndarray], dt: float = DT) -> d
     (window 8), its jerk (window 15), yaw rate (window 5, order 2) and yaw acceleration (window 5,
     order 2), each rounded to 8 decimals."""
     ax = np.asarray(states["a"], dtype=np.float64)
-    f = _Filters(ax.shape[-1], dt)
+    f = _filters(ax.shape[-1], dt)
     acc = f(np.hypot(ax, _lateral(states, ax)), 8, 2)
     unwrapped = _phase_unwrap(np.asarray(states["heading"], dtype=np.float64))
     return {"acceleration": acc, "jerk": f(acc, 15, 2, deriv=1), "yaw_rate": f(unwrapped, 5, 2, deriv=1),

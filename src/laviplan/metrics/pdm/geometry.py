@@ -18,33 +18,30 @@ __all__ = ["ego_geometry", "ego_boxes", "scene_cached", "PolygonArrays", "Polygo
            "in_several_lanes", "intersection_index", "in_intersection", "relative_angle", "boxes_touch_polygon"]
 
 
-def ego_geometry(poses: np.ndarray, c: np.ndarray | None = None, s: np.ndarray | None = None):
+def ego_geometry(poses: np.ndarray, c: np.ndarray | None = None, s: np.ndarray | None = None,
+                 speed: np.ndarray | None = None):
     """Box centres (..., 3), corners (..., 4, 2) (front-left, rear-left, rear-right, front-right)
-    and heading cosines and sines (...) of ego rear-axle poses (..., 3) (cosines and sines are
-    computed unless given)."""
-    if c is None or s is None:
-        c, s = np.cos(poses[..., 2]), np.sin(poses[..., 2])
-    centers = np.empty(poses.shape)
-    cx = centers[..., 0] = poses[..., 0] + CENTER_OFFSET * c
-    cy = centers[..., 1] = poses[..., 1] + CENTER_OFFSET * s
-    centers[..., 2] = poses[..., 2]
-    lc, ls, wc, ws = HALF_L * c, HALF_L * s, HALF_W * c, HALF_W * s
-    corners = np.empty(poses.shape[:-1] + (4, 2))
-    corners[..., 0, 0], corners[..., 0, 1] = cx + lc - ws, cy + ls + wc
-    corners[..., 1, 0], corners[..., 1, 1] = cx - lc - ws, cy - ls + wc
-    corners[..., 2, 0], corners[..., 2, 1] = cx - lc + ws, cy - ls - wc
-    corners[..., 3, 0], corners[..., 3, 1] = cx + lc + ws, cy + ls - wc
-    return centers, corners, c, s
+    and the boxes as the contact test reads them (..., 6) (centre, heading cosine and sine,
+    velocity; :func:`laviplan.metrics.pdm.collisions.first_contacts`) of ego rear-axle poses
+    (..., 3) with their heading cosines and sines ``c, s`` (computed unless given) and ``speed``
+    (0 unless given). Compiled."""
+    from laviplan.metrics.pdm._geometry_kernel import ego_frames
+
+    poses = np.asarray(poses, dtype=np.float64)
+    shape = poses.shape[:-1]
+    flat = np.ascontiguousarray(poses.reshape(-1, shape[-1] if shape else 1, 3))
+    cos_p, sin_p = np.cos(flat[..., 2]), np.sin(flat[..., 2])
+    c = cos_p if c is None else np.ascontiguousarray(c, dtype=np.float64).reshape(flat.shape[:2])
+    s = sin_p if s is None else np.ascontiguousarray(s, dtype=np.float64).reshape(flat.shape[:2])
+    speed = np.zeros(flat.shape[:2]) if speed is None else np.ascontiguousarray(speed, dtype=np.float64).reshape(flat.shape[:2])
+    centers, corners, boxes = np.empty(flat.shape), np.empty(flat.shape[:2] + (4, 2)), np.empty(flat.shape[:2] + (6,))
+    ego_frames(flat, c, s, cos_p, sin_p, speed, CENTER_OFFSET, HALF_L, HALF_W, centers, corners, boxes)
+    return centers.reshape(shape + (3,)), corners.reshape(shape + (4, 2)), boxes.reshape(shape + (6,))
 
 
 def ego_boxes(states) -> np.ndarray:
     """Ego box centre poses (..., 3) from rear-axle states (..., 3)."""
-    s = np.asarray(states, dtype=np.float64)
-    c = s.copy()
-    c[..., 0] += CENTER_OFFSET * np.cos(s[..., 2])
-    c[..., 1] += CENTER_OFFSET * np.sin(s[..., 2])
-    return c
-
+    return ego_geometry(states)[0]
 
 
 def scene_cached(scene, name: str, build):

@@ -36,7 +36,7 @@ from laviplan.metrics.pdm.aggregation import (
     epdms_from_subscores,
     pdms_from_subscores,
 )
-from laviplan.metrics.pdm.collisions import ego_box_rows, initial_contacts, no_at_fault_collisions, time_to_collision
+from laviplan.metrics.pdm.collisions import initial_contacts, no_at_fault_collisions, time_to_collision
 from laviplan.metrics.pdm.compliance import (
     driving_direction_compliance,
     in_intersection_steps,
@@ -157,8 +157,7 @@ def score_scenes(
     st = simulate_trajectories(ref, **init_kwargs) if simulate else kinematics_from_poses(ref, **init_kwargs)
     poses = np.stack([st["x"], st["y"], st["heading"]], axis=-1)
     speed = np.hypot(st["v"], st["vy"])
-    centers, corners, cos_h, sin_h = ego_geometry(poses, st.get("cos_heading"), st.get("sin_heading"))
-    geom = (centers, corners, ego_box_rows(centers, cos_h * speed, sin_h * speed))
+    geom = ego_geometry(poses, st.get("cos_heading"), st.get("sin_heading"), speed)  # centres, corners, boxes
     c_all = comfort.comfortable(st) if version == "v1.1" else None
 
     out, start = [], 0

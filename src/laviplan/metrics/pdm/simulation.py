@@ -193,13 +193,19 @@ def tracker_reference_profiles(poses) -> tuple[np.ndarray, np.ndarray]:
     >>> bool(np.allclose(v, 5.0) and np.allclose(kappa, 0.0))
     True
     """
+    return _reference_profiles(poses)[:2]
+
+
+def _reference_profiles(poses) -> tuple[np.ndarray, ...]:
+    """:func:`tracker_reference_profiles`, and the cosines and sines (K, N-1) of the headings."""
     poses = np.asarray(poses, dtype=np.float64)
     d = np.diff(poses, axis=1)
     h = poses[:, :-1, 2]
-    along = d[..., 0] * np.cos(h) + d[..., 1] * np.sin(h)
+    cos, sin = np.cos(h), np.sin(h)
+    along = d[..., 0] * cos + d[..., 1] * sin
     speed = along @ _speed_fit_matrix(d.shape[1]).T
     curvature = _fit_curvature(_principal(d[..., 2]), speed)
-    return speed, curvature
+    return speed, curvature, cos, sin
 
 
 @lru_cache(maxsize=1)
@@ -269,7 +275,7 @@ def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, stee
     """
     ref = np.ascontiguousarray(ref, dtype=np.float64)
     k, n = ref.shape[:2]
-    speed_ref, kappa = tracker_reference_profiles(ref)  # (K, n-1)
+    speed_ref, kappa, cos_ref, sin_ref = _reference_profiles(ref)  # (K, n-1)
 
     # The recurrence itself: one compiled pass per trajectory and step (the longitudinal LQR
     # towards the fitted speed 1 s ahead or the stopping controller; the lateral LQR on the error
@@ -278,7 +284,7 @@ def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, stee
     from laviplan.metrics.pdm._tracker_kernel import track
 
     states = np.empty((8, k, n))
-    track(ref, speed_ref, kappa, *_tracker_coefficients(), _per_trajectory(v0, k), _per_trajectory(a0, k),
+    track(ref, cos_ref, sin_ref, speed_ref, kappa, *_tracker_coefficients(), _per_trajectory(v0, k), _per_trajectory(a0, k),
           _per_trajectory(steer0, k), states)
     keys = ("x", "y", "heading", "v", "a", "steer", "cos_heading", "sin_heading")
     out = dict(zip(keys, states))
