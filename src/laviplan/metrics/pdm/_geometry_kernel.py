@@ -97,6 +97,15 @@ def points_in_polygons(arr, points, out):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
+def points_in_each(arr, points, out):  # pragma: no cover
+    """Per point (M, 2) and polygon (P): :func:`_in_polygon`; writes ``out`` (M, P) int8."""
+    xy, slab_edges, slab_ptr, info, bounds = arr.xy, arr.slab_edges, arr.slab_ptr, arr.info, arr.bounds
+    for j in range(points.shape[0]):
+        for p in range(info.shape[0]):
+            out[j, p] = _in_polygon(xy, slab_edges, slab_ptr, info, bounds, p, points[j, 0], points[j, 1])
+
+
+@numba.njit(cache=True, nogil=True)
 def fill_grid(arr):  # pragma: no cover
     """Fill ``arr.grid``. Cells that a boundary may reach (each edge cut into pieces of at most a
     cell, their bounding boxes grown by 1e-6 m, far beyond rounding) are 2; every other cell holds
@@ -182,14 +191,14 @@ def _separated(dx, dy, ca, sa, hla, hwa, cb, sb, hlb, hwb):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def box_contacts(ego, ego_half, erow, shift, ok, agents, arow, half, radius, keep, key, chunk,
+def box_contacts(ego, ego_half, erow, shift, speed, min_speed, agents, arow, half, radius, keep, key, chunk,
                  first, touch):  # pragma: no cover
     """Contacts of ego boxes with agent boxes over M rows (a row: an ego step, possibly projected
     forward, against the agents at a step).
 
     ``ego`` (K, T, 6): box centre x, y, heading cosine and sine, velocity x, y; row r takes ego
-    step ``erow[r]`` moved by ``shift[r]`` seconds of that velocity; ``ok`` (K, T) the ego steps
-    that count. ``agents`` (N, TA, 4): centre x, y, heading cosine and sine; row r takes agent
+    step ``erow[r]`` moved by ``shift[r]`` seconds of that velocity; the ego steps count where
+    ``speed`` (K, T) is at least ``min_speed``. ``agents`` (N, TA, 4): centre x, y, heading cosine and sine; row r takes agent
     step ``arow[r]``; ``half`` (N, 2) half lengths and widths, ``radius`` (N,) the two boxes'
     circumradii summed, ``keep`` (N,) the agents that count. Touching counts.
 
@@ -235,7 +244,7 @@ def box_contacts(ego, ego_half, erow, shift, ok, agents, arow, half, radius, kee
                         continue
                     for r in range(c * chunk, min((c + 1) * chunk, m)):
                         t, ta = erow[r], arow[r]
-                        if not ok[k, t]:
+                        if not speed[k, t] >= min_speed:
                             continue
                         dx = agents[n, ta, 0] - ex[r]
                         dy = agents[n, ta, 1] - ey[r]
@@ -249,6 +258,34 @@ def box_contacts(ego, ego_half, erow, shift, ok, agents, arow, half, radius, kee
                         if best < 0 or key[r] < best:
                             best = key[r]
             first[k, n] = best
+
+
+@numba.njit(cache=True, nogil=True)
+def segments_touch_boxes(p0, p1, boxes, half, out):  # pragma: no cover
+    """Does segment ``p0[i]``-``p1[i]`` (M, 2) touch box i (``boxes`` (M, 4): centre x, y, heading
+    cosine and sine; ``half`` (M, 2))? The separating-axis test of
+    :func:`laviplan.metrics.geometry.segment_box_overlap`, as it evaluates it; writes ``out`` (M,)."""
+    for i in range(p0.shape[0]):
+        mx, my = (p0[i, 0] + p1[i, 0]) / 2, (p0[i, 1] + p1[i, 1]) / 2
+        hx, hy = (p1[i, 0] - p0[i, 0]) / 2, (p1[i, 1] - p0[i, 1]) / 2
+        dx, dy = boxes[i, 0] - mx, boxes[i, 1] - my
+        cb, sb = boxes[i, 2], boxes[i, 3]
+        n = max(np.hypot(hx, hy), 1e-12)
+        nx, ny = -hy / n, hx / n
+        touch = True
+        for a in range(3):
+            if a == 0:
+                ux, uy = cb, sb
+            elif a == 1:
+                ux, uy = -sb, cb
+            else:
+                ux, uy = nx, ny
+            r_seg = abs(hx * ux + hy * uy)
+            r_box = half[i, 0] * abs(ux * cb + uy * sb) + half[i, 1] * abs(-ux * sb + uy * cb)
+            if abs(dx * ux + dy * uy) > r_seg + r_box:
+                touch = False
+                break
+        out[i] = touch
 
 
 @numba.njit(cache=True, nogil=True)

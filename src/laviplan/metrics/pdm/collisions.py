@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from laviplan.metrics.geometry import agent_states_at, segment_box_overlap
+from laviplan.metrics.geometry import agent_states_at
 from laviplan.metrics.pdm.constants import (
     AGENT_STOPPED,
     AHEAD_DEG,
@@ -31,8 +31,8 @@ from laviplan.metrics.pdm.constants import (
 )
 from laviplan.metrics.pdm.geometry import ego_geometry, in_intersection, in_several_lanes, relative_angle, scene_cached
 
-__all__ = ["collision_overlap", "AgentTracks", "agent_tracks", "first_contacts", "initial_contacts",
-           "no_at_fault_collisions", "time_to_collision"]
+__all__ = ["collision_overlap", "AgentTracks", "agent_tracks", "ContactRows", "step_rows", "ttc_rows", "first_contacts",
+           "initial_contacts", "no_at_fault_collisions", "time_to_collision"]
 
 
 _CHUNK = 8  # rows per chunk of the swept-box pre-filter
@@ -42,54 +42,79 @@ _N_TRACK = N_STATES + TTC_STEPS[-1]  # agent steps that NC and TTC read: t = 0 .
 
 class AgentTracks(NamedTuple):
     """A scene's agents at 0.1 s from t = 0 (:func:`agent_tracks`): ``poses`` (N, T, 3) box centres,
-    ``boxes`` (N, T, 4) centre x, y and heading cosine and sine, ``half`` (N, 2) half sizes."""
+    ``boxes`` (N, T, 4) centre x, y and heading cosine and sine, ``half`` (N, 2) half sizes,
+    ``radius`` (N,) its circumradius plus the ego's, ``static`` (N,) static objects, ``stopped``
+    (N,) static or stopped as the agent first appears (its first 0.1 s pose segment)."""
 
     poses: np.ndarray
     boxes: np.ndarray
     half: np.ndarray
+    radius: np.ndarray
+    static: np.ndarray
+    stopped: np.ndarray
 
 
-def _tracks(poses: np.ndarray, half: np.ndarray) -> AgentTracks:
+def _tracks(scene, times: np.ndarray) -> AgentTracks:
+    poses = agent_states_at(scene.agent_poses, times)
+    half = np.ascontiguousarray(scene.agent_sizes / 2)
     boxes = np.stack([poses[..., 0], poses[..., 1], np.cos(poses[..., 2]), np.sin(poses[..., 2])], -1)
-    return AgentTracks(poses, boxes, np.ascontiguousarray(half, dtype=np.float64))
+    first_speed = np.hypot(*(scene.agent_poses[:, 1, :2] - scene.agent_poses[:, 0, :2]).T) / DT
+    static = scene.agent_types == "static"
+    return AgentTracks(poses, boxes, half, EGO_RADIUS + np.hypot(half[:, 0], half[:, 1]), static,
+                       static | (first_speed <= AGENT_STOPPED))
 
 
 def agent_tracks(scene) -> AgentTracks:
     """The scene's agents at t = 0, 0.1, .., 4.9 s (cached per scene)."""
-    return scene_cached(scene, "agents", lambda s: _tracks(agent_states_at(s.agent_poses, DT * np.arange(_N_TRACK)),
-                                                           s.agent_sizes / 2))
+    return scene_cached(scene, "agents", lambda s: _tracks(s, DT * np.arange(_N_TRACK)))
 
 
-def first_contacts(ego: np.ndarray, agents: AgentTracks, keep=None, ok=None, erow=None, arow=None, shift=None,
-                   key=None, touch: bool = False):
-    """The first contact (touching counts) of each (trajectory, agent) pair over M rows.
+class ContactRows(NamedTuple):
+    """The rows of :func:`first_contacts`: ego steps, agent steps, shifts (s) and order keys (M,)."""
 
-    ``ego`` (K, T, 6): the boxes of :func:`laviplan.metrics.pdm.geometry.ego_geometry`. Row r tests ego step ``erow[r]``, moved forward by
-    ``shift[r]`` seconds at its velocity, against the agents at step ``arow[r]`` (default: row r
-    is step r, unmoved, for M = T); ``ok`` (K, T) the ego steps that count and ``keep`` (N,) the
-    agents (default all). Returns (K, N) ints: the smallest ``key[r]`` (default r) of a contact,
-    -1 for none; with ``touch`` also (K, M) bools, any contact at each row.
+    ego_step: np.ndarray
+    agent_step: np.ndarray
+    shift: np.ndarray
+    key: np.ndarray
+
+
+@lru_cache(maxsize=8)
+def step_rows(n: int) -> ContactRows:
+    """Row t: the ego at step t, unmoved, against the agents at step t (t = 0 .. n - 1)."""
+    t = np.arange(n)
+    return ContactRows(t, t, np.zeros(n), t)
+
+
+@lru_cache(maxsize=4)
+def ttc_rows(n_eval: int) -> ContactRows:
+    """TTC's rows, offset-major (row s * n_eval + t: ego step t moved by offset s, against the
+    agents at t + offset), keyed t * 4 + s: the first contact in (step, offset) order."""
+    steps = np.asarray(TTC_STEPS)
+    t = np.tile(np.arange(n_eval), len(steps))
+    s = np.repeat(np.arange(len(steps)), n_eval)
+    return ContactRows(t, t + steps[s], (steps * DT)[s], t * len(steps) + s)
+
+
+def first_contacts(ego: np.ndarray, agents: AgentTracks, rows: ContactRows, keep=None, speed=None,
+                   min_speed: float = -np.inf, touch: bool = False):
+    """The first contact (touching counts) of each (trajectory, agent) pair over the rows.
+
+    ``ego`` (K, T, 6): the boxes of :func:`laviplan.metrics.pdm.geometry.ego_geometry`. Row r tests
+    ego step ``rows.ego_step[r]``, moved forward by ``rows.shift[r]`` seconds at its velocity,
+    against the agents at ``rows.agent_step[r]``; only ego steps with ``speed`` (K, T) at least
+    ``min_speed`` and the agents in ``keep`` (N,) count (default all). Returns (K, N) ints: the
+    smallest ``rows.key[r]`` of a contact, -1 for none; with ``touch`` also (K, M) bools, any
+    contact at each row.
     """
     from laviplan.metrics.pdm._geometry_kernel import box_contacts
 
     k, t = ego.shape[:2]
     n = len(agents.half)
-    steps = np.arange(t)
-    erow = steps if erow is None else erow
-    m = len(erow)
-    radius = EGO_RADIUS + np.hypot(agents.half[:, 0], agents.half[:, 1])
     first = np.empty((k, n), dtype=np.int64)
-    hits = np.zeros((k, m) if touch else (0, 0), dtype=bool)
-
-    def ints(a, default):
-        return np.ascontiguousarray(default if a is None else a, dtype=np.int64)
-
-    box_contacts(np.ascontiguousarray(ego), _EGO_HALF, ints(erow, steps),
-                 np.zeros(m) if shift is None else np.ascontiguousarray(shift, dtype=np.float64),
-                 np.ones((k, t), dtype=bool) if ok is None else np.ascontiguousarray(ok),
-                 np.ascontiguousarray(agents.boxes), ints(arow, erow), agents.half, radius,
-                 np.ones(n, dtype=bool) if keep is None else np.ascontiguousarray(keep),
-                 ints(key, np.arange(m)), _CHUNK, first, hits)
+    hits = np.zeros((k, len(rows.key)) if touch else (0, 0), dtype=bool)
+    box_contacts(ego, _EGO_HALF, rows.ego_step, rows.shift, np.zeros((k, t)) if speed is None else speed,
+                 float(min_speed), agents.boxes, rows.agent_step, agents.half, agents.radius,
+                 np.ones(n, dtype=bool) if keep is None else keep, rows.key, _CHUNK, first, hits)
     return (first, hits) if touch else first
 
 
@@ -123,58 +148,46 @@ def collision_overlap(scene, states, dt: float = DT, t0: float = 0.0) -> np.ndar
     k, t = st.shape[:2]
     if not scene.agents:
         return np.zeros((k, t), dtype=bool)
-    agents = _tracks(agent_states_at(scene.agent_poses, t0 + dt * np.arange(t)), scene.agent_sizes / 2)
-    return first_contacts(ego_geometry(st)[2], agents, touch=True)[1]
+    agents = _tracks(scene, t0 + dt * np.arange(t))
+    return first_contacts(ego_geometry(st)[2], agents, step_rows(t), touch=True)[1]
 
 
 def initial_contacts(scene) -> np.ndarray:
     """(N,) bool: the agents whose box touches the ego box at t = 0 (the ego at the origin,
     heading 0; cached per scene)."""
     def build(s):
-        return first_contacts(ego_geometry(np.zeros((1, 1, 3)))[2], agent_tracks(s))[0] >= 0
+        return first_contacts(ego_geometry(np.zeros((1, 1, 3)))[2], agent_tracks(s), step_rows(1))[0] >= 0
 
     return scene_cached(scene, "initial_contacts", build)
 
 
 def no_at_fault_collisions(scene, keep, ego, poses, speed, corners, off_road):
     """NC (K,) and the first at-fault step (K,) (-1 if none), of ego boxes ``ego`` (K, 41, 6)
-    (:func:`~laviplan.metrics.pdm.geometry.ego_geometry`) with rear-axle ``poses`` (K, 41, 3), ``speed`` and ``off_road`` (K, 41)
-    and box ``corners`` (K, 41, 4, 2)."""
+    (:func:`~laviplan.metrics.pdm.geometry.ego_geometry`) with rear-axle ``poses`` (K, 41, 3),
+    ``speed`` and ``off_road`` (K, 41) and box ``corners`` (K, 41, 4, 2)."""
+    from laviplan.metrics.pdm._geometry_kernel import segments_touch_boxes
+
     kk = len(poses)
     nc = np.ones(kk)
     collision_step = np.full(kk, -1)
     agents = agent_tracks(scene)
-    pk, pn, pt = _pairs(first_contacts(ego, agents, keep))
+    pk, pn, pt = _pairs(first_contacts(ego, agents, step_rows(ego.shape[1]), keep))
     if pk.size == 0:
         return nc, collision_step
-    # An agent's "stopped" state is judged as it first appears: its first 0.1 s pose segment.
-    first_speed = np.hypot(*(scene.agent_poses[:, 1, :2] - scene.agent_poses[:, 0, :2]).T) / DT
-    static = scene.agent_types == "static"
-    agent_stopped = static | (first_speed <= AGENT_STOPPED)
     a_p = agents.poses[pn, pt]
     ego_stopped = speed[pk, pt] <= EGO_STOPPED
     behind = relative_angle(poses[pk, pt], a_p) > np.deg2rad(BEHIND_DEG)
     cc = corners[pk, pt]
-    front = segment_box_overlap(cc[:, 0], cc[:, 3], a_p, agents.half[pn])  # front bumper: FL - FR
+    front = np.empty(len(pk), dtype=bool)  # the front bumper (FL - FR) touches the agent
+    segments_touch_boxes(cc[:, 0], cc[:, 3], agents.boxes[pn, pt], agents.half[pn], front)
     lateral_fault = in_several_lanes(scene, cc) | off_road[pk, pt]
-    fault = ~ego_stopped & (agent_stopped[pn] | (~behind & (front | lateral_fault)))
-    value = np.where(static[pn], STATIC_PENALTY, 0.0)
+    fault = ~ego_stopped & (agents.stopped[pn] | (~behind & (front | lateral_fault)))
+    value = np.where(agents.static[pn], STATIC_PENALTY, 0.0)
     np.minimum.at(nc, pk[fault], value[fault])
     step = np.full(kk, N_STATES)
     np.minimum.at(step, pk[fault], pt[fault])
     collision_step = np.where(step < N_STATES, step, -1)
     return nc, collision_step
-
-
-@lru_cache(maxsize=4)
-def _ttc_rows(n_eval: int):
-    """TTC's rows, offset-major (row s * n_eval + t: ego step t moved by offset s), as
-    :func:`first_contacts` takes them: ego steps, agent steps, shifts (s) and keys (t * 4 + s:
-    the first contact in (step, offset) order)."""
-    steps = np.asarray(TTC_STEPS)
-    t = np.tile(np.arange(n_eval), len(steps))
-    s = np.repeat(np.arange(len(steps)), n_eval)
-    return t, t + steps[s], (steps * DT)[s], t * len(steps) + s
 
 
 def time_to_collision(scene, keep, ego, poses, speed, corners, off_road, n_eval=N_STATES):
@@ -186,9 +199,7 @@ def time_to_collision(scene, keep, ego, poses, speed, corners, off_road, n_eval=
     if k == 0:
         return ttc
     agents = agent_tracks(scene)
-    erow, arow, shift, key = _ttc_rows(n_eval)
-    first = first_contacts(ego, agents, keep, speed >= TTC_MIN_SPEED, erow, arow, shift, key)
-    pk, pn, first = _pairs(first)
+    pk, pn, first = _pairs(first_contacts(ego, agents, ttc_rows(n_eval), keep, speed, TTC_MIN_SPEED))
     if pk.size == 0:
         return ttc
     ns = len(TTC_STEPS)

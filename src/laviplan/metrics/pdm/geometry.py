@@ -15,7 +15,7 @@ import numpy as np
 from laviplan.metrics.pdm.constants import CENTER_OFFSET, HALF_L, HALF_W
 
 __all__ = ["ego_geometry", "ego_boxes", "scene_cached", "PolygonArrays", "PolygonIndex", "polygon_index", "inside_any",
-           "in_several_lanes", "intersection_index", "in_intersection", "relative_angle", "boxes_touch_polygon"]
+           "inside_each", "in_several_lanes", "intersection_index", "in_intersection", "relative_angle", "boxes_touch_polygon"]
 
 
 def ego_geometry(poses: np.ndarray, c: np.ndarray | None = None, s: np.ndarray | None = None,
@@ -108,8 +108,9 @@ def _slabs(pts: np.ndarray, e: np.ndarray):
     return (swap, n_slabs, lo, step), np.repeat(e, span)[order], np.bincount(slab, minlength=n_slabs)
 
 
-def polygon_index(polygons: list) -> PolygonIndex:
-    """The :class:`PolygonIndex` of shapely polygons (their rings' coordinates as shapely holds them)."""
+def polygon_index(polygons: list, grid: bool = True) -> PolygonIndex:
+    """The :class:`PolygonIndex` of shapely polygons (their rings' coordinates as shapely holds
+    them); ``grid=False`` leaves the grid empty (for :func:`inside_each`, which does not read it)."""
     import shapely
 
     from laviplan.metrics.pdm._geometry_kernel import fill_grid
@@ -139,7 +140,7 @@ def polygon_index(polygons: list) -> PolygonIndex:
     lo, hi = (xy.min(0), xy.max(0)) if len(xy) else (np.zeros(2), np.zeros(2))
     cell = max(_GRID_CELL, float(np.sqrt((hi - lo).prod() / _GRID_MAX_CELLS)))
     origin = lo - cell
-    nx, ny = (np.floor((hi - origin) / cell).astype(np.int64) + 2) if len(xy) else (0, 0)
+    nx, ny = (np.floor((hi - origin) / cell).astype(np.int64) + 2) if len(xy) and grid else (0, 0)
     arrays = PolygonArrays(xy, stacked(edges, (0,), np.int64), stacked(slab_edges, (0,), np.int64), slab_ptr,
                            np.asarray(info, dtype=np.int64).reshape(-1, 3),
                            np.asarray(bounds, dtype=np.float64).reshape(-1, 6), np.zeros((ny, nx), dtype=np.int8),
@@ -180,19 +181,30 @@ def _inside_any_shapely(polygons: list, x: np.ndarray, y: np.ndarray) -> np.ndar
     return out
 
 
+def inside_each(index: PolygonIndex, points: np.ndarray) -> np.ndarray:
+    """(..., P) bool: is each point (..., 2) strictly inside each polygon of ``index``? (Compiled,
+    the undecided points left to shapely, as :func:`inside_any`.)"""
+    from laviplan.metrics.pdm._geometry_kernel import points_in_each
+
+    shape = points.shape[:-1]
+    flat = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    state = np.empty((len(flat), len(index.polygons)), dtype=np.int8)
+    points_in_each(index.arrays, flat, state)
+    out = state == 1
+    for j, p in zip(*np.nonzero(state < 0)):
+        out[j, p] = _inside_any_shapely([index.polygons[p]], flat[j, :1], flat[j, 1:])[0]
+    return out.reshape(shape + (len(index.polygons),))
+
+
 def in_several_lanes(scene, corners: np.ndarray) -> np.ndarray:
     """'Ego in several lanes' for boxes (M, 4, 2): corners strictly inside more than one lane
     polygon, and no lane polygon holding all four corners."""
-    import shapely
-
     m = len(corners)
     if m == 0 or not scene.lanes:
         return np.zeros(m, dtype=bool)
-    flat = corners.reshape(-1, 2)
-    inside = np.stack([shapely.contains_xy(p, flat[:, 0], flat[:, 1]) for p in scene.lane_polygons])
-    inside = inside.reshape(len(scene.lanes), m, 4)
-    touched = inside.any(-1).sum(0) > 1
-    whole = inside.all(-1).any(0)
+    inside = inside_each(scene_cached(scene, "lanes", lambda s: polygon_index(s.lane_polygons, grid=False)), corners)
+    touched = inside.any(1).sum(-1) > 1  # inside: (M, 4 corners, lanes)
+    whole = inside.all(1).any(-1)
     return touched & ~whole
 
 

@@ -45,11 +45,11 @@ from laviplan.metrics.pdm.compliance import (
     traffic_light_compliance,
 )
 from laviplan.metrics.pdm.constants import N_STATES, TTC_LAST_STEP_V2
-from laviplan.metrics.pdm.geometry import ego_geometry
+from laviplan.metrics.pdm.geometry import ego_geometry, scene_cached
 from laviplan.metrics.pdm.simulation import (
     _as_trajectories,
+    _interpolate,
     check_trajectories,
-    interpolate_trajectories,
     kinematics_from_poses,
     simulate_trajectories,
 )
@@ -57,7 +57,6 @@ from laviplan.metrics.pdm.simulation import (
 __all__ = ["VERSIONS", "score_scene", "score_scenes", "score_keys"]
 
 VERSIONS = ("v1.1", "v2")
-_STATE_KEYS = ("x", "y", "heading", "v", "vy", "a", "ay", "yaw_rate", "cos_heading", "sin_heading")
 
 
 def score_keys(version: str) -> tuple[str, ...]:
@@ -134,48 +133,45 @@ def score_scenes(
     drop_initial = version == "v2" if ignore_initial_contacts is None else bool(ignore_initial_contacts)
 
     # Rows of the batch, per scene: its valid candidates, its reference, [v2: the human].
-    blocks, rows, inits = [], [], []
+    blocks, rows, inits, counts = [], [], [], []
     for scene, traj in zip(scenes, trajectories):
         cand, reasons = check_trajectories(traj)
-        ok = np.array([r is None for r in reasons], dtype=bool)
-        if invalid == "raise" and not ok.all():
+        ok = None if all(r is None for r in reasons) else np.array([r is None for r in reasons], dtype=bool)
+        if invalid == "raise" and ok is not None:
             try:
                 _as_trajectories(traj)
             except ValueError as exc:
                 raise ValueError(f"scene '{scene.token}': {exc}") from None
         human = version == "v2" and human_filter and getattr(scene, "scene_type", None) != "synthetic"
-        block = [cand[ok], scene.reference_array[None]] + ([scene.expert_array[None]] if human else [])
-        n_rows = sum(len(b) for b in block)
-        blocks.append((scene, cand, reasons, ok, human, n_rows))
-        rows.extend(block)
+        valid = cand if ok is None else cand[ok]
+        rows += [valid, scene.reference_array[None]] + ([scene.expert_array[None]] if human else [])
+        blocks.append((scene, cand, reasons, ok, human, len(valid)))
+        counts.append(len(valid) + 1 + human)
         ego = scene.ego
-        inits.append(np.tile([ego.velocity[0], ego.acceleration[0], ego.velocity[1], ego.acceleration[1],
-                              ego.steering_angle], (n_rows, 1)))
-    init = np.concatenate(inits) if inits else np.zeros((0, 5))
-    init_kwargs = {"v0": init[:, 0], "a0": init[:, 1], "vy0": init[:, 2], "ay0": init[:, 3], "steer0": init[:, 4]}
-    ref = interpolate_trajectories(np.concatenate(rows)) if rows else np.zeros((0, N_STATES, 3))
-    st = simulate_trajectories(ref, **init_kwargs) if simulate else kinematics_from_poses(ref, **init_kwargs)
-    poses = np.stack([st["x"], st["y"], st["heading"]], axis=-1)
-    speed = np.hypot(st["v"], st["vy"])
-    geom = ego_geometry(poses, st.get("cos_heading"), st.get("sin_heading"), speed)  # centres, corners, boxes
-    c_all = comfort.comfortable(st) if version == "v1.1" else None
+        inits.append((ego.velocity[0], ego.acceleration[0], ego.velocity[1], ego.acceleration[1], ego.steering_angle))
+    v0, a0, vy0, ay0, steer0 = np.repeat(np.asarray(inits, dtype=np.float64).reshape(-1, 5).T, counts, axis=1)
+    ref = _interpolate(np.concatenate(rows)) if rows else np.zeros((0, N_STATES, 3))
+    run = simulate_trajectories if simulate else kinematics_from_poses
+    st = run(ref, v0, a0, vy0=vy0, ay0=ay0, steer0=steer0)
+    batch = {"st": st, "poses": np.stack([st["x"], st["y"], st["heading"]], axis=-1),
+             "speed": np.hypot(st["v"], st["vy"])}
+    batch["centers"], batch["corners"], batch["boxes"] = ego_geometry(
+        batch["poses"], st.get("cos_heading"), st.get("sin_heading"), batch["speed"])
+    batch["c"] = comfort.comfortable(st) if version == "v1.1" else None
 
     out, start = [], 0
-    for scene, cand, reasons, ok, human, n_rows in blocks:
-        sl = slice(start, start + n_rows)
+    for (scene, cand, reasons, ok, human, k), n_rows in zip(blocks, counts):
+        res = _score_block(scene, k, batch, slice(start, start + n_rows), version, drop_initial, human)
         start += n_rows
-        part = {"st": {key: st[key][sl] for key in _STATE_KEYS if key in st}, "poses": poses[sl],
-                "speed": speed[sl], "geom": tuple(g[sl] for g in geom)}
-        res = _score_block(scene, int(ok.sum()), part, version, drop_initial, human,
-                           None if c_all is None else c_all[sl])
         out.append(_assemble(res, cand, reasons, ok, details, version))
     return out
 
 
-def _score_block(scene, k: int, part: dict, version: str, drop_initial: bool, human: bool, c) -> dict[str, Any]:
-    """All scores and details of one scene's rows: k candidates, the reference, [the human]."""
-    st, poses, speed = part["st"], part["poses"], part["speed"]
-    centers, corners, boxes = part["geom"]
+def _score_block(scene, k: int, batch: dict, rows: slice, version: str, drop_initial: bool, human: bool) -> dict:
+    """All scores and details of one scene's rows of the batch: k candidates, the reference, [the
+    human]."""
+    st = batch["st"]
+    poses, speed, centers, corners, boxes = (batch[key][rows] for key in ("poses", "speed", "centers", "corners", "boxes"))
     kk = len(poses)
     off_road = off_road_steps(scene, corners)
     dac = (~off_road.any(1)).astype(np.float64)
@@ -187,13 +183,13 @@ def _score_block(scene, k: int, part: dict, version: str, drop_initial: bool, hu
         ttc = time_to_collision(scene, keep, boxes, poses, speed, corners, off_road, n_eval)
     along = polyline_project(scene.route_array, np.concatenate([centers[:1, 0, :2], centers[:, -1, :2]]))
     progress = np.clip(along[1:] - along[0], 0.0, None)
-    res: dict[str, Any] = {"states": poses[:k], "speed": speed[:k], "acceleration": st["a"][:k],
-                           "lateral_acceleration": st["ay"][:k], "collision_step": collision_step[:k],
+    res: dict[str, Any] = {"states": poses[:k], "speed": speed[:k], "acceleration": st["a"][rows][:k],
+                           "lateral_acceleration": st["ay"][rows][:k], "collision_step": collision_step[:k],
                            "progress": progress[:k], "off_road": off_road[:k], "reference_states": poses[k]}
     if version == "v1.1":
         multi = nc * dac
         ep = ego_progress(progress[:k], multi[:k], progress[k], multi[k], version)
-        res.update(nc=nc[:k], dac=dac[:k], ttc=ttc[:k], ep=ep, c=c[:k])
+        res.update(nc=nc[:k], dac=dac[:k], ttc=ttc[:k], ep=ep, c=batch["c"][rows][:k])
         res["pdms"] = pdms_from_subscores(res["nc"], res["dac"], res["ttc"], res["ep"], res["c"])
         return res
 
@@ -203,8 +199,8 @@ def _score_block(scene, k: int, part: dict, version: str, drop_initial: bool, hu
     multi = np.prod([sub[key] for key in V2_MULTIPLIERS], axis=0)
     scores = {key: val[:k] for key, val in sub.items()}
     scores["ep"] = ego_progress(progress[:k], multi[:k], progress[k], multi[k], version)
-    scores["hc"] = comfort.history_comfortable({key: st[key][:k] for key in ("a", "ay", "heading", "yaw_rate")},
-                                               _history_states(scene))
+    scores["hc"] = comfort.history_comfortable({key: st[key][rows][:k] for key in ("a", "ay", "heading", "yaw_rate")},
+                                               scene_cached(scene, "history", _history_states))
     scores["ec"] = np.full(k, np.nan)
     scores["epdms"] = epdms_from_subscores(*(scores[key] for key in V2_MULTIPLIERS), ep=scores["ep"],
                                            ttc=scores["ttc"], lk=scores["lk"], hc=scores["hc"])
@@ -232,11 +228,12 @@ def _history_states(scene) -> np.ndarray | None:
     return comfort.history_comfort_states(past, ego_now)
 
 
-def _assemble(res: dict, cand: np.ndarray, reasons: list, ok: np.ndarray, details: bool, version: str) -> dict:
-    """Scores (and details) of all K candidates: the unscorable ones filled with failures."""
+def _assemble(res: dict, cand: np.ndarray, reasons: list, ok: np.ndarray | None, details: bool, version: str) -> dict:
+    """Scores (and details) of all K candidates (``ok``: the scorable ones, None for all): the
+    unscorable ones filled with failures."""
     keys = score_keys(version)
     extra = ("human",) if version == "v2" else ()
-    if ok.all():
+    if ok is None:
         out = {key: res[key] for key in keys}
         if details:
             out.update({key: res[key] for key in res if key not in keys}, invalid=reasons)

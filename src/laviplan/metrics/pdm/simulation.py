@@ -110,7 +110,11 @@ def interpolate_trajectories(trajectories) -> np.ndarray:
     >>> interpolate_trajectories(t)[0, :3, 0].round(3).tolist()
     [0.0, 0.4, 0.8]
     """
-    t = _as_trajectories(trajectories)
+    return _interpolate(_as_trajectories(trajectories))
+
+
+def _interpolate(t: np.ndarray) -> np.ndarray:
+    """:func:`interpolate_trajectories` of checked (K, 8, 3) trajectories."""
     full = np.concatenate([np.zeros((len(t), 1, 3)), t], axis=1)  # (K, 9, 3)
     weights = _interpolation_weights()
     out = np.empty((len(t), N_STATES, 3))
@@ -259,6 +263,8 @@ def _tracker_coefficients() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _per_trajectory(value, k: int) -> np.ndarray:
     """A scalar or (K,) initial value as a contiguous (K,) array."""
+    if isinstance(value, np.ndarray) and value.shape == (k,) and value.dtype == np.float64 and value.flags.c_contiguous:
+        return value
     return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=np.float64), (k,)))
 
 
