@@ -15,16 +15,23 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _filter(y, op, out):  # pragma: no cover
-    """``out = round(y @ op, 8)`` for one signal y (T,) and a filter matrix ``op`` (T, T) (each
-    output summed over the inputs in order; inputs at 0 add nothing and are skipped)."""
+def _filter(y, op, span, out):  # pragma: no cover
+    """``out = round(y @ op, 8)`` for one signal y (T,) and a filter matrix ``op`` (T, T) whose row
+    j is nonzero only in columns ``span[j, 0] .. span[j, 1] - 1``. Each output is summed over the
+    inputs in order; the zeros (of y, or of op outside the spans) add nothing and are skipped."""
     n = y.shape[0]
     for t in range(n):
         out[t] = 0.0
     for j in range(n):
         yj = y[j]
-        if yj != 0.0:
+        if yj == 0.0:
+            continue
+        start, stop = span[j, 0], span[j, 1]
+        if start == 0 and stop == n:  # a dense row: the loop the compiler vectorises best
             for t in range(n):
+                out[t] += yj * op[j, t]
+        else:
+            for t in range(start, stop):
                 out[t] += yj * op[j, t]
     for t in range(n):
         out[t] = np.rint(out[t] * 1e8) / 1e8
@@ -51,31 +58,41 @@ def phase_unwrap_rows(h, out):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_rows(y, op, out):  # pragma: no cover
+def filter_rows(y, op, span, out):  # pragma: no cover
     """:func:`_filter` of each row of y (K, T); writes ``out`` (K, T)."""
     for k in range(y.shape[0]):
-        _filter(y[k], op, out[k])
+        _filter(y[k], op, span, out[k])
 
 
 @numba.njit(cache=True, nogil=True)
-def comfort_signals(ax, ay, heading, lon, op_acc, op_smooth, op_jerk, op_yaw_rate, op_yaw_acc, out):  # pragma: no cover
+def comfort_signals(ax, ay, heading, lon, filters, lower, upper, out, ok):  # pragma: no cover
     """The six comfort signals of each row (K, T): writes ``out`` (6, K, T), in order the
-    longitudinal acceleration (``lon`` filtered by ``op_acc``), the lateral one (``ay``), the jerk
-    (``hypot(ax, ay)`` smoothed, then differentiated), the longitudinal jerk (``lon`` the same),
-    the yaw rate and the yaw acceleration (the heading, phase-unwrapped, differentiated)."""
+    longitudinal acceleration (``lon`` by the first filter), the lateral one (``ay``, the same),
+    the jerk (``hypot(ax, ay)`` smoothed by the second, differentiated by the third), the
+    longitudinal jerk (``lon`` the same), the yaw rate and the yaw acceleration (the heading,
+    phase-unwrapped, by the fourth and fifth), and ``ok`` (K,): 1.0 where every signal lies
+    strictly between ``lower`` and ``upper`` (6,) at every state, else 0.0. ``filters``: five
+    (matrix, spans) pairs (:func:`_filter`)."""
+    (acc, acc_span), (smooth, smooth_span), (jerk, jerk_span), (rate, rate_span), (yaw, yaw_span) = filters
     n_rows, n = ax.shape
     unwrapped = np.empty(n)
     work = np.empty(n)
-    smooth = np.empty(n)
+    smoothed = np.empty(n)
     for k in range(n_rows):
         _phase_unwrap(heading[k], unwrapped)
-        _filter(lon[k], op_acc, out[0, k])
-        _filter(ay[k], op_acc, out[1, k])
+        _filter(lon[k], acc, acc_span, out[0, k])
+        _filter(ay[k], acc, acc_span, out[1, k])
         for t in range(n):
             work[t] = np.hypot(ax[k, t], ay[k, t])
-        _filter(work, op_smooth, smooth)
-        _filter(smooth, op_jerk, out[2, k])
-        _filter(lon[k], op_smooth, smooth)
-        _filter(smooth, op_jerk, out[3, k])
-        _filter(unwrapped, op_yaw_rate, out[4, k])
-        _filter(unwrapped, op_yaw_acc, out[5, k])
+        _filter(work, smooth, smooth_span, smoothed)
+        _filter(smoothed, jerk, jerk_span, out[2, k])
+        _filter(lon[k], smooth, smooth_span, smoothed)
+        _filter(smoothed, jerk, jerk_span, out[3, k])
+        _filter(unwrapped, rate, rate_span, out[4, k])
+        _filter(unwrapped, yaw, yaw_span, out[5, k])
+        inside = True
+        for i in range(6):
+            for t in range(n):
+                if not (out[i, k, t] > lower[i] and out[i, k, t] < upper[i]):
+                    inside = False
+        ok[k] = 1.0 if inside else 0.0

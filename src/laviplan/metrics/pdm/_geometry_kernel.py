@@ -82,18 +82,29 @@ def _cell(grid_box, v, axis):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def points_in_polygons(arr, points, out):  # pragma: no cover
-    """Per point (M, 2): :func:`_in_any`, the grid first; writes ``out`` (M,) int8."""
+def points_in_polygons(arr, points, group, out):  # pragma: no cover
+    """Per group of ``group`` consecutive points (M * group, 2): 1 when each is strictly inside one
+    of the polygons, 0 when one is inside none, -1 when doubles cannot tell (:func:`_in_any`, the
+    grid first); writes ``out`` (M,) int8."""
     xy, slab_edges, slab_ptr, info, bounds, grid, grid_box = (arr.xy, arr.slab_edges, arr.slab_ptr, arr.info,
                                                               arr.bounds, arr.grid, arr.grid_box)
     ny, nx = grid.shape
-    for j in range(points.shape[0]):
-        px, py = points[j, 0], points[j, 1]
-        ix, iy = _cell(grid_box, px, 0), _cell(grid_box, py, 1)
-        state = 2
-        if ix >= 0 and ix < nx and iy >= 0 and iy < ny:
-            state = grid[iy, ix]
-        out[j] = _in_any(xy, slab_edges, slab_ptr, info, bounds, px, py) if state == 2 else state
+    for g in range(out.shape[0]):
+        state = 1
+        for j in range(g * group, (g + 1) * group):
+            px, py = points[j, 0], points[j, 1]
+            ix, iy = _cell(grid_box, px, 0), _cell(grid_box, py, 1)
+            s = 2
+            if ix >= 0 and ix < nx and iy >= 0 and iy < ny:
+                s = grid[iy, ix]
+            if s == 2:
+                s = _in_any(xy, slab_edges, slab_ptr, info, bounds, px, py)
+            if s == 0:
+                state = 0
+                break
+            if s < 0:
+                state = -1
+        out[g] = state
 
 
 @numba.njit(cache=True, nogil=True)

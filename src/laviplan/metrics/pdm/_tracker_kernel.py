@@ -31,7 +31,8 @@ def track(ref, cos_ref, sin_ref, v_ref, kappa, window_weights, lin_weights, para
     ``kappa`` (K, n-1) fitted curvatures (each 10-step window padded with the last, as in the
     batch tracker); ``window_weights`` (10, 6) the windowed curvature sums; ``lin_weights`` (7, 5);
     ``params`` the scalars ``dt, gain_lon, stop_gain, stop_v, alpha_a, steer_step, yaw_step, r_lat,
-    max_steer``; ``v0, a0, steer0`` (K,); ``out`` (8, K, n): x, y, heading (unwrapped), v, a,
+    max_steer``; ``v0, a0, steer0`` (K,); ``out`` (8, K, n): x, y, heading (in [-pi, pi), as nuPlan's
+    ``principal_value``), v, a,
     steer, cos and sin of the heading."""
     dt, gain_lon, stop_gain, stop_v, alpha_a, steer_step, yaw_step, r_lat, max_steer = params
     two_pi = 2.0 * np.pi
@@ -52,7 +53,7 @@ def track(ref, cos_ref, sin_ref, v_ref, kappa, window_weights, lin_weights, para
                 s5 += kj * window_weights[j, 5]
             sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3], sums[i, 4], sums[i, 5] = s0, s1, s2, s3, s4, s5
         x, y, h, v, a, steer = 0.0, 0.0, 0.0, v0[k], a0[k], steer0[k]
-        out[0, k, 0], out[1, k, 0], out[2, k, 0] = x, y, h
+        out[0, k, 0], out[1, k, 0], out[2, k, 0] = x, y, h - two_pi * np.floor((h + np.pi) / two_pi)
         out[3, k, 0], out[4, k, 0], out[5, k, 0] = v, a, steer
         for i in range(n - 1):
             target = v_ref[k, min(i + nh, n - 2)]
@@ -97,7 +98,7 @@ def track(ref, cos_ref, sin_ref, v_ref, kappa, window_weights, lin_weights, para
             a = a + alpha_a * (acc_cmd - a)
             v = v + a * dt
             steer = min(max(steer - steer_step * rate, -max_steer), max_steer)
-            out[0, k, i + 1], out[1, k, i + 1], out[2, k, i + 1] = x, y, h
+            out[0, k, i + 1], out[1, k, i + 1], out[2, k, i + 1] = x, y, h - two_pi * np.floor((h + np.pi) / two_pi)
             out[3, k, i + 1], out[4, k, i + 1], out[5, k, i + 1] = v, a, steer
         out[6, k, n - 1], out[7, k, n - 1] = np.cos(h), np.sin(h)
 

@@ -41,8 +41,9 @@ __all__ = [
 
 
 @lru_cache(maxsize=64)
-def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> np.ndarray:
-    """(n, n) matrix of ``scipy.signal.savgol_filter`` (mode ``interp``) on signals of length n.
+def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> tuple[np.ndarray, np.ndarray]:
+    """(n, n) matrix of ``scipy.signal.savgol_filter`` (mode ``interp``) on signals of length n, and
+    (n, 2) the span of each row's nonzero columns (start, stop).
 
     The filter is linear in its input, so its matrix is the filter applied to the identity; one
     matrix product then filters K signals at once with the same result as K filter calls (up to
@@ -53,9 +54,13 @@ def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -
 
     window = min(window, n)
     kwargs = {"deriv": deriv, "delta": delta} if deriv else {}
-    out = savgol_filter(np.eye(n), window_length=window, polyorder=poly, axis=-1, **kwargs)
-    out.flags.writeable = False
-    return out  # row j: the filtered j-th unit signal; filtered(y) = y @ out
+    op = savgol_filter(np.eye(n), window_length=window, polyorder=poly, axis=-1, **kwargs)
+    nonzero = op != 0  # row j: the filtered j-th unit signal; filtered(y) = y @ op
+    span = np.stack([nonzero.argmax(1), n - nonzero[:, ::-1].argmax(1)], 1) * nonzero.any(1)[:, None]
+    span = span.astype(np.int64)
+    for a in (op, span):
+        a.flags.writeable = False
+    return op, span
 
 
 class _Filters:
@@ -65,7 +70,7 @@ class _Filters:
         self.n = n
         self.delta = float(np.diff(np.arange(n, dtype=np.float64) * dt).mean())
 
-    def op(self, window: int, poly: int, deriv: int = 0) -> np.ndarray:
+    def op(self, window: int, poly: int, deriv: int = 0) -> tuple[np.ndarray, np.ndarray]:
         return _savgol_operator(self.n, window, poly, deriv, self.delta if deriv else 1.0)
 
     def __call__(self, y: np.ndarray, window: int, poly: int, deriv: int = 0) -> np.ndarray:
@@ -73,7 +78,7 @@ class _Filters:
 
         rows = _rows(y)
         out = np.empty(rows.shape)
-        filter_rows(rows, self.op(window, poly, deriv), out)
+        filter_rows(rows, *self.op(window, poly, deriv), out)
         return out.reshape(np.shape(y))
 
 
@@ -99,26 +104,23 @@ def _filters(n: int, dt: float) -> _Filters:
 
 
 _SIGNALS = tuple(COMFORT_BOUNDS)  # lon_acc, lat_acc, jerk, lon_jerk, yaw_rate, yaw_acc
-_LOWER = np.array([lo for lo, _ in COMFORT_BOUNDS.values()])[:, None, None]
-_UPPER = np.array([hi for _, hi in COMFORT_BOUNDS.values()])[:, None, None]
+_LOWER = np.array([lo for lo, _ in COMFORT_BOUNDS.values()])
+_UPPER = np.array([hi for _, hi in COMFORT_BOUNDS.values()])
 
 
-def _signals(ax, ay, heading, lon_acc, acc_window: int, jerk_window: int, dt: float) -> np.ndarray:
-    """The six comfort signals (6, K, T), in the order of :data:`COMFORT_BOUNDS`; ``lon_acc`` is
-    the longitudinal acceleration to smooth (rear axle for v1.1, box centre for v2)."""
+def _signals(ax, ay, heading, lon_acc, acc_window: int, jerk_window: int, dt: float):
+    """The six comfort signals (6, K, T), in the order of :data:`COMFORT_BOUNDS`, and (K,) 1.0 where
+    all lie strictly inside the bounds at every state; ``lon_acc`` is the longitudinal
+    acceleration to smooth (rear axle for v1.1, box centre for v2)."""
     from laviplan.metrics.pdm._comfort_kernel import comfort_signals
 
     shape = np.shape(ax)
     f = _filters(shape[-1], dt)
-    out = np.empty((6,) + _rows(ax).shape)
-    comfort_signals(_rows(ax), _rows(ay), _rows(heading), _rows(lon_acc), f.op(acc_window, 2), f.op(8, 2),
-                    f.op(jerk_window, 2, deriv=1), f.op(5, 2, deriv=1), f.op(5, 3, deriv=2), out)
-    return out.reshape((6,) + shape)
-
-
-def _within_bounds(signals: np.ndarray) -> np.ndarray:
-    """1.0 where all six signals (6, K, T) lie strictly inside their bounds at every state."""
-    return ((signals > _LOWER) & (signals < _UPPER)).all(axis=(0, 2)).astype(np.float64)
+    rows = _rows(ax)
+    out, ok = np.empty((6,) + rows.shape), np.empty(len(rows))
+    filters = (f.op(acc_window, 2), f.op(8, 2), f.op(jerk_window, 2, deriv=1), f.op(5, 2, deriv=1), f.op(5, 3, deriv=2))
+    comfort_signals(rows, _rows(ay), _rows(heading), _rows(lon_acc), filters, _LOWER, _UPPER, out, ok)
+    return out.reshape((6,) + shape), ok.reshape(shape[:-1])
 
 
 def _lateral(states: dict[str, np.ndarray], ax: np.ndarray) -> np.ndarray:
@@ -134,10 +136,10 @@ def comfort_metrics(states: dict[str, np.ndarray], dt: float = DT) -> dict[str, 
     i - 3 .. i + 4 at i + 0.5), while the first and last four outputs come from the fits over the
     first and last eight states at their own times.
     """
-    return dict(zip(_SIGNALS, _v1_signals(states, dt)))
+    return dict(zip(_SIGNALS, _v1_signals(states, dt)[0]))
 
 
-def _v1_signals(states: dict[str, np.ndarray], dt: float) -> np.ndarray:
+def _v1_signals(states: dict[str, np.ndarray], dt: float):
     ax = np.asarray(states["a"], dtype=np.float64)
     n = ax.shape[-1]
     return _signals(ax, _lateral(states, ax), np.asarray(states["heading"], dtype=np.float64), ax, n, n, dt)
@@ -147,7 +149,7 @@ def comfortable(states: dict[str, np.ndarray]) -> np.ndarray:
     """v1.1's C (K,): 1.0 when all six signals of :func:`comfort_metrics` stay inside the bounds."""
     if len(states["a"]) == 0:
         return np.zeros(0)
-    return _within_bounds(_v1_signals(states, DT))
+    return _v1_signals(states, DT)[1]
 
 
 def _yaw_acceleration(yaw_rate: np.ndarray, dt: float) -> np.ndarray:
@@ -158,7 +160,7 @@ def _yaw_acceleration(yaw_rate: np.ndarray, dt: float) -> np.ndarray:
     return alpha
 
 
-def _v2_signals(states: dict[str, np.ndarray], dt: float) -> np.ndarray:
+def _v2_signals(states: dict[str, np.ndarray], dt: float):
     """v2's six signals: acceleration window 8, jerk 8 then 15, longitudinal at the box centre.
 
     ``states`` holds ``a``, ``ay``, ``heading``, ``yaw_rate`` and ``yaw_acc`` (K, T).
@@ -210,7 +212,7 @@ def history_comfortable(states: dict[str, np.ndarray], history: np.ndarray | Non
     full = {"a": padded(h[:, 4], states["a"]), "ay": padded(h[:, 5], states["ay"]),
             "heading": padded(h[:, 3], states["heading"]), "yaw_rate": padded(h[:, 6], w),
             "yaw_acc": padded(np.zeros(len(h)), _yaw_acceleration(w, dt))}
-    return _within_bounds(_v2_signals(full, dt))
+    return _v2_signals(full, dt)[1]
 
 
 def extended_comfort_signals(states: dict[str, np.ndarray], dt: float = DT) -> dict[str, np.ndarray]:

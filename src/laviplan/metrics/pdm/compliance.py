@@ -19,7 +19,14 @@ from laviplan.metrics.pdm.constants import (
     LANE_KEEPING_STEPS,
     LIGHT_STEPS,
 )
-from laviplan.metrics.pdm.geometry import boxes_touch_polygon, in_intersection, inside_any, polygon_index, scene_cached
+from laviplan.metrics.pdm.geometry import (
+    all_inside_any,
+    boxes_touch_polygon,
+    in_intersection,
+    inside_any,
+    polygon_index,
+    scene_cached,
+)
 
 __all__ = [
     "route_lane_indices",
@@ -41,7 +48,7 @@ def route_lane_indices(scene) -> list[int]:
 def off_road_steps(scene, corners: np.ndarray) -> np.ndarray:
     """(K, T) bool: a corner of the ego box (K, T, 4, 2) lies in no drivable polygon (DAC's test)."""
     index = scene_cached(scene, "drivable", lambda s: polygon_index(s.drivable_polygons))
-    return ~inside_any(index, corners).all(-1)
+    return ~all_inside_any(index, corners)
 
 
 def in_intersection_steps(scene, centers: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ import numpy as np
 
 from laviplan.metrics.pdm.constants import CENTER_OFFSET, HALF_L, HALF_W
 
-__all__ = ["ego_geometry", "ego_boxes", "scene_cached", "PolygonArrays", "PolygonIndex", "polygon_index", "inside_any",
+__all__ = ["ego_geometry", "ego_boxes", "scene_cached", "PolygonArrays", "PolygonIndex", "polygon_index", "inside_any", "all_inside_any",
            "inside_each", "in_several_lanes", "intersection_index", "in_intersection", "relative_angle", "boxes_touch_polygon"]
 
 
@@ -157,18 +157,25 @@ def inside_any(index: PolygonIndex, points: np.ndarray) -> np.ndarray:
     that doubles can decide exactly; the few it cannot (on an edge, or within rounding of one) are
     left to shapely.
     """
+    return all_inside_any(index, points[..., None, :])
+
+
+def all_inside_any(index: PolygonIndex, points: np.ndarray) -> np.ndarray:
+    """(...,) bool: are all G points of each group (..., G, 2) strictly inside polygons of
+    ``index`` (each inside one, as :func:`inside_any`)?"""
     from laviplan.metrics.pdm._geometry_kernel import points_in_polygons
 
-    shape = points.shape[:-1]
+    shape, group = points.shape[:-2], points.shape[-2]
     if not index.polygons:
         return np.zeros(shape, dtype=bool)
     flat = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
-    state = np.empty(len(flat), dtype=np.int8)
-    points_in_polygons(index.arrays, flat, state)
+    state = np.empty(len(flat) // group if group else 0, dtype=np.int8)
+    points_in_polygons(index.arrays, flat, group, state)
     out = state == 1
     undecided = np.nonzero(state < 0)[0]
     if undecided.size:
-        out[undecided] = _inside_any_shapely(index.polygons, flat[undecided, 0], flat[undecided, 1])
+        pts = flat.reshape(-1, group, 2)[undecided].reshape(-1, 2)
+        out[undecided] = _inside_any_shapely(index.polygons, pts[:, 0], pts[:, 1]).reshape(-1, group).all(-1)
     return out.reshape(shape)
 
 

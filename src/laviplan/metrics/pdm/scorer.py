@@ -133,10 +133,10 @@ def score_scenes(
     drop_initial = version == "v2" if ignore_initial_contacts is None else bool(ignore_initial_contacts)
 
     # Rows of the batch, per scene: its valid candidates, its reference, [v2: the human].
-    blocks, rows, inits, counts = [], [], [], []
+    blocks = []
     for scene, traj in zip(scenes, trajectories):
         cand, reasons = check_trajectories(traj)
-        ok = None if all(r is None for r in reasons) else np.array([r is None for r in reasons], dtype=bool)
+        ok = None if reasons.count(None) == len(reasons) else np.array([r is None for r in reasons], dtype=bool)
         if invalid == "raise" and ok is not None:
             try:
                 _as_trajectories(traj)
@@ -144,27 +144,51 @@ def score_scenes(
                 raise ValueError(f"scene '{scene.token}': {exc}") from None
         human = version == "v2" and human_filter and getattr(scene, "scene_type", None) != "synthetic"
         valid = cand if ok is None else cand[ok]
-        rows += [valid, scene.reference_array[None]] + ([scene.expert_array[None]] if human else [])
-        blocks.append((scene, cand, reasons, ok, human, len(valid)))
-        counts.append(len(valid) + 1 + human)
-        ego = scene.ego
-        inits.append((ego.velocity[0], ego.acceleration[0], ego.velocity[1], ego.acceleration[1], ego.steering_angle))
+        rows = [valid, scene.reference_array[None]] + ([scene.expert_array[None]] if human else [])
+        blocks.append((scene, cand, reasons, ok, human, rows))
+    out = []
+    for chunk in _chunks(blocks):
+        batch, spans = _simulate_rows(chunk, simulate, version)
+        for (scene, cand, reasons, ok, human, rows), span in zip(chunk, spans):
+            res = _score_block(scene, len(rows[0]), batch, span, version, drop_initial, human)
+            out.append(_assemble(res, cand, reasons, ok, details, version))
+    return out
+
+
+_CHUNK_ROWS = 600  # rows simulated together: enough to amortise each step, few enough to stay in cache
+
+
+def _chunks(blocks: list):
+    """The scenes' blocks in consecutive runs of at most :data:`_CHUNK_ROWS` rows (or one scene)."""
+    chunk, n = [], 0
+    for block in blocks:
+        rows = sum(len(r) for r in block[-1])
+        if chunk and n + rows > _CHUNK_ROWS:
+            yield chunk
+            chunk, n = [], 0
+        chunk.append(block)
+        n += rows
+    if chunk:
+        yield chunk
+
+
+def _simulate_rows(chunk: list, simulate: bool, version: str):
+    """Interpolation, simulation, ego boxes and (v1.1) comfort of all rows of the blocks at once;
+    returns the arrays and each block's slice of rows."""
+    rows = [r for block in chunk for r in block[-1]]
+    counts = [sum(len(r) for r in block[-1]) for block in chunk]
+    inits = [(e.velocity[0], e.acceleration[0], e.velocity[1], e.acceleration[1], e.steering_angle)
+             for e in (block[0].ego for block in chunk)]
     v0, a0, vy0, ay0, steer0 = np.repeat(np.asarray(inits, dtype=np.float64).reshape(-1, 5).T, counts, axis=1)
-    ref = _interpolate(np.concatenate(rows)) if rows else np.zeros((0, N_STATES, 3))
-    run = simulate_trajectories if simulate else kinematics_from_poses
-    st = run(ref, v0, a0, vy0=vy0, ay0=ay0, steer0=steer0)
+    ref = _interpolate(np.concatenate(rows))
+    st = (simulate_trajectories if simulate else kinematics_from_poses)(ref, v0, a0, vy0=vy0, ay0=ay0, steer0=steer0)
     batch = {"st": st, "poses": np.stack([st["x"], st["y"], st["heading"]], axis=-1),
              "speed": np.hypot(st["v"], st["vy"])}
     batch["centers"], batch["corners"], batch["boxes"] = ego_geometry(
         batch["poses"], st.get("cos_heading"), st.get("sin_heading"), batch["speed"])
     batch["c"] = comfort.comfortable(st) if version == "v1.1" else None
-
-    out, start = [], 0
-    for (scene, cand, reasons, ok, human, k), n_rows in zip(blocks, counts):
-        res = _score_block(scene, k, batch, slice(start, start + n_rows), version, drop_initial, human)
-        start += n_rows
-        out.append(_assemble(res, cand, reasons, ok, details, version))
-    return out
+    ends = np.cumsum(counts)
+    return batch, [slice(int(e - n), int(e)) for e, n in zip(ends, counts)]
 
 
 def _score_block(scene, k: int, batch: dict, rows: slice, version: str, drop_initial: bool, human: bool) -> dict:

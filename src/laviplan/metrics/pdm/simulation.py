@@ -295,7 +295,6 @@ def simulate_trajectories(ref: np.ndarray, v0, a0=0.0, *, vy0=0.0, ay0=0.0, stee
     keys = ("x", "y", "heading", "v", "a", "steer", "cos_heading", "sin_heading")
     out = dict(zip(keys, states))
     out["yaw_rate"] = out["v"] * np.tan(out["steer"]) / WHEELBASE
-    out["heading"] = _principal(out["heading"])
     out["vy"] = _initial_only(k, n, vy0)
     out["ay"] = _initial_only(k, n, ay0)
     return out
