@@ -15,24 +15,36 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _filter(y, op, span, out):  # pragma: no cover
-    """``out = round(y @ op, 8)`` for one signal y (T,) and a filter matrix ``op`` (T, T) whose row
-    j is nonzero only in columns ``span[j, 0] .. span[j, 1] - 1``. Each output is summed over the
-    inputs in order; the zeros (of y, or of op outside the spans) add nothing and are skipped."""
+def _filter(y, f, out):  # pragma: no cover
+    """``out = round(y @ op, 8)`` for one signal y (T,) and a filter ``f`` =
+    :func:`laviplan.metrics.pdm.comfort._savgol_operator`'s (op, span, left, right): row j of the
+    matrix op (T, T) is nonzero only in columns ``span[j, 0] .. span[j, 1] - 1``; where ``left``
+    (T, r) is not empty, op is their product ``left @ right`` of low rank r and is applied so.
+    Each sum runs over its terms in order; zeros (of y, or of op outside the spans) are skipped."""
+    op, span, left, right = f
     n = y.shape[0]
+    rank = left.shape[1]
     for t in range(n):
         out[t] = 0.0
-    for j in range(n):
-        yj = y[j]
-        if yj == 0.0:
-            continue
-        start, stop = span[j, 0], span[j, 1]
-        if start == 0 and stop == n:  # a dense row: the loop the compiler vectorises best
+    if rank:
+        for r in range(rank):
+            acc = 0.0
+            for j in range(n):
+                acc += y[j] * left[j, r]
             for t in range(n):
-                out[t] += yj * op[j, t]
-        else:
-            for t in range(start, stop):
-                out[t] += yj * op[j, t]
+                out[t] += acc * right[r, t]
+    else:
+        for j in range(n):
+            yj = y[j]
+            if yj == 0.0:
+                continue
+            start, stop = span[j, 0], span[j, 1]
+            if start == 0 and stop == n:  # a dense row: the loop the compiler vectorises best
+                for t in range(n):
+                    out[t] += yj * op[j, t]
+            else:
+                for t in range(start, stop):
+                    out[t] += yj * op[j, t]
     for t in range(n):
         out[t] = np.rint(out[t] * 1e8) / 1e8
 
@@ -58,10 +70,10 @@ def phase_unwrap_rows(h, out):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def filter_rows(y, op, span, out):  # pragma: no cover
+def filter_rows(y, f, out):  # pragma: no cover
     """:func:`_filter` of each row of y (K, T); writes ``out`` (K, T)."""
     for k in range(y.shape[0]):
-        _filter(y[k], op, span, out[k])
+        _filter(y[k], f, out[k])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -71,25 +83,25 @@ def comfort_signals(ax, ay, heading, lon, filters, lower, upper, out, ok):  # pr
     the jerk (``hypot(ax, ay)`` smoothed by the second, differentiated by the third), the
     longitudinal jerk (``lon`` the same), the yaw rate and the yaw acceleration (the heading,
     phase-unwrapped, by the fourth and fifth), and ``ok`` (K,): 1.0 where every signal lies
-    strictly between ``lower`` and ``upper`` (6,) at every state, else 0.0. ``filters``: five
-    (matrix, spans) pairs (:func:`_filter`)."""
-    (acc, acc_span), (smooth, smooth_span), (jerk, jerk_span), (rate, rate_span), (yaw, yaw_span) = filters
+    strictly between ``lower`` and ``upper`` (6,) at every state, else 0.0. ``filters``: the five
+    filters (:func:`_filter`)."""
+    acc, smooth, jerk, rate, yaw = filters
     n_rows, n = ax.shape
     unwrapped = np.empty(n)
     work = np.empty(n)
     smoothed = np.empty(n)
     for k in range(n_rows):
         _phase_unwrap(heading[k], unwrapped)
-        _filter(lon[k], acc, acc_span, out[0, k])
-        _filter(ay[k], acc, acc_span, out[1, k])
+        _filter(lon[k], acc, out[0, k])
+        _filter(ay[k], acc, out[1, k])
         for t in range(n):
             work[t] = np.hypot(ax[k, t], ay[k, t])
-        _filter(work, smooth, smooth_span, smoothed)
-        _filter(smoothed, jerk, jerk_span, out[2, k])
-        _filter(lon[k], smooth, smooth_span, smoothed)
-        _filter(smoothed, jerk, jerk_span, out[3, k])
-        _filter(unwrapped, rate, rate_span, out[4, k])
-        _filter(unwrapped, yaw, yaw_span, out[5, k])
+        _filter(work, smooth, smoothed)
+        _filter(smoothed, jerk, out[2, k])
+        _filter(lon[k], smooth, smoothed)
+        _filter(smoothed, jerk, out[3, k])
+        _filter(unwrapped, rate, out[4, k])
+        _filter(unwrapped, yaw, out[5, k])
         inside = True
         for i in range(6):
             for t in range(n):

@@ -38,20 +38,19 @@ def track(ref, cos_ref, sin_ref, v_ref, kappa, window_weights, lin_weights, para
     two_pi = 2.0 * np.pi
     n_traj, n = ref.shape[0], ref.shape[1]
     nh = window_weights.shape[0]
-    sums = np.empty((n - 1, 6))
+    sums = np.empty((6, n - 1))
+    padded = np.empty(n - 1 + nh)
     for k in range(n_traj):
-        # The windowed curvature sums of every step first (they do not depend on the state).
-        for i in range(n - 1):
-            s0 = s1 = s2 = s3 = s4 = s5 = 0.0
-            for j in range(nh):
-                kj = kappa[k, min(i + j, n - 2)]
-                s0 += kj * window_weights[j, 0]
-                s1 += kj * window_weights[j, 1]
-                s2 += kj * window_weights[j, 2]
-                s3 += kj * window_weights[j, 3]
-                s4 += kj * window_weights[j, 4]
-                s5 += kj * window_weights[j, 5]
-            sums[i, 0], sums[i, 1], sums[i, 2], sums[i, 3], sums[i, 4], sums[i, 5] = s0, s1, s2, s3, s4, s5
+        # The windowed curvature sums of every step first (they do not depend on the state), each
+        # summed over the window in order, all steps at once.
+        for i in range(n - 1 + nh):
+            padded[i] = kappa[k, min(i, n - 2)]
+        sums[:] = 0.0
+        for j in range(nh):
+            for c in range(6):
+                w = window_weights[j, c]
+                for i in range(n - 1):
+                    sums[c, i] += padded[i + j] * w
         x, y, h, v, a, steer = 0.0, 0.0, 0.0, v0[k], a0[k], steer0[k]
         out[0, k, 0], out[1, k, 0], out[2, k, 0] = x, y, h - two_pi * np.floor((h + np.pi) / two_pi)
         out[3, k, 0], out[4, k, 0], out[5, k, 0] = v, a, steer
@@ -78,11 +77,11 @@ def track(ref, cos_ref, sin_ref, v_ref, kappa, window_weights, lin_weights, para
             lin4 = _dot5(lin_weights, 4, z0, z1, z2, z3, z4)
             lin5 = _dot5(lin_weights, 5, z0, z1, z2, z3, z4)
             lin6 = _dot5(lin_weights, 6, z0, z1, z2, z3, z4)
-            per0 = z0 * -(dt * sums[i, 4])
-            per1 = z1 * -(dt * sums[i, 5])
-            per2 = z2 * -(dt * dt * sums[i, 0])
-            per3 = z3 * -(dt * dt * (sums[i, 1] + sums[i, 2]))
-            per4 = z4 * -(dt * dt * sums[i, 3])
+            per0 = z0 * -(dt * sums[4, i])
+            per1 = z1 * -(dt * sums[5, i])
+            per2 = z2 * -(dt * dt * sums[0, i])
+            per3 = z3 * -(dt * dt * (sums[1, i] + sums[2, i]))
+            per4 = z4 * -(dt * dt * sums[3, i])
             x_ey = ey + eh * lin0 + steer * lin1 + (per2 + per3 + per4)
             x_eh = eh + steer * lin2 + (per0 + per1)
             x_eh -= two_pi * np.rint(x_eh / two_pi)

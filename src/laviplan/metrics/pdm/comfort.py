@@ -41,14 +41,15 @@ __all__ = [
 
 
 @lru_cache(maxsize=64)
-def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> tuple[np.ndarray, np.ndarray]:
-    """(n, n) matrix of ``scipy.signal.savgol_filter`` (mode ``interp``) on signals of length n, and
-    (n, 2) the span of each row's nonzero columns (start, stop).
-
-    The filter is linear in its input, so its matrix is the filter applied to the identity; one
-    matrix product then filters K signals at once with the same result as K filter calls (up to
+def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> tuple[np.ndarray, ...]:
+    """``scipy.signal.savgol_filter`` (mode ``interp``) on signals of length n as a matrix ``op``
+    (n, n): the filter is linear in its input, so its matrix is the filter applied to the identity,
+    and one matrix product filters K signals at once with the same result as K filter calls (up to
     floating-point rounding) at a fraction of the cost (scipy fits the edges with one least-squares
-    solve per call).
+    solve per call). Returned with what the compiled filter reads: (n, 2) the span of each row's
+    nonzero columns (start, stop), and, when op has low rank r (a window as long as the signal:
+    the projection on the polynomials of its order, r = order + 1 - deriv), factors ``left`` (n, r)
+    and ``right`` (r, n) with ``left @ right == op`` to rounding (else both empty).
     """
     from scipy.signal import savgol_filter
 
@@ -56,11 +57,17 @@ def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -
     kwargs = {"deriv": deriv, "delta": delta} if deriv else {}
     op = savgol_filter(np.eye(n), window_length=window, polyorder=poly, axis=-1, **kwargs)
     nonzero = op != 0  # row j: the filtered j-th unit signal; filtered(y) = y @ op
-    span = np.stack([nonzero.argmax(1), n - nonzero[:, ::-1].argmax(1)], 1) * nonzero.any(1)[:, None]
-    span = span.astype(np.int64)
-    for a in (op, span):
+    span = (np.stack([nonzero.argmax(1), n - nonzero[:, ::-1].argmax(1)], 1) * nonzero.any(1)[:, None]).astype(np.int64)
+    u, sv, vt = np.linalg.svd(op)
+    rank = int((sv > 1e-10 * sv[0]).sum())
+    if rank <= poly + 1:
+        left, right = np.ascontiguousarray(u[:, :rank] * sv[:rank]), np.ascontiguousarray(vt[:rank])
+    else:
+        left, right = np.zeros((n, 0)), np.zeros((0, n))
+    out = (op, span, left, right)
+    for a in out:
         a.flags.writeable = False
-    return op, span
+    return out
 
 
 class _Filters:
@@ -70,7 +77,7 @@ class _Filters:
         self.n = n
         self.delta = float(np.diff(np.arange(n, dtype=np.float64) * dt).mean())
 
-    def op(self, window: int, poly: int, deriv: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    def op(self, window: int, poly: int, deriv: int = 0) -> tuple[np.ndarray, ...]:
         return _savgol_operator(self.n, window, poly, deriv, self.delta if deriv else 1.0)
 
     def __call__(self, y: np.ndarray, window: int, poly: int, deriv: int = 0) -> np.ndarray:
@@ -78,7 +85,7 @@ class _Filters:
 
         rows = _rows(y)
         out = np.empty(rows.shape)
-        filter_rows(rows, *self.op(window, poly, deriv), out)
+        filter_rows(rows, self.op(window, poly, deriv), out)
         return out.reshape(np.shape(y))
 
 

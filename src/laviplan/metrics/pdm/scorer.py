@@ -155,7 +155,7 @@ def score_scenes(
     return out
 
 
-_CHUNK_ROWS = 600  # rows simulated together: enough to amortise each step, few enough to stay in cache
+_CHUNK_ROWS = 320  # rows simulated together: enough to amortise each step, few enough to stay in cache
 
 
 def _chunks(blocks: list):
