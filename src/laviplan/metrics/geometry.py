@@ -1,4 +1,5 @@
-"""Vectorised BEV geometry in numpy: oriented boxes, separating-axis tests, polylines.
+"""Vectorised BEV geometry in numpy: oriented boxes, separating-axis tests, polylines (the polyline
+projection and distance tests compiled with numba, imported at their first call).
 
 Boxes are given by centre ``(x, y)``, ``heading`` and half extents ``(hl, hw)`` (half length
 along the heading, half width across it); every function broadcasts over leading axes.

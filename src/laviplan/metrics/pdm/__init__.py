@@ -12,7 +12,9 @@ Laid out as NAVSIM lays out its scorer; v1.1 and v2 share every piece they have 
 - :mod:`~laviplan.metrics.pdm.scorer`: :func:`score_scene` and the many-scene :func:`score_scenes`;
 - :mod:`~laviplan.metrics.pdm.run`: EC between consecutive frames of a run.
 
-``laviplan.metrics.pdms`` keeps the v1.1-era names as re-exports. Pure numpy + shapely + scipy.
+``laviplan.metrics.pdms`` keeps the v1.1-era names as re-exports. numpy + shapely + scipy, the hot
+loops compiled with numba (``_tracker_kernel``, ``_comfort_kernel``, ``_geometry_kernel``: the
+tracker, the comfort filters, the map and agent tests), imported at the first scoring call only.
 """
 
 from laviplan.metrics.pdm.aggregation import epdms_from_subscores, pdms_from_subscores

@@ -209,9 +209,10 @@ def box_contacts(ego, ego_half, erow, shift, speed, min_speed, agents, arow, hal
 
     ``ego`` (K, T, 6): box centre x, y, heading cosine and sine, velocity x, y; row r takes ego
     step ``erow[r]`` moved by ``shift[r]`` seconds of that velocity; the ego steps count where
-    ``speed`` (K, T) is at least ``min_speed``. ``agents`` (N, TA, 4): centre x, y, heading cosine and sine; row r takes agent
-    step ``arow[r]``; ``half`` (N, 2) half lengths and widths, ``radius`` (N,) the two boxes'
-    circumradii summed, ``keep`` (N,) the agents that count. Touching counts.
+    ``speed`` (K, T) is at least ``min_speed``. ``agents`` (N, TA, 4): centre x, y, heading
+    cosine and sine; row r takes agent step ``arow[r]``; ``half`` (N, 2) half lengths and widths,
+    ``radius`` (N,) the two boxes' circumradii summed, ``keep`` (N,) the agents that count.
+    Touching counts.
 
     Pre-filters, as before: the rows are cut into chunks of ``chunk``; a chunk of a (trajectory,
     agent) pair is examined only when the swept bounding boxes come within ``radius``, a row

@@ -1,4 +1,5 @@
-"""The tracker's 40-step recurrence, compiled with numba (one pass per trajectory and step).
+"""The simulation's loops, compiled with numba: the tracker's 40-step recurrence (one pass per
+trajectory and step), its curvature fit, and the heading unwrapping of the interpolation.
 
 Kept apart so that importing :mod:`laviplan.metrics.pdm` does not import numba; the first call
 compiles (cached on disk afterwards). The arithmetic is the LQR + bicycle step of

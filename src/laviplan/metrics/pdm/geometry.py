@@ -4,6 +4,12 @@ polygons, and the relative angle of nuPlan's ahead / behind tests.
 The ego box is the Pacifica around the rear axle (:mod:`laviplan.metrics.pdm.constants`). "Inside a
 polygon" is strict (boundary points are outside), as shapely's ``contains``; "touching" a polygon
 counts, as shapely's ``intersects``.
+
+Points in polygons are tested by compiled code (:mod:`~laviplan.metrics.pdm._geometry_kernel`) on a
+:class:`PolygonIndex` built once per scene (:func:`scene_cached`): a grid settles the points away
+from every boundary, an exact crossing test (orientations trusted only beyond their rounding
+bound) the others, and shapely the few that lie on an edge or within rounding of one; the answers
+are shapely's.
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
 """The scorer: K candidate trajectories per scene, NAVSIM v1.1's PDMS or v2's EPDMS.
 
-:func:`score_scenes` scores the candidates of many scenes in one call: the trajectories of all
-scenes (each scene's candidates, its reference and, for v2, the logged human trajectory) go
-through one interpolation, one 40-step tracker loop and one comfort filter; the map and agent
-tests then run per scene. :func:`score_scene` is the one-scene call. Each candidate is scored
+:func:`score_scenes` scores the candidates of many scenes in one call: the trajectories of the
+scenes (each scene's candidates, its reference and, for v2, the logged human trajectory) go in
+runs of a few hundred through one interpolation, one 40-step tracker loop, one box geometry and one
+comfort filter; the map and agent tests (compiled, on geometry cached per scene) then run per
+scene. :func:`score_scene` is the one-scene call. Each candidate is scored
 together with the scene's reference only (NAVSIM scores each prediction with the PDM-Closed
 trajectory): candidates never normalise one another, so a candidate's scores do not depend on
 what else is in the call.
@@ -122,8 +123,8 @@ def score_scenes(
 ) -> list[dict[str, Any]]:
     """:func:`score_scene` for many scenes in one call: ``trajectories[i]`` are the candidates
     (K_i, 8, 3) of ``scenes[i]``; returns one result dict per scene, equal to scoring each scene
-    alone. The simulation of all scenes' trajectories runs as one batch (the fast path for a GRPO
-    step's groups or an evaluation run).
+    alone. The scenes' trajectories are simulated together, in runs of a few hundred (the fast
+    path for a GRPO step's groups or an evaluation run).
     """
     _check_version(version)
     if invalid not in ("raise", "fail"):

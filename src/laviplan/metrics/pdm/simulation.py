@@ -115,13 +115,13 @@ def interpolate_trajectories(trajectories) -> np.ndarray:
 
 def _interpolate(t: np.ndarray) -> np.ndarray:
     """:func:`interpolate_trajectories` of checked (K, 8, 3) trajectories."""
+    from laviplan.metrics.pdm._tracker_kernel import unwrap_rows
+
     full = np.concatenate([np.zeros((len(t), 1, 3)), t], axis=1)  # (K, 9, 3)
     weights = _interpolation_weights()
     out = np.empty((len(t), N_STATES, 3))
     out[..., 0] = full[..., 0] @ weights
     out[..., 1] = full[..., 1] @ weights
-    from laviplan.metrics.pdm._tracker_kernel import unwrap_rows
-
     unwrapped = np.empty((len(t), N_POSES + 1))
     unwrap_rows(np.ascontiguousarray(full[..., 2]), unwrapped)
     out[..., 2] = _principal(unwrapped @ weights)
