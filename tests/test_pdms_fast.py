@@ -212,7 +212,7 @@ def previous():
 
 
 def randomized_cases():
-    """Over 500 candidates in 60 scenes: synth-bev scenes with the nine trajectory kinds, crowded
+    """514 candidates in 58 scenes: synth-bev scenes with the nine trajectory kinds, crowded
     hand-built scenes (agents of every type, touching the ego at t = 0, intersections), v2 scenes
     (on-route lanes, lights, history), the boundary scenes; a few candidates unscorable."""
     from laviplan.data.synth.bev import generate_scenes
