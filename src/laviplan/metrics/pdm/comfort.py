@@ -40,65 +40,94 @@ __all__ = [
 ]
 
 
-def _phase_unwrap(headings: np.ndarray) -> np.ndarray:
-    """Headings made continuous: each step's jump is moved by the multiple of 2 pi nearest to it."""
-    two_pi = 2.0 * np.pi
-    adjust = np.zeros_like(headings)
-    adjust[..., 1:] = np.cumsum(np.round(np.diff(headings, axis=-1) / two_pi), axis=-1)
-    return headings - two_pi * adjust
-
-
 @lru_cache(maxsize=64)
-def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> np.ndarray:
-    """(n, n) matrix of ``scipy.signal.savgol_filter`` (mode ``interp``) on signals of length n.
-
-    The filter is linear in its input, so its matrix is the filter applied to the identity; one
-    matrix product then filters K signals at once with the same result as K filter calls (up to
+def _savgol_operator(n: int, window: int, poly: int, deriv: int, delta: float) -> tuple[np.ndarray, ...]:
+    """``scipy.signal.savgol_filter`` (mode ``interp``) on signals of length n as a matrix ``op``
+    (n, n): the filter is linear in its input, so its matrix is the filter applied to the identity,
+    and one matrix product filters K signals at once with the same result as K filter calls (up to
     floating-point rounding) at a fraction of the cost (scipy fits the edges with one least-squares
-    solve per call).
+    solve per call). Returned with what the compiled filter reads: (n, 2) the span of each row's
+    nonzero columns (start, stop), and, when op has low rank r (a window as long as the signal:
+    the projection on the polynomials of its order, r = order + 1 - deriv), factors ``left`` (n, r)
+    and ``right`` (r, n) with ``left @ right == op`` to rounding (else both empty).
     """
     from scipy.signal import savgol_filter
 
     window = min(window, n)
     kwargs = {"deriv": deriv, "delta": delta} if deriv else {}
-    out = savgol_filter(np.eye(n), window_length=window, polyorder=poly, axis=-1, **kwargs)
-    out.flags.writeable = False
-    return out  # row j: the filtered j-th unit signal; filtered(y) = y @ out
+    op = savgol_filter(np.eye(n), window_length=window, polyorder=poly, axis=-1, **kwargs)
+    nonzero = op != 0  # row j: the filtered j-th unit signal; filtered(y) = y @ op
+    span = (np.stack([nonzero.argmax(1), n - nonzero[:, ::-1].argmax(1)], 1) * nonzero.any(1)[:, None]).astype(np.int64)
+    u, sv, vt = np.linalg.svd(op)
+    rank = int((sv > 1e-10 * sv[0]).sum())
+    if rank <= poly + 1:
+        left, right = np.ascontiguousarray(u[:, :rank] * sv[:rank]), np.ascontiguousarray(vt[:rank])
+    else:
+        left, right = np.zeros((n, 0)), np.zeros((0, n))
+    out = (op, span, left, right)
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 class _Filters:
-    """Rounded Savitzky-Golay filters on signals (K, n) sampled every ``dt``."""
+    """Rounded Savitzky-Golay filters on signals (K, n) sampled every ``dt`` (compiled)."""
 
     def __init__(self, n: int, dt: float):
         self.n = n
         self.delta = float(np.diff(np.arange(n, dtype=np.float64) * dt).mean())
 
+    def op(self, window: int, poly: int, deriv: int = 0) -> tuple[np.ndarray, ...]:
+        return _savgol_operator(self.n, window, poly, deriv, self.delta if deriv else 1.0)
+
     def __call__(self, y: np.ndarray, window: int, poly: int, deriv: int = 0) -> np.ndarray:
-        op = _savgol_operator(self.n, window, poly, deriv, self.delta if deriv else 1.0)
-        return np.round(y @ op, 8)
+        from laviplan.metrics.pdm._comfort_kernel import filter_rows
+
+        rows = _rows(y)
+        out = np.empty(rows.shape)
+        filter_rows(rows, self.op(window, poly, deriv), out)
+        return out.reshape(np.shape(y))
 
 
-def _signals(ax, ay, heading, lon_acc, acc_window: int, jerk_window: int, dt: float) -> dict[str, np.ndarray]:
-    """The six comfort signals; ``lon_acc`` is the longitudinal acceleration to smooth (rear axle
-    for v1.1, box centre for v2)."""
-    f = _Filters(ax.shape[-1], dt)
-    unwrapped = _phase_unwrap(heading)
-    return {
-        "lon_acc": f(lon_acc, acc_window, 2),
-        "lat_acc": f(ay, acc_window, 2),
-        "jerk": f(f(np.hypot(ax, ay), 8, 2), jerk_window, 2, deriv=1),
-        "lon_jerk": f(f(lon_acc, 8, 2), jerk_window, 2, deriv=1),
-        "yaw_rate": f(unwrapped, 5, 2, deriv=1),
-        "yaw_acc": f(unwrapped, 5, 3, deriv=2),
-    }
+def _rows(y) -> np.ndarray:
+    a = np.asarray(y, dtype=np.float64)
+    return np.ascontiguousarray(a.reshape(-1, a.shape[-1]))
 
 
-def _within_bounds(signals: dict[str, np.ndarray]) -> np.ndarray:
-    ok = None
-    for key, (lo, hi) in COMFORT_BOUNDS.items():
-        inside = ((signals[key] > lo) & (signals[key] < hi)).all(axis=-1)
-        ok = inside if ok is None else ok & inside
-    return ok.astype(np.float64)
+def _phase_unwrap(headings: np.ndarray) -> np.ndarray:
+    """Headings (K, T) made continuous: each step's jump is moved by the multiple of 2 pi nearest to
+    it (compiled)."""
+    from laviplan.metrics.pdm._comfort_kernel import phase_unwrap_rows
+
+    rows = _rows(headings)
+    out = np.empty(rows.shape)
+    phase_unwrap_rows(rows, out)
+    return out.reshape(np.shape(headings))
+
+
+@lru_cache(maxsize=8)
+def _filters(n: int, dt: float) -> _Filters:
+    return _Filters(n, dt)
+
+
+_SIGNALS = tuple(COMFORT_BOUNDS)  # lon_acc, lat_acc, jerk, lon_jerk, yaw_rate, yaw_acc
+_LOWER = np.array([lo for lo, _ in COMFORT_BOUNDS.values()])
+_UPPER = np.array([hi for _, hi in COMFORT_BOUNDS.values()])
+
+
+def _signals(ax, ay, heading, lon_acc, acc_window: int, jerk_window: int, dt: float):
+    """The six comfort signals (6, K, T), in the order of :data:`COMFORT_BOUNDS`, and (K,) 1.0 where
+    all lie strictly inside the bounds at every state; ``lon_acc`` is the longitudinal
+    acceleration to smooth (rear axle for v1.1, box centre for v2)."""
+    from laviplan.metrics.pdm._comfort_kernel import comfort_signals
+
+    shape = np.shape(ax)
+    f = _filters(shape[-1], dt)
+    rows = _rows(ax)
+    out, ok = np.empty((6,) + rows.shape), np.empty(len(rows))
+    filters = (f.op(acc_window, 2), f.op(8, 2), f.op(jerk_window, 2, deriv=1), f.op(5, 2, deriv=1), f.op(5, 3, deriv=2))
+    comfort_signals(rows, _rows(ay), _rows(heading), _rows(lon_acc), filters, _LOWER, _UPPER, out, ok)
+    return out.reshape((6,) + shape), ok.reshape(shape[:-1])
 
 
 def _lateral(states: dict[str, np.ndarray], ax: np.ndarray) -> np.ndarray:
@@ -114,6 +143,10 @@ def comfort_metrics(states: dict[str, np.ndarray], dt: float = DT) -> dict[str, 
     i - 3 .. i + 4 at i + 0.5), while the first and last four outputs come from the fits over the
     first and last eight states at their own times.
     """
+    return dict(zip(_SIGNALS, _v1_signals(states, dt)[0]))
+
+
+def _v1_signals(states: dict[str, np.ndarray], dt: float):
     ax = np.asarray(states["a"], dtype=np.float64)
     n = ax.shape[-1]
     return _signals(ax, _lateral(states, ax), np.asarray(states["heading"], dtype=np.float64), ax, n, n, dt)
@@ -123,7 +156,7 @@ def comfortable(states: dict[str, np.ndarray]) -> np.ndarray:
     """v1.1's C (K,): 1.0 when all six signals of :func:`comfort_metrics` stay inside the bounds."""
     if len(states["a"]) == 0:
         return np.zeros(0)
-    return _within_bounds(comfort_metrics(states))
+    return _v1_signals(states, DT)[1]
 
 
 def _yaw_acceleration(yaw_rate: np.ndarray, dt: float) -> np.ndarray:
@@ -134,7 +167,7 @@ def _yaw_acceleration(yaw_rate: np.ndarray, dt: float) -> np.ndarray:
     return alpha
 
 
-def _v2_signals(states: dict[str, np.ndarray], dt: float) -> dict[str, np.ndarray]:
+def _v2_signals(states: dict[str, np.ndarray], dt: float):
     """v2's six signals: acceleration window 8, jerk 8 then 15, longitudinal at the box centre.
 
     ``states`` holds ``a``, ``ay``, ``heading``, ``yaw_rate`` and ``yaw_acc`` (K, T).
@@ -186,7 +219,7 @@ def history_comfortable(states: dict[str, np.ndarray], history: np.ndarray | Non
     full = {"a": padded(h[:, 4], states["a"]), "ay": padded(h[:, 5], states["ay"]),
             "heading": padded(h[:, 3], states["heading"]), "yaw_rate": padded(h[:, 6], w),
             "yaw_acc": padded(np.zeros(len(h)), _yaw_acceleration(w, dt))}
-    return _within_bounds(_v2_signals(full, dt))
+    return _v2_signals(full, dt)[1]
 
 
 def extended_comfort_signals(states: dict[str, np.ndarray], dt: float = DT) -> dict[str, np.ndarray]:
@@ -194,7 +227,7 @@ def extended_comfort_signals(states: dict[str, np.ndarray], dt: float = DT) -> d
     (window 8), its jerk (window 15), yaw rate (window 5, order 2) and yaw acceleration (window 5,
     order 2), each rounded to 8 decimals."""
     ax = np.asarray(states["a"], dtype=np.float64)
-    f = _Filters(ax.shape[-1], dt)
+    f = _filters(ax.shape[-1], dt)
     acc = f(np.hypot(ax, _lateral(states, ax)), 8, 2)
     unwrapped = _phase_unwrap(np.asarray(states["heading"], dtype=np.float64))
     return {"acceleration": acc, "jerk": f(acc, 15, 2, deriv=1), "yaw_rate": f(unwrapped, 5, 2, deriv=1),

@@ -1,9 +1,10 @@
 """The scorer: K candidate trajectories per scene, NAVSIM v1.1's PDMS or v2's EPDMS.
 
-:func:`score_scenes` scores the candidates of many scenes in one call: the trajectories of all
-scenes (each scene's candidates, its reference and, for v2, the logged human trajectory) go
-through one interpolation, one 40-step tracker loop and one comfort filter; the map and agent
-tests then run per scene. :func:`score_scene` is the one-scene call. Each candidate is scored
+:func:`score_scenes` scores the candidates of many scenes in one call: the trajectories of the
+scenes (each scene's candidates, its reference and, for v2, the logged human trajectory) go in
+runs of a few hundred through one interpolation, one 40-step tracker loop, one box geometry and one
+comfort filter; the map and agent tests (compiled, on geometry cached per scene) then run per
+scene. :func:`score_scene` is the one-scene call. Each candidate is scored
 together with the scene's reference only (NAVSIM scores each prediction with the PDM-Closed
 trajectory): candidates never normalise one another, so a candidate's scores do not depend on
 what else is in the call.
@@ -25,7 +26,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from laviplan.metrics.geometry import agent_states_at, polyline_project
+from laviplan.metrics.geometry import polyline_project
 from laviplan.metrics.pdm import comfort
 from laviplan.metrics.pdm.aggregation import (
     V1_KEYS,
@@ -44,12 +45,12 @@ from laviplan.metrics.pdm.compliance import (
     off_road_steps,
     traffic_light_compliance,
 )
-from laviplan.metrics.pdm.constants import DT, N_STATES, TTC_LAST_STEP_V2, TTC_STEPS
-from laviplan.metrics.pdm.geometry import ego_geometry
+from laviplan.metrics.pdm.constants import N_STATES, TTC_LAST_STEP_V2
+from laviplan.metrics.pdm.geometry import ego_geometry, scene_cached
 from laviplan.metrics.pdm.simulation import (
     _as_trajectories,
+    _interpolate,
     check_trajectories,
-    interpolate_trajectories,
     kinematics_from_poses,
     simulate_trajectories,
 )
@@ -57,7 +58,6 @@ from laviplan.metrics.pdm.simulation import (
 __all__ = ["VERSIONS", "score_scene", "score_scenes", "score_keys"]
 
 VERSIONS = ("v1.1", "v2")
-_STATE_KEYS = ("x", "y", "heading", "v", "vy", "a", "ay", "yaw_rate", "cos_heading", "sin_heading")
 
 
 def score_keys(version: str) -> tuple[str, ...]:
@@ -123,8 +123,8 @@ def score_scenes(
 ) -> list[dict[str, Any]]:
     """:func:`score_scene` for many scenes in one call: ``trajectories[i]`` are the candidates
     (K_i, 8, 3) of ``scenes[i]``; returns one result dict per scene, equal to scoring each scene
-    alone. The simulation of all scenes' trajectories runs as one batch (the fast path for a GRPO
-    step's groups or an evaluation run).
+    alone. The scenes' trajectories are simulated together, in runs of a few hundred (the fast
+    path for a GRPO step's groups or an evaluation run).
     """
     _check_version(version)
     if invalid not in ("raise", "fail"):
@@ -134,67 +134,87 @@ def score_scenes(
     drop_initial = version == "v2" if ignore_initial_contacts is None else bool(ignore_initial_contacts)
 
     # Rows of the batch, per scene: its valid candidates, its reference, [v2: the human].
-    blocks, rows, inits = [], [], []
+    blocks = []
     for scene, traj in zip(scenes, trajectories):
         cand, reasons = check_trajectories(traj)
-        ok = np.array([r is None for r in reasons], dtype=bool)
-        if invalid == "raise" and not ok.all():
+        ok = None if reasons.count(None) == len(reasons) else np.array([r is None for r in reasons], dtype=bool)
+        if invalid == "raise" and ok is not None:
             try:
                 _as_trajectories(traj)
             except ValueError as exc:
                 raise ValueError(f"scene '{scene.token}': {exc}") from None
         human = version == "v2" and human_filter and getattr(scene, "scene_type", None) != "synthetic"
-        block = [cand[ok], scene.reference_array[None]] + ([scene.expert_array[None]] if human else [])
-        n_rows = sum(len(b) for b in block)
-        blocks.append((scene, cand, reasons, ok, human, n_rows))
-        rows.extend(block)
-        ego = scene.ego
-        inits.append(np.tile([ego.velocity[0], ego.acceleration[0], ego.velocity[1], ego.acceleration[1],
-                              ego.steering_angle], (n_rows, 1)))
-    init = np.concatenate(inits) if inits else np.zeros((0, 5))
-    init_kwargs = {"v0": init[:, 0], "a0": init[:, 1], "vy0": init[:, 2], "ay0": init[:, 3], "steer0": init[:, 4]}
-    ref = interpolate_trajectories(np.concatenate(rows)) if rows else np.zeros((0, N_STATES, 3))
-    st = simulate_trajectories(ref, **init_kwargs) if simulate else kinematics_from_poses(ref, **init_kwargs)
-    poses = np.stack([st["x"], st["y"], st["heading"]], axis=-1)
-    speed = np.hypot(st["v"], st["vy"])
-    geom = ego_geometry(poses, st.get("cos_heading"), st.get("sin_heading"))  # centres, corners, cos, sin
-    c_all = comfort.comfortable(st) if version == "v1.1" else None
-
-    out, start = [], 0
-    for scene, cand, reasons, ok, human, n_rows in blocks:
-        sl = slice(start, start + n_rows)
-        start += n_rows
-        part = {"st": {key: st[key][sl] for key in _STATE_KEYS if key in st}, "poses": poses[sl],
-                "speed": speed[sl], "geom": tuple(g[sl] for g in geom)}
-        res = _score_block(scene, int(ok.sum()), part, version, drop_initial, human,
-                           None if c_all is None else c_all[sl])
-        out.append(_assemble(res, cand, reasons, ok, details, version))
+        valid = cand if ok is None else cand[ok]
+        rows = [valid, scene.reference_array[None]] + ([scene.expert_array[None]] if human else [])
+        blocks.append((scene, cand, reasons, ok, human, rows))
+    out = []
+    for chunk in _chunks(blocks):
+        batch, spans = _simulate_rows(chunk, simulate, version)
+        for (scene, cand, reasons, ok, human, rows), span in zip(chunk, spans):
+            res = _score_block(scene, len(rows[0]), batch, span, version, drop_initial, human)
+            out.append(_assemble(res, cand, reasons, ok, details, version))
     return out
 
 
-def _score_block(scene, k: int, part: dict, version: str, drop_initial: bool, human: bool, c) -> dict[str, Any]:
-    """All scores and details of one scene's rows: k candidates, the reference, [the human]."""
-    st, poses, speed = part["st"], part["poses"], part["speed"]
-    centers, corners, cos_h, sin_h = part["geom"]
+_CHUNK_ROWS = 320  # rows simulated together: enough to amortise each step, few enough to stay in cache
+
+
+def _chunks(blocks: list):
+    """The scenes' blocks in consecutive runs of at most :data:`_CHUNK_ROWS` rows (or one scene)."""
+    chunk, n = [], 0
+    for block in blocks:
+        rows = sum(len(r) for r in block[-1])
+        if chunk and n + rows > _CHUNK_ROWS:
+            yield chunk
+            chunk, n = [], 0
+        chunk.append(block)
+        n += rows
+    if chunk:
+        yield chunk
+
+
+def _simulate_rows(chunk: list, simulate: bool, version: str):
+    """Interpolation, simulation, ego boxes and (v1.1) comfort of all rows of the blocks at once;
+    returns the arrays and each block's slice of rows."""
+    rows = [r for block in chunk for r in block[-1]]
+    counts = [sum(len(r) for r in block[-1]) for block in chunk]
+    inits = [(e.velocity[0], e.acceleration[0], e.velocity[1], e.acceleration[1], e.steering_angle)
+             for e in (block[0].ego for block in chunk)]
+    v0, a0, vy0, ay0, steer0 = np.repeat(np.asarray(inits, dtype=np.float64).reshape(-1, 5).T, counts, axis=1)
+    ref = _interpolate(np.concatenate(rows))
+    st = (simulate_trajectories if simulate else kinematics_from_poses)(ref, v0, a0, vy0=vy0, ay0=ay0, steer0=steer0)
+    batch = {"st": st, "poses": np.stack([st["x"], st["y"], st["heading"]], axis=-1),
+             "speed": np.hypot(st["v"], st["vy"])}
+    batch["centers"], batch["corners"], batch["boxes"] = ego_geometry(
+        batch["poses"], st.get("cos_heading"), st.get("sin_heading"), batch["speed"])
+    batch["c"] = comfort.comfortable(st) if version == "v1.1" else None
+    ends = np.cumsum(counts)
+    return batch, [slice(int(e - n), int(e)) for e, n in zip(ends, counts)]
+
+
+def _score_block(scene, k: int, batch: dict, rows: slice, version: str, drop_initial: bool, human: bool) -> dict:
+    """All scores and details of one scene's rows of the batch: k candidates, the reference, [the
+    human]."""
+    st = batch["st"]
+    poses, speed, centers, corners, boxes = (batch[key][rows] for key in ("poses", "speed", "centers", "corners", "boxes"))
     kk = len(poses)
     off_road = off_road_steps(scene, corners)
     dac = (~off_road.any(1)).astype(np.float64)
     n_eval = N_STATES if version == "v1.1" else TTC_LAST_STEP_V2 + 1
     nc, ttc, collision_step = np.ones(kk), np.ones(kk), np.full(kk, -1)
     if scene.agents:
-        ag = agent_states_at(scene.agent_poses, DT * np.arange(n_eval + TTC_STEPS[-1]))
-        keep = ~initial_contacts(scene, ag) if drop_initial else np.ones(len(scene.agents), dtype=bool)
-        nc, collision_step = no_at_fault_collisions(scene, ag, keep, poses, speed, centers, corners, off_road)
-        ttc = time_to_collision(scene, ag, keep, poses, speed, centers, corners, off_road, cos_h, sin_h, n_eval)
+        keep = ~initial_contacts(scene) if drop_initial else None
+        nc, collision_step = no_at_fault_collisions(scene, keep, boxes, poses, speed, corners, off_road)
+        ttc = time_to_collision(scene, keep, boxes, poses, speed, corners, off_road, n_eval)
     along = polyline_project(scene.route_array, np.concatenate([centers[:1, 0, :2], centers[:, -1, :2]]))
     progress = np.clip(along[1:] - along[0], 0.0, None)
-    res: dict[str, Any] = {"states": poses[:k], "speed": speed[:k], "acceleration": st["a"][:k],
-                           "lateral_acceleration": st["ay"][:k], "collision_step": collision_step[:k],
+    res: dict[str, Any] = {"states": poses[:k], "speed": speed[:k], "acceleration": st["a"][rows][:k],
+                           "lateral_acceleration": st["ay"][rows][:k], "collision_step": collision_step[:k],
                            "progress": progress[:k], "off_road": off_road[:k], "reference_states": poses[k]}
     if version == "v1.1":
         multi = nc * dac
         ep = ego_progress(progress[:k], multi[:k], progress[k], multi[k], version)
-        res.update(nc=nc[:k], dac=dac[:k], ttc=ttc[:k], ep=ep, c=c[:k])
+        res.update(nc=nc[:k], dac=dac[:k], ttc=ttc[:k], ep=ep, c=batch["c"][rows][:k])
         res["pdms"] = pdms_from_subscores(res["nc"], res["dac"], res["ttc"], res["ep"], res["c"])
         return res
 
@@ -204,8 +224,8 @@ def _score_block(scene, k: int, part: dict, version: str, drop_initial: bool, hu
     multi = np.prod([sub[key] for key in V2_MULTIPLIERS], axis=0)
     scores = {key: val[:k] for key, val in sub.items()}
     scores["ep"] = ego_progress(progress[:k], multi[:k], progress[k], multi[k], version)
-    scores["hc"] = comfort.history_comfortable({key: st[key][:k] for key in ("a", "ay", "heading", "yaw_rate")},
-                                               _history_states(scene))
+    scores["hc"] = comfort.history_comfortable({key: st[key][rows][:k] for key in ("a", "ay", "heading", "yaw_rate")},
+                                               scene_cached(scene, "history", _history_states))
     scores["ec"] = np.full(k, np.nan)
     scores["epdms"] = epdms_from_subscores(*(scores[key] for key in V2_MULTIPLIERS), ep=scores["ep"],
                                            ttc=scores["ttc"], lk=scores["lk"], hc=scores["hc"])
@@ -233,11 +253,12 @@ def _history_states(scene) -> np.ndarray | None:
     return comfort.history_comfort_states(past, ego_now)
 
 
-def _assemble(res: dict, cand: np.ndarray, reasons: list, ok: np.ndarray, details: bool, version: str) -> dict:
-    """Scores (and details) of all K candidates: the unscorable ones filled with failures."""
+def _assemble(res: dict, cand: np.ndarray, reasons: list, ok: np.ndarray | None, details: bool, version: str) -> dict:
+    """Scores (and details) of all K candidates (``ok``: the scorable ones, None for all): the
+    unscorable ones filled with failures."""
     keys = score_keys(version)
     extra = ("human",) if version == "v2" else ()
-    if ok.all():
+    if ok is None:
         out = {key: res[key] for key in keys}
         if details:
             out.update({key: res[key] for key in res if key not in keys}, invalid=reasons)
