@@ -105,8 +105,8 @@ def test_rft_changes_policy_not_reference(tmp_path, loss):
     ref_dir = tmp_path / "pre" / "model"
     ref_hash = _digest(ref_dir)
 
-    def reward_fn(i, traj):  # prefer ending 1 m to the left; spreads within a group
-        r = -np.abs(traj[:, -1, 1] - 1.0)
+    def reward_fn(idx, traj):  # prefer ending 1 m to the left; spreads within a group
+        r = -np.abs(traj[..., -1, 1] - 1.0)
         return r, {"lateral": r}
 
     cfg = DiffusionRFTConfig.model_validate(
@@ -143,15 +143,16 @@ def test_control_arm_trains_by_bc_alone_with_the_same_updates(tmp_path):
     ref_dir = tmp_path / "pre" / "model"
     calls = []
 
-    def reward_fn(i, traj):
-        calls.append(i)
-        return np.zeros(len(traj)), {}
+    def reward_fn(idx, traj):
+        calls.extend(idx)
+        return np.zeros(traj.shape[:2]), {}
 
     cfg = DiffusionRFTConfig.model_validate(
         {"name": "same", "output_dir": str(tmp_path / "same"), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
          "sampler": {"num_steps": 4, "eta": 1.0},
          "train": {"steps": 3, "scenes_per_step": 4, "group_size": 4, "ppo_epochs": 2, "lr": 1e-3, "warmup_steps": 0,
-                   "log_every": 1, "save_every": 3, "bc_batch_size": 8, "policy_gradient": False}})
+                   "log_every": 1, "save_every": 3, "bc_batch_size": 8, "policy_gradient": False,
+                   "track_scenes": 0}})
     diffusion_grpo(cfg, data, reward_fn, tmp_path / "same")
     assert not calls  # no chains were sampled, so nothing was rewarded
     rows = [r for r in MetricsLogger.read(tmp_path / "same" / "metrics.jsonl") if "train/loss" in r]
@@ -177,7 +178,8 @@ def test_a_diverged_trajectory_scores_the_floor_and_never_raises():
     good = scenes[0].expert_array
     nan, inf = good.copy(), good.copy()
     nan[3, 0], inf[5, 1] = np.nan, np.inf
-    total, comps = rew(0, np.stack([good, nan, inf]))
+    total, comps = rew([0], np.stack([good, nan, inf])[None])
+    total, comps = total[0], {k: v[0] for k, v in comps.items()}
     assert np.isfinite(total).all() and comps["nonfinite"].tolist() == [0.0, 1.0, 1.0]
     floor = 1.0 * 0.0 + 5.0 * -1.0 + 0.2 * -10.0 + 1.0 * 0.0
     assert total[1] == total[2] == pytest.approx(floor) and total[0] > floor

@@ -12,8 +12,10 @@ What it is
 - **Denoiser**: DiT blocks with adaLN-Zero timestep conditioning (self-attention over the 8 pose
   tokens, cross-attention to the scene tokens, MLP). With ``advice_in_adaln`` the advice, command
   and ego embeddings are also added to the adaLN vector. It predicts epsilon.
-- **Schedule**: DDPM (cosine or linear betas) for training; DDIM with ``T`` steps (``trailing``
-  spacing, default 10) for sampling. With ``eta > 0`` each step is a Gaussian policy step
+- **Schedule**: DDPM (cosine or linear betas) for training; DDIM with ``T`` steps (default 10)
+  for sampling, trailing-spaced below ``start * N`` (default 0.9: the first step is t = 899 of
+  1000, not t = 999, where alpha_bar is 2e-9 and the predicted x0 is clamped in nearly every
+  element). With ``eta > 0`` each step is a Gaussian policy step
   ``x_{t-1} ~ N(mu_theta(x_t, t, c), sigma_t^2 I)``; :meth:`DiffusionPlanner.sample` then returns
   the whole chain and each step's log-prob. The log-prob and the KL are those of the distribution
   actually sampled: one sigma per step, ``max(eta * sigma_DDIM, sigma_min)``, serves both (an
@@ -105,12 +107,19 @@ class DDPMSchedule:
         ab = self.alphas_cumprod.to(x0.device)[t].view(-1, *([1] * (x0.dim() - 1)))
         return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
 
-    def ddim_timesteps(self, num_steps: int) -> list[int]:
-        """``num_steps`` timesteps from N-1 down ("trailing" spacing); the step after the last is -1."""
-        if not 1 <= num_steps <= self.num_train_timesteps:
-            raise ValueError(f"num_steps must be in [1, {self.num_train_timesteps}], got {num_steps}")
-        ratio = self.num_train_timesteps / num_steps
-        return [int(round(self.num_train_timesteps - i * ratio)) - 1 for i in range(num_steps)]
+    def ddim_timesteps(self, num_steps: int, start: float = 1.0) -> list[int]:
+        """``num_steps`` timesteps trailing-spaced down from ``start * N - 1``; the step after the last is -1.
+
+        >>> DDPMSchedule(DiTConfig(num_train_timesteps=1000)).ddim_timesteps(10, start=0.9)
+        [899, 809, 719, 629, 539, 449, 359, 269, 179, 89]
+        """
+        if not 0 < start <= 1:
+            raise ValueError(f"start must be in (0, 1], got {start}")
+        top = int(round(start * self.num_train_timesteps))
+        if not 1 <= num_steps <= top:
+            raise ValueError(f"num_steps must be in [1, {top}], got {num_steps}")
+        ratio = top / num_steps
+        return [int(round(top - i * ratio)) - 1 for i in range(num_steps)]
 
 
 def ddim_step(
@@ -505,7 +514,7 @@ class DiffusionPlanner(nn.Module):
         shape = (b, self.config.horizon, self.config.pose_dim)
         device = ctx.device
         x = x_T.to(device) if x_T is not None else torch.randn(shape, generator=generator).to(device)
-        timesteps = self.schedule.ddim_timesteps(num_steps)
+        timesteps = self.schedule.ddim_timesteps(num_steps, s.start)
         sigmas = self.step_sigmas(timesteps, eta, s)
         chain, log_probs = [x], []
         for i, t in enumerate(timesteps):

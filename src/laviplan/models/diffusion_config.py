@@ -26,6 +26,12 @@ class SamplerConfig(StrictModel):
     """
 
     num_steps: int = Field(10, ge=1, le=1000, description="DDIM denoising steps T (paper best: 10)")
+    start: float = Field(
+        0.9, gt=0.0, le=1.0,
+        description="first DDIM timestep as a share of N: T steps trailing-spaced over [0, start * N) (1.0: the "
+        "first step is t = N - 1, where the cosine schedule's alpha_bar is 2e-9 and the predicted x0 is clamped in "
+        "nearly every element, so that step carries no signal)",
+    )
     eta: float = Field(0.0, ge=0.0, le=1.0, description="DDIM eta; 0 = deterministic, > 0 = stochastic (RL)")
     sigma_min: float = Field(
         0.04, ge=0.0,

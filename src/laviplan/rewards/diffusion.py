@@ -44,6 +44,7 @@ __all__ = [
     "scene_safety_reward",
     "scene_smoothness_reward",
     "scene_pdms_reward",
+    "scenes_pdms_reward",
     "TRAJECTORY_REWARDS",
     "get_trajectory_reward",
     "scene_speed",
@@ -194,11 +195,18 @@ def scene_pdms_reward(scene, trajectories, advice=None, simulate: bool = True, v
     A candidate that is not (8, 3) or holds NaN or inf scores 0 (the scorer's ``invalid="fail"``);
     the call never raises for such input.
     """
-    from laviplan.metrics.pdm import score_scene
+    return scenes_pdms_reward([scene], [trajectories], simulate=simulate, version=version)[0]
+
+
+def scenes_pdms_reward(scenes, trajectories, simulate: bool = True, version: str = "v1.1") -> list[np.ndarray]:
+    """:func:`scene_pdms_reward` of many scenes in one call (``trajectories[i]``: the (K_i, 8, 3)
+    candidates of ``scenes[i]``): one batched simulation for all of them, as a GRPO step scores
+    its groups."""
+    from laviplan.metrics.pdm import score_scenes
 
     key = "pdms" if version == "v1.1" else "epdms"
-    res = score_scene(scene, trajectories, simulate=simulate, invalid="fail", version=version)
-    return np.asarray(res[key], dtype=np.float64)
+    res = score_scenes(list(scenes), list(trajectories), simulate=simulate, invalid="fail", version=version)
+    return [np.asarray(r[key], dtype=np.float64) for r in res]
 
 
 TrajectoryReward = Callable[..., np.ndarray]

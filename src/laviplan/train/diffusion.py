@@ -63,13 +63,19 @@ __all__ = [
     "diffusion_grpo",
     "group_advantages",
     "SceneRewarder",
+    "FixedSceneTracker",
+    "EarlyStopping",
+    "track_trend",
     "save_checkpoint",
     "load_checkpoint",
+    "checkpoint_state",
     "latest_checkpoint",
     "resolve_model_dir",
 ]
 
-RewardFn = Callable[[int, np.ndarray], tuple[np.ndarray, dict[str, np.ndarray]]]
+#: ``reward_fn(scene indices (B,), trajectories (B, K, H, 3)) -> (rewards (B, K), {component: (B, K)})``:
+#: all the groups of a step in one call (:class:`SceneRewarder`).
+RewardFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, dict[str, np.ndarray]]]
 
 
 # --------------------------------------------------------------------------- small helpers
@@ -136,8 +142,10 @@ def _optimizer_from_safetensors(tensors: dict[str, torch.Tensor], meta: dict[str
     return {"state": state, "param_groups": meta["param_groups"]}
 
 
-def save_checkpoint(run_dir: Path, step: int, model: DiffusionPlanner, opt: torch.optim.Optimizer, keep: int) -> Path:
-    """``<run>/checkpoints/checkpoint-<step>/``: model folder, AdamW state (safetensors), step. Atomic."""
+def save_checkpoint(run_dir: Path, step: int, model: DiffusionPlanner, opt: torch.optim.Optimizer, keep: int,
+                    state: dict[str, Any] | None = None) -> Path:
+    """``<run>/checkpoints/checkpoint-<step>/``: model folder, AdamW state (safetensors), step and the
+    loop's own ``state`` (JSON: early stopping, the trust region's lr scale). Atomic."""
     from safetensors.torch import save_file
 
     root = Path(run_dir) / "checkpoints"
@@ -149,7 +157,7 @@ def save_checkpoint(run_dir: Path, step: int, model: DiffusionPlanner, opt: torc
         tensors, meta = _optimizer_to_safetensors(opt)
         save_file(tensors, str(tmp / "optimizer.safetensors"))
         (tmp / "optimizer.json").write_text(json.dumps(meta), encoding="utf-8")
-        (tmp / "trainer_state.json").write_text(json.dumps({"step": step}), encoding="utf-8")
+        (tmp / "trainer_state.json").write_text(json.dumps({**(state or {}), "step": step}), encoding="utf-8")
         shutil.rmtree(final, ignore_errors=True)
         os.replace(tmp, final)
     except BaseException:
@@ -167,22 +175,29 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
 
 
 def load_checkpoint(ckpt: Path, model: DiffusionPlanner, opt: torch.optim.Optimizer) -> int:
-    """Restore model weights and optimizer state in place; returns the step to continue from."""
+    """Restore model weights and optimizer state in place; returns the step to continue from
+    (the loop's own state: :func:`checkpoint_state`)."""
     from safetensors.torch import load_file
 
     loaded = DiffusionPlanner.from_pretrained(ckpt / "model")
     model.load_state_dict(loaded.state_dict())
     meta = json.loads((ckpt / "optimizer.json").read_text(encoding="utf-8"))
     opt.load_state_dict(_optimizer_from_safetensors(load_file(str(ckpt / "optimizer.safetensors")), meta))
-    return int(json.loads((ckpt / "trainer_state.json").read_text())["step"])
+    return int(checkpoint_state(ckpt)["step"])
 
 
+def checkpoint_state(ckpt: Path) -> dict[str, Any]:
+    """``trainer_state.json`` of a checkpoint: ``step`` and the state the loop saved with it."""
+    return json.loads((Path(ckpt) / "trainer_state.json").read_text(encoding="utf-8"))
 
-def _resume(accelerator, run_dir: Path, model, opt) -> int:
-    """Load the newest complete checkpoint of ``run_dir`` into ``model``/``opt``; its step, or 0.
+
+def _resume(accelerator, run_dir: Path, model, opt) -> tuple[int, dict[str, Any]]:
+    """Load the newest complete checkpoint of ``run_dir`` into ``model``/``opt``: its step (0 for
+    a fresh run) and the loop state saved with it.
 
     Rank 0 picks the checkpoint and every rank loads that same one. Metrics logged after it (by a
-    run killed later) are dropped from ``metrics.jsonl``: the resumed run logs those steps again.
+    run killed later) are dropped from ``metrics.jsonl`` (and ``track.jsonl``): the resumed run
+    logs those steps again.
     """
     from accelerate.utils import broadcast_object_list
 
@@ -192,10 +207,11 @@ def _resume(accelerator, run_dir: Path, model, opt) -> int:
         broadcast_object_list(holder, from_process=0)
     start = 0 if holder[0] is None else load_checkpoint(Path(holder[0]), model, opt)
     if accelerator.is_main_process:  # a fresh start (step 0) keeps nothing
-        MetricsLogger.drop_after(Path(run_dir) / "metrics.jsonl", start if start else -1)
+        for name in ("metrics.jsonl", "track.jsonl"):
+            MetricsLogger.drop_after(Path(run_dir) / name, start if start else -1)
     if start:
         log.info("resumed from %s (step %d)", holder[0], start)
-    return start
+    return start, (checkpoint_state(Path(holder[0])) if start else {})
 
 
 def _start_run(command: str, cfg) -> Path:
@@ -243,20 +259,56 @@ def _progress(total: int, initial: int, desc: str, enabled: bool):
 
 
 @torch.no_grad()
-def eval_eps_mse(model: DiffusionPlanner, data: SceneTensors, seed: int, batch_size: int = 256) -> float:
-    """Epsilon-MSE on ``data`` with fixed noise (comparable across steps)."""
+def eval_eps_mse(model: DiffusionPlanner, data: SceneTensors, seed: int, batch_size: int = 256, repeats: int = 1) -> float:
+    """Epsilon-MSE on ``data`` with fixed noise (comparable across steps): ``repeats`` draws of a
+    timestep and noise per trajectory."""
     was = model.training
     model.eval()
     gen = torch.Generator().manual_seed(seed)
     total, n = 0.0, 0
     device = next(model.parameters()).device
-    for start in range(0, len(data), batch_size):
-        idx = np.arange(start, min(start + batch_size, len(data)))
+    rows = np.arange(len(data) * repeats) % max(len(data), 1)
+    for start in range(0, len(rows), batch_size):
+        idx = rows[start : start + batch_size]
         loss, _ = model(data.batch(idx, device), generator=gen)
         total += float(loss) * len(idx)
         n += len(idx)
     model.train(was)
     return total / max(n, 1)
+
+
+class EarlyStopping:
+    """Patience on a loss: ``update(step, loss)`` is True when the run should stop.
+
+    A loss counts as an improvement when it is below ``best * (1 - min_improvement)``; after
+    ``patience`` evaluations without one, the loss has reached its plateau.
+
+    >>> es = EarlyStopping(patience=2, min_improvement=0.1)
+    >>> [es.update(s, x) for s, x in [(1, 1.0), (2, 0.85), (3, 0.84), (4, 0.80)]], es.best_step
+    ([False, False, False, True], 2)
+    """
+
+    def __init__(self, patience: int | None, min_improvement: float, state: dict[str, Any] | None = None):
+        self.patience, self.min_improvement = patience, min_improvement
+        state = state or {}
+        self.best = float(state.get("best_loss", math.inf))
+        self.best_step = int(state.get("best_step", 0))
+        self.bad = int(state.get("bad_evals", 0))
+
+    def update(self, step: int, loss: float) -> bool:
+        if loss < self.best * (1 - self.min_improvement) or not math.isfinite(self.best):
+            self.best, self.best_step, self.bad = loss, step, 0
+        else:
+            self.bad += 1
+        return self.plateau
+
+    @property
+    def plateau(self) -> bool:
+        """True once ``patience`` evaluations in a row brought no improvement."""
+        return self.patience is not None and self.bad >= self.patience
+
+    def state(self) -> dict[str, Any]:
+        return {"best_loss": self.best, "best_step": self.best_step, "bad_evals": self.bad}
 
 
 def epsilon_mse_pretrain(
@@ -271,6 +323,12 @@ def epsilon_mse_pretrain(
     W*b from the same seed: the same logged losses and the same parameters up to float rounding
     (tested: 2 CPU processes vs 1). Logged losses are averaged over the ranks; rank 0 alone
     evaluates, logs and writes checkpoints.
+
+    Early stopping (``train.patience``): the val loss (``eval_repeats`` fixed noise draws per val
+    trajectory) is compared at every evaluation; the best step's head is kept in ``<run>/best``
+    and becomes ``<run>/model`` when the run stops, at its plateau or after ``train.steps``.
+    ``metrics.json`` records ``best_step``, ``best_val_loss``, ``stopped_step`` and ``plateau``
+    (whether patience ran out, i.e. the loss stopped improving, rather than the step budget).
     """
     t = cfg.train
     accelerator = _accelerator(t.mixed_precision)
@@ -279,7 +337,7 @@ def epsilon_mse_pretrain(
     model.traj_norm.fit(train.trajectory)
     model.ego_norm.fit(train.ego)
     opt = torch.optim.AdamW(model.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-    start = _resume(accelerator, run_dir, model, opt)
+    start, state = _resume(accelerator, run_dir, model, opt)
     model, opt = accelerator.prepare(model, opt)
     core: DiffusionPlanner = accelerator.unwrap_model(model)
     main = accelerator.is_main_process
@@ -287,10 +345,13 @@ def epsilon_mse_pretrain(
     bar = _progress(t.steps, start, "diffusion pretrain", main)
     world_batch = t.batch_size * accelerator.num_processes
     mine = _rank_rows(accelerator, t.batch_size)
+    stopper = EarlyStopping(t.patience, t.min_improvement, state)
+    has_val = val is not None and len(val) > 0
     result: dict[str, Any] = {}
     model.train()
     t0, window = time.perf_counter(), []
-    for step in range(start, t.steps):
+    done = start
+    for step in range(start, t.steps if not stopper.plateau else start):  # a resumed stopped run stays stopped
         rng, gen = _step_rng(cfg.seed, step)
         idx = rng.choice(len(train), size=world_batch, replace=len(train) < world_batch)
         for g in opt.param_groups:
@@ -317,16 +378,28 @@ def epsilon_mse_pretrain(
                         "train/lr": opt.param_groups[0]["lr"], "time_s": round(time.perf_counter() - t0, 2)})
             result["train/loss"] = mean_loss
             window = []
-        if main and val is not None and len(val) and (done % t.eval_every == 0 or done == t.steps):
-            rec["eval/loss"] = result["eval/loss"] = eval_eps_mse(core, val, cfg.seed)
-        if rec:  # one line per step
+        stop = False
+        if has_val and (done % t.eval_every == 0 or done == t.steps):
+            # every rank evaluates (the same numbers), so every rank takes the same stop decision
+            rec["eval/loss"] = result["eval/loss"] = eval_eps_mse(core, val, cfg.seed, repeats=t.eval_repeats)
+            stop = stopper.update(done, rec["eval/loss"])
+            if main and stopper.best_step == done and t.patience is not None:
+                core.save_pretrained(run_dir / "best")
+        if main and rec:  # one line per step
             metrics.log({"step": done, **rec})
-        if main and (done % t.save_every == 0 or done == t.steps):
-            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
+        if main and (done % t.save_every == 0 or done == t.steps or stop):
+            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints, stopper.state())
+        if stop:
+            log.info("val loss plateau: no %.0f%% gain in %d evaluations; best step %d (%.4f)",
+                     100 * t.min_improvement, t.patience, stopper.best_step, stopper.best)
+            break
     bar.close()
     if main:
-        core.save_pretrained(run_dir / "model")
-        result.update(steps=t.steps, model_dir=str(run_dir / "model"))
+        keep_best = t.patience is not None and (run_dir / "best").is_dir()
+        (DiffusionPlanner.from_pretrained(run_dir / "best") if keep_best else core).save_pretrained(run_dir / "model")
+        if has_val:
+            result.update(best_step=stopper.best_step, best_val_loss=stopper.best)
+        result.update(steps=t.steps, stopped_step=done, plateau=stopper.plateau, model_dir=str(run_dir / "model"))
         write_json_atomic(run_dir / "metrics.json", result)
         write_run_curves(run_dir)
     accelerator.wait_for_everyone()  # no rank returns before the final model is on disk
@@ -338,7 +411,12 @@ def epsilon_mse_pretrain(
 
 @dataclass
 class SceneRewarder:
-    """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` for groups of trajectories of one scene."""
+    """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` for the groups of trajectories of a step.
+
+    Called with the scene indices (B,) and their trajectories (B, K, H, 3); returns the totals
+    (B, K) and each component (B, K). The PDMS term scores every scene of the call in one batched
+    simulation (:func:`laviplan.rewards.diffusion.scenes_pdms_reward`).
+    """
 
     scenes: Sequence[Any]
     advice: Sequence[Any]
@@ -347,27 +425,35 @@ class SceneRewarder:
     #: Each component's floor: what a NaN / inf trajectory scores (the worst value it can take).
     FLOORS = {"align": 0.0, "safe": -1.0, "smooth": -10.0, "pdms": 0.0}
 
-    def __call__(self, i: int, trajectories: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Total and components for one scene's group; never raises on a diverged trajectory: a
-        NaN / inf one gets every component's floor and ``nonfinite`` = 1 (counted in the logs)."""
-        from laviplan.rewards.diffusion import get_trajectory_reward
+    def __call__(self, idx: Sequence[int], trajectories: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Never raises on a diverged trajectory: a NaN / inf one gets every component's floor and
+        ``nonfinite`` = 1 (counted in the logs)."""
+        from laviplan.rewards.diffusion import get_trajectory_reward, scenes_pdms_reward
 
         w = self.weights
-        trajectories = np.asarray(trajectories, dtype=np.float64)
-        bad = ~np.isfinite(trajectories).reshape(len(trajectories), -1).all(axis=1)
-        safe_traj = np.where(bad[:, None, None], 0.0, trajectories)  # scored, then overwritten
+        traj = np.asarray(trajectories, dtype=np.float64)
+        if traj.ndim != 4 or len(traj) != len(idx):
+            raise ValueError(f"trajectories must be (scenes, K, H, 3) for {len(idx)} scenes, got {traj.shape}")
+        bad = ~np.isfinite(traj).reshape(*traj.shape[:2], -1).all(axis=-1)
+        safe_traj = np.where(bad[..., None, None], 0.0, traj)  # scored, then overwritten
+        scenes = [self.scenes[int(i)] for i in idx]
         comps: dict[str, np.ndarray] = {}
-        total = np.zeros(len(trajectories))
+        total = np.zeros(traj.shape[:2])
         for name, weight, params in (
             ("align", w.align, {}),
             ("safe", w.safe, {}),
             ("smooth", w.smooth, {"jerk_scale": w.jerk_scale}),
-            ("pdms", w.pdms, {"simulate": w.pdms_simulate, "version": w.pdms_version}),
+            ("pdms", w.pdms, {}),
         ):
-            if name == "pdms" and weight == 0:
-                continue
-            value = np.asarray(get_trajectory_reward(name)(self.scenes[i], safe_traj, self.advice[i], **params), float)
-            comps[name] = np.where(bad | ~np.isfinite(value), self.FLOORS[name], value)
+            if name == "pdms":
+                if weight == 0:
+                    continue
+                value = np.stack(scenes_pdms_reward(scenes, safe_traj, simulate=w.pdms_simulate, version=w.pdms_version))
+            else:
+                fn = get_trajectory_reward(name)
+                value = np.stack([fn(sc, safe_traj[b], self.advice[int(i)], **params)
+                                  for b, (sc, i) in enumerate(zip(scenes, idx))])
+            comps[name] = np.where(bad | ~np.isfinite(value), self.FLOORS[name], np.asarray(value, float))
             total = total + weight * comps[name]
         comps["nonfinite"] = bad.astype(float)
         return total, comps
@@ -375,23 +461,89 @@ class SceneRewarder:
 
 @torch.no_grad()
 def evaluate_rewards(
-    model: DiffusionPlanner, data: SceneTensors, reward_fn: RewardFn, idx: np.ndarray, seed: int, num_steps: int
+    model: DiffusionPlanner, data: SceneTensors, reward_fn: RewardFn, idx: np.ndarray, seed: int, sampler
 ) -> dict[str, float]:
     """Mean reward components of deterministic (eta = 0) samples on scenes ``idx``."""
     was = model.training
     model.eval()
     device = next(model.parameters()).device
-    out = model.sample(data.condition(idx, device), num_steps=num_steps, eta=0.0,
+    out = model.sample(data.condition(idx, device), num_steps=sampler.num_steps, eta=0.0, sampler=sampler,
                        generator=torch.Generator().manual_seed(seed))
-    traj = out.trajectory.cpu().numpy()
-    rows = [reward_fn(int(i), traj[k : k + 1]) for k, i in enumerate(idx)]
+    total, comps = reward_fn(idx, out.trajectory.cpu().numpy()[:, None])
     model.train(was)
-    res = {"eval/reward": float(np.mean([r[0][0] for r in rows]))}
-    for name in rows[0][1]:
-        res[f"eval/{name}"] = float(np.mean([r[1][name][0] for r in rows]))
-    if "safe" in rows[0][1]:
-        res["eval/collision_share"] = float(np.mean([r[1]["safe"][0] < 0 for r in rows]))
+    res = {"eval/reward": float(total.mean())}
+    for name, value in comps.items():
+        res[f"eval/{name}"] = float(value.mean())
+    if "safe" in comps:
+        res["eval/collision_share"] = float((comps["safe"] < 0).mean())
     return res
+
+
+class FixedSceneTracker:
+    """The trend of what GRPO optimises, on a fixed set of training scenes with fixed noise.
+
+    ``train.track_scenes`` training scenes (drawn once from ``train.track_seed``, not the run seed,
+    so that every arm and seed is scored on the same scenes and noise) x ``train.track_chains``
+    chains: the reward and each component under the training sampler (``track/*``, the fixed
+    x_T and step noise) and at eta 0 from the same x_T (``track_eta0/*``), and the denoiser's
+    epsilon-MSE on the scenes' expert trajectories at the timesteps ``train.track_t`` (``track/
+    eps_mse/t<t>``, fixed noise). Each value is a mean over scenes with its 95 % interval
+    (``<key>/ci95``); the per-scene values go to ``track.jsonl`` for :func:`track_trend`.
+    """
+
+    def __init__(self, model: DiffusionPlanner, data: SceneTensors, reward_fn: RewardFn, t, sampler):
+        self.data, self.reward_fn, self.sampler, self.chains = data, reward_fn, sampler, t.track_chains
+        self.idx = np.sort(np.random.default_rng(t.track_seed).permutation(len(data))[: t.track_scenes])
+        gen = torch.Generator().manual_seed(t.track_seed)
+        n = len(self.idx) * self.chains
+        self.x_T, self.step_noise = model.sampling_noise(n, sampler.num_steps, gen)
+        N = model.schedule.num_train_timesteps
+        self.eps_t = [min(N - 1, max(0, int(round(f * N)) - 1)) for f in t.track_t]
+        self.eps_noise = [torch.randn(self.x_T.shape, generator=gen) for _ in self.eps_t]
+
+    @torch.no_grad()
+    def __call__(self, model: DiffusionPlanner) -> tuple[dict[str, Any], dict[str, list[float]]]:
+        """``(metrics with intervals, per-scene values)`` of ``model`` now."""
+        from laviplan.metrics.trend import mean_ci95
+
+        was = model.training
+        model.eval()
+        device = next(model.parameters()).device
+        cond = self.data.condition(self.idx, device)
+        B, K, s = len(self.idx), self.chains, self.sampler
+        per_scene: dict[str, np.ndarray] = {}
+        for prefix, eta in (("track", s.eta), ("track_eta0", 0.0)):
+            out = model.sample(cond, num_steps=s.num_steps, eta=eta, sampler=s, num_samples=K, x_T=self.x_T,
+                               step_noise=self.step_noise if eta > 0 else None)
+            total, comps = self.reward_fn(self.idx, out.trajectory.cpu().numpy().reshape(B, K, *out.trajectory.shape[1:]))
+            per_scene[f"{prefix}/reward"] = total.mean(1)
+            per_scene.update({f"{prefix}/{k}": v.mean(1) for k, v in comps.items() if k != "nonfinite"})
+        ctx, cvec = model.encode(cond)
+        x0 = model.traj_norm.normalize(self.data.trajectory[torch.as_tensor(self.idx)].to(device)).repeat_interleave(K, 0)
+        for step_t, noise in zip(self.eps_t, self.eps_noise):
+            tt = torch.full((B * K,), step_t, dtype=torch.long, device=device)
+            noise = noise.to(device)
+            err = (model.denoise(model.schedule.add_noise(x0, noise, tt), tt, ctx, cvec) - noise) ** 2
+            per_scene[f"track/eps_mse/t{step_t}"] = err.mean(dim=(1, 2)).view(B, K).mean(1).cpu().numpy()
+        model.train(was)
+        rec: dict[str, Any] = {}
+        for key, values in per_scene.items():
+            rec[key], rec[f"{key}/ci95"] = mean_ci95(values)
+        return rec, {k: np.round(v, 6).tolist() for k, v in per_scene.items()}
+
+
+def track_trend(run_dir: str | os.PathLike, key: str = "track/reward") -> dict[str, Any]:
+    """The per-step slope of a tracked quantity over a run (``track.jsonl``), with its 95 %
+    interval over the tracked scenes (:func:`laviplan.metrics.trend.slope_ci95`), and its first and
+    last values."""
+    from laviplan.metrics.trend import slope_ci95
+
+    rows = [r for r in MetricsLogger.read(Path(run_dir) / "track.jsonl") if key in r]
+    if len(rows) < 2:
+        raise ValueError(f"{run_dir}: fewer than two tracked evaluations of {key}")
+    out = slope_ci95([r["step"] for r in rows], [r[key] for r in rows])
+    out.update(first=float(np.mean(rows[0][key])), last=float(np.mean(rows[-1][key])))
+    return out
 
 
 class GRPOObjective(torch.nn.Module):
@@ -421,6 +573,56 @@ class GRPOObjective(torch.nn.Module):
         return logp, means, sig, bc
 
 
+def _policy_terms(t, logp, old_logp, adv, means, ref_means, sig, step_w) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(policy-gradient loss, KL to the reference, ratio)`` of one update, weighted over steps."""
+    ratio = torch.exp(logp - old_logp)
+    a = adv[:, None]
+    if t.loss == "ppo":
+        pg = torch.maximum(-a * ratio, -a * ratio.clamp(1 - t.clip_range, 1 + t.clip_range))
+    else:
+        pg = -a * logp
+    kl = (DiffusionPlanner.step_kl(means, ref_means, sig) * step_w).sum(1).mean()
+    return (pg * step_w).sum(1).mean(), kl, ratio
+
+
+def _gradient_balance(core: DiffusionPlanner, t, s, cond, chain, timesteps, old_logp, adv, ref_means, step_w,
+                      bc_batch) -> dict[str, float]:
+    """The gradient norm of each weighted loss term (policy gradient, ``kl_coef`` x KL, ``bc_coef``
+    x BC), measured apart on the unwrapped model (no DDP hooks, nothing accumulated): how much BC
+    and KL weigh against the policy gradient. Logged once, at the first step."""
+    params = [p for p in core.parameters() if p.requires_grad]
+    logp, means, sig = core(cond, chain=chain, timesteps=timesteps, eta=s.eta, sampler=s)
+    pg, kl, _ = _policy_terms(t, logp, old_logp, adv, means, ref_means, sig, step_w)
+    terms = {"pg": pg, "kl": t.kl_coef * kl}
+    if bc_batch is not None:
+        terms["bc"] = t.bc_coef * core(bc_batch)[0]
+    out = {}
+    for name, term in terms.items():
+        grads = torch.autograd.grad(term, params, retain_graph=True, allow_unused=True)
+        out[f"train/grad_norm/{name}"] = float(torch.sqrt(sum((g.float() ** 2).sum() for g in grads if g is not None)))
+    pg_norm = max(out["train/grad_norm/pg"], 1e-12)
+    out.update({f"train/grad_share/{n}": out[f"train/grad_norm/{n}"] / pg_norm for n in terms if n != "pg"})
+    return out
+
+
+def _trust_region(scale: float, kl_update: float, t) -> float:
+    """The lr scale after a step whose updates moved the policy by ``kl_update`` (adaptive-lr PPO):
+    / 1.5 above 2x ``train.kl_target``, x 1.5 below half of it, within [``min_lr_scale``, 1].
+
+    >>> from types import SimpleNamespace
+    >>> t = SimpleNamespace(kl_target=0.1, min_lr_scale=0.01)
+    >>> _trust_region(1.0, 0.5, t), _trust_region(0.5, 0.01, t), _trust_region(1.0, 0.01, t), _trust_region(0.3, 0.1, t)
+    (0.6666666666666666, 0.75, 1.0, 0.3)
+    """
+    if t.kl_target is None:
+        return scale
+    if kl_update > 2 * t.kl_target:
+        return max(scale / 1.5, t.min_lr_scale)
+    if kl_update < t.kl_target / 2:
+        return min(scale * 1.5, 1.0)
+    return scale
+
+
 def diffusion_grpo(
     cfg: DiffusionRFTConfig,
     train: SceneTensors,
@@ -439,8 +641,13 @@ def diffusion_grpo(
     W processes x B scenes take the same step as 1 process x W*B scenes from the same seed (equal
     up to float rounding; a reward that thresholds a trajectory can flip on such a difference, so
     long runs drift apart like any two GRPO runs). The logged loss, KL, BC, reward means,
-    within-group std and clip fraction are averaged over the ranks; rank 0 alone evaluates, logs
-    and writes checkpoints.
+    within-group std, clip fraction and the trust region's KL are averaged over the ranks (so
+    every rank takes the same lr decision); rank 0 alone evaluates, tracks, logs and writes
+    checkpoints.
+
+    Trust region (``train.kl_target``): after a step's updates the exact KL between the sampling
+    policy and the updated one is measured on the step's chains (``train/kl_update``) and the lr
+    scale adapts to keep it near the target (:func:`_trust_region`; saved in checkpoints).
     """
     t, s = cfg.train, cfg.sampler
     accelerator = _accelerator(t.mixed_precision)
@@ -451,50 +658,65 @@ def diffusion_grpo(
         raise ConfigError(f"{init}: dropout must be 0 for GRPO (the old and new log-probs must agree)")
     reference = DiffusionPlanner.from_pretrained(init).requires_grad_(False).eval()
     opt = torch.optim.AdamW(policy.parameters(), lr=t.lr, weight_decay=t.weight_decay)
-    start = _resume(accelerator, run_dir, policy, opt)
+    start, state = _resume(accelerator, run_dir, policy, opt)
     objective, opt = accelerator.prepare(GRPOObjective(policy), opt)
     reference.to(accelerator.device)
     core: DiffusionPlanner = accelerator.unwrap_model(objective).planner
     device = accelerator.device
     main, world = accelerator.is_main_process, accelerator.num_processes
     metrics = MetricsLogger(run_dir / "metrics.jsonl", enabled=main)
+    track_log = MetricsLogger(run_dir / "track.jsonl", enabled=main)
     bar = _progress(t.steps, start, "diffusion rft", main)
     B, G, T = min(t.scenes_per_step, len(train) // world), t.group_size, s.num_steps
     if B < 1:
         raise ConfigError(f"data.train_split: {len(train)} training scenes cannot be shared by {world} processes")
     n_bc = min(t.bc_batch_size, len(train) // world)
     scenes_mine, chains_mine, bc_mine = (_rank_rows(accelerator, n) for n in (B, B * G, n_bc))
+    timesteps = core.schedule.ddim_timesteps(T, s.start)
     # Weight gamma^(T-1-i) of denoising step i, over the stochastic steps only (the last step is
     # deterministic: log-prob 0, no KL; see DiffusionPlanner.step_sigmas).
-    stochastic = torch.tensor([sg > 0 for sg in core.step_sigmas(core.schedule.ddim_timesteps(T), s.eta, s)], device=device)
+    stochastic = torch.tensor([sg > 0 for sg in core.step_sigmas(timesteps, s.eta, s)], device=device)
     step_w = torch.tensor([t.step_discount ** (T - 1 - i) for i in range(T)], device=device) * stochastic
     step_w = step_w / step_w.sum()
+    lr_scale = float(state.get("lr_scale", 1.0))
     result: dict[str, Any] = {}
     eval_idx = np.arange(min(t.eval_scenes, len(val))) if val is not None else None
+    tracker = FixedSceneTracker(core, train, reward_fn, t, s) if main and t.track_scenes else None
     t0 = time.perf_counter()
 
     def maybe_eval(done: int) -> dict[str, float]:
         if not main or val is None or val_reward_fn is None or not len(val):
             return {}
-        ev = evaluate_rewards(core, val, val_reward_fn, eval_idx, cfg.seed, T)
+        ev = evaluate_rewards(core, val, val_reward_fn, eval_idx, cfg.seed, s)
         result.update(ev)
         if done == start:
             result.update({k.replace("eval/", "eval_initial/"): v for k, v in ev.items()})
         return ev
 
+    def maybe_track(done: int) -> dict[str, Any]:
+        if tracker is None:
+            return {}
+        rec, per_scene = tracker(core)
+        track_log.log({"step": done, **per_scene})
+        result.update({k: v for k, v in rec.items() if not k.endswith("/ci95")})
+        if done == 0:
+            result.update({k.replace("track", "track_initial", 1): v for k, v in rec.items() if not k.endswith("/ci95")})
+        return rec
+
     if start == 0:
-        initial = maybe_eval(0)
+        initial = {**maybe_eval(0), **maybe_track(0)}
         if initial:
             metrics.log({"step": 0, **initial})
     for step in range(start, t.steps):
         rng, gen = _step_rng(cfg.seed, step)
         idx = rng.choice(len(train), size=world * B, replace=False)[scenes_mine]
         for g in opt.param_groups:
-            g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=False)
+            g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=False) * lr_scale
         pg_on = t.policy_gradient
         zero = torch.zeros((), device=device)
         first_check: dict[str, float] = {}
-        rewards, scored, ratio, chain, cond, out = None, None, None, None, None, None
+        rewards, comps, ratio, chain, cond, out, old_means = None, None, None, None, None, None, None
+        kl_update = zero
         if pg_on:
             # 1. Sample G chains per scene with the current policy (eta > 0).
             cond = train.condition(idx, device)  # B scenes; the G chains of a scene share its encoding
@@ -503,13 +725,10 @@ def diffusion_grpo(
             out = core.sample(cond, num_steps=T, eta=s.eta, sampler=s, num_samples=G,
                               x_T=x_T[chains_mine], step_noise=step_noise[chains_mine])
             chain, old_logp = out.chain, out.log_probs
-            # 2. Rewards on the chains' outputs and group-normalised advantages.
-            traj = out.trajectory.cpu().numpy().reshape(B, G, *out.trajectory.shape[1:])
-            scored = [reward_fn(int(i), traj[b]) for b, i in enumerate(idx)]
-            rewards = np.stack([r for r, _ in scored])
+            # 2. Rewards on the chains' outputs (all scenes in one call) and group-normalised advantages.
+            rewards, comps = reward_fn(idx, out.trajectory.cpu().numpy().reshape(B, G, *out.trajectory.shape[1:]))
             if step == start:  # the loud first step: each component's None / non-finite share and group std
-                health = report_reward_health(
-                    {name: np.concatenate([c[name] for _, c in scored]).tolist() for name in scored[0][1]}, G)
+                health = report_reward_health({name: v.reshape(-1).tolist() for name, v in comps.items()}, G)
                 first_check = {f"train/reward_check/{n}/{k}": v for n, h in health.items()
                                for k, v in h.items() if not math.isnan(v)}
             adv = torch.tensor(group_advantages(rewards, t.adv_eps).reshape(-1), dtype=torch.float32, device=device)
@@ -517,7 +736,7 @@ def diffusion_grpo(
                 ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
         # 3. Policy updates on the stored chains (the control arm: the same updates, BC only).
         objective.train()
-        for _ in range(t.ppo_epochs):
+        for epoch in range(t.ppo_epochs):
             bc_batch = None
             if t.bc_coef > 0:
                 bc_idx = rng.choice(len(train), size=world * n_bc, replace=False)[bc_mine]
@@ -528,17 +747,15 @@ def diffusion_grpo(
                     drop = torch.from_numpy(rng.random(world * n_bc)[bc_mine] < t.bc_advice_dropout).to(device)
                     bc_batch["advice"] = torch.where(drop, torch.full_like(bc_batch["advice"], NO_ADVICE),
                                                      bc_batch["advice"])
+            if pg_on and step == start and epoch == 0:
+                first_check.update(_gradient_balance(core, t, s, cond, chain, out.timesteps, old_logp, adv,
+                                                     ref_means, step_w, bc_batch))
             logp, means, sig, bc = objective(cond, chain, out.timesteps if pg_on else None, s.eta, s, bc_batch)
             pg_loss = kl = zero
             if pg_on:
-                ratio = torch.exp(logp - old_logp)
-                a = adv[:, None]
-                if t.loss == "ppo":
-                    pg = torch.maximum(-a * ratio, -a * ratio.clamp(1 - t.clip_range, 1 + t.clip_range))
-                else:
-                    pg = -a * logp
-                pg_loss = (pg * step_w).sum(1).mean()
-                kl = (DiffusionPlanner.step_kl(means, ref_means, sig) * step_w).sum(1).mean()
+                if epoch == 0:  # the sampling policy's means (ratio 1), for the trust region
+                    old_means = means.detach()
+                pg_loss, kl, ratio = _policy_terms(t, logp, old_logp, adv, means, ref_means, sig, step_w)
             loss = pg_loss + t.kl_coef * kl
             if bc is None:
                 bc = zero
@@ -548,6 +765,12 @@ def diffusion_grpo(
             grad_norm = accelerator.clip_grad_norm_(objective.parameters(), t.grad_clip)
             opt.step()
             opt.zero_grad(set_to_none=True)
+        if pg_on:
+            with torch.no_grad():  # how far this step's updates moved the policy on its own chains
+                new_means = core.step_means(*core.encode(cond), chain, out.timesteps, s.eta)
+                kl_update = (DiffusionPlanner.step_kl(new_means, old_means, sig.detach()) * step_w).sum(1).mean()
+            kl_update = _mean_over_ranks(accelerator, {"kl": float(kl_update)})["kl"]
+            lr_scale = _trust_region(lr_scale, kl_update, t)
         loss, pg_loss, kl, bc = (v.detach() for v in (loss, pg_loss, kl, bc))
         done = step + 1
         bar.update(1)
@@ -563,24 +786,31 @@ def diffusion_grpo(
                     "train/reward_std_in_group": float(rewards.std(axis=1).mean()),
                     "train/clip_frac": float(((ratio - 1).abs() > t.clip_range).float().mean()),
                 })
-                for name in scored[0][1]:
-                    local[f"train/{name}"] = float(np.mean([c[name] for _, c in scored]))
-                if "safe" in scored[0][1]:
-                    local["train/collision_share"] = float(np.mean([c["safe"] < 0 for _, c in scored]))
+                local.update({f"train/{name}": float(v.mean()) for name, v in comps.items()})
+                if "safe" in comps:
+                    local["train/collision_share"] = float((comps["safe"] < 0).mean())
             rec.update(_mean_over_ranks(accelerator, local))
-            rec.update({"train/grad_norm": float(grad_norm), "time_s": round(time.perf_counter() - t0, 2)})
+            rec.update({"train/grad_norm": float(grad_norm), "train/lr": opt.param_groups[0]["lr"],
+                        "time_s": round(time.perf_counter() - t0, 2)})
+            if pg_on:
+                rec["train/kl_update"] = kl_update
             result.update({k: v for k, v in rec.items() if k.startswith("train/")})
         if done % t.eval_every == 0 or done == t.steps:
             rec.update(maybe_eval(done))
-        if rec:  # one line per step
+        if done % t.track_every == 0 or done == t.steps:
+            rec.update(maybe_track(done))
+        if rec and main:  # one line per step
             metrics.log({"step": done, **rec})
         if main and (done % t.save_every == 0 or done == t.steps):
-            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints)
+            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints, {"lr_scale": lr_scale})
     bar.close()
     if main:
-        # The saved head samples deterministically (eta = 0) with the T it was refined with.
+        # The saved head samples deterministically (eta = 0) with the T (and grid) it was refined with.
         core.config.sampler = s.model_copy(update={"eta": 0.0})
         core.save_pretrained(run_dir / "model")
+        if tracker is not None and (run_dir / "track.jsonl").is_file():
+            trend = track_trend(run_dir)
+            result.update({"track/slope": trend["slope"], "track/slope_ci95": trend["ci95"]})
         result.update(steps=t.steps, model_dir=str(run_dir / "model"), reference_dir=str(init))
         write_json_atomic(run_dir / "metrics.json", result)
         write_run_curves(run_dir)

@@ -46,6 +46,16 @@ class PretrainTrainConfig(StrictModel):
     grad_clip: float = Field(1.0, gt=0.0, description="clip the gradient norm")
     log_every: int = Field(20, ge=1, description="write train metrics every N steps")
     eval_every: int = Field(200, ge=1, description="epsilon-MSE on the val split every N steps")
+    eval_repeats: int = Field(
+        4, ge=1, description="noise draws (timestep and noise) per val trajectory in that evaluation (fixed across "
+        "evaluations), so that its steps can be compared"
+    )
+    patience: int | None = Field(
+        None, ge=1,
+        description="early stopping: stop after this many val evaluations without a relative improvement of "
+        "min_improvement; the saved model is then the best val step's (null: run all steps, save the last)",
+    )
+    min_improvement: float = Field(0.01, ge=0.0, lt=1.0, description="relative val-loss gain that resets patience")
     save_every: int = Field(200, ge=1, description="atomic checkpoint every N steps (resume restarts from it)")
     keep_checkpoints: int = Field(2, ge=1, description="newest checkpoints kept")
     mixed_precision: Literal["no", "fp16", "bf16"] = Field("no", description="accelerate mixed precision")
@@ -59,6 +69,12 @@ class DiffusionPretrainConfig(_SceneRunConfig):
 
     model: DiTConfig = Field(default_factory=DiTConfig, description="architecture and DDPM schedule")
     train: PretrainTrainConfig = Field(default_factory=PretrainTrainConfig, description="optimisation")
+
+    @model_validator(mode="after")
+    def _early_stopping_needs_val(self) -> "DiffusionPretrainConfig":
+        if self.train.patience is not None and self.data.val_split is None:
+            raise ValueError("train.patience (early stopping) needs data.val_split: it stops on the val loss")
+        return self
 
 
 class RewardWeights(StrictModel):
@@ -90,7 +106,20 @@ class RFTTrainConfig(StrictModel):
         1.0, gt=0.0, le=1.0, description="weight gamma^(T-1-i) of denoising step i (last step 1; ReCogDrive 0.6)"
     )
     kl_coef: float = Field(0.05, ge=0.0, description="exact per-step Gaussian KL to the frozen reference")
-    bc_coef: float = Field(0.1, ge=0.0, description="behaviour cloning: epsilon-MSE on expert trajectories")
+    kl_target: float | None = Field(
+        0.05, gt=0.0,
+        description="trust region: target of the exact KL between the sampling policy and the policy after the "
+        "step's updates (per chain, step-weighted as the loss). The lr is divided by 1.5 after a step whose KL "
+        "exceeds 2x the target and multiplied by 1.5 (up to train.lr) after one below half of it. AdamW's step "
+        "does not shrink with the loss weights or the gradient clip, and the PPO clip cannot act on the first "
+        "epoch (ratio 1), so without this only the lr bounds an update (null: off)",
+    )
+    min_lr_scale: float = Field(0.01, gt=0.0, le=1.0, description="the trust region never takes the lr below this share of train.lr")
+    bc_coef: float = Field(
+        0.1, ge=0.0,
+        description="behaviour cloning: weight of the epsilon-MSE on expert trajectories. Its gradient is "
+        "measured against the policy gradient's at the first step (train/grad_norm/* in metrics.jsonl)",
+    )
     bc_batch_size: int = Field(32, ge=1, description="expert trajectories per BC term and process")
     bc_advice_dropout: float = Field(
         0.1, ge=0.0, lt=1.0,
@@ -102,13 +131,28 @@ class RFTTrainConfig(StrictModel):
         "BC batches from the same reference, without the policy-gradient and KL terms (no chains sampled)",
     )
     adv_eps: float = Field(1e-4, gt=0.0, description="added to the group std of the advantage")
-    lr: float = Field(1e-4, gt=0.0, description="AdamW learning rate (constant after warm-up)")
+    lr: float = Field(3e-5, gt=0.0, description="AdamW learning rate (constant after warm-up; the trust region may lower it)")
     weight_decay: float = Field(0.0, ge=0.0, description="AdamW weight decay")
     warmup_steps: int = Field(5, ge=0, description="linear warm-up steps")
     grad_clip: float = Field(1.0, gt=0.0, description="clip the gradient norm")
     log_every: int = Field(5, ge=1, description="write train metrics every N steps")
     eval_every: int = Field(50, ge=1, description="deterministic (eta=0) rewards on the val split every N steps")
     eval_scenes: int = Field(64, ge=1, description="val scenes used by that evaluation")
+    track_every: int = Field(
+        10, ge=1,
+        description="every N steps (and at steps 0 and the last) score a fixed set of training scenes with fixed "
+        "noise: the training sampler's and eta 0's rewards, and the denoiser's epsilon error at track_t "
+        "(metrics.jsonl track/*, per scene in track.jsonl): the trend of what GRPO optimises",
+    )
+    track_scenes: int = Field(32, ge=0, description="training scenes in that fixed set (0: no tracking)")
+    track_chains: int = Field(8, ge=1, description="chains per tracked scene (fixed x_T and step noise)")
+    track_t: list[float] = Field(
+        default_factory=lambda: [0.1, 0.5, 0.9],
+        description="timesteps of the tracked epsilon error, as shares of N (0.9 -> t = 899 of 1000)",
+    )
+    track_seed: int = Field(
+        0, description="seed of the tracked scenes and noise; not the run seed, so arms and seeds share them"
+    )
     save_every: int = Field(50, ge=1, description="atomic checkpoint every N steps")
     keep_checkpoints: int = Field(2, ge=1, description="newest checkpoints kept")
     mixed_precision: Literal["no", "fp16", "bf16"] = Field("no", description="accelerate mixed precision")
@@ -119,6 +163,8 @@ class RFTTrainConfig(StrictModel):
             raise ValueError("loss 'reinforce' is on-policy: set ppo_epochs to 1")
         if not self.policy_gradient and self.bc_coef <= 0:
             raise ValueError("policy_gradient false (the control arm) trains by BC alone: bc_coef must be > 0")
+        if any(not 0 < f <= 1 for f in self.track_t):
+            raise ValueError(f"train.track_t: shares of N in (0, 1], got {self.track_t}")
         return self
 
 
