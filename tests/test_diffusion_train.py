@@ -184,3 +184,96 @@ def test_a_diverged_trajectory_scores_the_floor_and_never_raises():
     floor = 1.0 * 0.0 + 5.0 * -1.0 + 0.2 * -10.0 + 1.0 * 0.0
     assert total[1] == total[2] == pytest.approx(floor) and total[0] > floor
     assert comps["pdms"][0] == pytest.approx(1.0) and comps["align"][0] == 1.0
+
+
+def test_early_stopping_keeps_the_best_val_step_and_a_resumed_stopped_run_stays_stopped(tmp_path):
+    from laviplan.train.diffusion import checkpoint_state, eval_eps_mse, latest_checkpoint
+
+    data, val = synthetic_tensors(64, seed=0), synthetic_tensors(16, seed=1)
+    # a 50 % gain per evaluation cannot last: the run stops at its plateau, long before 400 steps
+    cfg = pretrain_cfg(tmp_path, "es", steps=400, eval_every=5, patience=2, min_improvement=0.5, save_every=1000)
+    res = epsilon_mse_pretrain(cfg, data, val, tmp_path / "es")
+    rows = [r for r in MetricsLogger.read(tmp_path / "es" / "metrics.jsonl") if "eval/loss" in r]
+    assert res["plateau"] and res["stopped_step"] < 400 and res["stopped_step"] == rows[-1]["step"]
+    assert [r["step"] for r in rows[-2:]] == [res["stopped_step"] - 5, res["stopped_step"]]
+    best = min(rows, key=lambda r: r["eval/loss"])
+    assert res["best_step"] <= best["step"] and res["best_val_loss"] == pytest.approx(
+        next(r["eval/loss"] for r in rows if r["step"] == res["best_step"]))
+    head = DiffusionPlanner.from_pretrained(tmp_path / "es" / "model")
+    assert eval_eps_mse(head, val, seed=0, repeats=4) == pytest.approx(res["best_val_loss"], rel=1e-5)
+    state = checkpoint_state(latest_checkpoint(tmp_path / "es"))
+    assert state["step"] == res["stopped_step"] and state["bad_evals"] == 2
+    again = epsilon_mse_pretrain(cfg.model_copy(update={"resume": True}), data, val, tmp_path / "es")
+    assert again["stopped_step"] == res["stopped_step"] and again["plateau"]
+    with pytest.raises(ValueError, match="needs data.val_split"):
+        DiffusionPretrainConfig.model_validate({**cfg.model_dump(), "data": {"scenes": "x", "val_split": None}})
+
+
+def lateral_reward(idx, traj):
+    """Ends 1 m to the left: 1, else 0 (a thresholded reward, as alignment is)."""
+    r = (traj[..., -1, 1] > 1.0).astype(float)
+    return r, {"left": r}
+
+
+def rft_cfg(tmp_path, ref_dir, name="rft", **train):
+    return DiffusionRFTConfig.model_validate(
+        {"name": name, "output_dir": str(tmp_path / name), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
+         "sampler": {"num_steps": 4, "eta": 1.0},
+         "train": {"steps": 4, "scenes_per_step": 4, "group_size": 4, "warmup_steps": 0, "log_every": 1,
+                   "save_every": 100, "bc_batch_size": 8, "track_every": 2, "track_scenes": 6, "track_chains": 3,
+                   **train}})
+
+
+def test_tracking_scores_fixed_scenes_with_fixed_noise_and_the_ratio_starts_at_one(tmp_path):
+    data = synthetic_tensors(64)
+    epsilon_mse_pretrain(pretrain_cfg(tmp_path, "pre", steps=30), data, None, tmp_path / "pre")
+    ref_dir = tmp_path / "pre" / "model"
+    res = diffusion_grpo(rft_cfg(tmp_path, ref_dir, steps=5), data, lateral_reward, tmp_path / "rft")
+    tracked = MetricsLogger.read(tmp_path / "rft" / "track.jsonl")
+    assert [r["step"] for r in tracked] == [0, 2, 4, 5]  # step 0, every 2 steps and the last
+    assert all(len(r["track/left"]) == 6 and len(r["track_eta0/left"]) == 6 for r in tracked)
+    logged = {r["step"]: r for r in MetricsLogger.read(tmp_path / "rft" / "metrics.jsonl")}
+    lo, hi = logged[0]["track/reward/ci95"]
+    assert lo <= logged[0]["track/reward"] <= hi and "track/eps_mse/t89" in logged[0]
+    # the first step's update ran on the chains just sampled: the ratio was 1 (float error only)
+    assert logged[1]["train/ratio_dev_first_epoch"] < 1e-4
+    assert logged[1]["train/grad_norm/pg"] > 0 and "train/grad_share/bc" in logged[1]
+    # the same scenes and noise every time: a second run of the reference scores exactly the same
+    again = diffusion_grpo(rft_cfg(tmp_path, ref_dir, "again", steps=1), data, lateral_reward, tmp_path / "again")
+    assert again["track_initial/reward"] == res["track_initial/reward"]
+    assert MetricsLogger.read(tmp_path / "again" / "track.jsonl")[0] == tracked[0] | {"step": 0}
+    trend = res["track/slope"], res["track/slope_ci95"]
+    assert trend[1][0] <= trend[0] <= trend[1][1]
+
+
+def test_the_trust_region_lowers_the_lr_when_an_update_moves_the_policy_too_far(tmp_path):
+    data = synthetic_tensors(64)
+    epsilon_mse_pretrain(pretrain_cfg(tmp_path, "pre", steps=30), data, None, tmp_path / "pre")
+    ref_dir = tmp_path / "pre" / "model"
+    runs = {}
+    for name, target in (("tight", 1e-9), ("off", None)):
+        diffusion_grpo(rft_cfg(tmp_path, ref_dir, name, lr=1e-3, kl_target=target, track_scenes=0), data,
+                       lateral_reward, tmp_path / name)
+        runs[name] = [r for r in MetricsLogger.read(tmp_path / name / "metrics.jsonl") if "train/lr" in r]
+    assert [r["train/lr"] for r in runs["off"]] == pytest.approx([1e-3] * 4)
+    assert [r["train/lr"] for r in runs["tight"]] == pytest.approx([1e-3 / 1.5**k for k in range(4)])
+    assert all(r["train/kl_update"] > 0 for r in runs["tight"])
+
+
+def test_policy_gradient_alone_raises_a_reward_it_can_learn(tmp_path):
+    """With the default step (lr and trust region) and no BC or KL term, GRPO raises the tracked
+    reward for ending 1 m left of the expert: fixed training scenes, fixed noise, the slope's
+    interval above 0. (The alignment version on synth-bev scenes is in the slow suite.)"""
+    data = synthetic_tensors(64)
+    epsilon_mse_pretrain(pretrain_cfg(tmp_path, "pre", steps=60), data, None, tmp_path / "pre")
+    target = data.trajectory[:, -1, 1].numpy() + 1.0
+
+    def shifted(idx, traj):
+        r = -np.abs(traj[..., -1, 1] - target[np.asarray(idx)][:, None])
+        return r, {"shift": r}
+
+    cfg = rft_cfg(tmp_path, tmp_path / "pre" / "model", steps=30, scenes_per_step=8, group_size=8, kl_coef=0.0,
+                  bc_coef=0.0, track_every=5, track_scenes=16, track_chains=4, warmup_steps=5)
+    res = diffusion_grpo(cfg, data, shifted, tmp_path / "rft")
+    assert res["track/slope_ci95"][0] > 0, res["track/slope_ci95"]
+    assert res["track/reward"] > res["track_initial/reward"] + 0.1, (res["track_initial/reward"], res["track/reward"])

@@ -27,5 +27,8 @@ train:
   warmup_steps: 1000
   log_every: 100
   eval_every: 5000
+  eval_repeats: 8        # noise draws per val trajectory: a val loss precise enough to stop on
+  patience: 4            # stop after 4 evaluations without a 1 % gain: the reference is converged, so an
+  min_improvement: 0.01  # equal-budget BC-only control from it measures GRPO, not more supervised training
   save_every: 5000
   mixed_precision: bf16

@@ -11,8 +11,9 @@ data:
   val_split: val
 sampler:
   num_steps: 20
-  eta: 0.5
+  eta: 1.0            # DDPM-size noise at every step (ReCogDrive: eta 1): the policy's steps, not x_T, decide a chain
   sigma_min: 0.04     # every stochastic step samples AND is scored with max(eta * sigma_DDIM, 0.04)
+  start: 0.9          # first step t = 899, not 999 (alpha_bar 2e-9 there: its predicted x0 is the clamp)
 reward:
   align: 1.0
   safe: 5.0
@@ -26,8 +27,14 @@ train:
   ppo_epochs: 2
   clip_range: 0.2
   kl_coef: 0.05
-  bc_coef: 0.1
+  # BC at 0.1 had 1.5 % of the policy gradient's norm at the first step (eta 1; 1/1700 at eta 0.5),
+  # so it could not hold the denoiser; at 3.0 it has about 45 % (train/grad_share/bc in metrics.jsonl).
+  bc_coef: 3.0
+  # AdamW's step is set by the lr alone (not the loss weights or the gradient clip); the tiny twin
+  # learns at 1e-4 and a 6-block DiT at 256 wide takes a smaller step. The trust region lowers the
+  # lr whenever an update moves the policy by more than 2 x kl_target.
   lr: 3e-05
+  kl_target: 0.002
   eval_every: 500
   eval_scenes: 512
   save_every: 500

@@ -20,10 +20,13 @@ model:
     num_steps: 10
     eta: 0.0
 train:
-  steps: 1500
+  steps: 3000          # at most: early stopping ends it at the val plateau
   batch_size: 64
   lr: 0.001
   warmup_steps: 50
   log_every: 25
-  eval_every: 250
+  eval_every: 100
+  eval_repeats: 8        # noise draws per val trajectory: a val loss precise enough to stop on
+  patience: 4            # stop after 4 evaluations without a 1 % gain: the reference is converged, so an
+  min_improvement: 0.01  # equal-budget BC-only control from it measures GRPO, not more supervised training
   save_every: 250

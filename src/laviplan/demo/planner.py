@@ -1,14 +1,29 @@
 """Demo stage ``planner``: the advice-following diffusion head and the joint advisor -> planner table.
 
-The demo's shared synth-bev scenes (the advice stage's) -> ``diffusion pretrain`` (the reference
-head) -> two arms with the same extra budget from it: ``diffusion rft`` (GRPO over denoising chains)
-and ``reference_same_steps`` (the same number of updates with the same supervised BC term and no
-policy gradient) -> the joint evaluation on the test split: planner {reference,
-reference_same_steps, rft} x advice {none, advisor (the advice stage's DAG-BAR model answers each
-test scene), expert (the expert's own primitive: an oracle upper bound)}, plus constant-velocity
-and expert baselines. ``summary["joint"][advice][planner]`` holds NC, DAC, TTC, EP, C, PDMS, the
-collision rate and the alignment with the advice. Writes ``<out>/planner/`` (runs, evals, PNGs) and
-``<out>/planner_report.md``. Each run is reused only when seed, sizes and code match.
+The demo's shared synth-bev scenes (the advice stage's) -> ``diffusion pretrain`` to the plateau of
+its val loss (early stopping on the val split; the reference head) -> three arms with the same
+extra budget from it: ``diffusion rft`` with the Driving-with-Advice reward (alignment + collision
++ smoothness + PDMS), ``diffusion rft`` with the PDM score alone (the ``rft_pdms`` recipe, as
+ReCogDrive's DiffGRPO) and ``reference_same_steps`` (the same number of updates with the same
+supervised BC term and no policy gradient) -> the joint evaluation on the test split: planner
+{reference, reference_same_steps, rft, rft_pdms} x advice {none, advisor (the advice stage's DAG-BAR
+model answers each test scene), expert (the expert's own primitive: an oracle upper bound)}, plus
+constant-velocity and expert baselines. ``summary["joint"][advice][planner]`` holds NC, DAC, TTC,
+EP, C, PDMS, the collision rate and the alignment with the advice.
+
+What the stage measures besides the table (``diagnostics``):
+
+- the trend of each arm's fixed-scene training reward: the per-step slope with its 95 % interval
+  over the tracked training scenes (same scenes and noise at every evaluation), under the
+  training sampler and at eta 0, and the denoiser's epsilon error against the reference's;
+- the control against the converged reference (held-out PDMS, paired over test scenes), which is
+  level when the reference has converged;
+- the claims: each GRPO arm against the control on held-out PDMS, paired over the test scenes
+  (:func:`arm_scenes` gives the per-scene values), and each GRPO head's PDMS under its training
+  sampler beside eta 0.
+
+Writes ``<out>/planner/`` (runs, evals, PNGs) and ``<out>/planner_report.md``. Each run is reused
+only when seed, sizes and code match.
 """
 
 from __future__ import annotations
@@ -23,27 +38,47 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
+__all__ = ["run", "arm_scenes", "HEADS", "GRPO_ARMS", "RFT_TRAIN"]
 
 
 def _sizes() -> tuple[int, int]:
-    """(pretraining steps, GRPO steps): a few minutes on 2 CPU cores by default.
+    """(most pretraining steps, GRPO steps): pretraining stops earlier at its val plateau.
 
     ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite) shrinks the stage to seconds;
     ``LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS`` / ``_RFT_STEPS`` override each size.
     """
     quick = os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
     env = os.environ.get
-    return (int(env("LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS", 20 if quick else 600)),
+    return (int(env("LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS", 20 if quick else 3000)),
             int(env("LAVIPLAN_DEMO_PLANNER_RFT_STEPS", 3 if quick else 100)))
 
 
-HEADS = ("reference", "reference_same_steps", "rft")
+HEADS = ("reference", "reference_same_steps", "rft", "rft_pdms")
+#: The GRPO arms; each is compared with the equal-budget control ``reference_same_steps``.
+GRPO_ARMS = ("rft", "rft_pdms")
 ADVICE = ("none", "advisor", "expert")
 JOINT_KEYS = ("nc", "dac", "ttc", "ep", "c", "pdms", "collision_rate", "alignment")
 LABELS = {"constant_velocity": "Constant velocity", "reference": "Reference (pretrained DiT)",
-          "reference_same_steps": "Reference + same steps, BC only", "rft": "RFT (GRPO-refined DiT)",
-          "expert": "Expert (rule-based driver)"}
+          "reference_same_steps": "Reference + same steps, BC only", "rft": "RFT, DwA reward (GRPO-refined DiT)",
+          "rft_pdms": "RFT, PDMS reward (GRPO-refined DiT)", "expert": "Expert (rule-based driver)"}
 ADVICE_LABELS = {"none": "no advice", "advisor": "advisor (DAG-BAR)", "expert": "expert primitive (oracle)"}
+
+#: The GRPO settings both recipes and the control share (the control without the policy
+#: gradient). Why each value, measured on the demo's scenes with a converged reference:
+#: - lr 1e-4 under a KL trust region of 2e-3 per step: AdamW's step does not shrink with the loss
+#:   weights or the gradient clip, so the lr and the trust region alone bound an update. The
+#:   policy gradient alone on the alignment reward lowered it at 3e-4 (no trust region; 0.66 ->
+#:   0.47 in 40 steps, updates of KL 0.01-0.04) and barely moved it at 3e-5.
+#: - eta 1 (ReCogDrive's): the step noise, which the policy sets, decides a chain more than x_T.
+#: - bc_coef 3: the BC gradient measured against the policy gradient at the first step
+#:   (``train/grad_share/bc``) was 1.5 % of it at 0.1, too little to hold the denoiser.
+RFT_TRAIN: dict[str, Any] = {
+    "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 1e-4, "kl_target": 2e-3, "kl_coef": 0.05,
+    "bc_coef": 3.0, "log_every": 5, "eval_scenes": 40, "track_every": 10, "track_scenes": 32, "track_chains": 8,
+}
+#: The Driving-with-Advice reward (safe 5 was chosen on the val split) and the PDMS recipe.
+REWARDS = {"rft": {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 1.0},
+           "rft_pdms": {"align": 0.0, "safe": 0.0, "smooth": 0.0, "pdms": 1.0}}
 
 
 def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps: int):
@@ -51,25 +86,29 @@ def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps
     from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
     data = {"scenes": str(scenes), "train_split": "train", "val_split": "val"}
+    eval_every = 100 if pretrain_steps >= 500 else max(pretrain_steps // 2, 1)
     pre = DiffusionPretrainConfig.model_validate({
         "name": "demo", "seed": seed, "output_dir": str(work / "pretrain"), "data": data,
         "model": DiTConfig(d_model=64, n_layers=2, n_heads=4, raster_size=64, encoder_channels=[16, 32, 64]).model_dump(),
         "train": {"steps": pretrain_steps, "batch_size": 64, "lr": 2e-3, "warmup_steps": 30, "log_every": 25,
-                  "eval_every": max(pretrain_steps // 2, 1), "save_every": pretrain_steps},
+                  "eval_every": eval_every, "eval_repeats": 8, "patience": 4, "min_improvement": 0.01,
+                  "save_every": 500},
     })
-    rft = DiffusionRFTConfig.model_validate({
-        "name": "demo", "seed": seed, "output_dir": str(work / "rft"), "data": data,
-        "init_from": str(work / "pretrain" / "model"),
-        "sampler": SamplerConfig(num_steps=10, eta=0.5).model_dump(),
-        "reward": {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 1.0},  # safe 5 chosen on val
-        "train": {"steps": rft_steps, "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 3e-4,
-                  "kl_coef": 0.05, "bc_coef": 0.1, "log_every": 5, "eval_every": max(rft_steps // 2, 1),
-                  "eval_scenes": 60, "save_every": rft_steps},
-    })
+    arms = {}
+    for arm, reward in REWARDS.items():
+        arms[arm] = DiffusionRFTConfig.model_validate({
+            "name": f"demo_{arm}", "seed": seed, "output_dir": str(work / arm), "data": data,
+            "init_from": str(work / "pretrain" / "model"),
+            "sampler": SamplerConfig(num_steps=10, eta=1.0).model_dump(), "reward": reward,
+            "train": {**RFT_TRAIN, "steps": rft_steps, "eval_every": max(rft_steps // 2, 1), "save_every": rft_steps,
+                      **({"step_discount": 0.6} if arm == "rft_pdms" else {})},
+        })
     # The equal-budget control: the same updates, lr and BC batches, no policy-gradient (or KL) term.
-    same = rft.model_copy(deep=True, update={"output_dir": str(work / "reference_same_steps")})
+    same = arms["rft"].model_copy(deep=True, update={"output_dir": str(work / "reference_same_steps"),
+                                                     "name": "demo_reference_same_steps"})
     same.train.policy_gradient = False
-    return pre, rft, same
+    arms["reference_same_steps"] = same
+    return pre, arms
 
 
 def _draw(scenes, trajs: dict[str, np.ndarray], path: Path, n: int = 6, size: int = 224) -> None:
@@ -112,26 +151,93 @@ def _joint_table(joint: dict[str, dict[str, dict[str, Any]]], baselines: dict[st
     return head + body
 
 
-def _train_heads(work: Path, scenes: Path, seed: int, setup: dict[str, Any] | None = None) -> tuple[Any, Any, Any]:
-    """Pretrain the reference, then the two equal-budget arms (each reused only if stamped)."""
+def _train_heads(work: Path, scenes: Path, seed: int, setup: dict[str, Any] | None = None):
+    """Pretrain the reference, then the three equal-budget arms (each reused only if stamped)."""
     from laviplan.demo.reuse import reusable, write_stamp
     from laviplan.train.diffusion import run_diffusion_pretrain, run_diffusion_rft
 
     pretrain_steps, rft_steps = _sizes()
     pretrain_steps = int((setup or {}).get("pretrain_steps", pretrain_steps))
     rft_steps = int((setup or {}).get("rft_steps", rft_steps))
-    pre_cfg, rft_cfg, same_cfg = _configs(work, scenes, seed, pretrain_steps, rft_steps)
-    for cfg, run_stage, folder in ((pre_cfg, run_diffusion_pretrain, "pretrain"), (rft_cfg, run_diffusion_rft, "rft"),
-                                   (same_cfg, run_diffusion_rft, "reference_same_steps")):
+    pre_cfg, arms = _configs(work, scenes, seed, pretrain_steps, rft_steps)
+    for folder, cfg in (("pretrain", pre_cfg), *arms.items()):
         sizes = {"config": cfg.model_dump(mode="json"), "scenes": str(scenes)}
         if folder != "pretrain":  # the arms depend on the reference they start from
             sizes["reference"] = json.loads((work / "pretrain" / "stamp.json").read_text())
         if reusable(work / folder, seed, sizes, f"diffusion {folder}"):
             continue
-        print(f"\nplanner: diffusion {folder} ({cfg.train.steps} steps)")
-        run_stage(cfg)
+        print(f"\nplanner: diffusion {folder} (at most {cfg.train.steps} steps)")
+        (run_diffusion_pretrain if folder == "pretrain" else run_diffusion_rft)(cfg)
         write_stamp(work / folder, seed, sizes)
-    return pre_cfg, rft_cfg, same_cfg
+    return pre_cfg, arms
+
+
+def arm_scenes(eval_dir: str | os.PathLike, advice: str, arms=HEADS) -> dict[str, list[dict[str, Any]]]:
+    """Per-scene values of each arm for one advice source, in test-scene order:
+    ``{arm: [{"id", "pdms", "nc", "aligned"}]}`` (what a paired claim over seeds pools)."""
+    out = {}
+    for arm in arms:
+        lines = (Path(eval_dir) / advice / arm / "scenes.jsonl").read_text(encoding="utf-8").splitlines()
+        out[arm] = [{"id": r["token"], "pdms": r["pdms"], "nc": r["nc"], "aligned": r.get("aligned")}
+                    for r in map(json.loads, lines)]
+    return out
+
+
+def _paired(scenes: dict[str, list[dict[str, Any]]], base: str, method: str, seed: int) -> dict[str, Any]:
+    """Held-out PDMS of ``method`` against ``base`` on the same test scenes (paired bootstrap)."""
+    from laviplan.metrics.bootstrap import paired_bootstrap
+
+    a, b = ([r["pdms"] for r in scenes[arm]] for arm in (base, method))
+    claim = paired_bootstrap({seed: (a, b)}, better="higher")
+    return {k: claim[k] for k in ("a", "b", "diff", "ci95", "n", "holds")}
+
+
+def _arm_trend(run_dir: Path) -> dict[str, Any]:
+    """The fixed-scene trend of one arm: slopes with intervals and the denoiser error against the
+    reference's (the same head at step 0)."""
+    from laviplan.config import MetricsLogger
+    from laviplan.train.diffusion import track_trend
+
+    out: dict[str, Any] = {}
+    for key in ("track/reward", "track_eta0/reward"):
+        tr = track_trend(run_dir, key)
+        out[key] = {"slope": tr["slope"], "ci95": tr["ci95"], "first": tr["first"], "last": tr["last"],
+                    "rises": bool(tr["ci95"][0] > 0)}
+    rows = MetricsLogger.read(run_dir / "track.jsonl")
+    eps = sorted(k for k in rows[0] if k.startswith("track/eps_mse/"))
+    out["eps_ratio"] = {k.rsplit("/", 1)[1]: float(np.mean(rows[-1][k]) / max(np.mean(rows[0][k]), 1e-12)) for k in eps}
+    out["eps_within_2x"] = bool(all(v <= 2.0 for v in out["eps_ratio"].values()))
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    out.update({k.split("/", 1)[1]: metrics[k] for k in ("train/kl", "train/kl_update", "train/lr") if k in metrics})
+    first = next((r for r in MetricsLogger.read(run_dir / "metrics.jsonl") if "train/grad_norm/pg" in r), {})
+    out["grad_norms_first_step"] = {k.rsplit("/", 1)[1]: v for k, v in first.items()
+                                    if k.startswith(("train/grad_norm/", "train/grad_share/"))}
+    return out
+
+
+def _fmt_ci(d: dict[str, Any], scale: float = 1.0) -> str:
+    lo, hi = d["ci95"]
+    return f"{scale * d['slope']:+.2f} [{scale * lo:+.2f}, {scale * hi:+.2f}]"
+
+
+def _trend_table(trends: dict[str, dict[str, Any]]) -> str:
+    rows = ("| Arm | reward: training sampler, x1e-3 / step [95 % CI] | eta 0, x1e-3 / step | first -> last tracked "
+            "| epsilon error / reference's |\n|---|---|---|---|---|\n")
+    for arm, tr in trends.items():
+        a, b = tr["track/reward"], tr["track_eta0/reward"]
+        eps = ", ".join(f"{k} {v:.2f}x" for k, v in tr["eps_ratio"].items())
+        rows += (f"| {LABELS[arm]} | {_fmt_ci(a, 1e3)} | {_fmt_ci(b, 1e3)} | {a['first']:.3f} -> {a['last']:.3f} "
+                 f"| {eps} |\n")
+    return rows
+
+
+def _claims_table(claims: dict[str, dict[str, Any]]) -> str:
+    rows = "| Comparison (held-out PDMS, %) | baseline | method | difference [95 % CI] | n | holds |\n|---|---|---|---|---|---|\n"
+    for name, c in claims.items():
+        lo, hi = c["ci95"]
+        rows += (f"| {name} | {100 * c['a']:.1f} | {100 * c['b']:.1f} | {100 * c['diff']:+.1f} "
+                 f"[{100 * lo:+.1f}, {100 * hi:+.1f}] | {c['n']} | {c['holds']} |\n")
+    return rows
 
 
 def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None,
@@ -140,9 +246,9 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     ``scenes`` replaces the demo's shared scene set (``laviplan reproduce`` passes both)."""
     import torch
 
-    from laviplan.config import MetricsLogger, write_text_atomic
+    from laviplan.config import write_text_atomic
     from laviplan.demo.reuse import shared_scenes
-    from laviplan.eval.planner import evaluate_planners
+    from laviplan.eval.planner import evaluate_planners, load_advice, plan_scenes, score_planner
     from laviplan.models.diffusion_inputs import load_scenes
     from laviplan.viz.plots import plot_runs
 
@@ -155,9 +261,8 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # 2 shared cores: one thread is much faster than two here
     try:
-        pre_cfg, rft_cfg, same_cfg = _train_heads(work, scenes, seed, setup)
-        heads = [f"reference={work / 'pretrain'}", f"reference_same_steps={work / 'reference_same_steps'}",
-                 f"rft={work / 'rft'}"]
+        pre_cfg, arms = _train_heads(work, scenes, seed, setup)
+        heads = [f"reference={work / 'pretrain'}"] + [f"{arm}={work / arm}" for arm in HEADS[1:]]
         joint: dict[str, dict[str, dict[str, Any]]] = {}
         sources = {"none": "none", "expert": "expert"}
         if advisor:
@@ -179,49 +284,72 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
         trajs = {name: np.stack([np.asarray(json.loads(line)["trajectory"]) for line in
                                  (work / "eval" / "expert" / name / "predictions.jsonl").read_text().splitlines()])
                  for name in ("expert", "reference", "rft")}
+        # The claims use the system's advice (the advisor's) where there is one, else the oracle's.
+        claim_advice = "advisor" if "advisor" in joint else "expert"
+        per_scene = arm_scenes(work / "eval", claim_advice)
+        # Each GRPO head also under the sampler it was trained with (its eta), beside eta 0.
+        actions, _ = load_advice(sources[claim_advice], test, scenes_path=scenes)
+        sampler_pdms = {}
+        for arm in GRPO_ARMS:
+            sampled = plan_scenes(work / arm, test, actions, seed=seed, eta=arms[arm].sampler.eta)
+            sampler_pdms[arm] = {"eta0": joint[claim_advice][arm]["pdms"], "eta": arms[arm].sampler.eta,
+                                 "training_sampler": round(score_planner(test, sampled, actions)["metrics"]["pdms"], 4)}
     finally:
         torch.set_num_threads(threads)
 
-    rft_rows = MetricsLogger.read(work / "rft" / "metrics.jsonl")
-    train_rows = [r for r in rft_rows if "train/reward" in r]
+    trends = {arm: _arm_trend(work / arm) for arm in (*GRPO_ARMS, "reference_same_steps")}
+    claims = {"reference_same_steps vs reference": _paired(per_scene, "reference", "reference_same_steps", seed)}
+    claims.update({f"{arm} vs reference_same_steps": _paired(per_scene, "reference_same_steps", arm, seed)
+                   for arm in GRPO_ARMS})
+    pre_metrics = json.loads((work / "pretrain" / "metrics.json").read_text())
+    rft_cfg = arms["rft"]
     diag = {
-        "reward_std_in_group": float(np.mean([r["train/reward_std_in_group"] for r in train_rows])),
-        "kl_final": float(train_rows[-1]["train/kl"]),
-        "train_reward_first": float(train_rows[0]["train/reward"]),
-        "train_reward_last": float(train_rows[-1]["train/reward"]),
-        "train_collision_share_mean": float(np.mean([r.get("train/collision_share", 0.0) for r in train_rows])),
-        "rft_steps": rft_cfg.train.steps, "pretrain_steps": pre_cfg.train.steps,
+        "pretrain": {k: pre_metrics.get(k) for k in ("best_step", "best_val_loss", "stopped_step", "plateau")},
+        "trends": trends, "claims": claims, "claims_advice": claim_advice, "sampler_pdms": sampler_pdms,
+        "control_level_with_reference": bool(claims["reference_same_steps vs reference"]["ci95"][0] <= 0
+                                             <= claims["reference_same_steps vs reference"]["ci95"][1]),
+        "rft_steps": rft_cfg.train.steps, "pretrain_max_steps": pre_cfg.train.steps,
         "updates_per_arm": rft_cfg.train.steps * rft_cfg.train.ppo_epochs,
-        "test_scenes": len(test), "reward_weights": rft_cfg.reward.model_dump(),
+        "test_scenes": len(test), "reward_weights": {arm: arms[arm].reward.model_dump() for arm in GRPO_ARMS},
     }
     _draw(test, trajs, work / "test_scenes.png")
-    plot_runs([work / "rft", work / "reference_same_steps"], work / "rft_curves.png",
-              keys=["train/reward", "train/align", "train/safe", "train/smooth", "train/kl", "train/bc"],
-              title="Diffusion head: GRPO (rft) vs the same BC updates without the policy gradient")
+    plot_runs([work / arm for arm in (*GRPO_ARMS, "reference_same_steps")], work / "rft_curves.png",
+              keys=["track/reward", "track_eta0/reward", "track/align", "track/pdms", "track/eps_mse/t899",
+                    "train/kl", "train/kl_update", "train/lr"],
+              title="Diffusion head: GRPO arms vs the same BC updates without the policy gradient (fixed scenes)")
 
     table = _joint_table(joint, baselines)
     print(f"\nDriving with Advice, advisor -> planner on {len(test)} synthetic test scenes, in %")
     print(table)
-    verdict = None
-    if "advisor" in joint:
-        a = joint["advisor"]
-        verdict = {"rft_pdms": a["rft"]["pdms"], "reference_same_steps_pdms": a["reference_same_steps"]["pdms"],
-                   "rft_beats_same_steps": a["rft"]["pdms"] > a["reference_same_steps"]["pdms"]}
-    print(f"RFT diagnostics: mean in-group reward std {diag['reward_std_in_group']:.3f}, final KL "
-          f"{diag['kl_final']:.3f}, train reward {diag['train_reward_first']:.3f} -> {diag['train_reward_last']:.3f}")
+    trend_md, claims_md = _trend_table(trends), _claims_table(claims)
+    print(f"Fixed-scene trend ({rft_cfg.train.track_scenes} training scenes x {rft_cfg.train.track_chains} chains, "
+          f"fixed noise):\n{trend_md}\nHeld-out PDMS, advice {claim_advice}:\n{claims_md}")
+    pre_d = diag["pretrain"]
     write_text_atomic(Path(out) / "planner_report.md", (
         "# Driving with Advice: advisor -> planner\n\n"
-        f"Scenes {scenes} (seed {seed}); pretraining {pre_cfg.train.steps} steps; then two arms with "
-        f"{diag['updates_per_arm']} updates each from the reference: GRPO ({rft_cfg.train.steps} steps, "
-        f"G = {rft_cfg.train.group_size}, T = {rft_cfg.sampler.num_steps}, eta = {rft_cfg.sampler.eta}, reward weights "
-        f"{rft_cfg.reward.model_dump()}) and the same BC updates without the policy gradient. Evaluated with eta = 0 "
-        f"on the {len(test)} test scenes. The expert-primitive row is an oracle upper bound; the advisor row is "
-        "the system.\n\n## PDMS (in %)\n\n" + table +
-        "\n## GRPO diagnostics\n\n| quantity | value |\n|---|---|\n" +
-        "".join(f"| {k} | {v:.4f} |\n" for k, v in diag.items() if isinstance(v, float)) +
+        f"Scenes {scenes} (seed {seed}). The reference pretrained to the plateau of its val loss: best step "
+        f"{pre_d['best_step']} (val epsilon-MSE {pre_d['best_val_loss']:.4f}), stopped at {pre_d['stopped_step']} "
+        f"(plateau: {pre_d['plateau']}). Then three arms with {diag['updates_per_arm']} updates each from it: GRPO with "
+        f"the DwA reward {arms['rft'].reward.model_dump()}, GRPO with the PDM score alone (step discount "
+        f"{arms['rft_pdms'].train.step_discount}), and the same BC updates without the policy gradient. GRPO: "
+        f"{rft_cfg.train.steps} steps, G = {rft_cfg.train.group_size}, T = {rft_cfg.sampler.num_steps}, eta = "
+        f"{rft_cfg.sampler.eta}, lr {rft_cfg.train.lr} under a KL trust region of {rft_cfg.train.kl_target} per step. "
+        f"Evaluated with eta = 0 on the {len(test)} test scenes. The expert-primitive row is an oracle upper bound; the "
+        "advisor row is the system.\n\n## PDMS (in %)\n\n" + table +
+        f"\n## The trend of the training reward\n\n{rft_cfg.train.track_scenes} fixed training scenes x "
+        f"{rft_cfg.train.track_chains} chains with fixed noise, every {rft_cfg.train.track_every} steps; the slope is "
+        "the mean of per-scene least-squares slopes with its t interval over the scenes.\n\n" + trend_md +
+        f"\n## Held-out PDMS (advice: {claim_advice}), paired over the test scenes\n\n" + claims_md +
+        "\nEach GRPO head under its training sampler beside eta 0 (PDMS, %): " +
+        ", ".join(f"{arm} {100 * v['training_sampler']:.1f} at eta {v['eta']} vs {100 * v['eta0']:.1f} at eta 0"
+                  for arm, v in sampler_pdms.items()) + ".\n"
         "\n## Figures\n\n![test scenes: expert white, reference yellow, RFT magenta](planner/test_scenes.png)\n\n"
         "![GRPO curves](planner/rft_curves.png)\n"
     ))
     summary["joint"] = joint
+    verdict = None
+    if "advisor" in joint:
+        c = claims["rft vs reference_same_steps"]
+        verdict = {"rft_pdms": c["b"], "reference_same_steps_pdms": c["a"], "rft_beats_same_steps": c["holds"]}
     return {"joint": joint, "baselines": baselines, "advisor_vs_same_steps": verdict, "diagnostics": diag,
             "report": str(Path(out) / "planner_report.md"), "eval_dir": str(work / "eval")}

@@ -129,11 +129,13 @@ def plan_scenes(
     seed: int = 0,
     batch_size: int = 256,
     num_steps: int | None = None,
+    eta: float = 0.0,
 ) -> np.ndarray:
-    """(N, 8, 3) deterministic (eta = 0) trajectories of the head in ``model_dir`` for the scenes.
+    """(N, 8, 3) trajectories of the head in ``model_dir`` for the scenes: deterministic (eta = 0)
+    by default, or with a GRPO head's training ``eta`` (its saved sampler's grid and sigma floor).
 
-    ``num_steps`` defaults to the head's saved sampler (the T it was refined with). The initial
-    noise comes from ``seed``, batch by batch, so results do not depend on the machine.
+    ``num_steps`` defaults to the head's saved sampler (the T it was refined with). The noise
+    comes from ``seed``, batch by batch, so results do not depend on the machine.
     """
     import torch
 
@@ -147,7 +149,7 @@ def plan_scenes(
     for start in range(0, len(data), batch_size):
         idx = np.arange(start, min(start + batch_size, len(data)))
         gen = torch.Generator().manual_seed(seed * 1_000_003 + start)
-        res = model.sample(data.condition(idx), num_steps=num_steps, eta=0.0, generator=gen)
+        res = model.sample(data.condition(idx), num_steps=num_steps, eta=eta, generator=gen)
         out.append(res.trajectory.double().numpy())
     return np.concatenate(out, axis=0)
 

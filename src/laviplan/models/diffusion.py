@@ -107,18 +107,29 @@ class DDPMSchedule:
         ab = self.alphas_cumprod.to(x0.device)[t].view(-1, *([1] * (x0.dim() - 1)))
         return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
 
-    def ddim_timesteps(self, num_steps: int, start: float = 1.0) -> list[int]:
-        """``num_steps`` timesteps trailing-spaced down from ``start * N - 1``; the step after the last is -1.
+    def ddim_timesteps(self, num_steps: int, start: float = 1.0, spacing: str = "trailing") -> list[int]:
+        """``num_steps`` timesteps below ``start * N``; the step after the last is -1.
 
-        >>> DDPMSchedule(DiTConfig(num_train_timesteps=1000)).ddim_timesteps(10, start=0.9)
+        ``trailing``: from ``start * N - 1`` down in equal strides, the last one stride above 0;
+        ``leading``: the last one is t = 0, so the final (deterministic) step to the clean sample
+        is almost the identity and a chain's output is its last stochastic state.
+
+        >>> s = DDPMSchedule(DiTConfig(num_train_timesteps=1000))
+        >>> s.ddim_timesteps(10, start=0.9)
         [899, 809, 719, 629, 539, 449, 359, 269, 179, 89]
+        >>> s.ddim_timesteps(10, spacing="leading")
+        [900, 800, 700, 600, 500, 400, 300, 200, 100, 0]
         """
         if not 0 < start <= 1:
             raise ValueError(f"start must be in (0, 1], got {start}")
+        if spacing not in ("trailing", "leading"):
+            raise ValueError(f"spacing must be 'trailing' or 'leading', got {spacing!r}")
         top = int(round(start * self.num_train_timesteps))
         if not 1 <= num_steps <= top:
             raise ValueError(f"num_steps must be in [1, {top}], got {num_steps}")
         ratio = top / num_steps
+        if spacing == "leading":
+            return [int(round((num_steps - 1 - i) * ratio)) for i in range(num_steps)]
         return [int(round(top - i * ratio)) - 1 for i in range(num_steps)]
 
 
@@ -514,7 +525,7 @@ class DiffusionPlanner(nn.Module):
         shape = (b, self.config.horizon, self.config.pose_dim)
         device = ctx.device
         x = x_T.to(device) if x_T is not None else torch.randn(shape, generator=generator).to(device)
-        timesteps = self.schedule.ddim_timesteps(num_steps, s.start)
+        timesteps = self.schedule.ddim_timesteps(num_steps, s.start, s.spacing)
         sigmas = self.step_sigmas(timesteps, eta, s)
         chain, log_probs = [x], []
         for i, t in enumerate(timesteps):

@@ -26,6 +26,11 @@ class SamplerConfig(StrictModel):
     """
 
     num_steps: int = Field(10, ge=1, le=1000, description="DDIM denoising steps T (paper best: 10)")
+    spacing: Literal["trailing", "leading"] = Field(
+        "trailing",
+        description="DDIM grid: trailing (the last step, to the clean sample, starts one stride above t = 0) or "
+        "leading (it starts at t = 0, so a chain's output is its last stochastic state)",
+    )
     start: float = Field(
         0.9, gt=0.0, le=1.0,
         description="first DDIM timestep as a share of N: T steps trailing-spaced over [0, start * N) (1.0: the "

@@ -672,7 +672,7 @@ def diffusion_grpo(
         raise ConfigError(f"data.train_split: {len(train)} training scenes cannot be shared by {world} processes")
     n_bc = min(t.bc_batch_size, len(train) // world)
     scenes_mine, chains_mine, bc_mine = (_rank_rows(accelerator, n) for n in (B, B * G, n_bc))
-    timesteps = core.schedule.ddim_timesteps(T, s.start)
+    timesteps = core.schedule.ddim_timesteps(T, s.start, s.spacing)
     # Weight gamma^(T-1-i) of denoising step i, over the stochastic steps only (the last step is
     # deterministic: log-prob 0, no KL; see DiffusionPlanner.step_sigmas).
     stochastic = torch.tensor([sg > 0 for sg in core.step_sigmas(timesteps, s.eta, s)], device=device)
@@ -699,8 +699,8 @@ def diffusion_grpo(
         rec, per_scene = tracker(core)
         track_log.log({"step": done, **per_scene})
         result.update({k: v for k, v in rec.items() if not k.endswith("/ci95")})
-        if done == 0:
-            result.update({k.replace("track", "track_initial", 1): v for k, v in rec.items() if not k.endswith("/ci95")})
+        if done == 0:  # track/reward -> track_initial/reward, track_eta0/align -> track_eta0_initial/align
+            result.update({k.replace("/", "_initial/", 1): v for k, v in rec.items() if not k.endswith("/ci95")})
         return rec
 
     if start == 0:
@@ -716,7 +716,7 @@ def diffusion_grpo(
         zero = torch.zeros((), device=device)
         first_check: dict[str, float] = {}
         rewards, comps, ratio, chain, cond, out, old_means = None, None, None, None, None, None, None
-        kl_update = zero
+        kl_update, ratio_dev = zero, 0.0
         if pg_on:
             # 1. Sample G chains per scene with the current policy (eta > 0).
             cond = train.condition(idx, device)  # B scenes; the G chains of a scene share its encoding
@@ -753,9 +753,9 @@ def diffusion_grpo(
             logp, means, sig, bc = objective(cond, chain, out.timesteps if pg_on else None, s.eta, s, bc_batch)
             pg_loss = kl = zero
             if pg_on:
-                if epoch == 0:  # the sampling policy's means (ratio 1), for the trust region
-                    old_means = means.detach()
                 pg_loss, kl, ratio = _policy_terms(t, logp, old_logp, adv, means, ref_means, sig, step_w)
+                if epoch == 0:  # the sampling policy itself: ratio 1 up to float error, and its means
+                    old_means, ratio_dev = means.detach(), float((ratio.detach() - 1).abs().max())
             loss = pg_loss + t.kl_coef * kl
             if bc is None:
                 bc = zero
@@ -782,6 +782,7 @@ def diffusion_grpo(
                      "train/bc": float(bc)}
             if pg_on:
                 local.update({
+                    "train/ratio_dev_first_epoch": ratio_dev,
                     "train/reward": float(rewards.mean()),
                     "train/reward_std_in_group": float(rewards.std(axis=1).mean()),
                     "train/clip_frac": float(((ratio - 1).abs() > t.clip_range).float().mean()),

@@ -107,7 +107,7 @@ class RFTTrainConfig(StrictModel):
     )
     kl_coef: float = Field(0.05, ge=0.0, description="exact per-step Gaussian KL to the frozen reference")
     kl_target: float | None = Field(
-        0.05, gt=0.0,
+        2e-3, gt=0.0,
         description="trust region: target of the exact KL between the sampling policy and the policy after the "
         "step's updates (per chain, step-weighted as the loss). The lr is divided by 1.5 after a step whose KL "
         "exceeds 2x the target and multiplied by 1.5 (up to train.lr) after one below half of it. AdamW's step "
@@ -116,9 +116,10 @@ class RFTTrainConfig(StrictModel):
     )
     min_lr_scale: float = Field(0.01, gt=0.0, le=1.0, description="the trust region never takes the lr below this share of train.lr")
     bc_coef: float = Field(
-        0.1, ge=0.0,
+        3.0, ge=0.0,
         description="behaviour cloning: weight of the epsilon-MSE on expert trajectories. Its gradient is "
-        "measured against the policy gradient's at the first step (train/grad_norm/* in metrics.jsonl)",
+        "measured against the policy gradient's at the first step (train/grad_share/bc in metrics.jsonl): at 0.1 "
+        "it was 1.5 % of it on the demo's scenes (eta 1), too little to hold the denoiser; 3.0 gives about 45 %",
     )
     bc_batch_size: int = Field(32, ge=1, description="expert trajectories per BC term and process")
     bc_advice_dropout: float = Field(
@@ -131,7 +132,7 @@ class RFTTrainConfig(StrictModel):
         "BC batches from the same reference, without the policy-gradient and KL terms (no chains sampled)",
     )
     adv_eps: float = Field(1e-4, gt=0.0, description="added to the group std of the advantage")
-    lr: float = Field(3e-5, gt=0.0, description="AdamW learning rate (constant after warm-up; the trust region may lower it)")
+    lr: float = Field(1e-4, gt=0.0, description="AdamW learning rate (constant after warm-up; the trust region may lower it)")
     weight_decay: float = Field(0.0, ge=0.0, description="AdamW weight decay")
     warmup_steps: int = Field(5, ge=0, description="linear warm-up steps")
     grad_clip: float = Field(1.0, gt=0.0, description="clip the gradient norm")
@@ -173,7 +174,7 @@ class DiffusionRFTConfig(_SceneRunConfig):
 
     init_from: str = Field(description="pretrained head: a save_pretrained folder, or a pretrain run folder")
     sampler: SamplerConfig = Field(
-        default_factory=lambda: SamplerConfig(num_steps=10, eta=0.5),
+        default_factory=lambda: SamplerConfig(num_steps=10, eta=1.0),
         description="stochastic DDIM used for the chains (eta > 0); its num_steps is also the saved eval T",
     )
     reward: RewardWeights = Field(default_factory=RewardWeights, description="reward weights")
