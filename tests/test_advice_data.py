@@ -167,5 +167,12 @@ def test_demo_advice_stage_end_to_end_and_rerunnable(tmp_path):
     # the joint table: the advisor of the same scene set answers the planner's test scenes
     joint = full["joint"]
     assert set(joint) == {"none", "advisor", "expert"}
-    assert all(set(joint[a]) == {"reference", "reference_same_steps", "rft"} for a in joint)
+    assert all(set(joint[a]) == {"reference", "reference_same_steps", "rft", "rft_pdms"} for a in joint)
+    diag = full["planner"]["diagnostics"]
+    assert diag["claims_advice"] == "advisor" and set(diag["claims"]) == {
+        "reference_same_steps vs reference", "rft vs reference_same_steps", "rft_pdms vs reference_same_steps"}
+    for arm in ("rft", "rft_pdms", "reference_same_steps"):  # step 0 and the last: a slope with its interval
+        trend = diag["trends"][arm]["track/reward"]
+        assert trend["ci95"][0] <= trend["slope"] <= trend["ci95"][1]
+    assert set(diag["sampler_pdms"]) == {"rft", "rft_pdms"} and diag["pretrain"]["stopped_step"] > 0
     assert summary["scenes"] == str(tmp_path / "scenes" / "scenes.jsonl")

@@ -52,13 +52,13 @@ def test_schedule_timesteps_and_alphas():
 def test_the_first_step_of_the_default_grid_is_not_clamped():
     """At t = 999 the cosine schedule's alpha_bar is 2e-9: x0 = (x - sqrt(1 - ab) eps) / sqrt(ab)
     exceeds the clip for any eps error above 2e-4, so that step's x0 is the clamp, not a
-    prediction. The default grid starts at t = 900, where alpha_bar is 0.024."""
+    prediction. The default grid starts at t = 899, where alpha_bar is 0.024."""
     from laviplan.models.diffusion_config import SamplerConfig
 
     s = DDPMSchedule(DiTConfig(num_train_timesteps=1000))
-    assert s.alpha_bar(999) < 1e-8 and s.alpha_bar(900) > 0.02
+    assert s.alpha_bar(999) < 1e-8 and s.alpha_bar(899) > 0.02
     sampler = SamplerConfig()
-    assert s.ddim_timesteps(sampler.num_steps, sampler.start, sampler.spacing)[0] == 900
+    assert s.ddim_timesteps(sampler.num_steps, sampler.start, sampler.spacing)[0] == 899
 
 
 @pytest.mark.parametrize("steps", [1, 5, 10])

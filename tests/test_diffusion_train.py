@@ -157,7 +157,7 @@ def test_control_arm_trains_by_bc_alone_with_the_same_updates(tmp_path):
     assert not calls  # no chains were sampled, so nothing was rewarded
     rows = [r for r in MetricsLogger.read(tmp_path / "same" / "metrics.jsonl") if "train/loss" in r]
     assert len(rows) == 3 and all(r["train/pg_loss"] == 0.0 and r["train/kl"] == 0.0 and r["train/bc"] > 0 for r in rows)
-    assert all(r["train/loss"] == pytest.approx(0.1 * r["train/bc"]) for r in rows)
+    assert all(r["train/loss"] == pytest.approx(cfg.train.bc_coef * r["train/bc"]) for r in rows)
     pol = DiffusionPlanner.from_pretrained(tmp_path / "same" / "model").state_dict()
     ref = DiffusionPlanner.from_pretrained(ref_dir).state_dict()
     assert any(not torch.equal(pol[k], ref[k]) for k in pol)
@@ -277,3 +277,45 @@ def test_policy_gradient_alone_raises_a_reward_it_can_learn(tmp_path):
     res = diffusion_grpo(cfg, data, shifted, tmp_path / "rft")
     assert res["track/slope_ci95"][0] > 0, res["track/slope_ci95"]
     assert res["track/reward"] > res["track_initial/reward"] + 0.1, (res["track_initial/reward"], res["track/reward"])
+
+
+@pytest.fixture(scope="module")
+def converged_bev_reference(tmp_path_factory):
+    """The demo's head pretrained to the plateau of its val loss on 400 synth-bev scenes."""
+    from laviplan.data.scenes import Scene
+    from laviplan.data.synth.bev import generate_scenes
+
+    root = tmp_path_factory.mktemp("bev_ref")
+    scenes = [Scene.model_validate(d) for d in generate_scenes(400, seed=0)[0]]
+    train_s, val_s = [s for s in scenes if s.split == "train"], [s for s in scenes if s.split == "val"]
+    model = dict(d_model=64, n_layers=2, n_heads=4, raster_size=64, encoder_channels=[16, 32, 64])
+    cfg = DiffusionPretrainConfig.model_validate(
+        {"name": "ref", "seed": 0, "output_dir": str(root / "ref"), "data": {"scenes": "unused"}, "model": model,
+         "train": {"steps": 3000, "batch_size": 64, "lr": 2e-3, "warmup_steps": 30, "eval_every": 100,
+                   "eval_repeats": 8, "patience": 4, "save_every": 3000}})
+    train = SceneTensors.from_scenes(train_s, 64)
+    res = epsilon_mse_pretrain(cfg, train, SceneTensors.from_scenes(val_s, 64), root / "ref")
+    assert res["plateau"]
+    return root / "ref" / "model", train_s, train
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_policy_gradient_alone_raises_alignment(converged_bev_reference, tmp_path, seed):
+    """The default step (lr 1e-4, KL trust region, eta 1) with the policy gradient alone (no BC, no
+    KL) on the alignment reward: after 40 steps the head's alignment on 32 fixed training scenes x 8
+    fixed x_T, sampled as it is evaluated (eta 0), is up by at least 0.03. Measured on the demo's
+    scenes: +0.117, +0.031, +0.117 (0.586 -> 0.703, 0.617, 0.703); the training sampler's alignment
+    on the same chains went 0.684 -> 0.648, 0.637, 0.703 (its step noise stays in the outputs)."""
+    from laviplan.models.diffusion_inputs import scene_advice
+    from laviplan.train.diffusion import SceneRewarder
+    from laviplan.train.diffusion_config import RewardWeights
+
+    ref_dir, scenes, train = converged_bev_reference
+    cfg = DiffusionRFTConfig.model_validate(
+        {"name": "pg", "seed": seed, "output_dir": str(tmp_path / "pg"), "data": {"scenes": "unused"},
+         "init_from": str(ref_dir), "reward": {"align": 1.0, "safe": 0.0, "smooth": 0.0},
+         "train": {"steps": 40, "kl_coef": 0.0, "bc_coef": 0.0, "save_every": 1000, "track_every": 40}})
+    rewarder = SceneRewarder(scenes, [scene_advice(s) for s in scenes], RewardWeights(align=1.0, safe=0.0, smooth=0.0))
+    res = diffusion_grpo(cfg, train, rewarder, tmp_path / "pg")
+    assert res["track_eta0/align"] >= res["track_eta0_initial/align"] + 0.03, res

@@ -221,7 +221,7 @@ def _fmt_ci(d: dict[str, Any], scale: float = 1.0) -> str:
 
 
 def _trend_table(trends: dict[str, dict[str, Any]]) -> str:
-    rows = ("| Arm | reward: training sampler, x1e-3 / step [95 % CI] | eta 0, x1e-3 / step | first -> last tracked "
+    rows = ("| Arm | reward: training sampler, x1e-3 / step [95 % CI] | eta 0, x1e-3 / step | tracked at step 0 -> last "
             "| epsilon error / reference's |\n|---|---|---|---|---|\n")
     for arm, tr in trends.items():
         a, b = tr["track/reward"], tr["track_eta0/reward"]

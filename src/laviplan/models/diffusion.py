@@ -13,9 +13,9 @@ What it is
   tokens, cross-attention to the scene tokens, MLP). With ``advice_in_adaln`` the advice, command
   and ego embeddings are also added to the adaLN vector. It predicts epsilon.
 - **Schedule**: DDPM (cosine or linear betas) for training; DDIM with ``T`` steps (default 10)
-  for sampling, trailing-spaced below ``start * N`` (default 0.9: the first step is t = 899 of
-  1000, not t = 999, where alpha_bar is 2e-9 and the predicted x0 is clamped in nearly every
-  element). With ``eta > 0`` each step is a Gaussian policy step
+  for sampling, spaced below ``start * N`` (default 0.9, trailing: the first step is t = 899 of
+  1000, not t = 999, where alpha_bar is 2e-9 and the predicted x0 is clamped in 99.8 % of the
+  elements of a trained head; at t = 899 in 0.1 %). ``spacing="leading"`` ends the grid at t = 0. With ``eta > 0`` each step is a Gaussian policy step
   ``x_{t-1} ~ N(mu_theta(x_t, t, c), sigma_t^2 I)``; :meth:`DiffusionPlanner.sample` then returns
   the whole chain and each step's log-prob. The log-prob and the KL are those of the distribution
   actually sampled: one sigma per step, ``max(eta * sigma_DDIM, sigma_min)``, serves both (an
