@@ -144,7 +144,7 @@ def test_demo_planner_stage_and_honest_reuse(tmp_path, capsys):
     joint = summary["joint"]
     assert set(joint) == {"none", "expert"}  # no advisor of this scene set: its row is left out, not faked
     for advice in joint:
-        assert set(joint[advice]) == {"reference", "reference_same_steps", "rft"}
+        assert set(joint[advice]) == {"reference", "reference_same_steps", "rft", "rft_pdms"}
         for cell in joint[advice].values():
             assert set(cell) == {"nc", "dac", "ttc", "ep", "c", "pdms", "collision_rate", "alignment"}
     assert joint["none"]["rft"]["alignment"] is None and joint["expert"]["rft"]["alignment"] is not None
