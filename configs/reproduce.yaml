@@ -1,17 +1,20 @@
 # laviplan reproduce --config configs/reproduce.yaml   (make reproduce)
-# The three claims, 3 seeds, at least 300 test scenes per system, on 2 CPU cores (2 jobs of one
-# torch thread each). Seeds vary model init, data order and sampling; the datasets (data_seed) and
-# so the SFT / RFT / test membership are the same for every seed.
-seeds: [0, 1, 2]
-data_seed: 0
+# The claims, 5 seeds, 300 test scenes per system, on 2 CPU cores (2 jobs of one torch thread each).
+# Seeds vary model init, data order and sampling; the datasets and the RFT set (data_seed), and so
+# the SFT / RFT / test / dev membership, are the same for every seed. Each claim's 95 % interval is
+# about the training procedure: a crossed seed x scene t interval (seed variance and the shared
+# test scenes); the gate runs on development scenes, disjoint from training and test.
+seeds: [0, 1, 2, 3, 4]
+data_seed: 0              # datasets and the 6:4 RFT set's draw
 jobs: 2
 n_boot: 10000
-bev_scenes: 3000          # synth-bev: 10 % test scenes -> 300 test scenes
+bev_scenes: 3000          # synth-bev: 10 % test scenes (300, the claims), 10 % val (300, the gate)
 bev_image_size: 112
 laviplan:
-  scenes: 2000            # synth-road: 400 val scenes (the test file); 1,600 train split 80/20 by id hash
+  scenes: 2000            # synth-road: 400 val scenes (300 test + 100 dev); 1,600 train split 80/20 by id hash
   test_scenes: 300
-  sample_prompts: 24      # val scenes after the first 300: does the SFT policy sample a better answer?
+  dev_scenes: 100         # the gate's scenes: the val file's scenes after the test scenes
+  sample_prompts: 24      # dev scenes: does the SFT policy sample a better answer?
   setup:                  # overrides of the demo's miniature (laviplan.demo.laviplan.SETUP)
     sft_epochs: 6         # SFT pool of about 1,280 rows at batch 8
     rft_steps: 40
@@ -19,16 +22,24 @@ laviplan:
     num_generations: 4
 advisor:
   sample_prompts: 32      # test prompts: does the SIP policy ever sample the expert's primitive?
+  dev_scenes: 300         # the gate's scenes: synth-bev's val split
   setup:                  # overrides of laviplan.demo.advice.SETUP
     sip_epochs: 1
     sip_max_steps: 120    # batch 16: 1,920 rows of the SIP pool's QA and decision rows
     dag_steps: 24
     dag_prompts_per_step: 2
     num_generations: 8
+    sip_same_steps: true  # the equal-budget control: SIP + 24 steps x 2 DAG-pool decision rows
 planner:
   pretrain_steps: 600
   rft_steps: 100
 gate:
-  probe_rows: 64
+  probe_rows: 64          # dev rows of the own-completion image probe
   roll: 7
+  min_gap: 0.01           # nats/token: the own-completion NLL gap's 95 % lower bound must exceed it
   support: 0.05
+  min_recall: 0.10
+primary:                  # one primary claim per system, named before any run; Holm adjusts the family
+  laviplan: laviplan.ade_hard
+  advisor: advisor.bar_vs_sip_same_steps
+  planner: planner.rft_vs_same_steps

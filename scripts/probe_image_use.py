@@ -5,8 +5,9 @@ images of other samples (rolled by --roll), split into the <think> and <answer> 
     python scripts/probe_image_use.py --model outputs/sft/<run>/final \
         --data data/synth_road/annotations/trajectories_val_equidistant.json --images-root data/synth_road
 
-A model that reads the image has a clearly lower answer NLL with the true images (the gap's 95 %
-interval lies above 0). `laviplan reproduce` runs the same probe as part of its gate.
+This script scores the dataset's true completions: their reasoning already names the manoeuvre,
+so the answer part can hide image use that the reasoning carries. `laviplan reproduce` runs the
+same probe on the model's own greedy completions, whole, as its gate's first criterion.
 """
 
 from __future__ import annotations

@@ -12,8 +12,9 @@ from typer.testing import CliRunner
 from laviplan.config import ConfigError, load_config
 from laviplan.eval.image_use import summarise_gap
 from laviplan.metrics.bootstrap import paired_bootstrap
+from laviplan.metrics.inference import binomial_lower_bound, holm_adjust
 from laviplan.reproduce.config import ReproduceConfig
-from laviplan.reproduce.gate import class_stats, gate_verdict
+from laviplan.reproduce.gate import arm_verdict, class_stats, gate_verdict
 from laviplan.reproduce.report import build_claims, draw_system, format_markdown
 
 # --------------------------------------------------------------------------- paired bootstrap
@@ -57,8 +58,10 @@ def test_bootstrap_rejects_bad_input_and_empty():
 
 
 def test_summarise_gap_hand_computed():
+    g = summarise_gap([1.0, 1.0, 1.0, 2.0], [1.5, 1.5, 1.5, 2.6], n_boot=400)
+    assert g["gap"] == pytest.approx(0.525) and g["gap_ci95"][0] >= 0.5 and g["clearly_above_zero"]
     g = summarise_gap([1.0, 1.0, 1.0, 1.0], [1.5, 1.5, 1.5, 1.5], n_boot=100)
-    assert g["gap"] == 0.5 and g["gap_ci95"] == [0.5, 0.5] and g["clearly_above_zero"]
+    assert g["gap_ci95"] == [0.5, 0.5] and not g["clearly_above_zero"]  # zero width: no spread, no evidence
     g = summarise_gap([1.0, 1.0], [1.2, 0.8], n_boot=500)
     assert g["gap"] == pytest.approx(0.0) and not g["clearly_above_zero"]
 
@@ -66,19 +69,38 @@ def test_summarise_gap_hand_computed():
 # --------------------------------------------------------------------------- the gate
 
 
+def _image(gap: float, lo: float, hi: float) -> dict:
+    return {"completion": {"gap": gap, "gap_ci95": [lo, hi]}, "answer": {"gap": gap, "gap_ci95": [lo, hi]}}
+
+
 def test_class_stats_and_gate_hand_computed():
-    truth = ["keep"] * 6 + ["left"] * 3 + ["right"] * 1  # 10 scenes; 'right' has exactly 10 % support
-    always_keep = ["keep"] * 10
+    truth = ["keep"] * 60 + ["left"] * 30 + ["right"] * 10  # 100 dev scenes; 'right' has 10 % support
+    always_keep = ["keep"] * 100
     c = class_stats(always_keep, truth, support=0.05)
-    assert c["n_classes"] == 3 and c["n_distinct"] == 1 and c["accuracy"] == 0.6 and c["majority_share"] == 0.6
-    seeing = {"gap": 0.3, "gap_ci95": [0.2, 0.4], "clearly_above_zero": True}
-    v = gate_verdict(seeing, c)
-    assert not v["passed"] and len(v["failed"]) == 2  # too few classes, accuracy not above the majority
-    good = class_stats(["keep"] * 6 + ["left"] * 2 + ["right"] * 2, truth, support=0.05)
-    assert good["accuracy"] == 0.9 and gate_verdict(seeing, good)["passed"]
-    blind = {"gap": 0.001, "gap_ci95": [-0.01, 0.012], "clearly_above_zero": False}
-    v = gate_verdict(blind, good)
-    assert not v["passed"] and "not clearly above 0" in v["failed"][0]
+    assert c["n_classes"] == 3 and c["recall"] == {"keep": 1.0, "left": 0.0, "right": 0.0}
+    assert c["accuracy"] == 0.6 and c["majority_share"] == 0.6
+    seeing = _image(0.3, 0.2, 0.4)
+    v = gate_verdict(seeing, c, min_gap=0.01)
+    assert not v["passed"] and len(v["failed"]) == 2  # left / right never recalled; accuracy = majority
+    assert "left (0.000), right (0.000)" in v["failed"][0]
+    # 60 + 25 + 1 right of 100: 'right' recalled on 1 of 10 scenes (10 %), accuracy 0.86, lower bound above 0.6
+    good = class_stats(["keep"] * 60 + ["left"] * 25 + ["keep"] * 5 + ["right"] + ["keep"] * 9, truth, support=0.05)
+    assert good["recall"]["right"] == 0.1 and good["accuracy"] == 0.86
+    assert good["accuracy_lower95"] == pytest.approx(binomial_lower_bound(86, 100), abs=1e-4)
+    assert gate_verdict(seeing, good, min_gap=0.01)["passed"]
+    # the issue's blind model: 298 'keep' of 300 and one left, one right right
+    blind_truth = ["keep"] * 147 + ["left"] * 80 + ["right"] * 73
+    answers = ["keep"] * 147 + ["left"] + ["keep"] * 79 + ["right"] + ["keep"] * 72
+    v = arm_verdict(class_stats(answers, blind_truth, 0.05))
+    assert not v["passed"] and len(v["failed"]) == 2
+    # criterion 1 needs the lower bound above the minimum effect, not merely above 0
+    noise = _image(0.0004, 0.0001, 0.0007)
+    v = gate_verdict(noise, good, min_gap=0.01)
+    assert not v["passed"] and "minimum effect 0.01" in v["failed"][0]
+    assert gate_verdict(_image(0.05, 0.02, 0.08), good, min_gap=0.01)["passed"]
+    # 160 of 300 right (0.533) against a majority of 0.49: the one-sided lower bound is 0.484
+    lucky = class_stats(["a"] * 147 + ["b"] * 13 + ["a"] * 140, ["a"] * 147 + ["b"] * 80 + ["c"] * 73, 0.05)
+    assert (lucky["accuracy"], lucky["majority_share"], lucky["accuracy_lower95"]) == (0.5333, 0.49, 0.4842)
     # support threshold: with 20 % required, 'right' (10 %) is not a class
     assert class_stats(always_keep, truth, support=0.2)["n_classes"] == 2
 
@@ -86,59 +108,129 @@ def test_class_stats_and_gate_hand_computed():
 # --------------------------------------------------------------------------- claims
 
 
-def _lav(seed_rows, passed=True):
-    gate = {"passed": passed, "failed": [] if passed else ["blind"],
-            "image_use": {"gap": 0.1, "gap_ci95": [0.05, 0.15]},
-            "classes": {"n_distinct": 3, "n_classes": 3, "accuracy": 0.7, "majority_share": 0.5}}
-    return {"scenes": seed_rows, "gate": gate}
+def _gate(passed=True, arms=None):
+    arms = arms or {}
+    cls = {"accuracy": 0.7, "accuracy_lower95": 0.62, "majority_share": 0.5, "recall": {"keep": 0.8}, "n_distinct": 3,
+           "n": 100}
+    return {"passed": passed, "failed": [] if passed else ["blind"], "min_gap": 0.01,
+            "image_use": _image(0.1, 0.05, 0.15), "classes": cls,
+            "arms": {arm: {"passed": ok, "failed": [] if ok else ["recall below 10% for supported class(es) left (0.000)"],
+                           "classes": cls} for arm, ok in arms.items()}}
 
 
-def _rows(values, subset="easy"):
-    return [{"id": f"s{i}", "subset": subset, "ade_pct": v, "fde_pct": None if v is None else 2 * v}
+def _rows(values, subset="easy", shift=0.0):
+    """LaViPlan rows: ``None`` = unparsed (the penalised value is then the straight path's 20.0)."""
+    return [{"id": f"s{i}", "subset": subset, "parsed": v is not None,
+             "ade_pct": None if v is None else v + shift, "fde_pct": None if v is None else 2 * (v + shift),
+             "ade_pct_penalised": 20.0 if v is None else v + shift, "fde_pct_penalised": 40.0 if v is None else 2 * (v + shift)}
             for i, v in enumerate(values)]
 
 
-def test_claims_pair_only_common_ground_and_respect_the_gate():
-    same = _rows([4.0, 4.0, None, 6.0]) + [{"id": "h0", "subset": "hard", "ade_pct": 9.0, "fde_pct": 18.0}]
-    rft = _rows([3.0, None, 1.0, 5.0]) + [{"id": "h0", "subset": "hard", "ade_pct": 8.0, "fde_pct": 16.0}]
-    seed0 = _lav({"sft": same, "sft_same_samples": same, "rft": rft})
-    seed1 = _lav({"sft": same, "sft_same_samples": same, "rft": _rows([10.0, 10.0, 10.0, 10.0])}, passed=False)
-    claims = build_claims({"laviplan": {0: seed0, 1: seed1}}, n_boot=200)
+def _lav_seed(base, rft, passed=True, rft_gate=True):
+    return {"scenes": {"sft": base, "sft_same_samples": base, "rft": rft},
+            "gate": _gate(passed, {"sft": True, "sft_same_samples": True, "rft": rft_gate})}
+
+
+def test_claims_on_common_ground_penalised_and_the_gate():
+    rng = np.random.default_rng(0)
+    base = list(5 + rng.normal(size=40))
+    better = [v - 1 + 0.1 * rng.normal() for v in base]
+    parsed_less = [None if i < 3 else v for i, v in enumerate(better)]  # 3 unparsed: straight path costs 20
+    results = {"laviplan": {
+        0: _lav_seed(_rows(base), _rows(better)),
+        1: _lav_seed(_rows(base), _rows(parsed_less)),
+        2: _lav_seed(_rows(base), _rows(better, shift=0.05)),
+        3: _lav_seed(_rows(base), _rows([10.0] * 40), passed=False),    # gate failed: left out
+        4: {"scenes": {"sft": _rows(base), "sft_same_samples": _rows(base), "rft": _rows(better)}},  # no gate record
+    }}
+    claims, skipped = build_claims(results, n_boot=200)
     easy = claims["laviplan.ade_easy"]
-    # seed 0, easy, both parsed: s0 (4 -> 3) and s3 (6 -> 5); seed 1 failed its gate
-    assert easy["n"] == 2 and easy["a"] == 5.0 and easy["b"] == 4.0 and easy["diff"] == -1.0
-    assert easy["seeds"] == [0] and easy["gate_failed_seeds"] == [1] and easy["holds"]
-    every = easy["all_seeds"]  # seed 1 adds s0, s1, s3 (4 -> 10, 4 -> 10, 6 -> 10)
-    assert every["n"] == 5 and every["diff"] == pytest.approx((-1 - 1 + 6 + 6 + 4) / 5) and not every["holds"]
-    assert claims["laviplan.fde_hard"]["diff"] == -2.0 and claims["laviplan.fde_hard"]["n"] == 1
-    assert "advisor.bar_vs_sip" not in claims  # no advisor results: no advisor claim
+    # common ground: the 37 scenes every used seed parsed, in seeds 0, 1, 2
+    assert easy["seeds"] == [0, 1, 2] and easy["n_scenes"] == 37 and easy["n"] == 111
+    assert easy["pairs_per_seed"] == {"0": 40, "1": 37, "2": 40}
+    assert easy["gate_failed_seeds"] == {"3": "blind", "4": "no gate record"}
+    assert easy["ci95"][1] < 0 and easy["per_seed"]["1"]["diff"] < 0
+    # penalised: every scene; seed 1's three unparsed answers cost 20 - base each
+    pen = easy["penalised"]
+    assert pen["n"] == 120 and pen["per_seed"]["1"]["diff"] == pytest.approx(
+        np.mean([20.0 - b if i < 3 else v - b for i, (v, b) in enumerate(zip(better, base))]), abs=1e-4)
+    assert pen["per_seed"]["1"]["diff"] > 0 and not pen["holds"] and not easy["holds"]
+    assert "penalised (unparsed = straight path)" in easy["holds_reason"]
+    assert "gate failed in seed(s) 3, 4 (left out)" in easy["holds_reason"]
+    assert easy["all_seeds"]["seeds"] == [0, 1, 2, 3, 4]
+    assert "laviplan.ade_hard" in claims and claims["laviplan.ade_hard"]["n"] == 0  # no hard scene
+    assert claims["laviplan.ade_hard"]["primary"] and not easy["primary"]
+    assert skipped == {} and "advisor.bar_vs_sip" not in claims  # no advisor results: no advisor claim
+    # every seed parses: the claim holds; then the method arm failing the dev gate blocks it
+    ok = {s: _lav_seed(_rows(base), _rows(better, shift=0.01 * s)) for s in range(3)}
+    claims, _ = build_claims({"laviplan": ok}, n_boot=200)
+    assert claims["laviplan.ade_easy"]["holds"], claims["laviplan.ade_easy"]["holds_reason"]
+    ok[1] = _lav_seed(_rows(base), _rows(better, shift=0.01), rft_gate=False)
+    claims, _ = build_claims({"laviplan": ok}, n_boot=200)
+    c = claims["laviplan.ade_easy"]
+    assert not c["holds"] and "seed 1: the method arm rft fails the dev gate" in c["holds_reason"]
+    assert c["arm_gate"]["rft"]["1"]["passed"] is False and c["arm_gate"]["sft_same_samples"]["1"]["passed"]
+    # Holm over the family of claims computed, beside each raw p
+    ps = {k: v["p"] for k, v in claims.items()}
+    assert {k: v["p_holm"] for k, v in claims.items()} == holm_adjust(ps)
 
 
-def test_report_markdown_and_png(tmp_path):
-    match = lambda xs: [{"id": f"t{i}", "match": float(x)} for i, x in enumerate(xs)]  # noqa: E731
-    gate = {"passed": True, "failed": [], "image_use": {"gap": 0.2, "gap_ci95": [0.1, 0.3]},
-            "classes": {"n_distinct": 4, "n_classes": 4, "accuracy": 0.6, "majority_share": 0.3}}
-    adv = {s: {"scenes": {"sip": match([0, 0, 1, 0]), "dag_regex": match([0, 1, 1, 0]), "dag_bar": match([1, 1, 1, 0])},
-               "gate": gate} for s in (0, 1)}
-    claims = build_claims({"advisor": adv}, n_boot=500)
-    assert claims["advisor.bar_vs_sip"]["diff"] == 0.5 and claims["advisor.bar_vs_sip"]["n"] == 8
+def _match(xs):
+    return [{"id": f"t{i}", "match": float(x)} for i, x in enumerate(xs)]
+
+
+def test_advisor_and_planner_claims_report_and_png(tmp_path):
+    rng = np.random.default_rng(3)
+    n = 60
+
+    def adv_seed(s):
+        sip = (rng.random(n) < 0.3).astype(float)
+        bar = np.maximum(sip, (rng.random(n) < 0.4)).astype(float)
+        return {"scenes": {"sip": _match(sip), "sip_same_steps": _match(sip), "dag_regex": _match(sip),
+                           "dag_bar": _match(bar)},
+                "gate": _gate(s != 1, {"sip": True, "sip_same_steps": True, "dag_regex": True, "dag_bar": True})}
+
+    adv = {s: adv_seed(s) for s in range(3)}
+    plan = {s: {"scenes": {arm: [{"id": f"t{i}", "pdms": 0.5 + 0.01 * i + (0.002 if arm == "rft" else 0.0)}
+                                 for i in range(n)] for arm in ("reference", "reference_same_steps", "rft")},
+                "gate": None} for s in range(3)}
+    claims, skipped = build_claims({"advisor": adv, "planner": plan}, n_boot=300)
+    bar = claims["advisor.bar_vs_sip_same_steps"]
+    assert bar["primary"] and bar["seeds"] == [0, 2] and bar["gate_failed_seeds"] == {"1": "blind"}
+    assert bar["discordant"]["worse"] == 0 and bar["discordant"]["better"] == sum(
+        bar["discordant"]["per_seed"][s]["better"] for s in ("0", "2"))
+    assert claims["advisor.bar_vs_sip"]["diff"] == bar["diff"]  # the same arms' values here
+    rft = claims["planner.rft_vs_same_steps"]
+    assert rft["diff"] == pytest.approx(0.002) and rft["advisor_gate"] == {"0": "passed", "1": "blind", "2": "passed"}
+    assert rft["ci95"] == [0.002, 0.002] and not rft["holds"] and "zero-width" in rft["holds_reason"]
+    assert skipped == {"planner.rft_pdms_vs_same_steps": "no planner result has the arm(s) rft_pdms"}
     from laviplan.reproduce.report import build_context
 
-    context = build_context({"advisor": adv}, n_boot=500)
-    assert context["advisor.regex_vs_sip"]["diff"] == 0.25 and context["advisor.regex_vs_sip"]["n"] == 8
-    diag = {"dag": {"dag_bar": {"reward_group_std_mean": 0.4, "frac_reward_zero_std_mean": 0.1, "kl_mean": 0.05}},
-            "distinct_answers": {"sip": 4, "dag_regex": 3, "dag_bar": 2},
-            "sip_sampling": {"greedy_accuracy": 0.25, "pass_at_g": 0.75, "greedy_wrong_but_sampled_right": 0.5}}
-    report = {"seeds": [0, 1], "n_boot": 500, "claims": claims, "context": context,
-              "gate": {"advisor": {"0": gate, "1": gate}}, "diagnostics": {"advisor": {"0": diag}}}
+    context = build_context({"advisor": adv}, n_boot=300)
+    assert context["advisor.same_steps_vs_sip"]["diff"] == 0.0
+    report = {"seeds": [0, 1, 2], "n_boot": 300, "claims": claims, "skipped": skipped, "context": context,
+              "gate": {"advisor": {str(s): adv[s]["gate"] for s in adv}}, "diagnostics": {}}
     text = format_markdown(report)
-    assert "| Advisor: DAG-BAR vs SIP, all-match | higher | 25.0 | 75.0 | 50.0 |" in text
-    assert "| Advisor: DAG-regex vs SIP, all-match | higher | 25.0 | 50.0 | 25.0 |" in text
-    assert "| 0 | 0.400 / - | 0.100 / - | 0.0500 / - | 4 / 3 / 2 | 0.250 / 0.750 | 0.500 |" in text
-    assert "| advisor | 1 | 0.2000 | [0.1000, 0.3000] | - |" in text
+    row = next(line for line in text.splitlines() if line.startswith("| Advisor: DAG-BAR vs SIP + the same"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[0].endswith(" *") and cells[1] == "higher"
+    assert cells[8] == "-" and float(cells[7]) == pytest.approx(100 * bar["per_seed"]["0"]["diff"], abs=0.01)
+    assert "| n | p | p Holm | holds |" in text and "n: scene x seed pairs" in text
+    assert "- planner.rft_vs_same_steps: zero-width interval" in text
+    assert "- planner.rft_pdms_vs_same_steps: not computed (no planner result has the arm(s) rft_pdms)" in text
+    assert "advisor gate: 0 passed, 1 failed, 2 passed" in text
+    assert "| advisor | 0 | 100 | 0.1 | [0.05, 0.15] | 0.01 |" in text
     png = draw_system(report, "advisor", tmp_path / "advisor.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert draw_system(report, "planner", tmp_path / "planner.png") is None
+    assert draw_system(report, "planner", tmp_path / "planner.png").is_file()
+    assert draw_system(report, "laviplan", tmp_path / "laviplan.png") is None
+
+
+def test_markdown_bounds_never_round_to_zero():
+    from laviplan.reproduce.report import _num
+
+    assert _num(0.000123) == "0.000123" and _num(-4.56789e-05) == "-4.568e-05" and _num(0.0) == "0"
+    assert _num(0.00104, pct=True) == "0.104" and _num(None) == "-"
 
 
 # --------------------------------------------------------------------------- config and CLI
@@ -154,8 +246,10 @@ def test_config_errors_name_the_key(tmp_path):
     with pytest.raises(ConfigError, match="distinct"):
         load_config(ReproduceConfig, None, ["seeds=[1,1]"])
     shipped = load_config(ReproduceConfig, Path(__file__).resolve().parents[1] / "configs" / "reproduce.yaml")
-    assert shipped.seeds == [0, 1, 2] and shipped.laviplan.test_scenes >= 300 and shipped.bev_scenes // 10 >= 300
+    assert shipped.seeds == [0, 1, 2, 3, 4] and shipped.laviplan.test_scenes >= 300 and shipped.bev_scenes // 10 >= 300
     assert shipped == ReproduceConfig()  # the defaults are the shipped protocol
+    with pytest.raises(ConfigError, match="primary"):
+        load_config(ReproduceConfig, None, ["primary.advisor=laviplan.ade_easy"])
 
 
 def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):
@@ -172,28 +266,33 @@ def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):
 
 QUICK = [
     "systems=[laviplan]", "seeds=[0]", "jobs=1", "n_boot=200",
-    "laviplan.scenes=60", "laviplan.test_scenes=12", "laviplan.sample_prompts=0",
+    "laviplan.scenes=90", "laviplan.test_scenes=8", "laviplan.dev_scenes=10", "laviplan.sample_prompts=0",
     "laviplan.setup={sft_epochs: 1, rft_steps: 2, num_generations: 2, max_completion_length: 48}",
     "gate.probe_rows=10", "gate.roll=3",
 ]
 
 
 def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path):
-    """One LaViPlan seed at seconds-size: the job trains, scores every test scene per arm, measures
-    the gate, and a second call reuses the stamped result instead of training again."""
+    """One LaViPlan seed at seconds-size: the job trains, scores every test scene per arm (also
+    penalised), measures the gate on the dev scenes, and a second call reuses the stamped result
+    instead of training again."""
     from laviplan.reproduce.runner import run_reproduce
 
     cfg = load_config(ReproduceConfig, None, QUICK)
     report = run_reproduce(cfg, tmp_path)
     result = json.loads((tmp_path / "laviplan" / "seed0" / "result.json").read_text())
     assert set(result["scenes"]) == {"sft", "sft_same_samples", "rft"}
-    assert all(len(rows) == 12 for rows in result["scenes"].values())
+    assert all(len(rows) == 8 for rows in result["scenes"].values())
+    assert all(r["ade_pct_penalised"] is not None for rows in result["scenes"].values() for r in rows)
     assert result["arms"]["equal"] and result["diagnostics"]["steps"] == 2
-    g = result["gate"]["image_use"]
+    g = result["gate"]["image_use"]["completion"]
     assert g["n"] == 10 and np.isfinite(g["nll_true"]) and np.isfinite(g["nll_shuffled"])
+    assert result["gate"]["dev_scenes"] == 10 and set(result["gate"]["arms"]) == {"sft", "sft_same_samples", "rft"}
+    assert 0 <= result["gate"]["image_use"]["answer_change_rate"] <= 1
+    assert result["setup"]["rft_set_seed"] == 0  # the data seed draws the RFT set
     assert set(report["claims"]) == {"laviplan.ade_easy", "laviplan.ade_hard", "laviplan.fde_easy", "laviplan.fde_hard"}
     saved = json.loads((tmp_path / "reproduce.json").read_text())
-    assert saved["claims"].keys() == report["claims"].keys() and saved["test_scenes"]["laviplan"]["0"] == 12
+    assert saved["claims"].keys() == report["claims"].keys() and saved["test_scenes"]["laviplan"]["0"] == 8
     assert (tmp_path / "reproduce.md").is_file() and (tmp_path / "reproduce_laviplan.png").is_file()
     mtime = (tmp_path / "laviplan" / "seed0" / "result.json").stat().st_mtime
     run_reproduce(cfg, tmp_path)
@@ -213,17 +312,22 @@ def test_reproduce_all_systems_two_seeds(tmp_path):
 
     cfg = load_config(ReproduceConfig, None, [
         "seeds=[0,1]", "jobs=2", "n_boot=200", "bev_scenes=140", "bev_image_size=56",
-        "laviplan.scenes=60", "laviplan.test_scenes=12", "laviplan.sample_prompts=2",
+        "laviplan.scenes=90", "laviplan.test_scenes=8", "laviplan.dev_scenes=10", "laviplan.sample_prompts=2",
         "laviplan.setup={sft_epochs: 1, rft_steps: 2, num_generations: 2, max_completion_length: 48}",
-        "advisor.sample_prompts=4", "advisor.setup={sip_epochs: 1, dag_steps: 2, num_generations: 4}",
+        "advisor.sample_prompts=4",
+        "advisor.setup={sip_epochs: 1, dag_steps: 2, num_generations: 4, sip_same_steps: true}",
         "planner.pretrain_steps=20", "planner.rft_steps=3", "gate.probe_rows=10", "gate.roll=3",
     ])
     report = run_reproduce(cfg, tmp_path)
     assert not report["failed"]
     from laviplan.reproduce.report import CLAIMS
 
-    assert set(report["claims"]) == set(CLAIMS)
+    assert set(report["claims"]) == set(CLAIMS) - {"planner.rft_pdms_vs_same_steps"}
+    assert set(report["skipped"]) == {"planner.rft_pdms_vs_same_steps"}
     assert set(report["gate"]) == {"laviplan", "advisor"} and set(report["gate"]["advisor"]) == {"0", "1"}
+    assert set(report["gate"]["advisor"]["0"]["arms"]) == {"sip", "sip_same_steps", "dag_regex", "dag_bar"}
+    assert report["arms"]["advisor"]["0"]["equal"] and report["arms"]["advisor"]["0"]["sip_same_steps"]["steps"] == 2
+    assert report["seconds"]["jobs"].keys() >= {"data/synth_road", "data/synth_bev"}
     assert report["claims"]["planner.rft_vs_same_steps"]["n"] == 2 * report["test_scenes"]["planner"]["0"]
     for system in ("laviplan", "advisor", "planner"):
         assert (tmp_path / f"reproduce_{system}.png").is_file()

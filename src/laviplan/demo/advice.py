@@ -37,6 +37,7 @@ SETUP: dict[str, Any] = {
     "beta": 0.04,
     "temperature": 1.0,
     "eval_split": "test",
+    "sip_same_steps": False,  # also train the equal-budget control of DAG (see _train_same_steps)
 }
 
 
@@ -67,6 +68,39 @@ def _train_sip(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup:
         *([f"train.max_steps={setup['sip_max_steps']}"] if setup.get("sip_max_steps") else []),
     ])
     return run_sft(cfg) / "final"
+
+
+def _train_same_steps(sip: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
+    """The equal-budget control of DAG: the SIP model trained on, instead of GRPO, the *decision
+    rows* of the DAG pool (the template rationale and the expert primitive of the DAG prompts) for
+    the same optimiser steps, ``dag_prompts_per_step`` rows per step at DAG's lr (constant)."""
+    from laviplan.config import load_config
+    from laviplan.train.sft import run_sft
+    from laviplan.train.sft_config import SFTRunConfig
+
+    cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
+        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={sip}", f"data.annotations={scenes}",
+        f"data.options.qa={qa}", "data.options.scene_split=dag", "data.options.qa_rows=false",
+        "train.epochs=1", f"train.max_steps={setup['dag_steps']}",
+        f"train.per_device_batch_size={setup['dag_prompts_per_step']}", f"train.lr={setup['dag_lr']}",
+        "train.lr_scheduler=constant", "train.warmup_ratio=0.0", "train.save_steps=100000", "train.logging_steps=1",
+    ])
+    return run_sft(cfg) / "final"
+
+
+def _budgets(root: Path, setup: dict[str, Any]) -> dict[str, Any]:
+    """Measured steps and DAG-pool samples seen of DAG-BAR and of its same-steps control."""
+    dag_steps = _diagnostics(root / "dag_bar")["steps"]
+    p = setup["dag_prompts_per_step"]
+    arms: dict[str, Any] = {"dag_bar": {"steps": dag_steps, "prompts_per_step": p, "samples_seen": dag_steps * p,
+                                        "completions": dag_steps * p * setup["num_generations"]}}
+    if (root / "sip_same_steps" / "metrics.json").is_file():
+        steps = int(json.loads((root / "sip_same_steps" / "metrics.json").read_text())["train/steps"])
+        arms["sip_same_steps"] = {"steps": steps, "batch": p, "samples_seen": steps * p}
+        arms["equal"] = steps == dag_steps
+        if not arms["equal"]:
+            log.warning("the compared arms differ: %s", arms)
+    return arms
 
 
 def _train_dag(config: str, model: Path, scenes: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
@@ -146,6 +180,10 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     qa = root / "qa_template.jsonl"
     sip_scenes = select_scenes(read_scenes(scenes), "sip")  # SIP's pool; DAG prompts come from the other one
     label_scenes(sip_scenes, TeacherConfig(kind="template"), qa, lambda s: None, ego_status_text, template_qa=template_qa)
+    if setup.get("sip_same_steps"):  # the control's decision rows: the template teacher on the DAG pool
+        qa_dag = root / "qa_template_dag.jsonl"
+        label_scenes(select_scenes(read_scenes(scenes), "dag"), TeacherConfig(kind="template"), qa_dag, lambda s: None,
+                     ego_status_text, template_qa=template_qa)
 
     tiny = root / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed, **setup.get("model", {})), tiny)
@@ -157,13 +195,21 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
         final = _train_dag(config, sip, scenes, root / key, seed, setup)
         results[key] = _evaluate(final, scenes, root, key, setup)
         diagnostics[key] = _diagnostics(root / key)
+    models = {"sip": str(sip), "dag_regex": str(root / "dag_regex" / "final"), "dag_bar": str(root / "dag_bar" / "final")}
+    if setup.get("sip_same_steps"):
+        same = _train_same_steps(sip, scenes, qa_dag, root / "sip_same_steps", seed, setup)
+        results["sip_same_steps"] = _evaluate(same, scenes, root, "sip_same_steps", setup)
+        models["sip_same_steps"] = str(same)
 
     table = [
         "| Method | all-match | direction | speed | parsed |",
         "|---|---|---|---|---|",
     ]
-    labels = {"sip": "SIP only", "dag_regex": "SIP + DAG (regex reward)", "dag_bar": "SIP + DAG (BAR)"}
+    labels = {"sip": "SIP only", "sip_same_steps": "SIP + DAG-pool decision rows, same steps (control)",
+              "dag_regex": "SIP + DAG (regex reward)", "dag_bar": "SIP + DAG (BAR)"}
     for key, label in labels.items():
+        if key not in results:
+            continue
         r = results[key]
         table.append(f"| {label} | {100 * r['all_match']:.1f}% | {100 * r['direction_acc']:.1f}% | "
                      f"{100 * r['speed_acc']:.1f}% | {100 * r['parse_rate']:.1f}% |")
@@ -171,13 +217,13 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     text = (f"Motion advisor on {n_test} held-out synth-bev scenes (greedy)\n\n" + "\n".join(table) + "\n\n"
             f"Every row is scored on the same {n_test} test scenes (an unparsed answer counts as wrong); both DAG "
             f"runs start from the SIP model with {setup['dag_steps']} GRPO steps of {setup['dag_prompts_per_step']} "
-            "prompts from the DAG pool, scenes SIP never trained on.\n")
+            "prompts from the DAG pool, scenes SIP never trained on"
+            + (f"; the control trains the SIP model on those scenes' decision rows for the same steps, "
+               f"{setup['dag_prompts_per_step']} rows per step" if "sip_same_steps" in results else "") + ".\n")
     (root / "table.md").write_text(text)
     print("\n" + text)
     result = {**results, "diagnostics": diagnostics, "setup": setup, "scenes": str(scenes),
-              "advisor_model": str(root / "dag_bar" / "final"),
-              "models": {"sip": str(sip), "dag_regex": str(root / "dag_regex" / "final"),
-                         "dag_bar": str(root / "dag_bar" / "final")}}
+              "advisor_model": str(root / "dag_bar" / "final"), "models": models, "arms": _budgets(root, setup)}
     (root / "result.json").write_text(json.dumps(result, indent=2))
     write_stamp(root, seed, sizes)
     return result

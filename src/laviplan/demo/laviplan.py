@@ -58,6 +58,7 @@ SETUP: dict[str, Any] = {
     "temperature": 1.0,
     "max_completion_length": 320,
     "eval_samples": 96,
+    "rft_set_seed": None,  # which RFT-pool rows fill the 6:4 RFT set; None: the run seed
 }
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
@@ -267,12 +268,14 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
 
     # 4. RFT on the RFT set (from the RFT pool: rft refuses SFT rows), and the SFT baseline on the same
     #    prompts for the same steps and samples (prompts_per_step rows per step)
+    #    (``rft_set_seed``, when set, draws the RFT set independently of the run seed)
     visits = s["rft_steps"] * s["rft_prompts_per_step"]
+    rft_set = seed if s.get("rft_set_seed") is None else int(s["rft_set_seed"])
     t = time.perf_counter()
-    rft = _rft(sft, _data_section(train_ann, val_ann, data, "rft", seed), work / "rft", seed, s)
+    rft = _rft(sft, _data_section(train_ann, val_ann, data, "rft", rft_set), work / "rft", seed, s)
     times["rft"] = time.perf_counter() - t
     t = time.perf_counter()
-    sft_more = _sft(sft, _data_section(train_ann, val_ann, data, "rft", seed), work / "sft_same_samples", seed,
+    sft_more = _sft(sft, _data_section(train_ann, val_ann, data, "rft", rft_set), work / "sft_same_samples", seed,
                     max_steps=s["rft_steps"], lr=s["rft_lr"], scheduler="constant",
                     batch_size=s["rft_prompts_per_step"])
     times["sft_same_samples"] = time.perf_counter() - t

@@ -136,12 +136,14 @@ def predict_roadwork(
     cfg: GenerationConfig | None = None,
     prompt: Any = None,
     progress: bool = True,
+    keep_text: bool = False,
 ) -> list[dict[str, Any]]:
     """Generate for ROADWork samples; one prediction line per sample, in original pixels.
 
     Returns ``{"id", "completion"}`` lines when the answer frame is the original image (the
     completion is scored as is), and ``{"id", "trajectory"}`` (converted back from the resized
-    frame) when it is not; an unparsable completion stays ``{"id", "completion"}``.
+    frame) when it is not; an unparsable completion stays ``{"id", "completion"}``. ``keep_text``
+    adds the generated text as ``"text"`` to every line.
     """
     import datasets
 
@@ -157,8 +159,8 @@ def predict_roadwork(
     for s, text in zip(samples, completions):
         pts = parse_trajectory(text) if prompt.answer_frame != "original" else None
         if pts is None:
-            lines.append({"id": s.id, "completion": text})
+            line: dict[str, Any] = {"id": s.id, "completion": text}
         else:
-            orig = from_answer_frame(pts, s.width, s.height, prompt)
-            lines.append({"id": s.id, "trajectory": orig.round(2).tolist()})
+            line = {"id": s.id, "trajectory": from_answer_frame(pts, s.width, s.height, prompt).round(2).tolist()}
+        lines.append({**line, "text": text} if keep_text else line)
     return lines

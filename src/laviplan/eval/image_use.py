@@ -1,12 +1,18 @@
-"""Does a trained VLM read its image? Teacher-forced answer NLL with true vs shuffled images.
+"""Does a trained VLM read its image? Teacher-forced completion NLL with true vs shuffled images.
 
 Each row (trl-style: ``prompt``, ``images``, ``completion``) is scored twice, teacher-forced: with
 its own images and with the images of the row ``roll`` places further on (another scene of the
-same set). The NLL is the mean per-token negative log-likelihood of the completion, split at the
-``<answer>`` tag into the reasoning part and the answer part (the answer includes the tag, the
-closing tag and EOS). A model whose answer depends on the image has a clearly lower answer NLL
-with the true images: ``gap = NLL(shuffled) - NLL(true)`` per row, with a bootstrap 95 % interval
-of its mean. The gap is ``clearly above 0`` when that whole interval is above 0.
+same set). The NLL is the mean per-token negative log-likelihood of the completion: of the whole
+completion, and split at the ``<answer>`` tag into the reasoning part and the answer part (the
+answer includes the tag, the closing tag and EOS). ``gap = NLL(shuffled) - NLL(true)`` per row,
+with a bootstrap 95 % interval of its mean; ``clearly_above_zero`` when that whole interval is
+above 0.
+
+Which completion is scored matters. With the dataset's true completion, the reasoning already
+names what the answer needs (the manoeuvre, the traffic ahead), so the answer part cannot show
+image use that the reasoning carries. The gate of ``laviplan reproduce`` therefore scores the
+model's *own* greedy completion for each image, whole: a model whose output does not depend on
+the image scores its own completion the same with any image (gap 0).
 
 >>> summarise_gap([0.5, 0.7, 0.6], [0.9, 1.2, 1.0], n_boot=200)["clearly_above_zero"]
 True
@@ -24,18 +30,19 @@ __all__ = ["completion_nll", "image_use", "summarise_gap"]
 
 
 def completion_nll(model, processor, rows: Sequence[dict[str, Any]], images: Sequence[list[Any]],
-                   batch_size: int = 8) -> tuple[list[float], list[float]]:
-    """Per row, the mean NLL of the completion's reasoning tokens and of its answer tokens.
+                   batch_size: int = 8) -> tuple[list[float], list[float], list[float]]:
+    """Per row, the mean NLL of the completion's reasoning tokens, of its answer tokens and of all
+    its tokens.
 
     ``images[i]`` replaces row ``i``'s own images (opened PIL images). The reasoning NLL is NaN for
-    a completion with nothing before ``<answer>``.
+    a completion with nothing before ``<answer>``, the answer NLL for one with nothing after it.
     """
     import torch
 
     from laviplan.eval.generate import prompt_texts
 
     tok = processor.tokenizer
-    think, answer = [], []
+    think, answer, whole = [], [], []
     for i in range(0, len(rows), batch_size):
         batch, ims = list(rows[i : i + batch_size]), list(images[i : i + batch_size])
         prompts, _ = prompt_texts([dict(r, images=im) for r, im in zip(batch, ims)], processor)
@@ -52,8 +59,9 @@ def completion_nll(model, processor, rows: Sequence[dict[str, Any]], images: Seq
             n_think = len(tok.encode(head, add_special_tokens=False)) if head else 0
             seq = nll[j, start - 1 : end - 1]
             think.append(seq[:n_think].mean().item() if n_think else float("nan"))
-            answer.append(seq[n_think:].mean().item())
-    return think, answer
+            answer.append(seq[n_think:].mean().item() if len(seq) > n_think else float("nan"))
+            whole.append(seq.mean().item())
+    return think, answer, whole
 
 
 def summarise_gap(true_nll: Sequence[float], shuffled_nll: Sequence[float], n_boot: int = 2000,
@@ -69,9 +77,10 @@ def summarise_gap(true_nll: Sequence[float], shuffled_nll: Sequence[float], n_bo
 
 
 def image_use(model_dir: str, rows: Sequence[dict[str, Any]], roll: int = 7, batch_size: int = 8) -> dict[str, Any]:
-    """:func:`summarise_gap` of the answer NLL of ``rows`` (image paths in ``images``) with their
-    own images against the images ``roll`` rows further on, for the model in ``model_dir``; also
-    the reasoning NLLs."""
+    """The NLL of ``rows``' completions (image paths in ``images``) with their own images against
+    the images ``roll`` rows further on, for the model in ``model_dir``:
+    ``{"completion": summarise_gap(whole completion), "answer": summarise_gap(answer part),
+    "think_nll_true", "think_nll_shuffled", "roll"}``."""
     from PIL import Image
 
     from laviplan.config import ConfigError
@@ -82,9 +91,15 @@ def image_use(model_dir: str, rows: Sequence[dict[str, Any]], roll: int = 7, bat
     model, processor = load_for_generation(model_dir, device="cpu")
     images = [[Image.open(p).convert("RGB") for p in r["images"]] for r in rows]
     rolled = images[roll:] + images[:roll]
-    t_think, t_answer = completion_nll(model, processor, rows, images, batch_size)
-    s_think, s_answer = completion_nll(model, processor, rows, rolled, batch_size)
-    out = summarise_gap(t_answer, s_answer)
+    t_think, t_answer, t_whole = completion_nll(model, processor, rows, images, batch_size)
+    s_think, s_answer, s_whole = completion_nll(model, processor, rows, rolled, batch_size)
+    def finite(true: list[float], shuffled: list[float]) -> tuple[list[float], list[float]]:
+        """Rows where both NLLs exist (a completion without ``<answer>`` has no answer part)."""
+        keep = [i for i, (x, y) in enumerate(zip(true, shuffled)) if np.isfinite(x) and np.isfinite(y)]
+        return [true[i] for i in keep], [shuffled[i] for i in keep]
+
+    out: dict[str, Any] = {"completion": summarise_gap(*finite(t_whole, s_whole)),
+                           "answer": summarise_gap(*finite(t_answer, s_answer))}
     out["think_nll_true"] = round(float(np.nanmean(t_think)), 4) if not np.all(np.isnan(t_think)) else None
     out["think_nll_shuffled"] = round(float(np.nanmean(s_think)), 4) if not np.all(np.isnan(s_think)) else None
     out["roll"] = roll

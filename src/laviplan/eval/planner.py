@@ -8,7 +8,8 @@ trajectory the PDM scorer judges (``laviplan eval navsim --planner DIR --advice 
   full ``<think>..</think><answer><Left, Acc></answer>`` completion). Unparseable advice becomes
   "no advice" (the head was pretrained with advice dropout for that) and is counted.
 - :func:`plan_scenes`: deterministic (eta = 0) DDIM trajectories of a head for scenes and advice.
-- :func:`score_planner`: PDMS means, the collision rate and the alignment with the advice.
+- :func:`score_planner` / :func:`score_planners`: PDMS means, the collision rate and the alignment
+  with the advice (several planners on the same scenes: each scene scored once for all of them).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ __all__ = [
     "load_advice",
     "plan_scenes",
     "score_planner",
+    "score_planners",
     "evaluate_planners",
     "format_rows",
     "ADVICE_TEXT_KEYS",
@@ -152,27 +154,47 @@ def plan_scenes(
     return np.concatenate(out, axis=0)
 
 
+def score_planners(scenes: Sequence[Any], trajectories: dict[str, np.ndarray],
+                   advice: Sequence[Any] | None = None) -> dict[str, dict[str, Any]]:
+    """:func:`score_planner` of several planners' ``(N, 8, 3)`` trajectories on the same scenes,
+    ``{label: {"metrics", "scenes"}}``. Each scene is scored once with every planner's candidate
+    (the scene's reference and agents are prepared once); each candidate's sub-scores depend on
+    itself and the scene only, so the numbers equal one call per planner."""
+    from laviplan.metrics.pdms import score_scene
+    from laviplan.rewards.diffusion import scene_alignment_reward
+
+    labels = list(trajectories)
+    for label, traj in trajectories.items():
+        if len(traj) != len(scenes):
+            raise ConfigError(f"planner {label!r}: {len(traj)} trajectories for {len(scenes)} scenes")
+    rows: dict[str, list[dict[str, Any]]] = {label: [] for label in labels}
+    for i, sc in enumerate(scenes):
+        cand = np.stack([trajectories[label][i] for label in labels])
+        s = score_scene(sc, cand)
+        aligned = (scene_alignment_reward(sc, cand, advice[i]) if advice is not None and advice[i] is not None
+                   else None)
+        for j, label in enumerate(labels):
+            row = {"token": str(sc.token), **{k: float(s[k][j]) for k in PDMS_KEYS}}
+            if aligned is not None:
+                row["aligned"] = float(aligned[j])
+            rows[label].append(row)
+    out = {}
+    for label, scored in rows.items():
+        means = {k: float(np.mean([r[k] for r in scored])) for k in PDMS_KEYS}
+        means["collision_rate"] = float(np.mean([r["nc"] < 1 for r in scored]))
+        aligned = [r["aligned"] for r in scored if "aligned" in r]
+        if aligned:
+            means["alignment"] = float(np.mean(aligned))
+        means["count"] = len(scored)
+        out[label] = {"metrics": means, "scenes": scored}
+    return out
+
+
 def score_planner(scenes: Sequence[Any], trajectories: np.ndarray, advice: Sequence[Any] | None = None) -> dict[str, Any]:
     """Means of ``nc, dac, ttc, ep, c, pdms``, ``collision_rate`` (share of scenes with an at-fault
     collision, NC < 1), ``alignment`` (share whose trajectory's primitive equals the advice, when
     given) and per-scene rows."""
-    from laviplan.metrics.pdms import score_scene
-    from laviplan.rewards.diffusion import scene_alignment_reward
-
-    rows = []
-    for i, sc in enumerate(scenes):
-        s = score_scene(sc, trajectories[i : i + 1])
-        row = {"token": str(sc.token), **{k: float(s[k][0]) for k in PDMS_KEYS}}
-        if advice is not None and advice[i] is not None:
-            row["aligned"] = float(scene_alignment_reward(sc, trajectories[i : i + 1], advice[i])[0])
-        rows.append(row)
-    means = {k: float(np.mean([r[k] for r in rows])) for k in PDMS_KEYS}
-    means["collision_rate"] = float(np.mean([r["nc"] < 1 for r in rows]))
-    aligned = [r["aligned"] for r in rows if "aligned" in r]
-    if aligned:
-        means["alignment"] = float(np.mean(aligned))
-    means["count"] = len(rows)
-    return {"metrics": means, "scenes": rows}
+    return score_planners(scenes, {"planner": trajectories}, advice)["planner"]
 
 
 def _planner_label(spec: str) -> tuple[str, str]:
@@ -207,23 +229,20 @@ def evaluate_planners(
     scenes = load_scenes(scenes_path, split=split, key="--scenes")
     if not scenes:
         raise ConfigError(f"--scenes: no scenes{f' with split {split!r}' if split else ''} in {scenes_path}")
-    actions, counts = None, {"unparseable": 0}
-    results: dict[str, dict[str, Any]] = {}
-    for spec in planners:
-        label, target = _planner_label(spec)
-        if target in PLANNERS:
-            traj = np.stack([baseline_trajectory(sc, target) for sc in scenes])
-        elif Path(target).is_dir():
-            if actions is None:
-                actions, counts = load_advice(advice, scenes, scenes_path=scenes_path)
-            traj = plan_scenes(target, scenes, actions, seed=seed)
-        else:
+    targets = dict(_planner_label(spec) for spec in planners)
+    for spec, target in zip(planners, targets.values()):
+        if target not in PLANNERS and not Path(target).is_dir():
             raise ConfigError(
                 f"--planner '{spec}': neither a built-in planner ({', '.join(PLANNERS)}) nor a diffusion head folder"
             )
-        if actions is None:  # baselines ignore the advice; alignment is measured against it
-            actions, counts = load_advice(advice, scenes, scenes_path=scenes_path)
-        scored = score_planner(scenes, traj, actions)
+    # baselines ignore the advice; alignment is measured against it
+    actions, counts = load_advice(advice, scenes, scenes_path=scenes_path)
+    trajs = {label: (np.stack([baseline_trajectory(sc, target) for sc in scenes]) if target in PLANNERS
+                     else plan_scenes(target, scenes, actions, seed=seed)) for label, target in targets.items()}
+    scored_all = score_planners(scenes, trajs, actions)
+    results: dict[str, dict[str, Any]] = {}
+    for label, target in targets.items():
+        scored, traj = scored_all[label], trajs[label]
         results[label] = {**scored["metrics"], "source": target, "advice": str(advice),
                           "advice_oracle": advice_kind(advice) == "expert", "split": split,
                           "advice_unparseable": counts["unparseable"]}

@@ -6,11 +6,17 @@ pairs of all seeds (``a``, ``b`` and ``diff = b - a``). One bootstrap draw resam
 seed independently, that seed's scenes with replacement (the seed's pair count is kept), and
 recomputes the pooled mean difference; the interval is the 2.5 and 97.5 percentiles of
 ``n_boot`` draws. ``holds`` is true iff the whole interval lies on the better side of 0 (below for
-``better = "lower"``, above for ``"higher"``).
+``better = "lower"``, above for ``"higher"``) and has a width: identical differences (one pair, or
+a constant shift) give a zero-width interval, which says nothing about the spread and never holds.
 
->>> c = paired_bootstrap({0: ([3.0, 3.0, 3.0], [1.0, 1.0, 1.0])}, better="lower", n_boot=100)
->>> c["a"], c["b"], c["diff"], c["ci95"], c["n"], c["holds"]
-(3.0, 1.0, -2.0, [-2.0, -2.0], 3, True)
+This interval treats the trained models as fixed: it answers "these trained models, on scenes like
+these", not "the training procedure" (for that, :mod:`laviplan.metrics.inference`).
+
+>>> c = paired_bootstrap({0: ([3.0, 4.0, 3.0], [1.0, 1.0, 2.0])}, better="lower", n_boot=100)
+>>> c["a"], c["b"], c["diff"], c["n"], c["holds"]
+(3.3333, 1.3333, -2.0, 3, True)
+>>> paired_bootstrap({0: ([1.0], [0.0])}, better="lower")["holds"]  # one pair: zero width
+False
 """
 
 from __future__ import annotations
@@ -60,7 +66,7 @@ def paired_bootstrap(
         sums += d[rng.integers(0, d.size, size=(n_boot, d.size))].sum(1)
     lo, hi = (float(x) for x in np.percentile(sums / total, [2.5, 97.5]))
     diff = float(np.concatenate(diffs).mean())
-    holds = hi < 0 if better == "lower" else lo > 0
+    holds = (hi < 0 if better == "lower" else lo > 0) and hi > lo
     return {"better": better, "a": round(float(np.concatenate(a_all).mean()), 4),
             "b": round(float(np.concatenate(b_all).mean()), 4), "diff": round(diff, 4),
             "ci95": [round(lo, 4), round(hi, 4)], "n": int(total), "holds": bool(holds), "per_seed": per_seed}

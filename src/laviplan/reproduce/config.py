@@ -1,8 +1,8 @@
 """``laviplan reproduce`` settings (``configs/reproduce.yaml``): seeds, sizes of each system, gate.
 
 pydantic only, so the file validates without torch. Every size is a field with its reason; the
-defaults are the shipped file, the measured protocol (3 seeds, at least 300 test scenes per system),
-so a run without the file is the same run.
+defaults are the shipped file, the measured protocol (5 seeds, 300 test scenes per system, the
+gate on development scenes), so a run without the file is the same run.
 """
 
 from __future__ import annotations
@@ -18,18 +18,27 @@ __all__ = ["ReproduceConfig", "LaViPlanSizes", "AdvisorSizes", "PlannerSizes", "
 #: The systems, in report order.
 SYSTEMS = ("laviplan", "advisor", "planner")
 
+#: Each system's primary claim, named before any run: LaViPlan's headline metric (ADE) on the
+#: subset its RFT mix targets (Hard), the advisor's DAG against SIP trained for the same steps on
+#: the same pool (the equal-budget test of DAG), the planner's GRPO against the same BC updates.
+PRIMARY = {"laviplan": "laviplan.ade_hard", "advisor": "advisor.bar_vs_sip_same_steps",
+           "planner": "planner.rft_vs_same_steps"}
+
 
 class LaViPlanSizes(StrictModel):
     """LaViPlan on synth-road: SFT on the SFT pool, then RFT and "SFT + same samples" from it."""
 
     scenes: int = Field(2000, gt=0, description="synth-road scenes (20 % form the val file, the test set)")
     test_scenes: int = Field(300, gt=0, description="test scenes scored per seed (the first of the val file)")
+    dev_scenes: int = Field(
+        100, gt=0, description="the gate's development scenes: the val file's scenes after the test scenes"
+    )
     setup: dict[str, Any] = Field(
         default_factory=lambda: {"sft_epochs": 6, "rft_steps": 40, "rft_prompts_per_step": 2, "num_generations": 4},
         description="overrides of laviplan.demo.laviplan.SETUP (model, sft_epochs, rft_steps, ...)",
     )
     sample_prompts: int = Field(
-        24, ge=0, description="diagnostic: prompts on which the SFT model samples num_generations completions"
+        24, ge=0, description="diagnostic: dev prompts on which the SFT model samples num_generations completions"
     )
 
 
@@ -38,9 +47,10 @@ class AdvisorSizes(StrictModel):
 
     setup: dict[str, Any] = Field(
         default_factory=lambda: {"sip_epochs": 1, "sip_max_steps": 120, "dag_steps": 24, "dag_prompts_per_step": 2,
-                                 "num_generations": 8},
+                                 "num_generations": 8, "sip_same_steps": True},
         description="overrides of laviplan.demo.advice.SETUP (sip_epochs, dag_steps, ...)",
     )
+    dev_scenes: int = Field(300, gt=0, description="the gate's development scenes: synth-bev's val split (at most)")
     sample_prompts: int = Field(
         32, ge=0, description="diagnostic: test prompts on which the SIP model samples num_generations answers"
     )
@@ -54,18 +64,25 @@ class PlannerSizes(StrictModel):
 
 
 class GateSettings(StrictModel):
-    """When an SFT model may enter a comparison: its answers must depend on its input."""
+    """When an SFT model may enter a comparison: its answers must depend on its input (measured on
+    development scenes, :mod:`laviplan.reproduce.gate`)."""
 
-    probe_rows: int = Field(64, gt=7, description="test rows of the answer-NLL image probe")
+    probe_rows: int = Field(64, gt=7, description="dev rows of the own-completion NLL image probe")
     roll: int = Field(7, gt=0, description="the probe pairs row i with the image of row i + roll")
-    support: float = Field(0.05, gt=0, lt=1, description="a class counts if at least this share of test scenes")
+    min_gap: float = Field(
+        0.01, ge=0, description="minimum effect: the own-completion NLL gap's 95% lower bound must exceed it (nats/token)"
+    )
+    support: float = Field(0.05, gt=0, lt=1, description="a class counts if at least this share of dev scenes")
+    min_recall: float = Field(0.10, gt=0, le=1, description="each supported class recalled on at least this share")
 
 
 class ReproduceConfig(StrictModel):
     """Top level of ``configs/reproduce.yaml``."""
 
-    seeds: list[int] = Field(default_factory=lambda: [0, 1, 2], min_length=1, description="run seeds")
-    data_seed: int = Field(0, description="seed of the generated datasets (shared by every run seed)")
+    seeds: list[int] = Field(default_factory=lambda: [0, 1, 2, 3, 4], min_length=1, description="run seeds")
+    data_seed: int = Field(
+        0, description="seed of the generated datasets and of the RFT set's draw (shared by every run seed)"
+    )
     bev_scenes: int = Field(3000, gt=0, description="synth-bev scenes (10 % are test scenes)")
     bev_image_size: int = Field(112, gt=0, description="synth-bev raster size in pixels")
     jobs: int = Field(2, gt=0, description="jobs run in parallel (processes of one torch thread each)")
@@ -75,6 +92,10 @@ class ReproduceConfig(StrictModel):
     advisor: AdvisorSizes = Field(default_factory=AdvisorSizes)
     planner: PlannerSizes = Field(default_factory=PlannerSizes)
     gate: GateSettings = Field(default_factory=GateSettings)
+    primary: dict[str, str] = Field(
+        default_factory=lambda: dict(PRIMARY),
+        description="the one primary claim of each system (the others are secondary; Holm adjusts the family)",
+    )
 
     @field_validator("systems")
     @classmethod
@@ -84,6 +105,22 @@ class ReproduceConfig(StrictModel):
             raise ValueError(f"unknown system(s) {unknown}; known: {', '.join(SYSTEMS)}")
         if "planner" in v and "advisor" not in v:
             raise ValueError("the planner claim needs the advisor's advice: add 'advisor' to systems")
+        return v
+
+    @field_validator("primary")
+    @classmethod
+    def _known_primary(cls, v: dict[str, str]) -> dict[str, str]:
+        from laviplan.reproduce.report import CLAIMS
+
+        missing = [s for s in SYSTEMS if s not in v]
+        if missing:
+            raise ValueError(f"every system names its primary claim; missing: {', '.join(missing)}")
+        for system, claim in v.items():
+            if system not in SYSTEMS:
+                raise ValueError(f"unknown system {system!r}; known: {', '.join(SYSTEMS)}")
+            if claim not in CLAIMS or CLAIMS[claim].system != system:
+                mine = [k for k, c in CLAIMS.items() if c.system == system]
+                raise ValueError(f"{system}: {claim!r} is not one of its claims ({', '.join(mine)})")
         return v
 
     @field_validator("seeds")

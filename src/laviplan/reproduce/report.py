@@ -1,170 +1,337 @@
 """Claims from the per-seed results: ``reproduce.json``, ``reproduce.md`` and one PNG per system.
 
-A claim pairs a baseline arm ``a`` with the method ``b`` on the same test scenes of each seed and
-is summarised by :func:`laviplan.metrics.bootstrap.paired_bootstrap`. Which scenes pair:
+A claim is about the training procedure: every seed trains a baseline arm ``a`` and a method ``b``
+and scores both on the same test scenes; :func:`laviplan.metrics.inference.procedure_claim` turns
+the ``(seed, scene)`` table of paired differences into the headline interval (crossed seed x
+scene, it counts seed variance and the scenes the seeds share), each seed's own scene-bootstrap
+interval, the pooled scene interval of these trained models (``scene_ci95``) and the guards.
+Which scenes pair:
 
-- LaViPlan (ADE% / FDE%, Easy / Hard; lower is better): the test scenes of the subset on which
-  both arms' answers parsed (each arm's parse rate is in the diagnostics);
-- the advisor (all-match, higher is better): every test scene; an unparsed answer counts as wrong;
+- LaViPlan (ADE% / FDE%, Easy / Hard; lower is better): on common ground, the test scenes on
+  which both arms' answers parsed in every seed used; and, penalised, every test scene with an
+  unparsed answer replaced by the straight-ahead baseline path
+  (:func:`laviplan.eval.roadwork.straight_baseline`). The claim holds only if both variants hold;
+- the advisor (all-match, 0/1, higher is better): every test scene; an unparsed answer is wrong;
 - the planner (PDMS, higher is better): every test scene, with the advisor's advice.
 
-A VLM claim uses only the seeds whose SFT model passed the gate (:mod:`laviplan.reproduce.gate`);
-the same claim over every seed is kept under ``all_seeds``, so a failed gate never hides a number.
+The gate (:mod:`laviplan.reproduce.gate`, on development scenes): a VLM claim uses only the seeds
+whose SFT model passed it (a seed without a gate record counts as failed), and holds only if its
+method arm passes criteria 2 and 3 on the same dev scenes in every seed it uses. The same claim
+over every seed is kept under ``all_seeds``, so a failed gate never hides a number. The planner's
+claims state their advisor's gate per seed. Each system names one primary claim
+(``ReproduceConfig.primary``); every claim carries Holm's adjusted p-value over the whole family.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from laviplan.metrics.bootstrap import paired_bootstrap
+from laviplan.metrics.inference import holm_adjust, procedure_claim
 
-__all__ = ["CLAIMS", "CONTEXT", "build_claims", "build_context", "format_markdown", "draw_system"]
+__all__ = ["Claim", "CLAIMS", "CONTEXT", "GATED", "build_claims", "build_context", "format_markdown", "draw_system"]
 
-#: claim -> (system, baseline arm, method arm, per-scene value, subset, better)
-CLAIMS: dict[str, tuple[str, str, str, str, str | None, str]] = {
-    "laviplan.ade_easy": ("laviplan", "sft_same_samples", "rft", "ade_pct", "easy", "lower"),
-    "laviplan.ade_hard": ("laviplan", "sft_same_samples", "rft", "ade_pct", "hard", "lower"),
-    "laviplan.fde_easy": ("laviplan", "sft_same_samples", "rft", "fde_pct", "easy", "lower"),
-    "laviplan.fde_hard": ("laviplan", "sft_same_samples", "rft", "fde_pct", "hard", "lower"),
-    "advisor.bar_vs_regex": ("advisor", "dag_regex", "dag_bar", "match", None, "higher"),
-    "advisor.bar_vs_sip": ("advisor", "sip", "dag_bar", "match", None, "higher"),
-    "planner.rft_vs_same_steps": ("planner", "reference_same_steps", "rft", "pdms", None, "higher"),
+#: Systems whose SFT model has a gate.
+GATED = ("laviplan", "advisor")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One comparison: baseline arm ``a`` and method ``b`` of ``system`` on the per-scene
+    ``value`` (restricted to ``subset``), ``better`` lower or higher; ``binary`` for 0/1 values;
+    ``penalised``: the per-scene key of the variant with unparsed answers replaced by the
+    straight-ahead path."""
+
+    system: str
+    a: str
+    b: str
+    value: str
+    better: str
+    label: str
+    subset: str | None = None
+    binary: bool = False
+    penalised: str | None = None
+
+
+def _lav(a: str, b: str, metric: str, subset: str, label: str) -> Claim:
+    return Claim("laviplan", a, b, f"{metric}_pct", "lower", f"{label}, {metric.upper()} % ({subset.title()})",
+                 subset, penalised=f"{metric}_pct_penalised")
+
+
+def _adv(a: str, b: str, label: str) -> Claim:
+    return Claim("advisor", a, b, "match", "higher", f"Advisor: {label}, all-match", binary=True)
+
+
+def _plan(a: str, b: str, label: str) -> Claim:
+    return Claim("planner", a, b, "pdms", "higher", f"Planner: {label}, PDMS")
+
+
+CLAIMS: dict[str, Claim] = {
+    **{f"laviplan.{m}_{sub}": _lav("sft_same_samples", "rft", m, sub, "LaViPlan: RFT vs SFT + same samples")
+       for m in ("ade", "fde") for sub in ("easy", "hard")},
+    "advisor.bar_vs_regex": _adv("dag_regex", "dag_bar", "DAG-BAR vs DAG-regex"),
+    "advisor.bar_vs_sip": _adv("sip", "dag_bar", "DAG-BAR vs SIP (context: DAG adds steps SIP never had)"),
+    "advisor.bar_vs_sip_same_steps": _adv("sip_same_steps", "dag_bar",
+                                          "DAG-BAR vs SIP + the same DAG-pool decision rows for the same steps"),
+    "planner.rft_vs_same_steps": _plan("reference_same_steps", "rft", "RFT vs reference + same steps (BC only)"),
+    "planner.rft_pdms_vs_same_steps": _plan("reference_same_steps", "rft_pdms",
+                                            "RFT with the PDM-score reward vs reference + same steps (BC only)"),
 }
 
 #: Context, not claims: each arm against its common starting point (every seed, gate ignored), so
 #: a reader can tell a method that improves from a baseline arm that degrades.
-CONTEXT: dict[str, tuple[str, str, str, str, str | None, str]] = {
-    "laviplan.rft_vs_sft.ade_easy": ("laviplan", "sft", "rft", "ade_pct", "easy", "lower"),
-    "laviplan.rft_vs_sft.ade_hard": ("laviplan", "sft", "rft", "ade_pct", "hard", "lower"),
-    "laviplan.same_samples_vs_sft.ade_easy": ("laviplan", "sft", "sft_same_samples", "ade_pct", "easy", "lower"),
-    "laviplan.same_samples_vs_sft.ade_hard": ("laviplan", "sft", "sft_same_samples", "ade_pct", "hard", "lower"),
-    "laviplan.rft_vs_sft.fde_easy": ("laviplan", "sft", "rft", "fde_pct", "easy", "lower"),
-    "laviplan.rft_vs_sft.fde_hard": ("laviplan", "sft", "rft", "fde_pct", "hard", "lower"),
-    "laviplan.same_samples_vs_sft.fde_easy": ("laviplan", "sft", "sft_same_samples", "fde_pct", "easy", "lower"),
-    "laviplan.same_samples_vs_sft.fde_hard": ("laviplan", "sft", "sft_same_samples", "fde_pct", "hard", "lower"),
-    "advisor.regex_vs_sip": ("advisor", "sip", "dag_regex", "match", None, "higher"),
-    "planner.rft_vs_reference": ("planner", "reference", "rft", "pdms", None, "higher"),
-    "planner.same_steps_vs_reference": ("planner", "reference", "reference_same_steps", "pdms", None, "higher"),
-}
-
-LABELS = {
-    "laviplan.ade_easy": "LaViPlan: RFT vs SFT + same samples, ADE % (Easy)",
-    "laviplan.ade_hard": "LaViPlan: RFT vs SFT + same samples, ADE % (Hard)",
-    "laviplan.fde_easy": "LaViPlan: RFT vs SFT + same samples, FDE % (Easy)",
-    "laviplan.fde_hard": "LaViPlan: RFT vs SFT + same samples, FDE % (Hard)",
-    "advisor.bar_vs_regex": "Advisor: DAG-BAR vs DAG-regex, all-match",
-    "advisor.bar_vs_sip": "Advisor: DAG-BAR vs SIP, all-match",
-    "planner.rft_vs_same_steps": "Planner: RFT vs reference + same steps (BC only), PDMS",
-    "laviplan.rft_vs_sft.ade_easy": "LaViPlan: RFT vs SFT, ADE % (Easy)",
-    "laviplan.rft_vs_sft.ade_hard": "LaViPlan: RFT vs SFT, ADE % (Hard)",
-    "laviplan.same_samples_vs_sft.ade_easy": "LaViPlan: SFT + same samples vs SFT, ADE % (Easy)",
-    "laviplan.same_samples_vs_sft.ade_hard": "LaViPlan: SFT + same samples vs SFT, ADE % (Hard)",
-    "laviplan.rft_vs_sft.fde_easy": "LaViPlan: RFT vs SFT, FDE % (Easy)",
-    "laviplan.rft_vs_sft.fde_hard": "LaViPlan: RFT vs SFT, FDE % (Hard)",
-    "laviplan.same_samples_vs_sft.fde_easy": "LaViPlan: SFT + same samples vs SFT, FDE % (Easy)",
-    "laviplan.same_samples_vs_sft.fde_hard": "LaViPlan: SFT + same samples vs SFT, FDE % (Hard)",
-    "advisor.regex_vs_sip": "Advisor: DAG-regex vs SIP, all-match",
-    "planner.rft_vs_reference": "Planner: RFT vs reference, PDMS",
-    "planner.same_steps_vs_reference": "Planner: reference + same steps vs reference, PDMS",
+CONTEXT: dict[str, Claim] = {
+    **{f"laviplan.{name}_vs_sft.{m}_{sub}": _lav("sft", arm, m, sub, f"LaViPlan: {label} vs SFT")
+       for name, arm, label in (("rft", "rft", "RFT"), ("same_samples", "sft_same_samples", "SFT + same samples"))
+       for m in ("ade", "fde") for sub in ("easy", "hard")},
+    "advisor.regex_vs_sip": _adv("sip", "dag_regex", "DAG-regex vs SIP"),
+    "advisor.same_steps_vs_sip": _adv("sip", "sip_same_steps", "SIP + same steps vs SIP"),
+    "planner.rft_vs_reference": _plan("reference", "rft", "RFT vs reference"),
+    "planner.same_steps_vs_reference": _plan("reference", "reference_same_steps", "reference + same steps vs reference"),
 }
 
 
-def _pairs(result: dict[str, Any], a: str, b: str, key: str, subset: str | None) -> tuple[list[float], list[float]]:
-    rows_a = {r["id"]: r for r in result["scenes"][a]}
-    xs, ys = [], []
-    for rb in result["scenes"][b]:
+def _pairs(result: dict[str, Any], a: str, b: str, key: str, subset: str | None) -> tuple[list[str], list[float], list[float]]:
+    """Scene ids and the two arms' values of the scenes where both have ``key`` (a LaViPlan value
+    is None when the answer did not parse: not common ground)."""
+    rows_a = {r["id"]: r for r in result["scenes"].get(a, [])}
+    ids, xs, ys = [], [], []
+    for rb in result["scenes"].get(b, []):
         ra = rows_a.get(rb["id"])
         if ra is None or (subset is not None and rb.get("subset") != subset):
             continue
-        if ra.get(key) is None or rb.get(key) is None:  # an unparsed LaViPlan answer: not common ground
+        if ra.get(key) is None or rb.get(key) is None:
             continue
+        ids.append(rb["id"])
         xs.append(float(ra[key]))
         ys.append(float(rb[key]))
-    return xs, ys
+    return ids, xs, ys
 
 
-def build_claims(results: dict[str, dict[int, dict[str, Any]]], n_boot: int = 10_000) -> dict[str, Any]:
-    """``{claim: {...paired bootstrap..., "seeds", "gate_failed_seeds", "all_seeds"}}`` for every
-    claim whose system has results (``results[system][seed]``)."""
+def _gate_status(result: dict[str, Any]) -> tuple[bool, str]:
+    """(passed, why) of one seed's gate record; no record counts as failed."""
+    g = result.get("gate")
+    if not g:
+        return False, "no gate record"
+    return bool(g.get("passed")), "passed" if g.get("passed") else "; ".join(g.get("failed") or ["failed"])
+
+
+def _arm_gate(result: dict[str, Any], arm: str) -> dict[str, Any] | None:
+    """One arm's dev-scene figures (criteria 2 and 3) from a seed's gate record, or None."""
+    rec = ((result.get("gate") or {}).get("arms") or {}).get(arm)
+    if not rec:
+        return None
+    c = rec["classes"]
+    return {"passed": rec["passed"], "failed": rec["failed"], "accuracy": c["accuracy"],
+            "accuracy_lower95": c["accuracy_lower95"], "majority_share": c["majority_share"], "recall": c["recall"]}
+
+
+def _compare(per_seed: dict[int, dict[str, Any]], c: Claim, n_boot: int, key: str | None = None) -> dict[str, Any]:
+    pairs = {s: _pairs(r, c.a, c.b, key or c.value, c.subset) for s, r in sorted(per_seed.items())}
+    return procedure_claim(pairs, c.better, binary=c.binary, n_boot=n_boot)
+
+
+def _has_arms(per_seed: dict[int, dict[str, Any]], c: Claim) -> str | None:
+    """Why the claim cannot be computed (an arm in no seed's result), or None."""
+    missing = [arm for arm in (c.a, c.b) if not any(arm in r["scenes"] for r in per_seed.values())]
+    return f"no {c.system} result has the arm(s) {', '.join(missing)}" if missing else None
+
+
+def _one_claim(c: Claim, results: dict[str, dict[int, dict[str, Any]]], n_boot: int) -> dict[str, Any]:
+    per_seed = results[c.system]
+    gated = c.system in GATED
+    status = {s: _gate_status(r) if gated else (True, "no gate") for s, r in sorted(per_seed.items())}
+    used = {s: r for s, r in sorted(per_seed.items()) if status[s][0]}
+    claim = _compare(used, c, n_boot)
+    blocking = [] if claim["holds"] else [claim["holds_reason"]]
+    if c.penalised:
+        pen = _compare(used, c, n_boot, key=c.penalised)
+        claim["penalised"] = pen
+        if not pen["holds"]:
+            blocking.append(f"penalised (unparsed = straight path): {pen['holds_reason']}")
+        claim["p"] = None if claim["p"] is None or pen["p"] is None else max(claim["p"], pen["p"])
+    if gated:
+        claim["arm_gate"] = {arm: {str(s): _arm_gate(r, arm) for s, r in per_seed.items()} for arm in (c.a, c.b)}
+        for s in used:
+            g = claim["arm_gate"][c.b][str(s)]
+            if g is None:
+                blocking.append(f"seed {s}: no dev-scene figures for the method arm {c.b}")
+            elif not g["passed"]:
+                blocking.append(f"seed {s}: the method arm {c.b} fails the dev gate ({'; '.join(g['failed'])})")
+    failed = {str(s): why for s, (ok, why) in status.items() if not ok}
+    claim["gate_failed_seeds"] = failed
+    notes = [f"gate failed in seed(s) {', '.join(failed)} (left out)"] if failed else []
+    if failed:
+        claim["all_seeds"] = _compare(per_seed, c, n_boot)
+    if c.system == "planner":
+        claim["advisor_gate"] = {str(s): ("no advisor result" if s not in results.get("advisor", {})
+                                          else _gate_status(results["advisor"][s])[1]) for s in per_seed}
+    claim["holds"] = not blocking
+    claim["holds_reason"] = "; ".join(notes + (blocking or [claim["holds_reason"]]))
+    claim.update(arms=[c.a, c.b], value=c.value, subset=c.subset, binary=c.binary)
+    return claim
+
+
+def build_claims(results: dict[str, dict[int, dict[str, Any]]], n_boot: int = 10_000,
+                 primary: dict[str, str] | None = None) -> tuple[dict[str, Any], dict[str, str]]:
+    """``(claims, skipped)``: every claim whose system has results (``results[system][seed]``),
+    with ``primary`` and ``p_holm`` (Holm over the claims computed); ``skipped[name]`` says why a
+    claim of a system that ran could not be computed (an arm no result has)."""
+    from laviplan.reproduce.config import PRIMARY
+
+    primary = PRIMARY if primary is None else primary
     claims: dict[str, Any] = {}
-    for name, (system, a, b, key, subset, better) in CLAIMS.items():
-        per_seed = results.get(system) or {}
+    skipped: dict[str, str] = {}
+    for name, c in CLAIMS.items():
+        per_seed = results.get(c.system) or {}
         if not per_seed:
             continue
-        pairs = {s: _pairs(r, a, b, key, subset) for s, r in sorted(per_seed.items())}
-        gated = [s for s, r in sorted(per_seed.items()) if r.get("gate") is None or r["gate"]["passed"]]
-        claim = paired_bootstrap({s: pairs[s] for s in gated}, better, n_boot=n_boot)
-        claim.update({"seeds": gated, "gate_failed_seeds": [s for s in sorted(per_seed) if s not in gated],
-                      "arms": [a, b], "value": key, "subset": subset})
-        if claim["gate_failed_seeds"]:
-            claim["all_seeds"] = paired_bootstrap(pairs, better, n_boot=n_boot)
-        claims[name] = claim
-    return claims
+        why = _has_arms(per_seed, c)
+        if why:
+            skipped[name] = why
+            continue
+        claims[name] = {**_one_claim(c, results, n_boot), "primary": primary.get(c.system) == name}
+    for name, p in holm_adjust({k: v["p"] for k, v in claims.items()}).items():
+        claims[name]["p_holm"] = p
+    return claims, skipped
 
 
 def build_context(results: dict[str, dict[int, dict[str, Any]]], n_boot: int = 10_000) -> dict[str, Any]:
     """:data:`CONTEXT` comparisons over every seed (no gate), like claims but never claimed."""
     out: dict[str, Any] = {}
-    for name, (system, a, b, key, subset, better) in CONTEXT.items():
-        per_seed = results.get(system) or {}
-        if per_seed:
-            pairs = {s: _pairs(r, a, b, key, subset) for s, r in sorted(per_seed.items())}
-            out[name] = {**paired_bootstrap(pairs, better, n_boot=n_boot), "arms": [a, b], "value": key,
-                         "subset": subset, "seeds": sorted(per_seed)}
+    for name, c in CONTEXT.items():
+        per_seed = results.get(c.system) or {}
+        if per_seed and not _has_arms(per_seed, c):
+            out[name] = {**_compare(per_seed, c, n_boot), "arms": [c.a, c.b], "value": c.value, "subset": c.subset}
     return out
 
 
+LABELS = {name: c.label for name, c in {**CLAIMS, **CONTEXT}.items()}
+
+
 def _num(v: Any, pct: bool = False) -> str:
+    """Four significant digits (a bound never rounds to 0); values in % when ``pct``."""
     if v is None:
         return "-"
-    return f"{100 * v:.1f}" if pct else f"{v:.3f}"
+    v = 100 * v if pct else v
+    return f"{v:.4g}" if v != 0 else "0"
 
 
-def _cells(c: dict[str, Any], pct: bool) -> str:
-    """``better | a | b | diff | 95% CI | n`` of one paired-bootstrap result."""
-    lo, hi = c["ci95"]
-    ci = "-" if lo is None else f"[{_num(lo, pct)}, {_num(hi, pct)}]"
-    return f"{c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | {_num(c['diff'], pct)} | {ci} | {c['n']}"
+def _ci(ci: list | None, pct: bool) -> str:
+    return "-" if not ci or ci[0] is None else f"[{_num(ci[0], pct)}, {_num(ci[1], pct)}]"
+
+
+def _cells(c: dict[str, Any], pct: bool, seeds: list) -> str:
+    """``better | a | b | diff | 95% CI | scene CI | each seed's diff... | n`` of one claim result."""
+    per = c.get("per_seed") or {}
+    each = " | ".join(_num(per[str(s)]["diff"], pct) if str(s) in per else "-" for s in seeds)
+    return (f"{c['better']} | {_num(c['a'], pct)} | {_num(c['b'], pct)} | {_num(c['diff'], pct)} | "
+            f"{_ci(c['ci95'], pct)} | {_ci(c.get('scene_ci95'), pct)} | {each} | {c['n']}")
+
+
+def _p(v: Any) -> str:
+    return "-" if v is None else f"{v:.3g}"
+
+
+def _used(c: dict[str, Any]) -> str:
+    pairs = c.get("pairs_per_seed") or {}
+    text = ", ".join(f"{s} ({n})" for s, n in pairs.items()) or "none"
+    if c.get("gate_failed_seeds"):
+        text += f"; gate failed: {', '.join(c['gate_failed_seeds'])}"
+    if c.get("advisor_gate"):
+        text += "; advisor gate: " + ", ".join(f"{s} {'passed' if g == 'passed' else 'failed'}"
+                                               for s, g in c["advisor_gate"].items())
+    return text
+
+
+def _pct(c: dict[str, Any]) -> bool:
+    return c["value"] in ("match", "pdms")
+
+
+def claim_lines(report: dict[str, Any]) -> list[str]:
+    """The claims table, one row per claim (plus its penalised and every-seed rows), then why each
+    claim that does not hold fails."""
+    seeds = report["seeds"]
+    head = " | ".join(f"seed {s}" for s in seeds)
+    lines = [
+        f"Seeds {seeds}. a = baseline arm, b = method, diff = b - a. 95% CI: the training procedure "
+        "(t interval of a crossed seed x scene model: counts seed variance and the test scenes the seeds share); "
+        f"scene CI: these trained models (scene bootstrap within seeds, {report['n_boot']} draws); n: scene x seed "
+        "pairs. holds: the 95% CI and every seed's diff on the better side, >= 30 pairs per seed, the method arm "
+        "through the dev gate; 0/1 values also >= 10 discordant pairs and exact McNemar p < 0.05. p: the claim's "
+        "two-sided p; p Holm: adjusted over the family of claims. Primary claims are marked *.",
+        "",
+        f"| Claim | better | a | b | diff | 95% CI | scene CI | {head} | n | p | p Holm | holds | seeds used (pairs) |",
+        "|---|---|---|---|---|---|---|" + "---|" * len(seeds) + "---|---|---|---|---|",
+    ]
+    why = []
+    for name, c in report["claims"].items():
+        pct = _pct(c)
+        star = " *" if c.get("primary") else ""
+        lines.append(f"| {LABELS.get(name, name)}{star} | {_cells(c, pct, seeds)} | {_p(c['p'])} | {_p(c.get('p_holm'))} | "
+                     f"{'yes' if c['holds'] else 'no'} | {_used(c)} |")
+        if "penalised" in c:
+            lines.append(f"| (same, unparsed = straight path) | {_cells(c['penalised'], pct, seeds)} | "
+                         f"{_p(c['penalised']['p'])} | | {'yes' if c['penalised']['holds'] else 'no'} | "
+                         f"{_used(c['penalised'])} |")
+        if "all_seeds" in c:
+            a = c["all_seeds"]
+            lines.append(f"| (same, every seed, gate ignored) | {_cells(a, pct, seeds)} | {_p(a['p'])} | | "
+                         f"{'yes' if a['holds'] else 'no'} | {_used(a)} |")
+        if not c["holds"]:
+            why.append(f"- {name}: {c['holds_reason']}")
+    lines += ["", "Why each claim that does not hold fails:", "", *why] if why else []
+    for name, reason in (report.get("skipped") or {}).items():
+        lines.append(f"- {name}: not computed ({reason})")
+    return lines
+
+
+def gate_lines(report: dict[str, Any]) -> list[str]:
+    """The gate of each SFT model per seed and every arm's dev-scene figures."""
+    lines = ["", "Gate of each SFT model, on development scenes (own greedy completion scored with its own vs another "
+             "scene's image: NLL gap per token, 95% CI, must exceed the minimum effect; the answer part and the "
+             "reasoning part for context; share of probe answers that change with another image; each supported "
+             "class's recall; accuracy with its one-sided 95% lower bound against the majority share):", "",
+             "| System | seed | dev scenes | completion NLL gap | CI | min | answer gap | reasoning gap | answers changed | "
+             "lowest recall | accuracy (lower 95%) | majority | passed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    arms = []
+    for system, seeds in report["gate"].items():
+        for seed, g in seeds.items():
+            im, cl = g.get("image_use") or {}, g.get("classes") or {}
+            whole, ans = im.get("completion") or {}, im.get("answer") or {}
+            think = (None if im.get("think_nll_true") is None or im.get("think_nll_shuffled") is None
+                     else im["think_nll_shuffled"] - im["think_nll_true"])
+            recall = min((cl.get("recall") or {}).values(), default=None)
+            lines.append(f"| {system} | {seed} | {cl.get('n', '-')} | {_num(whole.get('gap'))} | {_ci(whole.get('gap_ci95'), False)} | "
+                         f"{_num(g.get('min_gap'))} | {_num(ans.get('gap'))} | {_num(think)} | {_num(im.get('answer_change_rate'))} | "
+                         f"{_num(recall)} | {_num(cl.get('accuracy'))} ({_num(cl.get('accuracy_lower95'))}) | "
+                         f"{_num(cl.get('majority_share'))} | {'yes' if g.get('passed') else 'no'} |")
+            for arm, rec in (g.get("arms") or {}).items():
+                c = rec["classes"]
+                arms.append(f"| {system} | {seed} | {arm} | {_num(c['accuracy'])} ({_num(c['accuracy_lower95'])}) | "
+                            f"{_num(c['majority_share'])} | {_num(min(c['recall'].values(), default=None))} | "
+                            f"{c['n_distinct']} | {'yes' if rec['passed'] else 'no: ' + '; '.join(rec['failed'])} |")
+    if arms:
+        lines += ["", "Every arm on the same dev scenes (criteria 2 and 3; a claim's method arm must pass them):", "",
+                  "| System | seed | arm | accuracy (lower 95%) | majority | lowest recall | distinct answers | passed |",
+                  "|---|---|---|---|---|---|---|---|", *arms]
+    return lines
 
 
 def format_markdown(report: dict[str, Any]) -> str:
-    """The claims table (and the gate's numbers per seed) as Markdown."""
-    lines = [
-        f"Seeds {report['seeds']}; paired bootstrap over test scenes within seeds ({report['n_boot']} draws); "
-        "a = baseline arm, b = method, diff = b - a.",
-        "",
-        "| Claim | better | a | b | diff | 95% CI | n | holds | seeds used |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for name, c in report["claims"].items():
-        pct = c["value"] in ("match", "pdms")
-        failed = f"; gate failed: {', '.join(map(str, c['gate_failed_seeds']))}" if c["gate_failed_seeds"] else ""
-        lines.append(f"| {LABELS[name]} | {_cells(c, pct)} | {'yes' if c['holds'] else 'no'} | "
-                     f"{', '.join(map(str, c['seeds'])) or 'none'}{failed} |")
-        if "all_seeds" in c:
-            a = c["all_seeds"]
-            lines.append(f"| (same, every seed, gate ignored) | {_cells(a, pct)} | {'yes' if a['holds'] else 'no'} | all |")
+    """The claims table, context, the gate's numbers per seed and the diagnosis, as Markdown."""
+    lines = claim_lines(report)
+    seeds = report["seeds"]
     if report.get("context"):
         lines += ["", "Context (not claims; every seed, gate ignored): each arm against its starting point.", "",
-                  "| Comparison | better | a | b | diff | 95% CI | n |", "|---|---|---|---|---|---|---|"]
+                  f"| Comparison | better | a | b | diff | 95% CI | scene CI | {' | '.join(f'seed {s}' for s in seeds)} | n |",
+                  "|---|---|---|---|---|---|---|" + "---|" * len(seeds) + "---|"]
         for name, c in report["context"].items():
-            lines.append(f"| {LABELS[name]} | {_cells(c, c['value'] in ('match', 'pdms'))} |")
-    lines += ["", "All-match and PDMS in %; ADE / FDE in % of resolution.", "",
-              "Gate of each SFT model (answer-NLL gap shuffled - true images, 95% CI, teacher-forced after the true "
-              "reasoning; the reasoning tokens' gap for context; distinct answered classes / classes with 5% support; "
-              "accuracy / majority share):", "",
-              "| System | seed | answer NLL gap | CI | reasoning NLL gap | distinct / classes | accuracy | majority | passed |",
-              "|---|---|---|---|---|---|---|---|---|"]
-    for system, seeds in report["gate"].items():
-        for seed, g in seeds.items():
-            im, cl = g["image_use"], g["classes"]
-            think = (None if im.get("think_nll_true") is None or im.get("think_nll_shuffled") is None
-                     else im["think_nll_shuffled"] - im["think_nll_true"])
-            lines.append(f"| {system} | {seed} | {im['gap']:.4f} | [{im['gap_ci95'][0]:.4f}, {im['gap_ci95'][1]:.4f}] | "
-                         f"{_f(think, 4)} | "
-                         f"{cl['n_distinct']} / {cl['n_classes']} | {cl['accuracy']:.3f} | {cl['majority_share']:.3f} | "
-                         f"{'yes' if g['passed'] else 'no'} |")
+            lines.append(f"| {LABELS[name]} | {_cells(c, _pct(c), seeds)} |")
+    lines += ["", "All-match and PDMS in %; ADE / FDE in % of resolution."]
+    lines += gate_lines(report)
     text_only = (report.get("baselines") or {}).get("advisor.text_only_lookup")
     if text_only and text_only.get("all_match") is not None:
         lines += ["", f"Advisor baseline without the image: the train scenes' most common primitive per (driving "
@@ -206,7 +373,7 @@ def diagnosis_lines(report: dict[str, Any]) -> list[str]:
                          f"{_f(sm.get('greedy_ade_pct'), 2)} | " + " / ".join(_f(pr.get(k)) for k in ("sft", "sft_same_samples", "rft")) + " |")
     if diag.get("advisor"):
         lines += ["", "Advisor DAG diagnosis per seed (DAG-BAR / DAG-regex: reward std within groups, share of groups "
-                  "with zero std, mean KL; distinct primitives SIP / regex / BAR on the test scenes; the SIP policy's "
+                  "with zero std, mean KL; distinct primitives SIP / SIP + same steps / regex / BAR on the test scenes; the SIP policy's "
                   "samples: greedy accuracy, pass@G, share of greedy-wrong prompts where a sample is right):", "",
                   "| seed | reward std | zero-std groups | KL | distinct | greedy / pass@G | wrong but sampled right |",
                   "|---|---|---|---|---|---|---|"]
@@ -215,7 +382,7 @@ def diagnosis_lines(report: dict[str, Any]) -> list[str]:
             lines.append(f"| {seed} | {_f(_get(bar, 'reward_group_std_mean'))} / {_f(_get(rgx, 'reward_group_std_mean'))} | "
                          f"{_f(_get(bar, 'frac_reward_zero_std_mean'))} / {_f(_get(rgx, 'frac_reward_zero_std_mean'))} | "
                          f"{_f(_get(bar, 'kl_mean'), 4)} / {_f(_get(rgx, 'kl_mean'), 4)} | "
-                         f"{da.get('sip')} / {da.get('dag_regex')} / {da.get('dag_bar')} | "
+                         f"{da.get('sip')} / {da.get('sip_same_steps', '-')} / {da.get('dag_regex')} / {da.get('dag_bar')} | "
                          f"{_f(sm.get('greedy_accuracy'))} / {_f(sm.get('pass_at_g'))} | {_f(sm.get('greedy_wrong_but_sampled_right'))} |")
     if diag.get("planner"):
         lines += ["", "Planner GRPO diagnosis per seed:", "",

@@ -5,14 +5,16 @@ Layout of ``DIR``::
     config.yaml                       the resolved ReproduceConfig
     data/synth_road/, data/synth_bev/ the shared datasets (generated once, stamped)
     <system>/seed<k>/result.json      one job's per-scene values, gate and diagnostics (stamped)
-    <system>/seed<k>.log              its output
+    <system>/seed<k>.log              its output (data/<name>.log for a dataset)
     reproduce.json, reproduce.md, reproduce_<system>.png
 
 A job whose ``result.json`` carries a stamp of the same seed, sizes and code is reused (a killed
 ``reproduce`` resumes with the jobs it had not finished); any code change recomputes it. Jobs run
 ``jobs`` at a time, each a process with one torch thread (on 2 shared cores, one thread per
-process is faster than two threads in one). A planner job waits for its seed's advisor job (it
-asks that advisor for advice). A failed job is reported with its log; the others go on.
+process is faster than two threads in one). The datasets are jobs too: synth-road and synth-bev
+are generated side by side, a LaViPlan job starts as soon as synth-road is there (while synth-bev
+is still being drawn), an advisor job waits for synth-bev and a planner job for its seed's advisor
+(it asks that advisor for advice). A failed job is reported with its log; the others go on.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from laviplan.config import ConfigError, dump_config, write_json_atomic, write_t
 from laviplan.demo import spawn_single_threaded
 from laviplan.reproduce.config import SYSTEMS, ReproduceConfig
 
-__all__ = ["run_reproduce", "run_job", "prepare_data", "job_folder", "data_paths"]
+__all__ = ["run_reproduce", "run_job", "prepare_data", "prepare_dataset", "check_sizes", "job_folder", "data_paths", "DATASETS"]
 
 
 def job_folder(out: Path, system: str, seed: int) -> Path:
@@ -51,42 +53,71 @@ def _sizes(cfg: ReproduceConfig, system: str) -> dict[str, Any]:
     return {**shared, **bev, "advisor": cfg.advisor.model_dump(), "planner": cfg.planner.model_dump()}
 
 
-def prepare_data(cfg: ReproduceConfig, out: Path) -> dict[str, Path]:
-    """The shared datasets: synth-road (LaViPlan) and synth-bev (advisor and planner)."""
+#: The shared datasets, as jobs: name -> the systems that need it.
+DATASETS = {"synth_road": ("laviplan",), "synth_bev": ("advisor", "planner")}
+
+
+def _road_config(cfg: ReproduceConfig):
+    from laviplan.data.synth.road import SynthRoadConfig
     from laviplan.demo.laviplan import SETUP
+
+    s = {**SETUP, **cfg.laviplan.setup}
+    return SynthRoadConfig(n=cfg.laviplan.scenes, seed=cfg.data_seed, width=s["width"], height=s["height"])
+
+
+def check_sizes(cfg: ReproduceConfig) -> None:
+    """ConfigError before any job if the synth-road val file cannot hold the test and dev scenes."""
+    if "laviplan" not in cfg.systems:
+        return
+    road = _road_config(cfg)
+    n_val = int(round(road.n * road.val_fraction))
+    need = cfg.laviplan.test_scenes + cfg.laviplan.dev_scenes
+    if n_val < need:
+        raise ConfigError(f"laviplan.test_scenes + laviplan.dev_scenes = {need} but the synth-road val file has "
+                          f"{n_val} scenes (raise laviplan.scenes)")
+
+
+def prepare_dataset(cfg: ReproduceConfig, out: Path, name: str) -> Path:
+    """One shared dataset (``synth_road`` for LaViPlan, ``synth_bev`` for the advisor and the
+    planner), generated unless a stamped copy of the same sizes is there."""
     from laviplan.demo.reuse import reusable, write_stamp
 
-    paths: dict[str, Path] = {}
-    if "laviplan" in cfg.systems:
-        from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
+    if name == "synth_road":
+        from laviplan.data.synth.road import generate_road_dataset
 
-        s = {**SETUP, **cfg.laviplan.setup}
-        road = SynthRoadConfig(n=cfg.laviplan.scenes, seed=cfg.data_seed, width=s["width"], height=s["height"])
+        road = _road_config(cfg)
         folder = data_paths(out)["synth_road"]
         if not reusable(folder, cfg.data_seed, road.model_dump(), "the synth-road scenes"):
-            print(f"reproduce: synth-road, {road.n} scenes")
+            print(f"reproduce: synth-road, {road.n} scenes", flush=True)
             generate_road_dataset(folder, road, progress=False)
             write_stamp(folder, cfg.data_seed, road.model_dump())
-        n_val = len(json.loads((folder / "annotations" / "trajectories_val_equidistant.json").read_text()))
-        if n_val < cfg.laviplan.test_scenes:
-            raise ConfigError(f"laviplan.test_scenes={cfg.laviplan.test_scenes} but the val file has {n_val} scenes "
-                              f"(raise laviplan.scenes)")
-        paths["synth_road"] = folder
-    if "advisor" in cfg.systems:
+        return folder
+    if name == "synth_bev":
         from laviplan.data.synth.bev import synth_bev
 
         sizes = {"n": cfg.bev_scenes, "image_size": cfg.bev_image_size}
         folder = data_paths(out)["synth_bev"].parent
         if not reusable(folder, cfg.data_seed, sizes, "the synth-bev scenes"):
-            print(f"reproduce: synth-bev, {cfg.bev_scenes} scenes")
+            print(f"reproduce: synth-bev, {cfg.bev_scenes} scenes", flush=True)
             synth_bev(folder, n=cfg.bev_scenes, seed=cfg.data_seed, image_size=cfg.bev_image_size, progress=False)
             write_stamp(folder, cfg.data_seed, sizes)
-        paths["synth_bev"] = folder / "scenes.jsonl"
-    return paths
+        return folder / "scenes.jsonl"
+    raise ConfigError(f"unknown dataset {name!r}; known: {', '.join(DATASETS)}")
+
+
+def prepare_data(cfg: ReproduceConfig, out: Path) -> dict[str, Path]:
+    """Every shared dataset the configured systems need, in this process, one after the other."""
+    check_sizes(cfg)
+    return {name: prepare_dataset(cfg, out, name) for name, users in DATASETS.items()
+            if any(s in cfg.systems for s in users)}
 
 
 def run_job(cfg: ReproduceConfig, out: Path, system: str, seed: int) -> dict[str, Any]:
-    """One job, in this process: reuse its stamped result or compute and stamp it."""
+    """One job, in this process: reuse its stamped result or compute and stamp it (a dataset job
+    generates its dataset unless a stamped copy is there, and returns ``{}``)."""
+    if system in DATASETS:
+        prepare_dataset(cfg, out, system)
+        return {}
     import torch
 
     from laviplan.demo.reuse import code_version, stamp_for
@@ -123,10 +154,23 @@ def _jobs(cfg: ReproduceConfig) -> list[tuple[str, int]]:
 
 
 def _schedule(cfg: ReproduceConfig) -> list[tuple[str, int]]:
-    """Start order: the two long VLM systems alternate seed by seed; planners (which wait for their
-    seed's advisor) last."""
+    """Start order: the datasets side by side, then the two long VLM systems alternating seed by
+    seed, planners (which wait for their seed's advisor) last."""
+    data = [(name, cfg.data_seed) for name, users in DATASETS.items() if any(s in cfg.systems for s in users)]
     first = [(system, seed) for seed in cfg.seeds for system in ("advisor", "laviplan") if system in cfg.systems]
-    return first + [("planner", seed) for seed in cfg.seeds if "planner" in cfg.systems]
+    return data + first + [("planner", seed) for seed in cfg.seeds if "planner" in cfg.systems]
+
+
+def _needs(job: tuple[str, int], data_seed: int) -> list[tuple[str, int]]:
+    """The jobs that must have finished before ``job`` starts."""
+    system, seed = job
+    data = [(name, data_seed) for name, users in DATASETS.items() if system in users]
+    return data + ([("advisor", seed)] if system == "planner" else [])
+
+
+def _log(out: Path, job: tuple[str, int]) -> Path:
+    system, seed = job
+    return out / "data" / f"{system}.log" if system in DATASETS else out / system / f"seed{seed}.log"
 
 
 def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) -> dict[str, Any]:
@@ -145,25 +189,26 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
         old = out / "reproduce.json"
         timing = json.loads(old.read_text()).get("seconds") if old.is_file() else None
         return _report(cfg, out, done, {}, t0, timing=timing)
+    check_sizes(cfg)
     write_text_atomic(out / "config.yaml", dump_config(cfg))
-    prepare_data(cfg, out)
     pending, running, done, failed = _schedule(cfg), {}, {}, {}
     while pending or running:
         for job in list(pending):
             if len(running) >= cfg.jobs:
                 break
-            system, seed = job
-            if system == "planner" and ("advisor", seed) not in done:
-                if ("advisor", seed) in failed:
-                    pending.remove(job)
-                    failed[job] = "its advisor job failed"
+            needs = _needs(job, cfg.data_seed)
+            if any(n in failed for n in needs):
+                pending.remove(job)
+                failed[job] = f"{' and '.join(f'{n[0]} {n[1]}' for n in needs if n in failed)} failed"
                 continue
-            log = out / system / f"seed{seed}.log"
+            if not all(n in done for n in needs):
+                continue
+            system, seed = job
+            log = _log(out, job)
             log.parent.mkdir(parents=True, exist_ok=True)
             cmd = [sys.executable, "-m", "laviplan.reproduce.job", "--out", str(out), "--system", system, "--seed", str(seed)]
-            print(f"reproduce: start {system} seed {seed} (log {log})", flush=True)
-            running[job] = (spawn_single_threaded(cmd, log),
-                            time.perf_counter())
+            print(f"reproduce: start {system} {'data' if system in DATASETS else 'seed'} {seed} (log {log})", flush=True)
+            running[job] = (spawn_single_threaded(cmd, log), time.perf_counter())
             pending.remove(job)
         time.sleep(1.0)
         for job, (proc, started) in list(running.items()):
@@ -173,10 +218,10 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
             took = time.perf_counter() - started
             if proc.returncode == 0:
                 done[job] = took
-                print(f"reproduce: {job[0]} seed {job[1]} done in {took:.0f} s", flush=True)
+                print(f"reproduce: {job[0]} {job[1]} done in {took:.0f} s", flush=True)
             else:
-                failed[job] = f"exit {proc.returncode}; see {out / job[0] / f'seed{job[1]}.log'}"
-                print(f"reproduce: {job[0]} seed {job[1]} FAILED ({failed[job]})", flush=True)
+                failed[job] = f"exit {proc.returncode}; see {_log(out, job)}"
+                print(f"reproduce: {job[0]} {job[1]} FAILED ({failed[job]})", flush=True)
     return _report(cfg, out, done, failed, t0)
 
 
@@ -190,6 +235,10 @@ def _baselines(cfg: ReproduceConfig, out: Path, results: dict[str, Any]) -> dict
     return {}
 
 
+def _name(job: tuple[str, int]) -> str:
+    return f"data/{job[0]}" if job[0] in DATASETS else f"{job[0]}/seed{job[1]}"
+
+
 def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float,
             timing: dict[str, Any] | None = None) -> dict[str, Any]:
     """Claims, context, gate and diagnostics of the finished jobs. ``timing``: the seconds of the
@@ -201,10 +250,13 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
         f = job_folder(out, system, seed) / "result.json"
         if (system, seed) in done and f.is_file():
             results.setdefault(system, {})[seed] = json.loads(f.read_text())
+    claims, skipped = build_claims(results, cfg.n_boot, cfg.primary)
     report = {
         "seeds": cfg.seeds,
         "n_boot": cfg.n_boot,
-        "claims": build_claims(results, cfg.n_boot),
+        "primary": cfg.primary,
+        "claims": claims,
+        "skipped": skipped,
         "context": build_context(results, cfg.n_boot),
         "gate": {system: {str(seed): r["gate"] for seed, r in per.items() if r.get("gate")}
                  for system, per in results.items() if system != "planner"},
@@ -213,9 +265,9 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
         "test_scenes": {system: {str(seed): len(next(iter(r["scenes"].values()))) for seed, r in per.items()}
                         for system, per in results.items()},
         "baselines": _baselines(cfg, out, results),
-        "failed": {f"{s}/seed{k}": why for (s, k), why in failed.items()},
+        "failed": {_name(job): why for job, why in failed.items()},
         "seconds": timing or {"total": round(time.perf_counter() - t0, 1),
-                              "jobs": {f"{s}/seed{k}": round(t, 1) for (s, k), t in done.items()}},
+                              "jobs": {_name(job): round(t, 1) for job, t in done.items()}},
         "report_only": timing is not None,
         "jobs": cfg.jobs,
         "code": {f"{s}/seed{k}": r.get("stamp", {}).get("code") for s, per in results.items() for k, r in per.items()},

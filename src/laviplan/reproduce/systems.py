@@ -23,8 +23,10 @@ from laviplan.reproduce.config import ReproduceConfig
 __all__ = ["run_laviplan", "run_advisor", "run_planner", "LAVIPLAN_ARMS", "ADVISOR_ARMS", "PLANNER_ARMS"]
 
 LAVIPLAN_ARMS = ("sft", "sft_same_samples", "rft")
-ADVISOR_ARMS = ("sip", "dag_regex", "dag_bar")
+ADVISOR_ARMS = ("sip", "sip_same_steps", "dag_regex", "dag_bar")
 PLANNER_ARMS = ("reference", "reference_same_steps", "rft")
+#: Read when the planner stage scores them: ``rft_pdms``, GRPO with the PDM score as reward.
+OPTIONAL_PLANNER_ARMS = ("rft_pdms",)
 
 
 def synth_road_files(data_dir: Path) -> tuple[Path, Path]:
@@ -83,41 +85,91 @@ def _laviplan_sampling(model: str, samples: list, generations: int, seed: int, m
             "sample_parse_rate": round(sum(x is not None for x in s) / len(s), 4) if s else None}
 
 
+def _penalised(rows: list[dict[str, Any]], baseline: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``rows`` with ``ade_pct_penalised`` / ``fde_pct_penalised``: the scene's own value when its
+    answer parsed, else the straight-ahead baseline path's value (an unparsed answer costs)."""
+    base = {r["id"]: r for r in baseline}
+    return [{**r, **{f"{m}_penalised": r[m] if r["parsed"] else base[r["id"]][m] for m in ("ade_pct", "fde_pct")}}
+            for r in rows]
+
+
+def _dev_gate(cfg: ReproduceConfig, model: str, probe_rows: list[dict[str, Any]], own: list[str],
+              changed: list[bool], answered: dict[str, list[str | None]], truth: list[str], gated_arm: str) -> dict[str, Any]:
+    """The gate record of one seed (:mod:`laviplan.reproduce.gate`) on dev scenes: the gated
+    model's own-completion image probe (``own[i]`` is its greedy completion for ``probe_rows[i]``;
+    ``changed[i]``: whether its answer changes with the image ``roll`` rows on), and criteria 2
+    and 3 for every arm's dev answers."""
+    from laviplan.eval.image_use import image_use
+    from laviplan.reproduce.gate import arm_verdict, class_stats, gate_verdict
+
+    probe = [{**r, "completion": [{"role": "assistant", "content": text}]} for r, text in zip(probe_rows, own)]
+    image = image_use(model, probe, roll=cfg.gate.roll)
+    image["answer_change_rate"] = round(sum(changed) / len(changed), 4) if changed else None
+    stats = {arm: class_stats(a, truth, cfg.gate.support) for arm, a in answered.items()}
+    gate = gate_verdict(image, stats[gated_arm], cfg.gate.min_gap, cfg.gate.min_recall)
+    gate["arms"] = {arm: arm_verdict(c, cfg.gate.min_recall) for arm, c in stats.items()}
+    gate["dev_scenes"] = len(truth)
+    return gate
+
+
+def _rolled(items: list, roll: int) -> list:
+    return items[roll:] + items[:roll]
+
+
 def run_laviplan(cfg: ReproduceConfig, seed: int, folder: Path, data_dir: Path) -> dict[str, Any]:
-    """LaViPlan: SFT, then RFT and SFT + same samples; per-scene ADE%/FDE%; the SFT model's gate."""
+    """LaViPlan: SFT, then RFT and SFT + same samples; per-scene ADE%/FDE% on the test scenes (also
+    penalised); the gate on the dev scenes (the val file's scenes after the test scenes)."""
+    import dataclasses
+
+    from laviplan.answers import parse_trajectory
+    from laviplan.config import ConfigError
     from laviplan.data.prompts import sample_to_row
     from laviplan.data.roadwork import load_roadwork
     from laviplan.demo import laviplan as stage
-    from laviplan.eval.generate import prompt_config_for
-    from laviplan.eval.image_use import image_use
-    from laviplan.eval.roadwork import load_predictions, score_rows
-    from laviplan.reproduce.gate import class_stats, gate_verdict
+    from laviplan.eval.generate import GenerationConfig, predict_roadwork, prompt_config_for
+    from laviplan.eval.roadwork import load_predictions, score_rows, straight_baseline
 
     t0 = time.perf_counter()
-    n = cfg.laviplan.test_scenes
-    setup = {**cfg.laviplan.setup, "data_dir": str(data_dir), "eval_samples": n}
+    n, n_dev = cfg.laviplan.test_scenes, cfg.laviplan.dev_scenes
+    setup = {**cfg.laviplan.setup, "data_dir": str(data_dir), "eval_samples": n, "rft_set_seed": cfg.data_seed}
     block = stage.run(folder, seed, {}, setup=setup)
     _, val_ann = synth_road_files(data_dir)
     val = load_roadwork(val_ann, images_root=data_dir)
-    test = val[:n]
+    test, dev = val[:n], val[n : n + n_dev]
+    if len(dev) < n_dev:
+        raise ConfigError(f"laviplan.dev_scenes={n_dev}: the val file has {len(val) - n} scenes after the test scenes")
     pred_dir = Path(block["models"]["predictions"])
     preds = {arm: load_predictions(pred_dir / f"predictions_{arm}.jsonl") for arm in LAVIPLAN_ARMS}
-    scenes = {arm: score_rows(test, preds[arm]) for arm in LAVIPLAN_ARMS}
+    baseline = score_rows(test, straight_baseline(test))
+    scenes = {arm: _penalised(score_rows(test, preds[arm]), baseline) for arm in LAVIPLAN_ARMS}
 
+    def answer(line: dict[str, Any], s: Any) -> str | None:
+        pts = parse_trajectory(line["completion"]) if "completion" in line else line["trajectory"]
+        return _maneuver(pts, s.width, s.height)
+
+    gen = GenerationConfig(batch_size=16, max_new_tokens=int(block["setup"]["max_completion_length"]))
     sft = block["models"]["sft"]
+    models = {"sft": sft, "sft_same_samples": block["models"]["sft_same_samples"], "rft": block["models"]["rft"]}
+    dev_lines = {arm: predict_roadwork(m, dev, gen, progress=False, keep_text=arm == "sft") for arm, m in models.items()}
+    answered = {arm: [answer(line, s) for line, s in zip(lines, dev)] for arm, lines in dev_lines.items()}
+    truth = [_maneuver(s.trajectory, s.width, s.height) for s in dev]
+    probe = dev[: cfg.gate.probe_rows]
+    images = _rolled([s.image_path for s in probe], cfg.gate.roll)
+    swapped = [dataclasses.replace(s, image_path=p) for s, p in zip(probe, images)]
+    other = predict_roadwork(sft, swapped, gen, progress=False)
+    changed = [answer(x, s) != a for x, s, a in zip(other, probe, answered["sft"])]
     prompt = prompt_config_for(sft)
-    probe = [sample_to_row(s, prompt) for s in test[: cfg.gate.probe_rows]]
-    truth = [_maneuver(s.trajectory, s.width, s.height) for s in test]
-    answered = {arm: [_maneuver(preds[arm].get(s.id), s.width, s.height) for s in test] for arm in LAVIPLAN_ARMS}
-    gate = gate_verdict(image_use(sft, probe, roll=cfg.gate.roll), class_stats(answered["sft"], truth, cfg.gate.support))
+    gate = _dev_gate(cfg, sft, [sample_to_row(s, prompt) for s in probe], [x["text"] for x in dev_lines["sft"]],
+                     changed, answered, truth, "sft")
 
     diagnostics = dict(block["rft_diagnostics"])
-    diagnostics["distinct_answers"] = {arm: len({a for a in answered[arm] if a is not None}) for arm in LAVIPLAN_ARMS}
+    diagnostics["distinct_answers"] = {  # on the test scenes: does an arm collapse to one manoeuvre?
+        arm: len({_maneuver(preds[arm].get(s.id), s.width, s.height) for s in test} - {None}) for arm in LAVIPLAN_ARMS}
     diagnostics["parse_rate"] = {arm: block[arm]["all"]["parse_rate"] for arm in LAVIPLAN_ARMS}
-    extra = val[n : n + cfg.laviplan.sample_prompts] or test[: cfg.laviplan.sample_prompts]
     if cfg.laviplan.sample_prompts:
         g = int(block["setup"]["num_generations"])
-        diagnostics["sft_sampling"] = _laviplan_sampling(sft, extra, g, seed, int(block["setup"]["max_completion_length"]))
+        diagnostics["sft_sampling"] = _laviplan_sampling(sft, dev[: cfg.laviplan.sample_prompts], g, seed,
+                                                         int(block["setup"]["max_completion_length"]))
     return {"system": "laviplan", "seed": seed, "scenes": scenes, "gate": gate, "diagnostics": diagnostics,
             "arms": block["arms"], "setup": block["setup"], "seconds": round(time.perf_counter() - t0, 1)}
 
@@ -125,26 +177,11 @@ def run_laviplan(cfg: ReproduceConfig, seed: int, folder: Path, data_dir: Path) 
 # --------------------------------------------------------------------------- advisor
 
 
-def _advisor_rows(scenes_path: Path) -> list[dict[str, Any]]:
+def _advisor_rows(scenes_path: Path, split: str) -> list[dict[str, Any]]:
+    """DAG-style prompt rows of the synth-bev ``split`` (``test``: the claims; ``val``: the gate)."""
     from laviplan.data.advice import dag_prompt_rows, load_scene_split
 
-    return dag_prompt_rows(*load_scene_split(SimpleNamespace(annotations=str(scenes_path), images_root=None), "test"))
-
-
-def _probe_rows(rows: list[dict[str, Any]], scenes_path: Path, rationale: list[str]) -> list[dict[str, Any]]:
-    """Test rows with the SIP decision-row target: the template teacher's rationale, then the
-    expert primitive (teacher-forced scoring only; test scenes are never training rows)."""
-    from laviplan.answers import format_completion
-    from laviplan.data.advice import template_qa
-    from laviplan.data.scenes import read_scenes
-
-    by_token = {s.token: s for s in read_scenes(scenes_path)}
-    out = []
-    for r in rows:
-        qa = {q[0]: q[3] for q in template_qa(by_token[r["id"]])}
-        think = " ".join(qa[q] for q in rationale if q in qa) or "The scene is clear."
-        out.append({**r, "completion": [{"role": "assistant", "content": format_completion(think, r["primitive"])}]})
-    return out
+    return dag_prompt_rows(*load_scene_split(SimpleNamespace(annotations=str(scenes_path), images_root=None), split))
 
 
 def _advisor_sampling(model: str, rows: list[dict[str, Any]], generations: int, seed: int) -> dict[str, Any]:
@@ -169,43 +206,50 @@ def _advisor_sampling(model: str, rows: list[dict[str, Any]], generations: int, 
 
 
 def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path) -> dict[str, Any]:
-    """The advisor: SIP, DAG-regex, DAG-BAR; per-scene all-match; the SIP model's gate."""
+    """The advisor: SIP, SIP + same steps, DAG-regex, DAG-BAR; per-scene all-match on the test
+    split; the gate of the SIP model on the val split (dev scenes)."""
     from laviplan.actions import format_action, parse_action
     from laviplan.answers import read_action
     from laviplan.demo import advice as stage
-    from laviplan.eval.image_use import image_use
-    from laviplan.reproduce.gate import class_stats, gate_verdict
+    from laviplan.eval.advice import advise_scenes
+    from laviplan.eval.generate import GenerationConfig
 
     t0 = time.perf_counter()
     block = stage.run(folder, seed, {}, setup=cfg.advisor.setup, scenes=scenes_path)
-    rows = _advisor_rows(scenes_path)
+    arms = [arm for arm in ADVISOR_ARMS if arm in block["models"]]
+    rows = _advisor_rows(scenes_path, "test")
     gold = {r["id"]: parse_action(r["primitive"]) for r in rows}
-    scenes, answered = {}, {}
-    for arm in ADVISOR_ARMS:
+    scenes, distinct = {}, {}
+    for arm in arms:
         lines = [json.loads(x) for x in (Path(folder) / "advice" / f"predictions_{arm}.jsonl").read_text().splitlines() if x]
         comp = {x["token"]: x["completion"] for x in lines}
         pred = {t: read_action(comp[t]) for t in gold}
         scenes[arm] = [{"id": t, "match": float(pred[t] == gold[t]), "parsed": pred[t] is not None} for t in gold]
-        answered[arm] = [format_action(pred[t]) if pred[t] is not None else None for t in gold]
-    truth = [format_action(gold[t]) for t in gold]
-    sip = block["models"]["sip"]
-    from laviplan.data.advice import AdviceDataOptions
-    from laviplan.train.trl_glue import read_data_section
+        distinct[arm] = len({format_action(a) for a in pred.values() if a is not None})
 
-    trained = read_data_section(sip)  # the probe's targets use the SIP run's own rationale questions
-    rationale = AdviceDataOptions.model_validate(getattr(trained, "options", None) or {}).rationale
-    probe = _probe_rows(rows[: cfg.gate.probe_rows], scenes_path, rationale)
-    gate = gate_verdict(image_use(sip, probe, roll=cfg.gate.roll), class_stats(answered["sip"], truth, cfg.gate.support))
-    diagnostics = {"dag": block["diagnostics"],
-                   "distinct_answers": {arm: len({a for a in answered[arm] if a}) for arm in ADVISOR_ARMS},
-                   "parse_rate": {arm: block[arm]["parse_rate"] for arm in ADVISOR_ARMS}}
+    def classes(completions: list[str]) -> list[str | None]:
+        return [format_action(a) if (a := read_action(c)) is not None else None for c in completions]
+
+    dev = _advisor_rows(scenes_path, "val")[: cfg.advisor.dev_scenes]
+    gen = GenerationConfig(batch_size=20, max_new_tokens=64)
+    own = {arm: advise_scenes(block["models"][arm], dev, gen) for arm in arms}
+    answered = {arm: classes(c) for arm, c in own.items()}
+    sip = block["models"]["sip"]
+    probe = dev[: cfg.gate.probe_rows]
+    images = _rolled([r["images"] for r in probe], cfg.gate.roll)
+    other = classes(advise_scenes(sip, [{**r, "images": im} for r, im in zip(probe, images)], gen))
+    changed = [x != a for x, a in zip(other, answered["sip"])]
+    truth = [format_action(parse_action(r["primitive"])) for r in dev]
+    gate = _dev_gate(cfg, sip, probe, own["sip"], changed, answered, truth, "sip")
+    diagnostics = {"dag": block["diagnostics"], "distinct_answers": distinct,  # on the test scenes
+                   "parse_rate": {arm: block[arm]["parse_rate"] for arm in arms}}
     if cfg.advisor.sample_prompts:
         g = int(block["setup"]["num_generations"])
         diagnostics["sip_sampling"] = _advisor_sampling(sip, rows[: cfg.advisor.sample_prompts], g, seed)
+    budgets = {"dag_steps": block["setup"]["dag_steps"], "dag_prompts_per_step": block["setup"]["dag_prompts_per_step"],
+               "num_generations": block["setup"]["num_generations"], **(block.get("arms") or {})}
     return {"system": "advisor", "seed": seed, "scenes": scenes, "gate": gate, "diagnostics": diagnostics,
-            "arms": {"dag_steps": block["setup"]["dag_steps"], "dag_prompts_per_step": block["setup"]["dag_prompts_per_step"],
-                     "num_generations": block["setup"]["num_generations"]},
-            "setup": block["setup"], "models": block["models"], "seconds": round(time.perf_counter() - t0, 1)}
+            "arms": budgets, "setup": block["setup"], "models": block["models"], "seconds": round(time.perf_counter() - t0, 1)}
 
 
 # --------------------------------------------------------------------------- planner
@@ -222,8 +266,11 @@ def run_planner(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
     if "advisor" not in block["joint"]:
         raise RuntimeError(f"planner seed {seed}: the advisor {advisor_model} was not used")
     scenes = {}
-    for arm in PLANNER_ARMS:
-        lines = (Path(block["eval_dir"]) / "advisor" / arm / "scenes.jsonl").read_text().splitlines()
+    for arm in PLANNER_ARMS + OPTIONAL_PLANNER_ARMS:
+        path = Path(block["eval_dir"]) / "advisor" / arm / "scenes.jsonl"
+        if arm in OPTIONAL_PLANNER_ARMS and not path.is_file():
+            continue
+        lines = path.read_text().splitlines()
         scenes[arm] = [{"id": r["token"], "pdms": r["pdms"], "nc": r["nc"], "aligned": r.get("aligned")}
                        for r in map(json.loads, lines)]
     diag = dict(block["diagnostics"])

@@ -384,13 +384,14 @@ def forest_figure(claims: Mapping[str, Mapping[str, Any]], labels: Mapping[str, 
         ax.fill_betweenx([i - 0.45, i + 0.45], *side, color="#2ca02c", alpha=0.08, linewidth=0)
         holds = bool(c.get("holds"))
         colour = "#2ca02c" if holds else "#d62728"
-        if src.get("diff") is not None and src.get("ci95"):
-            a, b = src["ci95"]
-            ax.plot([a, b], [i, i], color=colour, linewidth=4, solid_capstyle="butt", alpha=0.8)
+        interval = src.get("ci95") if src.get("ci95") and None not in src["ci95"] else None
+        if src.get("diff") is not None:
+            if interval:
+                ax.plot(interval, [i, i], color=colour, linewidth=4, solid_capstyle="butt", alpha=0.8)
             ax.plot([src["diff"]], [i], "o", color=colour, markersize=8, markeredgecolor="black")
         for s, (_, p) in enumerate(sorted((src.get("per_seed") or {}).items(), key=lambda kv: str(kv[0]))):
             y = i + 0.18 + 0.05 * (s % 4)
-            if p.get("ci95"):
+            if p.get("ci95") and None not in p["ci95"]:
                 ax.plot(p["ci95"], [y, y], color="black", linewidth=0.8, alpha=0.6)
             if p.get("diff") is not None:
                 ax.plot([p["diff"]], [y], "D", color="black", markersize=4, alpha=0.8,
@@ -398,7 +399,8 @@ def forest_figure(claims: Mapping[str, Mapping[str, Any]], labels: Mapping[str, 
         verdict = "holds" if holds else "does not hold"
         reason = c.get("holds_reason")
         extra = f": {reason}" if reason and not holds else ""
-        summary = "" if src.get("diff") is None else f"{_fmt(src['diff'])} [{_fmt(src['ci95'][0])}, {_fmt(src['ci95'][1])}]"
+        summary = "" if src.get("diff") is None else _fmt(src["diff"]) + (
+            f" [{_fmt(interval[0])}, {_fmt(interval[1])}]" if interval else " (no interval)")
         ax.text(1.01, i, f"{verdict}{extra}"[:60] + f"\n{summary}{note}"[:70], transform=text_at, va="center",
                 fontsize=8, color=colour)
     ax.axvline(0.0, color="black", linestyle="--", linewidth=1)
