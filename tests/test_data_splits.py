@@ -288,3 +288,31 @@ def test_shuffled_files_keep_every_membership(road, tmp_path):
     a = split_roadwork(RoadworkDataConfig(annotations=train, protocol="pooled"))
     b = split_roadwork(RoadworkDataConfig(annotations=shuffled, images_root=road, protocol="pooled"))
     assert set(_ids(b["sft"])) == set(_ids(a["sft"])) & {r["id"] for r in records[:30]}
+
+
+def test_frames_of_one_drive_share_a_pool():
+    """Real ROADWork names (<city>_<seq>_<video>_<frame>_<relframe>.jpg): every frame of a sequence
+    is hashed by <city>_<seq>, so one drive never sits in both SFT and RFT; other names by id."""
+    from laviplan.data.splits import drive_key
+
+    def frame(city, seq, video, f):
+        name = f"{city}_{seq:04d}_{video}_{f:06d}_{f % 150:03d}.jpg"
+        return RoadworkSample(f"{city}/{seq}/{video}/{f}", Path("images") / name, 100, 100,
+                              np.array([[50.0, 99.0], [50.0 + (f % 3) * 15.0, 10.0]]))
+
+    samples = [frame(city, seq, video, f) for city in ("pittsburgh", "new_york") for seq in range(40)
+               for video in (1, 2) for f in range(0, 50, 5)]
+    assert drive_key(samples[0]) == "pittsburgh_0000" and drive_key(samples[-1]) == "new_york_0039"
+    parts = laviplan_split(samples)
+    pool = {s.id: "sft" for s in parts["sft"]} | {s.id: "rft" for s in parts["rft_pool"]}
+    by_drive: dict[str, set[str]] = {}
+    for s in samples:
+        by_drive.setdefault(drive_key(s), set()).add(pool[s.id])
+    assert len(by_drive) == 80 and all(len(v) == 1 for v in by_drive.values())
+    assert 0.6 < len(parts["sft"]) / len(samples) < 0.95
+    # hashed one by one (the old rule), the same frames would land in both pools for most drives
+    split_by_id = {s.id: split_unit(s.id) < 0.8 for s in samples}
+    mixed = sum(len({split_by_id[s.id] for s in samples if drive_key(s) == d}) == 2 for d in by_drive)
+    assert mixed > 40
+    # a name without the pattern is hashed by its id
+    assert drive_key(_sample("a7", False)) == "a7"

@@ -227,7 +227,9 @@ def roadwork_info(
     val: Path = typer.Option(
         None, "--val", help="official val file: the held-out test set (protocol=official), or pooled (protocol=pooled)"
     ),
-    sft_fraction: float = typer.Option(0.8, "--sft-fraction", help="SFT pool: ids with split_unit(id) below this"),
+    sft_fraction: float = typer.Option(
+        0.8, "--sft-fraction", help="SFT pool: drives (or ids) with split_unit(drive_key) below this"
+    ),
     num_points: int = typer.Option(20, "--num-points", help="points per path after resampling"),
     hard_threshold: float = typer.Option(0.04, "--hard-threshold", help="Easy/Hard threshold"),
     on_bad_record: str = typer.Option("fail", "--on-bad-record", help="fail or skip bad records"),
@@ -235,7 +237,8 @@ def roadwork_info(
     """Check a ROADWork download: counts, Easy/Hard, image sizes, and the SFT / RFT / test sizes.
 
     Reads every record exactly as training does, so bad records are reported here first. The
-    pools come from a sha256 of each id (laviplan.data.splits): the same for every seed and ratio.
+    pools come from a sha256 of each drive key (laviplan.data.splits.drive_key: the image name up to
+    <city>_<seq>, else the id): the same for every seed and ratio, a drive's frames in one pool.
     """
     import collections
 

@@ -121,7 +121,7 @@ class RoadworkDataConfig(StrictModel):
         description="official val file: the held-out test set (protocol=official) or pooled (protocol=pooled)",
     )
     sft_fraction: float = Field(
-        default=0.8, gt=0, lt=1, description="SFT pool: ids with split_unit(id) < this (sha256 of the id)"
+        default=0.8, gt=0, lt=1, description="SFT pool: drives with split_unit(drive_key) < this (sha256; laviplan.data.splits)"
     )
     rft_easy_hard: tuple[int, int] = Field(
         default=(6, 4), description="easy:hard ratio of the RFT set, drawn from the RFT pool only (paper's best: 6:4)"

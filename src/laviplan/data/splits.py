@@ -2,11 +2,13 @@
 
 The rule (one for every run, seed and easy:hard ratio):
 
-1. ``split_unit(id)`` = the first 8 bytes of ``sha256(id.encode("utf-8"))``, read as a big-endian
-   unsigned integer, divided by ``2**64``: a number in ``[0, 1)`` that depends on the id alone
-   (never Python's salted ``hash``, never the seed, the ratio, the file order or the other ids);
-2. a sample is in the **SFT pool** iff ``split_unit(id) < sft_fraction`` (default 0.8), otherwise
-   in the **RFT pool**;
+1. ``split_unit(key)`` = the first 8 bytes of ``sha256(key.encode("utf-8"))``, read as a big-endian
+   unsigned integer, divided by ``2**64``: a number in ``[0, 1)`` that depends on the key alone
+   (never Python's salted ``hash``, never the seed, the ratio, the file order or the other keys);
+   the key is :func:`drive_key`: on real ROADWork the drive (all frames whose image names agree up
+   to ``<city>_<seq>``, so the frames of one snippet are hashed together), else the sample's id;
+2. a sample is in the **SFT pool** iff ``split_unit(drive_key) < sft_fraction`` (default 0.8),
+   otherwise in the **RFT pool**: the frames of one drive always share a pool;
 3. the **RFT set** of an ``easy:hard`` ratio is drawn from the RFT pool only: the largest subset of
    the pool with exactly that ratio (``round(n * hard / (easy + hard))`` Hard samples). The class
    that runs out is used whole; within the other class the rows are picked at evenly spaced ranks
@@ -16,7 +18,8 @@ The rule (one for every run, seed and easy:hard ratio):
    hashed into either pool.
 
 So the SFT set is the same for every seed and every ratio, every RFT set is a subset of the RFT
-pool, and adding, removing or reordering samples never moves another sample. ``laviplan sft``
+pool, no drive has frames in both pools, and adding, removing or reordering samples never moves
+another sample. ``laviplan sft``
 records the ids it trained on (``final/train_ids.json``) and ``laviplan rft`` refuses prompts that
 overlap them (:mod:`laviplan.train.provenance`).
 
@@ -25,8 +28,9 @@ Two protocols (``data.protocol``), both with the rule above:
 * ``official`` (default): the official train file(s) are hashed into the SFT / RFT pools, the
   official val file (``val_annotations``) is the held-out test set;
 * ``pooled``: the paper's protocol. Train and val are pooled and hashed 80/20 into SFT / RFT;
-  there is **no held-out test set** (the paper evaluates on its RFT split), and pooling ignores the
-  gps split, so near-duplicate frames of one snippet can fall into both pools.
+  there is **no held-out test set** (the paper evaluates on its RFT split). The drive key keeps
+  a snippet's frames in one pool; pooling still ignores the gps split (nearby drives of the two
+  official files can fall into different pools).
 
 Before this rule the RFT rows were picked with ``default_rng(seed)`` over the whole pool and SFT was
 everything else, so the partition moved with the seed and the ratio. Measured on synth-road
@@ -54,6 +58,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -64,6 +69,7 @@ from laviplan.metrics import HARD_THRESHOLD
 
 __all__ = [
     "split_unit",
+    "drive_key",
     "pool_of",
     "partition_ids",
     "ratio_counts",
@@ -88,6 +94,27 @@ def split_unit(sample_id: str) -> float:
     """
     digest = hashlib.sha256(str(sample_id).encode("utf-8")).digest()
     return int.from_bytes(digest[:8], "big") / 2.0**64
+
+
+def drive_key(sample: RoadworkSample) -> str:
+    """What a sample is hashed by: its drive, or its id.
+
+    ROADWork's pathway images are named ``<city>_<seq>_<video>_<frame>_<relframe>.jpg``, frames of
+    30 s snippets at 5 FPS. An image name with at least five ``_``-separated fields whose last
+    three (video, frame, relative frame) are numbers gives the key ``<city>_<seq>`` (the name
+    without those three fields; a city may contain ``_``), so every frame of every video of one
+    sequence lands in one pool. Any other name (synth-road's ``synth_s0_00012``, a test fixture's)
+    gives the sample's id.
+
+    >>> from pathlib import Path
+    >>> s = RoadworkSample("17", Path("images/pittsburgh_0042_3_000150_12.jpg"), 10, 10, np.zeros((2, 2)))
+    >>> drive_key(s), drive_key(RoadworkSample("synth_s0_00012", Path("synth_s0_00012.jpg"), 10, 10, np.zeros((2, 2))))
+    ('pittsburgh_0042', 'synth_s0_00012')
+    """
+    parts = Path(sample.image_path).stem.split("_")
+    if len(parts) >= 5 and all(p.isdigit() for p in parts[-3:]):
+        return "_".join(parts[:-3])
+    return str(sample.id)
 
 
 def pool_of(sample_id: str, fraction: float = 0.8, first: str = "sft", second: str = "rft") -> str:
@@ -155,7 +182,8 @@ def laviplan_split(
 ) -> dict[str, list[RoadworkSample]]:
     """``{"sft", "rft", "rft_pool"}`` of ``samples`` by the hash rule (module docstring).
 
-    ``sft``: the SFT pool (the same for every seed and ratio); ``rft``: the ``rft_easy_hard`` set,
+    ``sft``: the SFT pool (the same for every seed and ratio; by :func:`drive_key`, so a drive's
+    frames stay together); ``rft``: the ``rft_easy_hard`` set,
     drawn from ``rft_pool`` only (the seed picks which pool rows fill it); ``rft_pool``: every
     sample outside the SFT pool. Lists keep the input order. Pass only training samples: the
     held-out test file is never split (see :func:`split_roadwork`).
@@ -166,7 +194,7 @@ def laviplan_split(
     samples = list(samples)
     if len(samples) < 2:
         raise ConfigError(f"need at least 2 samples to split, got {len(samples)}")
-    in_sft = [split_unit(s.id) < sft_fraction for s in samples]
+    in_sft = [split_unit(drive_key(s)) < sft_fraction for s in samples]
     pool = [s for s, flag in zip(samples, in_sft) if not flag]
     stds = np.array([s.lateral_std for s in pool])
     hard = stds > hard_threshold
