@@ -22,7 +22,7 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/laviplan demo
 
-# The papers' claims over 3 seeds with 95 % intervals (outputs/reproduce/reproduce.json).
+# The papers' claims over 5 seeds with 95 % intervals about the training procedure (outputs/reproduce/reproduce.json).
 reproduce: $(STAMP)
 	$(BIN)/laviplan reproduce --config configs/reproduce.yaml --out outputs/reproduce
 

@@ -289,6 +289,7 @@ def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path):
     assert g["n"] == 10 and np.isfinite(g["nll_true"]) and np.isfinite(g["nll_shuffled"])
     assert result["gate"]["dev_scenes"] == 10 and set(result["gate"]["arms"]) == {"sft", "sft_same_samples", "rft"}
     assert 0 <= result["gate"]["image_use"]["answer_change_rate"] <= 1
+    assert result["gate"]["image_use"]["placebo"]["n"] == 10
     assert result["setup"]["rft_set_seed"] == 0  # the data seed draws the RFT set
     assert set(report["claims"]) == {"laviplan.ade_easy", "laviplan.ade_hard", "laviplan.fde_easy", "laviplan.fde_hard"}
     saved = json.loads((tmp_path / "reproduce.json").read_text())

@@ -1,4 +1,4 @@
-"""``laviplan reproduce``: the papers' claims over seeds, with paired-bootstrap intervals."""
+"""``laviplan reproduce``: the papers' claims about the training procedure, over seeds, with intervals."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def reproduce(
         DEFAULT_CONFIG, "--config",
         help="ReproduceConfig YAML (if the default path is absent: the built-in defaults, the same protocol)",
     ),
-    seeds: str = typer.Option(None, "--seeds", help="comma-separated run seeds (default: the config's, 0,1,2)"),
+    seeds: str = typer.Option(None, "--seeds", help="comma-separated run seeds (default: the config's, 0,1,2,3,4)"),
     out: Path = typer.Option(Path("outputs/reproduce"), "--out", help="folder for jobs and the report"),
     jobs: int = typer.Option(None, "--jobs", help="jobs in parallel (default: the config's)"),
     report_only: bool = typer.Option(False, "--report-only", help="run no job: rebuild the report from <out>'s results"),
@@ -36,12 +36,14 @@ def reproduce(
 ) -> None:
     """Train every system for every seed and report each claim with a 95 % interval.
 
-    Claims: LaViPlan RFT vs SFT + same samples (ADE% / FDE%, Easy / Hard); the advisor's DAG-BAR vs
-    DAG-regex and vs SIP (all-match); the planner's RFT vs reference + same steps (PDMS, with the
-    advisor's advice). Paired bootstrap over test scenes within seeds; a VLM claim counts only the
-    seeds whose SFT model passes the gate (its answers depend on its image). Writes
-    ``<out>/reproduce.json``, ``reproduce.md`` and ``reproduce_<system>.png``; a re-run reuses
-    finished jobs of the same sizes and code.
+    Claims: LaViPlan RFT vs SFT + same samples (ADE% / FDE%, Easy / Hard, on common ground and
+    penalised); the advisor's DAG-BAR vs DAG-regex, vs SIP + the same DAG-pool rows for the same
+    steps and vs SIP (all-match); the planner's RFT vs reference + same steps (PDMS, with the
+    advisor's advice). Headline interval: crossed seed x scene t interval (the training
+    procedure); each seed's scene bootstrap beside it; guards and the reason in holds_reason; Holm
+    over the family. A VLM claim counts only the seeds whose SFT model passes the gate on
+    development scenes. Writes ``<out>/reproduce.json``, ``reproduce.md`` and
+    ``reproduce_<system>.png``; a re-run reuses finished jobs of the same sizes and code.
     """
     from laviplan.config import load_config
     from laviplan.reproduce import ReproduceConfig, run_reproduce

@@ -80,7 +80,9 @@ def image_use(model_dir: str, rows: Sequence[dict[str, Any]], roll: int = 7, bat
     """The NLL of ``rows``' completions (image paths in ``images``) with their own images against
     the images ``roll`` rows further on, for the model in ``model_dir``:
     ``{"completion": summarise_gap(whole completion), "answer": summarise_gap(answer part),
-    "think_nll_true", "think_nll_shuffled", "roll"}``."""
+    "placebo", "think_nll_true", "think_nll_shuffled", "roll"}``. ``placebo`` is the whole
+    completion's gap between two *other* rows' images (``roll`` and ``2 roll`` rows on): what this
+    model's gap looks like when neither image is the completion's own, its noise floor."""
     from PIL import Image
 
     from laviplan.config import ConfigError
@@ -93,13 +95,16 @@ def image_use(model_dir: str, rows: Sequence[dict[str, Any]], roll: int = 7, bat
     rolled = images[roll:] + images[:roll]
     t_think, t_answer, t_whole = completion_nll(model, processor, rows, images, batch_size)
     s_think, s_answer, s_whole = completion_nll(model, processor, rows, rolled, batch_size)
+    twice = 2 * roll % len(rows) or 1
+    _, _, p_whole = completion_nll(model, processor, rows, images[twice:] + images[:twice], batch_size)
     def finite(true: list[float], shuffled: list[float]) -> tuple[list[float], list[float]]:
         """Rows where both NLLs exist (a completion without ``<answer>`` has no answer part)."""
         keep = [i for i, (x, y) in enumerate(zip(true, shuffled)) if np.isfinite(x) and np.isfinite(y)]
         return [true[i] for i in keep], [shuffled[i] for i in keep]
 
     out: dict[str, Any] = {"completion": summarise_gap(*finite(t_whole, s_whole)),
-                           "answer": summarise_gap(*finite(t_answer, s_answer))}
+                           "answer": summarise_gap(*finite(t_answer, s_answer)),
+                           "placebo": summarise_gap(*finite(s_whole, p_whole))}
     out["think_nll_true"] = round(float(np.nanmean(t_think)), 4) if not np.all(np.isnan(t_think)) else None
     out["think_nll_shuffled"] = round(float(np.nanmean(s_think)), 4) if not np.all(np.isnan(s_think)) else None
     out["roll"] = roll

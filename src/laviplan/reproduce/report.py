@@ -290,22 +290,24 @@ def claim_lines(report: dict[str, Any]) -> list[str]:
 def gate_lines(report: dict[str, Any]) -> list[str]:
     """The gate of each SFT model per seed and every arm's dev-scene figures."""
     lines = ["", "Gate of each SFT model, on development scenes (own greedy completion scored with its own vs another "
-             "scene's image: NLL gap per token, 95% CI, must exceed the minimum effect; the answer part and the "
-             "reasoning part for context; share of probe answers that change with another image; each supported "
-             "class's recall; accuracy with its one-sided 95% lower bound against the majority share):", "",
-             "| System | seed | dev scenes | completion NLL gap | CI | min | answer gap | reasoning gap | answers changed | "
-             "lowest recall | accuracy (lower 95%) | majority | passed |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "scene's image: NLL gap per token, 95% CI, must exceed the minimum effect; placebo: the same gap between "
+             "two other scenes' images, the noise floor; the answer part and the reasoning part for context; share of "
+             "probe answers that change with another image; the lowest recall of a supported class; accuracy with "
+             "its one-sided 95% lower bound against the majority share):", "",
+             "| System | seed | dev scenes | completion NLL gap | CI | min | placebo [CI] | answer gap | reasoning gap | "
+             "answers changed | lowest recall | accuracy (lower 95%) | majority | passed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     arms = []
     for system, seeds in report["gate"].items():
         for seed, g in seeds.items():
             im, cl = g.get("image_use") or {}, g.get("classes") or {}
-            whole, ans = im.get("completion") or {}, im.get("answer") or {}
+            whole, ans, placebo = im.get("completion") or {}, im.get("answer") or {}, im.get("placebo") or {}
             think = (None if im.get("think_nll_true") is None or im.get("think_nll_shuffled") is None
                      else im["think_nll_shuffled"] - im["think_nll_true"])
             recall = min((cl.get("recall") or {}).values(), default=None)
             lines.append(f"| {system} | {seed} | {cl.get('n', '-')} | {_num(whole.get('gap'))} | {_ci(whole.get('gap_ci95'), False)} | "
-                         f"{_num(g.get('min_gap'))} | {_num(ans.get('gap'))} | {_num(think)} | {_num(im.get('answer_change_rate'))} | "
+                         f"{_num(g.get('min_gap'))} | {_num(placebo.get('gap'))} {_ci(placebo.get('gap_ci95'), False)} | "
+                         f"{_num(ans.get('gap'))} | {_num(think)} | {_num(im.get('answer_change_rate'))} | "
                          f"{_num(recall)} | {_num(cl.get('accuracy'))} ({_num(cl.get('accuracy_lower95'))}) | "
                          f"{_num(cl.get('majority_share'))} | {'yes' if g.get('passed') else 'no'} |")
             for arm, rec in (g.get("arms") or {}).items():
