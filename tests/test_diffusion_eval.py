@@ -11,7 +11,7 @@ from laviplan.cli import app
 from laviplan.config import ConfigError
 from laviplan.data.scenes import Scene, write_scenes
 from laviplan.data.synth.bev import generate_scenes
-from laviplan.eval.planner import load_advice, plan_scenes, score_planner
+from laviplan.eval.planner import load_advice, plan_scenes, score_planner, score_planners
 
 
 @pytest.fixture(autouse=True)
@@ -34,6 +34,22 @@ def _scenes(folder, split=None):
     from laviplan.models.diffusion_inputs import load_scenes
 
     return load_scenes(folder, split=split)
+
+
+def test_score_planners_batched_equals_one_call_per_planner(scenes_dir):
+    """Each scene is scored once for every planner; the rows equal one call per planner."""
+    from laviplan.eval.navsim import baseline_trajectory
+
+    scenes = _scenes(scenes_dir)[:12]
+    rng = np.random.default_rng(0)
+    trajs = {name: np.stack([baseline_trajectory(sc, name) for sc in scenes]) for name in ("expert", "stop")}
+    trajs["noisy"] = trajs["expert"] + rng.normal(0, 1.0, trajs["expert"].shape)
+    advice, _ = load_advice("expert", scenes)
+    batched = score_planners(scenes, trajs, advice)
+    for name, traj in trajs.items():
+        assert batched[name] == score_planner(scenes, traj, advice)
+    with pytest.raises(ConfigError, match="'stop': 3 trajectories for 12 scenes"):
+        score_planners(scenes, {"stop": trajs["stop"][:3]})
 
 
 def test_load_advice_expert_and_file(scenes_dir, tmp_path):
