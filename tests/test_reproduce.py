@@ -257,8 +257,26 @@ def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):
 
     res = CliRunner().invoke(app, ["reproduce", "--seeds", "0,x", "--out", str(tmp_path)])
     assert res.exit_code == 2 and "--seeds" in res.output
+    res = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "big"), "laviplan.dev_scenes=150"])
+    assert res.exit_code == 2 and "the synth-road val file has 400 scenes" in res.output
+    assert not (tmp_path / "big" / "config.yaml").exists()  # refused before any job
     res = CliRunner().invoke(app, ["reproduce", "--report-only", "--out", str(tmp_path / "none")])
     assert res.exit_code == 2 and "no job result" in res.output
+
+
+def test_schedule_datasets_first_and_dependencies():
+    """The datasets are the first jobs, side by side; LaViPlan needs synth-road only, the advisor
+    synth-bev, the planner synth-bev and its seed's advisor."""
+    from laviplan.reproduce.runner import _needs, _schedule
+
+    cfg = ReproduceConfig(seeds=[0, 1])
+    order = _schedule(cfg)
+    assert order[:2] == [("synth_road", 0), ("synth_bev", 0)] and order[-2:] == [("planner", 0), ("planner", 1)]
+    assert _needs(("laviplan", 1), 0) == [("synth_road", 0)]
+    assert _needs(("advisor", 0), 0) == [("synth_bev", 0)]
+    assert _needs(("planner", 1), 0) == [("synth_bev", 0), ("advisor", 1)]
+    only = _schedule(ReproduceConfig(seeds=[3], systems=["laviplan"]))
+    assert only == [("synth_road", 0), ("laviplan", 3)]
 
 
 # --------------------------------------------------------------------------- one real job
