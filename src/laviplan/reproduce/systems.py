@@ -1,4 +1,4 @@
-"""One seed of one system: train its arms, score them per test scene, measure the gate.
+"""One seed of one system: train its arms, score them per test scene, measure the gate on dev scenes.
 
 Each function runs the demo's stage code (:mod:`laviplan.demo`) at the sizes of
 :class:`~laviplan.reproduce.config.ReproduceConfig` on the shared datasets, then returns a
@@ -7,7 +7,11 @@ JSON-ready dict::
     {"system", "seed", "scenes": {arm: [{"id", ...per-scene values}]}, "gate": {...} | None,
      "diagnostics": {...}, "arms": {...}, "seconds": ...}
 
-The per-scene values are what :mod:`laviplan.reproduce.report` pairs across arms.
+The per-scene values are what :mod:`laviplan.reproduce.report` pairs across arms. The gate
+(:mod:`laviplan.reproduce.gate`) runs on development scenes, which are neither training rows nor
+test scenes: LaViPlan's are the synth-road val scenes after the test scenes, the advisor's the
+synth-bev ``val`` split. Every arm answers them greedily (criteria 2 and 3 per arm); the gated
+SFT model's own completions are the image probe's rows.
 """
 
 from __future__ import annotations
