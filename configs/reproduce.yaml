@@ -37,6 +37,7 @@ gate:
   probe_rows: 64          # dev rows of the own-completion image probe
   roll: 7
   min_gap: 0.01           # nats/token: the own-completion NLL gap's 95 % lower bound must exceed it
+                          # (above every placebo bound measured, 0.0078; sighted SFT lower bounds 0.0117-0.0153)
   support: 0.05
   min_recall: 0.10
 primary:                  # one primary claim per system, named before any run; Holm adjusts the family
