@@ -31,7 +31,7 @@ advisor:
     num_generations: 8
     sip_same_steps: true  # the equal-budget control: SIP + 24 steps x 2 DAG-pool decision rows
 planner:
-  pretrain_steps: 600
+  pretrain_steps: 3000    # at most: pretraining stops early on the val loss's plateau (patience 4 evaluations)
   rft_steps: 100
 gate:
   probe_rows: 64          # dev rows of the own-completion image probe

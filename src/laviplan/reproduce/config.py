@@ -59,7 +59,9 @@ class AdvisorSizes(StrictModel):
 class PlannerSizes(StrictModel):
     """The diffusion head on the same synth-bev scenes, fed the advisor's (DAG-BAR) advice."""
 
-    pretrain_steps: int = Field(600, gt=0, description="epsilon-MSE pretraining steps (the reference)")
+    pretrain_steps: int = Field(
+        3000, gt=0, description="most epsilon-MSE pretraining steps of the reference (it stops early on the val plateau)"
+    )
     rft_steps: int = Field(100, gt=0, description="GRPO steps; the BC-only control gets the same updates")
 
 

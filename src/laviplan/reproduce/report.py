@@ -394,13 +394,24 @@ def diagnosis_lines(report: dict[str, Any]) -> list[str]:
                          f"{da.get('sip')} / {da.get('sip_same_steps', '-')} / {da.get('dag_regex')} / {da.get('dag_bar')} | "
                          f"{_f(sm.get('greedy_accuracy'))} / {_f(sm.get('pass_at_g'))} | {_f(sm.get('greedy_wrong_but_sampled_right'))} |")
     if diag.get("planner"):
-        lines += ["", "Planner GRPO diagnosis per seed:", "",
-                  "| seed | reward std in group | KL final | train reward first -> last | train collision share |",
-                  "|---|---|---|---|---|"]
+        lines += ["", "Planner diagnosis per seed (the pretrained reference: best val step of its early stopping; each "
+                  "GRPO arm's fixed-scene training reward under its training sampler and at eta 0: slope per step "
+                  "[95% CI] and first -> last; the denoiser's epsilon error at the end over the reference's, worst t):", "",
+                  "| seed | reference best / stopped step | arm | reward slope (training sampler) | first -> last | "
+                  "reward slope (eta 0) | first -> last | eps error / reference |",
+                  "|---|---|---|---|---|---|---|---|"]
         for seed, d in diag["planner"].items():
-            lines.append(f"| {seed} | {_f(d.get('reward_std_in_group'))} | {_f(d.get('kl_final'))} | "
-                         f"{_f(d.get('train_reward_first'))} -> {_f(d.get('train_reward_last'))} | "
-                         f"{_f(d.get('train_collision_share_mean'))} |")
+            pre = d.get("pretrain") or {}
+            for arm, tr in (d.get("trends") or {}).items():
+                cells = []
+                for key in ("track/reward", "track_eta0/reward"):
+                    t = tr.get(key) or {}
+                    ci = t.get("ci95") or [None, None]
+                    cells.append(f"{_f(t.get('slope'), 5)} [{_f(ci[0], 5)}, {_f(ci[1], 5)}] | "
+                                 f"{_f(t.get('first'))} -> {_f(t.get('last'))}")
+                eps = max((tr.get("eps_ratio") or {}).values(), default=None)
+                lines.append(f"| {seed} | {pre.get('best_step', '-')} / {pre.get('stopped_step', '-')} | {arm} | "
+                             f"{cells[0]} | {cells[1]} | {_f(eps)} |")
     return lines
 
 
