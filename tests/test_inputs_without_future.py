@@ -2,8 +2,10 @@
 
 Two levels: the stored expert perturbed after generation, and the generator itself run from the
 same random stream with another intent of the expert (desired speed, lane change, stopping), so
-that nothing it computes from the expert's plan can reach an input. The expert's primitive, as
-advice, enters only where it is a label: training rows and the oracle row.
+that nothing it computes from the expert's plan can reach an input. Both hold for the follow-up
+frames of a drive too: a frame's inputs come from its present and past (the expert's plans of the
+frames before it, as driven), never from its own expert. The expert's primitive, as advice,
+enters only where it is a label: training rows and the oracle row.
 """
 
 import copy
@@ -16,11 +18,13 @@ import pytest
 from laviplan.actions import parse_action
 from laviplan.data.advice import dag_prompt_rows, dag_prompt_text
 from laviplan.data.scenes import Scene, render_bev
-from laviplan.data.synth.bev import generate_scene, generate_scenes
+from laviplan.data.synth.bev import follow_up_frames, generate_scene, generate_scenes
 from laviplan.eval.navsim import baseline_trajectory
 from laviplan.models.diffusion_inputs import SceneTensors
 
 SCENES, _ = generate_scenes(40, seed=4)
+#: Follow-up frames of drives (frames 1 and 2 at 0.5 s and 1 s), perturbed like the first frames.
+LATER = [d for d in generate_scenes(8, seed=4, follow_up=2)[0] if d.get("prev_token")]
 ADVISOR_ANSWER = parse_action("<Straight, Keep>")  # what an advisor answered from the inputs
 
 
@@ -48,7 +52,8 @@ def model_inputs(d: dict, tmp_path) -> dict[str, bytes]:
 
 
 def test_changing_the_expert_future_changes_no_model_input(tmp_path):
-    for d in SCENES[:12]:
+    assert len(LATER) >= 8
+    for d in SCENES[:12] + LATER[:8]:
         other = copy.deepcopy(d)
         other["expert"] = (np.asarray(d["expert"]) + [[4.0, -2.5, 0.4]]).tolist()
         other["primitive"] = "<Left, Stop>"
@@ -59,7 +64,7 @@ def test_changing_the_agents_future_changes_no_model_input(tmp_path):
     """The DiT's motion channel and the present ego state come from the past: an agent's future
     poses (t > 0) change nothing."""
     moved = 0
-    for d in SCENES[:12]:
+    for d in SCENES[:12] + LATER[:8]:
         other = copy.deepcopy(d)
         for a in other["agents"]:
             poses = np.asarray(a["poses"])
@@ -101,6 +106,32 @@ def test_generator_inputs_do_not_depend_on_the_expert_intent(tmp_path):
             assert model_inputs(other, tmp_path) == inputs, (i, intent)
     assert tried >= 50 and changed >= 0.6 * tried, (tried, changed)
     assert len(kinds) >= 4  # several scenarios, not one
+
+
+def test_a_follow_up_frames_inputs_do_not_depend_on_its_own_intent(tmp_path):
+    """Frame 2 of a drive with another intent of its own expert (frame 1's plan, which the ego
+    drove to get there, unchanged): its expert changes, no input of it does, and frame 1 stays as
+    it was."""
+    tried = changed = 0
+    for i in range(12):
+        first = generate_scene(np.random.default_rng([7, i]), f"t{i}", intent_rng=np.random.default_rng([7, i, 1]),
+                               check=False)
+        base, _ = follow_up_frames(first, 2, check=False)
+        if len(base) < 2:
+            continue  # the drive reached an intersection's centre
+        intent = first[1]["intent"]
+        inputs = model_inputs(base[1][0], tmp_path)
+        for other in _other_intents(intent):
+            try:
+                frames, _ = follow_up_frames(first, 2, intents=[intent, other], check=False)
+            except ValueError as exc:
+                assert "no lane on that side" in str(exc)
+                continue
+            tried += 1
+            assert frames[0][0] == base[0][0]
+            changed += frames[1][0]["expert"] != base[1][0]["expert"]
+            assert model_inputs(frames[1][0], tmp_path) == inputs, (i, other)
+    assert tried >= 30 and changed >= 0.5 * tried, (tried, changed)
 
 
 def test_default_advice_is_used_only_where_it_is_labelled(tmp_path, monkeypatch):

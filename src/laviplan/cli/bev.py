@@ -18,20 +18,26 @@ def synth_bev(
     seed: int = typer.Option(0, help="seed; the same seed gives the same scenes"),
     image_size: int = typer.Option(224, "--image-size", min=32, help="BEV raster side in pixels"),
     meters: float = typer.Option(64.0, help="BEV raster side in metres (48 m ahead, 16 m behind)"),
+    follow_up_frames: int = typer.Option(
+        0, "--follow-up-frames", min=0, max=8,
+        help="after each scene, the next K frames of the same drive at +0.5 s steps (log_name, timestamp_us, "
+             "prev_token; for the two-frame EC of eval navsim --metric epdms); 0 writes single frames"),
 ) -> None:
     """Generate procedural BEV scenes (straight roads, curves, 4-way intersections) with agents,
     a rule-based expert trajectory, its motion primitive, BEV raster PNGs and templated QA pairs.
 
     Writes OUT/scenes.jsonl (the scene schema of laviplan.data.scenes), OUT/images/<token>.png and
-    OUT/summary.json (counts per split, layout and primitive).
+    OUT/summary.json (counts per split, layout and primitive). With --follow-up-frames K each of the
+    N scenes starts a drive followed by up to K later frames (fewer where the drive ends early).
     """
     import json
 
     from laviplan.data.synth.bev import synth_bev as run
 
     setup_logging()
-    summary = run(out, n=n, seed=seed, image_size=image_size, meters=meters)
-    typer.echo(json.dumps({k: summary[k] for k in ("n", "splits", "directions", "speeds", "rejected")}))
+    summary = run(out, n=n, seed=seed, image_size=image_size, meters=meters, follow_up_frames=follow_up_frames)
+    keys = ("n", "frames", "splits", "directions", "speeds", "rejected", "drives_ended_early")
+    typer.echo(json.dumps({k: summary[k] for k in keys if k in summary}))
     typer.echo(f"scenes: {Path(out) / 'scenes.jsonl'}")
 
 

@@ -44,6 +44,7 @@ lights that change could be written too; neither is yet.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections import Counter
@@ -59,8 +60,10 @@ from laviplan.metrics.geometry import polyline_project, wrap_angle
 from laviplan.metrics.pdms import FRONT as EGO_FRONT
 from laviplan.metrics.pdms import HALF_W as EGO_HALF_W
 from laviplan.metrics.pdms import REAR as EGO_REAR
+from laviplan.metrics.pdms import WHEELBASE
 
-__all__ = ["generate_scene", "generate_scenes", "synth_bev", "render_bev", "EGO_FRONT", "EGO_REAR"]
+__all__ = ["generate_scene", "generate_scenes", "follow_up_frames", "synth_bev", "render_bev", "EGO_FRONT", "EGO_REAR",
+           "MAX_FOLLOW_UP"]
 
 log = logging.getLogger(__name__)
 
@@ -71,8 +74,12 @@ DS = 0.5  # path sampling (m)
 #: The history frames (s), as NAVSIM's: the present and 1.5 s back at 2 Hz.
 HISTORY_T = (-1.5, -1.0, -0.5, 0.0)
 N_PAST = len(HISTORY_T) - 1
-#: Times of an agent's track: the history frames before t=0, then the scene's 41 poses.
-T_TRACK = np.concatenate([HISTORY_T[:-1], T_AGENT])
+#: Follow-up frames of one drive (``synth_bev(follow_up_frames=K)``): 0.5 s apart, at most 8 (4 s).
+FRAME_DT, MAX_FOLLOW_UP = 0.5, 8
+FRAME_STEPS = int(round(FRAME_DT / DT))
+#: Times of an agent's track: the history frames before t=0, then 0.1 s steps over the scene's 41
+#: poses and on for the follow-up frames (a frame k reads the track from t = 0.5 k on).
+T_TRACK = np.concatenate([HISTORY_T[:-1], np.arange(N_AGENT_POSES + FRAME_STEPS * MAX_FOLLOW_UP) * DT])
 #: Speed limits of the map (km/h) by layout kind; the expert's desired speed is the limit.
 SPEED_LIMITS_KMH = {"road": (30, 40, 50, 60), "intersection": (30, 40, 50)}
 #: The picture's window in the ego frame (m): behind, ahead, to each side (``synth_bev``'s default
@@ -116,6 +123,35 @@ class Path2D:
         """Band between lateral offsets ``right`` < ``left`` as a polygon ring."""
         return np.vstack([self.offset(left), self.offset(right)[::-1]])
 
+    def moved(self, pose) -> Path2D:
+        """The same path in the frame of ``pose`` (x, y, heading in this path's frame)."""
+        out = Path2D.__new__(Path2D)
+        out.pts, out.h = _into(pose, self.pts), self.h - pose[2]
+        out.cum, out.length = self.cum, self.length
+        return out
+
+
+def _into(pose, pts) -> np.ndarray:
+    """Points (..., 2), or poses (..., 3), re-expressed in the frame of ``pose`` = (x, y, heading)
+    given in their frame (a later frame of the drive: x forward from ``pose``, y to its left)."""
+    pts = np.array(pts, dtype=np.float64)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx, dy = pts[..., 0] - pose[0], pts[..., 1] - pose[1]
+    pts[..., 0], pts[..., 1] = c * dx + s * dy, -s * dx + c * dy
+    if pts.shape[-1] == 3:
+        pts[..., 2] = wrap_angle(pts[..., 2] - pose[2])
+    return pts
+
+
+def _out_of(pose, local) -> np.ndarray:
+    """Poses (..., 3) given in the frame of ``pose`` back in the frame ``pose`` is given in."""
+    local = np.array(local, dtype=np.float64)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    x, y = local[..., 0].copy(), local[..., 1].copy()
+    local[..., 0], local[..., 1] = pose[0] + c * x - s * y, pose[1] + s * x + c * y
+    local[..., 2] = wrap_angle(local[..., 2] + pose[2])
+    return local
+
 
 def _road_reference(d0: float, curvature: float, back: float = 40.0, ahead: float = 160.0) -> Path2D:
     """Ego-lane centreline through the origin (heading 0): straight to ``d0``, then an arc."""
@@ -142,13 +178,13 @@ class _Agent:
     type: str
     length: float
     width: float
-    track: np.ndarray  # (44, 3) box-centre poses at T_TRACK: the history frames before t=0, then t = 0 .. 4 s
+    track: np.ndarray  # box-centre poses at T_TRACK: the history frames before t=0, then t = 0, 0.1, ...
     role: str = ""
 
     @property
     def poses(self) -> np.ndarray:
         """(41, 3) poses at t = 0, 0.1, ..., 4 s (the scene's ``agents[].poses``)."""
-        return self.track[N_PAST:]
+        return self.track[N_PAST:N_PAST + N_AGENT_POSES]
 
     @property
     def past(self) -> np.ndarray:
@@ -185,11 +221,33 @@ class _Layout:
     n_same: int = 1
     ego_lane: int = 0
     curve: float = 0.0
-    x0: float = 0.0  # intersection centre distance
+    x0: float = 0.0  # intersection centre distance (along x)
     intersections: list[np.ndarray] = field(default_factory=list)  # INTERSECTION polygons (the box)
+    center: np.ndarray | None = None  # the intersection's centre point
+    stop_lines: list[np.ndarray] = field(default_factory=list)  # at the box entry, across the ego-direction lanes
+
+    def moved(self, pose) -> _Layout:
+        """The same map in the frame of ``pose`` (x, y, heading in this frame): a later frame of the
+        drive. Arcs along the paths (stop line, box entry) stay as they are."""
+        def ring(pts):
+            return np.round(_into(pose, pts), 3).tolist()
+
+        paths = {k: p.moved(pose) for k, p in self.lane_paths.items()}
+        ego = next((paths[k] for k, p in self.lane_paths.items() if p is self.ego_path), None)
+        center = None if self.center is None else _into(pose, self.center)
+        return dataclasses.replace(
+            self, drivable=[_into(pose, a) for a in self.drivable],
+            lanes=[lane | {"polygon": ring(lane["polygon"]), "centerline": ring(lane["centerline"])} for lane in self.lanes],
+            ego_path=ego or self.ego_path.moved(pose), lane_paths=paths,
+            oncoming=[p.moved(pose) for p in self.oncoming], cross=[p.moved(pose) for p in self.cross],
+            parking=None if self.parking is None else self.parking.moved(pose),
+            intersections=[_into(pose, a) for a in self.intersections],
+            stop_lines=[_into(pose, a) for a in self.stop_lines],
+            center=center, x0=0.0 if center is None else float(center[0]))
 
 
-def _lane_dict(lid: str, path: Path2D, lo: float, hi: float) -> dict[str, Any]:
+def _lane_dict(lid: str, path: Path2D, lo: float, hi: float, on_route: bool, kind: str = "lane") -> dict[str, Any]:
+    """A lane of the scene: its polygon, its centerline and NAVSIM v2's ``on_route`` and ``kind``."""
     keep = (path.cum >= lo) & (path.cum <= hi)
     band = Path2D(path.pts[keep])
     band.h = path.h[keep]
@@ -199,6 +257,8 @@ def _lane_dict(lid: str, path: Path2D, lo: float, hi: float) -> dict[str, Any]:
         "id": lid,
         "polygon": np.round(_decimate_ring(band), 3).tolist(),
         "centerline": np.round(band.pts[idx], 3).tolist(),
+        "on_route": on_route,
+        "kind": kind,
     }
 
 
@@ -229,11 +289,11 @@ def _road_layout(rng: np.random.Generator, kind: str) -> _Layout:
         p = Path2D(ref.offset(LANE_W * (j - e)))
         p.h = ref.h
         lane_paths[j - e] = p
-        lanes.append(_lane_dict(f"lane_{j}", p, 0, p.length))
+        lanes.append(_lane_dict(f"lane_{j}", p, 0, p.length, on_route=True))
     for i in range(n_opp):
         p = Path2D(ref.offset(LANE_W * (n_same - e + i))[::-1])
         oncoming.append(p)
-        lanes.append(_lane_dict(f"oncoming_{i}", p, 0, p.length))
+        lanes.append(_lane_dict(f"oncoming_{i}", p, 0, p.length, on_route=False))
     park = None
     if parking:
         park = Path2D(ref.offset(-LANE_W * e - LANE_W / 2 - 1.25))
@@ -288,22 +348,24 @@ def _intersection_layout(rng: np.random.Generator, stop: bool = False, turn: boo
     for j in range(n_same):
         y = LANE_W * (j - e)
         lane_paths[j - e] = _straight_path((back, y), (xe, y))
-        lanes.append(_lane_dict(f"in_{j}", lane_paths[j - e], 0, 1e9))
-        lanes.append(_lane_dict(f"out_{j}", _straight_path((x0 + a_cross, y), (x0 + a_cross + far, y)), 0, 1e9))
+        lanes.append(_lane_dict(f"in_{j}", lane_paths[j - e], 0, 1e9, on_route=True))
+        lanes.append(_lane_dict(f"out_{j}", _straight_path((x0 + a_cross, y), (x0 + a_cross + far, y)), 0, 1e9,
+                                on_route=command == "straight"))
         yo = yc + LANE_W / 2 + LANE_W * j
         p = _straight_path((x0 + a_cross + far, yo), (x0 + a_cross, yo))
         oncoming.append(_straight_path((x0 + a_cross + far, yo), (back, yo)))
-        lanes.append(_lane_dict(f"oncoming_{j}", p, 0, 1e9))
-        lanes.append(_lane_dict(f"oncoming_out_{j}", _straight_path((xe, yo), (back, yo)), 0, 1e9))
+        lanes.append(_lane_dict(f"oncoming_{j}", p, 0, 1e9, on_route=False))
+        lanes.append(_lane_dict(f"oncoming_out_{j}", _straight_path((xe, yo), (back, yo)), 0, 1e9, on_route=False))
     for j in range(n_cross):
         xu = x0 + LANE_W / 2 + LANE_W * j  # heading +y
         xd = x0 - LANE_W / 2 - LANE_W * j  # heading -y
         lo, hi = yc - a_ego, yc + a_ego
-        for name, p in ((f"north_in_{j}", _straight_path((xu, lo - far), (xu, lo))),
-                        (f"north_out_{j}", _straight_path((xu, hi), (xu, hi + far))),
-                        (f"south_in_{j}", _straight_path((xd, hi + far), (xd, hi))),
-                        (f"south_out_{j}", _straight_path((xd, lo), (xd, lo - far)))):
-            lanes.append(_lane_dict(name, p, 0, 1e9))
+        # The route leaves by the exit lanes of its command: north (+y) for left, south for right.
+        for name, p, exit_of in ((f"north_in_{j}", _straight_path((xu, lo - far), (xu, lo)), None),
+                                 (f"north_out_{j}", _straight_path((xu, hi), (xu, hi + far)), "left"),
+                                 (f"south_in_{j}", _straight_path((xd, hi + far), (xd, hi)), None),
+                                 (f"south_out_{j}", _straight_path((xd, lo), (xd, lo - far)), "right")):
+            lanes.append(_lane_dict(name, p, 0, 1e9, on_route=command == exit_of))
         cross.append(_straight_path((xu, lo - far), (xu, hi + far)))
         cross.append(_straight_path((xd, hi + far), (xd, lo - far)))
     # The route through the box, and its connector lane.
@@ -328,14 +390,16 @@ def _intersection_layout(rng: np.random.Generator, stop: bool = False, turn: boo
                          _straight_path(arc[-1], (arc[-1][0], yc - a_ego - far)).pts[1:]])
         ego = Path2D(pts)
         conn = Path2D(arc)
-    lanes.append(_lane_dict("connector", conn, 0, 1e9))
-    s0 = _shift(ego, 0)
+    lanes.append(_lane_dict("connector", conn, 0, 1e9, on_route=True, kind="lane_connector"))
     lay = _Layout("intersection", drivable, lanes, ego, lane_paths, oncoming, None, cross, command=command,
                   n_same=n_same, ego_lane=e, x0=x0,
-                  intersections=[_box(x0 - a_cross, x0 + a_cross, yc - a_ego, yc + a_ego)])
+                  intersections=[_box(x0 - a_cross, x0 + a_cross, yc - a_ego, yc + a_ego)],
+                  center=np.array([x0, yc]))
     lay.box_s = xe - back  # the route starts at x = back
     lay.stop_s = lay.box_s - 1.0
-    lay._s0 = s0  # type: ignore[attr-defined]
+    # The stop line at the box entry, across the ego-direction lanes (the approach is along x).
+    x = float(ego.at(lay.stop_s)[0])
+    lay.stop_lines = [_box(x - 1.0, x, -LANE_W * e - LANE_W / 2, LANE_W * (n_same - 1 - e) + LANE_W / 2)]
     return lay
 
 
@@ -366,7 +430,8 @@ def _drive(path: Path2D, v0: float, a0: float, v_des: float, obst_s: np.ndarray,
     state, from the past); obstacles: arc of their rear end (N, 41), active mask. The acceleration
     moves from ``a0`` at most ``j_max`` m/s^3, from the first step on.
 
-    Returns (s(t) at 0.1 s for t = 0..4 s, accelerations (41,)).
+    Returns s(t), v(t) and the acceleration (41,) at t = 0, 0.1, .., 4 s, the acceleration at
+    step t being the one applied over the step before it (``a0`` at t = 0), as odometry measures it.
     """
     a_max, b_cmf, s_min, t_head, j_max, b_max = 1.6, 2.0, 3.0, 1.2, 3.0, 3.8
     s_ego0 = _shift(path, 0)
@@ -374,7 +439,7 @@ def _drive(path: Path2D, v0: float, a0: float, v_des: float, obst_s: np.ndarray,
     s = s_ego0
     v = v0
     a = a0
-    ss, aa = [s], []
+    ss, vv, aa = [s], [v], [a]
     for t in range(N_AGENT_POSES):
         # Desired speed: curvature caps ahead, reachable with comfortable braking.
         ahead = grid >= s
@@ -396,14 +461,15 @@ def _drive(path: Path2D, v0: float, a0: float, v_des: float, obst_s: np.ndarray,
         a = a + float(np.clip(acc - a, -j_max * DT, j_max * DT))
         if v <= 0.0 and a < 0:
             a = 0.0
-        aa.append(a)
         if t == N_AGENT_POSES - 1:
             break
         v_new = max(0.0, v + a * DT)
         s += (v + v_new) / 2 * DT
         v = v_new
         ss.append(s)
-    return np.asarray(ss), np.asarray(aa)
+        vv.append(v)
+        aa.append(a)
+    return np.asarray(ss), np.asarray(vv), np.asarray(aa)
 
 
 def _obstacles(path: Path2D, agents: list[_Agent]):
@@ -557,6 +623,9 @@ class _World:
     ego_past: np.ndarray  # (4, 8) history rows [t, x, y, heading, vx, vy, ax, ay] at HISTORY_T
     pass_side: int = 0  # the lane a blocker is passed in (+1 left, -1 right; 0: none)
     red: bool | None = None  # the route's traffic light at the stop line (None: no light)
+    route_lane: int = 0  # the same-direction lane (offset key of ``lay.lane_paths``) the route follows
+    steering: float | None = None  # the present front-wheel angle, written in follow-up frames
+    pose: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the ego's pose in the drive's first frame
 
 
 @dataclass(frozen=True)
@@ -576,6 +645,18 @@ class Intent:
     change_length: float = 20.0  # m
 
 
+def _curvature(path: Path2D, arc) -> np.ndarray:
+    return np.interp(arc, path.cum, np.gradient(path.h, path.cum))
+
+
+def _odometry(path: Path2D, arc, v, a) -> np.ndarray:
+    """(n, 7) states ``[x, y, heading, vx, vy, ax, ay]`` of a car on ``path`` at arcs ``arc`` with
+    speeds ``v`` and accelerations ``a``; velocity and acceleration in its own frame, as odometry
+    measures them (no side slip; the lateral acceleration ``v^2 kappa`` of the path's curvature)."""
+    x, y, h = path.at(arc)
+    return np.stack([x, y, wrap_angle(h), v, np.zeros_like(v), a, v * v * _curvature(path, arc)], 1)
+
+
 def _ego_past(lane: Path2D, v0: float, a0: float) -> np.ndarray:
     """History rows of the ego at HISTORY_T: it drove its lane with the constant acceleration ``a0``
     (standing where that speed would be negative), reaching the origin at speed ``v0``."""
@@ -583,10 +664,7 @@ def _ego_past(lane: Path2D, v0: float, a0: float) -> np.ndarray:
     v = np.clip(v0 + a0 * t, 0.0, None)
     dist = np.concatenate([np.cumsum(((v[1:] + v[:-1]) / 2 * DT)[::-1])[::-1], [0.0]])  # to the origin
     arc = _shift(lane, 0) - dist
-    x, y, h = lane.at(arc)
-    kappa = np.interp(arc, lane.cum, np.gradient(lane.h, lane.cum))
-    a = np.where(v > 0, a0, 0.0)
-    rows = np.stack([t, x, y, wrap_angle(h), v, np.zeros_like(t), a, v * v * kappa], 1)
+    rows = np.column_stack([t, _odometry(lane, arc, v, np.where(v > 0, a0, 0.0))])
     idx = [int(round((tk + 2.0) / DT)) for tk in HISTORY_T]
     rows = rows[idx]
     rows[:, 0] = HISTORY_T
@@ -660,29 +738,56 @@ def generate_scene(rng: np.random.Generator, token: str, intent: Intent | None =
 
     ``rng`` draws the world (:class:`_World`: everything the scene shows, present and past); then
     ``intent`` (default: :func:`expert_intent` drawn from ``intent_rng``, else from ``rng``) sets
-    the expert's plan. With ``check=False`` the scene is returned whatever the expert did.
+    the expert's plan. With ``check=False`` the scene is returned whatever the expert did. The
+    facts hold what :func:`follow_up_frames` needs to drive on: ``world``, ``intent`` and ``plan``.
     """
+    world = _draw_world(rng)
+    if intent is None:
+        intent = expert_intent(world, intent_rng if intent_rng is not None else rng)
+    return _frame(world, intent, _expert_path(world, intent, token), token, check)
+
+
+def _expert_path(world: _World, intent: Intent, token: str) -> Path2D:
+    """The expert's path in the world's first frame: its lane (the route), or the lane change."""
+    lay = world.lay
+    if not intent.change:
+        return lay.ego_path
+    if intent.change not in lay.lane_paths:
+        raise ValueError(f"intent.change={intent.change}: scene {token} has no lane on that side")
+    return _lane_change_path(lay, intent.change, intent.change_start, intent.change_length)
+
+
+@dataclass
+class _Plan:
+    """The expert's drive in one frame along ``path`` (in that frame): arc, speed and acceleration
+    (as odometry measures it) at t = 0, 0.1, .., 4 s."""
+
+    path: Path2D
+    s: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+    def states(self) -> np.ndarray:
+        """(41, 7) states ``[x, y, heading, vx, vy, ax, ay]`` (:func:`_odometry`)."""
+        return _odometry(self.path, self.s, self.v, self.a)
+
+
+def _frame(world: _World, intent: Intent, path: Path2D, token: str,
+           check: bool) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """The scene of ``world`` with the expert driving ``path`` with ``intent`` (see
+    :func:`generate_scene`), or None when the checks fail."""
     import shapely
 
     from laviplan.metrics.geometry import box_corners
 
-    world = _draw_world(rng)
-    if intent is None:
-        intent = expert_intent(world, intent_rng if intent_rng is not None else rng)
     lay, v0 = world.lay, world.v0
-    path = lay.ego_path
-    if intent.change:
-        if intent.change not in lay.lane_paths:
-            raise ValueError(f"intent.change={intent.change}: scene {token} has no lane on that side")
-        path = _lane_change_path(lay, intent.change, intent.change_start, intent.change_length)
     obst_s, obst_act = _obstacles(path, world.agents)
     if intent.stop and lay.stop_s is not None:
         # The stop line as a virtual stopped obstacle for the whole horizon.
         obst_s = np.vstack([obst_s, np.full((1, N_AGENT_POSES), lay.stop_s)])
         obst_act = np.vstack([obst_act, np.ones((1, N_AGENT_POSES), bool)])
-    s_t, _ = _drive(path, v0, world.a0, max(intent.desired_speed, 2.0), obst_s, obst_act)
-    x, y, h = path.at(s_t)
-    poses = np.stack([x, y, wrap_angle(h)], 1)  # (41, 3) rear-axle states of the expert
+    plan = _Plan(path, *_drive(path, v0, world.a0, max(intent.desired_speed, 2.0), obst_s, obst_act))
+    poses = plan.states()[:, :3]  # (41, 3) rear-axle states of the expert
     if check:
         if _agents_hit(poses, world.agents):
             return None
@@ -694,21 +799,23 @@ def generate_scene(rng: np.random.Generator, token: str, intent: Intent | None =
     scene = _scene_inputs(world, token)
     expert = poses[5::5]
     action = classify_on_route(expert, np.asarray(scene["route"]), dt=0.5, v0=v0)
-    if check and intent.change and action.direction.value not in ("left_change", "right_change"):
+    changing = bool(intent.change) and world.route_lane == 0  # not yet in the lane it changes to
+    if check and changing and action.direction.value not in ("left_change", "right_change"):
         return None  # the lane change is not done within 4 s: its label would not say lane change
     primitive = format_action(action)
     scene["expert"] = np.round(expert, 4).tolist()
     scene["primitive"] = primitive
-    if intent.change:
+    if changing:
         scene["lane_change"] = "left" if intent.change > 0 else "right"
     facts = dict(world.facts)
-    if intent.change:
+    if changing:
         facts["change"] = scene["lane_change"]
     facts.update({"kind": world.kind, "scenario": world.scenario, "command": scene["command"], "n_same": lay.n_same,
-                  "v0": v0, "v_end": float((s_t[-1] - s_t[-2]) / DT), "agents": world.agents, "red": world.red,
+                  "v0": v0, "v_end": float((plan.s[-1] - plan.s[-2]) / DT), "agents": world.agents, "red": world.red,
                   "box": lay.x0 if world.kind == "intersection" else None, "curve": lay.curve,
                   "speed_limit": world.speed_limit,
-                  "primitive_pose_only": format_action(classify_trajectory(expert, dt=0.5, v0=v0)), "intent": intent})
+                  "primitive_pose_only": format_action(classify_trajectory(expert, dt=0.5, v0=v0)), "intent": intent,
+                  "world": world, "plan": plan})
     scene["qa"] = _qa(facts, primitive)
     if check:
         # The expert must drive well under the scorer's own tracker: re-draw when it would not score
@@ -719,6 +826,112 @@ def generate_scene(rng: np.random.Generator, token: str, intent: Intent | None =
         if score_scene(checked, [checked.expert_array])["pdms"][0] < 1.0 - 1e-9:
             return None
     return scene, facts
+
+
+# --------------------------------------------------------------------------- later frames of the drive
+
+
+def follow_up_frames(first: tuple[dict[str, Any], dict[str, Any]], n: int, intents: list[Intent] | None = None,
+                     check: bool = True) -> tuple[list[tuple[dict[str, Any], dict[str, Any]]], str | None]:
+    """The next ``n`` frames (at most :data:`MAX_FOLLOW_UP`) of the drive that ``first`` (the
+    ``(scene, facts)`` of :func:`generate_scene`) starts, :data:`FRAME_DT` apart, and why the drive
+    ended early (None when it did not).
+
+    Frame k is the same world at t = 0.5 k re-expressed in the frame of the expert's rear axle then
+    (:func:`_world_at`): the ego drove the expert's plan of each frame for 0.5 s, and its history
+    is those states as odometry measures them. The expert of frame k is the same rule-based driver
+    on the same path with ``intents[k - 1]`` (default: the first frame's intent), from that present
+    state. The drive ends at the first frame whose expert fails the checks of
+    :func:`generate_scene` (``"expert failed"``), or once the ego has reached the centre of an
+    intersection (``"intersection centre reached"``: the frames after it would show the scene
+    kind no more).
+    """
+    if not 0 <= n <= MAX_FOLLOW_UP:
+        raise ValueError(f"follow-up frames must be in 0 .. {MAX_FOLLOW_UP}, got {n}")
+    scene0, facts0 = first
+    world0, token = facts0["world"], scene0["token"]
+    plan, pose, travel = facts0["plan"], np.zeros(3), 0.0
+    driven: list[np.ndarray] = []  # the ego's states in the first frame, every 0.1 s from t = 0
+    frames = []
+    for k in range(1, n + 1):
+        states = plan.states()
+        states[0, :3] = 0.0  # each frame starts at its origin (the path's pose there is within 1e-3 of it)
+        states[:, :3] = _out_of(pose, states[:, :3])
+        driven.extend(states[:FRAME_STEPS])
+        pose, travel = states[FRAME_STEPS, :3], travel + float(plan.s[FRAME_STEPS] - plan.s[0])
+        steering = math.atan(WHEELBASE * float(_curvature(plan.path, plan.s[FRAME_STEPS])))
+        world = _world_at(world0, k, pose, np.asarray(driven + [states[FRAME_STEPS]]), travel, steering)
+        if world is None:
+            return frames, "intersection centre reached"
+        intent = intents[k - 1] if intents is not None else facts0["intent"]
+        out = _frame(world, intent, _expert_path(world0, intent, token).moved(pose), f"{token}-f{k}", check)
+        if out is None:
+            return frames, "expert failed"
+        frames.append(out)
+        plan = out[1]["plan"]
+    return frames, None
+
+
+def _track_index(t: float) -> int:
+    """Row of :data:`T_TRACK` at time ``t`` (s): a history frame before 0, else a 0.1 s step."""
+    return int(round((t - HISTORY_T[0]) / FRAME_DT)) if t < -1e-9 else N_PAST + int(round(t / DT))
+
+
+def _distance_to_ego(path: Path2D) -> float:
+    """Distance (m) from the ego (the origin) to the path."""
+    x, y, _ = path.at(_shift(path, 0))
+    return float(np.hypot(x, y))
+
+
+def _world_at(world0: _World, k: int, pose: np.ndarray, driven: np.ndarray, travel: float,
+              steering: float) -> _World | None:
+    """The first frame's world at t = 0.5 k in the frame of the ego's ``pose`` then (given in the
+    first frame): the map moved, agents advanced along their tracks, the ego's present and past
+    from ``driven`` (its states every 0.1 s from t = 0 to now, in the first frame; before t = 0 the
+    first frame's history), the facts of the QA moved on by the ego's ``travel`` along its path.
+    The route follows the same-direction lane the ego is in. None once the ego has reached an
+    intersection's centre."""
+    tau = k * FRAME_DT
+    lay = world0.lay.moved(pose)
+    route_lane = 0
+    if world0.kind == "intersection":
+        if lay.x0 < 1.0:
+            return None
+    else:
+        route_lane = min(lay.lane_paths, key=lambda o: _distance_to_ego(lay.lane_paths[o]))
+        lay.ego_path = lay.lane_paths[route_lane]
+    agents = [dataclasses.replace(a, track=_into(pose, a.track[[_track_index(tau + t) for t in HISTORY_T[:-1]]
+                                                               + list(range(_track_index(tau), len(a.track)))]))
+              for a in world0.agents]
+    past = np.asarray([world0.ego_past[_track_index(tau + t), 1:] if tau + t < -1e-9
+                       else driven[int(round((tau + t) / DT))] for t in HISTORY_T])
+    past[:, :3] = _into(pose, past[:, :3])
+    past[-1, :3] = 0.0  # the present pose is the frame's origin
+    past = np.column_stack([HISTORY_T, past])
+    return dataclasses.replace(world0, lay=lay, v0=float(past[-1, 4]), a0=float(past[-1, 6]), agents=agents,
+                               facts=_facts_at(world0, agents, travel, tau, route_lane), ego_past=past,
+                               route_lane=route_lane, steering=steering, pose=pose)
+
+
+def _facts_at(world0: _World, agents: list[_Agent], travel: float, tau: float, route_lane: int) -> dict[str, Any]:
+    """The first frame's QA facts at t = ``tau``, the ego ``travel`` m further along its path: the
+    distances to what lies ahead shrink (a moving lead moves on); what the ego passed is left out;
+    a work zone the ego has left the lane of is beside it, no longer in its lane."""
+    facts = dict(world0.facts)
+    if "lead" in facts:
+        state, g = facts["lead"]
+        lead = next(a for a in world0.agents if a.role == "lead").poses
+        facts["lead"] = (state, g - travel + float(np.hypot(*(lead[1, :2] - lead[0, :2]))) / DT * tau)
+    for key in ("pedestrian", "workzone"):
+        if key in facts:
+            facts[key] -= travel
+    if facts.get("pedestrian", 0.0) < 0.0:
+        del facts["pedestrian"]
+    if "workzone" in facts and route_lane != 0:
+        g = facts.pop("workzone")
+        if any(a.poses[0, 0] > 0.0 for a in agents if a.role in ("cone", "barrier")):
+            facts["workzone_beside"] = ("right" if route_lane > 0 else "left", g)
+    return facts
 
 
 def _scene_inputs(world: _World, token: str) -> dict[str, Any]:
@@ -751,12 +964,11 @@ def _scene_inputs(world: _World, token: str) -> dict[str, Any]:
                     "agents": {a.id: np.round(np.column_stack([HISTORY_T, a.past]), 4).tolist() for a in world.agents}},
         "speed_limit": round(world.speed_limit, 4),
     }
+    if world.steering is not None:
+        scene["ego"]["steering_angle"] = round(world.steering, 6)
     if world.red is not None:
-        # The stop line at the box entry, across the ego-direction lanes, and the light of the
-        # route's connector lane (constant over the horizon).
-        x = float(lay.ego_path.at(lay.stop_s)[0])  # the approach is straight along x
-        y0, y1 = -LANE_W * lay.ego_lane - LANE_W / 2, LANE_W * (lay.n_same - 1 - lay.ego_lane) + LANE_W / 2
-        scene["stop_lines"] = [np.round(_box(x - 1.0, x, y0, y1), 3).tolist()]
+        # The stop line at the box entry and the light of the route's connector lane (constant).
+        scene["stop_lines"] = [np.round(p, 3).tolist() for p in lay.stop_lines]
         scene["traffic_lights"] = [{"lane_id": "connector", "red": [bool(world.red)] * 9}]
     return scene
 
@@ -796,6 +1008,10 @@ def _qa(f: dict[str, Any], primitive: str) -> list[dict[str, str]]:
         ahead.append(f"a pedestrian crossing about {f['pedestrian']:.0f} m ahead")
     if "workzone" in f:
         ahead.append(f"work-zone cones and a barrier blocking the ego lane {f['workzone']:.0f} m ahead")
+    if "workzone_beside" in f:
+        side, g = f["workzone_beside"]
+        ahead.append(f"work-zone cones and a barrier blocking the lane to the {side}"
+                     + (f" {g:.0f} m ahead" if g >= 0.5 else ", beside the ego"))
     if f["red"] is True:
         ahead.append("a red light at the stop line, with cross traffic")
     elif f["red"] is False:
@@ -857,17 +1073,29 @@ def _split(i: int) -> str:
     return "train" if r < 8 else "val" if r == 8 else "test"
 
 
-def generate_scenes(n: int, seed: int = 0, max_tries: int = 20) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def generate_scenes(n: int, seed: int = 0, max_tries: int = 20,
+                    follow_up: int = 0) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """``n`` scene dicts (no images) and generation stats. Deterministic in ``seed``: scene ``i``
     draws its world from the stream ``[seed, i]`` and the expert's intent from ``[seed, i, 1]``.
 
+    With ``follow_up`` = K > 0 each scene starts a drive: it is followed by the next K frames of
+    the drive (:func:`follow_up_frames`, tokens ``<token>-f1`` ..; fewer where the drive ends
+    early), and every frame of the drive carries ``log_name`` (the first frame's token),
+    ``timestamp_us`` (500,000 us apart from 0), ``prev_token`` (the frame before) and
+    ``scene_type: original``, and the split of its first frame. With K = 0 (the default) none of
+    these fields is written and the scenes are those of earlier versions.
+
     Stats: ``rejected`` draws, ``layouts`` (kind/scenario counts) and ``pose_only_differs``, the
     labels that the pose-only reading (:func:`laviplan.actions.classify_trajectory`) would give
-    differently, by ``"pose-only -> map-aware"`` pair.
+    differently, by ``"pose-only -> map-aware"`` pair (first frames only); with K > 0 also
+    ``frames`` (all frames) and ``drives_ended_early`` (by reason).
     """
+    if not 0 <= follow_up <= MAX_FOLLOW_UP:
+        raise ValueError(f"follow_up must be in 0 .. {MAX_FOLLOW_UP} frames, got {follow_up}")
     scenes, rejected = [], 0
     kinds: Counter = Counter()
     changed: Counter = Counter()
+    ended: Counter = Counter()
     for i in range(n):
         rng = np.random.default_rng([seed, i])
         intent_rng = np.random.default_rng([seed, i, 1])
@@ -879,20 +1107,36 @@ def generate_scenes(n: int, seed: int = 0, max_tries: int = 20) -> tuple[list[di
         else:
             raise RuntimeError(f"scene {i}: the expert failed {max_tries} draws in a row")
         scene, facts = out
-        scene["split"] = _split(i)
         kinds[f"{facts['kind']}/{facts['scenario']}"] += 1
         if facts["primitive_pose_only"] != scene["primitive"]:
             changed[f"{facts['primitive_pose_only']} -> {scene['primitive']}"] += 1
-        scenes.append(scene)
-    return scenes, {"rejected": rejected, "layouts": dict(sorted(kinds.items())),
-                    "pose_only_differs": dict(changed.most_common())}
+        drive = [scene]
+        if follow_up:
+            later, why = follow_up_frames(out, follow_up)
+            drive += [d for d, _ in later]
+            ended[why] += why is not None
+            for j, d in enumerate(drive):
+                d.update(log_name=scene["token"], timestamp_us=j * int(FRAME_DT * 1e6), scene_type="original")
+                if j:
+                    d["prev_token"] = drive[j - 1]["token"]
+        for d in drive:
+            d["split"] = _split(i)
+        scenes += drive
+    stats = {"rejected": rejected, "layouts": dict(sorted(kinds.items())),
+             "pose_only_differs": dict(changed.most_common())}
+    if follow_up:
+        stats.update(frames=len(scenes), drives_ended_early={k: v for k, v in ended.items() if k})
+    return scenes, stats
 
 
 def synth_bev(out: str | Path, n: int = 2000, seed: int = 0, image_size: int = 224, meters: float = 64.0,
-              progress: bool = True) -> dict[str, Any]:
-    """Write ``out/scenes.jsonl``, ``out/images/<token>.png`` and ``out/summary.json``.
+              progress: bool = True, follow_up_frames: int = 0) -> dict[str, Any]:
+    """Write ``out/scenes.jsonl``, ``out/images/<token>.png`` and ``out/summary.json``; with
+    ``follow_up_frames`` = K > 0, each of the ``n`` scenes is followed by the next K frames of its
+    drive (:func:`generate_scenes`).
 
-    Returns the summary: counts per split, layout/scenario and primitive, and rejected draws.
+    Returns the summary: counts per split, layout/scenario and primitive (over all frames), and
+    rejected draws.
     """
     import cv2
     from tqdm import tqdm
@@ -901,7 +1145,7 @@ def synth_bev(out: str | Path, n: int = 2000, seed: int = 0, image_size: int = 2
 
     out = Path(out)
     (out / "images").mkdir(parents=True, exist_ok=True)
-    scenes, stats = generate_scenes(n, seed)
+    scenes, stats = generate_scenes(n, seed, follow_up=follow_up_frames)
     validated = []
     for d in tqdm(scenes, desc="synth-bev", disable=not progress):
         d["image"] = f"images/{d['token']}.png"
@@ -916,6 +1160,7 @@ def synth_bev(out: str | Path, n: int = 2000, seed: int = 0, image_size: int = 2
         "seed": seed,
         "image_size": image_size,
         "meters": meters,
+        **({"follow_up_frames": follow_up_frames} if follow_up_frames else {}),
         "splits": dict(Counter(s.split for s in validated)),
         "lane_changes": dict(Counter(str(d.get("lane_change")) for d in scenes if d.get("lane_change"))),
         "primitives": dict(sorted(prim.items(), key=lambda kv: -kv[1])),
