@@ -121,12 +121,17 @@ def _moving_drives(n):
                 return
 
 
-def test_a_follow_up_frames_history_is_the_experts_earlier_states_in_its_frame():
+@pytest.fixture(scope="module")
+def moving():
+    return list(_moving_drives(4))
+
+
+def test_a_follow_up_frames_history_is_the_experts_earlier_states_in_its_frame(moving):
     """Frame k is centred on the expert's pose at 0.5 s of frame k - 1's plan; its history row at
     t = -0.5 m is the expert's state at the start of frame k - m (pose moved into frame k; speed,
     acceleration as the plan had them), and before the drive began, the first frame's history."""
     checked = 0
-    for frames in _moving_drives(4):
+    for frames in moving:
         plans = [f["plan"] for _, f in frames]
         poses = [np.zeros(3)]
         for k in range(1, len(frames)):
@@ -158,6 +163,21 @@ def test_a_follow_up_frames_history_is_the_experts_earlier_states_in_its_frame()
                 assert np.allclose(a["poses"][0][:2], want[:2], atol=2e-4)
                 assert abs(math.remainder(a["poses"][0][2] - want[2], 2 * math.pi)) < 2e-4
     assert checked == 4 * 9
+
+
+def test_the_experts_own_plans_agree_from_frame_to_frame(moving):
+    """The expert replans each frame from where its last plan took it: frame k's plan over its first
+    3.5 s retraces frame k - 1's over 0.5 .. 4 s (within 0.2 m), so its own 0.1 s states pass EC.
+    (EC on the scorer's simulated plans can still fail: the tracker starts afresh in every frame.)"""
+    from laviplan.metrics.pdm.comfort import extended_comfortable
+
+    for frames in moving:
+        for (_, before), (_, after) in zip(frames, frames[1:]):
+            p0, p1 = before["plan"], after["plan"]
+            assert np.abs((p1.s[:36] - p1.s[0]) - (p0.s[5:] - p0.s[5])).max() < 0.2
+            raw = [{"a": st[None, :, 5], "ay": st[None, :, 6], "heading": np.unwrap(st[:, 2])[None]}
+                   for st in (p0.states(), p1.states())]
+            assert extended_comfortable(raw[1], raw[0], 5)[0] == 1.0
 
 
 def test_drive_fields_chain_the_frames(drives):

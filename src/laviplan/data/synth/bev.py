@@ -10,6 +10,10 @@ Layouts (right-hand traffic, lanes 3.5 m wide, everything in the ego rear-axle f
   line at its entry (``stop_lines``) and the light of the route's connector lane
   (``traffic_lights``, red in ``red_light`` scenes, with cross traffic, green otherwise).
 
+Lanes carry NAVSIM v2's ``on_route`` (the lanes of the ego direction; at an intersection the
+approach lanes, the route's ``connector`` and the exit lanes of the command) and ``kind`` (the
+connector is the one ``lane_connector``).
+
 Each lane has a speed limit (``speed_limit``, m/s, stated in the advisor prompt as a map gives it).
 
 A scene is drawn in two parts, from two random streams:
@@ -37,9 +41,13 @@ Every scene carries the generator extras of the schema: ``image`` (the BEV raste
 :func:`laviplan.data.scenes.render_bev`), ``primitive`` (the label: the expert's 8 poses read
 against the route, :func:`laviplan.actions.classify_on_route`), ``lane_change`` (``left`` /
 ``right`` when the expert changes lanes), ``qa`` (templated semantic and driving questions,
-answered naming only what the picture and the prompt show) and ``split``. The world is built so
-that later frames of the same drive (agents along their paths, the ego along the expert) and
-lights that change could be written too; neither is yet.
+answered naming only what the picture and the prompt show) and ``split``.
+
+A scene can start a drive (:func:`follow_up_frames`, ``synth-bev --follow-up-frames K``): its
+next frames at +0.5 s are the same world re-expressed in the frame of the expert's rear axle
+then, the ego's history taken from the expert's plans as driven, each with its own expert (the
+same driver, the same intent) and the drive's ``log_name`` / ``timestamp_us`` / ``prev_token``, so
+that NAVSIM v2's two-frame extended comfort can be scored. Lights stay constant.
 """
 
 from __future__ import annotations
