@@ -97,6 +97,20 @@ def test_sip_dag_and_test_scenes_never_meet(bev):
             sip_rows(data(bev, scene_split=bad), seed=0)
 
 
+def test_the_frames_of_one_drive_share_a_pool():
+    """With a ``log_name`` (NAVSIM logs, synth-bev follow-up frames) the pool is the drive's, so no
+    drive is split between the SIP and the DAG rows."""
+    from laviplan.data.advice import scene_pool
+    from laviplan.data.scenes import Scene, example_scene_dict
+    from laviplan.data.splits import split_unit
+
+    frames = [Scene.model_validate({**example_scene_dict(), "token": f"f{i}", "log_name": "drive-3"}) for i in range(20)]
+    expected = "sip" if split_unit("drive-3") < 0.8 else "dag"
+    assert {scene_pool(f) for f in frames} == {expected}
+    singles = [Scene.model_validate({**example_scene_dict(), "token": f"f{i}"}) for i in range(20)]
+    assert {scene_pool(f) for f in singles} == {"sip", "dag"}  # by token: these 20 fall in both pools
+
+
 def test_dag_refuses_scenes_the_sip_model_trained_on(bev, tmp_path):
     """``laviplan rft`` with a DAG config: prompts that are SIP scenes -> exit 2 naming the count,
     before any model loads; the shipped pools pass."""

@@ -17,8 +17,9 @@ same ``laviplan sft`` / ``laviplan rft`` commands and trainers run them:
 Which scenes (:func:`scene_pool`, a rule that cannot leak): a scene whose ``split`` field is
 ``test`` (or ``val``) is held out and never becomes a SIP or DAG row; every other scene (``train``,
 or no ``split``, as in converted NAVSIM) is in the **SIP pool** iff
-:func:`laviplan.data.splits.split_unit` of its token (sha256) is below ``sip_fraction`` (0.8),
-otherwise in the **DAG pool**. SIP trains on the SIP pool and DAG on the DAG pool by default, so the
+:func:`laviplan.data.splits.split_unit` of its drive (sha256 of its ``log_name`` when it has one,
+so that the frames of one drive, as converted NAVSIM logs or synth-bev follow-up frames, share a
+pool; else of its token) is below ``sip_fraction`` (0.8), otherwise in the **DAG pool**. SIP trains on the SIP pool and DAG on the DAG pool by default, so the
 GRPO prompts are scenes the SIP model never saw; ``laviplan rft`` also checks the DAG prompts
 against the SIP model's ``train_ids.json`` (scene tokens) and refuses an overlap unless
 ``data.allow_overlap``.
@@ -161,12 +162,13 @@ def _user(text: str) -> list[dict[str, Any]]:
 
 def scene_pool(scene: Any, sip_fraction: float = 0.8) -> str:
     """``test`` / ``val`` (the scene's own ``split`` field: held out), else ``sip`` iff
-    ``split_unit(token) < sip_fraction``, else ``dag``."""
+    ``split_unit(drive) < sip_fraction``, else ``dag``; the drive is the scene's ``log_name`` when
+    set (every frame of a drive in one pool), else its token."""
     from laviplan.data.splits import split_unit
 
     if scene.split in ("test", "val"):
         return scene.split
-    return "sip" if split_unit(scene.token) < sip_fraction else "dag"
+    return "sip" if split_unit(getattr(scene, "log_name", None) or scene.token) < sip_fraction else "dag"
 
 
 def select_scenes(scenes: list[Any], split: str, sip_fraction: float = 0.8) -> list[Any]:

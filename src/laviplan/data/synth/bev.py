@@ -389,7 +389,7 @@ def _intersection_layout(rng: np.random.Generator, stop: bool = False, turn: boo
         pts = np.vstack([_straight_path((back, y0), (xe - c_l, y0)).pts[:-1], arc,
                          _straight_path(arc[-1], (arc[-1][0], yc + a_ego + far)).pts[1:]])
         ego = Path2D(pts)
-        conn = Path2D(arc)
+        arc_end = (xe - c_l - back) + r * np.pi / 2
     else:
         r = c + LANE_W / 2
         xs = xe - c
@@ -397,14 +397,19 @@ def _intersection_layout(rng: np.random.Generator, stop: bool = False, turn: boo
         pts = np.vstack([_straight_path((back, y0), (xs, y0)).pts[:-1], arc,
                          _straight_path(arc[-1], (arc[-1][0], yc - a_ego - far)).pts[1:]])
         ego = Path2D(pts)
-        conn = Path2D(arc)
+        arc_end = (xs - back) + r * np.pi / 2
+    stop_s = xe - back - 1.0  # the stop line, 1 m before the box along the route
+    if command != "straight":
+        # A turn's connector runs along the route from the stop line to the end of the arc: a car
+        # stopped at the line touches no connector (its red light is then the light it waits at).
+        conn = Path2D(ego.pts[(ego.cum >= stop_s) & (ego.cum <= arc_end)])
     lanes.append(_lane_dict("connector", conn, 0, 1e9, on_route=True, kind="lane_connector"))
     lay = _Layout("intersection", drivable, lanes, ego, lane_paths, oncoming, None, cross, command=command,
                   n_same=n_same, ego_lane=e, x0=x0,
                   intersections=[_box(x0 - a_cross, x0 + a_cross, yc - a_ego, yc + a_ego)],
                   center=np.array([x0, yc]))
     lay.box_s = xe - back  # the route starts at x = back
-    lay.stop_s = lay.box_s - 1.0
+    lay.stop_s = stop_s
     # The stop line at the box entry, across the ego-direction lanes (the approach is along x).
     x = float(ego.at(lay.stop_s)[0])
     lay.stop_lines = [_box(x - 1.0, x, -LANE_W * e - LANE_W / 2, LANE_W * (n_same - 1 - e) + LANE_W / 2)]
