@@ -213,6 +213,9 @@ def test_config_errors_before_any_model_loads(sft_model, tmp_path, monkeypatch):
         rft_cfg(sft_model, tmp_path, "grpo.betta=0.1")
     with pytest.raises(ConfigError, match=r"rewards\[0\] \(format\): dataset column 'num_points' has the name of the reward's parameter 'num_points'"):
         rft_module.run_rft(rft_cfg(sft_model, tmp_path, "data.builder=rft_helpers:rows_with_num_points"))
+    # 8 rows, but 4 steps per generation x 8 completions / 4 per prompt = 8 prompts: fits; 2 rows do not
+    with pytest.raises(ConfigError, match=r"data: 2 prompt rows, but one generation batch takes 8 distinct prompts"):
+        rft_module.run_rft(rft_cfg(sft_model, tmp_path, "data.max_samples=2", "grpo.steps_per_generation=4"))
 
 
 def test_special_token_tags_are_refused(sft_model):

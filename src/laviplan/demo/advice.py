@@ -33,6 +33,7 @@ SETUP: dict[str, Any] = {
     "dag_steps": 30,
     "dag_prompts_per_step": 2,
     "num_generations": 8,
+    "dag_steps_per_generation": 4,  # one generate call for 4 optimiser steps (64 completions); each step 2 prompts x 8
     "dag_lr": 3e-4,
     "beta": 0.04,
     "temperature": 1.0,
@@ -42,7 +43,7 @@ SETUP: dict[str, Any] = {
 
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"sip_epochs": 1, "dag_steps": 2, "num_generations": 4}
+QUICK: dict[str, Any] = {"sip_epochs": 1, "dag_steps": 2, "num_generations": 4, "dag_steps_per_generation": 1}
 
 
 def _setup() -> dict[str, Any]:
@@ -113,7 +114,8 @@ def _train_dag(config: str, model: Path, scenes: Path, out: Path, seed: int, set
         f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
         f"train.max_steps={setup['dag_steps']}", f"train.per_device_batch_size={g * setup['dag_prompts_per_step']}",
         f"train.lr={setup['dag_lr']}", f"grpo.num_generations={g}", f"grpo.beta={setup['beta']}",
-        f"grpo.temperature={setup['temperature']}", "train.save_steps=100000",
+        f"grpo.temperature={setup['temperature']}", f"grpo.steps_per_generation={setup['dag_steps_per_generation']}",
+        "train.save_steps=100000",
     ])
     run_rft(cfg)
     return out / "final"

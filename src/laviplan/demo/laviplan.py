@@ -53,6 +53,10 @@ SETUP: dict[str, Any] = {
     "rft_steps": 40,
     "rft_prompts_per_step": 2,
     "num_generations": 4,
+    # One generate call serves 4 optimiser steps (32 completions), each step still 2 prompts x 4
+    # completions: 1.7x faster per step on the CPU (scripts/bench_rft.py --settings 1,4); the
+    # sampling policy then lags the updated one by up to 3 steps (trl's importance ratio covers it).
+    "rft_steps_per_generation": 4,
     "rft_lr": 1e-4,
     "beta": 0.04,
     "temperature": 1.0,
@@ -62,7 +66,8 @@ SETUP: dict[str, Any] = {
 }
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
+QUICK: dict[str, Any] = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48,
+                         "rft_steps_per_generation": 1}
 
 INSTRUCTION = (
     "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: "
@@ -121,7 +126,8 @@ def _rft(model: Path, data: dict, out: Path, seed: int, s: dict) -> dict[str, An
         "train": {"max_steps": s["rft_steps"], "per_device_batch_size": g * s["rft_prompts_per_step"],
                   "lr": s["rft_lr"], "precision": "fp32", "save_steps": 10_000, "save_total_limit": 1},
         "grpo": {"num_generations": g, "beta": s["beta"], "loss_type": "grpo", "temperature": s["temperature"],
-                 "top_p": 0.95, "repetition_penalty": 1.0, "max_completion_length": s["max_completion_length"]},
+                 "top_p": 0.95, "repetition_penalty": 1.0, "max_completion_length": s["max_completion_length"],
+                 "steps_per_generation": s["rft_steps_per_generation"]},
     })
     return run_rft(cfg)
 

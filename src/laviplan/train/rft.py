@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -193,6 +194,21 @@ def _check_rows(ds: Any, cfg: RFTConfig) -> None:
     check_reward_columns(cfg.rewards, ds.column_names, key="rewards")
 
 
+def _check_generation_batch(n_rows: int, cfg: RFTConfig) -> None:
+    """trl draws the distinct prompts of one generation batch without replacement and drops an
+    incomplete batch, so fewer rows than that would train 0 steps without a word."""
+    spg = cfg.grpo.steps_per_generation or cfg.train.gradient_accumulation_steps
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    need = cfg.train.per_device_batch_size * spg * world // cfg.grpo.num_generations
+    if n_rows < need:
+        raise ConfigError(
+            f"data: {n_rows} prompt rows, but one generation batch takes {need} distinct prompts "
+            f"(train.per_device_batch_size {cfg.train.per_device_batch_size} x grpo.steps_per_generation {spg} "
+            f"x {world} process(es) / grpo.num_generations {cfg.grpo.num_generations}); lower "
+            "grpo.steps_per_generation or add rows"
+        )
+
+
 @with_run_threads
 def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, Any]:
     """Run a GRPO stage from a validated config.
@@ -225,6 +241,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
     # prompts the SFT model trained on are refused (exit 2) unless data.allow_overlap
     ids = row_ids(rows)
     overlap = check_prompt_overlap(ids, model_path, cfg.data.allow_overlap)
+    _check_generation_batch(len(dataset), cfg)
     train_ids = train_ids_record(ids, stage="rft", data=cfg.data, init=overlap["init"], init_path=model_path)
 
     # 2. run dir, resolved config, resume, seed
