@@ -60,3 +60,19 @@ def prompt_recorder(completions, id, trainer_state, **kwargs):
     with open(os.environ["LAVIPLAN_TEST_RECORD"], "a") as fh:
         fh.write(json.dumps(record) + "\n")
     return [0.0] * len(completions)
+
+
+def mixed_size_rows(data, seed, with_completion=True):
+    """A ``data.builder``: square-task prompts whose images alternate between 112 x 112 and
+    160 x 80 pixels, so a batch mixes image token counts (and, for mllama, tile counts)."""
+    from laviplan.data.squares import square_rows
+
+    rows = square_rows(data, seed, with_completion)
+    for r in rows[1::2]:
+        r["images"] = [r["images"][0].resize((160, 80))]
+    return rows
+
+
+def length_reward(completions, **kwargs):
+    """Longer completions score higher: the rewards differ within a group, so advantages are not 0."""
+    return [float(len(str(c))) for c in completions]

@@ -7,6 +7,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from laviplan.config import ConfigError
@@ -103,3 +104,101 @@ def test_cli_model_tiny(tmp_path):
     assert res.exit_code == 2 and "not empty" in res.output
     res = CliRunner().invoke(app, ["model", "tiny", "--out", str(tmp_path / "x"), "hidden_sise=3"])
     assert res.exit_code == 2 and "hidden_size" in res.output
+
+
+def _square_examples():
+    from laviplan.data.squares import square_rows
+    from laviplan.train.sections import DataSection
+
+    rows = square_rows(DataSection(builder="squares", annotations="squares", options={"n": 2}), 0)
+    rows[1]["completion"][0]["content"] = "<think>keep</think><answer>[[1, 2]]</answer>"
+    return rows
+
+
+def _collate(collator, rows):
+    return collator([{"prompt": r["prompt"], "completion": [dict(r["completion"][0])], "images": list(r["images"])}
+                     for r in rows])
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_sft_target_is_exactly_the_answer_and_the_end_token(family):
+    """Decoded, the trained tokens of each row are the completion text plus EOS: no BOS before it
+    (mllama's processor adds one to every text), nothing after it (Qwen's template adds a newline)."""
+    from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
+
+    from laviplan.models.tiny_vlm import build_tiny_vlm
+    from laviplan.models.vlm import sft_collator
+
+    _, proc = build_tiny_vlm(_small(family))
+    tok, rows = proc.tokenizer, _square_examples()
+    inner = DataCollatorForVisionLanguageModeling(proc, completion_only_loss=True)
+    expected = [r["completion"][0]["content"] + tok.eos_token for r in rows]
+    raw = _collate(inner, rows)
+    assert [tok.decode(lab[lab != -100]) for lab in raw["labels"]] != expected  # trl alone trains extra tokens
+    batch = _collate(sft_collator(inner, proc, family), rows)
+    assert [tok.decode(lab[lab != -100]) for lab in batch["labels"]] == expected
+    for b in range(2):  # the kept tokens are the real ones, flushed left, and the row ends at its EOS
+        n = int(batch["attention_mask"][b].sum())
+        assert batch["attention_mask"][b, :n].all() and int(batch["input_ids"][b, n - 1]) == tok.eos_token_id
+        assert (batch["labels"][b, :n] != -100).sum() == len(tok.encode(expected[b], add_special_tokens=False))
+    if family == "mllama":
+        assert batch["cross_attention_mask"].shape[1] == batch["input_ids"].shape[1]
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_image_probe_scores_the_trained_tokens(family):
+    """completion_nll's answer NLL is the mean NLL of exactly the trained tokens (the collator's labels),
+    computed here by hand from one forward of the SFT batch."""
+    import torch
+    from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
+
+    from laviplan.eval.image_use import completion_nll
+    from laviplan.models.tiny_vlm import build_tiny_vlm
+    from laviplan.models.vlm import sft_collator
+
+    model, proc = build_tiny_vlm(_small(family))
+    model.eval()
+    rows = _square_examples()
+    think, answer = completion_nll(model, proc, rows, [r["images"] for r in rows])
+    batch = _collate(sft_collator(DataCollatorForVisionLanguageModeling(proc, completion_only_loss=True), proc,
+                                  family), rows)
+    labels = batch.pop("labels")
+    with torch.no_grad():
+        logits = model(**batch).logits
+    for b in range(2):
+        at = (labels[b] != -100).nonzero()[:, 0]
+        nll = -logits[b, at - 1].log_softmax(-1).gather(-1, labels[b, at, None])[:, 0]
+        n_think = 0 if b == 0 else len(proc.tokenizer.encode("<think>keep</think>", add_special_tokens=False))
+        assert answer[b] == pytest.approx(nll[n_think:].mean().item(), abs=1e-5)
+    assert np.isnan(think[0]) and not np.isnan(think[1])
+
+
+def test_old_tiny_folders_still_load(tmp_path):
+    """A folder built with the earlier defaults (text rope theta 10,000, mllama tile gates closed, as
+    its README records them) loads, keeps its own config, and trains through the SFT collator; a new
+    folder turns the width axis of M-RoPE at least 0.2 rad per token column (hand-computed below)."""
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.vlm import load_processor, load_vlm
+
+    old_readme = {"family": "qwen2_vl", "hidden_size": 64, "num_layers": 2, "intermediate_size": 128,
+                  "rope_theta": 10000.0, "cross_attention_gate": 0.0, "initializer_range": 0.2}
+    build_tiny_vlm(TinyVLMConfig.model_validate(old_readme), tmp_path / "old")
+    build_tiny_vlm(TinyVLMConfig.model_validate({**old_readme, "family": "mllama", "tile_gate": 0.0}),
+                   tmp_path / "old_mllama")
+    build_tiny_vlm(_small("qwen2_vl"), tmp_path / "new")
+    for name in ("old", "old_mllama"):
+        model, proc = load_vlm(str(tmp_path / name)), load_processor(str(tmp_path / name))
+        assert model.config.get_text_config().rope_parameters["rope_theta"] == 10000.0
+        from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
+
+        from laviplan.models.vlm import sft_collator
+
+        batch = _collate(sft_collator(DataCollatorForVisionLanguageModeling(proc, completion_only_loss=True), proc,
+                                      model.config.model_type), _square_examples())
+        model(**batch).loss.backward()
+    gates = [p for n, p in load_vlm(str(tmp_path / "old_mllama")).named_parameters() if n.endswith("embedding.gate")]
+    assert len(gates) == 3 and all(float(g) == 0.0 for g in gates)
+    text = json.loads((tmp_path / "new" / "config.json").read_text())["text_config"]
+    theta, (t, h, w) = text["rope_parameters"]["rope_theta"], text["rope_parameters"]["mrope_section"]
+    half = (t + h + w)  # frequencies per head: inv_freq_i = theta ** (-i / half), width gets the last w
+    assert theta ** (-(half - w) / half) >= 0.2 > 10000.0 ** (-(half - w) / half)

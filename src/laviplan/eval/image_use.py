@@ -27,30 +27,37 @@ def completion_nll(model, processor, rows: Sequence[dict[str, Any]], images: Seq
                    batch_size: int = 8) -> tuple[list[float], list[float]]:
     """Per row, the mean NLL of the completion's reasoning tokens and of its answer tokens.
 
-    ``images[i]`` replaces row ``i``'s own images (opened PIL images). The reasoning NLL is NaN for
-    a completion with nothing before ``<answer>``.
+    ``images[i]`` replaces row ``i``'s own images (opened PIL images). The rows are tokenised by the
+    SFT collator itself (trl's, wrapped by :func:`laviplan.models.vlm.sft_collator`), so the scored
+    tokens are exactly the trained ones: the completion's labels, ending with the end token. The
+    reasoning NLL is NaN for a completion with nothing before ``<answer>`` (or no ``<answer>``
+    tag at all: then the whole completion is the answer).
     """
+    import copy
+
     import torch
+    from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
 
-    from laviplan.eval.generate import prompt_texts
+    from laviplan.models.vlm import sft_collator
 
+    collate = sft_collator(DataCollatorForVisionLanguageModeling(processor, completion_only_loss=True), processor,
+                           getattr(model.config, "model_type", ""))
     tok = processor.tokenizer
     think, answer = [], []
     for i in range(0, len(rows), batch_size):
         batch, ims = list(rows[i : i + batch_size]), list(images[i : i + batch_size])
-        prompts, _ = prompt_texts([dict(r, images=im) for r, im in zip(batch, ims)], processor)
-        completions = [r["completion"][0]["content"] + tok.eos_token for r in batch]
-        kw = dict(images=ims, return_tensors="pt", padding=True, padding_side="right", add_special_tokens=False)
-        prompt_len = processor(text=prompts, **kw)["attention_mask"].sum(1)
-        full = processor(text=[p + c for p, c in zip(prompts, completions)], **kw)
+        examples = [{"prompt": copy.deepcopy(r["prompt"]), "completion": copy.deepcopy(r["completion"]),
+                     "images": list(im)} for r, im in zip(batch, ims)]
+        enc = collate(examples)
+        targets = enc.pop("labels")[:, 1:]
         with torch.no_grad():
-            logp = model(**full).logits[:, :-1].float().log_softmax(-1)
-        nll = -logp.gather(-1, full["input_ids"][:, 1:, None])[..., 0]
-        for j, c in enumerate(completions):
-            start, end = int(prompt_len[j]), int(full["attention_mask"][j].sum())
-            head = c.split(ANSWER_OPEN)[0]
+            logp = model(**enc).logits[:, :-1].float().log_softmax(-1)
+        nll = -logp.gather(-1, targets.clamp(min=0)[..., None])[..., 0]
+        for j, r in enumerate(batch):
+            text = r["completion"][0]["content"]
+            head = text.split(ANSWER_OPEN)[0] if ANSWER_OPEN in text else ""  # no tag: all of it is the answer
             n_think = len(tok.encode(head, add_special_tokens=False)) if head else 0
-            seq = nll[j, start - 1 : end - 1]
+            seq = nll[j][targets[j] != -100]
             think.append(seq[:n_think].mean().item() if n_think else float("nan"))
             answer.append(seq[n_think:].mean().item())
     return think, answer

@@ -113,7 +113,23 @@ class TinyVLMConfig(StrictModel):
     cross_attention_gate: float = Field(
         0.0, description="mllama: initial tanh gate of the cross-attention layers (0: closed, as in HF)"
     )
-    rope_theta: float = Field(10000.0, gt=0, description="rotary base of the text model")
+    tile_gate: float = Field(
+        1.0,
+        description="mllama: initial tanh gate of the tile-position embeddings (the gated position embedding, "
+        "the pre- and post-tile embeddings). HF starts them at 0, and then nothing tells the tiles of an image "
+        "apart: a 112 x 112 image is 2 x 2 tiles of 56, so the quadrant was invisible (held-out accuracy 25 % "
+        "after 400 steps); at 1.0 the quadrant is read at 90 % within 250 steps",
+    )
+    rope_theta: float | None = Field(
+        None,
+        gt=0,
+        description="rotary base of the text model (None: 10 for qwen families, 10,000 for mllama). Qwen's "
+        "M-RoPE is the only place an image token's row and column reach the LM (the tiny ViT's features "
+        "carry no position), and with mrope_section [4, 6, 6] the width axis gets the lowest frequencies: "
+        "at 10,000 at most 0.0032 rad per token column, so left and right looked alike (quadrant never "
+        "above 56 % in 400 steps); at 10 it turns 0.24 rad and the quadrant is read within 200 steps. "
+        "mllama sees its image through cross-attention, which has no positions",
+    )
     initializer_range: float = Field(
         0.2,
         gt=0,
@@ -138,6 +154,13 @@ class TinyVLMConfig(StrictModel):
         if self.family == "mllama" and self.image_size % self.patch_size:
             raise ValueError("image_size must be a multiple of patch_size for mllama")
         return self
+
+    @property
+    def text_rope_theta(self) -> float:
+        """``rope_theta``, or the family's default when it is None."""
+        if self.rope_theta is not None:
+            return self.rope_theta
+        return 10000.0 if self.family == "mllama" else 10.0
 
 
 def _tokenizer_corpus() -> list[str]:
@@ -251,7 +274,7 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     ids = {k: tokenizer.convert_tokens_to_ids(k) for k in QWEN_SPECIAL}
     text = dict(
         **_text_sizes(cfg, tokenizer),
-        rope_parameters={"rope_type": "default", "rope_theta": cfg.rope_theta, "mrope_section": mrope},
+        rope_parameters={"rope_type": "default", "rope_theta": cfg.text_rope_theta, "mrope_section": mrope},
         bos_token_id=ids["<|endoftext|>"],
         eos_token_id=ids["<|im_end|>"],
         pad_token_id=ids["<|endoftext|>"],
@@ -313,6 +336,7 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
         intermediate_size=2 * cfg.vision_hidden_size,
         vision_output_dim=2 * cfg.vision_hidden_size,
         intermediate_layers_indices=[0],
+        initializer_range=cfg.initializer_range,
         image_size=cfg.image_size,
         patch_size=cfg.patch_size,
         max_num_tiles=4,
@@ -320,20 +344,22 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     text = dict(
         **_text_sizes(cfg, tokenizer),
         cross_attention_layers=cfg.cross_attention_layers or [cfg.num_layers - 1],
-        rope_parameters={"rope_type": "default", "rope_theta": cfg.rope_theta},
+        rope_parameters={"rope_type": "default", "rope_theta": cfg.text_rope_theta},
         bos_token_id=ids["<|begin_of_text|>"],
         eos_token_id=ids["<|eot_id|>"],
         pad_token_id=ids["<|finetune_right_pad_id|>"],
     )
     config = tf.MllamaConfig(vision_config=vision, text_config=text, image_token_index=ids["<|image|>"])
     model = tf.MllamaForConditionalGeneration(config)
-    if cfg.cross_attention_gate:
-        import torch
+    import torch
 
-        with torch.no_grad():
-            for name, param in model.named_parameters():
-                if name.endswith(("cross_attn_attn_gate", "cross_attn_mlp_gate")):
-                    param.fill_(cfg.cross_attention_gate)
+    gates = {"cross_attn_attn_gate": cfg.cross_attention_gate, "cross_attn_mlp_gate": cfg.cross_attention_gate,
+             "gated_positional_embedding.gate": cfg.tile_gate, "tile_positional_embedding.gate": cfg.tile_gate}
+    with torch.no_grad():
+        for name, param in model.named_parameters():
+            for suffix, value in gates.items():
+                if name.endswith(suffix):
+                    param.fill_(value)
     image_processor = MllamaImageProcessorPil(
         size={"height": cfg.image_size, "width": cfg.image_size}, max_image_tiles=4
     )

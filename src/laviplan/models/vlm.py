@@ -7,8 +7,10 @@ Three things live here (the tiny offline builder is :mod:`laviplan.models.tiny_v
   checkpointing, ``trust_remote_code`` off unless the config says so).
 * :func:`lora_config`: a ``peft.LoraConfig`` whose default targets are the *language model's*
   projections, so the vision tower stays frozen (LaViPlan uses r=64, alpha=16).
-* :class:`CrossAttentionMaskCollator`: Llama-3.2-Vision (mllama) SFT, whose cross-attention
-  mask trl's collator leaves at the prompt's length.
+* :func:`sft_collator`: trl's VLM collator made exact: each row trains exactly ``prompt + answer +
+  end token`` (:class:`CompletionTargetCollator`: no BOS before the completion, nothing after
+  the end token), and for Llama-3.2-Vision (mllama) the cross-attention mask follows the final ids
+  (:class:`CrossAttentionMaskCollator`; trl leaves it at the prompt's length).
 
 Machines without torchvision: the stock Qwen2-VL processors require a video processor, which
 requires torchvision. :class:`Qwen2VLImageOnlyProcessor` (and the 2.5 twin) take only an image
@@ -39,6 +41,10 @@ __all__ = [
     "register_image_only_processors",
     "resolve_model_path",
     "model_family",
+    "CompletionTargetCollator",
+    "CrossAttentionMaskCollator",
+    "sft_collator",
+    "wrap_collator_for",
 ]
 
 # ----------------------------------------------------------------------------- processors
@@ -212,6 +218,61 @@ def lora_config(
     )
 
 
+class CompletionTargetCollator:
+    """Wraps trl's VLM collator so that each row trains exactly ``prompt + answer + end token``.
+
+    trl tokenises the completion text on its own through the processor and the chat template, which
+    adds tokens the model never generates: ``MllamaProcessor`` puts ``<|begin_of_text|>`` before every
+    text without one (so a completion trained as ``<|begin_of_text|>top<|eot_id|>``), and the Qwen
+    chat template ends each message with ``<|im_end|>\n``. This drops, in every row, a BOS anywhere
+    but at the row's start and every token after the row's last end token (EOS), from the ids, the
+    masks and the labels alike; rows stay flushed left and padded right. The image-use probe
+    (:func:`laviplan.eval.image_use.completion_nll`) scores its rows through the same collator.
+    """
+
+    PER_TOKEN = {"input_ids": "pad", "attention_mask": 0, "labels": -100, "token_type_ids": 0, "mm_token_type_ids": 0}
+
+    def __init__(self, inner, tokenizer):
+        self.inner = inner
+        self.bos_id = tokenizer.bos_token_id
+        self.eos_id = tokenizer.eos_token_id
+        self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else tokenizer.eos_token_id
+
+    def keep_mask(self, input_ids, attention_mask):
+        """Which tokens stay: the real ones, less stray BOS and everything after the last EOS."""
+        keep = attention_mask.bool().clone()
+        for b in range(input_ids.shape[0]):
+            n = int(attention_mask[b].sum())
+            row = input_ids[b, :n]
+            if self.bos_id is not None:
+                stray = row == self.bos_id
+                stray[0] = False
+                keep[b, :n] &= ~stray
+            ends = (row == self.eos_id).nonzero()
+            if len(ends):
+                keep[b, int(ends[-1]) + 1 : n] = False
+        return keep
+
+    def __call__(self, examples):
+        import torch
+
+        batch = self.inner(examples)
+        keep = self.keep_mask(batch["input_ids"], batch["attention_mask"])
+        if torch.equal(keep, batch["attention_mask"].bool()):
+            return batch
+        length = int(keep.sum(1).max())
+        for key, fill in self.PER_TOKEN.items():
+            if key not in batch:
+                continue
+            old = batch[key]
+            new = torch.full((old.shape[0], length), self.pad_id if fill == "pad" else fill, dtype=old.dtype)
+            for b in range(old.shape[0]):
+                kept = old[b][keep[b]]
+                new[b, : len(kept)] = kept
+            batch[key] = new
+        return batch
+
+
 class CrossAttentionMaskCollator:
     """Wraps trl's VLM collator for cross-attention models (Llama-3.2-Vision / mllama).
 
@@ -245,7 +306,16 @@ class CrossAttentionMaskCollator:
         return batch
 
 
+def sft_collator(inner, processor, model_type: str):
+    """trl's VLM collator ``inner`` made exact: :class:`CompletionTargetCollator` for every family,
+    then, for mllama, :class:`CrossAttentionMaskCollator` (the mask follows the final ids)."""
+    collator = CompletionTargetCollator(inner, processor.tokenizer)
+    if model_type == "mllama":
+        return CrossAttentionMaskCollator(collator, processor.image_token_id)
+    return collator
+
+
 def wrap_collator_for(trainer, processor) -> None:
-    """Fix up ``trainer.data_collator`` for model families whose masks trl does not rebuild."""
-    if getattr(trainer.model.config, "model_type", "") == "mllama":
-        trainer.data_collator = CrossAttentionMaskCollator(trainer.data_collator, processor.image_token_id)
+    """Wrap ``trainer.data_collator`` with :func:`sft_collator` for the trainer's model family."""
+    trainer.data_collator = sft_collator(trainer.data_collator, processor,
+                                         getattr(trainer.model.config, "model_type", ""))

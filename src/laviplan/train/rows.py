@@ -21,6 +21,7 @@ DATA_BUILDERS: dict[str, str] = {
     "roadwork": "laviplan.data.prompts:roadwork_rows",
     "advice_sip": "laviplan.data.advice:sip_rows",
     "advice_dag": "laviplan.data.advice:dag_rows",
+    "squares": "laviplan.data.squares:square_rows",
 }
 
 

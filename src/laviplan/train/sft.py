@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 from laviplan.config import ConfigError, dump_config
 from laviplan.threads import with_run_threads
@@ -69,8 +69,9 @@ def check_prompt_fits(dataset, processor, max_length: int | None, n: int = 8) ->
 
 
 @with_run_threads
-def run_sft(cfg: SFTRunConfig) -> Path:
-    """Run one SFT stage from a validated config; returns the run directory."""
+def run_sft(cfg: SFTRunConfig, extra_callbacks: Sequence[Any] = ()) -> Path:
+    """Run one SFT stage from a validated config; returns the run directory. ``extra_callbacks``
+    (``transformers.TrainerCallback``) join the trainer's, e.g. a held-out accuracy probe."""
     from trl import SFTConfig, SFTTrainer
 
     from laviplan.models.vlm import load_processor, load_vlm, model_family, resolve_model_path, wrap_collator_for
@@ -125,7 +126,7 @@ def run_sft(cfg: SFTRunConfig) -> Path:
         train_dataset=train_ds,
         processing_class=processor,
         peft_config=peft_config_from(cfg.lora, model_family(model_path)),
-        callbacks=[metrics_cb],
+        callbacks=[metrics_cb, *extra_callbacks],
     )
     wrap_collator_for(trainer, processor)
 

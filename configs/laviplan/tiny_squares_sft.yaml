@@ -1,0 +1,35 @@
+# The vision-path check: tiny_sft.yaml's optimiser on the text-free square task (one square on a
+# 112 x 112 image; the prompt is always the same, so only the image tells the answer). After
+#   laviplan model tiny --out models/tiny [--family qwen2_5_vl|mllama]
+# run:
+#   laviplan sft --config configs/laviplan/tiny_squares_sft.yaml                      # quadrant, 400 steps
+#   laviplan sft --config configs/laviplan/tiny_squares_sft.yaml data.options.task=colour train.max_steps=100
+# or, for every family with steps-to-90 % held-out: python scripts/check_vision_path.py
+name: tiny_squares_sft
+seed: 0
+model:
+  name_or_path: models/tiny
+  dtype: float32
+lora:
+  enabled: false
+data:
+  builder: squares
+  annotations: squares        # a label only: the builder draws its images in memory
+  options:
+    task: quadrant            # quadrant (where) or colour (what)
+    n: 1024                   # training rows; the held-out rows come from another random stream
+train:                        # tiny_sft.yaml's optimiser
+  max_steps: 400
+  per_device_batch_size: 8
+  gradient_accumulation_steps: 1
+  lr: 2.0e-3
+  weight_decay: 0.0
+  warmup_ratio: 0.03
+  lr_scheduler: cosine
+  precision: fp32
+  logging_steps: 25
+  save_steps: 10000
+  save_total_limit: 1
+  progress_bar: false
+sft:
+  max_length: null
