@@ -251,3 +251,25 @@ def test_freeze_keeps_matching_parameters_fixed(tiny_model, tmp_path):
     frozen = [k for k in before if "visual.blocks" in k]
     assert frozen and all(torch.equal(before[k], after[k]) for k in frozen)
     assert any(not torch.equal(before[k], after[k]) for k in before if "visual" not in k)
+
+
+def test_lr_multipliers_scale_their_parameters_steps(tiny_model, tmp_path):
+    """sft.lr_multipliers: Adam's first steps move each weight by about its group's lr, so the vision
+    tower at 1e-6 x lr moves by < 1e-7 while the language model moves by ~lr (2e-3)."""
+    from laviplan.train.sft import run_sft
+    from laviplan.train.trl_glue import grouped_optimizer
+
+    with pytest.raises(ConfigError, match="sft.lr_multipliers applies to full fine-tuning"):
+        sft_cfg(tiny_model, tmp_path, "sft.lr_multipliers={visual: 2}", "lora.enabled=true")
+    with pytest.raises(ConfigError, match=r"sft.lr_multipliers: \['visaul'\] match no trainable parameter"):
+        run_sft(sft_cfg(tiny_model, tmp_path / "typo", "train.max_steps=1", "sft.lr_multipliers={visaul: 2}"))
+    cfg = sft_cfg(tiny_model, tmp_path, "train.max_steps=2", "sft.lr_multipliers={visual: 1.0e-6}")
+    from laviplan.models.vlm import load_vlm
+
+    groups = grouped_optimizer(load_vlm(str(tiny_model)), cfg.sft.lr_multipliers, cfg.train).param_groups
+    assert sorted({g["lr"] for g in groups}) == [pytest.approx(2e-9), 2e-3]
+    run = run_sft(cfg)
+    before, after = _params(tiny_model), _params(run / "final")
+    moved = {k: float((after[k] - before[k]).abs().max()) for k in before if before[k].is_floating_point()}
+    assert max(v for k, v in moved.items() if "visual" in k) < 1e-7
+    assert max(v for k, v in moved.items() if "visual" not in k) > 1e-3

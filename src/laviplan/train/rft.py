@@ -108,6 +108,26 @@ def prepare_policy(cfg: RFTConfig, run_dir: Path) -> str:
     return str(target)
 
 
+#: Model families trl's GRPOTrainer cannot train, and why (checked before anything loads).
+GRPO_UNSUPPORTED = {
+    "mllama": "trl's GRPOTrainer passes the processor's cross_attention_mask, aspect_ratio_ids and "
+              "aspect_ratio_mask to its log-prob forward, which takes none of them (TypeError at the first "
+              "step; tests/test_grpo_logprobs.py runs trl itself to show it). SFT works for this family",
+}
+
+
+def check_grpo_family(model_path: str) -> None:
+    """ConfigError naming ``model.name_or_path`` when its family is in :data:`GRPO_UNSUPPORTED`."""
+    from laviplan.models.vlm import model_family
+
+    family = model_family(model_path)
+    if family in GRPO_UNSUPPORTED:
+        import trl
+
+        raise ConfigError(f"model.name_or_path: '{model_path}' is {family}, which trl {trl.__version__} cannot "
+                          f"train with GRPO: {GRPO_UNSUPPORTED[family]}")
+
+
 def check_tags_survive_decoding(processor: Any, tags: Sequence[str]) -> None:
     """ConfigError if decoding drops a tag: trl decodes completions with ``skip_special_tokens=True``,
     so a tag registered as a *special* token would vanish and every format reward would be 0."""
@@ -217,6 +237,7 @@ def run_rft(cfg: RFTConfig, extra_callbacks: Sequence[Any] = ()) -> dict[str, An
     # 1. launch and inputs: every config error before a run dir exists or a model loads
     check_launch()
     model_path = resolve_model_path(cfg.model.name_or_path)
+    check_grpo_family(model_path)
     inherit_prompt(cfg)
     rewards = build_reward_functions(cfg)
     rows = build_rows(cfg.data, cfg.seed, with_completion=False)

@@ -40,7 +40,14 @@ from laviplan.train.run_dir import (
     write_metrics,
 )
 from laviplan.train.sft_config import SFTRunConfig
-from laviplan.train.trl_glue import freeze_parameters, peft_config_from, save_final, trainer_args, write_model_card
+from laviplan.train.trl_glue import (
+    freeze_parameters,
+    grouped_optimizer,
+    peft_config_from,
+    save_final,
+    trainer_args,
+    write_model_card,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -127,6 +134,7 @@ def run_sft(cfg: SFTRunConfig, extra_callbacks: Sequence[Any] = ()) -> Path:
         processing_class=processor,
         peft_config=peft_config_from(cfg.lora, model_family(model_path)),
         callbacks=[metrics_cb, *extra_callbacks],
+        optimizers=(grouped_optimizer(model, cfg.sft.lr_multipliers, cfg.train), None),
     )
     wrap_collator_for(trainer, processor)
 

@@ -24,6 +24,12 @@ class SFTSection(StrictModel):
         "than this is an error, so image tokens are never cut",
     )
     completion_only_loss: bool = Field(True, description="loss on completion tokens only (not the prompt)")
+    lr_multipliers: dict[str, float] = Field(
+        default_factory=dict,
+        description="regex over parameter names -> factor of train.lr for the parameters it matches (the first "
+        "matching regex wins; the rest keep train.lr), e.g. {'visual': 10} for Qwen's vision tower and projector; "
+        "full fine-tuning with adamw_torch only",
+    )
 
 
 class SFTRunConfig(RunSection):
@@ -40,4 +46,10 @@ class SFTRunConfig(RunSection):
     def _check(self) -> "SFTRunConfig":
         if self.train.max_steps == 0:
             raise ValueError("train.max_steps must be > 0 or -1 (use epochs)")
+        if self.sft.lr_multipliers and self.lora.enabled:
+            raise ValueError("sft.lr_multipliers applies to full fine-tuning (lora.enabled=false)")
+        if self.sft.lr_multipliers and self.train.optim != "adamw_torch":
+            raise ValueError(f"sft.lr_multipliers needs train.optim=adamw_torch, not {self.train.optim}")
+        if any(v <= 0 for v in self.sft.lr_multipliers.values()):
+            raise ValueError("sft.lr_multipliers: every factor must be > 0")
         return self

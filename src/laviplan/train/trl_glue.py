@@ -23,8 +23,8 @@ from laviplan.train.sections import DataSection, LoraSection, ModelSection, Trai
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["freeze_parameters", "peft_config_from", "trainer_args", "write_model_card", "read_data_section",
-           "save_final"]
+__all__ = ["freeze_parameters", "peft_config_from", "trainer_args", "grouped_optimizer", "write_model_card",
+           "read_data_section", "save_final"]
 
 
 def freeze_parameters(model, model_section: ModelSection, lora: LoraSection) -> int:
@@ -53,6 +53,35 @@ def freeze_parameters(model, model_section: ModelSection, lora: LoraSection) -> 
     if patterns:
         logger.info("froze %d parameters matching %s", frozen, patterns)
     return frozen
+
+
+def grouped_optimizer(model, lr_multipliers: dict[str, float], train: TrainSection):
+    """``torch.optim.AdamW`` (the Trainer's ``adamw_torch``: betas 0.9 / 0.999, eps 1e-8) whose
+    parameter groups run at ``train.lr`` times the factor of the first regex of ``lr_multipliers``
+    matching their name (``re.search``), the rest at ``train.lr``; None when ``lr_multipliers`` is
+    empty. ``train.weight_decay`` applies to matrices only (not to biases and norm weights). Passed to the trainer as ``optimizers=(optimizer, None)``, so the Trainer's scheduler
+    (warm-up, cosine) scales every group alike. A regex that matches no trainable parameter is a
+    :class:`ConfigError` naming it."""
+    if not lr_multipliers:
+        return None
+    import torch
+
+    rules = [(re.compile(pattern), pattern, factor) for pattern, factor in lr_multipliers.items()]
+    groups: dict[tuple[float, bool], list] = {}
+    used = set()
+    for name, param in model.named_parameters():
+        if not param.requires_grad:
+            continue
+        pattern, factor = next(((p, f) for rx, p, f in rules if rx.search(name)), (None, 1.0))
+        used.add(pattern)
+        groups.setdefault((factor, param.ndim >= 2), []).append(param)
+    unused = [p for _, p, _ in rules if p not in used]
+    if unused:
+        raise ConfigError(f"sft.lr_multipliers: {unused} match no trainable parameter")
+    params = [{"params": ps, "lr": train.lr * factor, "weight_decay": train.weight_decay if decay else 0.0}
+              for (factor, decay), ps in groups.items()]
+    logger.info("optimizer groups (lr factor, decay): %s", {k: sum(p.numel() for p in ps) for k, ps in groups.items()})
+    return torch.optim.AdamW(params, lr=train.lr, betas=(0.9, 0.999), eps=1e-8)
 
 
 def peft_config_from(lora: LoraSection, model_type: str = ""):
