@@ -174,31 +174,34 @@ def test_image_probe_scores_the_trained_tokens(family):
 
 
 def test_old_tiny_folders_still_load(tmp_path):
-    """A folder built with the earlier defaults (text rope theta 10,000, mllama tile gates closed, as
-    its README records them) loads, keeps its own config, and trains through the SFT collator; a new
-    folder turns the width axis of M-RoPE at least 0.2 rad per token column (hand-computed below)."""
-    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
-    from laviplan.models.vlm import load_processor, load_vlm
+    """A folder built as before (HF's chunked M-RoPE, mllama tile gates closed) loads with its own
+    config and trains through the SFT collator. A new Qwen folder gives text the same rotary
+    frequencies (theta 10,000) but the width axis the fast ones: at least 0.3 rad per token column
+    against 0.0032 (hand-computed: 10000 ** (-1 / 8) and 10000 ** (-5 / 8), head size 16)."""
+    from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
 
-    old_readme = {"family": "qwen2_vl", "hidden_size": 64, "num_layers": 2, "intermediate_size": 128,
-                  "rope_theta": 10000.0, "cross_attention_gate": 0.0, "initializer_range": 0.2}
-    build_tiny_vlm(TinyVLMConfig.model_validate(old_readme), tmp_path / "old")
-    build_tiny_vlm(TinyVLMConfig.model_validate({**old_readme, "family": "mllama", "tile_gate": 0.0}),
-                   tmp_path / "old_mllama")
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.models.vlm import load_processor, load_vlm, sft_collator
+
+    old = {"family": "qwen2_vl", "hidden_size": 64, "num_layers": 2, "intermediate_size": 128,
+           "mrope_frequencies": "chunked"}
+    build_tiny_vlm(TinyVLMConfig.model_validate(old), tmp_path / "old")
+    build_tiny_vlm(TinyVLMConfig.model_validate({**old, "family": "mllama", "tile_gate": 0.0}), tmp_path / "old_mllama")
     build_tiny_vlm(_small("qwen2_vl"), tmp_path / "new")
     for name in ("old", "old_mllama"):
         model, proc = load_vlm(str(tmp_path / name)), load_processor(str(tmp_path / name))
-        assert model.config.get_text_config().rope_parameters["rope_theta"] == 10000.0
-        from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
-
-        from laviplan.models.vlm import sft_collator
-
+        assert model.config.get_text_config().rope_parameters["rope_type"] == "default"
         batch = _collate(sft_collator(DataCollatorForVisionLanguageModeling(proc, completion_only_loss=True), proc,
                                       model.config.model_type), _square_examples())
         model(**batch).loss.backward()
     gates = [p for n, p in load_vlm(str(tmp_path / "old_mllama")).named_parameters() if n.endswith("embedding.gate")]
     assert len(gates) == 3 and all(float(g) == 0.0 for g in gates)
-    text = json.loads((tmp_path / "new" / "config.json").read_text())["text_config"]
-    theta, (t, h, w) = text["rope_parameters"]["rope_theta"], text["rope_parameters"]["mrope_section"]
-    half = (t + h + w)  # frequencies per head: inv_freq_i = theta ** (-i / half), width gets the last w
-    assert theta ** (-(half - w) / half) >= 0.2 > 10000.0 ** (-(half - w) / half)
+
+    def width_and_all(folder):
+        rope = load_vlm(str(folder)).model.language_model.rotary_emb
+        t, h, w = rope.mrope_section
+        return float(rope.inv_freq[t + h :].max()), sorted(rope.inv_freq.tolist())
+
+    (old_w, old_all), (new_w, new_all) = width_and_all(tmp_path / "old"), width_and_all(tmp_path / "new")
+    assert old_w == pytest.approx(10000 ** (-5 / 8)) and new_w == pytest.approx(10000 ** (-1 / 8))
+    assert new_all == pytest.approx(old_all)

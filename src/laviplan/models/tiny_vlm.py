@@ -12,6 +12,25 @@ size; the mllama vision validator insists on ``max_num_tiles=4`` and the text co
 explicit ``pad_token_id`` inside the vocabulary; the image-only processors of
 :mod:`laviplan.models.vlm` replace the stock Qwen2-VL processor, whose video processor needs
 torchvision.
+
+What the image path carries (the vision-path check, :mod:`laviplan.eval.squares`: one square on a
+112 x 112 image, the prompt always the same, tiny_sft's optimiser through ``laviplan sft``; steps to
+90 % held-out accuracy, ``scripts/check_vision_path.py``):
+
+- colour (*what*) was always read, in 25 steps (qwen2_vl and mllama);
+- the quadrant (*where*) was not, with HF's settings. The tiny ViTs' features carry no absolute
+  position (Qwen's vision tower has only a relative 2-D RoPE and no position embedding, in HF's
+  classes), so a Qwen LM must read an image token's row and column from M-RoPE, whose width axis
+  turns at most 0.0032 rad per token column at rope theta 10,000: qwen2_vl reached 55 % in 400
+  steps. The text rope theta of the qwen families is now 10 (0.24 rad per column): 200 steps
+  (qwen2_5_vl 125). On the synth-road reproduce sizes, theta 10 keeps the ~300-token completions
+  intact (parse rate 100 %, consistency 99 %, ADE 11.85 px vs 11.88 px at theta 10,000);
+- mllama splits a 112 x 112 image into 2 x 2 tiles of 56, so the quadrant *is* the tile, which only
+  HF's zero-initialised tile-position gates could tell apart, and its vision tower was built at
+  HF's init std 0.02 instead of ``initializer_range``: 25 % (chance) after 400 steps. Both fixed
+  (``tile_gate`` 1.0, vision init ``initializer_range``): 100 steps.
+
+A folder keeps the settings it was built with (config.json), so older tiny folders load unchanged.
 """
 
 from __future__ import annotations
@@ -120,16 +139,19 @@ class TinyVLMConfig(StrictModel):
         "apart: a 112 x 112 image is 2 x 2 tiles of 56, so the quadrant was invisible (held-out accuracy 25 % "
         "after 400 steps); at 1.0 the quadrant is read at 90 % within 250 steps",
     )
-    rope_theta: float | None = Field(
-        None,
-        gt=0,
-        description="rotary base of the text model (None: 10 for qwen families, 10,000 for mllama). Qwen's "
-        "M-RoPE is the only place an image token's row and column reach the LM (the tiny ViT's features "
-        "carry no position), and with mrope_section [4, 6, 6] the width axis gets the lowest frequencies: "
-        "at 10,000 at most 0.0032 rad per token column, so left and right looked alike (quadrant never "
-        "above 56 % in 400 steps); at 10 it turns 0.24 rad and the quadrant is read within 200 steps. "
-        "mllama sees its image through cross-attention, which has no positions",
+    mrope_frequencies: Literal["chunked", "interleaved"] = Field(
+        "interleaved",
+        description="qwen families: which M-RoPE section gets which rotary frequencies. An image token's row "
+        "and column reach the LM only through M-RoPE (the tiny ViT's features carry no position). chunked "
+        "(HF's layout): the temporal, height and width sections take the frequencies in order, fastest "
+        "first, so width gets the slowest, at most 0.0032 rad per token column at theta 10,000 with section "
+        "[4, 6, 6], and left looked like right (quadrant at 55 % after 400 steps). interleaved: the temporal "
+        "section (constant within an image) takes the slowest, which text needs to attend far back, and "
+        "height and width share the fastest in turn (as Qwen3-VL's interleaved M-RoPE): 0.32 rad per column, "
+        "quadrant at 90 % in 175 steps. Text tokens see the same set of frequencies either way. Written as "
+        "HF's per-frequency rope factors (rope_type longrope, factor 1), so the HF classes are unchanged",
     )
+    rope_theta: float = Field(10000.0, gt=0, description="rotary base of the text model")
     initializer_range: float = Field(
         0.2,
         gt=0,
@@ -155,12 +177,6 @@ class TinyVLMConfig(StrictModel):
             raise ValueError("image_size must be a multiple of patch_size for mllama")
         return self
 
-    @property
-    def text_rope_theta(self) -> float:
-        """``rope_theta``, or the family's default when it is None."""
-        if self.rope_theta is not None:
-            return self.rope_theta
-        return 10000.0 if self.family == "mllama" else 10.0
 
 
 def _tokenizer_corpus() -> list[str]:
@@ -263,6 +279,34 @@ def _text_sizes(cfg: TinyVLMConfig, tokenizer) -> dict[str, int]:
     )
 
 
+def mrope_parameters(theta: float, section: list[int], layout: str, max_positions: int) -> dict:
+    """The text ``rope_parameters`` of a Qwen M-RoPE model with ``section`` = [t, h, w] (summing to
+    half the head size). ``chunked`` is HF's default rope. ``interleaved`` reorders the same
+    frequencies ``theta ** (-i / half)``: the t section gets the ``t`` slowest, h and w take the
+    others in turn from the fastest; HF's longrope ``short_factor`` (= ``long_factor``, factor 1,
+    attention factor 1) is the per-frequency divisor that puts each frequency on its dimension.
+
+    >>> p = mrope_parameters(10000.0, [2, 3, 3], "interleaved", 2048)
+    >>> [round(1 / (f * 10000.0 ** (i / 8)), 4) for i, f in enumerate(p["short_factor"])]
+    [0.001, 0.0003, 1.0, 0.1, 0.01, 0.3162, 0.0316, 0.0032]
+    """
+    if layout == "chunked":
+        return {"rope_type": "default", "rope_theta": theta, "mrope_section": section}
+    t, h, w = section
+    half = t + h + w
+    freqs = [theta ** (-i / half) for i in range(half)]
+    fast, quota, spatial = freqs[: h + w], [h, w], ([], [])
+    for f in fast:  # alternate height and width, fastest first, until each has its share
+        k = 0 if (quota[0] >= quota[1] and quota[0]) or not quota[1] else 1
+        spatial[k].append(f)
+        quota[k] -= 1
+    target = freqs[h + w :] + spatial[0] + spatial[1]
+    factors = [1.0 / (f * theta ** (i / half)) for i, f in enumerate(target)]
+    return {"rope_type": "longrope", "rope_theta": theta, "mrope_section": section, "short_factor": factors,
+            "long_factor": factors, "factor": 1.0, "attention_factor": 1.0,
+            "original_max_position_embeddings": max_positions}
+
+
 def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     import transformers as tf
     from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import Qwen2VLImageProcessorPil
@@ -274,7 +318,8 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     ids = {k: tokenizer.convert_tokens_to_ids(k) for k in QWEN_SPECIAL}
     text = dict(
         **_text_sizes(cfg, tokenizer),
-        rope_parameters={"rope_type": "default", "rope_theta": cfg.text_rope_theta, "mrope_section": mrope},
+        rope_parameters=mrope_parameters(cfg.rope_theta, mrope, cfg.mrope_frequencies,
+                                         cfg.max_position_embeddings),
         bos_token_id=ids["<|endoftext|>"],
         eos_token_id=ids["<|im_end|>"],
         pad_token_id=ids["<|endoftext|>"],
@@ -344,7 +389,7 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     text = dict(
         **_text_sizes(cfg, tokenizer),
         cross_attention_layers=cfg.cross_attention_layers or [cfg.num_layers - 1],
-        rope_parameters={"rope_type": "default", "rope_theta": cfg.text_rope_theta},
+        rope_parameters={"rope_type": "default", "rope_theta": cfg.rope_theta},
         bos_token_id=ids["<|begin_of_text|>"],
         eos_token_id=ids["<|eot_id|>"],
         pad_token_id=ids["<|finetune_right_pad_id|>"],
