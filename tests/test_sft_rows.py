@@ -78,3 +78,33 @@ def test_rows_work_in_grpo_trainer(tmp_path):
     trainer.train()
     assert seen["n"] == 2 and seen["width"] == [160, 160] and seen["points"] == 20
     assert seen["ids"][0] in {"s0", "s1"}
+
+
+def test_scene_question_rows_answer_from_the_scene(tmp_path):
+    """The roadwork_questions builder: per sample of the roadwork pools, the manoeuvre clause of its
+    description and the last point of its path, as short answers to fixed questions."""
+    from laviplan.config import ConfigError
+    from laviplan.data.prompts import roadwork_rows, scene_question_rows
+    from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
+    from laviplan.train.sections import DataSection
+
+    generate_road_dataset(tmp_path, SynthRoadConfig(n=12, seed=0, width=160, height=96), progress=False)
+    data = DataSection(builder="roadwork_questions", images_root=str(tmp_path), split="all",
+                       annotations=str(tmp_path / "annotations" / "trajectories_train_equidistant.json"))
+    main = roadwork_rows(data.model_copy(update={"builder": "roadwork"}), 0)
+    rows = scene_question_rows(data, 0)
+    assert len(rows) == 2 * len(main)
+    by_id = {r["id"]: r for r in rows}
+    for m in main:
+        way, end = by_id[m["id"] + "/maneuver"], by_id[m["id"] + "/path_end"]
+        assert way["source_id"] == end["source_id"] == m["id"] and way["images"] == m["images"]
+        reasoning = m["completion"][0]["content"].split("<think>")[1].split("</think>")[0]
+        assert way["completion"][0]["content"] == reasoning.split(":")[0] + "."
+        assert reasoning.startswith(("Keep", "Shift"))
+        x, y = m["trajectory"][-1]
+        assert end["completion"][0]["content"] == f"[{round(x)}, {round(y)}]"
+        assert [p["text"] for p in end["prompt"][0]["content"][1:]] == ["Where does our path end?"]
+    only = scene_question_rows(data.model_copy(update={"options": {"questions": ["maneuver"]}}), 0)
+    assert [r["id"] for r in only] == [m["id"] + "/maneuver" for m in main]
+    with pytest.raises(ConfigError, match=r"data.options.questions.0"):
+        scene_question_rows(data.model_copy(update={"options": {"questions": ["lanes"]}}), 0)

@@ -48,6 +48,11 @@ __all__ = [
     "sample_to_row",
     "samples_to_dataset",
     "roadwork_rows",
+    "roadwork_samples",
+    "SCENE_QUESTIONS",
+    "SceneQuestionOptions",
+    "scene_answer",
+    "scene_question_rows",
 ]
 
 DEFAULT_INSTRUCTION = (
@@ -196,7 +201,15 @@ def samples_to_dataset(samples: Sequence[Any], cfg: PromptConfig | None = None, 
 
 def roadwork_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
     """The ``roadwork`` row builder of ``laviplan sft`` / ``rft``: ROADWork pathways -> trl rows
-    (load, split by :mod:`laviplan.data.splits`, easy/hard filter, cap, prompts).
+    (:func:`roadwork_samples`, then one prompt per sample)."""
+    if data.options:
+        raise ConfigError(f"data.options: the roadwork builder takes no options (got {sorted(data.options)})")
+    return [sample_to_row(s, data.prompt, with_completion=with_completion) for s in roadwork_samples(data, seed)]
+
+
+def roadwork_samples(data: Any, seed: int) -> list[Any]:
+    """The samples of the ``data`` section: load the ROADWork pathways, split by
+    :mod:`laviplan.data.splits`, easy/hard filter, cap.
 
     ``data.protocol=official``: ``data.annotations`` (the official train file) is hashed into the
     SFT / RFT pools; ``data.val_annotations`` (the official val file), if given, is the held-out
@@ -205,9 +218,6 @@ def roadwork_rows(data: Any, seed: int, with_completion: bool = True) -> list[di
 
     ``data`` is the config's ``data`` section (:class:`laviplan.train.sections.DataSection`; any
     object with its fields). Errors are :class:`ConfigError` naming the ``data.*`` key."""
-    if data.options:
-        raise ConfigError(f"data.options: the roadwork builder takes no options (got {sorted(data.options)})")
-
     files = [data.annotations] if isinstance(data.annotations, str) else list(data.annotations)
     for f in files:
         if not Path(f).is_file():
@@ -249,4 +259,71 @@ def roadwork_rows(data: Any, seed: int, with_completion: bool = True) -> list[di
         samples = samples[: data.max_samples]
     if not samples:
         raise ConfigError("0 rows after filtering: " + " -> ".join(where))
-    return [sample_to_row(s, data.prompt, with_completion=with_completion) for s in samples]
+    return samples
+
+
+#: The short questions of :func:`scene_question_rows`, each answered by one fact the image decides.
+SCENE_QUESTIONS = {
+    "maneuver": "Which way do we drive?",
+    "path_end": "Where does our path end?",
+}
+
+
+class SceneQuestionOptions(StrictModel):
+    """``data.options`` of the ``roadwork_questions`` builder."""
+
+    questions: list[Literal["maneuver", "path_end"]] = Field(
+        default_factory=lambda: ["maneuver", "path_end"],
+        description="maneuver: the reasoning target's first clause ('Shift left into the open lane.'); "
+        "path_end: the trajectory's last point '[x, y]' in the answer frame",
+    )
+
+
+def scene_answer(sample: Any, question: str, cfg: PromptConfig) -> str:
+    """The answer to one of :data:`SCENE_QUESTIONS` for a sample.
+
+    >>> from types import SimpleNamespace
+    >>> s = SimpleNamespace(width=200, height=100, trajectory=[[100, 99], [131.6, 40.2]], objects=[],
+    ...                     description="Shift right into the open lane: cones close our lane ahead.")
+    >>> scene_answer(s, "maneuver", PromptConfig()), scene_answer(s, "path_end", PromptConfig())
+    ('Shift right into the open lane.', '[132, 40]')
+    """
+    if question == "maneuver":
+        return reasoning_target(_get(sample, "description"), _get(sample, "objects"), cfg).split(":")[0].rstrip(".") + "."
+    w, h = int(_get(sample, "width")), int(_get(sample, "height"))
+    x, y = to_answer_frame(_get(sample, "trajectory"), w, h, cfg)[-1]
+    return f"[{round(float(x))}, {round(float(y))}]"
+
+
+def scene_question_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[str, Any]]:
+    """The ``roadwork_questions`` builder: for every sample of :func:`roadwork_samples` (the same files,
+    pools and filters as ``roadwork``), one row per question of ``data.options.questions``
+    (:data:`SCENE_QUESTIONS`), answered in a few tokens.
+
+    A curriculum stage before the full SFT: a tiny model trained from scratch on the 20-point
+    completions alone gets the image's signal through a handful of deciding tokens among ~300, and
+    (measured on synth-road at the reproduce sizes) stated one manoeuvre for nearly every scene; 600
+    steps of these questions first make its manoeuvre and path read the image. Rows carry the
+    sample id as ``source_id``, so provenance and the RFT overlap check see the scenes."""
+    from pydantic import ValidationError
+
+    try:
+        opts = SceneQuestionOptions.model_validate(data.options or {})
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        raise ConfigError(f"data.options{''.join(f'.{p}' for p in err['loc'])}: {err['msg']}") from None
+    samples = roadwork_samples(data, seed)
+    rows = []
+    for question in opts.questions:
+        for s in samples:
+            row = {
+                "id": f"{_get(s, 'id')}/{question}",
+                "source_id": str(_get(s, "id")),
+                "prompt": [{"role": "user", "content": [{"type": "image"},
+                                                        {"type": "text", "text": SCENE_QUESTIONS[question]}]}],
+                "images": [str(_get(s, "image_path"))],
+            }
+            if with_completion:
+                row["completion"] = [{"role": "assistant", "content": scene_answer(s, question, data.prompt)}]
+            rows.append(row)
+    return rows

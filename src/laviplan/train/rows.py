@@ -19,6 +19,7 @@ __all__ = ["DATA_BUILDERS", "register_data_builder", "build_rows", "row_ids", "r
 
 DATA_BUILDERS: dict[str, str] = {
     "roadwork": "laviplan.data.prompts:roadwork_rows",
+    "roadwork_questions": "laviplan.data.prompts:scene_question_rows",
     "advice_sip": "laviplan.data.advice:sip_rows",
     "advice_dag": "laviplan.data.advice:dag_rows",
     "squares": "laviplan.data.squares:square_rows",
