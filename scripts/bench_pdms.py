@@ -1,23 +1,33 @@
-"""Throughput of the PDM scorer (``laviplan.metrics.pdms.score_scene``, simulate: true), one core.
+"""Throughput of the PDM scorers (``laviplan.metrics.pdm``, simulate on), v1.1 PDMS and v2 EPDMS, one core.
 
-Usage: python scripts/bench_pdms.py [--scenes 100] [--k 256] [--seed 0]
+Usage: python scripts/bench_pdms.py [--scenes 32] [--seed 0] [--repeats 3] [--against REV]
 
-Scenes come from the synth-bev generator. Each scene gets K candidate trajectories (the expert
-with random speed scaling, lateral offsets, swerves and braking) scored in one batched call. The
-same-run baseline is the same scorer called once per trajectory (on the first 5 scenes), which is
-how NAVSIM's scorer is usually driven. The process is pinned to one core; rates are given per
-second of that process's CPU time (what one core delivers, whatever else shares the machine) and
-per second of wall time. NAVSIM v1.1's own scorer, measured by the team on a 2-core machine on
-hand-built scenes of this schema, managed about 65 trajectories/s one call per trajectory and
-320-420/s with 256 variants of one scene simulated together; the ratio to those figures is
-printed too. Target: >= 5,000 trajectories/s per core.
+Scenes come from the synth-bev generator; each gets candidates perturbed from its expert (speed
+scaling, lateral offsets, swerves, braking). For each version the same run measures, in
+trajectories per second of this process's CPU time (pinned to one core; each figure the best of
+``--repeats`` runs, as other processes on a shared machine slow some runs down):
+
+- K = 1: one ``score_scene`` call per trajectory (how NAVSIM's scorer is usually driven): the
+  baseline of the "x" ratios;
+- K = 8 (a GRPO group) and K = 256: one ``score_scene`` call per scene, and all scenes' groups in
+  one ``score_scenes`` call (the batch API);
+- the multi-scene batch: 64 scenes x 8 candidates in one call (a NAVSIM-scale GRPO step).
+
+``--against REV`` also measures the scorer as it was at git revision REV (imported from git as
+its own package, ``tests/pdm_reference.py``'s ``load_previous``) on the same inputs, interleaved,
+and prints each figure beside it.
+
+Targets (v1.1, per core-second): K = 8 at least 10,000/s and K = 256 at least 50,000/s, in both
+``score_scene`` and ``score_scenes``.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -25,12 +35,11 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+import laviplan.metrics.pdm as current  # noqa: E402
 from laviplan.data.scenes import Scene  # noqa: E402
 from laviplan.data.synth.bev import generate_scenes  # noqa: E402
-from laviplan.metrics.pdms import score_scene  # noqa: E402
 
-NAVSIM_BATCHED = (320.0, 420.0)
-NAVSIM_SINGLE = 65.0
+TARGETS = {8: 10_000.0, 256: 50_000.0}
 
 
 def candidates(scene: Scene, k: int, rng: np.random.Generator) -> np.ndarray:
@@ -47,47 +56,85 @@ def candidates(scene: Scene, k: int, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
+def rates(impls: dict, run, n: int, repeats: int) -> dict[str, float]:
+    """Trajectories per CPU second of ``run(impl)`` for each implementation: the best of
+    ``repeats`` runs, the implementations interleaved."""
+    best = {name: np.inf for name in impls}
+    for _ in range(repeats):
+        for name, impl in impls.items():
+            c0 = time.process_time()
+            run(impl)
+            best[name] = min(best[name], time.process_time() - c0)
+    return {name: n / t for name, t in best.items()}
+
+
+def cases(scenes: list, rng: np.random.Generator) -> list:
+    """(label, K, run, n) of each measured case; ``run(impl, version)`` scores with ``impl``."""
+    few = scenes[:4]
+    single = [candidates(s, 16, rng) for s in few]
+    out = [("K=1, one call per trajectory", 1,
+            lambda m, v: [m.score_scene(s, t[None], version=v) for s, c in zip(few, single) for t in c],
+            sum(len(c) for c in single))]
+    for k, n_scenes in ((8, len(scenes)), (256, max(2, len(scenes) // 4))):
+        part = scenes[:n_scenes]
+        cands = [candidates(s, k, rng) for s in part]
+        out.append((f"K={k}, one call per scene", k,
+                    lambda m, v, p=part, c=cands: [m.score_scene(s, x, version=v) for s, x in zip(p, c)], n_scenes * k))
+        out.append((f"K={k}, all {n_scenes} scenes in one call", k,
+                    lambda m, v, p=part, c=cands: m.score_scenes(p, c, version=v), n_scenes * k))
+    grpo = (scenes * 2)[:64]
+    grpo_cands = [candidates(s, 8, rng) for s in grpo]
+    out.append(("64 scenes x 8 in one call (GRPO step)", 8, lambda m, v: m.score_scenes(grpo, grpo_cands, version=v), 64 * 8))
+    return out
+
+
+def bench(version: str, impls: dict, measured: list, repeats: int) -> None:
+    base = None
+    for label, k, run, n in measured:
+        r = rates(impls, lambda m, run=run: run(m, version), n, repeats)
+        now = r["now"]
+        base = now if base is None else base
+        line = f"{version}: {label}: {now:,.0f}/s ({now / base:.1f}x K=1"
+        if "before" in r:
+            line += f"; before {r['before']:,.0f}/s, {now / r['before']:.1f}x"
+        line += ")"
+        if label.startswith("64"):
+            line += f", {n / now * 1e3:.0f} ms per step"
+        if version == "v1.1" and k in TARGETS:
+            line += f"; target {TARGETS[k]:,.0f}/s " + ("met" if now >= TARGETS[k] else "NOT met")
+        print(line, flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", type=int, default=100)
-    ap.add_argument("--k", type=int, default=256)
+    ap.add_argument("--scenes", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--against", default=None, help="also measure the scorer at this git revision")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    impls = {"now": current}
+    if args.against:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        from pdm_reference import load_previous
 
+        impls["before"] = load_previous(args.against)
+        if impls["before"] is None:
+            raise SystemExit(f"cannot load the scorer at {args.against!r} from git")
     dicts, _ = generate_scenes(args.scenes, seed=args.seed)
     scenes = [Scene.model_validate(d) for d in dicts]
     rng = np.random.default_rng(args.seed)
-    cands = [candidates(s, args.k, rng) for s in scenes]
-    score_scene(scenes[0], cands[0][:4])  # warm caches (shapely preparation, filter matrices)
-
-    t0, c0 = time.perf_counter(), time.process_time()
-    results = [score_scene(s, c, simulate=True) for s, c in zip(scenes, cands)]
-    batched, batched_cpu = time.perf_counter() - t0, time.process_time() - c0
-    n = args.scenes * args.k
-    rate, rate_wall = n / batched_cpu, n / batched
-
-    few = scenes[:5]
-    t0, c0 = time.perf_counter(), time.process_time()
-    for s, c in zip(few, cands):
-        for traj in c:
-            score_scene(s, traj[None], simulate=True)
-    single_rate = len(few) * args.k / (time.process_time() - c0)
-    single_rate_wall = len(few) * args.k / (time.perf_counter() - t0)
-
-    pdms = np.concatenate([r["pdms"] for r in results])
-    expert = np.array([r["pdms"][0] for r in results])
-    print(f"scenes {args.scenes}, K={args.k}, simulate=True, one core")
-    print(f"batched score_scene: {rate:,.0f} trajectories/s per core ({batched_cpu / args.scenes * 1e3:.1f} ms "
-          f"CPU per scene; {rate_wall:,.0f}/s wall)")
-    print(f"same-run baseline, one call per trajectory: {single_rate:,.0f} trajectories/s per core "
-          f"({single_rate_wall:,.0f}/s wall) -> batched is {rate / single_rate:.1f}x")
-    print(f"vs NAVSIM v1.1 batched ({NAVSIM_BATCHED[0]:.0f}-{NAVSIM_BATCHED[1]:.0f}/s): "
-          f"{rate / NAVSIM_BATCHED[1]:.0f}x-{rate / NAVSIM_BATCHED[0]:.0f}x; "
-          f"vs NAVSIM one call per trajectory ({NAVSIM_SINGLE:.0f}/s): {rate / NAVSIM_SINGLE:.0f}x")
-    print(f"mean PDMS of the candidates {pdms.mean():.3f}; of the experts {expert.mean():.4f}")
-    print("target >= 5,000 trajectories/s per core:", "met" if rate >= 5000 else "NOT met")
+    warm = [candidates(s, 64, rng) for s in scenes]
+    for impl in impls.values():  # warm the per-scene caches, as repeated GRPO steps have them, and the kernels
+        for version in ("v1.1", "v2"):
+            impl.score_scenes(scenes, warm, version=version)
+            impl.score_scene(scenes[0], warm[0][:1], version=version)
+    measured = cases(scenes, rng)
+    print(f"{args.scenes} synth-bev scenes, simulate on, one core, trajectories per second of CPU time "
+          f"(best of {args.repeats})" + (f"; before: the scorer at {args.against}" if args.against else ""))
+    for version in ("v1.1", "v2"):
+        bench(version, impls, measured, args.repeats)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,12 @@ shared machine's load hits both alike; the figure is the median of trl's own ``s
 steps after the first of each run. The target is a ratio within 1.05.
 
     python scripts/bench_rft.py [--steps 6] [--repeats 2] [--max-completion-length 128]
+    python scripts/bench_rft.py --settings 1,4    # steps per generation: the old setting vs the new
+
+``--settings A,B`` instead compares ``laviplan rft`` with ``grpo.steps_per_generation`` A against B
+(same prompts per step, same completions per prompt, same seed): one generation batch then
+serves B optimiser steps, so ``generate`` sees B times the rows per call. Printed: CPU seconds per
+optimiser step of each and their ratio.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="runs of each trainer (alternating)")
     ap.add_argument("--max-completion-length", type=int, default=128, help="tokens per completion")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--settings", default=None, help="A,B: compare grpo.steps_per_generation A against B")
     args = ap.parse_args()
 
     import torch
@@ -63,13 +70,13 @@ def main() -> None:
     model_dir = tmp / "tiny"
     build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128), model_dir)
 
-    def cfg_for(run: str) -> RFTConfig:
+    def cfg_for(run: str, *more: str) -> RFTConfig:
         return load_config(RFTConfig, None, [
             f"model.name_or_path={model_dir}", "data.builder=sft_helpers:rows", f"data.annotations={tmp / 'img'}",
             "data.split=all", "data.max_samples=16", "train.per_device_batch_size=8", "train.lr=1e-4",
             f"train.max_steps={args.steps}", "train.save_steps=100000", "train.progress_bar=false",
             "grpo.num_generations=4", f"grpo.max_completion_length={args.max_completion_length}",
-            "grpo.temperature=1.0", "grpo.repetition_penalty=1.0", f"output_dir={tmp / run}",
+            "grpo.temperature=1.0", "grpo.repetition_penalty=1.0", f"output_dir={tmp / run}", *more,
         ])
 
     def step_times(trainer) -> list[float]:
@@ -102,6 +109,10 @@ def main() -> None:
         cpu["bare"].append(clock.per_step)
         return step_times(trainer), None, lengths(trainer)
 
+    if args.settings:
+        compare_settings(args, cfg_for, CpuClock, run_rft)
+        return
+
     results = {"ours": [], "bare": []}
     tokens = {"ours": [], "bare": []}
     splits = []
@@ -130,6 +141,28 @@ def main() -> None:
     print("  our step split (median s): " + ", ".join(f"{k.split('/')[1]} {v:.3f}" for k, v in split_med.items()))
     print(json.dumps({"ours_s_per_step": med["ours"], "bare_s_per_step": med["bare"], "ratio": round(ratio, 4), "cpu_ratio": round(cpu_ratio, 4),
                       "split": split_med, "mean_length": {k: statistics.mean(v) for k, v in tokens.items()}, "wall_s": round(time.perf_counter() - t0, 1)}))
+
+
+def compare_settings(args, cfg_for, clock_cls, run_rft) -> None:
+    """CPU seconds per optimiser step of ``laviplan rft`` under two ``steps_per_generation`` values,
+    alternating runs so that the machine's load hits both alike."""
+    a, b = (int(x) for x in args.settings.split(","))
+    cpu: dict[int, list[float]] = {a: [], b: []}
+    lengths: dict[int, list[float]] = {a: [], b: []}
+    for i in range(args.repeats):
+        for spg in (a, b):
+            clock = clock_cls()
+            res = run_rft(cfg_for(f"spg{spg}_{i}", f"grpo.steps_per_generation={spg}"), extra_callbacks=[clock])
+            cpu[spg].append(clock.per_step)
+            lengths[spg] += [h["completions/mean_length"] for h in res["trainer"].state.log_history
+                             if "completions/mean_length" in h]
+    med = {k: statistics.median(v) for k, v in cpu.items()}
+    print(f"GRPO step, tiny model, 2 prompts x G=4 per optimiser step, {args.max_completion_length} completion "
+          f"tokens, {args.steps} steps x {args.repeats} runs each, {args.threads} torch thread(s)")
+    for spg in (a, b):
+        print(f"  steps_per_generation {spg}: {med[spg]:.3f} CPU s/step ({8 * spg} completions per generate call; "
+              f"mean completion length {statistics.mean(lengths[spg]):.1f})")
+    print(f"  speed-up {a} -> {b}: {med[a] / med[b]:.2f}x per optimiser step")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ from laviplan.cli import app
 from laviplan.config import ConfigError
 from laviplan.data.scenes import Scene, write_scenes
 from laviplan.data.synth.bev import generate_scenes
-from laviplan.eval.planner import load_advice, plan_scenes, score_planner
+from laviplan.eval.planner import load_advice, plan_scenes, score_planner, score_planners
 
 
 @pytest.fixture(autouse=True)
@@ -34,6 +34,27 @@ def _scenes(folder, split=None):
     from laviplan.models.diffusion_inputs import load_scenes
 
     return load_scenes(folder, split=split)
+
+
+def test_score_planners_batched_equals_one_call_per_planner(scenes_dir):
+    """Each scene is scored once for every planner; the rows equal one call per planner."""
+    from laviplan.eval.navsim import baseline_trajectory
+
+    scenes = _scenes(scenes_dir)[:12]
+    rng = np.random.default_rng(0)
+    trajs = {name: np.stack([baseline_trajectory(sc, name) for sc in scenes]) for name in ("expert", "stop")}
+    trajs["noisy"] = trajs["expert"] + rng.normal(0, 1.0, trajs["expert"].shape)
+    advice, _ = load_advice("expert", scenes)
+    batched = score_planners(scenes, trajs, advice)
+    for name, traj in trajs.items():  # equal up to float rounding (the batch's shape orders some sums)
+        one = score_planner(scenes, traj, advice)
+        assert batched[name]["metrics"] == pytest.approx(one["metrics"], rel=1e-12, abs=1e-12)
+        assert [r["token"] for r in batched[name]["scenes"]] == [r["token"] for r in one["scenes"]]
+        for a, b in zip(batched[name]["scenes"], one["scenes"]):
+            assert {k: v for k, v in a.items() if k != "token"} == pytest.approx(
+                {k: v for k, v in b.items() if k != "token"}, rel=1e-12, abs=1e-12)
+    with pytest.raises(ConfigError, match="'stop': 3 trajectories for 12 scenes"):
+        score_planners(scenes, {"stop": trajs["stop"][:3]})
 
 
 def test_load_advice_expert_and_file(scenes_dir, tmp_path):
@@ -144,7 +165,7 @@ def test_demo_planner_stage_and_honest_reuse(tmp_path, capsys):
     joint = summary["joint"]
     assert set(joint) == {"none", "expert"}  # no advisor of this scene set: its row is left out, not faked
     for advice in joint:
-        assert set(joint[advice]) == {"reference", "reference_same_steps", "rft"}
+        assert set(joint[advice]) == {"reference", "reference_same_steps", "rft", "rft_pdms"}
         for cell in joint[advice].values():
             assert set(cell) == {"nc", "dac", "ttc", "ep", "c", "pdms", "collision_rate", "alignment"}
     assert joint["none"]["rft"]["alignment"] is None and joint["expert"]["rft"]["alignment"] is not None

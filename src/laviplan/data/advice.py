@@ -17,8 +17,9 @@ same ``laviplan sft`` / ``laviplan rft`` commands and trainers run them:
 Which scenes (:func:`scene_pool`, a rule that cannot leak): a scene whose ``split`` field is
 ``test`` (or ``val``) is held out and never becomes a SIP or DAG row; every other scene (``train``,
 or no ``split``, as in converted NAVSIM) is in the **SIP pool** iff
-:func:`laviplan.data.splits.split_unit` of its token (sha256) is below ``sip_fraction`` (0.8),
-otherwise in the **DAG pool**. SIP trains on the SIP pool and DAG on the DAG pool by default, so the
+:func:`laviplan.data.splits.split_unit` of its drive (sha256 of its ``log_name`` when it has one,
+so that the frames of one drive, as converted NAVSIM logs or synth-bev follow-up frames, share a
+pool; else of its token) is below ``sip_fraction`` (0.8), otherwise in the **DAG pool**. SIP trains on the SIP pool and DAG on the DAG pool by default, so the
 GRPO prompts are scenes the SIP model never saw; ``laviplan rft`` also checks the DAG prompts
 against the SIP model's ``train_ids.json`` (scene tokens) and refuses an overlap unless
 ``data.allow_overlap``.
@@ -40,6 +41,8 @@ __all__ = [
     "DAG_INSTRUCTION",
     "QUESTION_IDS",
     "ego_status_text",
+    "BEV_LEGEND",
+    "teacher_context",
     "template_qa",
     "dag_prompt_text",
     "sip_rows",
@@ -103,18 +106,37 @@ def _options(data: Any) -> AdviceDataOptions:
 
 
 def ego_status_text(scene: Any) -> str:
-    """One line of ego status for the prompt: speed, acceleration, driving command."""
+    """One line of ego status for the prompt: speed and acceleration (measured from the past), the
+    speed limit where the map gives one, and the driving command."""
     v = scene.ego.speed
     a = scene.ego.acceleration[0]
     cmd = {"left": "turn left", "right": "turn right", "straight": "go straight"}.get(scene.command, "none")
-    return f"Ego speed {v:.1f} m/s, acceleration {a:+.1f} m/s^2, driving command: {cmd}."
+    limit = "" if scene.speed_limit is None else f", speed limit {scene.speed_limit:.1f} m/s"
+    return f"Ego speed {v:.1f} m/s, acceleration {a:+.1f} m/s^2{limit}, driving command: {cmd}."
+
+
+#: How to read the BEV picture (:func:`laviplan.data.scenes.render_bev`), for a model teacher.
+BEV_LEGEND = (
+    "The image is a bird's-eye view around the ego vehicle, which is the blue box near the bottom, facing up. "
+    "Red: the other road users now (vehicles brightest, pedestrians dimmer, work-zone objects dim); a lane "
+    "tinted dim red has a red traffic light. Blue: where the ego and the others were 0.5, 1.0 and 1.5 s ago "
+    "(older is darker), so a box without a blue trail is standing still. Green: the road (dim), the "
+    "intersection box (brighter), lane edges, stop lines (bright bars) and the route (the brightest line)."
+)
+
+
+def teacher_context(scene: Any) -> str:
+    """What a model teacher is told besides the image: how to read it, and the ego status line of
+    the advisor's prompt. Nothing else of the scene (its facts, the expert) reaches the teacher."""
+    return f"{BEV_LEGEND}\n{ego_status_text(scene)}"
 
 
 def template_qa(scene: Any) -> list[tuple[str, str, str, str]]:
     """The template teacher: ``(question_id, family, question, answer)`` from scene ground truth.
 
     Synthetic scenes carry templated QA (``scene.qa``); they are the answers. A scene without
-    them (e.g. converted from NAVSIM) gets its expert primitive as the ``next_action`` answer.
+    them (e.g. converted from NAVSIM) gets its expert primitive (:func:`laviplan.data.scenes.expert_action`,
+    read against the map) as the ``next_action`` answer.
     """
     out = []
     seen: dict[str, int] = defaultdict(int)
@@ -123,10 +145,10 @@ def template_qa(scene: Any) -> list[tuple[str, str, str, str]]:
         seen[pair.family] += 1
         out.append((qid, pair.family, pair.question, pair.answer))
     if not any(q[0] == "next_action" for q in out):
-        from laviplan.actions import classify_trajectory, format_action
+        from laviplan.actions import format_action
+        from laviplan.data.scenes import expert_action
 
-        primitive = scene.primitive or format_action(classify_trajectory(scene.expert_array, dt=0.5, v0=scene.ego.speed))
-        out.append(("next_action", "driving", "What should the ego vehicle do next?", primitive))
+        out.append(("next_action", "driving", "What should the ego vehicle do next?", format_action(expert_action(scene))))
     return out
 
 
@@ -140,12 +162,13 @@ def _user(text: str) -> list[dict[str, Any]]:
 
 def scene_pool(scene: Any, sip_fraction: float = 0.8) -> str:
     """``test`` / ``val`` (the scene's own ``split`` field: held out), else ``sip`` iff
-    ``split_unit(token) < sip_fraction``, else ``dag``."""
+    ``split_unit(drive) < sip_fraction``, else ``dag``; the drive is the scene's ``log_name`` when
+    set (every frame of a drive in one pool), else its token."""
     from laviplan.data.splits import split_unit
 
     if scene.split in ("test", "val"):
         return scene.split
-    return "sip" if split_unit(scene.token) < sip_fraction else "dag"
+    return "sip" if split_unit(getattr(scene, "log_name", None) or scene.token) < sip_fraction else "dag"
 
 
 def select_scenes(scenes: list[Any], split: str, sip_fraction: float = 0.8) -> list[Any]:
@@ -238,11 +261,12 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
 def dag_prompt_rows(scenes: list[Any], root: Path) -> list[dict[str, Any]]:
     """One DAG prompt row per scene (``id`` = token), expert primitive in ``primitive``; also the
     rows ``eval advice`` generates from."""
-    from laviplan.actions import classify_trajectory, format_action
+    from laviplan.actions import format_action
+    from laviplan.data.scenes import expert_action
 
     rows = []
     for s in scenes:
-        primitive = s.primitive or format_action(classify_trajectory(s.expert_array, dt=0.5, v0=s.ego.speed))
+        primitive = format_action(expert_action(s))
         rows.append({
             "id": s.token,
             "prompt": _user(dag_prompt_text(s)),

@@ -1,4 +1,5 @@
-"""Vectorised BEV geometry in numpy: oriented boxes, separating-axis tests, polylines.
+"""Vectorised BEV geometry in numpy: oriented boxes, separating-axis tests, polylines (the polyline
+projection and distance tests compiled with numba, imported at their first call).
 
 Boxes are given by centre ``(x, y)``, ``heading`` and half extents ``(hl, hw)`` (half length
 along the heading, half width across it); every function broadcasts over leading axes.
@@ -23,6 +24,8 @@ __all__ = [
     "agent_states_at",
     "agent_speeds_at",
     "polyline_project",
+    "polyline_distance",
+    "polyline_within",
     "resample_polyline",
     "polyline_headings",
 ]
@@ -141,21 +144,52 @@ def agent_speeds_at(poses, times, dt: float = 0.1):
     return seg[:, i]
 
 
+def _polyline_and_points(line, points):
+    return np.ascontiguousarray(line, dtype=np.float64), np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+
+
+def _project(line, points):
+    from laviplan.metrics.pdm._geometry_kernel import polyline_project as kernel
+
+    line, pts = _polyline_and_points(line, points)
+    if line.ndim != 2 or len(line) < 2:
+        raise ValueError(f"a polyline needs at least 2 points (S, 2), got shape {line.shape}")
+    along, dist2 = np.empty(len(pts)), np.empty(len(pts))
+    kernel(line, pts, along, dist2)
+    return along, dist2
+
+
 def polyline_project(line, points):
     """Arc length (M,) of the closest point on polyline ``line`` (S, 2) to each point (M, 2)
-    (shapely's ``LineString.project``: ends clamp, the first of equally close segments wins)."""
-    line = np.asarray(line, dtype=np.float64)
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    ax, ay = line[:-1, 0], line[:-1, 1]
-    dx, dy = line[1:, 0] - ax, line[1:, 1] - ay
-    seg2 = dx * dx + dy * dy
-    seg_len = np.sqrt(seg2)
-    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-    rx, ry = pts[:, :1] - ax, pts[:, 1:] - ay  # (M, S)
-    tt = np.clip((rx * dx + ry * dy) / np.maximum(seg2, 1e-300), 0.0, 1.0)
-    ex, ey = rx - tt * dx, ry - tt * dy
-    j = np.argmin(ex * ex + ey * ey, axis=1)
-    return cum[j] + tt[np.arange(len(pts)), j] * seg_len[j]
+    (shapely's ``LineString.project``: ends clamp, the first of equally close segments wins).
+    Compiled (numba)."""
+    return _project(line, points)[0]
+
+
+def polyline_distance(line, points):
+    """Distance (M,) of each point (M, 2) to polyline ``line`` (S, 2) (shapely's ``distance``).
+
+    >>> polyline_distance([[0, 0], [10, 0], [10, 10]], [[5, 2], [12, 5], [-3, -4]]).tolist()
+    [2.0, 2.0, 5.0]
+    """
+    return np.sqrt(_project(line, points)[1])
+
+
+def polyline_within(line, points, distance: float, chunk: int = 4):
+    """Is each point (M, 2) within ``distance`` of polyline ``line`` (S, 2)? (distance <= bound, as
+    shapely's ``dwithin``.) Segments are grouped in chunks of ``chunk``; a point is tested exactly
+    only against the chunks whose bounding box, grown by ``distance``, holds it. Compiled (numba).
+
+    >>> polyline_within([[0, 0], [10, 0], [10, 10]], [[5, 0.5], [5, 0.6], [10.4, 5]], 0.5).tolist()
+    [True, False, True]
+    """
+    from laviplan.metrics.pdm._geometry_kernel import polyline_within as kernel
+
+    line, pts = _polyline_and_points(line, points)
+    out = np.zeros(len(pts), dtype=bool)
+    if len(pts) and len(line) > 1:
+        kernel(line, pts, float(distance), int(chunk), out)
+    return out
 
 
 def resample_polyline(line, step: float):
