@@ -159,7 +159,7 @@ def test_image_probe_scores_the_trained_tokens(family):
     model, proc = build_tiny_vlm(_small(family))
     model.eval()
     rows = _square_examples()
-    think, answer = completion_nll(model, proc, rows, [r["images"] for r in rows])
+    think, answer, whole = completion_nll(model, proc, rows, [r["images"] for r in rows])
     batch = _collate(sft_collator(DataCollatorForVisionLanguageModeling(proc, completion_only_loss=True), proc,
                                   family), rows)
     labels = batch.pop("labels")
@@ -170,6 +170,7 @@ def test_image_probe_scores_the_trained_tokens(family):
         nll = -logits[b, at - 1].log_softmax(-1).gather(-1, labels[b, at, None])[:, 0]
         n_think = 0 if b == 0 else len(proc.tokenizer.encode("<think>keep</think>", add_special_tokens=False))
         assert answer[b] == pytest.approx(nll[n_think:].mean().item(), abs=1e-5)
+        assert whole[b] == pytest.approx(nll.mean().item(), abs=1e-5)
     assert np.isnan(think[0]) and not np.isnan(think[1])
 
 

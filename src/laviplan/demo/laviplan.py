@@ -48,6 +48,9 @@ SETUP: dict[str, Any] = {
     "height": 144,
     "model": {"hidden_size": 64, "num_layers": 2, "num_heads": 4, "num_kv_heads": 2, "intermediate_size": 128,
               "vision_hidden_size": 32, "vision_layers": 1, "vision_heads": 2, "image_max_pixels": 224 * 126},
+    # curriculum: optimiser steps of short questions the image decides (the manoeuvre clause, the
+    # path's end point; the ``roadwork_questions`` builder, same SFT pool) before the full SFT
+    "questions_steps": 600,
     "sft_epochs": 8,
     "sft_lr": 2e-3,
     "rft_steps": 40,
@@ -62,7 +65,7 @@ SETUP: dict[str, Any] = {
 }
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
+QUICK: dict[str, Any] = {"scenes": 60, "questions_steps": 4, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
 
 INSTRUCTION = (
     "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: "
@@ -78,9 +81,10 @@ def _set_threads():
     torch.set_num_threads(1)
 
 
-def _data_section(ann: Path, val: Path, root: Path, split: str, seed: int, **more: Any) -> dict[str, Any]:
+def _data_section(ann: Path, val: Path, root: Path, split: str, seed: int, builder: str = "roadwork",
+                  **more: Any) -> dict[str, Any]:
     return {
-        "builder": "roadwork",
+        "builder": builder,
         "annotations": str(ann),
         "val_annotations": str(val),
         "images_root": str(root),
@@ -260,9 +264,13 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     tiny = work / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed, **s["model"]), tiny)
 
-    # 3. SFT on the SFT pool
+    # 3. SFT on the SFT pool: first the short questions (if any), then the full completions
     t = time.perf_counter()
-    sft = _sft(tiny, _data_section(train_ann, val_ann, data, "sft", seed), work / "sft", seed,
+    start = tiny
+    if s["questions_steps"]:
+        start = _sft(tiny, _data_section(train_ann, val_ann, data, "sft", seed, builder="roadwork_questions"),
+                     work / "sft_questions", seed, max_steps=s["questions_steps"], lr=s["sft_lr"])
+    sft = _sft(start, _data_section(train_ann, val_ann, data, "sft", seed), work / "sft", seed,
                epochs=s["sft_epochs"], lr=s["sft_lr"])
     times["sft"] = time.perf_counter() - t
 
