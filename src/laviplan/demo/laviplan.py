@@ -53,6 +53,7 @@ SETUP: dict[str, Any] = {
     "questions_steps": 600,
     "sft_epochs": 8,
     "sft_lr": 2e-3,
+    "sft_lr_multipliers": {},  # regex over parameter names -> factor of sft_lr (e.g. {"visual": 10})
     "rft_steps": 40,
     "rft_prompts_per_step": 2,
     "num_generations": 4,
@@ -96,7 +97,7 @@ def _data_section(ann: Path, val: Path, root: Path, split: str, seed: int, build
 
 
 def _sft(model: Path, data: dict, out: Path, seed: int, epochs: float = 0, max_steps: int = -1, lr: float = 2e-3,
-         scheduler: str = "cosine", batch_size: int = 8) -> Path:
+         scheduler: str = "cosine", batch_size: int = 8, lr_multipliers: dict[str, float] | None = None) -> Path:
     from laviplan.train.sft import run_sft
     from laviplan.train.sft_config import SFTRunConfig
 
@@ -109,6 +110,7 @@ def _sft(model: Path, data: dict, out: Path, seed: int, epochs: float = 0, max_s
                   "lr_scheduler": scheduler, "warmup_ratio": 0.03 if scheduler == "cosine" else 0.0,
                   "precision": "fp32", "logging_steps": 10, "save_steps": 10_000, "save_total_limit": 1,
                   "progress_bar": True},
+        "sft": {"lr_multipliers": lr_multipliers or {}},
     })
     return run_sft(cfg) / "final"
 
@@ -269,9 +271,10 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     start = tiny
     if s["questions_steps"]:
         start = _sft(tiny, _data_section(train_ann, val_ann, data, "sft", seed, builder="roadwork_questions"),
-                     work / "sft_questions", seed, max_steps=s["questions_steps"], lr=s["sft_lr"])
+                     work / "sft_questions", seed, max_steps=s["questions_steps"], lr=s["sft_lr"],
+                     lr_multipliers=s["sft_lr_multipliers"])
     sft = _sft(start, _data_section(train_ann, val_ann, data, "sft", seed), work / "sft", seed,
-               epochs=s["sft_epochs"], lr=s["sft_lr"])
+               epochs=s["sft_epochs"], lr=s["sft_lr"], lr_multipliers=s["sft_lr_multipliers"])
     times["sft"] = time.perf_counter() - t
 
     # 4. RFT on the RFT set (from the RFT pool: rft refuses SFT rows), and the SFT baseline on the same

@@ -20,11 +20,16 @@ What the image path carries (the vision-path check, :mod:`laviplan.eval.squares`
 - colour (*what*) was always read, in 25 steps (qwen2_vl and mllama);
 - the quadrant (*where*) was not, with HF's settings. The tiny ViTs' features carry no absolute
   position (Qwen's vision tower has only a relative 2-D RoPE and no position embedding, in HF's
-  classes), so a Qwen LM must read an image token's row and column from M-RoPE, whose width axis
-  turns at most 0.0032 rad per token column at rope theta 10,000: qwen2_vl reached 55 % in 400
-  steps. The text rope theta of the qwen families is now 10 (0.24 rad per column): 200 steps
-  (qwen2_5_vl 125). On the synth-road reproduce sizes, theta 10 keeps the ~300-token completions
-  intact (parse rate 100 %, consistency 99 %, ADE 11.85 px vs 11.88 px at theta 10,000);
+  classes), so a Qwen LM must read an image token's row and column from M-RoPE. HF's layout gives
+  the width section the slowest frequencies, at most 0.0032 rad per token column at rope theta
+  10,000 with section [4, 6, 6]: qwen2_vl reached 55 % in 400 steps. The tiny Qwen folders now
+  interleave the frequencies (``mrope_frequencies``): the temporal section, constant within an
+  image, takes the slowest, and height and width share the fastest (0.32 rad per column): 90 %
+  within 175 steps. A text token has equal t, h and w positions, so it sees the same set of
+  frequencies as before, only on other dimensions of a randomly initialised head; long completions
+  are unaffected by construction. (A text rope theta of 10 also worked, 200 steps, and kept the
+  ~300-token synth-road completions intact: parse rate 100 %, ADE 11.85 px against 11.88 px; but
+  it changes every text frequency, so interleaving was chosen.)
 - mllama splits a 112 x 112 image into 2 x 2 tiles of 56, so the quadrant *is* the tile, which only
   HF's zero-initialised tile-position gates could tell apart, and its vision tower was built at
   HF's init std 0.02 instead of ``initializer_range``: 25 % (chance) after 400 steps. Both fixed
