@@ -1,4 +1,8 @@
 # LaViPlan phase 2 (RFT = GRPO with verifiable rewards) on Llama-3.2-11B-Vision, from the phase-1 SFT output.
+# NOT RUNNABLE with trl 1.20: `laviplan rft` refuses mllama before loading, with the reason. trl's own
+# GRPOTrainer passes the processor's cross_attention_mask, aspect_ratio_ids and aspect_ratio_mask to its
+# log-prob forward, which takes none of them (TypeError at the first step; tests/test_grpo_logprobs.py
+# runs trl itself to show it). The paper's settings are kept here for a trl that can run it; SFT works.
 # 8 GPUs:  accelerate launch --config_file configs/accelerate/deepspeed_zero3.yaml -m laviplan.cli rft --config configs/laviplan/llama32v_11b_rft.yaml model.name_or_path=outputs/sft/<timestamp>_llama32v_11b_sft/final
 # 1 GPU:   laviplan rft --config configs/laviplan/llama32v_11b_rft.yaml model.name_or_path=<sft run>/final train.gradient_accumulation_steps=32
 # With vLLM (pip install vllm): add grpo.vllm.enabled=true (colocate), or start `trl vllm-serve --model <merged SFT folder>`

@@ -6,8 +6,11 @@
 # run:
 #   laviplan sft --config configs/laviplan/tiny_questions_sft.yaml
 #   laviplan sft --config configs/laviplan/tiny_sft.yaml model.name_or_path=outputs/sft/<stamp>_tiny_questions_sft/final
-# Measured at the reproduce sizes (data_cards/synth_road.md, "Image use"): without this stage the tiny
-# model states one manoeuvre for nearly every scene; with 600 steps of it first, its answers read the image.
+# Measured at the reproduce sizes (2,000 scenes, 6 epochs of the full SFT after it, seed 0, 100 dev
+# scenes): 600 steps of this stage first raised the parse rate from 0.917 to 0.990 and the answer
+# part's image-use gap from 0.0076 to 0.0125 nats/token, but not the manoeuvre accuracy (0.55 -> 0.50,
+# majority 0.53). More full-SFT epochs did more (18 epochs: 0.71), so the demo and reproduce run
+# without it (laviplan.demo.laviplan.SETUP["questions_steps"] turns it on).
 name: tiny_questions_sft
 seed: 0
 model:

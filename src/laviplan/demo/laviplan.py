@@ -49,9 +49,13 @@ SETUP: dict[str, Any] = {
     "model": {"hidden_size": 64, "num_layers": 2, "num_heads": 4, "num_kv_heads": 2, "intermediate_size": 128,
               "vision_hidden_size": 32, "vision_layers": 1, "vision_heads": 2, "image_max_pixels": 224 * 126},
     # curriculum: optimiser steps of short questions the image decides (the manoeuvre clause, the
-    # path's end point; the ``roadwork_questions`` builder, same SFT pool) before the full SFT
-    "questions_steps": 600,
-    "sft_epochs": 8,
+    # path's end point; the ``roadwork_questions`` builder, same SFT pool) before the full SFT. Off:
+    # at the reproduce sizes (6 epochs, seed 0) 600 steps of it raised the parse rate (0.917 -> 0.990)
+    # but not the dev gate's manoeuvre accuracy (0.55 -> 0.50, majority 0.53); more epochs did
+    "questions_steps": 0,
+    # the image is read late (one manoeuvre for every scene before ~1,000 steps): 16 epochs of the
+    # ~640-row pool at batch 8 are ~1,300 steps
+    "sft_epochs": 16,
     "sft_lr": 2e-3,
     "sft_lr_multipliers": {},  # regex over parameter names -> factor of sft_lr (e.g. {"visual": 10})
     "rft_steps": 40,
@@ -66,7 +70,7 @@ SETUP: dict[str, Any] = {
 }
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"scenes": 60, "questions_steps": 4, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
+QUICK: dict[str, Any] = {"scenes": 60, "questions_steps": 2, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
 
 INSTRUCTION = (
     "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: "
