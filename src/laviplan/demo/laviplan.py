@@ -48,8 +48,16 @@ SETUP: dict[str, Any] = {
     "height": 144,
     "model": {"hidden_size": 64, "num_layers": 2, "num_heads": 4, "num_kv_heads": 2, "intermediate_size": 128,
               "vision_hidden_size": 32, "vision_layers": 1, "vision_heads": 2, "image_max_pixels": 224 * 126},
-    "sft_epochs": 8,
+    # curriculum: optimiser steps of short questions the image decides (the manoeuvre clause, the
+    # path's end point; the ``roadwork_questions`` builder, same SFT pool) before the full SFT. Off:
+    # at the reproduce sizes (6 epochs, seed 0) 600 steps of it raised the parse rate (0.917 -> 0.990)
+    # but not the dev gate's manoeuvre accuracy (0.55 -> 0.50, majority 0.53); more epochs did
+    "questions_steps": 0,
+    # the image is read late (one manoeuvre for every scene before ~1,000 steps): 16 epochs of the
+    # ~640-row pool at batch 8 are ~1,300 steps
+    "sft_epochs": 16,
     "sft_lr": 2e-3,
+    "sft_lr_multipliers": {},  # regex over parameter names -> factor of sft_lr (e.g. {"visual": 10})
     "rft_steps": 40,
     "rft_prompts_per_step": 2,
     "num_generations": 4,
@@ -66,8 +74,8 @@ SETUP: dict[str, Any] = {
 }
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48,
-                         "rft_steps_per_generation": 1}
+QUICK: dict[str, Any] = {"scenes": 60, "questions_steps": 2, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8,
+                         "max_completion_length": 48, "rft_steps_per_generation": 1}
 
 INSTRUCTION = (
     "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: "
@@ -83,9 +91,10 @@ def _set_threads():
     torch.set_num_threads(1)
 
 
-def _data_section(ann: Path, val: Path, root: Path, split: str, seed: int, **more: Any) -> dict[str, Any]:
+def _data_section(ann: Path, val: Path, root: Path, split: str, seed: int, builder: str = "roadwork",
+                  **more: Any) -> dict[str, Any]:
     return {
-        "builder": "roadwork",
+        "builder": builder,
         "annotations": str(ann),
         "val_annotations": str(val),
         "images_root": str(root),
@@ -97,7 +106,7 @@ def _data_section(ann: Path, val: Path, root: Path, split: str, seed: int, **mor
 
 
 def _sft(model: Path, data: dict, out: Path, seed: int, epochs: float = 0, max_steps: int = -1, lr: float = 2e-3,
-         scheduler: str = "cosine", batch_size: int = 8) -> Path:
+         scheduler: str = "cosine", batch_size: int = 8, lr_multipliers: dict[str, float] | None = None) -> Path:
     from laviplan.train.sft import run_sft
     from laviplan.train.sft_config import SFTRunConfig
 
@@ -110,6 +119,7 @@ def _sft(model: Path, data: dict, out: Path, seed: int, epochs: float = 0, max_s
                   "lr_scheduler": scheduler, "warmup_ratio": 0.03 if scheduler == "cosine" else 0.0,
                   "precision": "fp32", "logging_steps": 10, "save_steps": 10_000, "save_total_limit": 1,
                   "progress_bar": True},
+        "sft": {"lr_multipliers": lr_multipliers or {}},
     })
     return run_sft(cfg) / "final"
 
@@ -266,10 +276,15 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     tiny = work / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed, **s["model"]), tiny)
 
-    # 3. SFT on the SFT pool
+    # 3. SFT on the SFT pool: first the short questions (if any), then the full completions
     t = time.perf_counter()
-    sft = _sft(tiny, _data_section(train_ann, val_ann, data, "sft", seed), work / "sft", seed,
-               epochs=s["sft_epochs"], lr=s["sft_lr"])
+    start = tiny
+    if s["questions_steps"]:
+        start = _sft(tiny, _data_section(train_ann, val_ann, data, "sft", seed, builder="roadwork_questions"),
+                     work / "sft_questions", seed, max_steps=s["questions_steps"], lr=s["sft_lr"],
+                     lr_multipliers=s["sft_lr_multipliers"])
+    sft = _sft(start, _data_section(train_ann, val_ann, data, "sft", seed), work / "sft", seed,
+               epochs=s["sft_epochs"], lr=s["sft_lr"], lr_multipliers=s["sft_lr_multipliers"])
     times["sft"] = time.perf_counter() - t
 
     # 4. RFT on the RFT set (from the RFT pool: rft refuses SFT rows), and the SFT baseline on the same

@@ -12,6 +12,30 @@ size; the mllama vision validator insists on ``max_num_tiles=4`` and the text co
 explicit ``pad_token_id`` inside the vocabulary; the image-only processors of
 :mod:`laviplan.models.vlm` replace the stock Qwen2-VL processor, whose video processor needs
 torchvision.
+
+What the image path carries (the vision-path check, :mod:`laviplan.eval.squares`: one square on a
+112 x 112 image, the prompt always the same, tiny_sft's optimiser through ``laviplan sft``; steps to
+90 % held-out accuracy, ``scripts/check_vision_path.py``):
+
+- colour (*what*) was always read, in 25 steps (qwen2_vl and mllama);
+- the quadrant (*where*) was not, with HF's settings. The tiny ViTs' features carry no absolute
+  position (Qwen's vision tower has only a relative 2-D RoPE and no position embedding, in HF's
+  classes), so a Qwen LM must read an image token's row and column from M-RoPE. HF's layout gives
+  the width section the slowest frequencies, at most 0.0032 rad per token column at rope theta
+  10,000 with section [4, 6, 6]: qwen2_vl reached 55 % in 400 steps. The tiny Qwen folders now
+  interleave the frequencies (``mrope_frequencies``): the temporal section, constant within an
+  image, takes the slowest, and height and width share the fastest (0.32 rad per column): 90 %
+  within 175 steps. A text token has equal t, h and w positions, so it sees the same set of
+  frequencies as before, only on other dimensions of a randomly initialised head; long completions
+  are unaffected by construction. (A text rope theta of 10 also worked, 200 steps, and kept the
+  ~300-token synth-road completions intact: parse rate 100 %, ADE 11.85 px against 11.88 px; but
+  it changes every text frequency, so interleaving was chosen.)
+- mllama splits a 112 x 112 image into 2 x 2 tiles of 56, so the quadrant *is* the tile, which only
+  HF's zero-initialised tile-position gates could tell apart, and its vision tower was built at
+  HF's init std 0.02 instead of ``initializer_range``: 25 % (chance) after 400 steps. Both fixed
+  (``tile_gate`` 1.0, vision init ``initializer_range``): 100 steps.
+
+A folder keeps the settings it was built with (config.json), so older tiny folders load unchanged.
 """
 
 from __future__ import annotations
@@ -113,6 +137,25 @@ class TinyVLMConfig(StrictModel):
     cross_attention_gate: float = Field(
         0.0, description="mllama: initial tanh gate of the cross-attention layers (0: closed, as in HF)"
     )
+    tile_gate: float = Field(
+        1.0,
+        description="mllama: initial tanh gate of the tile-position embeddings (the gated position embedding, "
+        "the pre- and post-tile embeddings). HF starts them at 0, and then nothing tells the tiles of an image "
+        "apart: a 112 x 112 image is 2 x 2 tiles of 56, so the quadrant was invisible (held-out accuracy 25 % "
+        "after 400 steps); at 1.0 the quadrant is read at 90 % within 250 steps",
+    )
+    mrope_frequencies: Literal["chunked", "interleaved"] = Field(
+        "interleaved",
+        description="qwen families: which M-RoPE section gets which rotary frequencies. An image token's row "
+        "and column reach the LM only through M-RoPE (the tiny ViT's features carry no position). chunked "
+        "(HF's layout): the temporal, height and width sections take the frequencies in order, fastest "
+        "first, so width gets the slowest, at most 0.0032 rad per token column at theta 10,000 with section "
+        "[4, 6, 6], and left looked like right (quadrant at 55 % after 400 steps). interleaved: the temporal "
+        "section (constant within an image) takes the slowest, which text needs to attend far back, and "
+        "height and width share the fastest in turn (as Qwen3-VL's interleaved M-RoPE): 0.32 rad per column, "
+        "quadrant at 90 % in 175 steps. Text tokens see the same set of frequencies either way. Written as "
+        "HF's per-frequency rope factors (rope_type longrope, factor 1), so the HF classes are unchanged",
+    )
     rope_theta: float = Field(10000.0, gt=0, description="rotary base of the text model")
     initializer_range: float = Field(
         0.2,
@@ -138,6 +181,7 @@ class TinyVLMConfig(StrictModel):
         if self.family == "mllama" and self.image_size % self.patch_size:
             raise ValueError("image_size must be a multiple of patch_size for mllama")
         return self
+
 
 
 def _tokenizer_corpus() -> list[str]:
@@ -240,6 +284,34 @@ def _text_sizes(cfg: TinyVLMConfig, tokenizer) -> dict[str, int]:
     )
 
 
+def mrope_parameters(theta: float, section: list[int], layout: str, max_positions: int) -> dict:
+    """The text ``rope_parameters`` of a Qwen M-RoPE model with ``section`` = [t, h, w] (summing to
+    half the head size). ``chunked`` is HF's default rope. ``interleaved`` reorders the same
+    frequencies ``theta ** (-i / half)``: the t section gets the ``t`` slowest, h and w take the
+    others in turn from the fastest; HF's longrope ``short_factor`` (= ``long_factor``, factor 1,
+    attention factor 1) is the per-frequency divisor that puts each frequency on its dimension.
+
+    >>> p = mrope_parameters(10000.0, [2, 3, 3], "interleaved", 2048)
+    >>> [round(1 / (f * 10000.0 ** (i / 8)), 4) for i, f in enumerate(p["short_factor"])]
+    [0.001, 0.0003, 1.0, 0.1, 0.01, 0.3162, 0.0316, 0.0032]
+    """
+    if layout == "chunked":
+        return {"rope_type": "default", "rope_theta": theta, "mrope_section": section}
+    t, h, w = section
+    half = t + h + w
+    freqs = [theta ** (-i / half) for i in range(half)]
+    fast, quota, spatial = freqs[: h + w], [h, w], ([], [])
+    for f in fast:  # alternate height and width, fastest first, until each has its share
+        k = 0 if (quota[0] >= quota[1] and quota[0]) or not quota[1] else 1
+        spatial[k].append(f)
+        quota[k] -= 1
+    target = freqs[h + w :] + spatial[0] + spatial[1]
+    factors = [1.0 / (f * theta ** (i / half)) for i, f in enumerate(target)]
+    return {"rope_type": "longrope", "rope_theta": theta, "mrope_section": section, "short_factor": factors,
+            "long_factor": factors, "factor": 1.0, "attention_factor": 1.0,
+            "original_max_position_embeddings": max_positions}
+
+
 def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     import transformers as tf
     from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import Qwen2VLImageProcessorPil
@@ -251,7 +323,8 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     ids = {k: tokenizer.convert_tokens_to_ids(k) for k in QWEN_SPECIAL}
     text = dict(
         **_text_sizes(cfg, tokenizer),
-        rope_parameters={"rope_type": "default", "rope_theta": cfg.rope_theta, "mrope_section": mrope},
+        rope_parameters=mrope_parameters(cfg.rope_theta, mrope, cfg.mrope_frequencies,
+                                         cfg.max_position_embeddings),
         bos_token_id=ids["<|endoftext|>"],
         eos_token_id=ids["<|im_end|>"],
         pad_token_id=ids["<|endoftext|>"],
@@ -313,6 +386,7 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
         intermediate_size=2 * cfg.vision_hidden_size,
         vision_output_dim=2 * cfg.vision_hidden_size,
         intermediate_layers_indices=[0],
+        initializer_range=cfg.initializer_range,
         image_size=cfg.image_size,
         patch_size=cfg.patch_size,
         max_num_tiles=4,
@@ -327,13 +401,15 @@ def _mllama_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     )
     config = tf.MllamaConfig(vision_config=vision, text_config=text, image_token_index=ids["<|image|>"])
     model = tf.MllamaForConditionalGeneration(config)
-    if cfg.cross_attention_gate:
-        import torch
+    import torch
 
-        with torch.no_grad():
-            for name, param in model.named_parameters():
-                if name.endswith(("cross_attn_attn_gate", "cross_attn_mlp_gate")):
-                    param.fill_(cfg.cross_attention_gate)
+    gates = {"cross_attn_attn_gate": cfg.cross_attention_gate, "cross_attn_mlp_gate": cfg.cross_attention_gate,
+             "gated_positional_embedding.gate": cfg.tile_gate, "tile_positional_embedding.gate": cfg.tile_gate}
+    with torch.no_grad():
+        for name, param in model.named_parameters():
+            for suffix, value in gates.items():
+                if name.endswith(suffix):
+                    param.fill_(value)
     image_processor = MllamaImageProcessorPil(
         size={"height": cfg.image_size, "width": cfg.image_size}, max_image_tiles=4
     )
