@@ -81,7 +81,8 @@ def test_trl_grpo_itself_cannot_run_mllama(tmp_path):
     cfg = _rft_config(model, tmp_path / "run", 1.0)
     args = GRPOConfig(output_dir=str(tmp_path / "trl"), max_steps=1, per_device_train_batch_size=8, num_generations=4,
                       steps_per_generation=2, max_completion_length=4, beta=0.0, report_to="none", use_cpu=True,
-                      remove_unused_columns=False, save_strategy="no", disable_tqdm=True)
+                      remove_unused_columns=False, save_strategy="no", disable_tqdm=True,
+                      bf16=False)  # trl's default bf16 would set the process-wide accelerate state to bf16
     trainer = GRPOTrainer(model=load_vlm(str(model)), reward_funcs=[length_reward], args=args,
                           train_dataset=rows_to_dataset(mixed_size_rows(cfg.data, 0, with_completion=False)),
                           processing_class=load_processor(str(model)))
