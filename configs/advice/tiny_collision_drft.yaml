@@ -26,7 +26,11 @@ train:
   loss: ppo
   ppo_epochs: 2
   clip_range: 0.2
-  kl_coef: 0.05
+  # KL to the frozen reference at 1.0, not 0.05: from a converged reference (3,000 pretraining steps,
+  # 3,000 scenes) the policy gradient of 8 scenes x 8 chains lowered the fixed-scene reward at every lr
+  # tried (1e-5 to 1e-4); at 1.0 it stays level (a step along even a 256-scene gradient estimate of
+  # norm 0.03 already lowers it: the reference sits on a sharp maximum of its own reward).
+  kl_coef: 1.0
   # BC at 0.1 had 1.5 % of the policy gradient's norm at the first step (eta 1; 1/1700 at eta 0.5),
   # so it could not hold the denoiser; at 3.0 it has about 45 % (train/grad_share/bc in metrics.jsonl).
   bc_coef: 3.0

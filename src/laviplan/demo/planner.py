@@ -72,8 +72,17 @@ ADVICE_LABELS = {"none": "no advice", "advisor": "advisor (DAG-BAR)", "expert": 
 #: - eta 1 (ReCogDrive's): the step noise, which the policy sets, decides a chain more than x_T.
 #: - bc_coef 3: the BC gradient measured against the policy gradient at the first step
 #:   (``train/grad_share/bc``) was 1.5 % of it at 0.1, too little to hold the denoiser.
+#: - kl_coef 1 (not 0.05): from the reproduce run's converged references (3,000 scenes, early-stopped
+#:   pretraining) the DwA GRPO at 0.05 lowered its fixed-scene reward in 3 of 5 seeds (slopes
+#:   -1.7e-3 to -0.8e-3 per step), mostly by losing alignment on Stop / Dec scenes; so did every
+#:   variant at 0.05 on seed 0 (lr 1e-5 and 3e-5, per-batch advantage scale, no BC, no PDMS term,
+#:   the policy gradient alone on alignment), and 32 scenes per step rose in seed 0 but fell in
+#:   seed 1. At 1.0 the reward stays level in seeds 0 and 1 (+0.25e-3 [-0.12, +0.62] and
+#:   -0.11e-3 [-0.48, +0.27] per step). Why: independent 64-scene gradient estimates agree with
+#:   cosine 0.07-0.27, and a step of norm 0.03 along a 256-scene estimate already lowers the
+#:   reward (+0.002 at 0.01, -0.015 at 0.03): the reference sits on a sharp maximum.
 RFT_TRAIN: dict[str, Any] = {
-    "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 1e-4, "kl_target": 2e-3, "kl_coef": 0.05,
+    "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 1e-4, "kl_target": 2e-3, "kl_coef": 1.0,
     "bc_coef": 3.0, "log_every": 5, "eval_scenes": 40, "track_every": 10, "track_scenes": 32, "track_chains": 8,
 }
 #: The Driving-with-Advice reward (safe 5 was chosen on the val split) and the PDMS recipe.
