@@ -16,9 +16,10 @@ laviplan:
   dev_scenes: 100         # the gate's scenes: the val file's scenes after the test scenes
   sample_prompts: 24      # dev scenes: does the SFT policy sample a better answer?
   setup:                  # overrides of the demo's miniature (laviplan.demo.laviplan.SETUP)
-    sft_epochs: 18        # SFT pool of about 1,290 rows at batch 8: 2,916 steps. The dev gate's manoeuvre accuracy
+    sft_epochs: 16        # SFT pool of about 1,290 rows at batch 8: 2,592 steps. The dev gate's manoeuvre accuracy
                           # (majority 0.53, 100 dev scenes) measured at seed 0 / seed 1: 6 epochs 0.55 / -,
-                          # 12 epochs 0.62 (passes) / -, 18 epochs 0.71 (passes) / 0.58 (fails)
+                          # 12 epochs 0.62 (passes) / -, 18 epochs 0.71 (passes) / 0.58 (fails); 18 epochs
+                          # put the 5-seed run at about 93 min on 2 free cores, over the 90-min budget
     rft_steps: 40
     rft_prompts_per_step: 2
     num_generations: 4

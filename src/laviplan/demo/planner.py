@@ -83,7 +83,7 @@ ADVICE_LABELS = {"none": "no advice", "advisor": "advisor (DAG-BAR)", "expert": 
 #:   reward (+0.002 at 0.01, -0.015 at 0.03): the reference sits on a sharp maximum.
 RFT_TRAIN: dict[str, Any] = {
     "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 1e-4, "kl_target": 2e-3, "kl_coef": 1.0,
-    "bc_coef": 3.0, "log_every": 5, "eval_scenes": 40, "track_every": 10, "track_scenes": 32, "track_chains": 8,
+    "bc_coef": 3.0, "log_every": 5, "eval_scenes": 40, "track_every": 20, "track_scenes": 32, "track_chains": 8,
 }
 #: The Driving-with-Advice reward (safe 5 was chosen on the val split) and the PDMS recipe.
 REWARDS = {"rft": {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 1.0},

@@ -34,7 +34,7 @@ class LaViPlanSizes(StrictModel):
         100, gt=0, description="the gate's development scenes: the val file's scenes after the test scenes"
     )
     setup: dict[str, Any] = Field(
-        default_factory=lambda: {"sft_epochs": 18, "rft_steps": 40, "rft_prompts_per_step": 2, "num_generations": 4},
+        default_factory=lambda: {"sft_epochs": 16, "rft_steps": 40, "rft_prompts_per_step": 2, "num_generations": 4},
         description="overrides of laviplan.demo.laviplan.SETUP (model, sft_epochs, rft_steps, ...)",
     )
     sample_prompts: int = Field(
