@@ -203,6 +203,7 @@ def curves_figure(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], panel
     with error bars where a ``<key>/ci95`` is logged. Several runs overlay in one colour each.
     """
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
     from matplotlib.ticker import MaxNLocator
 
     if not runs:
@@ -235,6 +236,8 @@ def curves_figure(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], panel
                         ax.plot(steps, vals, style, color=colour, linewidth=1.4, marker="." if len(steps) < 30 else None,
                                 label=name)
                 else:
+                    if len(runs) > 1 and len(steps) > 1:  # dodge the runs' points so their intervals stay apart
+                        steps = np.asarray(steps, float) + (r - (len(runs) - 1) / 2) * 0.012 * (max(steps) - min(steps))
                     ax.errorbar(steps, vals, yerr=err, fmt="o", color=colour, markersize=4, capsize=3,
                                 markerfacecolor="white" if key.startswith("eval_initial/") else colour,
                                 label=name + (" (95 % CI)" if err is not None else ""))
@@ -243,7 +246,15 @@ def curves_figure(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], panel
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7, loc="best", framealpha=0.7)
+            if len(runs) == 1:
+                ax.legend(fontsize=7, loc="best", framealpha=0.7)
+            elif len(panel.keys) > 1:  # the runs are in the figure's legend; here only which key is which style
+                proxies = [Line2D([], [], color="0.3", linestyle=styles[k % len(styles)]) for k in range(len(panel.keys))]
+                ax.legend(proxies, panel.keys, fontsize=7, loc="best", framealpha=0.7)
+    if len(runs) > 1:  # one legend for the figure: a run is one colour in every panel
+        handles = [Line2D([], [], color=COLOURS[r % len(COLOURS)], marker="o", linewidth=1.6) for r in range(len(runs))]
+        fig.legend(handles, [label for label, _ in runs], loc="outside lower center", ncols=min(len(runs), 4),
+                   fontsize=8, frameon=False)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     for ax in axes[-1]:
