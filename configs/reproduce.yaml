@@ -19,7 +19,8 @@ laviplan:
     sft_epochs: 16        # SFT pool of about 1,290 rows at batch 8: 2,592 steps. The dev gate's manoeuvre accuracy
                           # (majority 0.53, 100 dev scenes) measured at seed 0 / seed 1: 6 epochs 0.55 / -,
                           # 12 epochs 0.62 (passes) / -, 18 epochs 0.71 (passes) / 0.58 (fails); 18 epochs
-                          # put the 5-seed run at about 93 min on 2 free cores, over the 90-min budget
+                          # put the 5-seed run at about 93 min on 2 free cores, over the 90-min budget;
+                          # 16 epochs: 89 min 48 s, gate accuracy 0.66 / 0.59 / 0.66 / 0.58 / 0.74 (seeds 0-4)
     rft_steps: 40
     rft_prompts_per_step: 2
     num_generations: 4

@@ -212,6 +212,7 @@ def curves_figure(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], panel
     if not panels:
         raise ValueError("no plottable metrics (train/... or eval/... numbers with a step) in: "
                          + ", ".join(label for label, _ in runs))
+    multi = len(runs) > 1  # several runs: one colour each, named once in the figure's legend
     ncols = min(cols, len(panels))
     nrows = math.ceil(len(panels) / ncols)
     fig = Figure(figsize=(4.4 * ncols, 3.0 * nrows + 0.6), layout="constrained")
@@ -224,7 +225,7 @@ def curves_figure(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], panel
                 steps, vals, err = _series(rows, key)
                 if not len(steps):
                     continue
-                name = key if len(runs) == 1 else f"{label}: {key}"
+                name = key if not multi else f"{label}: {key}"
                 if key.startswith("train/"):
                     w = window or min(50, max(1, len(steps) // 10))
                     style = styles[k % len(styles)]
@@ -236,7 +237,7 @@ def curves_figure(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], panel
                         ax.plot(steps, vals, style, color=colour, linewidth=1.4, marker="." if len(steps) < 30 else None,
                                 label=name)
                 else:
-                    if len(runs) > 1 and len(steps) > 1:  # dodge the runs' points so their intervals stay apart
+                    if multi and len(steps) > 1:  # dodge the runs' points so their intervals stay apart
                         steps = np.asarray(steps, float) + (r - (len(runs) - 1) / 2) * 0.012 * (max(steps) - min(steps))
                     ax.errorbar(steps, vals, yerr=err, fmt="o", color=colour, markersize=4, capsize=3,
                                 markerfacecolor="white" if key.startswith("eval_initial/") else colour,
@@ -246,12 +247,12 @@ def curves_figure(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], panel
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(True, alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
-            if len(runs) == 1:
+            if not multi:
                 ax.legend(fontsize=7, loc="best", framealpha=0.7)
             elif len(panel.keys) > 1:  # the runs are in the figure's legend; here only which key is which style
                 proxies = [Line2D([], [], color="0.3", linestyle=styles[k % len(styles)]) for k in range(len(panel.keys))]
                 ax.legend(proxies, panel.keys, fontsize=7, loc="best", framealpha=0.7)
-    if len(runs) > 1:  # one legend for the figure: a run is one colour in every panel
+    if multi:  # a run is one colour in every panel
         handles = [Line2D([], [], color=COLOURS[r % len(COLOURS)], marker="o", linewidth=1.6) for r in range(len(runs))]
         fig.legend(handles, [label for label, _ in runs], loc="outside lower center", ncols=min(len(runs), 4),
                    fontsize=8, frameon=False)
