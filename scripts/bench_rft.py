@@ -36,6 +36,8 @@ def main() -> None:
     ap.add_argument("--max-completion-length", type=int, default=128, help="tokens per completion")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--settings", default=None, help="A,B: compare grpo.steps_per_generation A against B")
+    ap.add_argument("--b-overrides", default="", help="with --settings: more dotted overrides for arm B only, "
+                    "space-separated (e.g. 'model.attn_implementation=eager train.precision=bf16')")
     args = ap.parse_args()
 
     import torch
@@ -76,7 +78,8 @@ def main() -> None:
             "data.split=all", "data.max_samples=16", "train.per_device_batch_size=8", "train.lr=1e-4",
             f"train.max_steps={args.steps}", "train.save_steps=100000", "train.progress_bar=false",
             "grpo.num_generations=4", f"grpo.max_completion_length={args.max_completion_length}",
-            "grpo.temperature=1.0", "grpo.repetition_penalty=1.0", f"output_dir={tmp / run}", *more,
+            "grpo.temperature=1.0", "grpo.repetition_penalty=1.0", f"output_dir={tmp / run}",
+            f"threads={args.threads}", *more,  # the run would otherwise pick its own count
         ])
 
     def step_times(trainer) -> list[float]:
@@ -149,10 +152,12 @@ def compare_settings(args, cfg_for, clock_cls, run_rft) -> None:
     a, b = (int(x) for x in args.settings.split(","))
     cpu: dict[int, list[float]] = {a: [], b: []}
     lengths: dict[int, list[float]] = {a: [], b: []}
+    more = {a: [], b: args.b_overrides.split()}
     for i in range(args.repeats):
         for spg in (a, b):
             clock = clock_cls()
-            res = run_rft(cfg_for(f"spg{spg}_{i}", f"grpo.steps_per_generation={spg}"), extra_callbacks=[clock])
+            res = run_rft(cfg_for(f"spg{spg}_{i}", f"grpo.steps_per_generation={spg}", *more[spg]),
+                          extra_callbacks=[clock])
             cpu[spg].append(clock.per_step)
             lengths[spg] += [h["completions/mean_length"] for h in res["trainer"].state.log_history
                              if "completions/mean_length" in h]
@@ -160,8 +165,9 @@ def compare_settings(args, cfg_for, clock_cls, run_rft) -> None:
     print(f"GRPO step, tiny model, 2 prompts x G=4 per optimiser step, {args.max_completion_length} completion "
           f"tokens, {args.steps} steps x {args.repeats} runs each, {args.threads} torch thread(s)")
     for spg in (a, b):
-        print(f"  steps_per_generation {spg}: {med[spg]:.3f} CPU s/step ({8 * spg} completions per generate call; "
-              f"mean completion length {statistics.mean(lengths[spg]):.1f})")
+        print(f"  steps_per_generation {spg}{' ' + ' '.join(more[spg]) if more[spg] else ''}: {med[spg]:.3f} CPU "
+              f"s/step ({8 * spg} completions per generate call; mean completion length "
+              f"{statistics.mean(lengths[spg]):.1f})")
     print(f"  speed-up {a} -> {b}: {med[a] / med[b]:.2f}x per optimiser step")
 
 

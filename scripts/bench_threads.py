@@ -66,6 +66,7 @@ def main() -> None:
     cores = len(os.sched_getaffinity(0))
     results = {}
     results["alone, automatic"] = _run(tmp, "alone_auto", overrides, args.steps, env)
+    results["alone, 1 thread"] = _run(tmp, "alone_one", overrides + ["threads=1"], args.steps, env)
     spin = subprocess.Popen([sys.executable, "-c", SPIN])
     try:
         time.sleep(1.0)
@@ -80,8 +81,13 @@ def main() -> None:
     alone = results["alone, automatic"][0]
     busy = results["beside a busy process, automatic"][0]
     default = results[f"beside a busy process, {cores} threads (torch's default)"][0]
+    one = results["alone, 1 thread"][0]
     print(f"  slowdown beside a busy process, automatic: {busy / alone:.2f}x (target <= 1.5x); "
           f"with {cores} threads: {default / alone:.2f}x")
+    # With one of the cores taken, one thread is the most a run can have: the floor of the slowdown
+    # is how much the other cores' threads gave it alone.
+    print(f"  floor (alone 1 thread / alone automatic): {one / alone:.2f}x; beside a busy process vs alone on "
+          f"1 thread: {busy / one:.2f}x")
 
 
 if __name__ == "__main__":
