@@ -9,7 +9,7 @@ import torch
 from laviplan.config import MetricsLogger
 from laviplan.models.diffusion import DiffusionPlanner
 from laviplan.models.diffusion_inputs import SceneTensors
-from laviplan.train.diffusion import diffusion_grpo, epsilon_mse_pretrain, group_advantages
+from laviplan.train.diffusion import component_advantages, diffusion_grpo, epsilon_mse_pretrain, group_advantages
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
 TINY_MODEL = dict(d_model=32, n_layers=1, n_heads=4, raster_size=32, encoder_channels=[8, 16], num_train_timesteps=100)
@@ -98,8 +98,26 @@ def test_group_advantages():
     assert np.allclose(adv[0], [-1.224744871, 0.0, 1.224744871]) and adv[1].tolist() == [0.0, 0.0, 0.0]
 
 
-@pytest.mark.parametrize("loss", ["ppo", "reinforce"])
-def test_rft_changes_policy_not_reference(tmp_path, loss):
+def test_component_advantages_normalise_each_term_within_its_group():
+    # group 0: align [1, 0, 0, 1] (mean 0.5, std 0.5 -> +-1); pdms [0.2, 0.4, 0.6, 0.8]
+    # (mean 0.5, std sqrt(0.05) = 0.2236 -> -1.342, -0.447, 0.447, 1.342); group 1: align constant (adds 0)
+    comps = {"align": np.array([[1.0, 0.0, 0.0, 1.0], [1.0, 1.0, 1.0, 1.0]]),
+             "pdms": np.array([[0.2, 0.4, 0.6, 0.8], [0.5, 0.5, 0.5, 0.9]]),
+             "nonfinite": np.zeros((2, 4))}
+    adv = component_advantages(comps, {"align": 1.0, "safe": 5.0, "pdms": 2.0}, eps=0.0)
+    z = 1 / np.sqrt(0.05)
+    assert np.allclose(adv[0], [1 - 2 * 0.3 * z, -1 - 2 * 0.1 * z, -1 + 2 * 0.1 * z, 1 + 2 * 0.3 * z])
+    # group 1 pdms [0.5, 0.5, 0.5, 0.9]: mean 0.6, std 0.1732 -> x2
+    assert np.allclose(adv[1], 2 * (np.array([-0.1, -0.1, -0.1, 0.3]) / np.sqrt(0.03)))
+    # the weighted total's advantage differs: align's variance would dominate it
+    total = comps["align"] + 2 * comps["pdms"]
+    assert not np.allclose(group_advantages(total, eps=0.0)[0], adv[0])
+    with pytest.raises(ValueError, match="weighted reward component"):
+        component_advantages(comps, {"align": 0.0}, eps=0.0)
+
+
+@pytest.mark.parametrize("loss, advantages", [("ppo", "total"), ("reinforce", "total"), ("ppo", "per_component")])
+def test_rft_changes_policy_not_reference(tmp_path, loss, advantages):
     data = synthetic_tensors(64)
     epsilon_mse_pretrain(pretrain_cfg(tmp_path, "pre", steps=30), data, None, tmp_path / "pre")
     ref_dir = tmp_path / "pre" / "model"
@@ -114,7 +132,7 @@ def test_rft_changes_policy_not_reference(tmp_path, loss):
          "sampler": {"num_steps": 4, "eta": 1.0},
          "train": {"steps": 3, "scenes_per_step": 4, "group_size": 4, "loss": loss,
                    "ppo_epochs": 2 if loss == "ppo" else 1, "lr": 1e-3, "warmup_steps": 0,
-                   "log_every": 1, "save_every": 3, "bc_batch_size": 8}}
+                   "log_every": 1, "save_every": 3, "bc_batch_size": 8, "advantages": advantages}}
     )
     res = diffusion_grpo(cfg, data, reward_fn, tmp_path / "rft", val=data, val_reward_fn=reward_fn)
     logged = MetricsLogger.read(tmp_path / "rft" / "metrics.jsonl")

@@ -62,6 +62,7 @@ __all__ = [
     "epsilon_mse_pretrain",
     "diffusion_grpo",
     "group_advantages",
+    "component_advantages",
     "SceneRewarder",
     "FixedSceneTracker",
     "EarlyStopping",
@@ -107,6 +108,25 @@ def group_advantages(rewards: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     std = r.std(axis=1, keepdims=True)
     centred = r - r.mean(axis=1, keepdims=True)
     return np.divide(centred, std + eps, out=np.zeros_like(r), where=std > 0)
+
+
+def component_advantages(comps: dict[str, np.ndarray], weights: dict[str, float], eps: float = 1e-4) -> np.ndarray:
+    """``sum_k w_k * group_advantages(comps[k])`` over the weighted components (B, G) -> (B, G): each
+    reward term normalised within each group before weighting. A term constant in a group adds 0.
+
+    >>> comps = {"align": np.array([[1.0, 0.0]]), "pdms": np.array([[0.5, 0.7]])}
+    >>> component_advantages(comps, {"align": 1.0, "pdms": 2.0}, eps=0.0).tolist()
+    [[-1.0, 1.0]]
+    """
+    out = None
+    for name, w in weights.items():
+        if w == 0 or name not in comps:
+            continue
+        a = w * group_advantages(comps[name], eps)
+        out = a if out is None else out + a
+    if out is None:
+        raise ValueError("per-component advantages need at least one weighted reward component")
+    return out
 
 
 def resolve_model_dir(path: str | os.PathLike) -> Path:
@@ -731,7 +751,14 @@ def diffusion_grpo(
                 health = report_reward_health({name: v.reshape(-1).tolist() for name, v in comps.items()}, G)
                 first_check = {f"train/reward_check/{n}/{k}": v for n, h in health.items()
                                for k, v in h.items() if not math.isnan(v)}
-            adv = torch.tensor(group_advantages(rewards, t.adv_eps).reshape(-1), dtype=torch.float32, device=device)
+            if t.advantages == "per_component":  # a reward function without weights: each component counts 1
+                w = getattr(reward_fn, "weights", None)
+                weights = ({k: getattr(w, k) for k in ("align", "safe", "smooth", "pdms")} if w is not None
+                           else {k: 1.0 for k in comps if k != "nonfinite"})
+                adv_np = component_advantages(comps, weights, t.adv_eps)
+            else:
+                adv_np = group_advantages(rewards, t.adv_eps)
+            adv = torch.tensor(adv_np.reshape(-1), dtype=torch.float32, device=device)
             with torch.no_grad():
                 ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
         # 3. Policy updates on the stored chains (the control arm: the same updates, BC only).

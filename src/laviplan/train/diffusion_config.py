@@ -132,6 +132,12 @@ class RFTTrainConfig(StrictModel):
         "BC batches from the same reference, without the policy-gradient and KL terms (no chains sampled)",
     )
     adv_eps: float = Field(1e-4, gt=0.0, description="added to the group std of the advantage")
+    advantages: Literal["total", "per_component"] = Field(
+        "total",
+        description="total: the weighted reward's (r - mean) / std within each group; per_component: each reward "
+        "term normalised within its group, then weighted and summed (a binary term then cannot drown a continuous "
+        "one's signal by its larger within-group variance)",
+    )
     lr: float = Field(1e-4, gt=0.0, description="AdamW learning rate (constant after warm-up; the trust region may lower it)")
     weight_decay: float = Field(0.0, ge=0.0, description="AdamW weight decay")
     warmup_steps: int = Field(5, ge=0, description="linear warm-up steps")
