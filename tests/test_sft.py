@@ -179,8 +179,11 @@ def test_ctrl_c_leaves_a_loadable_checkpoint_then_resumes(tiny_model, tmp_path):
     args = sft_cfg_overrides(tiny_model, tmp_path) + ["train.max_steps=500", "train.save_steps=2"]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]),
            "OMP_NUM_THREADS": "1"}
+    # A shell's background job (``make test &``) starts with SIGINT ignored, and a child inherits
+    # that; give it the default back, so Python turns SIGINT into KeyboardInterrupt as in a terminal.
     proc = subprocess.Popen([sys.executable, "-m", "laviplan.cli", "sft", "--config", str(recipe), *args],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     run = tmp_path / "run"
     deadline = time.time() + 240
     while last_complete_checkpoint(run) is None and proc.poll() is None and time.time() < deadline:

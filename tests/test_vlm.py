@@ -174,6 +174,27 @@ def test_image_probe_scores_the_trained_tokens(family):
     assert np.isnan(think[0]) and not np.isnan(think[1])
 
 
+@pytest.mark.parametrize("family", FAMILIES)
+def test_image_feature_spread(family):
+    """0 when every image is the same picture, clearly above 0 for different pictures; None where a
+    family has no merged image tokens to compare (mllama)."""
+    from PIL import Image
+
+    from laviplan.eval.image_use import image_feature_spread
+    from laviplan.models.tiny_vlm import build_tiny_vlm
+
+    model, proc = build_tiny_vlm(_small(family))
+    model.eval()
+    rng = np.random.default_rng(0)
+    different = [Image.fromarray(rng.integers(0, 255, (56, 56, 3), dtype=np.uint8)) for _ in range(4)]
+    spread = image_feature_spread(model, proc, different)
+    if family == "mllama":
+        assert spread is None
+        return
+    assert spread > 0.05
+    assert image_feature_spread(model, proc, [different[0]] * 4) == pytest.approx(0.0, abs=1e-6)
+
+
 def test_old_tiny_folders_still_load(tmp_path):
     """A folder built as before (HF's chunked M-RoPE, mllama tile gates closed) loads with its own
     config and trains through the SFT collator. A new Qwen folder gives text the same rotary

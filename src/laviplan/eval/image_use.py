@@ -26,7 +26,7 @@ import numpy as np
 
 from laviplan.answers import ANSWER_OPEN
 
-__all__ = ["completion_nll", "image_use", "summarise_gap"]
+__all__ = ["completion_nll", "image_use", "summarise_gap", "image_feature_spread"]
 
 
 def completion_nll(model, processor, rows: Sequence[dict[str, Any]], images: Sequence[list[Any]],
@@ -115,4 +115,38 @@ def image_use(model_dir: str, rows: Sequence[dict[str, Any]], roll: int = 7, bat
     out["think_nll_true"] = round(float(np.nanmean(t_think)), 4) if not np.all(np.isnan(t_think)) else None
     out["think_nll_shuffled"] = round(float(np.nanmean(s_think)), 4) if not np.all(np.isnan(s_think)) else None
     out["roll"] = roll
+    out["feature_spread"] = image_feature_spread(model, processor, [im for ims in images for im in ims])
     return out
+
+
+def image_feature_spread(model, processor, images: Sequence[Any]) -> float | None:
+    """How much the image tokens the LM receives differ between images: the rms deviation of each
+    image's merged visual tokens from their mean over ``images``, over the rms norm of the tokens
+    (0: every image gives the LM the same tokens, which it then cannot read). None for a model
+    without ``get_image_features`` (mllama's cross-attention) or images of unequal token counts.
+
+    Measured on the tiny twins: an untrained advisor model 0.20 on synth-bev pictures; the same
+    model after SIP with its vision tower training 0.03 (blind: NLL gap 0.0000); a LaViPlan SFT
+    model that reads synth-road pictures 0.37.
+    """
+    import torch
+
+    inner = getattr(model, "model", model)
+    if not hasattr(inner, "get_image_features") or len(images) < 2:
+        return None
+    ip = processor.image_processor(images=list(images), return_tensors="pt")
+    grid = ip.get("image_grid_thw")
+    if grid is None or len({tuple(g) for g in grid.tolist()}) != 1:
+        return None
+    try:
+        with torch.no_grad():
+            out = inner.get_image_features(ip["pixel_values"].to(model.device, model.dtype), grid.to(model.device))
+    except TypeError:  # a family whose image features take other inputs
+        return None
+    feats = getattr(out, "pooler_output", out)
+    if isinstance(feats, (list, tuple)):
+        feats = torch.cat(list(feats))
+    feats = feats.float().reshape(len(images), -1, feats.shape[-1])
+    norm = feats.pow(2).sum(-1).mean().sqrt()
+    between = (feats - feats.mean(0, keepdim=True)).pow(2).sum(-1).mean().sqrt()
+    return round(float(between / norm), 4) if norm > 0 else 0.0
