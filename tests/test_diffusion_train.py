@@ -278,20 +278,27 @@ def test_the_trust_region_lowers_the_lr_when_an_update_moves_the_policy_too_far(
     assert all(r["train/kl_update"] > 0 for r in runs["tight"])
 
 
-def test_policy_gradient_alone_raises_a_reward_it_can_learn(tmp_path):
+@pytest.mark.parametrize("advantages", ["total", "per_component"])
+def test_policy_gradient_alone_raises_a_reward_it_can_learn(tmp_path, advantages):
     """With the default step (lr and trust region) and no BC or KL term, GRPO raises the tracked
     reward for ending 1 m left of the expert: fixed training scenes, fixed noise, the slope's
-    interval above 0. (The alignment version on synth-bev scenes is in the slow suite.)"""
+    interval above 0. per_component: the same goal as two terms, the distance and a binary "within
+    0.5 m", each normalised within its group. (The alignment version on synth-bev scenes is in the
+    slow suite.)"""
     data = synthetic_tensors(64)
     epsilon_mse_pretrain(pretrain_cfg(tmp_path, "pre", steps=60), data, None, tmp_path / "pre")
     target = data.trajectory[:, -1, 1].numpy() + 1.0
 
     def shifted(idx, traj):
         r = -np.abs(traj[..., -1, 1] - target[np.asarray(idx)][:, None])
-        return r, {"shift": r}
+        if advantages == "total":
+            return r, {"shift": r}
+        near = (r > -0.5).astype(float)
+        return r + near, {"shift": r, "near": near}
 
     cfg = rft_cfg(tmp_path, tmp_path / "pre" / "model", steps=30, scenes_per_step=8, group_size=8, kl_coef=0.0,
-                  bc_coef=0.0, track_every=5, track_scenes=16, track_chains=4, warmup_steps=5)
+                  bc_coef=0.0, track_every=5, track_scenes=16, track_chains=4, warmup_steps=5,
+                  advantages=advantages)
     res = diffusion_grpo(cfg, data, shifted, tmp_path / "rft")
     assert res["track/slope_ci95"][0] > 0, res["track/slope_ci95"]
     assert res["track/reward"] > res["track_initial/reward"] + 0.1, (res["track_initial/reward"], res["track/reward"])
