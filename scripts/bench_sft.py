@@ -48,9 +48,7 @@ def main() -> None:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-        overrides_threads = [f"threads={args.threads}"]  # the trainer sets its own count otherwise
-    else:
-        overrides_threads = []
+    overrides_threads = [f"threads={args.threads}"] if args.threads else []  # else the trainer picks its own
     tmp = Path(tempfile.mkdtemp(prefix="bench_sft_"))
     overrides = [f"output_dir={tmp / 'run'}", "train.progress_bar=false", "train.save_steps=100000",
                  "train.logging_steps=1000", *overrides_threads]

@@ -114,6 +114,11 @@ def test_component_advantages_normalise_each_term_within_its_group():
     assert not np.allclose(group_advantages(total, eps=0.0)[0], adv[0])
     with pytest.raises(ValueError, match="weighted reward component"):
         component_advantages(comps, {"align": 0.0}, eps=0.0)
+    from laviplan.train.diffusion import SceneRewarder
+    from laviplan.train.diffusion_config import RewardWeights
+
+    weights = SceneRewarder([], [], RewardWeights(align=1.0, safe=5.0, smooth=0.2, pdms=2.0)).component_weights()
+    assert weights == {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 2.0}
 
 
 @pytest.mark.parametrize("loss, advantages", [("ppo", "total"), ("reinforce", "total"), ("ppo", "per_component")])

@@ -78,8 +78,8 @@ ADVICE_LABELS = {"none": "no advice", "advisor": "advisor (DAG-BAR)", "expert": 
 #:   variant at 0.05 on seed 0 (lr 1e-5 and 3e-5, per-batch advantage scale, no BC, no PDMS term,
 #:   the policy gradient alone on alignment), and 32 scenes per step rose in seed 0 but fell in
 #:   seed 1. At 1.0 the reward stays level in all 5 seeds of ``laviplan reproduce`` (-0.10e-3 to
-#:   +0.31e-3 per step, every interval across 0; denoiser error 1.00-1.09x the reference's). Why: independent 64-scene gradient estimates agree with
-#:   cosine 0.07-0.27, and a step of norm 0.03 along a 256-scene estimate already lowers the
+#:   +0.31e-3 per step, every interval across 0; denoiser error 1.00-1.09x the reference's). Why:
+#:   independent 64-scene gradient estimates agree with cosine 0.07-0.27, and a step of norm 0.03 along a 256-scene estimate already lowers the
 #:   reward (+0.002 at 0.01, -0.015 at 0.03): the reference sits on a sharp maximum.
 RFT_TRAIN: dict[str, Any] = {
     "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 1e-4, "kl_target": 2e-3, "kl_coef": 1.0,

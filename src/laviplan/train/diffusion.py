@@ -445,6 +445,10 @@ class SceneRewarder:
     #: Each component's floor: what a NaN / inf trajectory scores (the worst value it can take).
     FLOORS = {"align": 0.0, "safe": -1.0, "smooth": -10.0, "pdms": 0.0}
 
+    def component_weights(self) -> dict[str, float]:
+        """Each component's weight in the total (what ``train.advantages: per_component`` weights)."""
+        return {name: float(getattr(self.weights, name)) for name in self.FLOORS}
+
     def __call__(self, idx: Sequence[int], trajectories: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Never raises on a diverged trajectory: a NaN / inf one gets every component's floor and
         ``nonfinite`` = 1 (counted in the logs)."""
@@ -702,6 +706,9 @@ def diffusion_grpo(
     result: dict[str, Any] = {}
     eval_idx = np.arange(min(t.eval_scenes, len(val))) if val is not None else None
     tracker = FixedSceneTracker(core, train, reward_fn, t, s) if main and t.track_scenes else None
+    # per-component advantages: the reward function's own weights; one without them counts each component 1
+    weigher = getattr(reward_fn, "component_weights", None)
+    component_weights = weigher() if t.advantages == "per_component" and weigher else None
     t0 = time.perf_counter()
 
     def maybe_eval(done: int) -> dict[str, float]:
@@ -751,11 +758,9 @@ def diffusion_grpo(
                 health = report_reward_health({name: v.reshape(-1).tolist() for name, v in comps.items()}, G)
                 first_check = {f"train/reward_check/{n}/{k}": v for n, h in health.items()
                                for k, v in h.items() if not math.isnan(v)}
-            if t.advantages == "per_component":  # a reward function without weights: each component counts 1
-                w = getattr(reward_fn, "weights", None)
-                weights = ({k: getattr(w, k) for k in ("align", "safe", "smooth", "pdms")} if w is not None
-                           else {k: 1.0 for k in comps if k != "nonfinite"})
-                adv_np = component_advantages(comps, weights, t.adv_eps)
+            if t.advantages == "per_component":
+                adv_np = component_advantages(comps, component_weights or {k: 1.0 for k in comps if k != "nonfinite"},
+                                              t.adv_eps)
             else:
                 adv_np = group_advantages(rewards, t.adv_eps)
             adv = torch.tensor(adv_np.reshape(-1), dtype=torch.float32, device=device)
