@@ -11,13 +11,17 @@ n_boot: 10000
 bev_scenes: 3000          # synth-bev: 10 % test scenes (300, the claims), 10 % val (300, the gate)
 bev_image_size: 112
 laviplan:
-  scenes: 2000            # synth-road: 400 val scenes (300 test + 100 dev); 1,600 train split 80/20 by id hash
+  scenes: 2200            # synth-road: the first 1,600 are the train split (80/20 by id hash); the val file is the
+                          # last 600, exactly the 300 test + 300 dev scenes
   test_scenes: 300
-  dev_scenes: 100         # the gate's scenes: the val file's scenes after the test scenes
+  dev_scenes: 300         # the gate's scenes: the val file's scenes after the test scenes. 300, not 100: at 100 the
+                          # accuracy's one-sided 95 % lower bound sits ~0.08 below the accuracy, so seeds 1 and 3 at
+                          # 0.59 / 0.58 (majority 0.53) failed; the same two SFT models scored 0.603 / 0.647 on 400
+                          # fresh scenes of another data seed (majority 0.505). At 300 the bound sits ~0.047 below
   sample_prompts: 24      # dev scenes: does the SFT policy sample a better answer?
   setup:                  # overrides of the demo's miniature (laviplan.demo.laviplan.SETUP)
     sft_epochs: 16        # SFT pool of about 1,290 rows at batch 8: 2,592 steps. The dev gate's manoeuvre accuracy
-                          # (majority 0.53, 100 dev scenes) measured at seed 0 / seed 1: 6 epochs 0.55 / -,
+                          # (majority 0.53, the first 100 dev scenes) measured at seed 0 / seed 1: 6 epochs 0.55 / -,
                           # 12 epochs 0.62 (passes) / -, 18 epochs 0.71 (passes) / 0.58 (fails); 18 epochs
                           # put the 5-seed run at about 93 min on 2 free cores, over the 90-min budget;
                           # 16 epochs: 89 min 48 s, gate accuracy 0.66 / 0.59 / 0.66 / 0.58 / 0.74 (seeds 0-4)

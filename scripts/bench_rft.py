@@ -56,27 +56,31 @@ def main() -> None:
     from transformers import TrainerCallback
 
     class CpuClock(TrainerCallback):
-        """Process CPU seconds per optimiser step (less sensitive than wall time to a shared CPU)."""
+        """Process CPU seconds per optimiser step (less sensitive than wall time to a shared CPU),
+        over the steps after the first ``skip`` (warm-up)."""
+
+        def __init__(self, skip: int = 1):
+            self.skip = skip
 
         def on_train_begin(self, *a, **k):
             self.t0, self.s0 = time.process_time(), None
 
         def on_step_begin(self, a, state, *rest, **k):
-            if state.global_step == 1 and self.s0 is None:  # skip the first (warm-up) step
+            if state.global_step == self.skip and self.s0 is None:
                 self.s0 = time.process_time()
 
         def on_train_end(self, a, state, *rest, **k):
-            self.per_step = (time.process_time() - self.s0) / max(1, state.global_step - 1)
+            self.per_step = (time.process_time() - self.s0) / max(1, state.global_step - self.skip)
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_rft_"))
     model_dir = tmp / "tiny"
     build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128), model_dir)
 
-    def cfg_for(run: str, *more: str) -> RFTConfig:
+    def cfg_for(run: str, *more: str, steps: int | None = None) -> RFTConfig:
         return load_config(RFTConfig, None, [
             f"model.name_or_path={model_dir}", "data.builder=sft_helpers:rows", f"data.annotations={tmp / 'img'}",
             "data.split=all", "data.max_samples=16", "train.per_device_batch_size=8", "train.lr=1e-4",
-            f"train.max_steps={args.steps}", "train.save_steps=100000", "train.progress_bar=false",
+            f"train.max_steps={steps or args.steps}", "train.save_steps=100000", "train.progress_bar=false",
             "grpo.num_generations=4", f"grpo.max_completion_length={args.max_completion_length}",
             "grpo.temperature=1.0", "grpo.repetition_penalty=1.0", f"output_dir={tmp / run}",
             f"threads={args.threads}", *more,  # the run would otherwise pick its own count
@@ -148,22 +152,30 @@ def main() -> None:
 
 def compare_settings(args, cfg_for, clock_cls, run_rft) -> None:
     """CPU seconds per optimiser step of ``laviplan rft`` under two ``steps_per_generation`` values,
-    alternating runs so that the machine's load hits both alike."""
+    alternating runs so that the machine's load hits both alike. Each arm is timed over whole
+    generation cycles: ``L = lcm(A, B)`` warm-up steps (one cycle of the larger setting: the first
+    ``generate`` call and its steps), then ``max(--steps, L)`` rounded up to a multiple of ``L``, so
+    that both arms pay for the same number of generated completions per timed step."""
+    import math
+
     a, b = (int(x) for x in args.settings.split(","))
+    cycle = math.lcm(a, b)
+    timed = cycle * math.ceil(max(args.steps, cycle) / cycle)
     cpu: dict[int, list[float]] = {a: [], b: []}
     lengths: dict[int, list[float]] = {a: [], b: []}
     more = {a: [], b: args.b_overrides.split()}
     for i in range(args.repeats):
         for spg in (a, b):
-            clock = clock_cls()
-            res = run_rft(cfg_for(f"spg{spg}_{i}", f"grpo.steps_per_generation={spg}", *more[spg]),
-                          extra_callbacks=[clock])
+            clock = clock_cls(skip=cycle)
+            res = run_rft(cfg_for(f"spg{spg}_{i}", f"grpo.steps_per_generation={spg}", *more[spg],
+                                  steps=cycle + timed), extra_callbacks=[clock])
             cpu[spg].append(clock.per_step)
             lengths[spg] += [h["completions/mean_length"] for h in res["trainer"].state.log_history
                              if "completions/mean_length" in h]
     med = {k: statistics.median(v) for k, v in cpu.items()}
     print(f"GRPO step, tiny model, 2 prompts x G=4 per optimiser step, {args.max_completion_length} completion "
-          f"tokens, {args.steps} steps x {args.repeats} runs each, {args.threads} torch thread(s)")
+          f"tokens, {timed} timed steps after {cycle} warm-up steps x {args.repeats} runs each, "
+          f"{args.threads} torch thread(s)")
     for spg in (a, b):
         print(f"  steps_per_generation {spg}{' ' + ' '.join(more[spg]) if more[spg] else ''}: {med[spg]:.3f} CPU "
               f"s/step ({8 * spg} completions per generate call; mean completion length "

@@ -263,8 +263,8 @@ def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):
 
     res = CliRunner().invoke(app, ["reproduce", "--seeds", "0,x", "--out", str(tmp_path)])
     assert res.exit_code == 2 and "--seeds" in res.output
-    res = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "big"), "laviplan.dev_scenes=150"])
-    assert res.exit_code == 2 and "the synth-road val file has 400 scenes" in res.output
+    res = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "big"), "laviplan.dev_scenes=900"])
+    assert res.exit_code == 2 and "laviplan.scenes >= 2400" in res.output
     assert not (tmp_path / "big" / "config.yaml").exists()  # refused before any job
     res = CliRunner().invoke(app, ["reproduce", "--report-only", "--out", str(tmp_path / "none")])
     assert res.exit_code == 2 and "no job result" in res.output

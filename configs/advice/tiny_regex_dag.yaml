@@ -22,7 +22,7 @@ monitor:
   well_formed: {name: advice_format}
 grpo:
   num_generations: 8
-  steps_per_generation: 4   # one generate call serves 4 optimiser steps (same prompts and completions per step): ~1.7x faster per step on a CPU
+  steps_per_generation: 4   # one generate call serves 4 optimiser steps (same prompts and completions per step): 1.28x faster per step on one CPU thread (scripts/bench_rft.py --settings 1,4)
   beta: 0.04
   loss_type: grpo
   scale_rewards: group

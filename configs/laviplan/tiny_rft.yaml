@@ -38,7 +38,7 @@ train:
   save_total_limit: 1
 grpo:
   num_generations: 4
-  steps_per_generation: 4   # one generate call serves 4 optimiser steps (same prompts and completions per step): ~1.7x faster per step on a CPU
+  steps_per_generation: 4   # one generate call serves 4 optimiser steps (same prompts and completions per step): 1.28x faster per step on one CPU thread (scripts/bench_rft.py --settings 1,4)
   beta: 0.04
   loss_type: grpo
   scale_rewards: group

@@ -62,7 +62,8 @@ SETUP: dict[str, Any] = {
     "rft_prompts_per_step": 2,
     "num_generations": 4,
     # One generate call serves 4 optimiser steps (32 completions), each step still 2 prompts x 4
-    # completions: 1.7x faster per step on the CPU (scripts/bench_rft.py --settings 1,4); the
+    # completions: 1.28x faster per step on one CPU thread (scripts/bench_rft.py --settings 1,4,
+    # 128-token completions, timed over whole generation cycles); the
     # sampling policy then lags the updated one by up to 3 steps (trl's importance ratio covers it).
     "rft_steps_per_generation": 4,
     "rft_lr": 1e-4,

@@ -28,10 +28,11 @@ PRIMARY = {"laviplan": "laviplan.ade_hard", "advisor": "advisor.bar_vs_sip_same_
 class LaViPlanSizes(StrictModel):
     """LaViPlan on synth-road: SFT on the SFT pool, then RFT and "SFT + same samples" from it."""
 
-    scenes: int = Field(2000, gt=0, description="synth-road scenes (20 % form the val file, the test set)")
+    scenes: int = Field(2200, gt=0, description="synth-road scenes: the val file holds exactly the test and dev "
+                        "scenes (the last ones), the rest form the train split")
     test_scenes: int = Field(300, gt=0, description="test scenes scored per seed (the first of the val file)")
     dev_scenes: int = Field(
-        100, gt=0, description="the gate's development scenes: the val file's scenes after the test scenes"
+        300, gt=0, description="the gate's development scenes: the val file's scenes after the test scenes"
     )
     setup: dict[str, Any] = Field(
         default_factory=lambda: {"sft_epochs": 16, "rft_steps": 40, "rft_prompts_per_step": 2, "num_generations": 4},

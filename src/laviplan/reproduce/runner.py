@@ -62,19 +62,27 @@ def _road_config(cfg: ReproduceConfig):
     from laviplan.demo.laviplan import SETUP
 
     s = {**SETUP, **cfg.laviplan.setup}
-    return SynthRoadConfig(n=cfg.laviplan.scenes, seed=cfg.data_seed, width=s["width"], height=s["height"])
+    n, held = cfg.laviplan.scenes, cfg.laviplan.test_scenes + cfg.laviplan.dev_scenes
+    # the val file is exactly the test + dev scenes; scene i is the same whatever n, so raising
+    # dev_scenes (with scenes) appends dev scenes and leaves the train split and the test scenes as they were
+    return SynthRoadConfig(n=n, seed=cfg.data_seed, width=s["width"], height=s["height"],
+                           val_fraction=min(held / n, 0.999))
 
 
 def check_sizes(cfg: ReproduceConfig) -> None:
-    """ConfigError before any job if the synth-road val file cannot hold the test and dev scenes."""
+    """ConfigError before any job if the synth-road scenes cannot hold the test and dev scenes and
+    leave a train split of at least as many scenes again."""
     if "laviplan" not in cfg.systems:
         return
+    need = cfg.laviplan.test_scenes + cfg.laviplan.dev_scenes
+    if cfg.laviplan.scenes < 2 * need:
+        raise ConfigError(f"laviplan.test_scenes + laviplan.dev_scenes = {need} held-out scenes need "
+                          f"laviplan.scenes >= {2 * need} (a train split at least as large), got {cfg.laviplan.scenes}")
     road = _road_config(cfg)
     n_val = int(round(road.n * road.val_fraction))
-    need = cfg.laviplan.test_scenes + cfg.laviplan.dev_scenes
-    if n_val < need:
-        raise ConfigError(f"laviplan.test_scenes + laviplan.dev_scenes = {need} but the synth-road val file has "
-                          f"{n_val} scenes (raise laviplan.scenes)")
+    if n_val != need:  # guards the rounding of the fraction
+        raise ConfigError(f"laviplan.scenes={road.n}: the synth-road val file would hold {n_val} scenes, "
+                          f"not the {need} test + dev scenes")
 
 
 def prepare_dataset(cfg: ReproduceConfig, out: Path, name: str) -> Path:
