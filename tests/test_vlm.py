@@ -106,6 +106,28 @@ def test_cli_model_tiny(tmp_path):
     assert res.exit_code == 2 and "hidden_size" in res.output
 
 
+@pytest.mark.parametrize("family", ["qwen2_vl", "qwen2_5_vl"])
+def test_image_min_pixels_upscales_small_images(family):
+    """A 112 x 112 picture is 16 merged image tokens by default and 64 with image_min_pixels = 224 x 224
+    (upscaled, never past image_max_pixels); a minimum above the maximum is a config error naming both."""
+    import numpy as np
+    from PIL import Image
+
+    from laviplan.config import ConfigError
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+
+    image = Image.fromarray(np.zeros((112, 112, 3), np.uint8))
+    small = dict(family=family, hidden_size=32, num_layers=1, intermediate_size=64)
+    tokens = {}
+    for name, more in {"default": {}, "upscaled": {"image_min_pixels": 224 * 224, "image_max_pixels": 224 * 224}}.items():
+        _, proc = build_tiny_vlm(TinyVLMConfig(**small, **more))
+        grid = proc.image_processor(images=[image], return_tensors="pt")["image_grid_thw"][0]
+        tokens[name] = int(grid.prod()) // 4  # merge 2 x 2
+    assert tokens == {"default": 16, "upscaled": 64}
+    with pytest.raises(ConfigError, match="image_min_pixels=50176 is above image_max_pixels=31360"):
+        build_tiny_vlm(TinyVLMConfig(**small, image_min_pixels=224 * 224))
+
+
 def _square_examples():
     from laviplan.data.squares import square_rows
     from laviplan.train.sections import DataSection

@@ -130,6 +130,15 @@ class TinyVLMConfig(StrictModel):
         "320x192 synthetic images become 224x112, 32 image tokens; a from-scratch vision tower "
         "learns the lane choice about twice as fast as at 77 tokens)",
     )
+    image_min_pixels: int | None = Field(
+        None,
+        gt=0,
+        description="qwen families: smaller images are upscaled to at least this many pixels (None: only to "
+        "one merged token, 28 x 28). A 112 x 112 bird's-eye view is 16 image tokens of 28 x 28 px each; "
+        "measured on synth-bev, a text-free one-fact question (why stop: pedestrian, stopped vehicle, red "
+        "light, work zone, or free) was never read at 16 tokens (image-use gap 0.0000 after 400 steps, always "
+        "'free'), and began to be read at 64 (upscaled to 224 x 224: gap 0.0117 [0.0059, 0.0174] after 400 steps)",
+    )
     image_size: int = Field(56, gt=0, description="mllama: tile size in pixels (multiple of patch)")
     cross_attention_layers: list[int] | None = Field(
         None, description="mllama: indices of the cross-attention text layers (default: the last one)"
@@ -316,6 +325,8 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     import transformers as tf
     from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import Qwen2VLImageProcessorPil
 
+    from laviplan.config import ConfigError
+
     head = cfg.hidden_size // cfg.num_heads
     half = head // 2
     t = half // 4
@@ -361,8 +372,11 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
     )
     model = model_cls(config)
     factor = cfg.patch_size * 2
+    min_pixels = max(factor * factor, cfg.image_min_pixels or 0)
+    if min_pixels > cfg.image_max_pixels:
+        raise ConfigError(f"image_min_pixels={cfg.image_min_pixels} is above image_max_pixels={cfg.image_max_pixels}")
     image_processor = Qwen2VLImageProcessorPil(
-        size={"shortest_edge": factor * factor, "longest_edge": cfg.image_max_pixels},
+        size={"shortest_edge": min_pixels, "longest_edge": cfg.image_max_pixels},
         patch_size=cfg.patch_size,
         merge_size=2,
         temporal_patch_size=2,
