@@ -63,6 +63,21 @@ def test_sip_rows(bev):
     assert all((bev / "images").exists() and r["images"][0].endswith(".png") for r in rows)
 
 
+def test_sip_qa_rows_without_the_status_line(bev):
+    """qa_status=false: a QA row's prompt is the picture and the question alone (nothing in the text tells
+    one scene from another); decision rows keep their prompt; the targets are unchanged."""
+    with_status = sip_rows(data(bev, scene_split="train", qa_questions=["stop"]), seed=0)
+    bare = sip_rows(data(bev, scene_split="train", qa_questions=["stop"], qa_status=False), seed=0)
+    assert [r["id"] for r in bare] == [r["id"] for r in with_status]
+    assert [r["completion"] for r in bare] == [r["completion"] for r in with_status]
+    qa = [(a, b) for a, b in zip(with_status, bare) if a["id"].endswith("/stop")]
+    assert qa and all(a["prompt"][0]["content"][1]["text"].startswith("Ego speed") for a, _ in qa)
+    assert {b["prompt"][0]["content"][1]["text"] for _, b in qa} == {"Should the ego vehicle stop? Why?"}
+    assert all(b["prompt"][0]["content"][0] == {"type": "image"} for _, b in qa)
+    decisions = [(a, b) for a, b in zip(with_status, bare) if a["id"].endswith("/decision")]
+    assert decisions and all(a["prompt"] == b["prompt"] for a, b in decisions)
+
+
 def test_dag_rows_carry_the_expert_primitive(bev):
     rows = dag_rows(data(bev, scene_split="train"), seed=0)
     scenes = {s.token: s for s in read_scenes(bev / "scenes.jsonl") if s.split == "train"}

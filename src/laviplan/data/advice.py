@@ -94,6 +94,14 @@ class AdviceDataOptions(StrictModel):
     qa_questions: list[str] | None = Field(
         None, description="SIP: keep QA rows of these question ids only (None: every question)"
     )
+    qa_status: bool = Field(
+        True,
+        description="SIP: QA rows open with the ego-status line. False: the question alone, so the picture is "
+        "the only source of the answer (a text-free curriculum). The status line (speed, acceleration, limit, "
+        "command) nearly identifies a scene, and with it a tiny twin learnt the stop question's rows from the "
+        "text (train loss 0.04, held-out image-use gap 0.0000); without it, at 64 image tokens, it read the "
+        "picture (gap 0.11 after 800 steps)",
+    )
 
 
 def _options(data: Any) -> AdviceDataOptions:
@@ -237,7 +245,7 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
                 rows.append({
                     "id": f"{token}/{qid}",
                     "source_id": token,
-                    "prompt": _user(f"{status}\n{r['question']}"),
+                    "prompt": _user(f"{status}\n{r['question']}" if opts.qa_status else r["question"]),
                     "images": image,
                     "completion": [{"role": "assistant", "content": r["answer"]}],
                 })
