@@ -32,8 +32,16 @@ advisor:
   sample_prompts: 32      # test prompts: does the SIP policy ever sample the expert's primitive?
   dev_scenes: 300         # the gate's scenes: synth-bev's val split
   setup:                  # overrides of laviplan.demo.advice.SETUP
+    model:                # 112-px scenes upscaled to 224 px: 64 image tokens, not 16. At 16 the twin never read
+      image_min_pixels: 50176   # this picture (gap 0.0000 even on one text-free question after 1,200 steps)
+      image_max_pixels: 50176
+    curriculum_steps: 1200  # text-free stop-question rows first (batch 16); 800 steps read the picture, 400 did not
+    curriculum_questions: [stop]
+    freeze: [visual]      # SIP, DAG and its control keep the tower the curriculum taught (SIP collapses it)
     sip_epochs: 1
-    sip_max_steps: 120    # batch 16: 1,920 rows of the SIP pool's QA and decision rows
+    sip_max_steps: 600    # batch 16: 9,600 rows of the SIP pool's QA and decision rows. 120 (the old size) never read
+                          # the image; after the curriculum 300 read it (gap 0.056) but three primitives stayed under
+                          # 10 % recall; 600 passed all three gate criteria on seeds 0, 1, 2
     dag_steps: 24
     dag_prompts_per_step: 2
     num_generations: 8

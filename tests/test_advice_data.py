@@ -205,3 +205,14 @@ def test_demo_advice_stage_end_to_end_and_rerunnable(tmp_path):
         assert trend["ci95"][0] <= trend["slope"] <= trend["ci95"][1]
     assert set(diag["sampler_pdms"]) == {"rft", "rft_pdms"} and diag["pretrain"]["stopped_step"] > 0
     assert summary["scenes"] == str(tmp_path / "scenes" / "scenes.jsonl")
+    # the quick stage runs the curriculum, then keeps its vision tower frozen in SIP and DAG
+    from safetensors.torch import load_file
+
+    def tower(folder):
+        return {k: v for k, v in load_file(str(folder / "model.safetensors")).items() if "visual" in k}
+
+    tiny, taught = tower(tmp_path / "advice" / "tiny"), tower(tmp_path / "advice" / "curriculum" / "final")
+    assert taught and any(not (taught[k] == tiny[k]).all() for k in taught)  # the curriculum trained the tower
+    for arm in ("sip", "dag_bar"):
+        after = tower(tmp_path / "advice" / arm / "final")
+        assert all((after[k] == taught[k]).all() for k in taught), arm

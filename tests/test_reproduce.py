@@ -251,6 +251,12 @@ def test_config_errors_name_the_key(tmp_path):
         load_config(ReproduceConfig, None, ["systems=[planner]"])
     with pytest.raises(ConfigError, match="distinct"):
         load_config(ReproduceConfig, None, ["seeds=[1,1]"])
+    # a stage's SETUP key misspelt would otherwise be dropped without a word
+    with pytest.raises(ConfigError, match=r"advisor\.setup.*curriculum_step\b"):
+        load_config(ReproduceConfig, None, ["advisor.setup={curriculum_step: 400}"])
+    with pytest.raises(ConfigError, match=r"laviplan\.setup.*sft_epoch\b"):
+        load_config(ReproduceConfig, None, ["laviplan.setup={sft_epoch: 2}"])
+    assert load_config(ReproduceConfig, None, ["laviplan.setup={data_dir: d, sft_epochs: 2}"]).laviplan.setup["sft_epochs"] == 2
     shipped = load_config(ReproduceConfig, Path(__file__).resolve().parents[1] / "configs" / "reproduce.yaml")
     assert shipped.seeds == [0, 1, 2, 3, 4] and shipped.laviplan.test_scenes >= 300 and shipped.bev_scenes // 10 >= 300
     assert shipped == ReproduceConfig()  # the defaults are the shipped protocol

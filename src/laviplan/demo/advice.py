@@ -1,8 +1,9 @@
 """Demo stage ``advice``: the motion advisor of Driving with Advice, in miniature, on the CPU.
 
 The demo's shared synth-bev scenes (:func:`laviplan.demo.reuse.shared_scenes`, also the planner
-stage's) -> template-teacher QA labels (the SIP pool) -> tiny Qwen2-VL -> SIP (QA SFT on the SIP
-pool, the shipped ``configs/advice/tiny_sip.yaml``) -> DAG on the DAG pool (train scenes SIP never
+stage's) -> template-teacher QA labels (the SIP pool) -> tiny Qwen2-VL -> (optionally) a text-free
+curriculum on one question the picture answers -> SIP (QA SFT on the SIP pool, the shipped
+``configs/advice/tiny_sip.yaml``) -> DAG on the DAG pool (train scenes SIP never
 saw, :func:`laviplan.data.advice.scene_pool`) with the binary alignment reward (``tiny_dag.yaml``)
 and, as the paper's ablation, DAG with the partial regex reward (``tiny_regex_dag.yaml``), both
 from the same SIP model for the same number of GRPO steps. Each model is evaluated greedily on
@@ -29,7 +30,9 @@ log = logging.getLogger(__name__)
 
 #: Sizes of the miniature. Every number is copied into the summary.
 SETUP: dict[str, Any] = {
+    "model": {},  # TinyVLMConfig fields of the advisor's tiny model
     "sip_epochs": 2,
+    "sip_max_steps": None,  # at most this many SIP steps (None: the epochs decide)
     "dag_steps": 30,
     "dag_prompts_per_step": 2,
     "num_generations": 8,
@@ -39,11 +42,24 @@ SETUP: dict[str, Any] = {
     "temperature": 1.0,
     "eval_split": "test",
     "sip_same_steps": False,  # also train the equal-budget control of DAG (see _train_same_steps)
+    # Curriculum before SIP: optimiser steps of SIP-pool QA rows of these questions only, asked
+    # without the ego-status line, so the picture is the only source of the answer (0: off). The
+    # tiny twin does not learn to read synth-bev from the full SIP: its image-use gap stays 0.0000
+    # and training collapses the tower's features. At 64 image tokens (``model.image_min_pixels``
+    # 224 x 224) 1,200 steps of the stop question, then 600 SIP steps with ``freeze`` ["visual"],
+    # pass the dev gate on seeds 0, 1, 2 (gap 0.098 / 0.114 / 0.099; 300 SIP steps: 0.056 and three
+    # primitives under 10 % recall). It costs ~25 min of one core: off in the demo.
+    "curriculum_steps": 0,
+    "curriculum_questions": ["stop"],
+    # regexes of parameters frozen in SIP and in every stage after it (DAG and its control alike),
+    # e.g. ["visual"]: keeps the tower the curriculum taught
+    "freeze": [],
 }
 
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"sip_epochs": 1, "dag_steps": 2, "num_generations": 4, "dag_steps_per_generation": 1}
+QUICK: dict[str, Any] = {"sip_epochs": 1, "dag_steps": 2, "num_generations": 4, "dag_steps_per_generation": 1,
+                         "curriculum_steps": 2, "freeze": ["visual"]}
 
 
 def _setup() -> dict[str, Any]:
@@ -58,6 +74,27 @@ def _configs_dir() -> Path:
     return here if here.is_dir() else Path("configs")
 
 
+def _freeze(setup: dict[str, Any]) -> list[str]:
+    return [f"model.freeze={json.dumps(list(setup['freeze']))}"] if setup.get("freeze") else []
+
+
+def _train_curriculum(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
+    """Stage 0: SIP's own rows, recipe and pool, cut to the QA rows of ``curriculum_questions``
+    asked without the ego-status line (no decision rows), for ``curriculum_steps`` steps; nothing
+    frozen, so the tower learns to see."""
+    from laviplan.config import load_config
+    from laviplan.train.sft import run_sft
+    from laviplan.train.sft_config import SFTRunConfig
+
+    cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
+        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
+        f"data.options.qa={qa}", "data.options.decision_rows=false", "data.options.qa_status=false",
+        f"data.options.qa_questions={json.dumps(list(setup['curriculum_questions']))}",
+        "train.epochs=1", f"train.max_steps={setup['curriculum_steps']}", "train.save_steps=100000",
+    ])
+    return run_sft(cfg) / "final"
+
+
 def _train_sip(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
     from laviplan.config import load_config
     from laviplan.train.sft import run_sft
@@ -66,7 +103,7 @@ def _train_sip(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup:
     cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
         f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
         f"data.options.qa={qa}", f"train.epochs={setup['sip_epochs']}", "train.save_steps=100000",
-        *([f"train.max_steps={setup['sip_max_steps']}"] if setup.get("sip_max_steps") else []),
+        *([f"train.max_steps={setup['sip_max_steps']}"] if setup.get("sip_max_steps") else []), *_freeze(setup),
     ])
     return run_sft(cfg) / "final"
 
@@ -85,6 +122,7 @@ def _train_same_steps(sip: Path, scenes: Path, qa: Path, out: Path, seed: int, s
         "train.epochs=1", f"train.max_steps={setup['dag_steps']}",
         f"train.per_device_batch_size={setup['dag_prompts_per_step']}", f"train.lr={setup['dag_lr']}",
         "train.lr_scheduler=constant", "train.warmup_ratio=0.0", "train.save_steps=100000", "train.logging_steps=1",
+        *_freeze(setup),
     ])
     return run_sft(cfg) / "final"
 
@@ -115,7 +153,7 @@ def _train_dag(config: str, model: Path, scenes: Path, out: Path, seed: int, set
         f"train.max_steps={setup['dag_steps']}", f"train.per_device_batch_size={g * setup['dag_prompts_per_step']}",
         f"train.lr={setup['dag_lr']}", f"grpo.num_generations={g}", f"grpo.beta={setup['beta']}",
         f"grpo.temperature={setup['temperature']}", f"grpo.steps_per_generation={setup['dag_steps_per_generation']}",
-        "train.save_steps=100000",
+        "train.save_steps=100000", *_freeze(setup),
     ])
     run_rft(cfg)
     return out / "final"
@@ -190,7 +228,10 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     tiny = root / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed, **setup.get("model", {})), tiny)
 
-    sip = _train_sip(tiny, scenes, qa, root / "sip", seed, setup)
+    start = tiny
+    if setup.get("curriculum_steps"):
+        start = _train_curriculum(tiny, scenes, qa, root / "curriculum", seed, setup)
+    sip = _train_sip(start, scenes, qa, root / "sip", seed, setup)
     results = {"sip": _evaluate(sip, scenes, root, "sip", setup)}
     diagnostics = {}
     for key, config in (("dag_regex", "tiny_regex_dag.yaml"), ("dag_bar", "tiny_dag.yaml")):
@@ -198,6 +239,8 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
         results[key] = _evaluate(final, scenes, root, key, setup)
         diagnostics[key] = _diagnostics(root / key)
     models = {"sip": str(sip), "dag_regex": str(root / "dag_regex" / "final"), "dag_bar": str(root / "dag_bar" / "final")}
+    if start != tiny:
+        models["curriculum"] = str(start)
     if setup.get("sip_same_steps"):
         same = _train_same_steps(sip, scenes, qa_dag, root / "sip_same_steps", seed, setup)
         results["sip_same_steps"] = _evaluate(same, scenes, root, "sip_same_steps", setup)

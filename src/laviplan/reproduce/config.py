@@ -25,6 +25,17 @@ PRIMARY = {"laviplan": "laviplan.ade_hard", "advisor": "advisor.bar_vs_sip_same_
            "planner": "planner.rft_vs_same_steps"}
 
 
+def _known_setup_keys(setup: dict[str, Any], stage: str, extra: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A misspelt key of a demo stage's SETUP would otherwise be ignored without a word."""
+    import importlib
+
+    known = set(importlib.import_module(f"laviplan.demo.{stage}").SETUP) | set(extra)
+    unknown = sorted(k for k in setup if k not in known)
+    if unknown:
+        raise ValueError(f"unknown key(s) {unknown} of laviplan.demo.{stage}.SETUP; known: {', '.join(sorted(known))}")
+    return setup
+
+
 class LaViPlanSizes(StrictModel):
     """LaViPlan on synth-road: SFT on the SFT pool, then RFT and "SFT + same samples" from it."""
 
@@ -42,12 +53,19 @@ class LaViPlanSizes(StrictModel):
         24, ge=0, description="diagnostic: dev prompts on which the SFT model samples num_generations completions"
     )
 
+    @field_validator("setup")
+    @classmethod
+    def _setup_keys(cls, v: dict[str, Any]) -> dict[str, Any]:
+        return _known_setup_keys(v, "laviplan", extra=("data_dir",))
+
 
 class AdvisorSizes(StrictModel):
     """The advisor on synth-bev: SIP on the SIP pool, DAG (BAR / regex) on the DAG pool."""
 
     setup: dict[str, Any] = Field(
-        default_factory=lambda: {"sip_epochs": 1, "sip_max_steps": 120, "dag_steps": 24, "dag_prompts_per_step": 2,
+        default_factory=lambda: {"model": {"image_min_pixels": 50176, "image_max_pixels": 50176},
+                                 "curriculum_steps": 1200, "curriculum_questions": ["stop"], "freeze": ["visual"],
+                                 "sip_epochs": 1, "sip_max_steps": 600, "dag_steps": 24, "dag_prompts_per_step": 2,
                                  "num_generations": 8, "sip_same_steps": True},
         description="overrides of laviplan.demo.advice.SETUP (sip_epochs, dag_steps, ...)",
     )
@@ -55,6 +73,11 @@ class AdvisorSizes(StrictModel):
     sample_prompts: int = Field(
         32, ge=0, description="diagnostic: test prompts on which the SIP model samples num_generations answers"
     )
+
+    @field_validator("setup")
+    @classmethod
+    def _setup_keys(cls, v: dict[str, Any]) -> dict[str, Any]:
+        return _known_setup_keys(v, "advice")
 
 
 class PlannerSizes(StrictModel):
