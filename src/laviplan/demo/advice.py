@@ -78,53 +78,48 @@ def _freeze(setup: dict[str, Any]) -> list[str]:
     return [f"model.freeze={json.dumps(list(setup['freeze']))}"] if setup.get("freeze") else []
 
 
+def _sft_on_sip_config(model: Path, scenes: Path, qa: Path, out: Path, seed: int, overrides: list[str]) -> Path:
+    """``laviplan sft`` on the shipped ``tiny_sip.yaml`` with this stage's paths and seed, then
+    ``overrides``; returns the final model folder."""
+    from laviplan.config import load_config
+    from laviplan.train.sft import run_sft
+    from laviplan.train.sft_config import SFTRunConfig
+
+    cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
+        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
+        f"data.options.qa={qa}", "train.save_steps=100000", *overrides,
+    ])
+    return run_sft(cfg) / "final"
+
+
 def _train_curriculum(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
     """Stage 0: SIP's own rows, recipe and pool, cut to the QA rows of ``curriculum_questions``
     asked without the ego-status line (no decision rows), for ``curriculum_steps`` steps; nothing
     frozen, so the tower learns to see."""
-    from laviplan.config import load_config
-    from laviplan.train.sft import run_sft
-    from laviplan.train.sft_config import SFTRunConfig
-
-    cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
-        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
-        f"data.options.qa={qa}", "data.options.decision_rows=false", "data.options.qa_status=false",
+    return _sft_on_sip_config(model, scenes, qa, out, seed, [
+        "data.options.decision_rows=false", "data.options.qa_status=false",
         f"data.options.qa_questions={json.dumps(list(setup['curriculum_questions']))}",
-        "train.epochs=1", f"train.max_steps={setup['curriculum_steps']}", "train.save_steps=100000",
+        "train.epochs=1", f"train.max_steps={setup['curriculum_steps']}",
     ])
-    return run_sft(cfg) / "final"
 
 
 def _train_sip(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
-    from laviplan.config import load_config
-    from laviplan.train.sft import run_sft
-    from laviplan.train.sft_config import SFTRunConfig
-
-    cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
-        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
-        f"data.options.qa={qa}", f"train.epochs={setup['sip_epochs']}", "train.save_steps=100000",
+    return _sft_on_sip_config(model, scenes, qa, out, seed, [
+        f"train.epochs={setup['sip_epochs']}",
         *([f"train.max_steps={setup['sip_max_steps']}"] if setup.get("sip_max_steps") else []), *_freeze(setup),
     ])
-    return run_sft(cfg) / "final"
 
 
 def _train_same_steps(sip: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
     """The equal-budget control of DAG: the SIP model trained on, instead of GRPO, the *decision
     rows* of the DAG pool (the template rationale and the expert primitive of the DAG prompts) for
     the same optimiser steps, ``dag_prompts_per_step`` rows per step at DAG's lr (constant)."""
-    from laviplan.config import load_config
-    from laviplan.train.sft import run_sft
-    from laviplan.train.sft_config import SFTRunConfig
-
-    cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
-        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={sip}", f"data.annotations={scenes}",
-        f"data.options.qa={qa}", "data.options.scene_split=dag", "data.options.qa_rows=false",
+    return _sft_on_sip_config(sip, scenes, qa, out, seed, [
+        "data.options.scene_split=dag", "data.options.qa_rows=false",
         "train.epochs=1", f"train.max_steps={setup['dag_steps']}",
         f"train.per_device_batch_size={setup['dag_prompts_per_step']}", f"train.lr={setup['dag_lr']}",
-        "train.lr_scheduler=constant", "train.warmup_ratio=0.0", "train.save_steps=100000", "train.logging_steps=1",
-        *_freeze(setup),
+        "train.lr_scheduler=constant", "train.warmup_ratio=0.0", "train.logging_steps=1", *_freeze(setup),
     ])
-    return run_sft(cfg) / "final"
 
 
 def _budgets(root: Path, setup: dict[str, Any]) -> dict[str, Any]:
