@@ -39,12 +39,12 @@ advisor:
     curriculum_questions: [stop]
     freeze: [visual]      # SIP, DAG and its control keep the tower the curriculum taught (SIP collapses it)
     sip_epochs: 1
-    sip_max_steps: 600    # batch 16: 9,600 rows of the SIP pool's QA and decision rows. 120 (the old size) never read
+    sip_max_steps: 900    # batch 16: 14,400 rows of the SIP pool's QA and decision rows. 120 (the old size) never read
                           # the image; after the curriculum 300 read it (gap 0.056) but three primitives stayed under
-                          # 10 % recall; 600 passed all three gate criteria on seeds 0, 1, 2 (outside reproduce).
-                          # The 5-seed run (2026-12-21): reads its image in seeds 0-3 (gap 0.04-0.12), blind in 4;
-                          # passes the whole gate in seed 0 only (2, 3: <Straight, Acc> recall 0.05 / 0.08; 1:
-                          # accuracy bound 0.234 vs 0.237). Seeds 1 and 4 are those whose curriculum loss stays ~0.14
+                          # 10 % recall. At 600 (5-seed run, 2026-12-21) seeds 0-3 read (gap 0.04-0.12), seed 4 stayed
+                          # blind, and only seed 0 passed the whole gate (2, 3: <Straight, Acc> recall 0.05 / 0.08;
+                          # 1: accuracy bound 0.234 vs 0.237). 900 steps from those seeds' own curriculum models
+                          # passed all three criteria in seeds 1, 2, 3. Seed 4's curriculum loss stays ~0.14 (blind)
     dag_steps: 24
     dag_prompts_per_step: 2
     num_generations: 8

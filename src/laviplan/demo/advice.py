@@ -46,9 +46,10 @@ SETUP: dict[str, Any] = {
     # without the ego-status line, so the picture is the only source of the answer (0: off). The
     # tiny twin does not learn to read synth-bev from the full SIP: its image-use gap stays 0.0000
     # and training collapses the tower's features. At 64 image tokens (``model.image_min_pixels``
-    # 224 x 224) 1,200 steps of the stop question, then 600 SIP steps with ``freeze`` ["visual"],
-    # pass the dev gate on seeds 0, 1, 2 (gap 0.098 / 0.114 / 0.099; 300 SIP steps: 0.056 and three
-    # primitives under 10 % recall). It costs ~25 min of one core: off in the demo.
+    # 224 x 224) 1,200 steps of the stop question, then SIP with ``freeze`` ["visual"], read the
+    # picture in 4 of 5 seeds (300 SIP steps: gap 0.056 and three primitives under 10 % recall; 600:
+    # the whole dev gate passed in 1 of 5 seeds; 900, reproduce's recipe: in seeds 1, 2, 3 of the
+    # same curriculum models too). It costs ~25 min of one core: off in the demo.
     "curriculum_steps": 0,
     "curriculum_questions": ["stop"],
     # regexes of parameters frozen in SIP and in every stage after it (DAG and its control alike),
