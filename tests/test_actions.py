@@ -6,6 +6,7 @@ from laviplan.actions import (
     Action,
     ClassifyRules,
     Direction,
+    action_margin,
     Speed,
     classify_on_route,
     classify_trajectory,
@@ -117,3 +118,50 @@ def test_route_offset_by_hand_and_bad_routes():
         route_offset([[1, 1], [1, 1]], [0, 0])
     with pytest.raises(ValueError, match=r"\(M >= 2, 2\)"):
         route_offset([[1, 1]], [0, 0])
+
+
+def _random_trajectory(rng):
+    """A trajectory with a random end speed, heading and lateral drift (every primitive occurs)."""
+    v0, v_end = rng.uniform(0, 15), rng.choice([rng.uniform(0, 1.0), rng.uniform(0, 20)])
+    speed = np.linspace(v0, v_end, 9)[1:]
+    h = np.linspace(0, rng.uniform(-0.8, 0.8), 9)[1:]
+    x = np.cumsum(speed * 0.5 * np.cos(h))
+    y = np.cumsum(speed * 0.5 * np.sin(h)) + np.linspace(0, rng.uniform(-5, 5), 9)[1:]
+    return np.stack([x, y, h], 1), v0
+
+
+@pytest.mark.parametrize("on_route", [False, True])
+def test_action_margin_is_non_negative_exactly_where_the_classifier_agrees(on_route):
+    rng = np.random.default_rng(0)
+    route = _arc(60.0, np.linspace(-30, 120, 151))[:, :2] if on_route else None
+    seen, checked = set(), 0
+    for _ in range(300):
+        traj, v0 = _random_trajectory(rng)
+        label = classify_on_route(traj, route, v0=v0) if on_route else classify_trajectory(traj, v0=v0)
+        seen.add(label)
+        for a in ALL_ACTIONS:
+            m = action_margin(traj, a, route=route, v0=v0)
+            if abs(m) > 1e-9:  # ties on a threshold are the classifier's >= / < choice
+                assert (m > 0) == (a == label), (format_action(a), format_action(label), m)
+                checked += 1
+    assert len(seen) >= 12 and checked > 5000
+
+
+def test_action_margin_by_hand():
+    """10 m/s on a straight route, ending 3 m to the left at heading 0: a lane change by
+    3 / 2 - 1 = 0.5 lane-change thresholds; the speed change is 0 (Keep by 1 - 0 = 1); so
+    <LeftChange, Keep> has margin min(0.5, 1) = 0.5 and <Straight, Keep> -0.5. At 4 m/s end speed
+    (start 10), on the centre line at heading 0 (straight by 1: offset and heading each one
+    threshold inside), the speed change is -6 m/s: Dec by 6 / 1.5 - 1 = 3, so <Straight, Dec>
+    has min(1, 3) = 1; Keep by 1 - 4 = -3; Acc by -4 - 1 = -5."""
+    route = [[-30.0, 0.0], [120.0, 0.0]]
+    change = poses(10 * T, np.where(T == T[-1], 3.0, 0.0), 0.0)  # only the end point matters for direction
+    change[-1, 0] = change[-2, 0] + np.sqrt(25.0 - 9.0)  # the last segment still 5 m long: 10 m/s
+    assert action_margin(change, parse_action("<LeftChange, Keep>"), route=route, v0=10.0) == pytest.approx(0.5)
+    assert action_margin(change, parse_action("<Straight, Keep>"), route=route, v0=10.0) == pytest.approx(-0.5)
+    slow = poses(np.cumsum(np.linspace(9.25, 4.0, 8) * 0.5), 0.0, 0.0)  # end segment 2 m: 4 m/s
+    assert action_margin(slow, parse_action("<Straight, Dec>"), route=route, v0=10.0) == pytest.approx(1.0)
+    assert action_margin(slow, parse_action("<Straight, Acc>"), route=route, v0=10.0) == pytest.approx(-5.0)
+    assert action_margin(slow, parse_action("<Straight, Keep>"), route=route, v0=10.0) == pytest.approx(-3.0)
+    # Stopped (end speed 0 of 0.5 m/s, displacement 0 of 1 m): Stop by 1 and straight by 1.
+    assert action_margin(poses(0.0, 0.0, 0.0), parse_action("<Straight, Stop>"), v0=3.0) == pytest.approx(1.0)

@@ -101,3 +101,25 @@ def test_scene_alignment_reads_the_route_as_the_labels_do():
     assert scene_alignment_reward(scene, drive[None], "<Straight, Keep>").tolist() == [1.0]
     assert alignment_reward(drive[None], "<Straight, Keep>", v0=10.0).tolist() == [0.0]  # pose-only
     assert alignment_reward(drive[None], "<LeftChange, Keep>", v0=10.0).tolist() == [1.0]
+
+
+def test_soft_alignment_is_the_logistic_of_the_margin_and_tends_to_the_match():
+    """The 3 m lane change of test_action_margin_by_hand (margin 0.5 for <LeftChange, Keep>,
+    -0.5 for <Straight, Keep>): softness 0.25 gives sigmoid(+-2) = 0.8808 / 0.1192; softness 1e-3
+    gives the 0/1 match; a NaN trajectory scores 0 either way."""
+    route = np.array([[-30.0, 0.0], [120.0, 0.0]])
+    t = np.arange(1, 9) * 0.5
+    change = np.stack([10 * t, np.where(t == t[-1], 3.0, 0.0), 0 * t], 1)
+    change[-1, 0] = change[-2, 0] + 4.0
+    nan = change.copy()
+    nan[2, 1] = np.nan
+    batch = np.stack([change, nan])
+    soft = alignment_reward(batch, "<LeftChange, Keep>", v0=10.0, route=route, softness=0.25)
+    assert soft.tolist() == pytest.approx([1 / (1 + np.exp(-2.0)), 0.0])
+    assert alignment_reward(batch, "<Straight, Keep>", v0=10.0, route=route, softness=0.25)[0] == pytest.approx(
+        1 / (1 + np.exp(2.0)))
+    for advice in ("<LeftChange, Keep>", "<Straight, Keep>", "<LeftChange, Acc>"):
+        hard = alignment_reward(batch, advice, v0=10.0, route=route)
+        assert alignment_reward(batch, advice, v0=10.0, route=route, softness=1e-3) == pytest.approx(hard, abs=1e-6)
+    with pytest.raises(ValueError, match="softness"):
+        alignment_reward(batch, "<Straight, Keep>", softness=-1.0)

@@ -207,6 +207,12 @@ def test_a_diverged_trajectory_scores_the_floor_and_never_raises():
     floor = 1.0 * 0.0 + 5.0 * -1.0 + 0.2 * -10.0 + 1.0 * 0.0
     assert total[1] == total[2] == pytest.approx(floor) and total[0] > floor
     assert comps["pdms"][0] == pytest.approx(1.0) and comps["align"][0] == 1.0
+    # A soft alignment logs the 0/1 match beside it, outside the total.
+    soft = SceneRewarder(scenes, [scene_advice(s) for s in scenes], RewardWeights(align_softness=0.25))
+    total_soft, comps_soft = soft([0], np.stack([good, nan, inf])[None])
+    assert comps_soft["align_match"][0].tolist() == [1.0, 0.0, 0.0]
+    assert 0.5 < comps_soft["align"][0, 0] < 1.0 and comps_soft["align"][0, 1] == 0.0
+    assert "align_match" not in comps and "align_match" not in soft.component_weights()
 
 
 def test_early_stopping_keeps_the_best_val_step_and_a_resumed_stopped_run_stays_stopped(tmp_path):

@@ -50,6 +50,7 @@ __all__ = [
     "classify_trajectory",
     "classify_on_route",
     "route_offset",
+    "action_margin",
 ]
 
 
@@ -242,6 +243,57 @@ def classify_on_route(
     else:
         direction = Direction.STRAIGHT
     return Action(direction, _speed(xy, dt, v0, r))
+
+
+def action_margin(
+    poses, action: Action, route=None, dt: float = 0.5, v0: float | None = None, rules: ClassifyRules | None = None
+) -> float:
+    """How far inside (> 0) or outside (< 0) the region of ``action`` a trajectory lies: the signed
+    margin of the classifier's own thresholds, each in units of its threshold.
+
+    ``action_margin(...) >= 0`` exactly when :func:`classify_on_route` (with ``route``) or
+    :func:`classify_trajectory` (without) labels the trajectory ``action``, up to ties on a
+    threshold. Each rule the label needs contributes its margin (end displacement over
+    ``min_displacement``, lateral offset over ``lane_change_lateral``, final heading over
+    ``turn_heading_deg``, end speed over ``stop_speed``, speed change over ``speed_delta``); a
+    label that needs all of several rules takes their minimum, one that any of several rules gives
+    takes their maximum, and the primitive the minimum of its direction and its speed margins.
+    A continuous reading of the binary alignment: the margin says how far a trajectory is from the
+    advised primitive, which the 0/1 match does not.
+
+    >>> import numpy as np
+    >>> t = np.arange(1, 9) * 0.5
+    >>> straight = np.stack([10 * t, 0 * t, 0 * t], 1)             # 10 m/s, on the lane's centre
+    >>> action_margin(straight, parse_action("<Straight, Keep>"), v0=10.0)   # speed change 0 of 1.5 m/s
+    1.0
+    >>> action_margin(straight, parse_action("<LeftChange, Keep>"), v0=10.0)  # 2 m short of a lane change
+    -1.0
+    """
+    r = rules or ClassifyRules()
+    p, heading = _checked_poses(poses)
+    xy = p[:, :2]
+    moving = (float(np.hypot(*xy[-1])) - r.min_displacement) / r.min_displacement
+    lateral = route_offset(route, xy[-1]) if route is not None else float(xy[-1, 1])
+    lat = lateral / r.lane_change_lateral - 1.0  # > 0: at least a lane change to the left
+    lat_r = -lateral / r.lane_change_lateral - 1.0
+    head = float(np.degrees(heading)) / r.turn_heading_deg - 1.0
+    head_r = -float(np.degrees(heading)) / r.turn_heading_deg - 1.0
+    in_lane, no_turn = -max(lat, lat_r), -max(head, head_r)
+    if route is not None:  # a lane change first, then a turn (classify_on_route's order)
+        regions = {Direction.LEFT_CHANGE: min(moving, lat), Direction.RIGHT_CHANGE: min(moving, lat_r),
+                   Direction.LEFT: min(moving, in_lane, head), Direction.RIGHT: min(moving, in_lane, head_r)}
+    else:  # a turn first, then a lane change (classify_trajectory's order)
+        regions = {Direction.LEFT: min(moving, head), Direction.RIGHT: min(moving, head_r),
+                   Direction.LEFT_CHANGE: min(moving, no_turn, lat), Direction.RIGHT_CHANGE: min(moving, no_turn, lat_r)}
+    regions[Direction.STRAIGHT] = max(-moving, min(in_lane, no_turn))
+    pts = np.vstack([np.zeros((1, 2)), xy])
+    v = np.hypot(*np.diff(pts, axis=0).T) / dt
+    v_end = float(v[-1])
+    delta = (v_end - (float(v0) if v0 is not None else float(v[0]))) / r.speed_delta
+    going = (v_end - r.stop_speed) / r.stop_speed
+    speeds = {Speed.STOP: -going, Speed.ACCELERATE: min(going, delta - 1.0),
+              Speed.DECELERATE: min(going, -delta - 1.0), Speed.KEEP: min(going, 1.0 - abs(delta))}
+    return float(min(regions[action.direction], speeds[action.speed]))
 
 
 def route_offset(route, point) -> float:

@@ -6,7 +6,8 @@ of K candidate trajectories ``(K, 8, 3)`` (x, y, heading at 0.5 s, ego frame) of
 do not take trl's ``completions`` signature and live in their own table
 (:data:`TRAJECTORY_REWARDS`, ``name -> f(scene, trajectories, advice, **params) -> (K,)``).
 
-- :func:`alignment_reward` (r_align): 1 if the primitive of x0 equals the advice, else 0; read
+- :func:`alignment_reward` (r_align): 1 if the primitive of x0 equals the advice, else 0 (or, with
+  ``softness`` > 0, a logistic of how far x0 lies inside the advice's region); read
   against the scene's route (:func:`laviplan.actions.classify_on_route`) when the scene is at hand
   (:func:`scene_alignment_reward`), as the labels are, and from the poses alone when it is not.
 - :func:`safety_reward` (r_safe): minus the share of time steps at which the ego box overlaps an
@@ -35,7 +36,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from laviplan.actions import Action, ClassifyRules, classify_on_route, classify_trajectory, parse_action
+from laviplan.actions import Action, ClassifyRules, action_margin, classify_on_route, classify_trajectory, parse_action
 
 __all__ = [
     "alignment_reward",
@@ -76,7 +77,7 @@ def _as_action(advice) -> Action:
 
 def alignment_reward(
     trajectories, advice, v0: float | None = None, dt: float = 0.5, rules: ClassifyRules | None = None,
-    route=None,
+    route=None, softness: float = 0.0,
 ) -> np.ndarray:
     """r_align: 1.0 where the trajectory's primitive equals ``advice``, else 0.0.
 
@@ -85,11 +86,30 @@ def alignment_reward(
     ``classify_trajectory(trajectory, dt, v0)`` when it is not. ``advice``: an
     :class:`~laviplan.actions.Action` or its text (``"<Left, Acc>"``). A trajectory with NaN/inf
     scores 0. Returns shape (K,).
+
+    ``softness`` > 0 scores ``sigmoid(margin / softness)`` instead, with ``margin`` the signed
+    distance of the trajectory from the advised primitive's region in units of each threshold
+    (:func:`laviplan.actions.action_margin`): a trajectory just short of a lane change scores
+    just under 0.5, one far inside the region near 1. As ``softness`` goes to 0 it becomes the
+    0/1 match.
+
+    >>> import numpy as np
+    >>> t = np.arange(1, 9) * 0.5
+    >>> straight = np.stack([10 * t, 0 * t, 0 * t], 1)[None]
+    >>> alignment_reward(straight, "<Straight, Keep>", v0=10.0, softness=0.5).round(4).tolist()  # margin 1
+    [0.8808]
     """
+    if softness < 0:
+        raise ValueError(f"softness must be >= 0, got {softness}")
     target = _as_action(advice)
     out = np.zeros(len(_as_batch(trajectories)))
     for k, traj in enumerate(_as_batch(trajectories)):
-        if np.isfinite(traj).all():
+        if not np.isfinite(traj).all():
+            continue
+        if softness > 0:
+            m = action_margin(traj, target, route=route, dt=dt, v0=v0, rules=rules)
+            out[k] = 0.5 * (1.0 + np.tanh(0.5 * m / softness))  # the logistic, without overflow
+        else:
             action = (classify_trajectory(traj, dt=dt, v0=v0, rules=rules) if route is None
                       else classify_on_route(traj, route, dt=dt, v0=v0, rules=rules))
             out[k] = float(action == target)
@@ -172,7 +192,8 @@ def scene_alignment_reward(scene, trajectories, advice, **params) -> np.ndarray:
     its route (the map-aware reading of the scenes' labels)."""
     vx, vy = scene_speed(scene)
     return alignment_reward(trajectories, advice, v0=float(np.hypot(vx, vy)), dt=params.get("dt", 0.5),
-                            route=np.asarray(_field(scene, "route"), dtype=np.float64))
+                            route=np.asarray(_field(scene, "route"), dtype=np.float64),
+                            softness=params.get("softness", 0.0))
 
 
 def scene_smoothness_reward(scene, trajectories, advice=None, jerk_scale: float = NAVSIM_MAX_JERK, **params) -> np.ndarray:

@@ -435,7 +435,8 @@ class SceneRewarder:
 
     Called with the scene indices (B,) and their trajectories (B, K, H, 3); returns the totals
     (B, K) and each component (B, K). The PDMS term scores every scene of the call in one batched
-    simulation (:func:`laviplan.rewards.diffusion.scenes_pdms_reward`).
+    simulation (:func:`laviplan.rewards.diffusion.scenes_pdms_reward`). With a soft alignment
+    (``align_softness`` > 0) the components also hold ``align_match``, the 0/1 match, unweighted.
     """
 
     scenes: Sequence[Any]
@@ -464,7 +465,7 @@ class SceneRewarder:
         comps: dict[str, np.ndarray] = {}
         total = np.zeros(traj.shape[:2])
         for name, weight, params in (
-            ("align", w.align, {}),
+            ("align", w.align, {"softness": w.align_softness}),
             ("safe", w.safe, {}),
             ("smooth", w.smooth, {"jerk_scale": w.jerk_scale}),
             ("pdms", w.pdms, {}),
@@ -479,6 +480,10 @@ class SceneRewarder:
                                   for b, (sc, i) in enumerate(zip(scenes, idx))])
             comps[name] = np.where(bad | ~np.isfinite(value), self.FLOORS[name], np.asarray(value, float))
             total = total + weight * comps[name]
+        if w.align_softness > 0:  # the 0/1 match too, logged beside its soft reading (not in the total)
+            fn = get_trajectory_reward("align")
+            match = np.stack([fn(sc, safe_traj[b], self.advice[int(i)]) for b, (sc, i) in enumerate(zip(scenes, idx))])
+            comps["align_match"] = np.where(bad, 0.0, match)
         comps["nonfinite"] = bad.astype(float)
         return total, comps
 

@@ -81,6 +81,9 @@ class RewardWeights(StrictModel):
     """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` (laviplan.rewards.diffusion)."""
 
     align: float = Field(1.0, description="w1: the primitive of x0 (read against the scene's route) == advice (0/1)")
+    align_softness: float = Field(
+        0.0, ge=0.0, description="0: r_align is the 0/1 match; > 0: sigmoid(margin / align_softness), the margin "
+        "being how far x0 lies inside the advice's region in units of each threshold (continuous)")
     safe: float = Field(5.0, description="w2: minus the share of steps with ego-agent overlap (5 beat 1 on the val split)")
     smooth: float = Field(0.2, description="w3: minus mean |jerk| / jerk_scale")
     pdms: float = Field(0.0, description="w4: the PDM score itself (optional; slower)")
