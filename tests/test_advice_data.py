@@ -216,3 +216,10 @@ def test_demo_advice_stage_end_to_end_and_rerunnable(tmp_path):
     for arm in ("sip", "dag_bar"):
         after = tower(tmp_path / "advice" / arm / "final")
         assert all((after[k] == taught[k]).all() for k in taught), arm
+    # ... to its criterion: the quick stop loss (1e3) is met at the first check (step 2 of at most 6),
+    # on held-out SIP-pool scenes the curriculum never trained on
+    cur = summary["curriculum"]
+    assert cur["stopped_at"] == cur["steps"] == 2 and cur["cap"] == 6 and 0 < cur["heldout_rows"] <= 4
+    assert [h["step"] for h in cur["heldout"]] == [2] and 0 < cur["heldout"][0]["heldout/loss"] < 1e3
+    trained = set(json.loads((tmp_path / "advice" / "curriculum" / "train_ids.json").read_text())["ids"])
+    assert trained and not trained & set(cur["heldout_scenes"])

@@ -276,3 +276,31 @@ def test_lr_multipliers_scale_their_parameters_steps(tiny_model, tmp_path):
     moved = {k: float((after[k] - before[k]).abs().max()) for k in before if before[k].is_floating_point()}
     assert max(v for k, v in moved.items() if "visual" in k) < 1e-7
     assert max(v for k, v in moved.items() if "visual" not in k) > 1e-3
+
+
+def test_heldout_loss_falls_while_sft_learns_and_a_threshold_stops_the_run(tiny_model, tmp_path):
+    """Rows of other images than the training rows (same task): their loss at step 10 is below that
+    at step 2; with a threshold between the two, the same run stops at the first check under it."""
+    from sft_helpers import make_samples
+
+    from laviplan.data.prompts import PromptConfig, sample_to_row
+    from laviplan.models.vlm import load_processor
+    from laviplan.train.heldout import HeldOutLoss
+    from laviplan.train.sft import run_sft
+
+    held = [sample_to_row(s, PromptConfig(), True) for s in make_samples(tmp_path / "held", n=4, seed=7)]
+    processor = load_processor(str(tiny_model))
+    watch = HeldOutLoss(held, processor, every=2)
+    run = run_sft(sft_cfg(tiny_model, tmp_path, "train.max_steps=10"), extra_callbacks=[watch])
+    losses = [h["heldout/loss"] for h in watch.history]
+    assert [h["step"] for h in watch.history] == [2, 4, 6, 8, 10] and watch.stopped_at is None
+    assert losses[-1] < 0.8 * losses[0], losses
+    assert [json.loads(x) for x in (run / "heldout.jsonl").read_text().splitlines()] == watch.history
+    stop = (losses[0] + losses[-1]) / 2
+    first = next(h["step"] for h in watch.history if h["heldout/loss"] < stop)
+    again = HeldOutLoss(held, processor, every=2, stop_below=stop)
+    run2 = run_sft(sft_cfg(tiny_model, tmp_path / "b", "train.max_steps=10"), extra_callbacks=[again])
+    assert again.stopped_at == first < 10
+    assert json.loads((run2 / "metrics.json").read_text())["train/steps"] == first and (run2 / "final").is_dir()
+    with pytest.raises(ValueError, match="every"):
+        HeldOutLoss(held, processor, every=0)

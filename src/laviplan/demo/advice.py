@@ -52,6 +52,15 @@ SETUP: dict[str, Any] = {
     # same curriculum models too). It costs ~25 min of one core: off in the demo.
     "curriculum_steps": 0,
     "curriculum_questions": ["stop"],
+    # Train the curriculum to a criterion instead (None: the fixed count): stop at the first check
+    # at which a held-out slice of the SIP pool scores its stop answers under this mean NLL;
+    # curriculum_steps is then the cap. On the 5-seed run's curriculum models (1,200 steps), 200
+    # stop rows the curriculum never saw scored 0.075 for a seed that reads (0.37 with rolled
+    # images), 0.134 for one that barely reads (0.23 rolled) and 0.159 for a blind one (0.163).
+    "curriculum_stop_loss": None,
+    "curriculum_check_every": 100,
+    "curriculum_holdout": 0.1,  # the share of SIP-pool scenes the criterion's curriculum holds out
+    "curriculum_holdout_rows": 200,  # at most this many of their rows are scored at each check
     # regexes of parameters frozen in SIP and in every stage after it (DAG and its control alike),
     # e.g. ["visual"]: keeps the tower the curriculum taught
     "freeze": [],
@@ -60,7 +69,8 @@ SETUP: dict[str, Any] = {
 
 #: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
 QUICK: dict[str, Any] = {"sip_epochs": 1, "dag_steps": 2, "num_generations": 4, "dag_steps_per_generation": 1,
-                         "curriculum_steps": 2, "freeze": ["visual"]}
+                         "freeze": ["visual"], "curriculum_steps": 6, "curriculum_stop_loss": 1e3,
+                         "curriculum_check_every": 2, "curriculum_holdout": 0.3, "curriculum_holdout_rows": 4}
 
 
 def _setup() -> dict[str, Any]:
@@ -79,29 +89,65 @@ def _freeze(setup: dict[str, Any]) -> list[str]:
     return [f"model.freeze={json.dumps(list(setup['freeze']))}"] if setup.get("freeze") else []
 
 
-def _sft_on_sip_config(model: Path, scenes: Path, qa: Path, out: Path, seed: int, overrides: list[str]) -> Path:
-    """``laviplan sft`` on the shipped ``tiny_sip.yaml`` with this stage's paths and seed, then
-    ``overrides``; returns the final model folder."""
+def _sip_config(model: Path, scenes: Path, qa: Path, out: Path, seed: int, overrides: list[str]):
+    """The shipped ``tiny_sip.yaml`` with this stage's paths and seed, then ``overrides``."""
     from laviplan.config import load_config
-    from laviplan.train.sft import run_sft
     from laviplan.train.sft_config import SFTRunConfig
 
-    cfg = load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
+    return load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
         f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
         f"data.options.qa={qa}", "train.save_steps=100000", *overrides,
     ])
-    return run_sft(cfg) / "final"
 
 
-def _train_curriculum(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
+def _sft_on_sip_config(model: Path, scenes: Path, qa: Path, out: Path, seed: int, overrides: list[str]) -> Path:
+    """``laviplan sft`` on :func:`_sip_config`; returns the final model folder."""
+    from laviplan.train.sft import run_sft
+
+    return run_sft(_sip_config(model, scenes, qa, out, seed, overrides)) / "final"
+
+
+def _train_curriculum(model: Path, scenes: Path, qa: Path, out: Path, seed: int,
+                      setup: dict[str, Any]) -> tuple[Path, dict[str, Any]]:
     """Stage 0: SIP's own rows, recipe and pool, cut to the QA rows of ``curriculum_questions``
     asked without the ego-status line (no decision rows), for ``curriculum_steps`` steps; nothing
-    frozen, so the tower learns to see."""
-    return _sft_on_sip_config(model, scenes, qa, out, seed, [
+    frozen, so the tower learns to see. Returns the final model and what the stage did.
+
+    With ``curriculum_stop_loss`` the stage trains on the SIP pool less a ``curriculum_holdout``
+    share of its scenes, and stops at the first check (every ``curriculum_check_every`` steps) at
+    which those scenes' rows score a mean NLL under ``curriculum_stop_loss``;
+    ``curriculum_steps`` is then the cap. The held-out scenes are SIP-pool scenes, never the
+    gate's (val) or the test scenes; SIP itself trains on the whole pool afterwards."""
+    from laviplan.data.advice import AdviceDataOptions
+    from laviplan.train.heldout import HeldOutLoss
+    from laviplan.train.rows import build_rows
+    from laviplan.train.sft import run_sft
+
+    overrides = [
         "data.options.decision_rows=false", "data.options.qa_status=false",
         f"data.options.qa_questions={json.dumps(list(setup['curriculum_questions']))}",
         "train.epochs=1", f"train.max_steps={setup['curriculum_steps']}",
-    ])
+    ]
+    stop = setup.get("curriculum_stop_loss")
+    if stop is None:
+        final = _sft_on_sip_config(model, scenes, qa, out, seed, overrides)
+        return final, {"steps": setup["curriculum_steps"], "stop_loss": None}
+    from laviplan.models.vlm import load_processor
+
+    full = _sip_config(model, scenes, qa, out, seed, overrides)
+    fraction = AdviceDataOptions.model_validate(full.data.options or {}).sip_fraction * (1.0 - float(setup["curriculum_holdout"]))
+    cfg = _sip_config(model, scenes, qa, out, seed, [*overrides, f"data.options.sip_fraction={fraction}"])
+    trained = {r["source_id"] for r in build_rows(cfg.data, seed, with_completion=True)}
+    held = [r for r in build_rows(full.data, seed, with_completion=True) if r["source_id"] not in trained]
+    if not held:
+        raise ValueError(f"curriculum_holdout={setup['curriculum_holdout']} holds out no SIP-pool scene")
+    check = HeldOutLoss(held[: setup["curriculum_holdout_rows"]], load_processor(str(model)),
+                        every=setup["curriculum_check_every"], stop_below=float(stop))
+    run_dir = run_sft(cfg, extra_callbacks=[check])
+    steps = int(json.loads((run_dir / "metrics.json").read_text())["train/steps"])
+    return run_dir / "final", {"steps": steps, "cap": setup["curriculum_steps"], "stop_loss": stop,
+                               "stopped_at": check.stopped_at, "heldout_rows": len(check.rows),
+                               "heldout_scenes": sorted({r["source_id"] for r in check.rows}), "heldout": check.history}
 
 
 def _train_sip(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
@@ -224,9 +270,9 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     tiny = root / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed, **setup.get("model", {})), tiny)
 
-    start = tiny
+    start, curriculum = tiny, None
     if setup.get("curriculum_steps"):
-        start = _train_curriculum(tiny, scenes, qa, root / "curriculum", seed, setup)
+        start, curriculum = _train_curriculum(tiny, scenes, qa, root / "curriculum", seed, setup)
     sip = _train_sip(start, scenes, qa, root / "sip", seed, setup)
     results = {"sip": _evaluate(sip, scenes, root, "sip", setup)}
     diagnostics = {}
@@ -263,7 +309,7 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
                f"{setup['dag_prompts_per_step']} rows per step" if "sip_same_steps" in results else "") + ".\n")
     (root / "table.md").write_text(text)
     print("\n" + text)
-    result = {**results, "diagnostics": diagnostics, "setup": setup, "scenes": str(scenes),
+    result = {**results, "diagnostics": diagnostics, "setup": setup, "scenes": str(scenes), "curriculum": curriculum,
               "advisor_model": str(root / "dag_bar" / "final"), "models": models, "arms": _budgets(root, setup)}
     (root / "result.json").write_text(json.dumps(result, indent=2))
     write_stamp(root, seed, sizes)
