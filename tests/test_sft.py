@@ -281,12 +281,11 @@ def test_lr_multipliers_scale_their_parameters_steps(tiny_model, tmp_path):
 def test_heldout_loss_falls_while_sft_learns_and_a_threshold_stops_the_run(tiny_model, tmp_path):
     """Rows of other images than the training rows (same task): their loss at step 10 is below that
     at step 2; with a threshold between the two, the same run stops at the first check under it."""
-    from sft_helpers import make_samples
-
     from laviplan.data.prompts import PromptConfig, sample_to_row
     from laviplan.models.vlm import load_processor
     from laviplan.train.heldout import HeldOutLoss
     from laviplan.train.sft import run_sft
+    from sft_helpers import make_samples
 
     held = [sample_to_row(s, PromptConfig(), True) for s in make_samples(tmp_path / "held", n=4, seed=7)]
     processor = load_processor(str(tiny_model))
