@@ -282,8 +282,8 @@ def test_heldout_loss_falls_while_sft_learns_and_a_threshold_stops_the_run(tiny_
     """Rows of other images than the training rows (same task): their loss at step 10 is below that
     at step 2; with a threshold between the two, the same run stops at the first check under it."""
     from laviplan.data.prompts import PromptConfig, sample_to_row
+    from laviplan.eval.heldout import HeldOutLoss
     from laviplan.models.vlm import load_processor
-    from laviplan.train.heldout import HeldOutLoss
     from laviplan.train.sft import run_sft
     from sft_helpers import make_samples
 

@@ -119,7 +119,7 @@ def _train_curriculum(model: Path, scenes: Path, qa: Path, out: Path, seed: int,
     ``curriculum_steps`` is then the cap. The held-out scenes are SIP-pool scenes, never the
     gate's (val) or the test scenes; SIP itself trains on the whole pool afterwards."""
     from laviplan.data.advice import AdviceDataOptions
-    from laviplan.train.heldout import HeldOutLoss
+    from laviplan.eval.heldout import HeldOutLoss
     from laviplan.train.rows import build_rows
     from laviplan.train.sft import run_sft
 
