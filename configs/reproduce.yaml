@@ -44,7 +44,8 @@ advisor:
                           # 10 % recall. At 600 (5-seed run, 2026-12-21) seeds 0-3 read (gap 0.04-0.12), seed 4 stayed
                           # blind, and only seed 0 passed the whole gate (2, 3: <Straight, Acc> recall 0.05 / 0.08;
                           # 1: accuracy bound 0.234 vs 0.237). 900 steps from those seeds' own curriculum models
-                          # passed all three criteria in seeds 1, 2, 3. Seed 4's curriculum loss stays ~0.14 (blind)
+                          # passed all three criteria in seeds 1, 2, 3. The 5-seed run at 900 (2026-12-21): seeds
+                          # 0-3 pass the gate; seed 4 stays blind (its curriculum loss stays ~0.14: it never read)
     dag_steps: 24
     dag_prompts_per_step: 2
     num_generations: 8
