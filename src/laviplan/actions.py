@@ -286,10 +286,8 @@ def action_margin(
         regions = {Direction.LEFT: min(moving, head), Direction.RIGHT: min(moving, head_r),
                    Direction.LEFT_CHANGE: min(moving, no_turn, lat), Direction.RIGHT_CHANGE: min(moving, no_turn, lat_r)}
     regions[Direction.STRAIGHT] = max(-moving, min(in_lane, no_turn))
-    pts = np.vstack([np.zeros((1, 2)), xy])
-    v = np.hypot(*np.diff(pts, axis=0).T) / dt
-    v_end = float(v[-1])
-    delta = (v_end - (float(v0) if v0 is not None else float(v[0]))) / r.speed_delta
+    v_start, v_end = _start_end_speeds(xy, dt, v0)
+    delta = (v_end - v_start) / r.speed_delta
     going = (v_end - r.stop_speed) / r.stop_speed
     speeds = {Speed.STOP: -going, Speed.ACCELERATE: min(going, delta - 1.0),
               Speed.DECELERATE: min(going, -delta - 1.0), Speed.KEEP: min(going, 1.0 - abs(delta))}
@@ -341,12 +339,16 @@ def _checked_poses(poses) -> tuple[np.ndarray, float]:
     return p, float(np.arctan2(np.sin(heading), np.cos(heading)))
 
 
-def _speed(xy: np.ndarray, dt: float, v0: float | None, r: ClassifyRules) -> Speed:
-    """Speed class from segment speeds with p_0 = origin (end speed vs ``v0`` or the first segment's)."""
+def _start_end_speeds(xy: np.ndarray, dt: float, v0: float | None) -> tuple[float, float]:
+    """Start and end speed from segment speeds with p_0 = origin (start: ``v0`` or the first segment's)."""
     pts = np.vstack([np.zeros((1, 2)), xy])
     v = np.hypot(*np.diff(pts, axis=0).T) / dt
-    v_start = float(v0) if v0 is not None else float(v[0])
-    v_end = float(v[-1])
+    return (float(v0) if v0 is not None else float(v[0])), float(v[-1])
+
+
+def _speed(xy: np.ndarray, dt: float, v0: float | None, r: ClassifyRules) -> Speed:
+    """Speed class: end speed vs start speed (:func:`_start_end_speeds`)."""
+    v_start, v_end = _start_end_speeds(xy, dt, v0)
     if v_end < r.stop_speed:
         return Speed.STOP
     if v_end - v_start >= r.speed_delta:
