@@ -35,7 +35,13 @@ advisor:
     model:                # 112-px scenes upscaled to 224 px: 64 image tokens, not 16. At 16 the twin never read
       image_min_pixels: 50176   # this picture (gap 0.0000 even on one text-free question after 1,200 steps)
       image_max_pixels: 50176
-    curriculum_steps: 1200  # text-free stop-question rows first (batch 16); 800 steps read the picture, 400 did not
+    curriculum_steps: 2400  # text-free stop-question rows first (batch 16), at most this many steps: the stage
+                          # stops at the first check (every 100 steps) at which 200 stop rows of held-out SIP-pool
+                          # scenes score a mean NLL under curriculum_stop_loss. A fixed 1,200 steps left seed 4
+                          # blind in two 5-seed runs (loss ~0.14); to the criterion its curriculum stopped at
+                          # step 800 (held-out 0.090)
+    curriculum_stop_loss: 0.10  # the 1,200-step models' held-out NLL: 0.075 for a seed that reads (0.37 with
+                          # rolled images), 0.134 for one that barely reads, 0.159 for a blind one
     curriculum_questions: [stop]
     freeze: [visual]      # SIP, DAG and its control keep the tower the curriculum taught (SIP collapses it)
     sip_epochs: 1

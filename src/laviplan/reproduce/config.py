@@ -64,7 +64,8 @@ class AdvisorSizes(StrictModel):
 
     setup: dict[str, Any] = Field(
         default_factory=lambda: {"model": {"image_min_pixels": 50176, "image_max_pixels": 50176},
-                                 "curriculum_steps": 1200, "curriculum_questions": ["stop"], "freeze": ["visual"],
+                                 "curriculum_steps": 2400, "curriculum_stop_loss": 0.10,
+                                 "curriculum_questions": ["stop"], "freeze": ["visual"],
                                  "sip_epochs": 1, "sip_max_steps": 900, "dag_steps": 24, "dag_prompts_per_step": 2,
                                  "num_generations": 8, "sip_same_steps": True},
         description="overrides of laviplan.demo.advice.SETUP (sip_epochs, dag_steps, ...)",
