@@ -208,6 +208,42 @@ def test_stored_log_probs_are_the_density_of_the_sampled_steps():
     assert float(DiffusionPlanner.step_kl(means, means, sig).detach().abs().max()) == 0.0
 
 
+def test_a_stochastic_last_step_samples_and_scores_with_sigma_min():
+    """``stochastic_last_step``: the last step (to the clean sample) draws noise with sigma_min, its
+    stored log-prob is that Gaussian's density, training recomputes it from the chain, and the KL
+    counts it; without the option the same step is the deterministic mean. At eta 0 nothing samples."""
+    from laviplan.models.diffusion_config import SamplerConfig
+
+    m = tiny_model(num_train_timesteps=1000)
+    n, T = 400, 6
+    cond = {k: v.repeat_interleave(n // 4, 0) for k, v in dummy_condition(4, m.config).items()}
+    on = SamplerConfig(num_steps=T, eta=1.0, sigma_min=0.05, stochastic_last_step=True)
+    off = SamplerConfig(num_steps=T, eta=1.0, sigma_min=0.05)
+    ts = m.schedule.ddim_timesteps(T, on.start, on.spacing)
+    assert m.step_sigmas(ts, 1.0, on)[-1] == 0.05 and m.step_sigmas(ts, 1.0, off)[-1] == 0.0
+    assert m.step_sigmas(ts, 1.0, on)[:-1] == m.step_sigmas(ts, 1.0, off)[:-1]
+    assert m.step_sigmas(ts, 0.0, on) == [0.0] * T
+    with torch.no_grad():
+        out = m.sample(cond, generator=torch.Generator().manual_seed(3), sampler=on)
+        ctx, cvec = m.encode(cond)
+        eps = m.denoise(out.chain[:, -2], torch.full((n,), ts[-1]), ctx, cvec)
+    mean, ddim_sigma, _ = ddim_step(out.chain[:, -2], eps, m.schedule.alpha_bar(ts[-1]), 1.0, 1.0, m.config.clip_sample)
+    assert ddim_sigma == 0.0
+    z = (out.chain[:, -1] - mean) / 0.05
+    assert float(z.std()) == pytest.approx(1.0, abs=0.03)
+    direct = torch.distributions.Normal(mean, 0.05).log_prob(out.chain[:, -1]).sum(dim=(-1, -2))
+    assert torch.allclose(out.log_probs[:, -1], direct, atol=1e-3)
+    with torch.no_grad():
+        lp, means, sig = m.chain_log_probs(cond, out.chain, ts, 1.0, on)
+    assert torch.allclose(lp, out.log_probs, atol=1e-3) and float(sig[-1]) == pytest.approx(0.05)
+    shifted = means.clone()
+    shifted[:, -1] += 0.05  # a last-step mean one sigma away in every element: KL 0.5 per element
+    kl = DiffusionPlanner.step_kl(shifted, means, sig)
+    assert float(kl[:, -1].mean()) == pytest.approx(0.5 * m.config.horizon * m.config.pose_dim, rel=1e-4)
+    with pytest.raises(ValueError, match="sigma_min > 0"):
+        SamplerConfig(eta=1.0, sigma_min=0.0, stochastic_last_step=True)
+
+
 def test_truncated_noise_has_the_truncated_density():
     from laviplan.models.diffusion_config import SamplerConfig
 

@@ -21,10 +21,11 @@ What it is
   actually sampled: one sigma per step, ``max(eta * sigma_DDIM, sigma_min)``, serves both (an
   earlier design, as in ReCogDrive, sampled with a 0.04 floor but scored with 0.1, so its
   log-probs and "exact" KL belonged to another distribution). The last step, to the clean sample,
-  has DDIM sigma 0 and stays deterministic (log-prob 0, probability 1): the trajectory a chain
-  ends in is the model's predicted x0 given the chain's last noisy state, the same function that
-  produces evaluation outputs at eta = 0, so rewards score what the policy outputs rather than x0
-  plus floor noise. Noise is not truncated by default; with ``noise_clip`` the log-prob is the
+  has DDIM sigma 0 and is deterministic by default (log-prob 0, probability 1): the trajectory a
+  chain ends in is the model's predicted x0 given the chain's last noisy state, the same function
+  that produces evaluation outputs at eta = 0. That map is then out of GRPO's reach (no log-prob,
+  no KL), though a discrete reward is decided there; ``SamplerConfig.stochastic_last_step`` makes
+  it a policy step with ``sigma_min``. Noise is not truncated by default; with ``noise_clip`` the log-prob is the
   truncated normal's (x0 is clipped to the normalised range as before: a deterministic part of
   the mean).
 - **Inputs**: scenes become tensors in :mod:`laviplan.models.diffusion_inputs`.
@@ -426,7 +427,8 @@ class DiffusionPlanner(nn.Module):
         """Sigma of each step, the same for sampling and for the log-prob.
 
         0 for a deterministic step: every step when ``eta = 0``, and the last step (to the clean
-        sample, where DDIM's own sigma is 0) always. Otherwise ``max(eta * sigma_DDIM, sigma_min)``.
+        sample, where DDIM's own sigma is 0) unless ``stochastic_last_step`` gives it ``sigma_min``.
+        Otherwise ``max(eta * sigma_DDIM, sigma_min)``.
         """
         s = sampler or self.config.sampler
         out = []
@@ -434,6 +436,9 @@ class DiffusionPlanner(nn.Module):
             t_prev = timesteps[i + 1] if i + 1 < len(timesteps) else -1
             ab, ab_prev = self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev)
             var = (1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)
+            if eta > 0 and t_prev < 0 and s.stochastic_last_step:
+                out.append(s.sigma_min)
+                continue
             stochastic = eta > 0 and t_prev >= 0 and var > 0
             out.append(max(eta * math.sqrt(var), s.sigma_min) if stochastic else 0.0)
         return out
@@ -534,7 +539,7 @@ class DiffusionPlanner(nn.Module):
             mean, _, _ = ddim_step(
                 x, eps, self.schedule.alpha_bar(t), self.schedule.alpha_bar(t_prev), eta, self.config.clip_sample
             )
-            if eta > 0:  # one noise draw per step (the deterministic last step discards its draw)
+            if eta > 0:  # one noise draw per step (a deterministic last step discards its draw)
                 z = step_noise[:, i] if step_noise is not None else torch.randn(shape, generator=generator)
             if sigmas[i] > 0:
                 z = z.to(device)

@@ -22,7 +22,8 @@ class SamplerConfig(StrictModel):
     ``sigma_i = max(eta * sigma_DDIM_i, sigma_min)``, used both to sample and in its log-prob, so the
     stored log-probs are those of the distribution actually sampled. The last step (to the clean
     sample, where DDIM's sigma is 0) is deterministic: the trajectory is the model's predicted x0
-    given the chain, as at evaluation.
+    given the chain, as at evaluation; with ``stochastic_last_step`` it is a policy step too, with
+    ``sigma_min``.
     """
 
     num_steps: int = Field(10, ge=1, le=1000, description="DDIM denoising steps T (paper best: 10)")
@@ -41,6 +42,15 @@ class SamplerConfig(StrictModel):
     sigma_min: float = Field(
         0.04, ge=0.0,
         description="floor on the sigma of every stochastic step (eta > 0), for sampling and log-prob alike",
+    )
+    stochastic_last_step: bool = Field(
+        False,
+        description="eta > 0: the last step (to the clean sample) samples too, with sigma_min, and is a policy "
+        "step like the others (log-prob, KL, policy gradient). Deterministic, it maps the chain's last noisy "
+        "state to the output by the model's own predicted x0: GRPO's likelihood ratio never reaches that map, and "
+        "the KL does not bound it, yet it decides what a discrete reward (the primitive) reads. Measured on a "
+        "converged synth-bev head, the policy gradient alone on the alignment reward lowered the training "
+        "sampler's alignment with it deterministic and raised it with it stochastic",
     )
     noise_clip: float | None = Field(
         None, gt=0.0,
@@ -62,6 +72,12 @@ class SamplerConfig(StrictModel):
             if "noise_clip" in data and data["noise_clip"] == 3.0:
                 data["noise_clip"] = None  # the old default truncation was not in the log-prob
         return data
+
+    @model_validator(mode="after")
+    def _last_step_has_a_sigma(self) -> "SamplerConfig":
+        if self.stochastic_last_step and self.sigma_min <= 0:
+            raise ValueError("stochastic_last_step samples the last step with sigma_min: set sigma_min > 0")
+        return self
 
 
 class DiTConfig(StrictModel):

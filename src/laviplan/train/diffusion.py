@@ -21,9 +21,11 @@ stochastic DDIM chains (eta > 0) from the policy; rewards on the final x0; advan
 denoising step on the Gaussian step log-probs, plus the exact per-step KL to the frozen reference
 ``|mu_theta - mu_ref|^2 / (2 sigma^2)`` and an optional behaviour-cloning epsilon-MSE on expert
 trajectories (RL of diffusion planners games progress otherwise), with pretraining's advice
-dropout (``train.bc_advice_dropout``). The chains' last denoising step is deterministic (see
-:mod:`laviplan.models.diffusion`), so the rewards score exactly the trajectory the policy outputs
-for that chain; a NaN / inf trajectory scores every component's floor and is counted
+dropout (``train.bc_advice_dropout``). The rewards score exactly the trajectory a chain ends
+in: its last denoising step is the model's deterministic predicted x0 (see
+:mod:`laviplan.models.diffusion`), which the policy gradient and the KL do not reach, or, with
+``sampler.stochastic_last_step``, a policy step like the others sampled with ``sigma_min``. A NaN
+/ inf trajectory scores every component's floor and is counted
 (``train/nonfinite``), never raises. ``train.policy_gradient: false`` is the equal-budget control
 (``reference_same_steps``): the same number of updates, lr schedule and BC batches from the same
 reference, without the policy-gradient and KL terms, so a GRPO gain can be told apart from the
@@ -702,8 +704,8 @@ def diffusion_grpo(
     n_bc = min(t.bc_batch_size, len(train) // world)
     scenes_mine, chains_mine, bc_mine = (_rank_rows(accelerator, n) for n in (B, B * G, n_bc))
     timesteps = core.schedule.ddim_timesteps(T, s.start, s.spacing)
-    # Weight gamma^(T-1-i) of denoising step i, over the stochastic steps only (the last step is
-    # deterministic: log-prob 0, no KL; see DiffusionPlanner.step_sigmas).
+    # Weight gamma^(T-1-i) of denoising step i, over the stochastic steps only (a deterministic last
+    # step has log-prob 0 and no KL; see DiffusionPlanner.step_sigmas).
     stochastic = torch.tensor([sg > 0 for sg in core.step_sigmas(timesteps, s.eta, s)], device=device)
     step_w = torch.tensor([t.step_discount ** (T - 1 - i) for i in range(T)], device=device) * stochastic
     step_w = step_w / step_w.sum()

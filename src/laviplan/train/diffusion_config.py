@@ -194,5 +194,5 @@ class DiffusionRFTConfig(_SceneRunConfig):
         if self.sampler.eta <= 0:
             raise ValueError("sampler.eta must be > 0 for RL (each denoising step must be a Gaussian policy step)")
         if self.sampler.num_steps < 2:
-            raise ValueError("sampler.num_steps must be >= 2 for RL (the last step is deterministic)")
+            raise ValueError("sampler.num_steps must be >= 2 for RL")
         return self
