@@ -39,7 +39,8 @@ advisor:
                           # stops at the first check (every 100 steps) at which 200 stop rows of held-out SIP-pool
                           # scenes score a mean NLL under curriculum_stop_loss. A fixed 1,200 steps left seed 4
                           # blind in two 5-seed runs (loss ~0.14); to the criterion its curriculum stopped at
-                          # step 800 (held-out 0.090)
+                          # step 800 (held-out 0.090). The 5-seed run to the criterion (2026-12-21): stops at
+                          # 1,300 / 1,200 / 1,500 / 1,100 / 800 steps and every seed passes the dev gate
     curriculum_stop_loss: 0.10  # the 1,200-step models' held-out NLL: 0.075 for a seed that reads (0.37 with
                           # rolled images), 0.134 for one that barely reads, 0.159 for a blind one
     curriculum_questions: [stop]

@@ -57,6 +57,8 @@ SETUP: dict[str, Any] = {
     # curriculum_steps is then the cap. On the 5-seed run's curriculum models (1,200 steps), 200
     # stop rows the curriculum never saw scored 0.075 for a seed that reads (0.37 with rolled
     # images), 0.134 for one that barely reads (0.23 rolled) and 0.159 for a blind one (0.163).
+    # Reproduce's recipe runs it so (0.10, cap 2,400): its five seeds stopped at steps 1,300 / 1,200
+    # / 1,500 / 1,100 / 800, and the blind seed of the fixed 1,200 steps read.
     "curriculum_stop_loss": None,
     "curriculum_check_every": 100,
     "curriculum_holdout": 0.1,  # the share of SIP-pool scenes the criterion's curriculum holds out
