@@ -49,8 +49,9 @@ class SamplerConfig(StrictModel):
         "step like the others (log-prob, KL, policy gradient). Deterministic, it maps the chain's last noisy "
         "state to the output by the model's own predicted x0: GRPO's likelihood ratio never reaches that map, and "
         "the KL does not bound it, yet it decides what a discrete reward (the primitive) reads. Measured on a "
-        "converged synth-bev head, the policy gradient alone on the alignment reward lowered the training "
-        "sampler's alignment with it deterministic and raised it with it stochastic",
+        "converged 3,000-scene synth-bev head, the policy gradient alone on the alignment reward lowered the "
+        "training sampler's alignment with it deterministic and raised it with it stochastic; on a 400-scene head "
+        "it made no difference (off by default)",
     )
     noise_clip: float | None = Field(
         None, gt=0.0,
