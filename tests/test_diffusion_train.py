@@ -8,7 +8,7 @@ import torch
 
 from laviplan.config import MetricsLogger
 from laviplan.models.diffusion import DiffusionPlanner
-from laviplan.models.diffusion_inputs import SceneTensors
+from laviplan.models.diffusion_inputs import EXPERT_ADVICE, SceneTensors
 from laviplan.train.diffusion import component_advantages, diffusion_grpo, epsilon_mse_pretrain, group_advantages
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
@@ -329,8 +329,10 @@ def converged_bev_reference(tmp_path_factory):
         {"name": "ref", "seed": 0, "output_dir": str(root / "ref"), "data": {"scenes": "unused"}, "model": model,
          "train": {"steps": 3000, "batch_size": 64, "lr": 2e-3, "warmup_steps": 30, "eval_every": 100,
                    "eval_repeats": 8, "patience": 4, "save_every": 3000}})
-    train = SceneTensors.from_scenes(train_s, 64)
-    res = epsilon_mse_pretrain(cfg, train, SceneTensors.from_scenes(val_s, 64), root / "ref")
+    # Training and validation rows carry their label, the expert's primitive, as advice (as the
+    # pretraining CLI's loader does); the default (no advice) would make the reward unobservable.
+    train = SceneTensors.from_scenes(train_s, 64, advice=EXPERT_ADVICE)
+    res = epsilon_mse_pretrain(cfg, train, SceneTensors.from_scenes(val_s, 64, advice=EXPERT_ADVICE), root / "ref")
     assert res["plateau"]
     return root / "ref" / "model", train_s, train
 
