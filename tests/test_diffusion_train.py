@@ -343,8 +343,9 @@ def test_policy_gradient_alone_raises_alignment(converged_bev_reference, tmp_pat
     """The default step (lr 1e-4, KL trust region, eta 1) with the policy gradient alone (no BC, no
     KL) on the alignment reward: after 40 steps the head's alignment on 32 fixed training scenes x 8
     fixed x_T, sampled as it is evaluated (eta 0), is up by at least 0.03. Measured on the demo's
-    scenes: +0.117, +0.031, +0.117 (0.586 -> 0.703, 0.617, 0.703); the training sampler's alignment
-    on the same chains went 0.684 -> 0.648, 0.637, 0.703 (its step noise stays in the outputs)."""
+    scenes (2026-12-21): +0.160, +0.148, +0.063 (0.457 -> 0.617, 0.605, 0.520); the training
+    sampler's alignment on the same chains went 0.535 -> 0.484, 0.570, 0.531 (its step noise stays
+    in the outputs)."""
     from laviplan.models.diffusion_inputs import scene_advice
     from laviplan.train.diffusion import SceneRewarder
     from laviplan.train.diffusion_config import RewardWeights
