@@ -157,6 +157,26 @@ def test_cli_config_errors_exit_2(tmp_path):
     assert res.exit_code == 2 and "scenes file not found" in res.output
 
 
+def test_dwa_recipes_make_the_last_step_a_policy_step_and_pdms_recipes_do_not(tmp_path):
+    """The measured sampler choice, one per recipe: every DwA-reward GRPO recipe (configs and the
+    demo / reproduce arms) samples its last denoising step; the PDMS recipes keep it deterministic."""
+    from pathlib import Path
+
+    import yaml
+
+    from laviplan.demo import planner
+    from laviplan.train.diffusion_config import DiffusionRFTConfig
+
+    recipes = sorted(Path("configs/advice").glob("*_drft.yaml"))
+    assert len(recipes) >= 10
+    for path in recipes:
+        cfg = DiffusionRFTConfig.model_validate(yaml.safe_load(path.read_text()))
+        assert cfg.sampler.stochastic_last_step is ("pdms" not in path.name), path
+    _, arms = planner._configs(tmp_path, tmp_path / "scenes.jsonl", 0, 10, 4)
+    assert arms["rft"].sampler.stochastic_last_step and not arms["rft_pdms"].sampler.stochastic_last_step
+    assert DiffusionRFTConfig.model_validate({"data": {"scenes": "x"}, "init_from": "x"}).sampler.stochastic_last_step
+
+
 def test_demo_planner_stage_and_honest_reuse(tmp_path, capsys):
     from laviplan.demo import planner
 

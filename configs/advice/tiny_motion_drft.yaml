@@ -14,6 +14,9 @@ sampler:
   eta: 1.0            # DDPM-size noise at every step (ReCogDrive: eta 1): the policy's steps, not x_T, decide a chain
   sigma_min: 0.04     # every stochastic step samples AND is scored with max(eta * sigma_DDIM, 0.04)
   start: 0.9          # first step t = 899, not 999 (alpha_bar 2e-9 there: its predicted x0 is the clamp)
+  stochastic_last_step: true  # the last step (to the clean sample) samples with sigma_min and is a policy step. Deterministic,
+                      # the policy gradient never reaches the map that makes the output: on the tiny twin (converged
+                      # 3,000-scene heads) the DwA reward at eta 0 rose in all 5 seeds with it, in 1 of 4 without
 reward:
   align: 1.0
   safe: 0.0

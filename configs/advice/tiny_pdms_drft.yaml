@@ -14,6 +14,9 @@ sampler:
   eta: 1.0            # DDPM-size noise at every step (ReCogDrive: eta 1): the policy's steps, not x_T, decide a chain
   sigma_min: 0.04     # every stochastic step samples AND is scored with max(eta * sigma_DDIM, 0.04)
   start: 0.9          # first step t = 899, not 999 (alpha_bar 2e-9 there: its predicted x0 is the clamp)
+  stochastic_last_step: false  # the PDM score is read from the deterministic output: on the tiny twin (converged
+                      # 3,000-scene head, seed 0) its fixed-scene PDMS rose at eta 0 so (+0.11e-3 per step [+0.06, +0.16])
+                      # and not with a stochastic last step (+0.05e-3 [-0.02, +0.12]), unlike the DwA reward
 reward:
   align: 0.0
   safe: 0.0

@@ -154,7 +154,12 @@ class RFTTrainConfig(StrictModel):
         "noise: the training sampler's and eta 0's rewards, and the denoiser's epsilon error at track_t "
         "(metrics.jsonl track/*, per scene in track.jsonl): the trend of what GRPO optimises",
     )
-    track_scenes: int = Field(32, ge=0, description="training scenes in that fixed set (0: no tracking)")
+    track_scenes: int = Field(
+        128, ge=0,
+        description="training scenes in that fixed set (0: no tracking). The slope's interval is over these scenes: "
+        "at 32 its half-width was ~0.12e-3 per step of a reward of ~1.1, wider than the whole rise of 100 GRPO "
+        "steps; 128 halves it for ~1.5 s more per tracked evaluation (tiny twin, 2 CPU cores)",
+    )
     track_chains: int = Field(8, ge=1, description="chains per tracked scene (fixed x_T and step noise)")
     track_t: list[float] = Field(
         default_factory=lambda: [0.1, 0.5, 0.9],
@@ -183,8 +188,9 @@ class DiffusionRFTConfig(_SceneRunConfig):
 
     init_from: str = Field(description="pretrained head: a save_pretrained folder, or a pretrain run folder")
     sampler: SamplerConfig = Field(
-        default_factory=lambda: SamplerConfig(num_steps=10, eta=1.0),
-        description="stochastic DDIM used for the chains (eta > 0); its num_steps is also the saved eval T",
+        default_factory=lambda: SamplerConfig(num_steps=10, eta=1.0, stochastic_last_step=True),
+        description="stochastic DDIM used for the chains (eta > 0; every step, the last included, a policy step); "
+        "its num_steps is also the saved eval T",
     )
     reward: RewardWeights = Field(default_factory=RewardWeights, description="reward weights")
     train: RFTTrainConfig = Field(default_factory=RFTTrainConfig, description="optimisation")
