@@ -22,9 +22,10 @@ denoising step on the Gaussian step log-probs, plus the exact per-step KL to the
 ``|mu_theta - mu_ref|^2 / (2 sigma^2)`` and an optional behaviour-cloning epsilon-MSE on expert
 trajectories (RL of diffusion planners games progress otherwise), with pretraining's advice
 dropout (``train.bc_advice_dropout``). The rewards score exactly the trajectory a chain ends
-in: its last denoising step is the model's deterministic predicted x0 (see
-:mod:`laviplan.models.diffusion`), which the policy gradient and the KL do not reach, or, with
-``sampler.stochastic_last_step``, a policy step like the others sampled with ``sigma_min``. A NaN
+in: with ``sampler.stochastic_last_step`` (the default of this config and of the DwA recipes) its
+last denoising step is a policy step like the others, sampled with ``sigma_min``; without it (the
+PDMS recipes) that step is the model's deterministic predicted x0 (see
+:mod:`laviplan.models.diffusion`), which the policy gradient and the KL do not reach. A NaN
 / inf trajectory scores every component's floor and is counted
 (``train/nonfinite``), never raises. ``train.policy_gradient: false`` is the equal-budget control
 (``reference_same_steps``): the same number of updates, lr schedule and BC batches from the same
