@@ -91,9 +91,8 @@ RFT_TRAIN: dict[str, Any] = {
 #: (the evaluation sampler) rises with it in all 5 seeds (+0.21 to +0.35, every interval above 0)
 #: and in 1 of 4 without it (seeds 0-3: -0.01, +0.26 [-0.01, +0.54], +0.05, +0.19 [+0.01, +0.36]);
 #: under the training sampler +0.02 to +0.18 (4 of 5 intervals above 0) against -0.11 to +0.01
-#: (none) without. Deterministic, the
-#: last step maps a chain to its output through the model's own x0 prediction, which the policy
-#: gradient never reaches. The PDMS recipe stays deterministic: there (seed 0) it rose at eta 0
+#: (none) without. Deterministic, the last step maps a chain to its output through the model's
+#: own x0 prediction, which the policy gradient never reaches. The PDMS recipe stays deterministic: there (seed 0) it rose at eta 0
 #: without it (+0.11 [+0.06, +0.16]) and not with it (+0.05 [-0.02, +0.12]).
 STOCHASTIC_LAST_STEP = ("rft",)
 #: The Driving-with-Advice reward (safe 5 was chosen on the val split) and the PDMS recipe.
