@@ -85,19 +85,23 @@ RFT_TRAIN: dict[str, Any] = {
     "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 1e-4, "kl_target": 2e-3, "kl_coef": 1.0,
     "bc_coef": 3.0, "log_every": 5, "eval_scenes": 40, "track_every": 10, "track_scenes": 128, "track_chains": 8,
 }
-#: The arms whose last denoising step is a policy step (``sampler.stochastic_last_step``). Measured
-#: from converged 3,000-scene references (100 GRPO steps, 128 tracked training scenes x 8 chains
-#: every 10 steps; slope x1e-3 per step [95 % CI]): the DwA recipe's fixed-scene reward at eta 0
-#: (the evaluation sampler) rises with it in all 5 seeds (+0.21 to +0.35, every interval above 0)
-#: and in 1 of 4 without it (seeds 0-3: -0.01, +0.26 [-0.01, +0.54], +0.05, +0.19 [+0.01, +0.36]);
-#: under the training sampler +0.02 to +0.18 (4 of 5 intervals above 0) against -0.11 to +0.01
-#: (none) without. Deterministic, the last step maps a chain to its output through the model's
-#: own x0 prediction, which the policy gradient never reaches. The PDMS recipe stays deterministic: there (seed 0) it rose at eta 0
-#: without it (+0.11 [+0.06, +0.16]) and not with it (+0.05 [-0.02, +0.12]).
-STOCHASTIC_LAST_STEP = ("rft",)
-#: The Driving-with-Advice reward (safe 5 was chosen on the val split) and the PDMS recipe.
-REWARDS = {"rft": {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 1.0},
-           "rft_pdms": {"align": 0.0, "safe": 0.0, "smooth": 0.0, "pdms": 1.0}}
+#: What each GRPO arm adds to ``RFT_TRAIN``: its reward (the Driving-with-Advice weights, safe 5
+#: chosen on the val split; the PDM score alone), its sampler and its train overrides.
+#: ``stochastic_last_step`` (the last denoising step a policy step), measured from converged
+#: 3,000-scene references (100 GRPO steps, 128 tracked training scenes x 8 chains every 10 steps;
+#: slope x1e-3 per step [95 % CI]): the DwA recipe's fixed-scene reward at eta 0 (the evaluation
+#: sampler) rises with it in all 5 seeds (+0.21 to +0.35, every interval above 0) and in 1 of 4
+#: without it (seeds 0-3: -0.01, +0.26 [-0.01, +0.54], +0.05, +0.19 [+0.01, +0.36]); under the
+#: training sampler +0.02 to +0.18 (4 of 5 intervals above 0) against -0.11 to +0.01 (none)
+#: without. Deterministic, the last step maps a chain to its output through the model's own x0
+#: prediction, which the policy gradient never reaches. The PDMS recipe stays deterministic: there
+#: (seed 0) it rose at eta 0 without it (+0.11 [+0.06, +0.16]) and not with it (+0.05 [-0.02, +0.12]).
+ARM_RECIPES: dict[str, dict[str, Any]] = {
+    "rft": {"reward": {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 1.0},
+            "sampler": {"stochastic_last_step": True}, "train": {}},
+    "rft_pdms": {"reward": {"align": 0.0, "safe": 0.0, "smooth": 0.0, "pdms": 1.0},
+                 "sampler": {"stochastic_last_step": False}, "train": {"step_discount": 0.6}},
+}
 
 
 def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps: int):
@@ -114,14 +118,14 @@ def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps
                   "save_every": 500},
     })
     arms = {}
-    for arm, reward in REWARDS.items():
+    for arm, recipe in ARM_RECIPES.items():
         arms[arm] = DiffusionRFTConfig.model_validate({
             "name": f"demo_{arm}", "seed": seed, "output_dir": str(work / arm), "data": data,
             "init_from": str(work / "pretrain" / "model"),
-            "sampler": SamplerConfig(num_steps=10, eta=1.0, stochastic_last_step=arm in STOCHASTIC_LAST_STEP).model_dump(),
-            "reward": reward,
+            "sampler": SamplerConfig(num_steps=10, eta=1.0, **recipe["sampler"]).model_dump(),
+            "reward": recipe["reward"],
             "train": {**RFT_TRAIN, "steps": rft_steps, "eval_every": max(rft_steps // 2, 1), "save_every": rft_steps,
-                      **({"step_discount": 0.6} if arm == "rft_pdms" else {})},
+                      **recipe["train"]},
         })
     # The equal-budget control: the same updates, lr and BC batches, no policy-gradient (or KL) term.
     same = arms["rft"].model_copy(deep=True, update={"output_dir": str(work / "reference_same_steps"),

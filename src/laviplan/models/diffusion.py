@@ -25,7 +25,8 @@ What it is
   chain ends in is the model's predicted x0 given the chain's last noisy state, the same function
   that produces evaluation outputs at eta = 0. That map is then out of GRPO's reach (no log-prob,
   no KL), though a discrete reward is decided there; ``SamplerConfig.stochastic_last_step`` makes
-  it a policy step with ``sigma_min`` (on in the GRPO config's default sampler and the DwA recipes). Noise is not truncated by default; with ``noise_clip`` the log-prob is the
+  it a policy step with ``sigma_min`` (on in the GRPO config's default sampler and the DwA
+  recipes). Noise is not truncated by default; with ``noise_clip`` the log-prob is the
   truncated normal's (x0 is clipped to the normalised range as before: a deterministic part of
   the mean).
 - **Inputs**: scenes become tensors in :mod:`laviplan.models.diffusion_inputs`.
