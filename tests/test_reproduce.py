@@ -232,6 +232,30 @@ def test_advisor_and_planner_claims_report_and_png(tmp_path):
     assert draw_system(report, "laviplan", tmp_path / "laviplan.png") is None
 
 
+def test_planner_trend_verdict_counts_the_seeds_whose_training_reward_rises():
+    def trend(lo, lo_eta0, eps):
+        return {"track/reward": {"slope": lo + 1e-4, "ci95": [lo, lo + 2e-4], "first": 1.0, "last": 1.01, "rises": lo > 0},
+                "track_eta0/reward": {"slope": lo_eta0 + 1e-4, "ci95": [lo_eta0, lo_eta0 + 2e-4], "first": 1.3,
+                                      "last": 1.32, "rises": lo_eta0 > 0},
+                "eps_ratio": {"t99": eps}, "eps_within_2x": eps <= 2.0}
+
+    diag = {"0": {"pretrain": {"best_step": 900, "stopped_step": 1300},
+                  "trends": {"rft": trend(1e-5, 2e-5, 1.01), "reference_same_steps": trend(-1e-4, 1e-5, 0.9)}},
+            "1": {"pretrain": {"best_step": 700, "stopped_step": 1100},
+                  "trends": {"rft": trend(-3e-5, 4e-5, 2.5), "reference_same_steps": trend(2e-5, 1e-5, 0.95)}}}
+    from laviplan.reproduce.report import planner_trends
+
+    v = planner_trends(diag)
+    assert v["rft"] == {"seeds": ["0", "1"], "rises": ["0"], "rises_eta0": ["0", "1"], "eps_within_2x": ["0"],
+                        "every_seed": False}
+    assert v["reference_same_steps"]["rises"] == ["1"] and not v["reference_same_steps"]["every_seed"]
+    report = {"seeds": [0, 1], "n_boot": 300, "claims": {}, "skipped": {}, "gate": {}, "diagnostics": {"planner": diag}}
+    text = format_markdown(report)
+    assert ("- rft: the fixed-scene reward rises (interval above 0) in 1 of 2 seeds under its training sampler (0), "
+            "2 of 2 at eta 0 (0, 1); epsilon error within 2x the reference's in 1 of 2") in text
+    assert "| 1 | 700 / 1100 | rft | 0.00007 [-0.00003, 0.00017] | 1.000 -> 1.010 |" in text
+
+
 def test_markdown_bounds_never_round_to_zero():
     from laviplan.reproduce.report import _num
 

@@ -30,7 +30,8 @@ from typing import Any
 
 from laviplan.metrics.inference import holm_adjust, procedure_claim
 
-__all__ = ["Claim", "CLAIMS", "CONTEXT", "GATED", "build_claims", "build_context", "format_markdown", "draw_system"]
+__all__ = ["Claim", "CLAIMS", "CONTEXT", "GATED", "build_claims", "build_context", "planner_trends", "format_markdown",
+           "draw_system"]
 
 #: Systems whose SFT model has a gate.
 GATED = ("laviplan", "advisor")
@@ -363,6 +364,34 @@ def _f(v: Any, digits: int = 3) -> str:
     return "-" if v is None else f"{v:.{digits}f}" if isinstance(v, float) else str(v)
 
 
+def planner_trends(diagnostics: dict[str, Any]) -> dict[str, Any]:
+    """Per planner arm, over the seeds: which seeds' fixed-scene training reward rises (its slope's
+    95 % interval above 0) under the training sampler and at eta 0, and in which the denoiser's
+    epsilon error stays within 2x the reference's; ``every_seed`` is true when all three hold in
+    every seed that has the arm.
+
+    >>> d = {"0": {"trends": {"rft": {"track/reward": {"rises": True}, "track_eta0/reward": {"rises": True},
+    ...                               "eps_within_2x": True}}},
+    ...      "1": {"trends": {"rft": {"track/reward": {"rises": False}, "track_eta0/reward": {"rises": True},
+    ...                               "eps_within_2x": True}}}}
+    >>> planner_trends(d)["rft"]
+    {'seeds': ['0', '1'], 'rises': ['0'], 'rises_eta0': ['0', '1'], 'eps_within_2x': ['0', '1'], 'every_seed': False}
+    """
+    out: dict[str, Any] = {}
+    for seed, d in diagnostics.items():
+        for arm, tr in (d.get("trends") or {}).items():
+            row = out.setdefault(arm, {"seeds": [], "rises": [], "rises_eta0": [], "eps_within_2x": []})
+            row["seeds"].append(seed)
+            for name, ok in (("rises", (tr.get("track/reward") or {}).get("rises")),
+                             ("rises_eta0", (tr.get("track_eta0/reward") or {}).get("rises")),
+                             ("eps_within_2x", tr.get("eps_within_2x"))):
+                if ok:
+                    row[name].append(seed)
+    for row in out.values():
+        row["every_seed"] = all(len(row[k]) == len(row["seeds"]) for k in ("rises", "rises_eta0", "eps_within_2x"))
+    return out
+
+
 def diagnosis_lines(report: dict[str, Any]) -> list[str]:
     """Per system and seed: the reward's spread within GRPO groups, the KL, distinct answers and
     whether the starting policy ever samples a better answer than its greedy one."""
@@ -412,6 +441,11 @@ def diagnosis_lines(report: dict[str, Any]) -> list[str]:
                 eps = max((tr.get("eps_ratio") or {}).values(), default=None)
                 lines.append(f"| {seed} | {pre.get('best_step', '-')} / {pre.get('stopped_step', '-')} | {arm} | "
                              f"{cells[0]} | {cells[1]} | {_f(eps)} |")
+        lines += [""] + [f"- {arm}: the fixed-scene reward rises (interval above 0) in {len(t['rises'])} of "
+                         f"{len(t['seeds'])} seeds under its training sampler ({', '.join(t['rises']) or 'none'}), "
+                         f"{len(t['rises_eta0'])} of {len(t['seeds'])} at eta 0 ({', '.join(t['rises_eta0']) or 'none'}); "
+                         f"epsilon error within 2x the reference's in {len(t['eps_within_2x'])} of {len(t['seeds'])}"
+                         for arm, t in planner_trends(diag["planner"]).items()]
     return lines
 
 

@@ -252,7 +252,7 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
             timing: dict[str, Any] | None = None) -> dict[str, Any]:
     """Claims, context, gate and diagnostics of the finished jobs. ``timing``: the seconds of the
     run that computed the jobs (a report-only rebuild keeps them and says so)."""
-    from laviplan.reproduce.report import build_claims, build_context, draw_system, format_markdown
+    from laviplan.reproduce.report import build_claims, build_context, draw_system, format_markdown, planner_trends
 
     results: dict[str, dict[int, dict[str, Any]]] = {}
     for system, seed in _jobs(cfg):
@@ -273,6 +273,7 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
         "arms": {system: {str(seed): r.get("arms") for seed, r in per.items()} for system, per in results.items()},
         "test_scenes": {system: {str(seed): len(next(iter(r["scenes"].values()))) for seed, r in per.items()}
                         for system, per in results.items()},
+        "planner_trends": planner_trends({str(seed): r["diagnostics"] for seed, r in results.get("planner", {}).items()}),
         "baselines": _baselines(cfg, out, results),
         "failed": {_name(job): why for job, why in failed.items()},
         "seconds": timing or {"total": round(time.perf_counter() - t0, 1),
