@@ -260,6 +260,7 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
         if (system, seed) in done and f.is_file():
             results.setdefault(system, {})[seed] = json.loads(f.read_text())
     claims, skipped = build_claims(results, cfg.n_boot, cfg.primary)
+    diagnostics = {system: {str(seed): r["diagnostics"] for seed, r in per.items()} for system, per in results.items()}
     report = {
         "seeds": cfg.seeds,
         "n_boot": cfg.n_boot,
@@ -269,11 +270,11 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
         "context": build_context(results, cfg.n_boot),
         "gate": {system: {str(seed): r["gate"] for seed, r in per.items() if r.get("gate")}
                  for system, per in results.items() if system != "planner"},
-        "diagnostics": {system: {str(seed): r["diagnostics"] for seed, r in per.items()} for system, per in results.items()},
+        "diagnostics": diagnostics,
         "arms": {system: {str(seed): r.get("arms") for seed, r in per.items()} for system, per in results.items()},
         "test_scenes": {system: {str(seed): len(next(iter(r["scenes"].values()))) for seed, r in per.items()}
                         for system, per in results.items()},
-        "planner_trends": planner_trends({str(seed): r["diagnostics"] for seed, r in results.get("planner", {}).items()}),
+        "planner_trends": planner_trends(diagnostics.get("planner", {})),
         "baselines": _baselines(cfg, out, results),
         "failed": {_name(job): why for job, why in failed.items()},
         "seconds": timing or {"total": round(time.perf_counter() - t0, 1),
