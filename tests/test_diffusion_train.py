@@ -238,6 +238,35 @@ def test_early_stopping_keeps_the_best_val_step_and_a_resumed_stopped_run_stays_
         DiffusionPretrainConfig.model_validate({**cfg.model_dump(), "data": {"scenes": "x", "val_split": None}})
 
 
+def test_plateau_schedule_halves_the_lr_at_each_plateau_and_stops_after_the_last_decay(tmp_path):
+    from laviplan.train.diffusion import checkpoint_state, latest_checkpoint
+
+    data, val = synthetic_tensors(64, seed=0), synthetic_tensors(16, seed=1)
+    # a 50 % gain per evaluation cannot last: each plateau comes within a few evaluations
+    common = dict(steps=400, lr=3e-3, eval_every=5, patience=2, min_improvement=0.5, save_every=1000, log_every=1)
+    cfg = pretrain_cfg(tmp_path, "pl", lr_schedule="plateau", lr_decay=0.5, max_decays=2, **common)
+    res = epsilon_mse_pretrain(cfg, data, val, tmp_path / "pl")
+    rows = MetricsLogger.read(tmp_path / "pl" / "metrics.jsonl")
+    lrs = [r["train/lr"] for r in rows if r["step"] > 5]  # after the 5 warm-up steps
+    # constant between plateaus, 3e-3 -> 1.5e-3 -> 7.5e-4, and never anything else
+    assert sorted(set(np.round(lrs, 9)), reverse=True) == pytest.approx([3e-3, 1.5e-3, 7.5e-4])
+    assert lrs == sorted(lrs, reverse=True)
+    assert res["plateau"] and res["lr_decays"] == 2 and res["lr_schedule"] == "plateau"
+    assert res["stopped_step"] < 400
+    # each decay came at an evaluation step, after `patience` evaluations without a gain
+    drops = [r["step"] for prev, r in zip(rows, rows[1:]) if r["step"] > 6 and r["train/lr"] < prev["train/lr"]]
+    assert len(drops) == 2 and all((d - 1) % 5 == 0 for d in drops), drops
+    # the cosine run of the same budget stops at its first plateau, with fewer steps
+    cos = epsilon_mse_pretrain(pretrain_cfg(tmp_path, "cos", **common), data, val, tmp_path / "cos")
+    assert cos["lr_decays"] == 0 and cos["stopped_step"] < res["stopped_step"]
+    # the decay count is in the checkpoint: a resumed stopped run stays stopped with it
+    assert checkpoint_state(latest_checkpoint(tmp_path / "pl"))["lr_decays"] == 2
+    again = epsilon_mse_pretrain(cfg.model_copy(update={"resume": True}), data, val, tmp_path / "pl")
+    assert again["stopped_step"] == res["stopped_step"] and again["lr_decays"] == 2
+    with pytest.raises(ValueError, match="needs train.patience"):
+        pretrain_cfg(tmp_path, "bad", lr_schedule="plateau")
+
+
 def lateral_reward(idx, traj):
     """Ends 1 m to the left: 1, else 0 (a thresholded reward, as alignment is)."""
     r = (traj[..., -1, 1] > 1.0).astype(float)

@@ -104,7 +104,8 @@ ARM_RECIPES: dict[str, dict[str, Any]] = {
 }
 
 
-def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps: int):
+def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps: int,
+             pretrain_schedule: str = "cosine"):
     from laviplan.models.diffusion_config import DiTConfig, SamplerConfig
     from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
@@ -115,7 +116,7 @@ def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps
         "model": DiTConfig(d_model=64, n_layers=2, n_heads=4, raster_size=64, encoder_channels=[16, 32, 64]).model_dump(),
         "train": {"steps": pretrain_steps, "batch_size": 64, "lr": 2e-3, "warmup_steps": 30, "log_every": 25,
                   "eval_every": eval_every, "eval_repeats": 8, "patience": 4, "min_improvement": 0.01,
-                  "save_every": 500},
+                  "save_every": 500, "lr_schedule": pretrain_schedule},
     })
     arms = {}
     for arm, recipe in ARM_RECIPES.items():
@@ -183,7 +184,8 @@ def _train_heads(work: Path, scenes: Path, seed: int, setup: dict[str, Any] | No
     pretrain_steps, rft_steps = _sizes()
     pretrain_steps = int((setup or {}).get("pretrain_steps", pretrain_steps))
     rft_steps = int((setup or {}).get("rft_steps", rft_steps))
-    pre_cfg, arms = _configs(work, scenes, seed, pretrain_steps, rft_steps)
+    schedule = str((setup or {}).get("pretrain_schedule", "cosine"))
+    pre_cfg, arms = _configs(work, scenes, seed, pretrain_steps, rft_steps, schedule)
     for folder, cfg in (("pretrain", pre_cfg), *arms.items()):
         sizes = {"config": cfg.model_dump(mode="json"), "scenes": str(scenes)}
         if folder != "pretrain":  # the arms depend on the reference they start from
@@ -266,7 +268,8 @@ def _claims_table(claims: dict[str, dict[str, Any]]) -> str:
 
 def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None,
         scenes: Path | None = None) -> dict[str, Any]:
-    """The planner stage; ``setup`` (``pretrain_steps``, ``rft_steps``) overrides the sizes and
+    """The planner stage; ``setup`` (``pretrain_steps``, ``rft_steps``, ``pretrain_schedule``:
+    the reference's lr schedule, 'cosine' or 'plateau') overrides the sizes and
     ``scenes`` replaces the demo's shared scene set (``laviplan reproduce`` passes both)."""
     import torch
 

@@ -7,7 +7,7 @@ gate on development scenes), so a run without the file is the same run.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field, field_validator
 
@@ -86,6 +86,10 @@ class PlannerSizes(StrictModel):
 
     pretrain_steps: int = Field(
         3000, gt=0, description="most epsilon-MSE pretraining steps of the reference (it stops early on the val plateau)"
+    )
+    pretrain_schedule: Literal["cosine", "plateau"] = Field(
+        "cosine", description="the reference's lr after warm-up: 'cosine' (to 10 % at pretrain_steps) or 'plateau' "
+        "(halved at each of the first 3 val plateaus; the 4th stops it)"
     )
     rft_steps: int = Field(100, gt=0, description="GRPO steps; the BC-only control gets the same updates")
 

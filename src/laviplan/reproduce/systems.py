@@ -266,6 +266,7 @@ def run_planner(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
     t0 = time.perf_counter()
     summary = {"advice": {"advisor_model": str(advisor_model), "scenes": str(scenes_path)}}
     block = stage.run(folder, seed, summary, setup={"pretrain_steps": cfg.planner.pretrain_steps,
+                                                    "pretrain_schedule": cfg.planner.pretrain_schedule,
                                                     "rft_steps": cfg.planner.rft_steps}, scenes=scenes_path)
     if "advisor" not in block["joint"]:
         raise RuntimeError(f"planner seed {seed}: the advisor {advisor_model} was not used")

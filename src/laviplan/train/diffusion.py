@@ -304,34 +304,44 @@ class EarlyStopping:
     """Patience on a loss: ``update(step, loss)`` is True when the run should stop.
 
     A loss counts as an improvement when it is below ``best * (1 - min_improvement)``; after
-    ``patience`` evaluations without one, the loss has reached its plateau.
+    ``patience`` evaluations without one, the loss has reached its plateau. With ``max_decays``
+    > 0 the first ``max_decays`` plateaus do not stop the run: each one counts a decay (the caller
+    multiplies its lr by a factor per decay) and patience starts again; the plateau after the last
+    decay stops it.
 
     >>> es = EarlyStopping(patience=2, min_improvement=0.1)
     >>> [es.update(s, x) for s, x in [(1, 1.0), (2, 0.85), (3, 0.84), (4, 0.80)]], es.best_step
     ([False, False, False, True], 2)
+    >>> es = EarlyStopping(patience=1, min_improvement=0.1, max_decays=1)
+    >>> [es.update(s, x) for s, x in [(1, 1.0), (2, 0.95), (3, 0.5), (4, 0.49)]], es.decays, es.best_step
+    ([False, False, False, True], 1, 3)
     """
 
-    def __init__(self, patience: int | None, min_improvement: float, state: dict[str, Any] | None = None):
-        self.patience, self.min_improvement = patience, min_improvement
+    def __init__(self, patience: int | None, min_improvement: float, state: dict[str, Any] | None = None,
+                 max_decays: int = 0):
+        self.patience, self.min_improvement, self.max_decays = patience, min_improvement, max_decays
         state = state or {}
         self.best = float(state.get("best_loss", math.inf))
         self.best_step = int(state.get("best_step", 0))
         self.bad = int(state.get("bad_evals", 0))
+        self.decays = int(state.get("lr_decays", 0))
 
     def update(self, step: int, loss: float) -> bool:
         if loss < self.best * (1 - self.min_improvement) or not math.isfinite(self.best):
             self.best, self.best_step, self.bad = loss, step, 0
         else:
             self.bad += 1
+            if self.plateau and self.decays < self.max_decays:
+                self.decays, self.bad = self.decays + 1, 0
         return self.plateau
 
     @property
     def plateau(self) -> bool:
-        """True once ``patience`` evaluations in a row brought no improvement."""
+        """True once ``patience`` evaluations in a row brought no improvement (after the last decay)."""
         return self.patience is not None and self.bad >= self.patience
 
     def state(self) -> dict[str, Any]:
-        return {"best_loss": self.best, "best_step": self.best_step, "bad_evals": self.bad}
+        return {"best_loss": self.best, "best_step": self.best_step, "bad_evals": self.bad, "lr_decays": self.decays}
 
 
 def epsilon_mse_pretrain(
@@ -352,6 +362,9 @@ def epsilon_mse_pretrain(
     and becomes ``<run>/model`` when the run stops, at its plateau or after ``train.steps``.
     ``metrics.json`` records ``best_step``, ``best_val_loss``, ``stopped_step`` and ``plateau``
     (whether patience ran out, i.e. the loss stopped improving, rather than the step budget).
+    ``train.lr_schedule='plateau'`` holds the lr after warm-up and multiplies it by ``lr_decay`` at
+    each of the first ``max_decays`` plateaus (``lr_decays`` in ``metrics.json``): the run stops at
+    a plateau reached with an annealed lr, not at one of a still-high lr or at the cosine's end.
     """
     t = cfg.train
     accelerator = _accelerator(t.mixed_precision)
@@ -368,7 +381,8 @@ def epsilon_mse_pretrain(
     bar = _progress(t.steps, start, "diffusion pretrain", main)
     world_batch = t.batch_size * accelerator.num_processes
     mine = _rank_rows(accelerator, t.batch_size)
-    stopper = EarlyStopping(t.patience, t.min_improvement, state)
+    stopper = EarlyStopping(t.patience, t.min_improvement, state,
+                            max_decays=t.max_decays if t.lr_schedule == "plateau" else 0)
     has_val = val is not None and len(val) > 0
     result: dict[str, Any] = {}
     model.train()
@@ -378,7 +392,8 @@ def epsilon_mse_pretrain(
         rng, gen = _step_rng(cfg.seed, step)
         idx = rng.choice(len(train), size=world_batch, replace=len(train) < world_batch)
         for g in opt.param_groups:
-            g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=True)
+            g["lr"] = t.lr * _lr_factor(step, t.warmup_steps, t.steps, cosine=t.lr_schedule == "cosine") * (
+                t.lr_decay**stopper.decays)
         batch = train.batch(idx[mine], accelerator.device)
         if t.advice_dropout > 0:
             drop = torch.from_numpy(rng.random(world_batch)[mine] < t.advice_dropout).to(accelerator.device)
@@ -405,7 +420,11 @@ def epsilon_mse_pretrain(
         if has_val and (done % t.eval_every == 0 or done == t.steps):
             # every rank evaluates (the same numbers), so every rank takes the same stop decision
             rec["eval/loss"] = result["eval/loss"] = eval_eps_mse(core, val, cfg.seed, repeats=t.eval_repeats)
+            decays = stopper.decays
             stop = stopper.update(done, rec["eval/loss"])
+            if stopper.decays > decays:
+                log.info("val loss plateau at step %d: lr x%g (decay %d of %d)", done, t.lr_decay, stopper.decays,
+                         t.max_decays)
             if main and stopper.best_step == done and t.patience is not None:
                 core.save_pretrained(run_dir / "best")
         if main and rec:  # one line per step
@@ -422,7 +441,8 @@ def epsilon_mse_pretrain(
         (DiffusionPlanner.from_pretrained(run_dir / "best") if keep_best else core).save_pretrained(run_dir / "model")
         if has_val:
             result.update(best_step=stopper.best_step, best_val_loss=stopper.best)
-        result.update(steps=t.steps, stopped_step=done, plateau=stopper.plateau, model_dir=str(run_dir / "model"))
+        result.update(steps=t.steps, stopped_step=done, plateau=stopper.plateau, lr_schedule=t.lr_schedule,
+                      lr_decays=stopper.decays, model_dir=str(run_dir / "model"))
         write_json_atomic(run_dir / "metrics.json", result)
         write_run_curves(run_dir)
     accelerator.wait_for_everyone()  # no rank returns before the final model is on disk

@@ -40,7 +40,15 @@ class _SceneRunConfig(RunSection):
 class PretrainTrainConfig(StrictModel):
     steps: int = Field(1000, ge=1, description="optimizer steps")
     batch_size: int = Field(64, ge=1, description="scenes per step and process (global batch: batch_size x processes)")
-    lr: float = Field(1e-3, gt=0.0, description="AdamW learning rate (cosine decay to 10% after warm-up)")
+    lr: float = Field(1e-3, gt=0.0, description="AdamW learning rate (peak, after warm-up)")
+    lr_schedule: Literal["cosine", "plateau"] = Field(
+        "cosine",
+        description="after warm-up: 'cosine' decays the lr to 10% at train.steps; 'plateau' holds it and multiplies it "
+        "by lr_decay at each val plateau (patience evaluations without a min_improvement gain), stopping at the "
+        "plateau after max_decays decays, so the run ends both at its plateau and with an annealed lr",
+    )
+    lr_decay: float = Field(0.5, gt=0.0, lt=1.0, description="'plateau' schedule: lr factor at each plateau")
+    max_decays: int = Field(3, ge=1, description="'plateau' schedule: decays before the next plateau stops the run")
     weight_decay: float = Field(1e-4, ge=0.0, description="AdamW weight decay")
     warmup_steps: int = Field(50, ge=0, description="linear warm-up steps")
     grad_clip: float = Field(1.0, gt=0.0, description="clip the gradient norm")
@@ -74,6 +82,8 @@ class DiffusionPretrainConfig(_SceneRunConfig):
     def _early_stopping_needs_val(self) -> "DiffusionPretrainConfig":
         if self.train.patience is not None and self.data.val_split is None:
             raise ValueError("train.patience (early stopping) needs data.val_split: it stops on the val loss")
+        if self.train.lr_schedule == "plateau" and self.train.patience is None:
+            raise ValueError("train.lr_schedule 'plateau' needs train.patience: it decays the lr at each val plateau")
         return self
 
 
