@@ -58,7 +58,12 @@ advisor:
     num_generations: 8
     sip_same_steps: true  # the equal-budget control: SIP + 24 steps x 2 DAG-pool decision rows
 planner:
-  pretrain_steps: 3000    # at most: pretraining stops early on the val loss's plateau (patience 4 evaluations)
+  pretrain_steps: 6000    # at most: pretraining stops at the val loss's plateau (patience 4 evaluations of 100 steps)
+  pretrain_schedule: plateau  # lr 2e-3 held, halved at each of the first 3 val plateaus; the 4th stops it. The cosine
+                          # to a 3,000-step cap (5-seed run, 2026-12-21) left 4 of 5 references short of their plateau
+                          # (best step 2,500-2,900) and the BC-only control above its reference by +1.1 PDMS
+                          # [-1.0, +3.2] (seeds 1, 4: +2.9, +2.3, intervals above 0); to the plateau (stops 3,700-5,500)
+                          # every reference stops at it and the control is +0.5 [-0.6, +1.6] (seed 4 +1.5 [+0.1, +2.9])
   rft_steps: 100
 gate:
   probe_rows: 64          # dev rows of the own-completion image probe

@@ -300,6 +300,28 @@ def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):
     assert res.exit_code == 2 and "no job result" in res.output
 
 
+def test_the_planner_job_passes_its_pretraining_schedule_to_the_stage(tmp_path, monkeypatch):
+    """``planner.pretrain_schedule`` reaches the reference's config (the stage's ``_configs``)."""
+    from laviplan.demo import planner as stage
+    from laviplan.reproduce.systems import run_planner
+
+    seen = {}
+
+    def fake_run(out, seed, summary, setup=None, scenes=None):
+        seen.update(setup)
+        return {"joint": {}}  # no advisor row: run_planner refuses it after the call
+
+    monkeypatch.setattr(stage, "run", fake_run)
+    cfg = load_config(ReproduceConfig, None, ["planner.pretrain_schedule=plateau", "planner.pretrain_steps=6000"])
+    with pytest.raises(RuntimeError, match="advisor"):
+        run_planner(cfg, 0, tmp_path, tmp_path / "scenes.jsonl", tmp_path / "advisor")
+    assert seen == {"pretrain_steps": 6000, "pretrain_schedule": "plateau", "rft_steps": cfg.planner.rft_steps}
+    pre, _ = stage._configs(tmp_path, tmp_path / "scenes.jsonl", 0, seen["pretrain_steps"], 4, seen["pretrain_schedule"])
+    assert pre.train.lr_schedule == "plateau" and pre.train.steps == 6000 and pre.train.patience == 4
+    with pytest.raises(ConfigError, match="pretrain_schedule"):
+        load_config(ReproduceConfig, None, ["planner.pretrain_schedule=linear"])
+
+
 def test_schedule_datasets_first_and_dependencies():
     """The datasets are the first jobs, side by side; LaViPlan needs synth-road only, the advisor
     synth-bev, the planner synth-bev and its seed's advisor."""
