@@ -312,12 +312,13 @@ def test_the_planner_job_passes_its_pretraining_schedule_to_the_stage(tmp_path, 
         return {"joint": {}}  # no advisor row: run_planner refuses it after the call
 
     monkeypatch.setattr(stage, "run", fake_run)
-    cfg = load_config(ReproduceConfig, None, ["planner.pretrain_schedule=plateau", "planner.pretrain_steps=6000"])
-    with pytest.raises(RuntimeError, match="advisor"):
-        run_planner(cfg, 0, tmp_path, tmp_path / "scenes.jsonl", tmp_path / "advisor")
-    assert seen == {"pretrain_steps": 6000, "pretrain_schedule": "plateau", "rft_steps": cfg.planner.rft_steps}
-    pre, _ = stage._configs(tmp_path, tmp_path / "scenes.jsonl", 0, seen["pretrain_steps"], 4, seen["pretrain_schedule"])
-    assert pre.train.lr_schedule == "plateau" and pre.train.steps == 6000 and pre.train.patience == 4
+    for schedule, steps in (("plateau", 6000), ("cosine", 3000)):
+        cfg = load_config(ReproduceConfig, None, [f"planner.pretrain_schedule={schedule}", f"planner.pretrain_steps={steps}"])
+        with pytest.raises(RuntimeError, match="advisor"):
+            run_planner(cfg, 0, tmp_path, tmp_path / "scenes.jsonl", tmp_path / "advisor")
+        assert seen == {"pretrain_steps": steps, "pretrain_schedule": schedule, "rft_steps": cfg.planner.rft_steps}
+        pre, _ = stage._configs(tmp_path, tmp_path / "scenes.jsonl", 0, steps, 4, seen["pretrain_schedule"])
+        assert pre.train.lr_schedule == schedule and pre.train.steps == steps and pre.train.patience == 4
     with pytest.raises(ConfigError, match="pretrain_schedule"):
         load_config(ReproduceConfig, None, ["planner.pretrain_schedule=linear"])
 

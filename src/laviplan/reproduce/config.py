@@ -85,10 +85,10 @@ class PlannerSizes(StrictModel):
     """The diffusion head on the same synth-bev scenes, fed the advisor's (DAG-BAR) advice."""
 
     pretrain_steps: int = Field(
-        3000, gt=0, description="most epsilon-MSE pretraining steps of the reference (it stops early on the val plateau)"
+        6000, gt=0, description="most epsilon-MSE pretraining steps of the reference (it stops early on the val plateau)"
     )
     pretrain_schedule: Literal["cosine", "plateau"] = Field(
-        "cosine", description="the reference's lr after warm-up: 'cosine' (to 10 % at pretrain_steps) or 'plateau' "
+        "plateau", description="the reference's lr after warm-up: 'cosine' (to 10 % at pretrain_steps) or 'plateau' "
         "(halved at each of the first 3 val plateaus; the 4th stops it)"
     )
     rft_steps: int = Field(100, gt=0, description="GRPO steps; the BC-only control gets the same updates")
