@@ -37,6 +37,10 @@ train:
   # BC at 0.1 had 1.5 % of the policy gradient's norm at the first step (eta 1; 1/1700 at eta 0.5),
   # so it could not hold the denoiser; at 3.0 it has about 45 % (train/grad_share/bc in metrics.jsonl).
   bc_coef: 3.0
+  # Each reward term normalised within its group, then weighted: normalised as one total, binary
+  # alignment carries most of a group's spread, and from converged references (the tiny twin's
+  # reproduce run, 100 steps) the fixed-scene reward rose in 2 of 5 seeds; per component it rose more.
+  advantages: per_component
   # AdamW's step is set by the lr alone (not the loss weights or the gradient clip): the
   # policy gradient alone lowered alignment at 3e-4 and barely moved it at 3e-5. The trust region
   # lowers the lr whenever an update moves the policy by more than 2 x kl_target.

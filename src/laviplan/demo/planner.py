@@ -96,9 +96,16 @@ RFT_TRAIN: dict[str, Any] = {
 #: without. Deterministic, the last step maps a chain to its output through the model's own x0
 #: prediction, which the policy gradient never reaches. The PDMS recipe stays deterministic: there
 #: (seed 0) it rose at eta 0 without it (+0.11 [+0.06, +0.16]) and not with it (+0.05 [-0.02, +0.12]).
+#: ``advantages: per_component`` (the DwA recipe: each reward term normalised within its group,
+#: then weighted), measured from the reproduce run's 5 references at their val plateau (100 GRPO
+#: steps; slope x1e-3 per step of the fixed-scene reward under the training sampler, seeds 0-4):
+#: normalised as one total, binary alignment carries most of a group's spread and the reward rose
+#: in 2 of 5 seeds (+0.08 [-0.02, +0.18], +0.02 [-0.10, +0.14], +0.14 [+0.01, +0.27], +0.16
+#: [+0.05, +0.28], +0.04 [-0.07, +0.14]); per component in all 5 (+0.18 [+0.06, +0.30], +0.21
+#: [+0.05, +0.37], +0.24 [+0.08, +0.40], +0.17 [+0.02, +0.33], +0.14 [+0.03, +0.25]).
 ARM_RECIPES: dict[str, dict[str, Any]] = {
     "rft": {"reward": {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 1.0},
-            "sampler": {"stochastic_last_step": True}, "train": {}},
+            "sampler": {"stochastic_last_step": True}, "train": {"advantages": "per_component"}},
     "rft_pdms": {"reward": {"align": 0.0, "safe": 0.0, "smooth": 0.0, "pdms": 1.0},
                  "sampler": {"stochastic_last_step": False}, "train": {"step_discount": 0.6}},
 }
