@@ -239,7 +239,7 @@ def test_old_tiny_folders_still_load(tmp_path):
                                       model.config.model_type), _square_examples())
         model(**batch).loss.backward()
     gates = [p for n, p in load_vlm(str(tmp_path / "old_mllama")).named_parameters() if n.endswith("embedding.gate")]
-    assert len(gates) == 3 and all(float(g) == 0.0 for g in gates)
+    assert len(gates) == 3 and all(float(g.detach()) == 0.0 for g in gates)
 
     def width_and_all(folder):
         rope = load_vlm(str(folder)).model.language_model.rotary_emb
