@@ -36,6 +36,8 @@ train:
   kl_coef: 1.0
   # BC at 0.1 had 1.5 % of the policy gradient's norm at the first step (eta 1; 1/1700 at eta 0.5),
   # so it could not hold the denoiser; at 3.0 it has about 45 % (train/grad_share/bc in metrics.jsonl).
+  # From converged references (the tiny twin's reproduce run) 11-39 % with total advantages and 4-27 %
+  # per component (a larger policy gradient); the denoiser's error stayed within 1.15x the reference's.
   bc_coef: 3.0
   # Each reward term normalised within its group, then weighted: normalised as one total, binary
   # alignment carries most of a group's spread, and from converged references (the tiny twin's
