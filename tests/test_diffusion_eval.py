@@ -159,7 +159,8 @@ def test_cli_config_errors_exit_2(tmp_path):
 
 def test_dwa_recipes_make_the_last_step_a_policy_step_and_pdms_recipes_do_not(tmp_path):
     """The measured sampler choice, one per recipe: every DwA-reward GRPO recipe (configs and the
-    demo / reproduce arms) samples its last denoising step; the PDMS recipes keep it deterministic."""
+    demo / reproduce arms) samples its last denoising step; the PDMS recipes keep it deterministic.
+    Every recipe of more than one reward term normalises each term within its group."""
     from pathlib import Path
 
     import yaml
@@ -172,8 +173,11 @@ def test_dwa_recipes_make_the_last_step_a_policy_step_and_pdms_recipes_do_not(tm
     for path in recipes:
         cfg = DiffusionRFTConfig.model_validate(yaml.safe_load(path.read_text()))
         assert cfg.sampler.stochastic_last_step is ("pdms" not in path.name), path
+        terms = sum(w > 0 for w in (cfg.reward.align, cfg.reward.safe, cfg.reward.smooth, cfg.reward.pdms))
+        assert terms == 1 or cfg.train.advantages == "per_component", path  # each term normalised in its group
     _, arms = planner._configs(tmp_path, tmp_path / "scenes.jsonl", 0, 10, 4)
     assert arms["rft"].sampler.stochastic_last_step and not arms["rft_pdms"].sampler.stochastic_last_step
+    assert arms["rft"].train.advantages == "per_component"
     assert DiffusionRFTConfig.model_validate({"data": {"scenes": "x"}, "init_from": "x"}).sampler.stochastic_last_step
 
 

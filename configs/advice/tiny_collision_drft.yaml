@@ -37,6 +37,7 @@ train:
   # BC at 0.1 had 1.5 % of the policy gradient's norm at the first step (eta 1; 1/1700 at eta 0.5),
   # so it could not hold the denoiser; at 3.0 it has about 45 % (train/grad_share/bc in metrics.jsonl).
   bc_coef: 3.0
+  advantages: per_component  # as the base recipe: each reward term normalised within its group
   # AdamW's step is set by the lr alone (not the loss weights or the gradient clip): the
   # policy gradient alone lowered alignment at 3e-4 and barely moved it at 3e-5. The trust region
   # lowers the lr whenever an update moves the policy by more than 2 x kl_target.
