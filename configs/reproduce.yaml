@@ -64,7 +64,8 @@ planner:
                           # (best step 2,500-2,900) and the BC-only control above its reference by +1.1 PDMS
                           # [-1.0, +3.2] (seeds 1, 4: +2.9, +2.3, intervals above 0); to the plateau (stops 3,700-5,500)
                           # every reference stops at it and the control is +0.5 [-0.6, +1.6] (seed 4 +1.5 [+0.1, +2.9])
-  rft_steps: 100
+  rft_steps: 100          # per arm (the DwA arm's advantages per reward term): from these references its fixed-scene
+                          # reward rises in 5 of 5 seeds; over 200 steps the rise levels off (seed 0 flat)
 gate:
   probe_rows: 64          # dev rows of the own-completion image probe
   roll: 7
