@@ -296,12 +296,12 @@ def test_tracking_scores_fixed_scenes_with_fixed_noise_and_the_ratio_starts_at_o
     # the first step's update ran on the chains just sampled: the ratio was 1 (float error only)
     assert logged[1]["train/ratio_dev_first_epoch"] < 1e-4
     assert logged[1]["train/grad_norm/pg"] > 0 and "train/grad_share/bc" in logged[1]
-    # the run's diagnosis keeps each term's norm and its share of the policy gradient's apart
+    # the run's diagnosis keeps each term's norm (not its share, which overwrote it once); the share follows
     from laviplan.demo.planner import _arm_trend
 
-    diag = _arm_trend(tmp_path / "rft")
-    assert diag["grad_norms_first_step"]["bc"] == logged[1]["train/grad_norm/bc"]
-    assert diag["grad_shares_first_step"]["bc"] == pytest.approx(logged[1]["train/grad_norm/bc"] / logged[1]["train/grad_norm/pg"])
+    norms = _arm_trend(tmp_path / "rft")["grad_norms_first_step"]
+    assert norms["bc"] == logged[1]["train/grad_norm/bc"] and norms["pg"] == logged[1]["train/grad_norm/pg"]
+    assert norms["bc"] / norms["pg"] == pytest.approx(logged[1]["train/grad_share/bc"])
     # the same scenes and noise every time: a second run of the reference scores exactly the same
     again = diffusion_grpo(rft_cfg(tmp_path, ref_dir, "again", steps=1), data, lateral_reward, tmp_path / "again")
     assert again["track_initial/reward"] == res["track_initial/reward"]

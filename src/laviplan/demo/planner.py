@@ -243,9 +243,8 @@ def _arm_trend(run_dir: Path) -> dict[str, Any]:
     metrics = json.loads((run_dir / "metrics.json").read_text())
     out.update({k.split("/", 1)[1]: metrics[k] for k in ("train/kl", "train/kl_update", "train/lr") if k in metrics})
     first = next((r for r in MetricsLogger.read(run_dir / "metrics.jsonl") if "train/grad_norm/pg" in r), {})
-    # each loss term's gradient norm at the first step, and its share of the policy gradient's
+    # each loss term's gradient norm at the first step (its share of the policy gradient's: norm / pg)
     out["grad_norms_first_step"] = {k.rsplit("/", 1)[1]: v for k, v in first.items() if k.startswith("train/grad_norm/")}
-    out["grad_shares_first_step"] = {k.rsplit("/", 1)[1]: v for k, v in first.items() if k.startswith("train/grad_share/")}
     return out
 
 
