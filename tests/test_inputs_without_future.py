@@ -17,7 +17,8 @@ import pytest
 
 from laviplan.actions import parse_action
 from laviplan.data.advice import dag_prompt_rows, dag_prompt_text
-from laviplan.data.scenes import Scene, render_bev
+from laviplan.data.raster import render_bev
+from laviplan.data.scenes import Scene
 from laviplan.data.synth.bev import follow_up_frames, generate_scene, generate_scenes
 from laviplan.eval.navsim import baseline_trajectory
 from laviplan.models.diffusion_inputs import SceneTensors

@@ -122,10 +122,10 @@ def test_an_agent_velocity_from_the_future_fails_the_replacement(tmp_path, monke
 def test_a_red_light_read_from_4_s_ahead_fails_the_changing_light(tmp_path, monkeypatch):
     """The raster drawn with the lights of t = 4 s instead of t = 0: synth-bev's constant lights
     hide it; a light that changes within the horizon shows it."""
-    import laviplan.data.scenes as scenes_module
+    import laviplan.data.raster as raster_module
 
-    original = scenes_module.red_lanes
-    monkeypatch.setattr(scenes_module, "red_lanes", lambda scene, t=0.0: original(scene, 4.0))
+    original = raster_module.red_lanes
+    monkeypatch.setattr(raster_module, "red_lanes", lambda scene, t=0.0: original(scene, 4.0))
     d = WITH_LIGHTS[0]
     same = copy.deepcopy(d)
     assert model_inputs(d, tmp_path) == model_inputs(same, tmp_path)  # constant lights: invisible

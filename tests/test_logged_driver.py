@@ -16,8 +16,10 @@ import pytest
 
 from laviplan.actions import classify_on_route, format_action
 from laviplan.data.scenes import Scene, read_scenes, write_scenes
-from laviplan.data.synth import bev
 from laviplan.data.synth.bev import generate_scene, generate_scenes
+from laviplan.data.synth.bev import scene as bev_scene
+from laviplan.data.synth.bev.expert import _expert_path, _human_path
+from laviplan.data.synth.bev.paths import N_PAST
 from laviplan.eval.navsim import baseline_trajectory, evaluate_navsim
 from laviplan.metrics.pdm import score_scenes
 from test_inputs_without_future import model_inputs
@@ -45,7 +47,7 @@ def _future_replaced(world, k: int, rng) -> object:
     agents = []
     for a in world.agents:
         track = a.track.copy()
-        start = bev.N_PAST + k + 1
+        start = N_PAST + k + 1
         n = len(track) - start
         track[start:] = np.column_stack([rng.uniform(-5, 40, n), rng.uniform(-6, 6, n), rng.uniform(-0.6, 0.6, n)])
         agents.append(dataclasses.replace(a, track=track))
@@ -54,8 +56,8 @@ def _future_replaced(world, k: int, rng) -> object:
 
 
 def _log_arc(world, intent, token):
-    out = bev._frame(world, intent, bev._expert_path(world, intent, token), token, False,
-                     bev._human_path(world, intent, token))
+    out = bev_scene._frame(world, intent, _expert_path(world, intent, token), token, False,
+                           _human_path(world, intent, token))
     return out[1]["plan"].s
 
 
@@ -76,14 +78,14 @@ def test_the_logged_driver_reads_the_present_and_past_only():
 
 
 def test_a_driver_reading_the_future_fails_the_check(monkeypatch):
-    real = bev._obstacles
+    real = bev_scene._obstacles
 
     def ahead(path, agents):  # each step sees the others 1 s later
         s, act = real(path, agents)
         idx = np.minimum(np.arange(s.shape[1]) + 10, s.shape[1] - 1)
         return s[:, idx], act[:, idx]
 
-    monkeypatch.setattr(bev, "_obstacles", ahead)
+    monkeypatch.setattr(bev_scene, "_obstacles", ahead)  # the obstacles _frame reads
     rng = np.random.default_rng(0)
     broken = 0
     for scene, facts in _firsts(21, 14):

@@ -9,7 +9,8 @@ from typer.testing import CliRunner
 
 from laviplan.actions import parse_action
 from laviplan.cli import app
-from laviplan.data.scenes import Scene, SceneError, example_scene_dict, read_scenes, render_bev, write_scenes
+from laviplan.data.raster import render_bev
+from laviplan.data.scenes import Scene, SceneError, example_scene_dict, read_scenes, write_scenes
 from laviplan.data.synth.bev import generate_scenes
 from laviplan.metrics.pdms import score_scene
 

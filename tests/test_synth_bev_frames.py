@@ -9,14 +9,10 @@ import pytest
 from typer.testing import CliRunner
 
 from laviplan.cli import app
-from laviplan.data.scenes import Scene, read_scenes, render_bev
-from laviplan.data.synth.bev import (
-    _intersection_layout,
-    _road_layout,
-    follow_up_frames,
-    generate_scene,
-    generate_scenes,
-)
+from laviplan.data.raster import render_bev
+from laviplan.data.scenes import Scene, read_scenes
+from laviplan.data.synth.bev import follow_up_frames, generate_scene, generate_scenes
+from laviplan.data.synth.bev.layout import _intersection_layout, _road_layout
 from laviplan.eval.navsim import evaluate_navsim
 from laviplan.metrics.pdm import score_scene
 

@@ -112,7 +112,7 @@ def ego_status_text(scene: Any) -> str:
     return f"Ego speed {v:.1f} m/s, acceleration {a:+.1f} m/s^2{limit}, driving command: {cmd}."
 
 
-#: How to read the BEV picture (:func:`laviplan.data.scenes.render_bev`), for a model teacher.
+#: How to read the BEV picture (:func:`laviplan.data.raster.render_bev`), for a model teacher.
 BEV_LEGEND = (
     "The image is a bird's-eye view around the ego vehicle, which is the blue box near the bottom, facing up. "
     "Red: the other road users now (vehicles brightest, pedestrians dimmer, work-zone objects dim); a lane "

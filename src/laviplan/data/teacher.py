@@ -546,7 +546,9 @@ def perceived_plan(scene, seen: dict[str, Any]) -> dict[str, Any]:
     a motion primitive against the route. Returns the primitive, its end speed and the lane change
     (``left`` / ``right`` / None)."""
     from laviplan.actions import classify_on_route, format_action
-    from laviplan.data.synth.bev import LANE_W, N_AGENT_POSES, Path2D, _human_drive, _obstacles, _odometry, _shift
+    from laviplan.data.scenes import N_AGENT_POSES
+    from laviplan.data.synth.bev.expert import _human_drive, _obstacles
+    from laviplan.data.synth.bev.paths import LANE_W, Path2D, _odometry, _shift
 
     route = scene.route_array
     base = _resampled(route)
@@ -588,7 +590,7 @@ def perceived_qa(scene, seed: int = 0, camera: Perception | None = None) -> list
     of the template teacher (synth-bev's templates), answered from :func:`perceive` and
     :func:`perceived_plan`, never from the expert or the agents' future. ``errors`` is the
     scene's perception errors (the same list on each of its rows)."""
-    from laviplan.data.synth.bev import _qa
+    from laviplan.data.synth.bev.qa import _qa
 
     seen = perceive(scene, seed, camera)
     plan = perceived_plan(scene, seen)

@@ -128,7 +128,7 @@ def _draw(scenes, trajs: dict[str, np.ndarray], path: Path, n: int = 6, size: in
     """A row of BEV rasters with the trajectories drawn: expert white, reference yellow, RFT magenta."""
     import cv2
 
-    from laviplan.data.scenes import render_bev, world_to_pixels
+    from laviplan.data.raster import render_bev, world_to_pixels
 
     colours = {"expert": (255, 255, 255), "reference": (255, 220, 0), "rft": (255, 0, 255)}
     tiles = []

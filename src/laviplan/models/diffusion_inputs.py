@@ -76,7 +76,7 @@ MOTION_LOOKAHEAD = 1.0
 def scene_raster(scene: Any, size: int, meters: float = RASTER_METERS):
     """The model's BEV input: a (size, size, 3) uint8 raster of the scene's present and past.
 
-    Red and green as :func:`laviplan.data.scenes.render_bev` (agents at t=0, red lights; drivable
+    Red and green as :func:`laviplan.data.raster.render_bev` (agents at t=0, red lights; drivable
     area, intersections, lanes, stop lines, route); blue: every agent moved ``MOTION_LOOKAHEAD`` s
     ahead at its present velocity, measured from its history
     (:func:`laviplan.data.scenes.present_velocities`; an agent without history stays in place), so
@@ -86,7 +86,8 @@ def scene_raster(scene: Any, size: int, meters: float = RASTER_METERS):
     import cv2
     import numpy as np
 
-    from laviplan.data.scenes import present_velocities, render_bev, world_to_pixels
+    from laviplan.data.raster import render_bev, world_to_pixels
+    from laviplan.data.scenes import present_velocities
     from laviplan.metrics.geometry import box_corners
 
     img = np.array(render_bev(scene, size=size, meters=meters), dtype=np.uint8, copy=True)

@@ -19,7 +19,7 @@ def draw_scene(scene, prediction=None, size: int = 512, meters: float = 80.0, si
     corner."""
     import cv2
 
-    from laviplan.data.scenes import world_to_pixels
+    from laviplan.data.raster import world_to_pixels
     from laviplan.metrics.geometry import agent_states_at, box_corners
     from laviplan.metrics.pdms import CENTER_OFFSET, HALF_L, HALF_W, score_scene
 
