@@ -547,8 +547,14 @@ def perceived_plan(scene, seen: dict[str, Any]) -> dict[str, Any]:
     (``left`` / ``right`` / None)."""
     from laviplan.actions import classify_on_route, format_action
     from laviplan.data.scenes import N_AGENT_POSES
-    from laviplan.data.synth.bev.expert import _human_drive, _obstacles
-    from laviplan.data.synth.bev.paths import LANE_W, Path2D, _odometry, _shift
+    from laviplan.data.synth.bev.expert import (
+        _human_drive,
+        _lane_blend,
+        _lane_change_length,
+        _obstacles,
+        _with_stop_line,
+    )
+    from laviplan.data.synth.bev.paths import _odometry, _shift
 
     route = scene.route_array
     base = _resampled(route)
@@ -569,13 +575,11 @@ def perceived_plan(scene, seen: dict[str, Any]) -> dict[str, Any]:
     if change:
         d = typical_driver()
         s = base.cum - _shift(base, 0)
-        w = np.clip((s - 1.5 - d.change_delay) / float(np.clip(max(v0, 4.0) * 2.2, 9, 30) * d.change_stretch), 0, 1)
-        path = Path2D(base.offset(change * LANE_W * (1 - np.cos(np.pi * w)) / 2))
+        path = _lane_blend(base, change, s - 1.5 - d.change_delay, _lane_change_length(v0) * d.change_stretch)
     obst_s, obst_act = _obstacles(path, agents)
     if seen["red"] and seen["stop_line"] is not None:
         s_line = _shift(path, 0) + seen["stop_line"] + _front() + 1.0
-        obst_s = np.vstack([obst_s, np.full((1, N_AGENT_POSES), s_line)])
-        obst_act = np.vstack([obst_act, np.ones((1, N_AGENT_POSES), bool)])
+        obst_s, obst_act = _with_stop_line(obst_s, obst_act, s_line)
     limit = float(scene.speed_limit or max(v0, 8.0))
     s, v, a = _human_drive(path, v0, scene.ego.acceleration[0], limit, typical_driver(), obst_s, obst_act)
     poses = _odometry(path, s, v, a)[5::5, :3]

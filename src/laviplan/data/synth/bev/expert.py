@@ -4,7 +4,10 @@ reference planner (:func:`_drive`) and the logged human-like driver (:func:`_hum
 :class:`Driver` drawn by :func:`draw_driver`) share one car-following loop
 (:func:`_car_following`: IDM from the present state, jerk-limited, curvature caps, obstacles as
 seen a reaction time earlier) along their paths (:func:`_expert_path`, :func:`_human_path`), with
-the agents projected onto the path by :func:`_obstacles`.
+the agents projected onto the path by :func:`_obstacles`. The perceived teacher
+(:mod:`laviplan.data.teacher`) drives with the same pieces: the lane change's cosine blend
+(:func:`_lane_blend`, :func:`_lane_change_length`) and the stop line as an obstacle
+(:func:`_with_stop_line`).
 """
 
 from __future__ import annotations
@@ -86,24 +89,41 @@ def draw_driver(rng: np.random.Generator) -> Driver:
 def expert_intent(world: _World, rng: np.random.Generator) -> Intent:
     """The expert's intent, read off the world: the desired speed is the speed limit (within 3 %),
     a blocker is passed in the free lane beside it, a red light is stopped for."""
-    v_lc = max(world.v0, 4.0)
     return Intent(
         desired_speed=world.speed_limit * float(rng.uniform(0.97, 1.03)),
         change=world.pass_side,
         stop=bool(world.red),
         change_start=float(rng.uniform(0, 3)),
-        change_length=float(np.clip(v_lc * 2.2, 9, 30)),
+        change_length=_lane_change_length(world.v0),
     )
+
+
+def _lane_change_length(v0: float) -> float:
+    """How long (m) the rule-based planner takes to change lanes from the present speed ``v0``
+    (m/s): 2.2 s at ``v0`` (at least 4 m/s), within 9 .. 30 m."""
+    return float(np.clip(max(v0, 4.0) * 2.2, 9, 30))
+
+
+def _lane_blend(base: Path2D, side: int, u: np.ndarray, length: float) -> Path2D:
+    """``base`` moved into its neighbour lane (``side`` +1 left, -1 right) with a cosine blend
+    over ``length`` m; ``u`` (per point of ``base``) is the arc from where the change starts."""
+    w = np.clip(u / length, 0, 1)
+    o = side * LANE_W * (1 - np.cos(np.pi * w)) / 2
+    return Path2D(base.offset(o))
+
+
+def _with_stop_line(obst_s: np.ndarray, obst_active: np.ndarray, s_line: float) -> tuple[np.ndarray, np.ndarray]:
+    """The obstacles of :func:`_obstacles` with a stop line at arc ``s_line`` added as a stopped
+    obstacle for the whole horizon (what a driver stopping for a red light follows)."""
+    return (np.vstack([obst_s, np.full((1, N_AGENT_POSES), s_line)]),
+            np.vstack([obst_active, np.ones((1, N_AGENT_POSES), bool)]))
 
 
 def _lane_change_path(lay: _Layout, side: int, s_start: float, length: float) -> Path2D:
     """From the ego lane to the neighbour (``side`` +1 left, -1 right) with a cosine blend."""
     base = lay.lane_paths[0]
     s = base.cum - _shift(base, 0)
-    w = np.clip((s - s_start) / length, 0, 1)
-    o = side * LANE_W * (1 - np.cos(np.pi * w)) / 2
-    p = Path2D(base.offset(o))
-    return p
+    return _lane_blend(base, side, s - s_start, length)
 
 
 def _speed_limit_profile(path: Path2D, s_ego: float, v_max: float, a_lat: float = 2.5, b: float = 1.5):

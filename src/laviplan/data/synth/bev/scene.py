@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from laviplan.actions import classify_on_route, classify_trajectory, format_action
-from laviplan.data.scenes import N_AGENT_POSES, Scene
+from laviplan.data.scenes import Scene
 from laviplan.data.synth.bev.agents import _Agent
 from laviplan.data.synth.bev.expert import (
     Driver,
@@ -24,6 +24,7 @@ from laviplan.data.synth.bev.expert import (
     _human_path,
     _obstacles,
     _Plan,
+    _with_stop_line,
     draw_driver,
     expert_intent,
 )
@@ -84,8 +85,7 @@ def _frame(world: _World, intent: Intent, path: Path2D, token: str, check: bool,
     obst_s, obst_act = _obstacles(path, world.agents)
     if intent.stop and lay.stop_s is not None:
         # The stop line as a virtual stopped obstacle for the whole horizon.
-        obst_s = np.vstack([obst_s, np.full((1, N_AGENT_POSES), lay.stop_s)])
-        obst_act = np.vstack([obst_act, np.ones((1, N_AGENT_POSES), bool)])
+        obst_s, obst_act = _with_stop_line(obst_s, obst_act, lay.stop_s)
     plan = _Plan(path, *_drive(path, v0, world.a0, max(intent.desired_speed, 2.0), obst_s, obst_act))
     poses = plan.states()[:, :3]  # (41, 3) rear-axle states of the expert
     if check:
@@ -109,8 +109,7 @@ def _frame(world: _World, intent: Intent, path: Path2D, token: str, check: bool,
         # too) at each step's present, along its own path. Never checked: its failures are kept.
         h_s, h_act = _obstacles(human_path, world.agents)
         if intent.stop and lay.stop_s is not None:
-            h_s = np.vstack([h_s, np.full((1, N_AGENT_POSES), lay.stop_s)])
-            h_act = np.vstack([h_act, np.ones((1, N_AGENT_POSES), bool)])
+            h_s, h_act = _with_stop_line(h_s, h_act, lay.stop_s)
         log_plan = _Plan(human_path, *_human_drive(human_path, v0, world.a0, world.speed_limit, intent.driver,
                                                    h_s, h_act))
         scene["reference"] = np.round(reference, 4).tolist()
