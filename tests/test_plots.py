@@ -186,7 +186,7 @@ def test_viz_curves_cli(tmp_path):
 
 #: The modules that draw *images* with OpenCV: synthetic camera frames, BEV rasters, overlays on
 #: them. Anything else that draws with OpenCV or PIL would be a hand-made chart.
-IMAGE_RENDERERS = {"data/synth/road.py", "data/scenes.py", "models/diffusion_inputs.py", "viz/roadwork.py",
+IMAGE_RENDERERS = {"data/synth/road/draw.py", "data/scenes.py", "models/diffusion_inputs.py", "viz/roadwork.py",
                    "viz/scenes.py", "demo/planner.py"}
 
 

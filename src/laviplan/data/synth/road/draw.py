@@ -81,153 +81,209 @@ def render_scene(scene: RoadScene) -> np.ndarray:
     return _atmosphere(img, scene)
 
 
-def _draw_object(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+#: Object colours (BGR).
+_ORANGE, _WHITE, _BLACK, _YELLOW = (0, 110, 245), (240, 240, 240), (25, 25, 25), (0, 200, 245)
+
+
+def _px(*xy):
+    """Fixed-point (4 bits) pixel coordinates: one point as a tuple, several as a polygon."""
+    arr = np.round(np.asarray(xy, float) * 16).astype(np.int32)
+    return tuple(int(v) for v in arr[0]) if len(xy) == 1 else arr
+
+
+def _draw_cone(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+    """A cone: an orange trapezoid with a white band."""
     import cv2
 
-    orange, white, black, yellow = (0, 110, 245), (240, 240, 240), (25, 25, 25), (0, 200, 245)
     aa = cv2.LINE_AA
-
-    def P(
-        *xy,
-    ):  # fixed-point (4 bits) pixel coordinates: one point as a tuple, several as a polygon
-        arr = np.round(np.asarray(xy, float) * 16).astype(np.int32)
-        return tuple(int(v) for v in arr[0]) if len(xy) == 1 else arr
-
-    if obj.kind == CONE:
-        x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.4, 0.75)
-        cx = (x0 + x1) / 2
-        cv2.fillPoly(
-            img,
-            [P((x0, y1), (x1, y1), (cx + (x1 - x0) * 0.08, y0), (cx - (x1 - x0) * 0.08, y0))],
-            orange,
-            aa,
-            4,
-        )
-        ym = y0 + (y1 - y0) * 0.45
-        hw = (x1 - x0) * 0.3
-        cv2.fillPoly(
-            img,
-            [
-                P(
-                    (cx - hw, ym),
-                    (cx + hw, ym),
-                    (cx + hw * 0.8, ym - (y1 - y0) * 0.14),
-                    (cx - hw * 0.8, ym - (y1 - y0) * 0.14),
-                )
-            ],
-            white,
-            aa,
-            4,
-        )
-    elif obj.kind == DRUM:
-        x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.6, 1.0)
-        cv2.rectangle(img, P((x0, y0)), P((x1, y1)), orange, -1, aa, 4)
-        for f in (0.25, 0.6):
-            ya, yb = y0 + (y1 - y0) * f, y0 + (y1 - y0) * (f + 0.15)
-            cv2.rectangle(img, P((x0, ya)), P((x1, yb)), white, -1, aa, 4)
-    elif obj.kind == BARRICADE:
-        x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 1.6, 1.1)
-        h = y1 - y0
-        for f in (0.05, 0.4):
-            ya, yb = y0 + h * f, y0 + h * (f + 0.22)
-            cv2.rectangle(img, P((x0, ya)), P((x1, yb)), white, -1, aa, 4)
-            n = 4
-            for k in range(n):
-                xa = x0 + (x1 - x0) * k / n
-                cv2.fillPoly(
-                    img,
-                    [
-                        P(
-                            (xa, yb),
-                            (xa + (x1 - x0) / (2 * n), ya),
-                            (xa + (x1 - x0) / n, ya),
-                            (xa + (x1 - x0) / (2 * n), yb),
-                        )
-                    ],
-                    orange,
-                    aa,
-                    4,
-                )
-        for xl in (x0 + (x1 - x0) * 0.12, x1 - (x1 - x0) * 0.12):
-            cv2.line(
-                img, P((xl, y0 + h * 0.6)), P((xl, y1)), (60, 60, 60), max(1, int(h * 0.05)), aa, 4
+    x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.4, 0.75)
+    cx = (x0 + x1) / 2
+    cv2.fillPoly(
+        img,
+        [_px((x0, y1), (x1, y1), (cx + (x1 - x0) * 0.08, y0), (cx - (x1 - x0) * 0.08, y0))],
+        _ORANGE,
+        aa,
+        4,
+    )
+    ym = y0 + (y1 - y0) * 0.45
+    hw = (x1 - x0) * 0.3
+    cv2.fillPoly(
+        img,
+        [
+            _px(
+                (cx - hw, ym),
+                (cx + hw, ym),
+                (cx + hw * 0.8, ym - (y1 - y0) * 0.14),
+                (cx - hw * 0.8, ym - (y1 - y0) * 0.14),
             )
-    elif obj.kind == SIGN:
-        x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.9, 2.2)
-        cx, s = (x0 + x1) / 2, (x1 - x0) / 2
-        cv2.line(img, P((cx, y0 + s)), P((cx, y1)), (90, 90, 90), max(1, int(s * 0.15)), aa, 4)
-        cy = y0 + s
-        cv2.fillPoly(
-            img, [P((cx, cy - s), (cx + s, cy), (cx, cy + s), (cx - s, cy))], orange, aa, 4
-        )
-        cv2.circle(img, P((cx, cy)), max(1, int(s * 0.25 * 16)), black, -1, aa, 4)
-    elif obj.kind == ARROW:
-        x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 2.0, 2.4)
-        h = y1 - y0
-        cv2.rectangle(img, P((x0, y0)), P((x1, y0 + h * 0.55)), black, -1, aa, 4)
+        ],
+        _WHITE,
+        aa,
+        4,
+    )
+
+
+def _draw_drum(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+    """A drum: orange with two white bands."""
+    import cv2
+
+    aa = cv2.LINE_AA
+    x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.6, 1.0)
+    cv2.rectangle(img, _px((x0, y0)), _px((x1, y1)), _ORANGE, -1, aa, 4)
+    for f in (0.25, 0.6):
+        ya, yb = y0 + (y1 - y0) * f, y0 + (y1 - y0) * (f + 0.15)
+        cv2.rectangle(img, _px((x0, ya)), _px((x1, yb)), _WHITE, -1, aa, 4)
+
+
+def _draw_barricade(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+    """A barricade: two white boards with orange chevrons, on two legs."""
+    import cv2
+
+    aa = cv2.LINE_AA
+    x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 1.6, 1.1)
+    h = y1 - y0
+    for f in (0.05, 0.4):
+        ya, yb = y0 + h * f, y0 + h * (f + 0.22)
+        cv2.rectangle(img, _px((x0, ya)), _px((x1, yb)), _WHITE, -1, aa, 4)
+        n = 4
+        for k in range(n):
+            xa = x0 + (x1 - x0) * k / n
+            cv2.fillPoly(
+                img,
+                [
+                    _px(
+                        (xa, yb),
+                        (xa + (x1 - x0) / (2 * n), ya),
+                        (xa + (x1 - x0) / n, ya),
+                        (xa + (x1 - x0) / (2 * n), yb),
+                    )
+                ],
+                _ORANGE,
+                aa,
+                4,
+            )
+    for xl in (x0 + (x1 - x0) * 0.12, x1 - (x1 - x0) * 0.12):
         cv2.line(
-            img,
-            P(((x0 + x1) / 2, y0 + h * 0.55)),
-            P(((x0 + x1) / 2, y1)),
-            (60, 60, 60),
-            max(1, int(h * 0.05)),
-            aa,
-            4,
+            img, _px((xl, y0 + h * 0.6)), _px((xl, y1)), (60, 60, 60), max(1, int(h * 0.05)), aa, 4
         )
-        d = obj.direction or 1  # drawn from the world, never from the plan (where the ego later drives)
-        ym, xa, xb = y0 + h * 0.27, x0 + (x1 - x0) * 0.2, x1 - (x1 - x0) * 0.2
-        tip, tail = (xa, xb) if d < 0 else (xb, xa)
-        cv2.line(img, P((tail, ym)), P((tip, ym)), yellow, max(1, int(h * 0.07)), aa, 4)
-        back = tip - d * (x1 - x0) * 0.15
-        cv2.fillPoly(
-            img, [P((tip, ym), (back, ym - h * 0.12), (back, ym + h * 0.12))], yellow, aa, 4
-        )
-    elif obj.kind == VEHICLE:
-        x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 2.3, 2.6)
-        h = y1 - y0
-        cv2.rectangle(img, P((x0, y0 + h * 0.1)), P((x1, y1 - h * 0.12)), (30, 190, 235), -1, aa, 4)
-        cv2.rectangle(
-            img,
-            P((x0 + (x1 - x0) * 0.1, y0 + h * 0.18)),
-            P((x1 - (x1 - x0) * 0.1, y0 + h * 0.45)),
-            (70, 50, 40),
-            -1,
-            aa,
-            4,
-        )
-        cv2.rectangle(img, P((x0, y1 - h * 0.3)), P((x1, y1 - h * 0.22)), white, -1, aa, 4)
-        for xw in (x0 + (x1 - x0) * 0.18, x1 - (x1 - x0) * 0.18):
-            cv2.circle(img, P((xw, y1 - h * 0.1)), max(1, int(h * 0.1 * 16)), black, -1, aa, 4)
-        cv2.rectangle(
-            img,
-            P(((x0 + x1) / 2 - h * 0.08, y0)),
-            P(((x0 + x1) / 2 + h * 0.08, y0 + h * 0.1)),
-            (0, 160, 255),
-            -1,
-            aa,
-            4,
-        )
-    elif obj.kind == WORKER:
-        x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.5, 1.75)
-        h, cx = y1 - y0, (x0 + x1) / 2
-        cv2.rectangle(
-            img,
-            P((cx - (x1 - x0) * 0.3, y0 + h * 0.55)),
-            P((cx + (x1 - x0) * 0.3, y1)),
-            (80, 50, 40),
-            -1,
-            aa,
-            4,
-        )
-        cv2.rectangle(
-            img, P((x0, y0 + h * 0.18)), P((x1, y0 + h * 0.58)), (20, 230, 200), -1, aa, 4
-        )
-        cv2.circle(
-            img, P((cx, y0 + h * 0.09)), max(1, int(h * 0.09 * 16)), (90, 150, 200), -1, aa, 4
-        )
-        cv2.rectangle(
-            img, P((x0, y0 + h * 0.4)), P((x1, y0 + h * 0.45)), (200, 200, 200), -1, aa, 4
-        )
+
+
+def _draw_sign(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+    """A work-zone sign: an orange diamond with a black dot, on a post."""
+    import cv2
+
+    aa = cv2.LINE_AA
+    x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.9, 2.2)
+    cx, s = (x0 + x1) / 2, (x1 - x0) / 2
+    cv2.line(img, _px((cx, y0 + s)), _px((cx, y1)), (90, 90, 90), max(1, int(s * 0.15)), aa, 4)
+    cy = y0 + s
+    cv2.fillPoly(
+        img, [_px((cx, cy - s), (cx + s, cy), (cx, cy + s), (cx - s, cy))], _ORANGE, aa, 4
+    )
+    cv2.circle(img, _px((cx, cy)), max(1, int(s * 0.25 * 16)), _BLACK, -1, aa, 4)
+
+
+def _draw_arrow_board(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+    """An arrow board: a black panel on a post, its yellow arrow pointing to the open side."""
+    import cv2
+
+    aa = cv2.LINE_AA
+    x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 2.0, 2.4)
+    h = y1 - y0
+    cv2.rectangle(img, _px((x0, y0)), _px((x1, y0 + h * 0.55)), _BLACK, -1, aa, 4)
+    cv2.line(
+        img,
+        _px(((x0 + x1) / 2, y0 + h * 0.55)),
+        _px(((x0 + x1) / 2, y1)),
+        (60, 60, 60),
+        max(1, int(h * 0.05)),
+        aa,
+        4,
+    )
+    d = obj.direction or 1  # drawn from the world, never from the plan (where the ego later drives)
+    ym, xa, xb = y0 + h * 0.27, x0 + (x1 - x0) * 0.2, x1 - (x1 - x0) * 0.2
+    tip, tail = (xa, xb) if d < 0 else (xb, xa)
+    cv2.line(img, _px((tail, ym)), _px((tip, ym)), _YELLOW, max(1, int(h * 0.07)), aa, 4)
+    back = tip - d * (x1 - x0) * 0.15
+    cv2.fillPoly(
+        img, [_px((tip, ym), (back, ym - h * 0.12), (back, ym + h * 0.12))], _YELLOW, aa, 4
+    )
+
+
+def _draw_work_vehicle(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+    """A work vehicle: a yellow body, a dark window, a white stripe, two wheels and an amber light."""
+    import cv2
+
+    aa = cv2.LINE_AA
+    x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 2.3, 2.6)
+    h = y1 - y0
+    cv2.rectangle(img, _px((x0, y0 + h * 0.1)), _px((x1, y1 - h * 0.12)), (30, 190, 235), -1, aa, 4)
+    cv2.rectangle(
+        img,
+        _px((x0 + (x1 - x0) * 0.1, y0 + h * 0.18)),
+        _px((x1 - (x1 - x0) * 0.1, y0 + h * 0.45)),
+        (70, 50, 40),
+        -1,
+        aa,
+        4,
+    )
+    cv2.rectangle(img, _px((x0, y1 - h * 0.3)), _px((x1, y1 - h * 0.22)), _WHITE, -1, aa, 4)
+    for xw in (x0 + (x1 - x0) * 0.18, x1 - (x1 - x0) * 0.18):
+        cv2.circle(img, _px((xw, y1 - h * 0.1)), max(1, int(h * 0.1 * 16)), _BLACK, -1, aa, 4)
+    cv2.rectangle(
+        img,
+        _px(((x0 + x1) / 2 - h * 0.08, y0)),
+        _px(((x0 + x1) / 2 + h * 0.08, y0 + h * 0.1)),
+        (0, 160, 255),
+        -1,
+        aa,
+        4,
+    )
+
+
+def _draw_worker(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+    """A worker: trousers, a high-visibility vest with a reflective band, and a head."""
+    import cv2
+
+    aa = cv2.LINE_AA
+    x0, y0, x1, y1 = _box(scene, obj.x, obj.z, 0.5, 1.75)
+    h, cx = y1 - y0, (x0 + x1) / 2
+    cv2.rectangle(
+        img,
+        _px((cx - (x1 - x0) * 0.3, y0 + h * 0.55)),
+        _px((cx + (x1 - x0) * 0.3, y1)),
+        (80, 50, 40),
+        -1,
+        aa,
+        4,
+    )
+    cv2.rectangle(
+        img, _px((x0, y0 + h * 0.18)), _px((x1, y0 + h * 0.58)), (20, 230, 200), -1, aa, 4
+    )
+    cv2.circle(
+        img, _px((cx, y0 + h * 0.09)), max(1, int(h * 0.09 * 16)), (90, 150, 200), -1, aa, 4
+    )
+    cv2.rectangle(
+        img, _px((x0, y0 + h * 0.4)), _px((x1, y0 + h * 0.45)), (200, 200, 200), -1, aa, 4
+    )
+
+
+#: The drawing function of each object kind.
+_DRAWERS = {
+    CONE: _draw_cone,
+    DRUM: _draw_drum,
+    BARRICADE: _draw_barricade,
+    SIGN: _draw_sign,
+    ARROW: _draw_arrow_board,
+    VEHICLE: _draw_work_vehicle,
+    WORKER: _draw_worker,
+}
+
+
+def _draw_object(img: np.ndarray, scene: RoadScene, obj: RoadObject) -> None:
+    draw = _DRAWERS.get(obj.kind)
+    if draw is not None:
+        draw(img, scene, obj)
 
 
 def _atmosphere(img: np.ndarray, scene: RoadScene) -> np.ndarray:
