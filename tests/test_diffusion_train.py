@@ -251,7 +251,7 @@ def test_truncated_advantages_and_the_kept_chains_by_hand():
     the loss is -0.15, over all four -0.075."""
     from types import SimpleNamespace
 
-    from laviplan.train.diffusion import _policy_terms, truncated_advantages, varying_groups
+    from laviplan.train.diffusion.grpo import _policy_terms, truncated_advantages, varying_groups
 
     r = np.array([[1.0, 0.0, 2.0], [3.0, 3.0, 3.0]])
     a = truncated_advantages(r, np.array([1.5, 0.0]), np.array([[False, True, False], [False] * 3]), eps=0.0)

@@ -149,7 +149,7 @@ def test_default_advice_is_used_only_where_it_is_labelled(tmp_path, monkeypatch)
     import laviplan.data.scenes as scenes_module
     from laviplan.eval import planner
     from laviplan.models.diffusion import NO_ADVICE
-    from laviplan.train import diffusion as train_diffusion
+    from laviplan.train.diffusion import loop as train_diffusion
 
     calls = []
     original = scenes_module.expert_action

@@ -17,6 +17,9 @@ do not take trl's ``completions`` signature and live in their own table
 - :func:`scene_pdms_reward`: the PDM score. It and :func:`scene_safety_reward` score a candidate
   that is not (8, 3) or holds NaN or inf as a failure (PDMS 0, r_safe -1) and never raise for it.
 - :func:`smoothness_reward` (r_smooth): minus the mean jerk magnitude over a jerk scale.
+- :class:`SceneRewarder`: the weighted sum of these over the groups of trajectories of a GRPO step
+  (scene indices and their trajectories in, the totals and each component out), what the head's
+  GRPO loop (:mod:`laviplan.train.diffusion.grpo`) calls.
 
 >>> import numpy as np
 >>> t = np.arange(1, 9) * 0.5
@@ -32,7 +35,8 @@ do not take trl's ``completions`` signature and live in their own table
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -51,6 +55,8 @@ __all__ = [
     "TRAJECTORY_REWARDS",
     "get_trajectory_reward",
     "scene_speed",
+    "RewardFn",
+    "SceneRewarder",
 ]
 
 #: NAVSIM's comfort bound on |jerk| (m/s^3), the default scale of r_smooth.
@@ -259,3 +265,74 @@ def get_trajectory_reward(name: str) -> TrajectoryReward:
     if name not in TRAJECTORY_REWARDS:
         raise KeyError(f"unknown trajectory reward '{name}'; known: {', '.join(sorted(TRAJECTORY_REWARDS))}")
     return TRAJECTORY_REWARDS[name]
+
+
+#: ``reward_fn(scene indices (B,), trajectories (B, K, H, 3)) -> (rewards (B, K), {component: (B, K)})``:
+#: all the groups of a step in one call (:class:`SceneRewarder`), what the GRPO loop of the head calls.
+RewardFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, dict[str, np.ndarray]]]
+
+
+@dataclass
+class SceneRewarder:
+    """``w1 r_align + w2 r_safe + w3 r_smooth + w4 pdms`` for the groups of trajectories of a step.
+
+    Called with the scene indices (B,) and their trajectories (B, K, H, 3); returns the totals
+    (B, K) and each component (B, K). The PDMS term scores every scene of the call in one batched
+    simulation (:func:`scenes_pdms_reward`). With a soft alignment
+    (``align_softness`` > 0) the components also hold ``align_match``, the 0/1 match, unweighted.
+    """
+
+    scenes: Sequence[Any]
+    advice: Sequence[Any]
+    weights: Any  # RewardWeights (laviplan.train.diffusion_config)
+
+    #: Each component's floor: what a NaN / inf trajectory scores (the worst value it can take).
+    FLOORS = {"align": 0.0, "safe": -1.0, "smooth": -10.0, "pdms": 0.0}
+
+    def component_weights(self) -> dict[str, float]:
+        """Each component's weight in the total (what ``train.advantages: per_component`` weights)."""
+        return {name: float(getattr(self.weights, name)) for name in self.FLOORS}
+
+    def log_rewards(self, idx: Sequence[int]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The same reward of each scene's logged trajectory (its ``expert``), (B,): the reference
+        that ``train.advantages: truncated`` compares every sample with."""
+        logs = np.stack([np.asarray(self.scenes[int(i)].expert_array, dtype=np.float64) for i in idx])[:, None]
+        total, comps = self(idx, logs)
+        return total[:, 0], {k: v[:, 0] for k, v in comps.items()}
+
+    def __call__(self, idx: Sequence[int], trajectories: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Never raises on a diverged trajectory: a NaN / inf one gets every component's floor and
+        ``nonfinite`` = 1 (counted in the logs)."""
+        w = self.weights
+        traj = np.asarray(trajectories, dtype=np.float64)
+        if traj.ndim != 4 or len(traj) != len(idx):
+            raise ValueError(f"trajectories must be (scenes, K, H, 3) for {len(idx)} scenes, got {traj.shape}")
+        bad = ~np.isfinite(traj).reshape(*traj.shape[:2], -1).all(axis=-1)
+        safe_traj = np.where(bad[..., None, None], 0.0, traj)  # scored, then overwritten
+        scenes = [self.scenes[int(i)] for i in idx]
+        comps: dict[str, np.ndarray] = {}
+        total = np.zeros(traj.shape[:2])
+        for name, weight, params in (
+            ("align", w.align, {"softness": w.align_softness}),
+            ("safe", w.safe, {}),
+            ("smooth", w.smooth, {"jerk_scale": w.jerk_scale}),
+            ("pdms", w.pdms, {}),
+        ):
+            if name == "pdms":
+                if weight == 0:
+                    continue
+                value = np.stack(scenes_pdms_reward(scenes, safe_traj, simulate=w.pdms_simulate, version=w.pdms_version,
+                                                     nuplan_speed_fit=w.pdms_nuplan_speed_fit))
+            else:
+                fn = get_trajectory_reward(name)
+                value = np.stack([fn(sc, safe_traj[b], self.advice[int(i)], **params)
+                                  for b, (sc, i) in enumerate(zip(scenes, idx))])
+            comps[name] = np.where(bad | ~np.isfinite(value), self.FLOORS[name], np.asarray(value, float))
+            total = total + weight * comps[name]
+        if w.align_softness > 0:  # the 0/1 match too, logged beside its soft reading (not in the total)
+            fn = get_trajectory_reward("align")
+            match = np.stack([fn(sc, safe_traj[b], self.advice[int(i)]) for b, (sc, i) in enumerate(zip(scenes, idx))])
+            comps["align_match"] = np.where(bad, 0.0, match)
+        comps["nonfinite"] = bad.astype(float)
+        return total, comps
+
