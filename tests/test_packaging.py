@@ -121,6 +121,17 @@ def test_no_module_imports_a_layer_above_it():
     assert not bad, "\n".join(bad)
 
 
+#: The longest a source file may be: past it, a file holds several concerns (split it by concern).
+MAX_LINES = 700
+
+
+def test_no_source_file_is_over_max_lines():
+    """Every ``.py`` file under ``src/laviplan`` has at most :data:`MAX_LINES` lines."""
+    long = {str(p.relative_to(ROOT)): n for p in sorted((ROOT / "src" / "laviplan").rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > MAX_LINES}
+    assert not long, f"over {MAX_LINES} lines (split by concern): {long}"
+
+
 def import_graph(src: Path) -> dict[str, set[str]]:
     """Module -> the laviplan modules it imports, at module level or inside a function
     (``from pkg import name`` counts as ``pkg.name`` where that is a module, else as ``pkg``)."""
