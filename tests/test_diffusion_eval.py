@@ -169,7 +169,7 @@ def test_dwa_recipes_make_the_last_step_a_policy_step_and_pdms_recipes_do_not(tm
     Every recipe of more than one reward term normalises each term within its group."""
     from pathlib import Path
 
-    from laviplan.demo import planner
+    from laviplan.pipeline import planner
     from laviplan.train.diffusion_config import DiffusionRFTConfig
 
     recipes = sorted(Path("configs/advice").glob("*_drft.yaml"))
@@ -186,7 +186,7 @@ def test_dwa_recipes_make_the_last_step_a_policy_step_and_pdms_recipes_do_not(tm
 
 
 def test_demo_planner_stage_and_honest_reuse(tmp_path, capsys):
-    from laviplan.demo import planner
+    from laviplan.pipeline import planner
 
     summary: dict = {}
     out = planner.run(tmp_path, 0, summary)

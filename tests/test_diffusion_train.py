@@ -386,7 +386,7 @@ def test_tracking_scores_fixed_scenes_with_fixed_noise_and_the_ratio_starts_at_o
     assert logged[1]["train/ratio_dev_first_epoch"] < 1e-4
     assert logged[1]["train/grad_norm/pg"] > 0 and "train/grad_share/bc" in logged[1]
     # the run's diagnosis keeps each term's norm (not its share, which overwrote it once); the share follows
-    from laviplan.demo.planner import _arm_trend
+    from laviplan.pipeline.planner import _arm_trend
 
     norms = _arm_trend(tmp_path / "rft")["grad_norms_first_step"]
     assert norms["bc"] == logged[1]["train/grad_norm/bc"] and norms["pg"] == logged[1]["train/grad_norm/pg"]

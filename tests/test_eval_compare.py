@@ -87,7 +87,7 @@ def test_table_states_the_common_ground(case):
 def test_demo_table_is_on_common_ground(case):
     """The demo's table with hand-built predictions: the three arms on the same samples, parse rates,
     and the measured steps / samples of the two arms that start from the SFT model."""
-    from laviplan.demo.laviplan import _table
+    from laviplan.pipeline.laviplan import _table
 
     samples, preds = case
     named = {"sft": preds["A"], "sft_same_samples": preds["B"], "rft": preds["C"]}

@@ -95,7 +95,7 @@ def test_metrics_import_nothing_from_rewards():
 #: module-level or inside a function).
 LAYERS = {
     "config": 0, "actions": 0, "threads": 0, "answers": 1, "metrics": 2, "data": 3, "rewards": 3,
-    "models": 4, "viz": 4, "train": 5, "eval": 6, "demo": 7, "reproduce": 8, "cli": 9,
+    "models": 4, "viz": 4, "train": 5, "eval": 6, "pipeline": 7, "demo": 8, "reproduce": 9, "cli": 10,
 }
 
 

@@ -187,7 +187,7 @@ def test_viz_curves_cli(tmp_path):
 #: The modules that draw *images* with OpenCV: synthetic camera frames, BEV rasters, overlays on
 #: them. Anything else that draws with OpenCV or PIL would be a hand-made chart.
 IMAGE_RENDERERS = {"data/synth/road.py", "data/scenes.py", "models/diffusion_inputs.py", "viz/roadwork.py",
-                   "viz/scenes.py", "demo/planner.py"}
+                   "viz/scenes.py", "pipeline/planner.py"}
 
 
 def test_no_chart_is_drawn_with_opencv_or_pil():

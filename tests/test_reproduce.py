@@ -327,7 +327,7 @@ def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):
 
 def test_the_planner_job_passes_its_pretraining_schedule_to_the_stage(tmp_path, monkeypatch):
     """``planner.pretrain_schedule`` reaches the reference's config (the stage's ``_configs``)."""
-    from laviplan.demo import planner as stage
+    from laviplan.pipeline import planner as stage
     from laviplan.reproduce.systems import run_planner
 
     seen = {}

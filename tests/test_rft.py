@@ -256,7 +256,7 @@ def test_shipped_rft_ratio_recipes():
 @pytest.mark.slow
 def test_demo_stage_writes_the_table(tmp_path):
     """The LaViPlan demo stage at a toy size: summary keys, table, PNGs (numbers not asserted)."""
-    from laviplan.demo import laviplan as stage
+    from laviplan.pipeline import laviplan as stage
 
     setup = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
     res = stage.run(tmp_path, 0, {}, setup)

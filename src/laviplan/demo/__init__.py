@@ -1,14 +1,14 @@
 """``laviplan demo``: the whole pipeline on embedded synthetic data, on the CPU.
 
-Each stage is a module ``laviplan.demo.<stage>`` with ``run(out, seed, summary) -> dict``; its result
-becomes the top-level key ``<stage>`` of ``<out>/summary.json`` (written after every stage, so a
+Each stage (:func:`run_stage`) is a stage of :mod:`laviplan.pipeline` at the demo's settings, except
+``rewards`` (:mod:`laviplan.demo.rewards`, the demo's own); its result becomes the top-level key ``<stage>`` of ``<out>/summary.json`` (written after every stage, so a
 stopped demo keeps what it finished). Stages run in :data:`STAGES` order and may read what earlier
 stages put in ``summary``; the ``laviplan`` stage reads nothing of the others, so on a machine with
 two or more cores it runs in a second process (:mod:`laviplan.demo.one_stage`, output in
 ``<out>/laviplan_stage.log``) beside the other stages, each process on one torch thread.
 
-``summary["run"]`` records which code made the numbers and when (:func:`run_record`): the hash of
-laviplan's source (:func:`laviplan.demo.reuse.code_version`), the git commit when the package runs
+``summary["run"]`` records which code made the numbers and when (:func:`laviplan.pipeline.record.run_record`): the hash of
+laviplan's source (:func:`laviplan.pipeline.reuse.code_version`), the git commit when the package runs
 from a checkout, and the UTC date; ``laviplan results`` reads it into RESULTS.md.
 """
 
@@ -22,11 +22,15 @@ from pathlib import Path
 from typing import Any
 
 from laviplan.config import write_json_atomic
-from laviplan.threads import ENV, child_env
+from laviplan.pipeline.record import run_record, spawn_single_threaded
+from laviplan.threads import ENV
 
 log = logging.getLogger(__name__)
 
 STAGES: list[str] = ["laviplan", "rewards", "advice", "planner"]
+#: The module that runs each stage: the systems' stages are :mod:`laviplan.pipeline`'s.
+STAGE_MODULES: dict[str, str] = {"laviplan": "laviplan.pipeline.laviplan", "rewards": "laviplan.demo.rewards",
+                                 "advice": "laviplan.pipeline.advisor", "planner": "laviplan.pipeline.planner"}
 
 
 def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None, parallel: bool | None = None) -> dict[str, Any]:
@@ -60,8 +64,7 @@ def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None, parallel
     try:
         for name in todo:
             t0 = time.perf_counter()
-            module = importlib.import_module(f"laviplan.demo.{name}")
-            summary[name] = module.run(out, seed, summary)
+            summary[name] = run_stage(name, out, seed, summary)
             summary.setdefault("seconds", {})[name] = round(time.perf_counter() - t0, 1)
             write_json_atomic(out / "summary.json", {**summary, "run": run})
     except BaseException:
@@ -79,28 +82,10 @@ def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None, parallel
     return summary
 
 
-def run_record(command: str = "laviplan demo") -> dict[str, Any]:
-    """What made a summary: the source hash, the git commit (None unless the package runs from a
-    checkout; ``dirty`` when tracked files differ from it), the UTC date and the command."""
-    import datetime
-    import subprocess
-
-    from laviplan.demo.reuse import code_version
-
-    here = Path(__file__).resolve().parent
-
-    def git(*args: str) -> str | None:
-        try:
-            out = subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True, timeout=10)
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return out.stdout.strip() if out.returncode == 0 else None
-
-    # a commit only when this very file is tracked (not a wheel inside some other checkout's venv)
-    commit = git("rev-parse", "--short=7", "HEAD") if git("ls-files", "--error-unmatch", __file__) else None
-    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
-    return {"code": code_version(), "commit": commit, "dirty": bool(status) if commit else None,
-            "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d"), "command": command}
+def run_stage(name: str, out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
+    """One demo stage's block: the pipeline stage of that name at the demo's settings."""
+    module = importlib.import_module(STAGE_MODULES[name])
+    return module.run(out, seed, summary)
 
 
 def _start_side_stage(out: Path, seed: int, name: str):
@@ -111,15 +96,6 @@ def _start_side_stage(out: Path, seed: int, name: str):
     print(f"demo: the {name} stage runs in a second process (output: {log})", flush=True)
     cmd = [sys.executable, "-m", "laviplan.demo.one_stage", "--out", str(out), "--seed", str(seed), "--stage", name]
     return spawn_single_threaded(cmd, log), log
-
-
-def spawn_single_threaded(cmd: list[str], log: Path):
-    """Start ``cmd`` with one OpenMP / MKL thread, its stdout and stderr to ``log`` (a Popen).
-
-    Several such processes share the cores; threads beyond one per process oversubscribe them."""
-    import subprocess
-
-    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=child_env(1))
 
 
 def _finish_side_stage(out: Path, name: str, side) -> tuple[dict[str, Any], float]:

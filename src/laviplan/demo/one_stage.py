@@ -4,13 +4,13 @@ process; its block goes to ``DIR/<stage>_result.json`` (:func:`laviplan.demo.run
 from __future__ import annotations
 
 import argparse
-import importlib
 import time
 from pathlib import Path
 
 
 def main() -> None:
     from laviplan.config import write_json_atomic
+    from laviplan.demo import run_stage
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True)
@@ -18,7 +18,7 @@ def main() -> None:
     ap.add_argument("--stage", required=True)
     args = ap.parse_args()
     t0 = time.perf_counter()
-    block = importlib.import_module(f"laviplan.demo.{args.stage}").run(Path(args.out), args.seed, {})
+    block = run_stage(args.stage, Path(args.out), args.seed, {})
     write_json_atomic(Path(args.out) / f"{args.stage}_result.json",
                       {"block": block, "seconds": round(time.perf_counter() - t0, 1)})
 

@@ -21,10 +21,10 @@ def _known_setup_keys(setup: dict[str, Any], stage: str, extra: tuple[str, ...] 
     """A misspelt key of a demo stage's SETUP would otherwise be ignored without a word."""
     import importlib
 
-    known = set(importlib.import_module(f"laviplan.demo.{stage}").SETUP) | set(extra)
+    known = set(importlib.import_module(f"laviplan.pipeline.{stage}").SETUP) | set(extra)
     unknown = sorted(k for k in setup if k not in known)
     if unknown:
-        raise ValueError(f"unknown key(s) {unknown} of laviplan.demo.{stage}.SETUP; known: {', '.join(sorted(known))}")
+        raise ValueError(f"unknown key(s) {unknown} of laviplan.pipeline.{stage}.SETUP; known: {', '.join(sorted(known))}")
     return setup
 
 
@@ -39,7 +39,7 @@ class LaViPlanSizes(StrictModel):
     )
     setup: dict[str, Any] = Field(
         default_factory=lambda: {"sft_epochs": 16, "rft_steps": 40, "rft_prompts_per_step": 2, "num_generations": 4},
-        description="overrides of laviplan.demo.laviplan.SETUP (model, sft_epochs, rft_steps, ...)",
+        description="overrides of laviplan.pipeline.laviplan.SETUP (model, sft_epochs, rft_steps, ...)",
     )
     sample_prompts: int = Field(
         24, ge=0, description="diagnostic: dev prompts on which the SFT model samples num_generations completions"
@@ -65,7 +65,7 @@ class AdvisorSizes(StrictModel):
                                  "curriculum_questions": ["stop"], "freeze": ["visual"],
                                  "sip_epochs": 1, "sip_max_steps": 900, "dag_steps": 24, "dag_prompts_per_step": 2,
                                  "num_generations": 8, "sip_same_steps": True},
-        description="overrides of laviplan.demo.advice.SETUP (sip_epochs, dag_steps, ...)",
+        description="overrides of laviplan.pipeline.advisor.SETUP (sip_epochs, dag_steps, ...)",
     )
     dev_scenes: int = Field(300, gt=0, description="the gate's development scenes: synth-bev's val split (at most)")
     sample_prompts: int = Field(
@@ -75,7 +75,7 @@ class AdvisorSizes(StrictModel):
     @field_validator("setup")
     @classmethod
     def _setup_keys(cls, v: dict[str, Any]) -> dict[str, Any]:
-        return _known_setup_keys(v, "advice")
+        return _known_setup_keys(v, "advisor")
 
 
 class PlannerSizes(StrictModel):

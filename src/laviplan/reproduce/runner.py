@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from laviplan.config import ConfigError, dump_config, write_json_atomic, write_text_atomic
-from laviplan.demo import spawn_single_threaded
+from laviplan.pipeline.record import spawn_single_threaded
 from laviplan.reproduce.config import SYSTEMS, ReproduceConfig
 
 __all__ = ["run_reproduce", "run_job", "prepare_data", "prepare_dataset", "check_sizes", "job_folder", "data_paths", "DATASETS"]
@@ -60,7 +60,7 @@ DATASETS = {"synth_road": ("laviplan",), "synth_bev": ("advisor", "planner")}
 
 def _road_config(cfg: ReproduceConfig):
     from laviplan.data.synth.road import SynthRoadConfig
-    from laviplan.demo.laviplan import SETUP
+    from laviplan.pipeline.laviplan import SETUP
 
     s = {**SETUP, **cfg.laviplan.setup}
     n, held = cfg.laviplan.scenes, cfg.laviplan.test_scenes + cfg.laviplan.dev_scenes
@@ -89,7 +89,7 @@ def check_sizes(cfg: ReproduceConfig) -> None:
 def prepare_dataset(cfg: ReproduceConfig, out: Path, name: str) -> Path:
     """One shared dataset (``synth_road`` for LaViPlan, ``synth_bev`` for the advisor and the
     planner), generated unless a stamped copy of the same sizes is there."""
-    from laviplan.demo.reuse import reusable, write_stamp
+    from laviplan.pipeline.reuse import reusable, write_stamp
 
     if name == "synth_road":
         from laviplan.data.synth.road import generate_road_dataset
@@ -129,7 +129,7 @@ def run_job(cfg: ReproduceConfig, out: Path, system: str, seed: int) -> dict[str
         return {}
     import torch
 
-    from laviplan.demo.reuse import code_version, stamp_for
+    from laviplan.pipeline.reuse import code_version, stamp_for
     from laviplan.reproduce import systems
 
     torch.set_num_threads(1)
@@ -269,7 +269,7 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
             results.setdefault(system, {})[seed] = json.loads(f.read_text())
     claims, skipped = build_claims(results, cfg.n_boot, cfg.primary, pct_cap=cfg.laviplan.pct_cap)
     diagnostics = {system: {str(seed): r["diagnostics"] for seed, r in per.items()} for system, per in results.items()}
-    from laviplan.demo import run_record
+    from laviplan.pipeline.record import run_record
 
     resolved = json.dumps(cfg.model_dump(mode="json"), sort_keys=True)
     report = {

@@ -1,6 +1,6 @@
 """One seed of one system: train its arms, score them per test scene, measure the gate on dev scenes.
 
-Each function runs the demo's stage code (:mod:`laviplan.demo`) at the sizes of
+Each function runs the system's stage (:mod:`laviplan.pipeline`) at the sizes of
 :class:`~laviplan.reproduce.config.ReproduceConfig` on the shared datasets, then returns a
 JSON-ready dict::
 
@@ -22,7 +22,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-from laviplan.demo import clock
+from laviplan.pipeline import clock
 from laviplan.reproduce.config import ReproduceConfig
 
 __all__ = ["run_laviplan", "run_advisor", "run_planner", "LAVIPLAN_ARMS", "ADVISOR_ARMS", "PLANNER_ARMS"]
@@ -130,9 +130,9 @@ def run_laviplan(cfg: ReproduceConfig, seed: int, folder: Path, data_dir: Path) 
     from laviplan.config import ConfigError
     from laviplan.data.prompts import sample_to_row
     from laviplan.data.roadwork import load_roadwork
-    from laviplan.demo import laviplan as stage
     from laviplan.eval.generate import GenerationConfig, predict_roadwork, prompt_config_for
     from laviplan.eval.roadwork import load_predictions, score_rows, straight_baseline
+    from laviplan.pipeline import laviplan as stage
 
     t0 = time.perf_counter()
     clock.reset()
@@ -220,9 +220,9 @@ def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
     split; the gate of the SIP model on the val split (dev scenes)."""
     from laviplan.actions import format_action, parse_action
     from laviplan.answers import read_action
-    from laviplan.demo import advice as stage
     from laviplan.eval.advice import advise_scenes
     from laviplan.eval.generate import GenerationConfig
+    from laviplan.pipeline import advisor as stage
 
     t0 = time.perf_counter()
     clock.reset()
@@ -271,7 +271,7 @@ def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
 
 def run_planner(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path, advisor_model: Path) -> dict[str, Any]:
     """The diffusion head: reference, BC-only control, GRPO; per-scene PDMS with the advisor's advice."""
-    from laviplan.demo import planner as stage
+    from laviplan.pipeline import planner as stage
 
     t0 = time.perf_counter()
     clock.reset()

@@ -166,8 +166,8 @@ def _joint_table(joint: dict[str, dict[str, dict[str, Any]]], baselines: dict[st
 
 def _train_heads(work: Path, scenes: Path, seed: int, setup: dict[str, Any] | None = None):
     """Pretrain the reference, then the three equal-budget arms (each reused only if stamped)."""
-    from laviplan.demo.clock import stage
-    from laviplan.demo.reuse import reusable, write_stamp
+    from laviplan.pipeline.clock import stage
+    from laviplan.pipeline.reuse import reusable, write_stamp
     from laviplan.train.diffusion import run_diffusion_pretrain, run_diffusion_rft
 
     pretrain_steps, rft_steps = _sizes()
@@ -266,10 +266,10 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     import torch
 
     from laviplan.config import write_text_atomic
-    from laviplan.demo.clock import stage
-    from laviplan.demo.reuse import shared_scenes
     from laviplan.eval.planner import evaluate_planners, load_advice, plan_scenes, score_planner
     from laviplan.models.diffusion_inputs import load_scenes
+    from laviplan.pipeline.clock import stage
+    from laviplan.pipeline.reuse import shared_scenes
     from laviplan.viz.plots import plot_runs
 
     work = Path(out) / "planner"

@@ -1,6 +1,6 @@
 """Demo stage ``advice``: the motion advisor of Driving with Advice, in miniature, on the CPU.
 
-The demo's shared synth-bev scenes (:func:`laviplan.demo.reuse.shared_scenes`, also the planner
+The demo's shared synth-bev scenes (:func:`laviplan.pipeline.reuse.shared_scenes`, also the planner
 stage's) -> template-teacher QA labels (the SIP pool) -> tiny Qwen2-VL -> (optionally) a text-free
 curriculum on one question the picture answers -> SIP (QA SFT on the SIP pool, the shipped
 ``configs/advice/tiny_sip.yaml``) -> DAG on the DAG pool (train scenes SIP never
@@ -248,9 +248,9 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     from laviplan.data.advice import ego_status_text, select_scenes, template_qa
     from laviplan.data.scenes import read_scenes
     from laviplan.data.teacher import TeacherConfig, label_scenes
-    from laviplan.demo.clock import stage
-    from laviplan.demo.reuse import reusable, shared_scenes, write_stamp
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+    from laviplan.pipeline.clock import stage
+    from laviplan.pipeline.reuse import reusable, shared_scenes, write_stamp
 
     setup = {**_setup(), **(setup or {})}
     scenes = Path(scenes) if scenes is not None else shared_scenes(out, seed)

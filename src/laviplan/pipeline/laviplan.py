@@ -261,9 +261,9 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
 
         shutil.rmtree(work)
     work.mkdir(parents=True)
-    from laviplan.demo.clock import stage
+    from laviplan.pipeline.clock import stage
 
-    times: dict[str, float] = {}  # wall seconds per stage (CPU seconds: laviplan.demo.clock)
+    times: dict[str, float] = {}  # wall seconds per stage (CPU seconds: laviplan.pipeline.clock)
     t0 = time.perf_counter()
 
     @contextmanager

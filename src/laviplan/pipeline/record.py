@@ -1,0 +1,43 @@
+"""What made a result (:func:`run_record`), and the single-threaded side process a stage or job runs in."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from laviplan.threads import child_env
+
+__all__ = ["run_record", "spawn_single_threaded"]
+
+
+def run_record(command: str = "laviplan demo") -> dict[str, Any]:
+    """What made a summary: the source hash, the git commit (None unless the package runs from a
+    checkout; ``dirty`` when tracked files differ from it), the UTC date and the command."""
+    import datetime
+    import subprocess
+
+    from laviplan.pipeline.reuse import code_version
+
+    here = Path(__file__).resolve().parent
+
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", "-C", str(here), *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    # a commit only when this very file is tracked (not a wheel inside some other checkout's venv)
+    commit = git("rev-parse", "--short=7", "HEAD") if git("ls-files", "--error-unmatch", __file__) else None
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"code": code_version(), "commit": commit, "dirty": bool(status) if commit else None,
+            "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d"), "command": command}
+
+
+def spawn_single_threaded(cmd: list[str], log: Path):
+    """Start ``cmd`` with one OpenMP / MKL thread, its stdout and stderr to ``log`` (a Popen).
+
+    Several such processes share the cores; threads beyond one per process oversubscribe them."""
+    import subprocess
+
+    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=child_env(1))
