@@ -19,38 +19,48 @@ laviplan:
                           # accuracy's lower bound sits close enough to it (2026-12-21_reproduce_laviplan_300_dev_scenes.md)
   sample_prompts: 24      # dev scenes: does the SFT policy sample a better answer?
   pct_cap: 100.0          # each scene's ADE % / FDE % capped here in every claim (set before the run; uncapped beside)
-  setup:                  # overrides of the demo's miniature (laviplan.demo.laviplan.SETUP)
-    sft_epochs: 16        # the tiny SFT reads the manoeuvre late: more epochs, within the time budget
+  setup:                  # overrides of configs/demo/laviplan.yaml (its sections, in its dotted key names)
+    sft:
+      train.epochs: 16    # the tiny SFT reads the manoeuvre late: more epochs, within the time budget
                           # (2026-12-20_laviplan_sft_epochs.md)
-    rft_steps: 40
-    rft_prompts_per_step: 2
-    num_generations: 4
+    rft:
+      train.max_steps: 40
+      train.per_device_batch_size: 8  # completions: 2 prompts x 4
+      grpo.num_generations: 4
 advisor:
   sample_prompts: 32      # test prompts: does the SIP policy ever sample the expert's primitive?
   dev_scenes: 300         # the gate's scenes: synth-bev's val split
-  setup:                  # overrides of laviplan.demo.advice.SETUP
-    model:                # 112-px scenes upscaled to 224 px: 64 image tokens, not 16, at which the twin never
-      image_min_pixels: 50176   # read this picture (2026-12-20_reproduce_5_seeds.md)
-      image_max_pixels: 50176
-    curriculum_steps: 2400  # text-free stop-question rows first (batch 16), at most this many steps: the stage stops
+  setup:                  # overrides of configs/demo/advisor.yaml (its sections, in its dotted key names)
+    stage:
+      model:              # 112-px scenes upscaled to 224 px: 64 image tokens, not 16, at which the twin never
+        image_min_pixels: 50176   # read this picture (2026-12-20_reproduce_5_seeds.md)
+        image_max_pixels: 50176
+      curriculum: true
+      curriculum_stop_loss: 0.10  # between the held-out NLL of seeds that read and of a blind one (2026-12-24_recipe_comments.md)
+      freeze: [visual]    # SIP, DAG and its control keep the tower the curriculum taught (SIP collapses it)
+      sip_same_steps: true  # the equal-budget control: SIP + 24 steps x 2 DAG-pool decision rows
+    curriculum:
+      train.max_steps: 2400  # text-free stop-question rows first (batch 16), at most this many steps: the stage stops
                           # at the first check (every 100 steps) at which 200 stop rows of held-out SIP-pool scenes
                           # score a mean NLL under curriculum_stop_loss; a fixed count left a seed blind
                           # (2026-12-21_reproduce_advisor_curriculum_first_run.md)
-    curriculum_stop_loss: 0.10  # between the held-out NLL of seeds that read and of a blind one (2026-12-24_recipe_comments.md)
-    curriculum_questions: [stop]
-    freeze: [visual]      # SIP, DAG and its control keep the tower the curriculum taught (SIP collapses it)
-    sip_epochs: 1
-    sip_max_steps: 900    # batch 16: 14,400 rows of the SIP pool's QA and decision rows; fewer steps left supported
+      data.options.qa_questions: [stop]
+    sip:
+      train.epochs: 1
+      train.max_steps: 900  # batch 16: 14,400 rows of the SIP pool's QA and decision rows; fewer steps left supported
                           # primitives under the gate's recall (2026-12-24_recipe_comments.md)
-    dag_steps: 24
-    dag_prompts_per_step: 2
-    num_generations: 8
-    sip_same_steps: true  # the equal-budget control: SIP + 24 steps x 2 DAG-pool decision rows
+    dag:
+      train.max_steps: 24
+      train.per_device_batch_size: 16  # completions: 2 prompts x 8
+      grpo.num_generations: 8
 planner:
-  pretrain_steps: 6000    # at most: pretraining stops at the val loss's plateau (patience 4 evaluations of 100 steps)
-  pretrain_schedule: plateau  # lr 2e-3 held, halved at each of the first 3 val plateaus; the 4th stops it, so every
+  setup:                  # overrides of configs/demo/planner.yaml (its sections, in its dotted key names)
+    pretrain:
+      train.steps: 6000   # at most: pretraining stops at the val loss's plateau (patience 4 evaluations of 100 steps)
+      train.lr_schedule: plateau  # lr 2e-3 held, halved at each of the first 3 val plateaus; the 4th stops it, so every
                           # reference stops at its plateau (2026-12-21_planner_plateau_references.md)
-  rft_steps: 100          # per arm: the DwA head's fixed-scene reward rises within it; longer levels off
+    arms:
+      train.steps: 100    # per arm: the DwA head's fixed-scene reward rises within it; longer levels off
                           # (2026-12-22_diffusion_per_component_advantages.md)
 gate:
   probe_rows: 64          # dev rows of the own-completion image probe

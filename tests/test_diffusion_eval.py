@@ -179,17 +179,20 @@ def test_dwa_recipes_make_the_last_step_a_policy_step_and_pdms_recipes_do_not(tm
         assert cfg.sampler.stochastic_last_step is ("pdms" not in path.name), path
         terms = sum(w > 0 for w in (cfg.reward.align, cfg.reward.safe, cfg.reward.smooth, cfg.reward.pdms))
         assert terms == 1 or cfg.train.advantages == "per_component", path  # each term normalised in its group
-    _, arms = planner._configs(tmp_path, tmp_path / "scenes.jsonl", 0, 10, 4)
+    from laviplan.pipeline.stage_config import PlannerStage, read_stage
+
+    stage = read_stage(PlannerStage, "planner", {"pretrain": {"train.steps": 10}, "arms": {"train.steps": 4}})
+    _, arms = planner._configs(tmp_path, tmp_path / "scenes.jsonl", 0, stage)
     assert arms["rft"].sampler.stochastic_last_step and not arms["rft_pdms"].sampler.stochastic_last_step
     assert arms["rft"].train.advantages == "per_component"
     assert DiffusionRFTConfig.model_validate({"data": {"scenes": "x"}, "init_from": "x"}).sampler.stochastic_last_step
 
 
 def test_demo_planner_stage_and_honest_reuse(tmp_path, capsys):
-    from laviplan.pipeline import planner
+    from laviplan.demo import run_stage
 
     summary: dict = {}
-    out = planner.run(tmp_path, 0, summary)
+    out = run_stage("planner", tmp_path, 0, summary)
     joint = summary["joint"]
     assert set(joint) == {"none", "expert"}  # no advisor of this scene set: its row is left out, not faked
     for advice in joint:
@@ -209,9 +212,9 @@ def test_demo_planner_stage_and_honest_reuse(tmp_path, capsys):
     assert any(not torch.equal(a[k], b[k]) for k in a)
     capsys.readouterr()
     # a re-run with the same seed, sizes and code reuses, and says so; another seed recomputes
-    planner.run(tmp_path, 0, {})
+    run_stage("planner", tmp_path, 0, {})
     said = capsys.readouterr().out
     assert "reusing diffusion rft" in said and "reusing the synth-bev scenes" in said
-    planner.run(tmp_path, 1, {})
+    run_stage("planner", tmp_path, 1, {})
     said = capsys.readouterr().out
     assert "reusing" not in said

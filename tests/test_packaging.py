@@ -41,7 +41,10 @@ COMMAND_CONFIGS = {
     "laviplan reproduce": "laviplan.reproduce.config:ReproduceConfig",
 }
 #: Configs that no command reads whole (loaded in Python).
-PYTHON_CONFIGS = {"configs/laviplan/default_rewards.yaml": "laviplan.rewards.config:RewardsConfig"}
+PYTHON_CONFIGS = {"configs/laviplan/default_rewards.yaml": "laviplan.rewards.config:RewardsConfig",
+                  **{f"configs/demo/{stage}.yaml": f"laviplan.pipeline.stage_config:{cls}" for stage, cls in (
+                      ("laviplan", "LaViPlanStage"), ("advisor", "AdvisorStage"), ("planner", "PlannerStage"),
+                      ("scenes", "ScenesStage"), ("quick", "QuickStages"))}}
 
 
 def config_class(path: Path):

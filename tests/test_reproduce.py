@@ -300,15 +300,21 @@ def test_config_errors_name_the_key(tmp_path):
         load_config(ReproduceConfig, None, ["systems=[planner]"])
     with pytest.raises(ConfigError, match="distinct"):
         load_config(ReproduceConfig, None, ["seeds=[1,1]"])
-    # a stage's SETUP key misspelt would otherwise be dropped without a word
+    # a misspelt key of a stage's setup (its own or a recipe's) would otherwise be dropped without a word
     with pytest.raises(ConfigError, match=r"advisor\.setup.*curriculum_step\b"):
-        load_config(ReproduceConfig, None, ["advisor.setup={curriculum_step: 400}"])
-    with pytest.raises(ConfigError, match=r"laviplan\.setup.*sft_epoch\b"):
-        load_config(ReproduceConfig, None, ["laviplan.setup={sft_epoch: 2}"])
-    assert load_config(ReproduceConfig, None, ["laviplan.setup={data_dir: d, sft_epochs: 2}"]).laviplan.setup["sft_epochs"] == 2
+        load_config(ReproduceConfig, None, ["advisor.setup={stage: {curriculum_step: 400}}"])
+    with pytest.raises(ConfigError, match=r"laviplan\.setup.*train\.epoch\b"):
+        load_config(ReproduceConfig, None, ["laviplan.setup={sft: {train.epoch: 2}}"])
+    with pytest.raises(ConfigError, match=r"planner\.setup.*pretrian"):
+        load_config(ReproduceConfig, None, ["planner.setup={pretrian: {train.steps: 2}}"])
+    got = load_config(ReproduceConfig, None, ["laviplan.setup={stage: {data_dir: d}, sft: {train.epochs: 2}}"])
+    assert got.laviplan.setup["sft"] == {"train.epochs": 2} and got.laviplan.setup["rft"]["train.max_steps"] == 40
     shipped = load_config(ReproduceConfig, Path(__file__).resolve().parents[1] / "configs" / "reproduce.yaml")
     assert shipped.seeds == [0, 1, 2, 3, 4] and shipped.laviplan.test_scenes >= 300 and shipped.bev_scenes // 10 >= 300
-    assert shipped == ReproduceConfig()  # the defaults are the shipped protocol
+    assert shipped == ReproduceConfig()  # a key not given takes the shipped protocol's value
+    # ... key by key, a setup's too: one planner size changes, the schedule stays the shipped one
+    one = load_config(ReproduceConfig, None, ["seeds=[3]", "planner.setup={pretrain: {train.steps: 20}}"])
+    assert one.planner.setup["pretrain"] == {"train.steps": 20, "train.lr_schedule": "plateau"} and one.jobs == 2
     with pytest.raises(ConfigError, match="primary"):
         load_config(ReproduceConfig, None, ["primary.advisor=laviplan.ade_easy"])
 
@@ -326,26 +332,28 @@ def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):
 
 
 def test_the_planner_job_passes_its_pretraining_schedule_to_the_stage(tmp_path, monkeypatch):
-    """``planner.pretrain_schedule`` reaches the reference's config (the stage's ``_configs``)."""
+    """``planner.setup.pretrain``'s schedule and steps reach the reference's config (the stage's
+    ``_configs``), over the demo's ``configs/demo/planner.yaml``."""
     from laviplan.pipeline import planner as stage
     from laviplan.reproduce.systems import run_planner
 
     seen = {}
 
-    def fake_run(out, seed, summary, setup=None, scenes=None):
-        seen.update(setup)
+    def fake_run(cfg, out, seed, scenes, advice=None):
+        seen["cfg"] = cfg
         return {"joint": {}}  # no advisor row: run_planner refuses it after the call
 
     monkeypatch.setattr(stage, "run", fake_run)
     for schedule, steps in (("plateau", 6000), ("cosine", 3000)):
-        cfg = load_config(ReproduceConfig, None, [f"planner.pretrain_schedule={schedule}", f"planner.pretrain_steps={steps}"])
+        cfg = load_config(ReproduceConfig, None, [
+            f"planner.setup={{pretrain: {{train.lr_schedule: {schedule}, train.steps: {steps}}}}}"])
         with pytest.raises(RuntimeError, match="advisor"):
             run_planner(cfg, 0, tmp_path, tmp_path / "scenes.jsonl", tmp_path / "advisor")
-        assert seen == {"pretrain_steps": steps, "pretrain_schedule": schedule, "rft_steps": cfg.planner.rft_steps}
-        pre, _ = stage._configs(tmp_path, tmp_path / "scenes.jsonl", 0, steps, 4, seen["pretrain_schedule"])
-        assert pre.train.lr_schedule == schedule and pre.train.steps == steps and pre.train.patience == 4
-    with pytest.raises(ConfigError, match="pretrain_schedule"):
-        load_config(ReproduceConfig, None, ["planner.pretrain_schedule=linear"])
+        pre, arms = stage._configs(tmp_path, tmp_path / "scenes.jsonl", 0, seen["cfg"])
+        assert pre.train.lr_schedule == schedule and pre.train.patience == 4 and pre.train.steps == steps
+        assert pre.train.lr == 2e-3 and arms["rft"].train.steps == 100  # the demo's lr; the shipped GRPO steps
+    with pytest.raises(ConfigError, match="lr_schedule"):
+        load_config(ReproduceConfig, None, ["planner.setup={pretrain: {train.lr_schedule: linear}}"])
 
 
 def test_schedule_datasets_first_and_dependencies():
@@ -369,7 +377,8 @@ def test_schedule_datasets_first_and_dependencies():
 QUICK = [
     "systems=[laviplan]", "seeds=[0]", "jobs=1", "n_boot=200",
     "laviplan.scenes=90", "laviplan.test_scenes=8", "laviplan.dev_scenes=10", "laviplan.sample_prompts=0",
-    "laviplan.setup={sft_epochs: 1, rft_steps: 2, num_generations: 2, max_completion_length: 48}",
+    "laviplan.setup={sft: {train.epochs: 1}, rft: {train.max_steps: 2, grpo.num_generations: 2, "
+    "train.per_device_batch_size: 4, grpo.max_completion_length: 48}}",
     "gate.probe_rows=10", "gate.roll=3",
 ]
 
@@ -429,10 +438,13 @@ def test_reproduce_all_systems_two_seeds(tmp_path):
     cfg = load_config(ReproduceConfig, None, [
         "seeds=[0,1]", "jobs=2", "n_boot=200", "bev_scenes=140", "bev_image_size=56",
         "laviplan.scenes=90", "laviplan.test_scenes=8", "laviplan.dev_scenes=10", "laviplan.sample_prompts=2",
-        "laviplan.setup={sft_epochs: 1, rft_steps: 2, num_generations: 2, max_completion_length: 48}",
-        "advisor.sample_prompts=4",
-        "advisor.setup={sip_epochs: 1, dag_steps: 2, num_generations: 4, sip_same_steps: true}",
-        "planner.pretrain_steps=20", "planner.rft_steps=3", "gate.probe_rows=10", "gate.roll=3",
+        "laviplan.setup={sft: {train.epochs: 1}, rft: {train.max_steps: 2, grpo.num_generations: 2, "
+        "train.per_device_batch_size: 4, grpo.max_completion_length: 48}}",
+        "advisor.sample_prompts=4",  # the demo's quick advisor (not the shipped 64-token curriculum), with the control
+        "advisor.setup={stage: {model: {}, curriculum_stop_loss: 1000.0, sip_same_steps: true}, "
+        "curriculum: {train.max_steps: 6}, sip: {train.epochs: 1, train.max_steps: -1}, "
+        "dag: {train.max_steps: 2, grpo.num_generations: 4, train.per_device_batch_size: 8}}",
+        "planner.setup={pretrain: {train.steps: 20}, arms: {train.steps: 3}}", "gate.probe_rows=10", "gate.roll=3",
     ])
     report = run_reproduce(cfg, tmp_path)
     assert not report["failed"]

@@ -257,9 +257,11 @@ def test_shipped_rft_ratio_recipes():
 def test_demo_stage_writes_the_table(tmp_path):
     """The LaViPlan demo stage at a toy size: summary keys, table, PNGs (numbers not asserted)."""
     from laviplan.pipeline import laviplan as stage
+    from laviplan.pipeline.stage_config import LaViPlanStage, read_stage
 
-    setup = {"scenes": 60, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8, "max_completion_length": 48}
-    res = stage.run(tmp_path, 0, {}, setup)
+    cfg = read_stage(LaViPlanStage, "laviplan", {"stage": {"scenes": 60, "eval_samples": 8}, "sft": {"train.epochs": 1},
+                                                 "rft": {"train.max_steps": 2, "grpo.max_completion_length": 48}})
+    res = stage.run(cfg, tmp_path, 0)
     for name in ("sft", "sft_same_samples", "rft"):
         for sub in ("easy", "hard"):
             assert set(res[name][sub]) >= {"ade_pct", "fde_pct", "parse_rate"}

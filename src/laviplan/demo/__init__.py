@@ -14,7 +14,6 @@ from a checkout, and the UTC date; ``laviplan results`` reads it into RESULTS.md
 
 from __future__ import annotations
 
-import importlib
 import logging
 import os
 import time
@@ -28,9 +27,6 @@ from laviplan.threads import ENV
 log = logging.getLogger(__name__)
 
 STAGES: list[str] = ["laviplan", "rewards", "advice", "planner"]
-#: The module that runs each stage: the systems' stages are :mod:`laviplan.pipeline`'s.
-STAGE_MODULES: dict[str, str] = {"laviplan": "laviplan.pipeline.laviplan", "rewards": "laviplan.demo.rewards",
-                                 "advice": "laviplan.pipeline.advisor", "planner": "laviplan.pipeline.planner"}
 
 
 def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None, parallel: bool | None = None) -> dict[str, Any]:
@@ -83,9 +79,39 @@ def run_demo(out: Path, seed: int = 0, stages: list[str] | None = None, parallel
 
 
 def run_stage(name: str, out: Path, seed: int, summary: dict[str, Any]) -> dict[str, Any]:
-    """One demo stage's block: the pipeline stage of that name at the demo's settings."""
-    module = importlib.import_module(STAGE_MODULES[name])
-    return module.run(out, seed, summary)
+    """One demo stage's block: the :mod:`laviplan.pipeline` stage of that name with the demo's
+    settings (``configs/demo/<stage>.yaml``, and ``configs/demo/quick.yaml`` under
+    ``LAVIPLAN_DEMO_QUICK=1``; :func:`laviplan.pipeline.stage_config.read_stage`). The advice and
+    planner stages share one synth-bev scene set (``configs/demo/scenes.yaml``;
+    ``LAVIPLAN_DEMO_SCENES=N`` sets its size); ``LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS`` /
+    ``_RFT_STEPS`` set the planner's steps."""
+    from laviplan.pipeline.stage_config import AdvisorStage, LaViPlanStage, PlannerStage, ScenesStage, read_stage
+
+    if name == "rewards":
+        from laviplan.demo import rewards
+
+        return rewards.run(out, seed, summary)
+    if name == "laviplan":
+        from laviplan.pipeline import laviplan
+
+        return laviplan.run(read_stage(LaViPlanStage, "laviplan"), out, seed)
+    from laviplan.pipeline.reuse import shared_scenes
+
+    sizes = read_stage(ScenesStage, "scenes").stage
+    scenes = shared_scenes(out, seed, int(os.environ.get("LAVIPLAN_DEMO_SCENES", sizes.n)), sizes.image_size)
+    if name == "advice":
+        from laviplan.pipeline import advisor
+
+        return advisor.run(read_stage(AdvisorStage, "advisor"), out, seed, scenes)
+    from laviplan.pipeline import planner
+
+    env = {"pretrain": os.environ.get("LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS"),
+           "arms": os.environ.get("LAVIPLAN_DEMO_PLANNER_RFT_STEPS")}
+    steps = {section: {"train.steps": int(v)} for section, v in env.items() if v}
+    block = planner.run(read_stage(PlannerStage, "planner", steps, "LAVIPLAN_DEMO_PLANNER_*_STEPS"), out, seed,
+                        scenes, advice=summary.get("advice"))
+    summary["joint"] = block["joint"]
+    return block
 
 
 def _start_side_stage(out: Path, seed: int, name: str):

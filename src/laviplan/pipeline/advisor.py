@@ -1,18 +1,23 @@
-"""Demo stage ``advice``: the motion advisor of Driving with Advice, in miniature, on the CPU.
+"""Stage ``advice``: the motion advisor of Driving with Advice, in miniature, on the CPU.
 
-The demo's shared synth-bev scenes (:func:`laviplan.pipeline.reuse.shared_scenes`, also the planner
-stage's) -> template-teacher QA labels (the SIP pool) -> tiny Qwen2-VL -> (optionally) a text-free
+Its settings (:class:`~laviplan.pipeline.stage_config.AdvisorStage`, ``configs/demo/advisor.yaml``):
+the shipped recipes ``configs/advice/tiny_sip.yaml`` (the curriculum, SIP and the control),
+``tiny_dag.yaml`` and ``tiny_regex_dag.yaml`` with the stage's overrides.
+
+Synth-bev scenes (the demo's shared set, :func:`laviplan.pipeline.reuse.shared_scenes`, also the
+planner stage's) -> template-teacher QA labels (the SIP pool) -> tiny Qwen2-VL -> (optionally) a text-free
 curriculum on one question the picture answers -> SIP (QA SFT on the SIP pool, the shipped
 ``configs/advice/tiny_sip.yaml``) -> DAG on the DAG pool (train scenes SIP never
 saw, :func:`laviplan.data.advice.scene_pool`) with the binary alignment reward (``tiny_dag.yaml``)
 and, as the paper's ablation, DAG with the partial regex reward (``tiny_regex_dag.yaml``), both
 from the same SIP model for the same number of GRPO steps. Each model is evaluated greedily on
-the held-out test scenes. The shipped configs run with path and size overrides only.
+the held-out test scenes.
 
 Returns ``summary["advice"]``::
 
     {"sip": {"all_match", "direction_acc", "speed_acc", "parse_rate"}, "dag_regex": {...},
-     "dag_bar": {...}, "diagnostics": {...}, "setup": {...}}
+     "dag_bar": {...}, "diagnostics": {...}, "setup": {the stage config},
+     "budget": {"dag_steps", "dag_prompts_per_step", "num_generations"}, ...}
 
 and writes ``<out>/advice/`` (QA, runs, predictions, confusion PNGs, ``table.md``). A re-run
 reuses the stage's results only when seed, sizes and code match (and says so); the DAG-BAR advisor
@@ -26,153 +31,109 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from laviplan.pipeline.stage_config import AdvisorStage, configs_dir, recipe
+
 log = logging.getLogger(__name__)
 
-#: Sizes of the miniature. Every number is copied into the summary.
-SETUP: dict[str, Any] = {
-    "model": {},  # TinyVLMConfig fields of the advisor's tiny model
-    "sip_epochs": 2,
-    "sip_max_steps": None,  # at most this many SIP steps (None: the epochs decide)
-    "dag_steps": 30,
-    "dag_prompts_per_step": 2,
-    "num_generations": 8,
-    "dag_steps_per_generation": 4,  # one generate call for 4 optimiser steps (64 completions); each step 2 prompts x 8
-    "dag_lr": 3e-4,
-    "beta": 0.04,
-    "temperature": 1.0,
-    "eval_split": "test",
-    "sip_same_steps": False,  # also train the equal-budget control of DAG (see _train_same_steps)
-    # Curriculum before SIP: optimiser steps of SIP-pool QA rows of these questions only, asked
-    # without the ego-status line, so the picture is the only source of the answer (0: off). The
-    # tiny twin does not learn to read synth-bev from the full SIP; this curriculum (at 64 image
-    # tokens, then SIP with the tower frozen) makes it read. Too slow for the demo: off
-    # (docs/notebook/2026-12-24_recipe_comments.md).
-    "curriculum_steps": 0,
-    "curriculum_questions": ["stop"],
-    # Train the curriculum to a criterion instead (None: the fixed count): stop at the first check
-    # at which a held-out slice of the SIP pool scores its stop answers under this mean NLL;
-    # curriculum_steps is then the cap. The held-out NLL tells a seed that reads from a blind one
-    # (docs/notebook/2026-12-24_recipe_comments.md).
-    "curriculum_stop_loss": None,
-    "curriculum_check_every": 100,
-    "curriculum_holdout": 0.1,  # the share of SIP-pool scenes the criterion's curriculum holds out
-    "curriculum_holdout_rows": 200,  # at most this many of their rows are scored at each check
-    # regexes of parameters frozen in SIP and in every stage after it (DAG and its control alike),
-    # e.g. ["visual"]: keeps the tower the curriculum taught
-    "freeze": [],
-}
-
-
-#: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"sip_epochs": 1, "dag_steps": 2, "num_generations": 4, "dag_steps_per_generation": 1,
-                         "freeze": ["visual"], "curriculum_steps": 6, "curriculum_stop_loss": 1e3,
-                         "curriculum_check_every": 2, "curriculum_holdout": 0.3, "curriculum_holdout_rows": 4}
-
-
-def _setup() -> dict[str, Any]:
-    import os
-
-    quick = os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
-    return {**SETUP, **(QUICK if quick else {})}
-
-
-def _configs_dir() -> Path:
-    here = Path(__file__).resolve().parents[3] / "configs"
-    return here if here.is_dir() else Path("configs")
-
-
-def _freeze(setup: dict[str, Any]) -> list[str]:
-    return [f"model.freeze={json.dumps(list(setup['freeze']))}"] if setup.get("freeze") else []
-
-
-def _sip_config(model: Path, scenes: Path, qa: Path, out: Path, seed: int, overrides: list[str]):
-    """The shipped ``tiny_sip.yaml`` with this stage's paths and seed, then ``overrides``."""
-    from laviplan.config import load_config
+def _recipe(cfg: AdvisorStage, role: str, model: Path, scenes: Path, out: Path, seed: int, *sections, more=()):
+    """The shipped recipe of ``role`` (``cfg.recipes``) with this run's paths and seed, then
+    ``sections`` of dotted overrides, then ``more`` (``key=value``, derived by the stage)."""
+    from laviplan.train.rft_config import RFTConfig
     from laviplan.train.sft_config import SFTRunConfig
 
-    return load_config(SFTRunConfig, _configs_dir() / "advice" / "tiny_sip.yaml", [
-        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
-        f"data.options.qa={qa}", "train.save_steps=100000", *overrides,
-    ])
+    model_cls = RFTConfig if role in ("dag_bar", "dag_regex") else SFTRunConfig
+    paths = [f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}"]
+    return recipe(model_cls, configs_dir() / cfg.recipes[role], *sections, paths=paths, after=more)
 
 
-def _sft_on_sip_config(model: Path, scenes: Path, qa: Path, out: Path, seed: int, overrides: list[str]) -> Path:
-    """``laviplan sft`` on :func:`_sip_config`; returns the final model folder."""
-    from laviplan.train.sft import run_sft
-
-    return run_sft(_sip_config(model, scenes, qa, out, seed, overrides)) / "final"
+def _freeze(cfg: AdvisorStage) -> dict[str, Any]:
+    return {"model.freeze": list(cfg.stage.freeze)} if cfg.stage.freeze else {}
 
 
-def _train_curriculum(model: Path, scenes: Path, qa: Path, out: Path, seed: int,
-                      setup: dict[str, Any]) -> tuple[Path, dict[str, Any]]:
-    """Stage 0: SIP's own rows, recipe and pool, cut to the QA rows of ``curriculum_questions``
-    asked without the ego-status line (no decision rows), for ``curriculum_steps`` steps; nothing
-    frozen, so the tower learns to see. Returns the final model and what the stage did.
+def _sip_config(cfg: AdvisorStage, model: Path, scenes: Path, qa: Path, out: Path, seed: int, *sections, more=()):
+    """The SIP recipe (``recipes.sip``) with this stage's paths, seed and QA file, then ``sections``."""
+    return _recipe(cfg, "sip", model, scenes, out, seed, *sections, more=(f"data.options.qa={qa}", *more))
 
-    With ``curriculum_stop_loss`` the stage trains on the SIP pool less a ``curriculum_holdout``
-    share of its scenes, and stops at the first check (every ``curriculum_check_every`` steps) at
-    which those scenes' rows score a mean NLL under ``curriculum_stop_loss``;
-    ``curriculum_steps`` is then the cap. The held-out scenes are SIP-pool scenes, never the
-    gate's (val) or the test scenes; SIP itself trains on the whole pool afterwards."""
+
+def _train_curriculum(cfg: AdvisorStage, model: Path, scenes: Path, qa: Path, out: Path,
+                      seed: int) -> tuple[Path, dict[str, Any]]:
+    """Stage 0 (``stage.curriculum``): SIP's own rows, recipe and pool, cut to the QA rows of the
+    ``curriculum`` section's questions asked without the ego-status line (no decision rows), for its
+    ``train.max_steps``;
+    nothing frozen, so the tower learns to see. Returns the final model and what the stage did.
+
+    With ``stage.curriculum_stop_loss`` the stage trains on the SIP pool less a
+    ``curriculum_holdout`` share of its scenes, and stops at the first check (every
+    ``curriculum_check_every`` steps) at which those scenes' rows score a mean NLL under
+    ``curriculum_stop_loss``; ``train.max_steps`` is then the cap. The held-out scenes are SIP-pool
+    scenes, never the gate's (val) or the test scenes; SIP itself trains on the whole pool afterwards."""
     from laviplan.data.advice import AdviceDataOptions
     from laviplan.eval.heldout import HeldOutLoss
     from laviplan.train.rows import build_rows
     from laviplan.train.sft import run_sft
 
-    overrides = [
-        "data.options.decision_rows=false", "data.options.qa_status=false",
-        f"data.options.qa_questions={json.dumps(list(setup['curriculum_questions']))}",
-        "train.epochs=1", f"train.max_steps={setup['curriculum_steps']}",
-    ]
-    stop = setup.get("curriculum_stop_loss")
+    st = cfg.stage
+    full = _sip_config(cfg, model, scenes, qa, out, seed, cfg.curriculum)
+    cap = full.train.max_steps
+    stop = st.curriculum_stop_loss
     if stop is None:
-        final = _sft_on_sip_config(model, scenes, qa, out, seed, overrides)
-        return final, {"steps": setup["curriculum_steps"], "stop_loss": None}
+        return run_sft(full) / "final", {"steps": cap, "stop_loss": None}
     from laviplan.models.vlm import load_processor
 
-    full = _sip_config(model, scenes, qa, out, seed, overrides)
-    fraction = AdviceDataOptions.model_validate(full.data.options or {}).sip_fraction * (1.0 - float(setup["curriculum_holdout"]))
-    cfg = _sip_config(model, scenes, qa, out, seed, [*overrides, f"data.options.sip_fraction={fraction}"])
-    trained = {r["source_id"] for r in build_rows(cfg.data, seed, with_completion=True)}
+    fraction = AdviceDataOptions.model_validate(full.data.options or {}).sip_fraction * (1.0 - float(st.curriculum_holdout))
+    train = _sip_config(cfg, model, scenes, qa, out, seed, cfg.curriculum, more=(f"data.options.sip_fraction={fraction}",))
+    trained = {r["source_id"] for r in build_rows(train.data, seed, with_completion=True)}
     held = [r for r in build_rows(full.data, seed, with_completion=True) if r["source_id"] not in trained]
     if not held:
-        raise ValueError(f"curriculum_holdout={setup['curriculum_holdout']} holds out no SIP-pool scene")
-    check = HeldOutLoss(held[: setup["curriculum_holdout_rows"]], load_processor(str(model)),
-                        every=setup["curriculum_check_every"], stop_below=float(stop))
-    run_dir = run_sft(cfg, extra_callbacks=[check])
+        raise ValueError(f"curriculum_holdout={st.curriculum_holdout} holds out no SIP-pool scene")
+    check = HeldOutLoss(held[: st.curriculum_holdout_rows], load_processor(str(model)),
+                        every=st.curriculum_check_every, stop_below=float(stop))
+    run_dir = run_sft(train, extra_callbacks=[check])
     steps = int(json.loads((run_dir / "metrics.json").read_text())["train/steps"])
-    return run_dir / "final", {"steps": steps, "cap": setup["curriculum_steps"], "stop_loss": stop,
+    return run_dir / "final", {"steps": steps, "cap": cap, "stop_loss": stop,
                                "stopped_at": check.stopped_at, "heldout_rows": len(check.rows),
                                "heldout_scenes": sorted({r["source_id"] for r in check.rows}), "heldout": check.history}
 
 
-def _train_sip(model: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
-    return _sft_on_sip_config(model, scenes, qa, out, seed, [
-        f"train.epochs={setup['sip_epochs']}",
-        *([f"train.max_steps={setup['sip_max_steps']}"] if setup.get("sip_max_steps") else []), *_freeze(setup),
-    ])
+def _train_sip(cfg: AdvisorStage, model: Path, scenes: Path, qa: Path, out: Path, seed: int) -> Path:
+    from laviplan.train.sft import run_sft
+
+    return run_sft(_sip_config(cfg, model, scenes, qa, out, seed, cfg.sip, _freeze(cfg))) / "final"
 
 
-def _train_same_steps(sip: Path, scenes: Path, qa: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
+def _dag_config(cfg: AdvisorStage, role: str, model: Path, scenes: Path, out: Path, seed: int):
+    """DAG (``recipes.dag_bar`` / ``dag_regex``) with the ``dag`` section's overrides."""
+    return _recipe(cfg, role, model, scenes, out, seed, cfg.dag, _freeze(cfg))
+
+
+def _train_same_steps(cfg: AdvisorStage, sip: Path, scenes: Path, qa: Path, out: Path, seed: int) -> Path:
     """The equal-budget control of DAG: the SIP model trained on, instead of GRPO, the *decision
     rows* (the template rationale and the expert primitive) of exactly the DAG-pool prompts that
-    DAG-BAR visited, in its order (``data.visits``), for the same optimiser steps,
-    ``dag_prompts_per_step`` rows per step at DAG's lr (constant)."""
-    return _sft_on_sip_config(sip, scenes, qa, out, seed, [
-        "data.options.scene_split=dag", "data.options.qa_rows=false",
-        f"data.visits={out.parent / 'dag_bar'}",  # the prompts DAG-BAR visited, in its order
-        "train.epochs=1", f"train.max_steps={setup['dag_steps']}",
-        f"train.per_device_batch_size={setup['dag_prompts_per_step']}", f"train.lr={setup['dag_lr']}",
-        "train.lr_scheduler=constant", "train.warmup_ratio=0.0", "train.logging_steps=1", *_freeze(setup),
-    ])
+    DAG-BAR visited, in its order (``data.visits``), for the same optimiser steps, DAG's prompts
+    per step as rows per step, at DAG's lr (the ``control`` section: constant)."""
+    from laviplan.train.sft import run_sft
+
+    dag = _dag_config(cfg, "dag_bar", sip, scenes, out.parent / "dag_bar", seed)
+    same = (f"data.visits={out.parent / 'dag_bar'}",  # the prompts DAG-BAR visited, in its order
+            f"train.max_steps={dag.train.max_steps}", f"train.lr={dag.train.lr}",
+            f"train.per_device_batch_size={dag.train.per_device_batch_size // dag.grpo.num_generations}")
+    return run_sft(_sip_config(cfg, sip, scenes, qa, out, seed, cfg.control, _freeze(cfg), more=same)) / "final"
 
 
-def _budgets(root: Path, setup: dict[str, Any]) -> dict[str, Any]:
+def _budget(cfg: AdvisorStage, root: Path, scenes: Path, seed: int) -> dict[str, Any]:
+    """DAG's steps, prompts per step and group size, as its recipe and overrides set them."""
+    dag = _dag_config(cfg, "dag_bar", root / "sip" / "final", scenes, root / "dag_bar", seed)
+    g = dag.grpo.num_generations
+    return {"dag_steps": dag.train.max_steps, "dag_prompts_per_step": dag.train.per_device_batch_size // g,
+            "num_generations": g}
+
+
+def _budgets(root: Path, budget: dict[str, Any]) -> dict[str, Any]:
     """Measured steps and DAG-pool samples seen of DAG-BAR and of its same-steps control."""
     dag_steps = _diagnostics(root / "dag_bar")["steps"]
-    p = setup["dag_prompts_per_step"]
+    p = budget["dag_prompts_per_step"]
     arms: dict[str, Any] = {"dag_bar": {"steps": dag_steps, "prompts_per_step": p, "samples_seen": dag_steps * p,
-                                        "completions": dag_steps * p * setup["num_generations"]}}
+                                        "completions": dag_steps * p * budget["num_generations"]}}
     if (root / "sip_same_steps" / "metrics.json").is_file():
         steps = int(json.loads((root / "sip_same_steps" / "metrics.json").read_text())["train/steps"])
         arms["sip_same_steps"] = {"steps": steps, "batch": p, "samples_seen": steps * p}
@@ -185,24 +146,14 @@ def _budgets(root: Path, setup: dict[str, Any]) -> dict[str, Any]:
     return arms
 
 
-def _train_dag(config: str, model: Path, scenes: Path, out: Path, seed: int, setup: dict[str, Any]) -> Path:
-    from laviplan.config import load_config
+def _train_dag(cfg: AdvisorStage, role: str, model: Path, scenes: Path, out: Path, seed: int) -> Path:
     from laviplan.train.rft import run_rft
-    from laviplan.train.rft_config import RFTConfig
 
-    g = setup["num_generations"]
-    cfg = load_config(RFTConfig, _configs_dir() / "advice" / config, [
-        f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}", f"data.annotations={scenes}",
-        f"train.max_steps={setup['dag_steps']}", f"train.per_device_batch_size={g * setup['dag_prompts_per_step']}",
-        f"train.lr={setup['dag_lr']}", f"grpo.num_generations={g}", f"grpo.beta={setup['beta']}",
-        f"grpo.temperature={setup['temperature']}", f"grpo.steps_per_generation={setup['dag_steps_per_generation']}",
-        "train.save_steps=100000", *_freeze(setup),
-    ])
-    run_rft(cfg)
+    run_rft(_dag_config(cfg, role, model, scenes, out, seed))
     return out / "final"
 
 
-def _evaluate(model: Path, scenes: Path, out: Path, name: str, setup: dict[str, Any]) -> dict[str, Any]:
+def _evaluate(model: Path, scenes: Path, out: Path, name: str, split: str) -> dict[str, Any]:
     from types import SimpleNamespace
 
     from laviplan.actions import parse_action
@@ -211,7 +162,7 @@ def _evaluate(model: Path, scenes: Path, out: Path, name: str, setup: dict[str, 
     from laviplan.eval.generate import GenerationConfig
 
     rows = dag_prompt_rows(*load_scene_split(SimpleNamespace(annotations=str(scenes), images_root=None),
-                                             setup["eval_split"]))
+                                             split))
     comps = advise_scenes(str(model), rows, GenerationConfig(batch_size=20, max_new_tokens=64))
     preds = {r["id"]: c for r, c in zip(rows, comps)}
     (out / f"predictions_{name}.jsonl").write_text("".join(json.dumps({"token": k, "completion": v}) + "\n" for k, v in preds.items()))
@@ -241,20 +192,18 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
     }
 
 
-def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None,
-        scenes: Path | None = None) -> dict[str, Any]:
-    """The advisor stage; ``setup`` overrides :data:`SETUP` key by key and ``scenes`` replaces the
-    demo's shared scene set (``laviplan reproduce`` passes both)."""
+def run(cfg: AdvisorStage, out: Path, seed: int, scenes: Path) -> dict[str, Any]:
+    """The advisor stage of ``cfg`` on the synth-bev ``scenes``; see the module docstring."""
     from laviplan.data.advice import ego_status_text, select_scenes, template_qa
     from laviplan.data.scenes import read_scenes
     from laviplan.data.teacher import TeacherConfig, label_scenes
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
     from laviplan.pipeline.clock import stage
-    from laviplan.pipeline.reuse import reusable, shared_scenes, write_stamp
+    from laviplan.pipeline.reuse import reusable, write_stamp
 
-    setup = {**_setup(), **(setup or {})}
-    scenes = Path(scenes) if scenes is not None else shared_scenes(out, seed)
+    scenes = Path(scenes)
     root = Path(out) / "advice"
+    setup = cfg.model_dump(mode="json")
     sizes = {**setup, "scenes": str(scenes)}
     if reusable(root, seed, sizes, "the advisor stage") and (root / "result.json").is_file():
         result = json.loads((root / "result.json").read_text())
@@ -262,42 +211,45 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
         return result
     root.mkdir(parents=True, exist_ok=True)
     qa = root / "qa_template.jsonl"
+    control = cfg.stage.sip_same_steps
     with stage("data"):
         sip_scenes = select_scenes(read_scenes(scenes), "sip")  # SIP's pool; DAG prompts come from the other one
         label_scenes(sip_scenes, TeacherConfig(kind="perceived", seed=seed), qa, lambda s: None, ego_status_text,
                      template_qa=template_qa)
-        if setup.get("sip_same_steps"):  # the control's decision rows: the template teacher on the DAG pool
+        if control:  # the control's decision rows: the template teacher on the DAG pool
             qa_dag = root / "qa_template_dag.jsonl"
             label_scenes(select_scenes(read_scenes(scenes), "dag"), TeacherConfig(kind="template"), qa_dag,
                          lambda s: None, ego_status_text, template_qa=template_qa)
 
     tiny = root / "tiny"
-    build_tiny_vlm(TinyVLMConfig(seed=seed, **setup.get("model", {})), tiny)
+    build_tiny_vlm(TinyVLMConfig(seed=seed, **cfg.stage.model), tiny)
 
     start, curriculum = tiny, None
-    if setup.get("curriculum_steps"):
+    if cfg.stage.curriculum:
         with stage("curriculum"):
-            start, curriculum = _train_curriculum(tiny, scenes, qa, root / "curriculum", seed, setup)
+            start, curriculum = _train_curriculum(cfg, tiny, scenes, qa, root / "curriculum", seed)
     with stage("sip"):
-        sip = _train_sip(start, scenes, qa, root / "sip", seed, setup)
+        sip = _train_sip(cfg, start, scenes, qa, root / "sip", seed)
+    split = cfg.stage.eval_split
     with stage("eval"):
-        results = {"sip": _evaluate(sip, scenes, root, "sip", setup)}
+        results = {"sip": _evaluate(sip, scenes, root, "sip", split)}
     diagnostics = {}
-    for key, config in (("dag_regex", "tiny_regex_dag.yaml"), ("dag_bar", "tiny_dag.yaml")):
+    for key in ("dag_regex", "dag_bar"):
         with stage(key):
-            final = _train_dag(config, sip, scenes, root / key, seed, setup)
+            final = _train_dag(cfg, key, sip, scenes, root / key, seed)
         with stage("eval"):
-            results[key] = _evaluate(final, scenes, root, key, setup)
+            results[key] = _evaluate(final, scenes, root, key, split)
         diagnostics[key] = _diagnostics(root / key)
     models = {"sip": str(sip), "dag_regex": str(root / "dag_regex" / "final"), "dag_bar": str(root / "dag_bar" / "final")}
     if start != tiny:
         models["curriculum"] = str(start)
-    if setup.get("sip_same_steps"):
+    if control:
         with stage("control"):
-            same = _train_same_steps(sip, scenes, qa_dag, root / "sip_same_steps", seed, setup)
+            same = _train_same_steps(cfg, sip, scenes, qa_dag, root / "sip_same_steps", seed)
         with stage("eval"):
-            results["sip_same_steps"] = _evaluate(same, scenes, root, "sip_same_steps", setup)
+            results["sip_same_steps"] = _evaluate(same, scenes, root, "sip_same_steps", split)
         models["sip_same_steps"] = str(same)
+    budget = _budget(cfg, root, scenes, seed)
 
     table = [
         "| Method | all-match | direction | speed | parsed |",
@@ -314,14 +266,15 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     n_test = results["sip"]["n"]
     text = (f"Motion advisor on {n_test} held-out synth-bev scenes (greedy)\n\n" + "\n".join(table) + "\n\n"
             f"Every row is scored on the same {n_test} test scenes (an unparsed answer counts as wrong); both DAG "
-            f"runs start from the SIP model with {setup['dag_steps']} GRPO steps of {setup['dag_prompts_per_step']} "
+            f"runs start from the SIP model with {budget['dag_steps']} GRPO steps of {budget['dag_prompts_per_step']} "
             "prompts from the DAG pool, scenes SIP never trained on"
             + (f"; the control trains the SIP model on those scenes' decision rows for the same steps, "
-               f"{setup['dag_prompts_per_step']} rows per step" if "sip_same_steps" in results else "") + ".\n")
+               f"{budget['dag_prompts_per_step']} rows per step" if "sip_same_steps" in results else "") + ".\n")
     (root / "table.md").write_text(text)
     print("\n" + text)
-    result = {**results, "diagnostics": diagnostics, "setup": setup, "scenes": str(scenes), "curriculum": curriculum,
-              "advisor_model": str(root / "dag_bar" / "final"), "models": models, "arms": _budgets(root, setup)}
+    result = {**results, "diagnostics": diagnostics, "setup": setup, "budget": budget, "scenes": str(scenes),
+              "curriculum": curriculum, "advisor_model": str(root / "dag_bar" / "final"), "models": models,
+              "arms": _budgets(root, budget)}
     (root / "result.json").write_text(json.dumps(result, indent=2))
     write_stamp(root, seed, sizes)
     return result

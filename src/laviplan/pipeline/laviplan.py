@@ -27,8 +27,11 @@ and ``<out>/laviplan_reward_curves.png``. Returns the ``summary["laviplan"]`` bl
      "arms": {"sft_same_samples": {"steps", "samples_seen"}, "rft": {"steps", "samples_seen", ...}},
      "rft_diagnostics": {...}, "setup": {...}, "models": {name: folder}}
 
-``setup`` overrides :data:`SETUP` key by key; ``setup["data_dir"]`` names an existing synth-road
-folder to use instead of generating one (every seed of ``laviplan reproduce`` shares one).
+Its settings (:class:`~laviplan.pipeline.stage_config.LaViPlanStage`, ``configs/demo/laviplan.yaml``):
+the shipped recipes ``configs/laviplan/tiny_sft.yaml`` (every SFT run) and ``tiny_rft.yaml`` with
+the stage's overrides; ``stage.data_dir`` names an existing synth-road folder to use instead of
+generating one (every seed of ``laviplan reproduce`` shares one). ``budget`` in the block holds
+RFT's steps, prompts per step, group size and completion budget as its config set them.
 """
 
 from __future__ import annotations
@@ -40,48 +43,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from laviplan.pipeline.stage_config import LaViPlanStage, configs_dir, recipe
+
 log = logging.getLogger(__name__)
-
-#: Sizes of the miniature (minutes on 2 free cores; the summary records the seconds). Every number is in
-#: the summary.
-SETUP: dict[str, Any] = {
-    "scenes": 1000,  # synth-road scenes, 20 % of them held out as the val (test) file
-    "width": 256,
-    "height": 144,
-    "model": {"hidden_size": 64, "num_layers": 2, "num_heads": 4, "num_kv_heads": 2, "intermediate_size": 128,
-              "vision_hidden_size": 32, "vision_layers": 1, "vision_heads": 2, "image_max_pixels": 224 * 126},
-    # curriculum: optimiser steps of short questions the image decides (the manoeuvre clause, the
-    # path's end point; the ``roadwork_questions`` builder, same SFT pool) before the full SFT. Off:
-    # it raised the parse rate, not the manoeuvre accuracy; more epochs did (docs/notebook/2026-12-24_recipe_comments.md)
-    "questions_steps": 0,
-    # the image is read late, after many steps (docs/notebook/2026-12-20_laviplan_sft_epochs.md)
-    "sft_epochs": 16,
-    "sft_lr": 2e-3,
-    "sft_lr_multipliers": {},  # regex over parameter names -> factor of sft_lr (e.g. {"visual": 10})
-    "rft_steps": 40,
-    "rft_prompts_per_step": 2,
-    "num_generations": 4,
-    # One generate call serves 4 optimiser steps, each step still 2 prompts x 4 completions: faster per
-    # step (scripts/bench_rft.py; docs/notebook/2026-12-21_cpu_benchmarks.md); the sampling policy then
-    # lags the updated one by up to 3 steps (trl's importance ratio covers it).
-    "rft_steps_per_generation": 4,
-    "rft_lr": 1e-4,
-    "beta": 0.04,
-    "temperature": 1.0,
-    "max_completion_length": 320,
-    "eval_samples": 96,
-    "rft_set_seed": None,  # which RFT-pool rows fill the 6:4 RFT set; None: the run seed
-}
-
-#: ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite): the same pipeline in seconds.
-QUICK: dict[str, Any] = {"scenes": 60, "questions_steps": 2, "sft_epochs": 1, "rft_steps": 2, "eval_samples": 8,
-                         "max_completion_length": 48, "rft_steps_per_generation": 1}
-
-INSTRUCTION = (
-    "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: "
-    "<think>reason</think><answer>points</answer>."
-)
-
 
 def _set_threads():
     """One torch thread: the tiny model gains nothing from a second one, and on a shared machine
@@ -91,63 +55,55 @@ def _set_threads():
     torch.set_num_threads(1)
 
 
-def _data_section(ann: Path, val: Path, root: Path, split: str, seed: int, builder: str = "roadwork",
-                  **more: Any) -> dict[str, Any]:
-    return {
-        "builder": builder,
-        "annotations": str(ann),
-        "val_annotations": str(val),
-        "images_root": str(root),
-        "split": split,
-        "seed": seed,
-        "prompt": {"instruction": INSTRUCTION},
-        **more,
-    }
+def _data(data: Path, split: str, seed: int, visits: Path | None = None) -> list[str]:
+    """The run's synth-road files, pool and seed (the recipe's other data keys stay)."""
+    ann = data / "annotations"
+    return [f"data.annotations={ann / 'trajectories_train_equidistant.json'}",
+            f"data.val_annotations={ann / 'trajectories_val_equidistant.json'}", f"data.images_root={data}",
+            f"data.split={split}", f"data.seed={seed}", *([f"data.visits={visits}"] if visits else [])]
 
 
-def _sft(model: Path, data: dict, out: Path, seed: int, epochs: float = 0, max_steps: int = -1, lr: float = 2e-3,
-         scheduler: str = "cosine", batch_size: int = 8, lr_multipliers: dict[str, float] | None = None) -> Path:
-    from laviplan.train.sft import run_sft
+def _run_paths(model: Path, out: Path, seed: int) -> list[str]:
+    return [f"name={out.name}", f"seed={seed}", f"output_dir={out}", f"model.name_or_path={model}"]
+
+
+def _sft_config(cfg: LaViPlanStage, model: Path, data: list[str], out: Path, seed: int, *sections, after=()):
+    """The SFT recipe with this run's paths, then the ``sft`` section, then ``sections``."""
     from laviplan.train.sft_config import SFTRunConfig
 
-    cfg = SFTRunConfig.model_validate({
-        "name": out.name, "seed": seed, "output_dir": str(out),
-        "model": {"name_or_path": str(model), "dtype": "float32"},
-        "lora": {"enabled": False},
-        "data": data,
-        "train": {"epochs": epochs or 1, "max_steps": max_steps, "per_device_batch_size": batch_size, "lr": lr,
-                  "lr_scheduler": scheduler, "warmup_ratio": 0.03 if scheduler == "cosine" else 0.0,
-                  "precision": "fp32", "logging_steps": 10, "save_steps": 10_000, "save_total_limit": 1,
-                  "progress_bar": True},
-        "sft": {"lr_multipliers": lr_multipliers or {}},
-    })
-    return run_sft(cfg) / "final"
+    return recipe(SFTRunConfig, configs_dir() / cfg.recipes["sft"], cfg.sft, *sections,
+                  paths=[*_run_paths(model, out, seed), *data], after=after)
 
 
-def _rft(model: Path, data: dict, out: Path, seed: int, s: dict) -> dict[str, Any]:
-    from laviplan.train.rft import run_rft
+def _rft_config(cfg: LaViPlanStage, model: Path, data: list[str], out: Path, seed: int):
     from laviplan.train.rft_config import RFTConfig
 
-    g = s["num_generations"]
-    cfg = RFTConfig.model_validate({
-        "name": out.name, "seed": seed, "output_dir": str(out),
-        "model": {"name_or_path": str(model), "dtype": "float32"},
-        "data": data,
-        "train": {"max_steps": s["rft_steps"], "per_device_batch_size": g * s["rft_prompts_per_step"],
-                  "lr": s["rft_lr"], "precision": "fp32", "save_steps": 10_000, "save_total_limit": 1},
-        "grpo": {"num_generations": g, "beta": s["beta"], "loss_type": "grpo", "temperature": s["temperature"],
-                 "top_p": 0.95, "repetition_penalty": 1.0, "max_completion_length": s["max_completion_length"],
-                 "steps_per_generation": s["rft_steps_per_generation"]},
-    })
-    return run_rft(cfg)
+    return recipe(RFTConfig, configs_dir() / cfg.recipes["rft"], cfg.rft, paths=[*_run_paths(model, out, seed), *data])
 
 
-def _evaluate(model: Path, samples: list, out: Path, name: str) -> tuple[dict[str, Any], dict]:
+def _budget(rft) -> dict[str, Any]:
+    """RFT's steps, prompts per step, group size and completion budget, as its config sets them."""
+    g = rft.grpo.num_generations
+    return {"rft_steps": rft.train.max_steps, "rft_prompts_per_step": rft.train.per_device_batch_size // g,
+            "num_generations": g, "max_completion_length": rft.grpo.max_completion_length}
+
+
+def _same_samples_config(cfg: LaViPlanStage, sft: Path, data: list[str], out: Path, seed: int, rft):
+    """SFT + same samples: the SFT recipe continued on exactly the prompts RFT visited, in its
+    order (``data.visits``), for RFT's optimiser steps with RFT's prompts per step as rows per step,
+    at RFT's lr (the ``same_samples`` section: constant)."""
+    b = _budget(rft)
+    return _sft_config(cfg, sft, data, out, seed, cfg.same_samples, after=[
+        f"train.max_steps={b['rft_steps']}", f"train.per_device_batch_size={b['rft_prompts_per_step']}",
+        f"train.lr={rft.train.lr}"])
+
+
+def _evaluate(model: Path, samples: list, out: Path, name: str, max_new_tokens: int) -> tuple[dict[str, Any], dict]:
     from laviplan.answers import parse_trajectory
     from laviplan.eval.generate import GenerationConfig, predict_roadwork
     from laviplan.eval.roadwork import score_predictions, score_reasoning
 
-    gen = GenerationConfig(batch_size=16, max_new_tokens=SETUP["max_completion_length"], do_sample=False)
+    gen = GenerationConfig(batch_size=16, max_new_tokens=max_new_tokens, do_sample=False)
     lines = predict_roadwork(str(model), samples, gen, progress=False)
     (out / f"predictions_{name}.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
     preds = {x["id"]: parse_trajectory(x["completion"]) if "completion" in x else x["trajectory"] for x in lines}
@@ -221,7 +177,7 @@ def _table(common: dict[str, Any], results: dict[str, dict], extra_samples: int,
 
 
 def _arms(sft_more_run: Path, rft: dict[str, Any], s: dict[str, Any]) -> dict[str, Any]:
-    """Measured steps and samples seen of the two arms that start from the SFT model."""
+    """Measured steps and samples seen of the two arms that start from the SFT model (``s``: :func:`_budget`)."""
     sft_metrics = json.loads((sft_more_run / "metrics.json").read_text())
     sft_steps = int(sft_metrics["train/steps"])
     rft_steps = int(rft["trainer"].state.global_step)
@@ -243,16 +199,13 @@ def _arms(sft_more_run: Path, rft: dict[str, Any], s: dict[str, Any]) -> dict[st
     return arms
 
 
-def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Run the miniature reproduction; see the module docstring."""
-    import os
-
+def run(cfg: LaViPlanStage, out: Path, seed: int) -> dict[str, Any]:
+    """Run the miniature reproduction of ``cfg``; see the module docstring."""
     from laviplan.data.roadwork import load_roadwork
     from laviplan.data.synth.road import SynthRoadConfig, generate_road_dataset
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
 
-    quick = os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
-    s = {**SETUP, **(QUICK if quick else {}), **(setup or {})}
+    st = cfg.stage
     _set_threads()
     out = Path(out)
     work = out / "laviplan"
@@ -276,42 +229,43 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     # 1. data: ROADWork-format synthetic scenes; the val file is the held-out test set (never a training row).
     #    ``data_dir`` (set by ``laviplan reproduce``) reuses one generated set for every seed.
     with timed("data"):
-        if s.get("data_dir"):
-            data = Path(s["data_dir"])
+        if st.data_dir:
+            data = Path(st.data_dir)
         else:
             data = work / "synth_road"
-            generate_road_dataset(data, SynthRoadConfig(n=s["scenes"], seed=seed, width=s["width"],
-                                                        height=s["height"]), progress=False)
-        train_ann = data / "annotations" / "trajectories_train_equidistant.json"
+            generate_road_dataset(data, SynthRoadConfig(n=st.scenes, seed=seed, width=st.width, height=st.height),
+                                  progress=False)
         val_ann = data / "annotations" / "trajectories_val_equidistant.json"
-        test = load_roadwork(val_ann, images_root=data)[: s["eval_samples"]]
+        test = load_roadwork(val_ann, images_root=data)[: st.eval_samples]
 
     # 2. tiny model
     tiny = work / "tiny"
-    build_tiny_vlm(TinyVLMConfig(seed=seed, **s["model"]), tiny)
+    build_tiny_vlm(TinyVLMConfig(seed=seed, **st.model), tiny)
 
     # 3. SFT on the SFT pool: first the short questions (if any), then the full completions
+    from laviplan.train.rft import run_rft
+    from laviplan.train.sft import run_sft
+
     with timed("sft"):
         start = tiny
-        if s["questions_steps"]:
-            start = _sft(tiny, _data_section(train_ann, val_ann, data, "sft", seed, builder="roadwork_questions"),
-                         work / "sft_questions", seed, max_steps=s["questions_steps"], lr=s["sft_lr"],
-                         lr_multipliers=s["sft_lr_multipliers"])
-        sft = _sft(start, _data_section(train_ann, val_ann, data, "sft", seed), work / "sft", seed,
-                   epochs=s["sft_epochs"], lr=s["sft_lr"], lr_multipliers=s["sft_lr_multipliers"])
+        if st.questions:
+            start = run_sft(_sft_config(cfg, tiny, _data(data, "sft", seed), work / "sft_questions", seed,
+                                        cfg.questions)) / "final"
+        sft = run_sft(_sft_config(cfg, start, _data(data, "sft", seed), work / "sft", seed)) / "final"
 
     # 4. RFT on the RFT set (from the RFT pool: rft refuses SFT rows), and the SFT baseline on the same
     #    prompts for the same steps and samples (prompts_per_step rows per step)
     #    (``rft_set_seed``, when set, draws the RFT set independently of the run seed)
-    visits = s["rft_steps"] * s["rft_prompts_per_step"]
-    rft_set = seed if s.get("rft_set_seed") is None else int(s["rft_set_seed"])
+    rft_set = seed if st.rft_set_seed is None else int(st.rft_set_seed)
+    rft_cfg = _rft_config(cfg, sft, _data(data, "rft", rft_set), work / "rft", seed)
+    budget = _budget(rft_cfg)
+    visits = budget["rft_steps"] * budget["rft_prompts_per_step"]
     with timed("rft"):
-        rft = _rft(sft, _data_section(train_ann, val_ann, data, "rft", rft_set), work / "rft", seed, s)
+        rft = run_rft(rft_cfg)
     with timed("sft_same_samples"):  # exactly the prompts RFT visited, in its order, with their labels
-        sft_more = _sft(sft, _data_section(train_ann, val_ann, data, "rft", rft_set, visits=str(rft["run_dir"])),
-                        work / "sft_same_samples", seed, max_steps=s["rft_steps"], lr=s["rft_lr"],
-                        scheduler="constant", batch_size=s["rft_prompts_per_step"])
-    arms = _arms(work / "sft_same_samples", rft, s)
+        sft_more = run_sft(_same_samples_config(cfg, sft, _data(data, "rft", rft_set, visits=rft["run_dir"]),
+                                                work / "sft_same_samples", seed, rft_cfg)) / "final"
+    arms = _arms(work / "sft_same_samples", rft, budget)
 
     # 5. evaluation on the held-out test set, compared on the scenes all three parsed
     from laviplan.eval.compare import compare_on_common_ground
@@ -319,7 +273,7 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
     with timed("eval"):
         own, preds = {}, {}
         for name, folder in (("sft", sft), ("sft_same_samples", sft_more), ("rft", rft["final"])):
-            own[name], preds[name] = _evaluate(folder, test, work, name)
+            own[name], preds[name] = _evaluate(folder, test, work, name, st.eval_max_new_tokens)
         common = compare_on_common_ground(test, preds)
         results = {name: {**common["models"][name], **own[name]} for name in own}
 
@@ -354,6 +308,7 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
         "common_ground": {k: common[k] for k in ("n", "n_common", "common", "common_ids")},
         "arms": arms,
         "rft_diagnostics": diag,
-        "setup": {**s, "seed": seed, "extra_samples": visits, "test_samples": len(test)},
+        "setup": {**cfg.model_dump(mode="json"), "seed": seed, "extra_samples": visits, "test_samples": len(test)},
+        "budget": budget,
         "seconds": {k: round(v, 1) for k, v in times.items()},
     }

@@ -1,6 +1,10 @@
-"""Demo stage ``planner``: the advice-following diffusion head and the joint advisor -> planner table.
+"""Stage ``planner``: the advice-following diffusion head and the joint advisor -> planner table.
 
-The demo's shared synth-bev scenes (the advice stage's) -> ``diffusion pretrain`` to the plateau of
+Its settings (:class:`~laviplan.pipeline.stage_config.PlannerStage`, ``configs/demo/planner.yaml``):
+the shipped recipes ``configs/advice/tiny_dpretrain.yaml``, ``tiny_drft.yaml`` (the DwA arm) and
+``tiny_pdms_drft.yaml`` (the PDMS arm) with the stage's overrides.
+
+Synth-bev scenes (the advice stage's) -> ``diffusion pretrain`` to the plateau of
 its val loss (early stopping on the val split; the reference head) -> three arms with the same
 extra budget from it: ``diffusion rft`` with the Driving-with-Advice reward (alignment + collision
 + smoothness + PDMS), ``diffusion rft`` with the PDM score alone (the ``rft_pdms`` recipe, as
@@ -8,8 +12,8 @@ ReCogDrive's DiffGRPO) and ``reference_same_steps`` (the same number of updates 
 supervised BC term and no policy gradient) -> the joint evaluation on the test split: planner
 {reference, reference_same_steps, rft, rft_pdms} x advice {none, advisor (the advice stage's DAG-BAR
 model answers each test scene), expert (the expert's own primitive: an oracle upper bound)}, plus
-constant-velocity and expert baselines. ``summary["joint"][advice][planner]`` holds NC, DAC, TTC,
-EP, C, PDMS, the collision rate and the alignment with the advice.
+constant-velocity and expert baselines. ``joint[advice][planner]`` (``summary["joint"]`` in the
+demo) holds NC, DAC, TTC, EP, C, PDMS, the collision rate and the alignment with the advice.
 
 What the stage measures besides the table (``diagnostics``):
 
@@ -36,21 +40,11 @@ from typing import Any
 
 import numpy as np
 
+from laviplan.pipeline.stage_config import PlannerStage, configs_dir, recipe
+
 log = logging.getLogger(__name__)
 
-__all__ = ["run", "arm_scenes", "HEADS", "GRPO_ARMS", "RFT_TRAIN"]
-
-
-def _sizes() -> tuple[int, int]:
-    """(most pretraining steps, GRPO steps): pretraining stops earlier at its val plateau.
-
-    ``LAVIPLAN_DEMO_QUICK=1`` (set by the test suite) shrinks the stage to seconds;
-    ``LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS`` / ``_RFT_STEPS`` override each size.
-    """
-    quick = os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
-    env = os.environ.get
-    return (int(env("LAVIPLAN_DEMO_PLANNER_PRETRAIN_STEPS", 20 if quick else 3000)),
-            int(env("LAVIPLAN_DEMO_PLANNER_RFT_STEPS", 3 if quick else 100)))
+__all__ = ["run", "arm_scenes", "HEADS", "GRPO_ARMS"]
 
 
 HEADS = ("reference", "reference_same_steps", "rft", "rft_pdms")
@@ -63,64 +57,40 @@ LABELS = {"constant_velocity": "Constant velocity", "reference": "Reference (pre
           "rft_pdms": "RFT, PDMS reward (GRPO-refined DiT)", "expert": "Log (human-like driver)"}
 ADVICE_LABELS = {"none": "no advice", "advisor": "advisor (DAG-BAR)", "expert": "expert primitive (oracle)"}
 
-#: The GRPO settings both recipes and the control share (the control without the policy
-#: gradient). Why each value, in one line (the measurements: docs/notebook/2026-12-24_recipe_comments.md):
-#: - lr 1e-4 under a KL trust region of 2e-3 per step: AdamW's step does not shrink with the loss
-#:   weights or the gradient clip, so the lr and the trust region alone bound an update.
-#: - eta 1 (ReCogDrive's): the step noise, which the policy sets, decides a chain more than x_T.
-#: - bc_coef 3: at 0.1 the BC gradient was too small beside the policy gradient's to hold the denoiser.
-#: - kl_coef 1 (not 0.05): at 0.05 GRPO lowered the fixed-scene reward of converged references.
-RFT_TRAIN: dict[str, Any] = {
-    "scenes_per_step": 8, "group_size": 8, "ppo_epochs": 2, "lr": 1e-4, "kl_target": 2e-3, "kl_coef": 1.0,
-    "bc_coef": 3.0, "log_every": 5, "eval_scenes": 40, "track_every": 10, "track_scenes": 128, "track_chains": 8,
-}
-#: What each GRPO arm adds to ``RFT_TRAIN``: its reward (the Driving-with-Advice weights, safe 5
-#: chosen on the val split; the PDM score alone), its sampler and its train overrides.
-#: ``stochastic_last_step``: deterministic, the last step maps a chain to its output through the
-#: model's own x0 prediction, which the policy gradient never reaches; the PDMS recipe stays
-#: deterministic (docs/notebook/2026-12-21_diffusion_stochastic_last_step.md).
-#: ``advantages: per_component`` (each reward term normalised within its group, then weighted):
-#: normalised as one total, binary alignment carries most of a group's spread
-#: (docs/notebook/2026-12-22_diffusion_per_component_advantages.md).
-ARM_RECIPES: dict[str, dict[str, Any]] = {
-    "rft": {"reward": {"align": 1.0, "safe": 5.0, "smooth": 0.2, "pdms": 1.0},
-            "sampler": {"stochastic_last_step": True}, "train": {"advantages": "per_component"}},
-    "rft_pdms": {"reward": {"align": 0.0, "safe": 0.0, "smooth": 0.0, "pdms": 1.0},
-                 "sampler": {"stochastic_last_step": False}, "train": {"step_discount": 0.6}},
-}
+#: The shipped recipes of each run, relative to ``configs/`` (the stage config's ``recipes`` names them).
+RUNS = ("pretrain", *GRPO_ARMS, "reference_same_steps")
 
 
-def _configs(work: Path, scenes: Path, seed: int, pretrain_steps: int, rft_steps: int,
-             pretrain_schedule: str = "cosine"):
-    from laviplan.models.diffusion_config import DiTConfig, SamplerConfig
+def _every(steps: int, base: int) -> int:
+    """The reference's evaluation interval: the recipe's ``base`` when the run holds 5 such
+    intervals, else half the run (a short run still stops on its val plateau)."""
+    return base if steps >= 5 * base else max(steps // 2, 1)
+
+
+def _configs(work: Path, scenes: Path, seed: int, cfg: PlannerStage):
+    """The reference's and the three arms' configs: each shipped recipe with the stage's overrides.
+
+    The GRPO arms evaluate at the half and the end of their steps and save at the end; the
+    equal-budget control (``reference_same_steps``) is the DwA arm's recipe and overrides, then the
+    ``control`` section (no policy-gradient or KL term), replaying the per-step lr the DwA arm took
+    (its trust region's included)."""
     from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
 
-    data = {"scenes": str(scenes), "train_split": "train", "val_split": "val"}
-    eval_every = 100 if pretrain_steps >= 500 else max(pretrain_steps // 2, 1)
-    pre = DiffusionPretrainConfig.model_validate({
-        "name": "demo", "seed": seed, "output_dir": str(work / "pretrain"), "data": data,
-        "model": DiTConfig(d_model=64, n_layers=2, n_heads=4, raster_size=64, encoder_channels=[16, 32, 64]).model_dump(),
-        "train": {"steps": pretrain_steps, "batch_size": 64, "lr": 2e-3, "warmup_steps": 30, "log_every": 25,
-                  "eval_every": eval_every, "eval_repeats": 8, "patience": 4, "min_improvement": 0.01,
-                  "save_every": 500, "lr_schedule": pretrain_schedule},
-    })
+    root = configs_dir()
+    common = [f"seed={seed}", f"data.scenes={scenes}"]
+    pre = recipe(DiffusionPretrainConfig, root / cfg.recipes["pretrain"], cfg.pretrain,
+                 paths=[*common, f"output_dir={work / 'pretrain'}"])
+    pre.train.eval_every = _every(pre.train.steps, pre.train.eval_every)
     arms = {}
-    for arm, recipe in ARM_RECIPES.items():
-        arms[arm] = DiffusionRFTConfig.model_validate({
-            "name": f"demo_{arm}", "seed": seed, "output_dir": str(work / arm), "data": data,
-            "init_from": str(work / "pretrain" / "model"),
-            "sampler": SamplerConfig(num_steps=10, eta=1.0, **recipe["sampler"]).model_dump(),
-            "reward": recipe["reward"],
-            "train": {**RFT_TRAIN, "steps": rft_steps, "eval_every": max(rft_steps // 2, 1), "save_every": rft_steps,
-                      **recipe["train"]},
-        })
-    # The equal-budget control: the same updates and BC draws, no policy-gradient (or KL) term, and
-    # the per-step lr the DwA arm took (its trust region's included).
-    same = arms["rft"].model_copy(deep=True, update={"output_dir": str(work / "reference_same_steps"),
-                                                     "name": "demo_reference_same_steps"})
-    same.train.policy_gradient = False
-    same.train.lr_replay = str(work / "rft")
-    arms["reference_same_steps"] = same
+    for arm, sections in (("rft", (cfg.arms, cfg.rft)), ("rft_pdms", (cfg.arms, cfg.rft_pdms)),
+                          ("reference_same_steps", (cfg.arms, cfg.rft, cfg.control))):
+        paths = [*common, f"output_dir={work / arm}", f"init_from={work / 'pretrain' / 'model'}"]
+        if arm == "reference_same_steps":
+            paths.append(f"train.lr_replay={work / 'rft'}")
+        rft = recipe(DiffusionRFTConfig, root / cfg.recipes["rft_pdms" if arm == "rft_pdms" else "rft"], *sections,
+                     paths=paths)
+        rft.train.eval_every, rft.train.save_every = max(rft.train.steps // 2, 1), rft.train.steps
+        arms[arm] = rft
     return pre, arms
 
 
@@ -164,17 +134,13 @@ def _joint_table(joint: dict[str, dict[str, dict[str, Any]]], baselines: dict[st
     return head + body
 
 
-def _train_heads(work: Path, scenes: Path, seed: int, setup: dict[str, Any] | None = None):
+def _train_heads(work: Path, scenes: Path, seed: int, cfg: PlannerStage):
     """Pretrain the reference, then the three equal-budget arms (each reused only if stamped)."""
     from laviplan.pipeline.clock import stage
     from laviplan.pipeline.reuse import reusable, write_stamp
     from laviplan.train.diffusion import run_diffusion_pretrain, run_diffusion_rft
 
-    pretrain_steps, rft_steps = _sizes()
-    pretrain_steps = int((setup or {}).get("pretrain_steps", pretrain_steps))
-    rft_steps = int((setup or {}).get("rft_steps", rft_steps))
-    schedule = str((setup or {}).get("pretrain_schedule", "cosine"))
-    pre_cfg, arms = _configs(work, scenes, seed, pretrain_steps, rft_steps, schedule)
+    pre_cfg, arms = _configs(work, scenes, seed, cfg)
     for folder, cfg in (("pretrain", pre_cfg), *arms.items()):
         sizes = {"config": cfg.model_dump(mode="json"), "scenes": str(scenes)}
         if folder != "pretrain":  # the arms depend on the reference they start from
@@ -258,30 +224,28 @@ def _claims_table(claims: dict[str, dict[str, Any]]) -> str:
     return rows
 
 
-def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | None = None,
-        scenes: Path | None = None) -> dict[str, Any]:
-    """The planner stage; ``setup`` (``pretrain_steps``, ``rft_steps``, ``pretrain_schedule``:
-    the reference's lr schedule, 'cosine' or 'plateau') overrides the sizes and
-    ``scenes`` replaces the demo's shared scene set (``laviplan reproduce`` passes both)."""
+def run(cfg: PlannerStage, out: Path, seed: int, scenes: Path, advice: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The planner stage on the synth-bev ``scenes``: the reference and the three arms of ``cfg``
+    (:func:`_configs`), then the joint table. ``advice``: the advisor stage's block (its
+    ``advisor_model`` answers the test scenes when it was trained on these ``scenes``)."""
     import torch
 
     from laviplan.config import write_text_atomic
     from laviplan.eval.planner import evaluate_planners, load_advice, plan_scenes, score_planner
     from laviplan.models.diffusion_inputs import load_scenes
     from laviplan.pipeline.clock import stage
-    from laviplan.pipeline.reuse import shared_scenes
     from laviplan.viz.plots import plot_runs
 
     work = Path(out) / "planner"
     work.mkdir(parents=True, exist_ok=True)
-    scenes = Path(scenes) if scenes is not None else shared_scenes(out, seed)
-    advisor = (summary.get("advice") or {}).get("advisor_model")
-    if advisor and (summary["advice"].get("scenes") != str(scenes) or not Path(advisor).is_dir()):
+    scenes = Path(scenes)
+    advisor = (advice or {}).get("advisor_model")
+    if advisor and ((advice or {}).get("scenes") != str(scenes) or not Path(advisor).is_dir()):
         advisor = None  # trained on other scenes (or gone): not this scene set's advisor
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # 2 shared cores: one thread is much faster than two here
     try:
-        pre_cfg, arms = _train_heads(work, scenes, seed, setup)
+        pre_cfg, arms = _train_heads(work, scenes, seed, cfg)
         heads = [f"reference={work / 'pretrain'}"] + [f"{arm}={work / arm}" for arm in HEADS[1:]]
         joint: dict[str, dict[str, dict[str, Any]]] = {}
         sources = {"none": "none", "expert": "expert"}
@@ -368,7 +332,6 @@ def run(out: Path, seed: int, summary: dict[str, Any], setup: dict[str, Any] | N
         "\n## Figures\n\n![test scenes: expert white, reference yellow, RFT magenta](planner/test_scenes.png)\n\n"
         "![GRPO curves](planner/rft_curves.png)\n"
     ))
-    summary["joint"] = joint
     verdict = None
     if "advisor" in joint:
         c = claims["rft vs reference_same_steps"]

@@ -11,18 +11,11 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
-import os
 import shutil
 from pathlib import Path
 from typing import Any
 
-__all__ = ["code_version", "reusable", "stamp_for", "write_stamp", "shared_scenes", "SCENES", "QUICK_SCENES"]
-
-#: The one synth-bev scene set of the ``advice`` and ``planner`` stages: the advisor trains on its
-#: train split, the planner on its train split, and the joint table reports its test split.
-SCENES: dict[str, Any] = {"n": 400, "image_size": 112}
-QUICK_SCENES: dict[str, Any] = {"n": 60, "image_size": 56}
-
+__all__ = ["code_version", "reusable", "stamp_for", "write_stamp", "shared_scenes"]
 
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
@@ -63,18 +56,13 @@ def write_stamp(folder: Path, seed: int, sizes: dict[str, Any]) -> None:
     write_json_atomic(Path(folder) / "stamp.json", stamp_for(seed, sizes))
 
 
-def _quick() -> bool:
-    return os.environ.get("LAVIPLAN_DEMO_QUICK", "") not in ("", "0")
-
-
-def shared_scenes(out: Path, seed: int) -> Path:
-    """``<out>/scenes/scenes.jsonl``: the demo's one synth-bev set (generated unless reusable)."""
+def shared_scenes(out: Path, seed: int, n: int, image_size: int) -> Path:
+    """``<out>/scenes/scenes.jsonl``: one synth-bev set of ``n`` scenes (generated unless reusable)."""
     from laviplan.data.synth.bev import synth_bev
 
-    sizes = QUICK_SCENES if _quick() else SCENES
-    sizes = {**sizes, "n": int(os.environ.get("LAVIPLAN_DEMO_SCENES", sizes["n"]))}
+    sizes = {"n": n, "image_size": image_size}
     folder = Path(out) / "scenes"
     if not reusable(folder, seed, sizes, "the synth-bev scenes"):
-        synth_bev(folder, n=sizes["n"], seed=seed, image_size=sizes["image_size"], progress=False)
+        synth_bev(folder, n=n, seed=seed, image_size=image_size, progress=False)
         write_stamp(folder, seed, sizes)
     return folder / "scenes.jsonl"

@@ -60,13 +60,13 @@ DATASETS = {"synth_road": ("laviplan",), "synth_bev": ("advisor", "planner")}
 
 def _road_config(cfg: ReproduceConfig):
     from laviplan.data.synth.road import SynthRoadConfig
-    from laviplan.pipeline.laviplan import SETUP
+    from laviplan.reproduce.config import stage_config
 
-    s = {**SETUP, **cfg.laviplan.setup}
+    s = stage_config("laviplan", cfg.laviplan.setup).stage
     n, held = cfg.laviplan.scenes, cfg.laviplan.test_scenes + cfg.laviplan.dev_scenes
     # the val file is exactly the test + dev scenes; scene i is the same whatever n, so raising
     # dev_scenes (with scenes) appends dev scenes and leaves the train split and the test scenes as they were
-    return SynthRoadConfig(n=n, seed=cfg.data_seed, width=s["width"], height=s["height"],
+    return SynthRoadConfig(n=n, seed=cfg.data_seed, width=s.width, height=s.height,
                            val_fraction=min(held / n, 0.999))
 
 

@@ -1,7 +1,8 @@
 """One seed of one system: train its arms, score them per test scene, measure the gate on dev scenes.
 
-Each function runs the system's stage (:mod:`laviplan.pipeline`) at the sizes of
-:class:`~laviplan.reproduce.config.ReproduceConfig` on the shared datasets, then returns a
+Each function runs the system's stage (:mod:`laviplan.pipeline`) with its ``setup`` of
+:class:`~laviplan.reproduce.config.ReproduceConfig` over the demo's stage config
+(:func:`~laviplan.reproduce.config.stage_config`) on the shared datasets, then returns a
 JSON-ready dict::
 
     {"system", "seed", "scenes": {arm: [{"id", ...per-scene values}]}, "gate": {...} | None,
@@ -23,7 +24,7 @@ from types import SimpleNamespace
 from typing import Any
 
 from laviplan.pipeline import clock
-from laviplan.reproduce.config import ReproduceConfig
+from laviplan.reproduce.config import ReproduceConfig, stage_config
 
 __all__ = ["run_laviplan", "run_advisor", "run_planner", "LAVIPLAN_ARMS", "ADVISOR_ARMS", "PLANNER_ARMS"]
 
@@ -137,8 +138,8 @@ def run_laviplan(cfg: ReproduceConfig, seed: int, folder: Path, data_dir: Path) 
     t0 = time.perf_counter()
     clock.reset()
     n, n_dev = cfg.laviplan.test_scenes, cfg.laviplan.dev_scenes
-    setup = {**cfg.laviplan.setup, "data_dir": str(data_dir), "eval_samples": n, "rft_set_seed": cfg.data_seed}
-    block = stage.run(folder, seed, {}, setup=setup)
+    own = {"stage": {"data_dir": str(data_dir), "eval_samples": n, "rft_set_seed": cfg.data_seed}}
+    block = stage.run(stage_config("laviplan", cfg.laviplan.setup, own), folder, seed)
     _, val_ann = synth_road_files(data_dir)
     val = load_roadwork(val_ann, images_root=data_dir)
     test, dev = val[:n], val[n : n + n_dev]
@@ -153,7 +154,7 @@ def run_laviplan(cfg: ReproduceConfig, seed: int, folder: Path, data_dir: Path) 
         pts = parse_trajectory(line["completion"]) if "completion" in line else line["trajectory"]
         return _maneuver(pts, s.width, s.height)
 
-    gen = GenerationConfig(batch_size=16, max_new_tokens=int(block["setup"]["max_completion_length"]))
+    gen = GenerationConfig(batch_size=16, max_new_tokens=int(block["budget"]["max_completion_length"]))
     sft = block["models"]["sft"]
     models = {"sft": sft, "sft_same_samples": block["models"]["sft_same_samples"], "rft": block["models"]["rft"]}
     with clock.stage("gate"):
@@ -175,10 +176,10 @@ def run_laviplan(cfg: ReproduceConfig, seed: int, folder: Path, data_dir: Path) 
         arm: len({_maneuver(preds[arm].get(s.id), s.width, s.height) for s in test} - {None}) for arm in LAVIPLAN_ARMS}
     diagnostics["parse_rate"] = {arm: block[arm]["all"]["parse_rate"] for arm in LAVIPLAN_ARMS}
     if cfg.laviplan.sample_prompts:
-        g = int(block["setup"]["num_generations"])
+        g = int(block["budget"]["num_generations"])
         with clock.stage("sampling_diagnostic"):
             diagnostics["sft_sampling"] = _laviplan_sampling(sft, dev[: cfg.laviplan.sample_prompts], g, seed,
-                                                             int(block["setup"]["max_completion_length"]))
+                                                             int(block["budget"]["max_completion_length"]))
     return {"system": "laviplan", "seed": seed, "scenes": scenes, "gate": gate, "diagnostics": diagnostics,
             "arms": block["arms"], "setup": block["setup"], "seconds": round(time.perf_counter() - t0, 1),
             "cpu_seconds": clock.cpu_seconds()}
@@ -226,7 +227,7 @@ def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
 
     t0 = time.perf_counter()
     clock.reset()
-    block = stage.run(folder, seed, {}, setup=cfg.advisor.setup, scenes=scenes_path)
+    block = stage.run(stage_config("advisor", cfg.advisor.setup), folder, seed, scenes_path)
     arms = [arm for arm in ADVISOR_ARMS if arm in block["models"]]
     rows = _advisor_rows(scenes_path, "test")
     gold = {r["id"]: parse_action(r["primitive"]) for r in rows}
@@ -256,11 +257,10 @@ def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
     diagnostics = {"dag": block["diagnostics"], "distinct_answers": distinct,  # on the test scenes
                    "parse_rate": {arm: block[arm]["parse_rate"] for arm in arms}}
     if cfg.advisor.sample_prompts:
-        g = int(block["setup"]["num_generations"])
+        g = int(block["budget"]["num_generations"])
         with clock.stage("sampling_diagnostic"):
             diagnostics["sip_sampling"] = _advisor_sampling(sip, rows[: cfg.advisor.sample_prompts], g, seed)
-    budgets = {"dag_steps": block["setup"]["dag_steps"], "dag_prompts_per_step": block["setup"]["dag_prompts_per_step"],
-               "num_generations": block["setup"]["num_generations"], **(block.get("arms") or {})}
+    budgets = {**block["budget"], **(block.get("arms") or {})}
     return {"system": "advisor", "seed": seed, "scenes": scenes, "gate": gate, "diagnostics": diagnostics,
             "arms": budgets, "setup": block["setup"], "models": block["models"], "seconds": round(time.perf_counter() - t0, 1),
             "cpu_seconds": clock.cpu_seconds()}
@@ -275,10 +275,8 @@ def run_planner(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
 
     t0 = time.perf_counter()
     clock.reset()
-    summary = {"advice": {"advisor_model": str(advisor_model), "scenes": str(scenes_path)}}
-    block = stage.run(folder, seed, summary, setup={"pretrain_steps": cfg.planner.pretrain_steps,
-                                                    "pretrain_schedule": cfg.planner.pretrain_schedule,
-                                                    "rft_steps": cfg.planner.rft_steps}, scenes=scenes_path)
+    advice = {"advisor_model": str(advisor_model), "scenes": str(scenes_path)}
+    block = stage.run(stage_config("planner", cfg.planner.setup), folder, seed, scenes_path, advice=advice)
     if "advisor" not in block["joint"]:
         raise RuntimeError(f"planner seed {seed}: the advisor {advisor_model} was not used")
     scenes = {}
