@@ -106,26 +106,33 @@ def read_stage(model: type[M], name: str, extra: dict[str, Any] | None = None, e
     if extra:
         layers.append((extra_source or "overrides", extra))
     data: dict[str, Any] = {}
-    origin: dict[tuple[str, str], str] = {}
     for source, layer in layers:
         if not isinstance(layer, dict):
             raise ConfigError(f"{source}: must be a mapping of sections, got {type(layer).__name__}")
         data = merge_sections(data, layer)
-        for sec, body in layer.items():
-            for key in body if isinstance(body, dict) else [""]:
-                origin[(sec, str(key))] = source
-            origin[(sec, "")] = source
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
+        errors = exc.errors()  # a misspelt key first: its correct spelling is then also "missing"
+        err = next((e for e in errors if e.get("type") == "extra_forbidden"), errors[0])
         loc = [str(p) for p in err.get("loc", ())]
-        where = origin.get((loc[0], loc[1]) if len(loc) > 1 else (loc[0] if loc else "", ""))
-        where = where or origin.get((loc[0] if loc else "", ""), str(path))
         msg = err.get("msg", "").removeprefix("Value error, ")
         if err.get("type") == "extra_forbidden":
             msg = f"unknown key (known: {', '.join(_known(model, loc[:-1]))})"
-        raise ConfigError(f"{where}: {'.'.join(loc) or name}: {msg}") from None
+        raise ConfigError(f"{_origin(layers, loc, msg)}: {'.'.join(loc) or name}: {msg}") from None
+
+
+def _origin(layers: list[tuple[str, dict[str, Any]]], loc: list[str], msg: str) -> str:
+    """The last layer that set the erring section key (``loc``), or, for a recipe's error, a key
+    the message names."""
+    for source, layer in reversed(layers):
+        section = layer.get(loc[0]) if loc else None
+        if loc and (len(loc) == 1 or (isinstance(section, dict) and loc[1] in section)):
+            return source
+        if not loc and any(f"'{key}'" in msg or f"{key}:" in msg
+                           for body in layer.values() if isinstance(body, dict) for key in body):
+            return source
+    return layers[0][0]
 
 
 def _known(model: type[BaseModel], loc: list[str]) -> list[str]:
