@@ -7,7 +7,7 @@
 #   laviplan sft --config configs/laviplan/tiny_questions_sft.yaml
 #   laviplan sft --config configs/laviplan/tiny_sft.yaml model.name_or_path=outputs/sft/<stamp>_tiny_questions_sft/final
 # It raised the parse rate but not the manoeuvre accuracy, so the demo and reproduce run without it
-# (SETUP["questions_steps"] turns it on; docs/notebook/2026-12-24_more_recipe_comments.md).
+# (stage.questions in configs/demo/laviplan.yaml turns the demo's on; docs/notebook/2026-12-24_more_recipe_comments.md).
 name: tiny_questions_sft
 seed: 0
 model:

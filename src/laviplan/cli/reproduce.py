@@ -26,7 +26,7 @@ def _seeds(text: str | None) -> list[int] | None:
 def reproduce(
     config: Path = typer.Option(
         DEFAULT_CONFIG, "--config",
-        help="ReproduceConfig YAML (if the default path is absent: the built-in defaults, the same protocol)",
+        help="ReproduceConfig YAML; a key it does not give takes the shipped configs/reproduce.yaml's value",
     ),
     seeds: str = typer.Option(None, "--seeds", help="comma-separated run seeds (default: the config's, 0,1,2,3,4)"),
     out: Path = typer.Option(Path("outputs/reproduce"), "--out", help="folder for jobs and the report"),

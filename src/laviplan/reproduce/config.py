@@ -11,7 +11,7 @@ stage config's dotted key names) is merged section by section, key by key.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import Field, field_validator, model_validator
 
@@ -122,6 +122,9 @@ class GateSettings(StrictModel):
 
 class ReproduceConfig(StrictModel):
     """Top level of ``configs/reproduce.yaml``."""
+
+    #: the file (under ``configs/``) whose values are the defaults (:meth:`_shipped_under`)
+    SHIPPED_DEFAULTS: ClassVar[str] = SHIPPED
 
     seeds: list[int] = Field(min_length=1, description="run seeds")
     data_seed: int = Field(description="seed of the generated datasets and of the RFT set's draw (shared by every run seed)")

@@ -285,7 +285,7 @@ def render_results_md(summary: dict[str, Any], reproduce: dict[str, Any] | None)
 # --- the README's blocks ----------------------------------------------------------------------
 
 def _headline(report: dict[str, Any] | None, block: str) -> str:
-    from laviplan.reproduce.config import PRIMARY
+    from laviplan.reproduce.claims import PRIMARY
 
     systems = ["laviplan"] if block == "laviplan" else ["advisor", "planner"]
     if report is None:
@@ -383,7 +383,12 @@ def field_reference() -> str:
     for command, target in CONFIG_CLASSES:
         module, _, name = target.partition(":")
         cls = getattr(importlib.import_module(module), name)
-        lines += [f"## `{command}` (`{name}`)", "", "| key | type | default | description |", "|---|---|---|---|"]
+        lines += [f"## `{command}` (`{name}`)", ""]
+        shipped = getattr(cls, "SHIPPED_DEFAULTS", None)  # a config whose defaults are a shipped file's values
+        if shipped:
+            lines += [f"A key marked required that a file or an override does not give takes its value in "
+                      f"`configs/{shipped}`.", ""]
+        lines += ["| key | type | default | description |", "|---|---|---|---|"]
         todo: list[tuple[str, type]] = [("", cls)]
         seen: set[tuple[str, type]] = set()
         while todo:
