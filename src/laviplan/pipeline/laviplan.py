@@ -1,4 +1,4 @@
-"""Demo stage ``laviplan``: the LaViPlan result reproduced in miniature, end to end, on the CPU.
+"""Stage ``laviplan``: the LaViPlan result reproduced in miniature, end to end, on the CPU.
 
 synth-road data -> tiny Qwen2-VL -> SFT on the SFT pool -> GRPO (RFT) on the 6:4 RFT set (drawn
 from the RFT pool, which the SFT model never saw: :mod:`laviplan.data.splits`), and, for a fair
