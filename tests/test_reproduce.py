@@ -409,7 +409,7 @@ def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path):
     assert result["gate"]["dev_scenes"] == 10 and set(result["gate"]["arms"]) == {"sft", "sft_same_samples", "rft"}
     assert 0 <= result["gate"]["image_use"]["answer_change_rate"] <= 1
     assert result["gate"]["image_use"]["placebo"]["n"] == 10
-    assert result["setup"]["rft_set_seed"] == 0  # the data seed draws the RFT set
+    assert result["setup"]["stage"]["rft_set_seed"] == 0  # the data seed draws the RFT set
     cpu = result["cpu_seconds"]  # every stage of the job, the gate's probes included, and the rest
     assert {"data", "sft", "rft", "sft_same_samples", "eval", "gate", "other"} <= set(cpu)  # no sampling here
     assert cpu["sft"] > 0 and cpu["gate"] > 0 and all(v >= 0 for v in cpu.values())

@@ -25,7 +25,7 @@ sft:
   train.max_steps: -1
   train.save_steps: 10000
   sft.lr_multipliers: {}  # regex over parameter names -> factor of train.lr (e.g. {visual: 10})
-questions:
+questions:                # with stage.questions: the short-questions SFT (its train.max_steps, when set, its steps)
   data.builder: roadwork_questions
   train.epochs: 1
 same_samples:             # the same RFT prompts, for RFT's steps and samples, with their ground-truth completions

@@ -127,7 +127,7 @@ def _origin(layers: list[tuple[str, dict[str, Any]]], loc: list[str], msg: str) 
     the message names."""
     for source, layer in reversed(layers):
         section = layer.get(loc[0]) if loc else None
-        if loc and (len(loc) == 1 or (isinstance(section, dict) and loc[1] in section)):
+        if loc and loc[0] in layer and (len(loc) == 1 or (isinstance(section, dict) and loc[1] in section)):
             return source
         if not loc and any(f"'{key}'" in msg or f"{key}:" in msg
                            for body in layer.values() if isinstance(body, dict) for key in body):
