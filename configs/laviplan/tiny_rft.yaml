@@ -1,4 +1,4 @@
-# Tiny twin of qwen2vl_2b_rft.yaml: same code path, CPU-sized (`make demo` runs these settings).
+# Tiny twin of qwen2vl_2b_rft.yaml: same code path, CPU-sized (`make demo` runs it with configs/demo/laviplan.yaml's overrides).
 #   laviplan data synth-road --out data/synth_road
 #   laviplan model tiny --out models/tiny
 #   laviplan sft --config configs/laviplan/tiny_sft.yaml     # SFT on the SFT pool only
