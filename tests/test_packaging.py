@@ -41,7 +41,10 @@ COMMAND_CONFIGS = {
     "laviplan reproduce": "laviplan.reproduce.config:ReproduceConfig",
 }
 #: Configs that no command reads whole (loaded in Python).
-PYTHON_CONFIGS = {"configs/laviplan/default_rewards.yaml": "laviplan.rewards.config:RewardsConfig"}
+PYTHON_CONFIGS = {"configs/laviplan/default_rewards.yaml": "laviplan.rewards.config:RewardsConfig",
+                  **{f"configs/demo/{stage}.yaml": f"laviplan.pipeline.stage_config:{cls}" for stage, cls in (
+                      ("laviplan", "LaViPlanStage"), ("advisor", "AdvisorStage"), ("planner", "PlannerStage"),
+                      ("scenes", "ScenesStage"), ("quick", "QuickStages"))}}
 
 
 def config_class(path: Path):
@@ -95,7 +98,7 @@ def test_metrics_import_nothing_from_rewards():
 #: module-level or inside a function).
 LAYERS = {
     "config": 0, "actions": 0, "threads": 0, "answers": 1, "metrics": 2, "data": 3, "rewards": 3,
-    "models": 4, "viz": 4, "train": 5, "eval": 6, "demo": 7, "reproduce": 8, "cli": 9,
+    "models": 4, "viz": 4, "train": 5, "eval": 6, "pipeline": 7, "demo": 8, "reproduce": 9, "cli": 10,
 }
 
 
