@@ -26,6 +26,8 @@ data:
   builder: advice_dag
   annotations: data/navsim/navtrain_scenes.jsonl
   split: all
+  images_root: null      # null: image paths are relative to the scene file's folder
+  val_annotations: null  # no held-out file: the scene_split option picks the pool
   options:
     scene_split: dag        # the other 20 %: scenes the SIP model never saw (rft checks its train_ids.json)
 rewards:
@@ -42,8 +44,10 @@ grpo:
   top_p: 0.95
   repetition_penalty: 1.0
   max_completion_length: 256   # the rationale is short; the answer is one primitive
+  steps_per_generation: null   # kept: trl's default (gradient_accumulation_steps), not the tiny twin's 4
 train:
   epochs: 1
+  max_steps: -1   # train.epochs decides the length
   per_device_batch_size: 16    # completions (2 prompts x 8 generations) per device
   gradient_accumulation_steps: 4
   lr: 1.0e-6

@@ -30,12 +30,22 @@ data:
   builder: advice_sip
   annotations: data/navsim/navtrain_scenes.jsonl     # `laviplan data convert-navsim` output, with BEV images
   split: all
+  images_root: null      # null: image paths are relative to the scene file's folder
+  val_annotations: null  # no held-out file: the scene_split option picks the pool
+  prompt:   # unread by the advice_sip builder (it writes its own prompts); SFT states one: DEFAULT_INSTRUCTION
+    instruction: >-
+      You are the planner of the ego vehicle. The front-camera image is {width} x {height} pixels
+      (origin top-left, x to the right, y down). Predict the ego vehicle's future trajectory as
+      {num_points} points [[x, y], ...] in these pixel coordinates, ordered from near to far.
+      First reason about the scene inside <think></think>, then give only the points inside
+      <answer></answer>.
   options:
     qa: data/navsim/qa_internvl3.jsonl
     scene_split: sip        # sha256(token) < sip_fraction 0.8; scenes marked val / test are never used
     rationale: [traffic_ahead, stop]
 train:
   epochs: 1
+  max_steps: -1   # train.epochs decides the length
   per_device_batch_size: 4
   gradient_accumulation_steps: 4
   lr: 2.0e-5

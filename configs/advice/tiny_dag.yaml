@@ -13,6 +13,8 @@ data:
   builder: advice_dag
   annotations: data/synth_bev/scenes.jsonl
   split: all
+  images_root: null      # null: image paths are relative to the scene file's folder
+  val_annotations: null  # no held-out file: the scene_split option picks the pool
   options:
     scene_split: dag        # the DAG pool: train scenes the SIP model never saw (sha256(token) >= 0.8)
 rewards:

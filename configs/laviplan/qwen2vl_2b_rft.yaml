@@ -45,12 +45,16 @@ data:
   images_root: data/roadwork/pathways
   split: rft
   rft_easy_hard: [6, 4]
+  options: {}   # the roadwork builder takes none
   # data.prompt is inherited from the SFT folder (laviplan_data.json) unless set here
 rewards:
   - {name: format, weight: 1.0, params: {num_points: 20}}
   - {name: planning, weight: 1.0, params: {units: px}}
+monitor:
+  well_formed: {name: format}   # the reward that counts a completion as well formatted
 train:
   epochs: 1
+  max_steps: -1   # train.epochs decides the length
   per_device_batch_size: 4
   gradient_accumulation_steps: 4
   lr: 1.0e-6
@@ -70,6 +74,7 @@ grpo:
   top_p: 0.95
   repetition_penalty: 1.2
   max_completion_length: 1024
+  steps_per_generation: null   # kept: trl's default (gradient_accumulation_steps), not the tiny twin's 4
   vllm:
     enabled: false
     mode: colocate

@@ -31,10 +31,18 @@ data:
   val_annotations: data/roadwork/pathways/annotations/trajectories_val_equidistant.json
   images_root: data/roadwork/pathways
   split: sft
+  options: {}   # the roadwork builder takes none
   prompt:
     answer_frame: original
+    instruction: >-   # laviplan.data.prompts.DEFAULT_INSTRUCTION, the paper recipes' instruction
+      You are the planner of the ego vehicle. The front-camera image is {width} x {height} pixels
+      (origin top-left, x to the right, y down). Predict the ego vehicle's future trajectory as
+      {num_points} points [[x, y], ...] in these pixel coordinates, ordered from near to far.
+      First reason about the scene inside <think></think>, then give only the points inside
+      <answer></answer>.
 train:
   epochs: 1
+  max_steps: -1   # train.epochs decides the length
   per_device_batch_size: 4
   gradient_accumulation_steps: 4
   lr: 1.0e-5

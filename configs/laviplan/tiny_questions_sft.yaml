@@ -23,7 +23,15 @@ data:
   split: sft   # the same SFT pool as tiny_sft.yaml
   options:
     questions: [maneuver, path_end]
+  prompt:   # laviplan.data.prompts.DEFAULT_INSTRUCTION, the paper recipes' instruction
+    instruction: >-
+      You are the planner of the ego vehicle. The front-camera image is {width} x {height} pixels
+      (origin top-left, x to the right, y down). Predict the ego vehicle's future trajectory as
+      {num_points} points [[x, y], ...] in these pixel coordinates, ordered from near to far.
+      First reason about the scene inside <think></think>, then give only the points inside
+      <answer></answer>.
 train:             # tiny_sft.yaml's optimiser; the rows are short (about 50 tokens with the image)
+  epochs: 1   # unused: max_steps > 0
   max_steps: 600
   per_device_batch_size: 8
   gradient_accumulation_steps: 1

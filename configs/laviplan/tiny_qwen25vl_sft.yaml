@@ -18,7 +18,16 @@ data:
   val_annotations: data/synth_road/annotations/trajectories_val_equidistant.json   # the held-out test set: never a training row
   images_root: data/synth_road
   split: sft   # the SFT pool (sha256 of the id < 0.8): 1,291 of the 1,600 train scenes; RFT draws from the rest
+  options: {}   # the roadwork builder takes none
+  prompt:   # laviplan.data.prompts.DEFAULT_INSTRUCTION, the paper recipes' instruction
+    instruction: >-
+      You are the planner of the ego vehicle. The front-camera image is {width} x {height} pixels
+      (origin top-left, x to the right, y down). Predict the ego vehicle's future trajectory as
+      {num_points} points [[x, y], ...] in these pixel coordinates, ordered from near to far.
+      First reason about the scene inside <think></think>, then give only the points inside
+      <answer></answer>.
 train:
+  epochs: 1   # unused: max_steps > 0
   max_steps: 600   # batch 8: 3.7 epochs of the 1,291-row SFT pool
   per_device_batch_size: 8
   gradient_accumulation_steps: 1

@@ -22,10 +22,13 @@ data:
   images_root: data/synth_road
   split: rft
   rft_easy_hard: [6, 4]
+  options: {}   # the roadwork builder takes none
   # data.prompt is inherited from the SFT folder (laviplan_data.json) unless set here
 rewards:
   - {name: format, weight: 1.0, params: {num_points: 20}}
   - {name: planning, weight: 1.0, params: {units: px}}
+monitor:
+  well_formed: {name: format}   # the reward that counts a completion as well formatted
 train:
   max_steps: 40
   per_device_batch_size: 8      # completions: 2 prompts x 4

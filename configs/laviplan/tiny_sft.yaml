@@ -19,11 +19,13 @@ data:
   val_annotations: data/synth_road/annotations/trajectories_val_equidistant.json   # the held-out test set: never a training row
   images_root: data/synth_road
   split: sft   # the SFT pool (sha256 of the id < 0.8): 1,291 of the 1,600 train scenes; RFT draws from the rest
+  options: {}   # the roadwork builder takes none
   prompt:
     # shorter than the default instruction (fewer tokens per step on a CPU); same facts: image
     # size, point count and order, answer format
     instruction: "Image {width}x{height} px, origin top-left. Plan {num_points} points [[x, y], ...] near to far: <think>reason</think><answer>points</answer>."
 train:
+  epochs: 1   # unused: max_steps > 0
   max_steps: 2000   # batch 8: 12.4 epochs of the 1,291-row SFT pool
   per_device_batch_size: 8
   gradient_accumulation_steps: 1

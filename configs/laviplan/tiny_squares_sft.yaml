@@ -15,10 +15,21 @@ lora:
 data:
   builder: squares
   annotations: squares        # a label only: the builder draws its images in memory
+  images_root: null           # the images are drawn in memory
+  val_annotations: null
+  split: sft
   options:
     task: quadrant            # quadrant (where) or colour (what)
     n: 1024                   # training rows; the held-out rows come from another random stream
+  prompt:   # unread by the squares builder (it writes its own prompts); SFT states one: DEFAULT_INSTRUCTION
+    instruction: >-
+      You are the planner of the ego vehicle. The front-camera image is {width} x {height} pixels
+      (origin top-left, x to the right, y down). Predict the ego vehicle's future trajectory as
+      {num_points} points [[x, y], ...] in these pixel coordinates, ordered from near to far.
+      First reason about the scene inside <think></think>, then give only the points inside
+      <answer></answer>.
 train:                        # tiny_sft.yaml's optimiser
+  epochs: 1   # unused: max_steps > 0
   max_steps: 400
   per_device_batch_size: 8
   gradient_accumulation_steps: 1

@@ -37,8 +37,11 @@ class _SceneRunConfig(RunSection):
     data: SceneDataConfig = Field(description="scenes")
 
 
+_OUTPUT_DIR = "explicit run folder (null: <output_root>/<command>/<timestamp>_<name>)"
+
+
 class PretrainTrainConfig(StrictModel):
-    steps: int = Field(1000, ge=1, description="optimizer steps")
+    steps: int = Field(3000, ge=1, description="optimizer steps (at most, with patience)")
     batch_size: int = Field(64, ge=1, description="scenes per step and process (global batch: batch_size x processes)")
     lr: float = Field(1e-3, gt=0.0, description="AdamW learning rate (peak, after warm-up)")
     lr_schedule: Literal["cosine", "plateau"] = Field(
@@ -52,19 +55,19 @@ class PretrainTrainConfig(StrictModel):
     weight_decay: float = Field(1e-4, ge=0.0, description="AdamW weight decay")
     warmup_steps: int = Field(50, ge=0, description="linear warm-up steps")
     grad_clip: float = Field(1.0, gt=0.0, description="clip the gradient norm")
-    log_every: int = Field(20, ge=1, description="write train metrics every N steps")
-    eval_every: int = Field(200, ge=1, description="epsilon-MSE on the val split every N steps")
+    log_every: int = Field(25, ge=1, description="write train metrics every N steps")
+    eval_every: int = Field(100, ge=1, description="epsilon-MSE on the val split every N steps")
     eval_repeats: int = Field(
-        4, ge=1, description="noise draws (timestep and noise) per val trajectory in that evaluation (fixed across "
+        8, ge=1, description="noise draws (timestep and noise) per val trajectory in that evaluation (fixed across "
         "evaluations), so that its steps can be compared"
     )
     patience: int | None = Field(
-        None, ge=1,
+        4, ge=1,
         description="early stopping: stop after this many val evaluations without a relative improvement of "
         "min_improvement; the saved model is then the best val step's (null: run all steps, save the last)",
     )
     min_improvement: float = Field(0.01, ge=0.0, lt=1.0, description="relative val-loss gain that resets patience")
-    save_every: int = Field(200, ge=1, description="atomic checkpoint every N steps (resume restarts from it)")
+    save_every: int = Field(250, ge=1, description="atomic checkpoint every N steps (resume restarts from it)")
     keep_checkpoints: int = Field(2, ge=1, description="newest checkpoints kept")
     mixed_precision: Literal["no", "fp16", "bf16"] = Field("no", description="accelerate mixed precision")
     advice_dropout: float = Field(
@@ -74,6 +77,8 @@ class PretrainTrainConfig(StrictModel):
 
 class DiffusionPretrainConfig(_SceneRunConfig):
     """``laviplan diffusion pretrain``: epsilon-MSE on expert trajectories, expert primitive as advice."""
+
+    output_dir: str | None = Field("outputs/diffusion-pretrain/tiny", description=_OUTPUT_DIR)
 
     model: DiTConfig = Field(default_factory=DiTConfig, description="architecture and DDPM schedule")
     train: PretrainTrainConfig = Field(default_factory=PretrainTrainConfig, description="optimisation")
@@ -96,7 +101,7 @@ class RewardWeights(StrictModel):
         "being how far x0 lies inside the advice's region in units of each threshold (continuous)")
     safe: float = Field(5.0, description="w2: minus the share of steps with ego-agent overlap (5 beat 1 on the val split)")
     smooth: float = Field(0.2, description="w3: minus mean |jerk| / jerk_scale")
-    pdms: float = Field(0.0, description="w4: the PDM score itself (optional; slower)")
+    pdms: float = Field(1.0, description="w4: the PDM score itself (optional, slower; 0: off)")
     jerk_scale: float = Field(8.37, gt=0.0, description="jerk scale of r_smooth (m/s^3; NAVSIM comfort bound)")
     pdms_simulate: bool = Field(True, description="score the pdms reward on LQR-tracked states")
     pdms_version: Literal["v1.1", "v2"] = Field("v1.1", description="the pdms reward: NAVSIM v1.1 PDMS or v2 EPDMS")
@@ -111,7 +116,7 @@ class RewardWeights(StrictModel):
 
 
 class RFTTrainConfig(StrictModel):
-    steps: int = Field(200, ge=1, description="GRPO steps (each: sample, score, update)")
+    steps: int = Field(100, ge=1, description="GRPO steps (each: sample, score, update)")
     scenes_per_step: int = Field(8, ge=1, description="scenes per step and process (each with its G chains)")
     group_size: int = Field(8, ge=2, description="G chains per scene (ReCogDrive: 8)")
     loss: Literal["ppo", "reinforce"] = Field("ppo", description="PPO-clip per denoising step, or REINFORCE")
@@ -120,7 +125,7 @@ class RFTTrainConfig(StrictModel):
     step_discount: float = Field(
         1.0, gt=0.0, le=1.0, description="weight gamma^(T-1-i) of denoising step i (last step 1; ReCogDrive 0.6)"
     )
-    kl_coef: float = Field(0.05, ge=0.0, description="exact per-step Gaussian KL to the frozen reference")
+    kl_coef: float = Field(1.0, ge=0.0, description="exact per-step Gaussian KL to the frozen reference")
     kl_target: float | None = Field(
         2e-3, gt=0.0,
         description="trust region: target of the exact KL between the sampling policy and the policy after the "
@@ -154,7 +159,7 @@ description="behaviour cloning: weight of the epsilon-MSE on expert trajectories
     )
     adv_eps: float = Field(1e-4, gt=0.0, description="added to the group std of the advantage")
     advantages: Literal["total", "per_component", "truncated"] = Field(
-        "total",
+        "per_component",
         description="total: the weighted reward's (r - mean) / std within each group; per_component: each reward "
         "term normalised within its group, then weighted and summed (a binary term then cannot drown a continuous "
         "one's signal by its larger within-group variance); truncated: the total's group advantage kept only where "
@@ -172,7 +177,7 @@ description="behaviour cloning: weight of the epsilon-MSE on expert trajectories
     grad_clip: float = Field(1.0, gt=0.0, description="clip the gradient norm")
     log_every: int = Field(5, ge=1, description="write train metrics every N steps")
     eval_every: int = Field(50, ge=1, description="deterministic (eta=0) rewards on the val split every N steps")
-    eval_scenes: int = Field(64, ge=1, description="val scenes used by that evaluation")
+    eval_scenes: int = Field(60, ge=1, description="val scenes used by that evaluation")
     track_every: int = Field(
         10, ge=1,
         description="every N steps (and at steps 0 and the last) score a fixed set of training scenes with fixed "
@@ -209,6 +214,8 @@ description="training scenes in that fixed set (0: no tracking); the slope's int
 
 class DiffusionRFTConfig(_SceneRunConfig):
     """``laviplan diffusion rft``: GRPO over DDIM denoising chains against the frozen pretrained head."""
+
+    output_dir: str | None = Field("outputs/diffusion-rft/tiny", description=_OUTPUT_DIR)
 
     init_from: str = Field(description="pretrained head: a save_pretrained folder, or a pretrain run folder")
     sampler: SamplerConfig = Field(

@@ -72,9 +72,11 @@ class VLLMSection(StrictModel):
 
 
 class GRPOSection(StrictModel):
-    """GRPO settings (trl.GRPOConfig names where they exist). Defaults follow the LaViPlan paper."""
+    """GRPO settings (trl.GRPOConfig names where they exist). Defaults are the tiny recipes' (the
+    paper's value, where it differs, in the description); the group size, ``top_p`` and the completion
+    length have none: the tiny recipes set them per task, so every recipe states them."""
 
-    num_generations: int = Field(8, ge=2, description="group size G: completions sampled per prompt")
+    num_generations: int = Field(..., ge=2, description="group size G: completions sampled per prompt (paper: 8)")
     beta: float = Field(
         0.04, ge=0, description="KL coefficient to the frozen SFT reference (LaViPlan: > 0; 0 loads no reference)"
     )
@@ -84,11 +86,11 @@ class GRPOSection(StrictModel):
     scale_rewards: Literal["group", "batch", "none"] = Field(
         "group", description="advantage scaling: by the std within each group (GRPO), the batch std, or none"
     )
-    temperature: float = Field(1.2, gt=0, description="sampling temperature (paper: 1.2)")
-    top_p: float = Field(0.95, gt=0, le=1, description="nucleus sampling (paper: 0.95)")
+    temperature: float = Field(1.0, gt=0, description="sampling temperature (paper: 1.2)")
+    top_p: float = Field(..., gt=0, le=1, description="nucleus sampling (paper: 0.95)")
     top_k: int = Field(0, ge=0, description="top-k sampling (0: off)")
-    repetition_penalty: float = Field(1.2, gt=0, description="repetition penalty (paper: 1.2)")
-    max_completion_length: int = Field(1024, gt=0, description="most tokens per completion (paper: 1024)")
+    repetition_penalty: float = Field(1.0, gt=0, description="repetition penalty (paper: 1.2)")
+    max_completion_length: int = Field(..., gt=0, description="most tokens per completion (paper: 1024)")
     num_iterations: int = Field(1, ge=1, description="optimisation passes over each generated batch (mu)")
     epsilon: float = Field(0.2, gt=0, description="PPO clip range (lower; also upper unless epsilon_high)")
     epsilon_high: float | None = Field(None, gt=0, description="upper clip range (DAPO clip-higher); None = epsilon")
@@ -104,7 +106,7 @@ class GRPOSection(StrictModel):
         "its tokens (GSPO; pair it with loss_type grpo)"
     )
     steps_per_generation: int | None = Field(
-        None, ge=1, description="micro-steps served by one generation batch (None: gradient_accumulation_steps)"
+        4, ge=1, description="micro-steps served by one generation batch (None: gradient_accumulation_steps)"
     )
     disable_dropout: bool = Field(True, description="no dropout in policy and reference (KL is exact at step 0)")
     log_completions: bool = Field(False, description="print a table of sample completions at each log")
@@ -134,11 +136,12 @@ class GRPOSection(StrictModel):
 
 
 class MonitorSection(StrictModel):
-    """What the per-step logs count as a well-formatted completion."""
+    """What the per-step logs count as a well-formatted completion (``well_formed`` has no default:
+    each task has its own format reward, e.g. format for LaViPlan, advice_format for the advisor)."""
 
     well_formed: RewardSpec | None = Field(
-        default_factory=lambda: RewardSpec(name="format"),
-        description="a reward whose value > 0 means well formatted (logged as completions/well_formed)",
+        ..., description="a reward whose value > 0 means well formatted (logged as completions/well_formed; "
+        "null: not logged)",
     )
     tags: list[str] = Field(
         default_factory=lambda: list(TAGS),
@@ -147,40 +150,40 @@ class MonitorSection(StrictModel):
     )
 
 
-def _default_rewards() -> list[RewardSpec]:
-    return [RewardSpec(name="format"), RewardSpec(name="planning")]
-
-
 class RFTTrainSection(TrainSection):
-    """The ``train`` section of ``sft`` with GRPO defaults: a small constant learning rate, a log
-    line every step, and ``per_device_batch_size`` counted in completions (a multiple of the group)."""
+    """The ``train`` section of ``sft`` with GRPO defaults: a constant learning rate without warm-up,
+    a log line every step, and ``per_device_batch_size`` counted in completions (a multiple of the
+    group). ``lr`` has no default (the tiny recipes set it per task); ``epochs`` defaults to 1."""
 
-    lr: float = Field(1e-6, gt=0, description="peak learning rate (GRPO: small; the policy starts from SFT)")
+    epochs: float = Field(1.0, gt=0, description="passes over the data (ignored when max_steps > 0)")
+    lr: float = Field(..., gt=0, description="peak learning rate (GRPO: small; the policy starts from SFT)")
+    warmup_ratio: float = Field(0.0, ge=0, lt=1, description="share of steps with linear warm-up")
     lr_scheduler: str = Field("constant", description="transformers scheduler name (constant, linear, cosine, ...)")
     logging_steps: int = Field(1, gt=0, description="log every N optimizer steps")
     per_device_batch_size: int = Field(
-        8, gt=0, description="completions per device per micro-step (= prompts x grpo.num_generations)"
+        ..., gt=0, description="completions per device per micro-step (= prompts x grpo.num_generations)"
     )
 
 
 class RFTConfig(RunSection):
     """GRPO fine-tuning of an SFT model with verifiable rewards and a KL penalty to it."""
 
-    name: str = Field("rft", description="run name: <output_root>/rft/<timestamp>_<name>/")
+    name: str = Field(..., description="run name: <output_root>/rft/<timestamp>_<name>/")
     model: ModelSection = Field(
         ..., description="the SFT output folder: the policy starts from it and the frozen reference is it"
     )
     lora: LoraSection = Field(
-        default_factory=lambda: LoraSection(enabled=False),
+        default_factory=LoraSection,
         description="a new LoRA adapter on top of the SFT weights (enabled) or full weights (disabled)",
     )
     data: DataSection = Field(..., description="prompt rows (data.split: rft for LaViPlan's RFT part)")
     rewards: list[RewardSpec] = Field(
-        default_factory=_default_rewards, description="rewards and weights (LaViPlan: format + planning)"
+        ..., description="rewards and weights (LaViPlan: format + planning; the advisor: advice_format + "
+        "binary_alignment)"
     )
-    monitor: MonitorSection = Field(default_factory=MonitorSection, description="per-step logging options")
-    train: RFTTrainSection = Field(default_factory=RFTTrainSection, description="optimisation and logging")
-    grpo: GRPOSection = Field(default_factory=GRPOSection, description="GRPO settings")
+    monitor: MonitorSection = Field(..., description="per-step logging options")
+    train: RFTTrainSection = Field(..., description="optimisation and logging")
+    grpo: GRPOSection = Field(..., description="GRPO settings")
 
     @model_validator(mode="after")
     def _check(self) -> "RFTConfig":

@@ -88,7 +88,7 @@ class ModelSection(StrictModel):
 
     name_or_path: str = Field(..., description="HF hub id or a local save_pretrained folder")
     dtype: Literal["auto", "float32", "bfloat16", "float16"] = Field(
-        "auto", description="weights dtype when loading"
+        "float32", description="weights dtype when loading (auto: the dtype the model folder was saved in)"
     )
     attn_implementation: str | None = Field(
         None, description="attention kernel: sdpa, eager, flash_attention_2 (None: transformers' default)"
@@ -111,7 +111,7 @@ class ModelSection(StrictModel):
 class LoraSection(StrictModel):
     """LoRA through peft. The default targets are the language model's projections (vision frozen)."""
 
-    enabled: bool = Field(True, description="train a LoRA adapter (false: full fine-tuning)")
+    enabled: bool = Field(False, description="train a LoRA adapter (false: full fine-tuning)")
     r: int = Field(64, gt=0, description="LoRA rank")
     alpha: int = Field(16, gt=0, description="LoRA alpha")
     dropout: float = Field(0.05, ge=0, lt=1, description="LoRA dropout")
@@ -123,15 +123,20 @@ class LoraSection(StrictModel):
 
 
 class DataSection(StrictModel):
-    """Where rows come from. ``builder`` picks the task; the rest are its inputs and filters."""
+    """Where rows come from. ``builder`` picks the task; the rest are its inputs and filters.
+
+    The fields that name the task's inputs (``builder``, ``images_root``, ``val_annotations``,
+    ``split``, ``options``) have no default: the ROADWork and the advisor recipes set them
+    differently, so every recipe states them (null or ``{}`` where the builder takes none).
+    """
 
     builder: str = Field(
-        "roadwork", description="registry name (roadwork) or 'package.module:function' returning rows"
+        ..., description="registry name (roadwork, advice_sip, ...) or 'package.module:function' returning rows"
     )
     annotations: str | list[str] = Field(
         ..., description="annotations file, or a list pooled in order (ROADWork pathways JSON for 'roadwork')"
     )
-    images_root: str | None = Field(None, description="folder that image paths are relative to")
+    images_root: str | None = Field(..., description="folder that image paths are relative to (null: none)")
     protocol: Literal["official", "pooled"] = Field(
         "official",
         description="official: 'annotations' (the train file) is hashed into SFT/RFT pools and "
@@ -139,10 +144,10 @@ class DataSection(StrictModel):
         "protocol, annotations + val_annotations pooled and hashed, no held-out test set",
     )
     val_annotations: str | None = Field(
-        None, description="official val file: held out as the test set (official) or pooled (pooled)"
+        ..., description="official val file: held out as the test set (official) or pooled (pooled); null: none"
     )
     split: Literal["all", "sft", "rft"] = Field(
-        "sft",
+        ...,
         description="sft: the SFT pool (ids with sha256 unit < sft_fraction; the same for every seed "
         "and ratio); rft: the rft_easy_hard set drawn from the RFT pool; all: both pools",
     )
@@ -162,7 +167,7 @@ class DataSection(StrictModel):
         None, description="which RFT-pool rows fill the ratio (None: the run's seed); never moves a row between pools"
     )
     options: dict[str, Any] = Field(
-        default_factory=dict, description="builder-specific options, validated strictly by the builder"
+        ..., description="builder-specific options, validated strictly by the builder ({}: none)"
     )
     visits: str | None = Field(
         None,
@@ -173,24 +178,28 @@ class DataSection(StrictModel):
 
 
 class TrainSection(StrictModel):
-    """Optimisation and logging; mapped onto trl's config (see :func:`trainer_args`)."""
+    """Optimisation and logging; mapped onto trl's config (see :func:`trainer_args`).
 
-    epochs: float = Field(1.0, gt=0, description="passes over the data (ignored when max_steps > 0)")
-    max_steps: int = Field(-1, description="stop after this many optimizer steps (-1: use epochs)")
-    per_device_batch_size: int = Field(4, gt=0, description="rows per device per micro-step")
+    The run's length and batch (``epochs``, ``max_steps``, ``per_device_batch_size``,
+    ``save_steps``) have no default: the tiny recipes set them per task, so every recipe states them.
+    """
+
+    epochs: float = Field(..., gt=0, description="passes over the data (ignored when max_steps > 0)")
+    max_steps: int = Field(..., description="stop after this many optimizer steps (-1: use epochs)")
+    per_device_batch_size: int = Field(..., gt=0, description="rows per device per micro-step")
     gradient_accumulation_steps: int = Field(1, gt=0, description="micro-steps per optimizer step")
-    lr: float = Field(1e-5, gt=0, description="peak learning rate")
+    lr: float = Field(2e-3, gt=0, description="peak learning rate")
     weight_decay: float = Field(0.0, ge=0, description="AdamW weight decay")
-    warmup_ratio: float = Field(0.0, ge=0, lt=1, description="share of steps with linear warm-up")
+    warmup_ratio: float = Field(0.03, ge=0, lt=1, description="share of steps with linear warm-up")
     lr_scheduler: str = Field("cosine", description="transformers scheduler name (linear, cosine, constant, ...)")
     max_grad_norm: float = Field(1.0, gt=0, description="gradient clipping")
     optim: str = Field("adamw_torch", description="transformers optimizer name")
     precision: Literal["auto", "fp32", "bf16", "fp16"] = Field(
-        "auto", description="mixed precision; auto = bf16 on a CUDA GPU that supports it, else fp32"
+        "fp32", description="mixed precision; auto = bf16 on a CUDA GPU that supports it, else fp32"
     )
     logging_steps: int = Field(10, gt=0, description="log every N optimizer steps")
-    save_steps: int = Field(500, gt=0, description="write a checkpoint every N optimizer steps")
-    save_total_limit: int | None = Field(2, description="keep at most this many checkpoints")
+    save_steps: int = Field(..., gt=0, description="write a checkpoint every N optimizer steps")
+    save_total_limit: int | None = Field(1, description="keep at most this many checkpoints")
     report_to: list[Literal["tensorboard", "wandb"]] = Field(
         default_factory=list, description="extra loggers (metrics.jsonl is always written)"
     )

@@ -9,9 +9,29 @@ from __future__ import annotations
 from pydantic import Field, model_validator
 
 from laviplan.config import StrictModel
+from laviplan.data.prompts import PromptConfig
 from laviplan.train.sections import DataSection, LoraSection, ModelSection, RunSection, TrainSection
 
-__all__ = ["SFTRunConfig", "SFTSection"]
+__all__ = ["SFTRunConfig", "SFTSection", "SFTDataSection", "SFTPromptConfig"]
+
+
+class SFTPromptConfig(PromptConfig):
+    """The prompt SFT trains on. ``instruction`` has no default: the recipes ask different questions
+    (the tiny twin a short one, the paper recipes ``laviplan.data.prompts.DEFAULT_INSTRUCTION``), so
+    each states its own; the run saves it and ``laviplan rft`` asks the same."""
+
+    instruction: str = Field(
+        ...,
+        description="user instruction; {width}, {height} and {num_points} are filled in per sample (with "
+        "answer_frame=norm1000, DEFAULT_INSTRUCTION is replaced by the 0-1000 wording NORM1000_INSTRUCTION); "
+        "the advisor's builders write their own prompts and read none of data.prompt",
+    )
+
+
+class SFTDataSection(DataSection):
+    """:class:`DataSection` whose ``prompt`` is stated in full: SFT fixes the question the model learns."""
+
+    prompt: SFTPromptConfig = Field(..., description="prompt and answer format")
 
 
 class SFTSection(StrictModel):
@@ -35,11 +55,11 @@ class SFTSection(StrictModel):
 class SFTRunConfig(RunSection):
     """Supervised fine-tuning of a VLM on conversational prompt/completion rows with images."""
 
-    name: str = Field("sft", description="run name: <output_root>/sft/<timestamp>_<name>/")
+    name: str = Field(..., description="run name: <output_root>/sft/<timestamp>_<name>/")
     model: ModelSection = Field(..., description="the model to fine-tune")
     lora: LoraSection = Field(default_factory=LoraSection, description="LoRA adapter (or full fine-tuning)")
-    data: DataSection = Field(..., description="training rows")
-    train: TrainSection = Field(default_factory=TrainSection, description="optimisation and logging")
+    data: SFTDataSection = Field(..., description="training rows")
+    train: TrainSection = Field(..., description="optimisation and logging")
     sft: SFTSection = Field(default_factory=SFTSection, description="SFT-specific options")
 
     @model_validator(mode="after")
