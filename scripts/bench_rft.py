@@ -83,7 +83,12 @@ def main() -> None:
             f"train.max_steps={steps or args.steps}", "train.save_steps=100000", "train.progress_bar=false",
             "grpo.num_generations=4", f"grpo.max_completion_length={args.max_completion_length}",
             "grpo.temperature=1.0", "grpo.repetition_penalty=1.0", f"output_dir={tmp / run}",
-            f"threads={args.threads}", *more,  # the run would otherwise pick its own count
+            f"threads={args.threads}",  # the run would otherwise pick its own count
+            # the fields without a default, and the defaults this benchmark was measured with
+            "name=rft", "data.images_root=null", "data.val_annotations=null", "data.options={}",
+            "rewards=[{name: format}, {name: planning}]", "monitor.well_formed={name: format}", "grpo.top_p=0.95",
+            "model.dtype=auto", "train.precision=auto", "train.save_total_limit=2", "grpo.steps_per_generation=null",
+            *more,
         ])
 
     def step_times(trainer) -> list[float]:

@@ -137,7 +137,8 @@ def test_dag_refuses_scenes_the_sip_model_trained_on(bev, tmp_path):
     sip_model.mkdir()
     (sip_model / "config.json").write_text("{}")  # a model folder; nothing is loaded before the check
     sip_ids = row_ids(sip_rows(data(bev, scene_split="train"), seed=0))  # SIP trained on every train scene
-    section = DataSection(builder="advice_sip", annotations=str(bev / "scenes.jsonl"))
+    section = DataSection(builder="advice_sip", annotations=str(bev / "scenes.jsonl"), images_root=None,
+                          val_annotations=None, split="sft", options={})
     write_train_ids(sip_model, train_ids_record(sip_ids, stage="sft", data=section))
     n_dag = len(dag_rows(data(bev), seed=0))
     args = ["rft", "--config", "configs/advice/tiny_dag.yaml", f"model.name_or_path={sip_model}",

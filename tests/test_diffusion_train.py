@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,9 @@ from laviplan.train.diffusion import (
     read_lr_replay,
 )
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
+
+sys.path.insert(0, str(Path(__file__).parent))
+from prior_defaults import DRFT, PRETRAIN, merged  # noqa: E402
 
 TINY_MODEL = dict(d_model=32, n_layers=1, n_heads=4, raster_size=32, encoder_channels=[8, 16], num_train_timesteps=100)
 
@@ -54,10 +58,10 @@ def synthetic_tensors(n: int, seed: int = 0) -> SceneTensors:
 
 def pretrain_cfg(tmp_path, name="run", **train):
     return DiffusionPretrainConfig.model_validate(
-        {"name": name, "seed": 0, "output_dir": str(tmp_path / name), "data": {"scenes": "unused"},
+        merged(PRETRAIN, {"name": name, "seed": 0, "output_dir": str(tmp_path / name), "data": {"scenes": "unused"},
          "model": TINY_MODEL,
          "train": {"steps": 60, "batch_size": 32, "lr": 3e-3, "warmup_steps": 5, "log_every": 10,
-                   "eval_every": 60, "save_every": 60, **train}}
+                   "eval_every": 60, "save_every": 60, **train}})
     )
 
 
@@ -141,11 +145,11 @@ def test_rft_changes_policy_not_reference(tmp_path, loss, advantages):
         return r, {"lateral": r}
 
     cfg = DiffusionRFTConfig.model_validate(
-        {"name": "rft", "output_dir": str(tmp_path / "rft"), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
+        merged(DRFT, {"name": "rft", "output_dir": str(tmp_path / "rft"), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
          "sampler": {"num_steps": 4, "eta": 1.0},
          "train": {"steps": 3, "scenes_per_step": 4, "group_size": 4, "loss": loss,
                    "ppo_epochs": 2 if loss == "ppo" else 1, "lr": 1e-3, "warmup_steps": 0,
-                   "log_every": 1, "save_every": 3, "bc_batch_size": 8, "advantages": advantages}}
+                   "log_every": 1, "save_every": 3, "bc_batch_size": 8, "advantages": advantages}})
     )
     res = diffusion_grpo(cfg, data, reward_fn, tmp_path / "rft", val=data, val_reward_fn=reward_fn)
     logged = MetricsLogger.read(tmp_path / "rft" / "metrics.jsonl")
@@ -179,11 +183,11 @@ def test_control_arm_trains_by_bc_alone_with_the_same_updates(tmp_path):
         return np.zeros(traj.shape[:2]), {}
 
     cfg = DiffusionRFTConfig.model_validate(
-        {"name": "same", "output_dir": str(tmp_path / "same"), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
+        merged(DRFT, {"name": "same", "output_dir": str(tmp_path / "same"), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
          "sampler": {"num_steps": 4, "eta": 1.0},
          "train": {"steps": 3, "scenes_per_step": 4, "group_size": 4, "ppo_epochs": 2, "lr": 1e-3, "warmup_steps": 0,
                    "log_every": 1, "save_every": 3, "bc_batch_size": 8, "policy_gradient": False,
-                   "track_scenes": 0}})
+                   "track_scenes": 0}}))
     diffusion_grpo(cfg, data, reward_fn, tmp_path / "same")
     assert not calls  # no chains were sampled, so nothing was rewarded
     rows = [r for r in MetricsLogger.read(tmp_path / "same" / "metrics.jsonl") if "train/loss" in r]
@@ -293,7 +297,7 @@ def test_a_diverged_trajectory_scores_the_floor_and_never_raises():
 
     assert comps["pdms"][0] == pytest.approx(score_scene(scenes[0], [good])["pdms"][0]) and comps["align"][0] == 1.0
     # A soft alignment logs the 0/1 match beside it, outside the total.
-    soft = SceneRewarder(scenes, [scene_advice(s) for s in scenes], RewardWeights(align_softness=0.25))
+    soft = SceneRewarder(scenes, [scene_advice(s) for s in scenes], RewardWeights(align_softness=0.25, pdms=0.0))
     total_soft, comps_soft = soft([0], np.stack([good, nan, inf])[None])
     assert comps_soft["align_match"][0].tolist() == [1.0, 0.0, 0.0]
     # truncated advantages compare every sample with the scene's log: the same reward of its expert
@@ -364,11 +368,11 @@ def lateral_reward(idx, traj):
 
 def rft_cfg(tmp_path, ref_dir, name="rft", **train):
     return DiffusionRFTConfig.model_validate(
-        {"name": name, "output_dir": str(tmp_path / name), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
+        merged(DRFT, {"name": name, "output_dir": str(tmp_path / name), "data": {"scenes": "unused"}, "init_from": str(ref_dir),
          "sampler": {"num_steps": 4, "eta": 1.0},
          "train": {"steps": 4, "scenes_per_step": 4, "group_size": 4, "warmup_steps": 0, "log_every": 1,
                    "save_every": 100, "bc_batch_size": 8, "track_every": 2, "track_scenes": 6, "track_chains": 3,
-                   **train}})
+                   **train}}))
 
 
 def test_tracking_scores_fixed_scenes_with_fixed_noise_and_the_ratio_starts_at_one(tmp_path):
@@ -461,9 +465,9 @@ def converged_bev_reference(tmp_path_factory):
     train_s, val_s = [s for s in scenes if s.split == "train"], [s for s in scenes if s.split == "val"]
     model = dict(d_model=64, n_layers=2, n_heads=4, raster_size=64, encoder_channels=[16, 32, 64])
     cfg = DiffusionPretrainConfig.model_validate(
-        {"name": "ref", "seed": 0, "output_dir": str(root / "ref"), "data": {"scenes": "unused"}, "model": model,
+        merged(PRETRAIN, {"name": "ref", "seed": 0, "output_dir": str(root / "ref"), "data": {"scenes": "unused"}, "model": model,
          "train": {"steps": 3000, "batch_size": 64, "lr": 2e-3, "warmup_steps": 30, "eval_every": 100,
-                   "eval_repeats": 8, "patience": 4, "save_every": 3000}})
+                   "eval_repeats": 8, "patience": 4, "save_every": 3000}}))
     # Training and validation rows carry their label, the expert's primitive, as advice (as the
     # pretraining CLI's loader does); the default (no advice) would make the reward unobservable.
     train = SceneTensors.from_scenes(train_s, 64, advice=EXPERT_ADVICE)
@@ -490,10 +494,10 @@ def test_policy_gradient_alone_raises_alignment(converged_bev_reference, tmp_pat
 
     ref_dir, scenes, train = converged_bev_reference
     cfg = DiffusionRFTConfig.model_validate(
-        {"name": "pg", "seed": seed, "output_dir": str(tmp_path / "pg"), "data": {"scenes": "unused"},
+        merged(DRFT, {"name": "pg", "seed": seed, "output_dir": str(tmp_path / "pg"), "data": {"scenes": "unused"},
          "init_from": str(ref_dir), "reward": {"align": 1.0, "safe": 0.0, "smooth": 0.0},
-         "train": {"steps": 40, "kl_coef": 0.0, "bc_coef": 0.0, "save_every": 1000, "track_every": 40}})
-    rewarder = SceneRewarder(scenes, [scene_advice(s) for s in scenes], RewardWeights(align=1.0, safe=0.0, smooth=0.0))
+         "train": {"steps": 40, "kl_coef": 0.0, "bc_coef": 0.0, "save_every": 1000, "track_every": 40}}))
+    rewarder = SceneRewarder(scenes, [scene_advice(s) for s in scenes], RewardWeights(align=1.0, safe=0.0, smooth=0.0, pdms=0.0))
     res = diffusion_grpo(cfg, train, rewarder, tmp_path / "pg")
     assert res["track/align"] >= res["track_initial/align"] + 0.03, res
     assert res["track_eta0/align"] >= res["track_eta0_initial/align"], res

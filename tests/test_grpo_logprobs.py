@@ -21,6 +21,7 @@ pytest.importorskip("trl")
 from laviplan.config import ConfigError  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
+from prior_defaults import RFT, merged  # noqa: E402
 
 
 def _tiny(tmp_path, family):
@@ -34,7 +35,7 @@ def _tiny(tmp_path, family):
 def _rft_config(model, out, weight):
     from laviplan.train.rft_config import RFTConfig
 
-    return RFTConfig.model_validate({
+    return RFTConfig.model_validate(merged(RFT, {
         "output_dir": str(out),
         "model": {"name_or_path": str(model), "dtype": "float32"},
         "lora": {"enabled": False},
@@ -44,7 +45,7 @@ def _rft_config(model, out, weight):
         "train": {"max_steps": 2, "per_device_batch_size": 8, "lr": 0.05, "logging_steps": 1, "save_steps": 100},
         "grpo": {"num_generations": 4, "beta": 0.0, "steps_per_generation": 2, "epsilon": 1e-4,
                  "epsilon_high": 1e-4, "max_completion_length": 8, "temperature": 1.0, "repetition_penalty": 1.0},
-    })
+    }))
 
 
 @pytest.mark.parametrize("family", ["qwen2_vl", "qwen2_5_vl"])

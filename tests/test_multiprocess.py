@@ -30,8 +30,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from laviplan.config import ConfigError, MetricsLogger, load_config
+
+sys.path.insert(0, str(Path(__file__).parent))
+from prior_defaults import SFT as PRIOR_SFT  # noqa: E402
+from prior_defaults import merged  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CPU_2PROC = ROOT / "configs" / "accelerate" / "cpu_2proc.yaml"
@@ -333,7 +338,7 @@ def sft_model(tmp_path_factory):
     build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128, initializer_range=0.02),
                    tmp / "tiny")
     cfg = load_config(SFTRunConfig, None, [
-        f"model.name_or_path={tmp / 'tiny'}", "data.builder=rft_helpers:rows", f"data.annotations={tmp / 'images'}",
+        *PRIOR_SFT, f"model.name_or_path={tmp / 'tiny'}", "data.builder=rft_helpers:rows", f"data.annotations={tmp / 'images'}",
         "data.max_samples=8", "data.prompt.num_points=4", "data.prompt.instruction=Plan {num_points} points.",
         "train.per_device_batch_size=8", "train.lr=3e-3", "train.lr_scheduler=constant", "train.max_steps=60",
         "train.save_steps=1000", "train.logging_steps=10", "train.progress_bar=false", "lora.enabled=false",
@@ -518,7 +523,8 @@ def test_deepspeed_launch_with_a_misspelt_key_exits_2_before_a_model_loads(tmp_p
     monkeypatch.setenv("ACCELERATE_USE_DEEPSPEED", "true")
     monkeypatch.setenv("ACCELERATE_CONFIG_DS_FIELDS", "zero_stage,offload_optimizer_devise,gradient_clipping")
     cfg = tmp_path / "x_sft.yaml"
-    cfg.write_text(f"model: {{name_or_path: {tmp_path / 'missing'}}}\ndata: {{annotations: a.json}}\n")
+    cfg.write_text(yaml.safe_dump(merged(PRIOR_SFT, {"model": {"name_or_path": str(tmp_path / "missing")},
+                                                     "data": {"annotations": "a.json"}})))
     res = CliRunner().invoke(app, ["sft", "--config", str(cfg)])
     assert res.exit_code == 2, res.output
     assert res.output.strip().splitlines() == [

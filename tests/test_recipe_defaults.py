@@ -1,8 +1,18 @@
-"""The Python defaults against the tiny base recipes: every field whose default differs from the
-value a base recipe sets. Today they differ (the list below, per recipe); the test is a strict
-xfail that documents the gap and fails once a default is changed to close it, so the list is kept
-true. Changing a default changes the numbers of every run that leaves the field unset (``make
-demo`` included), so it is a recipe decision, not a refactor."""
+"""The Python defaults against the tiny base recipes: a default is the value the base recipes of its
+class set, or the field has none. The bases: configs/laviplan/tiny_sft.yaml and
+configs/advice/tiny_sip.yaml (SFTRunConfig), configs/laviplan/tiny_rft.yaml and
+configs/advice/tiny_dag.yaml (RFTConfig), configs/advice/tiny_dpretrain.yaml
+(DiffusionPretrainConfig) and configs/advice/tiny_drft.yaml (DiffusionRFTConfig).
+
+The rule: where every base of a class sets one value, that value is the default (for a field of a
+section: the section's default, or the field's own); where two bases of one class set different
+values, the field is required, so every recipe states it. Required so, for SFT and RFT: ``name``,
+the task's data fields (``data.builder``, ``images_root``, ``val_annotations``, ``split``,
+``options``), the run's length and batch (``train.max_steps``, ``per_device_batch_size``,
+``save_steps``; SFT's ``train.epochs``, RFT's ``train.lr``); for SFT the prompt's
+``instruction`` (the ROADWork twin asks a short one); for RFT ``rewards``, ``monitor.well_formed``
+and ``grpo.num_generations``, ``top_p`` and ``max_completion_length``. A shipped recipe that took
+an old default states it, so no recipe's resolved config moved."""
 
 from __future__ import annotations
 
@@ -60,52 +70,17 @@ def test_differing_defaults_reads_section_defaults():
     assert differing_defaults(Run(name="x")) == []
 
 
-#: Base recipe -> the fields whose Python default differs from it (measured; see the module doc).
-DIFFERS = {
-    "configs/laviplan/tiny_sft.yaml": [
-        "name", "model.dtype", "lora.enabled", "data.images_root", "data.val_annotations", "data.prompt.instruction",
-        "train.max_steps", "train.per_device_batch_size", "train.lr", "train.warmup_ratio", "train.precision",
-        "train.save_steps", "train.save_total_limit",
-    ],
-    "configs/laviplan/tiny_rft.yaml": [
-        "name", "model.dtype", "data.images_root", "data.val_annotations", "data.split", "rewards", "train.max_steps",
-        "train.lr", "train.precision", "train.save_steps", "train.save_total_limit", "grpo.num_generations",
-        "grpo.temperature", "grpo.repetition_penalty", "grpo.max_completion_length", "grpo.steps_per_generation",
-    ],
-    "configs/advice/tiny_sip.yaml": [
-        "name", "model.dtype", "lora.enabled", "data.builder", "data.split", "data.options", "train.epochs",
-        "train.per_device_batch_size", "train.lr", "train.warmup_ratio", "train.precision", "train.save_steps",
-        "train.save_total_limit",
-    ],
-    "configs/advice/tiny_dag.yaml": [
-        "name", "model.dtype", "data.builder", "data.split", "data.options", "rewards", "monitor.well_formed.name",
-        "train.max_steps", "train.per_device_batch_size", "train.lr", "train.precision", "train.save_steps",
-        "train.save_total_limit", "grpo.temperature", "grpo.top_p", "grpo.repetition_penalty",
-        "grpo.max_completion_length", "grpo.steps_per_generation",
-    ],
-    "configs/advice/tiny_dpretrain.yaml": [
-        "output_dir", "train.steps", "train.log_every", "train.eval_every", "train.eval_repeats", "train.patience",
-        "train.save_every",
-    ],
-    "configs/advice/tiny_drft.yaml": [
-        "output_dir", "reward.pdms", "train.steps", "train.kl_coef", "train.advantages", "train.eval_scenes",
-    ],
-}
+#: The tiny base recipes (see the module doc).
+BASES = [
+    "configs/laviplan/tiny_sft.yaml", "configs/laviplan/tiny_rft.yaml", "configs/advice/tiny_sip.yaml",
+    "configs/advice/tiny_dag.yaml", "configs/advice/tiny_dpretrain.yaml", "configs/advice/tiny_drft.yaml",
+]
 
 
 def _differs(rel: str) -> list[str]:
     return differing_defaults(load_config(config_class(ROOT / rel), ROOT / rel))
 
 
-@pytest.mark.parametrize("rel", sorted(DIFFERS))
-def test_the_list_of_differing_defaults_is_true(rel):
-    """The documented gap, field for field: a default that moves (towards the recipe or away) shows here."""
-    assert _differs(rel) == DIFFERS[rel]
-
-
-@pytest.mark.parametrize("rel", [
-    pytest.param(rel, marks=pytest.mark.xfail(strict=True, reason=f"defaults differ from {rel}: {', '.join(fields)}"))
-    for rel, fields in sorted(DIFFERS.items())
-])
+@pytest.mark.parametrize("rel", BASES)
 def test_python_defaults_equal_the_base_recipe(rel):
     assert _differs(rel) == [], f"{rel}: the Python defaults of these fields differ from the recipe"

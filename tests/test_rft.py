@@ -5,12 +5,16 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 pytest.importorskip("trl")
 
 from laviplan.config import ConfigError, load_config  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
+from prior_defaults import RFT as PRIOR_RFT  # noqa: E402
+from prior_defaults import SFT as PRIOR_SFT  # noqa: E402
+from prior_defaults import merged  # noqa: E402
 
 SHORT = ["data.prompt.num_points=4", "data.prompt.instruction=Plan {num_points} points."]
 
@@ -39,7 +43,7 @@ def sft_model(tmp_path_factory):
     build_tiny_vlm(TinyVLMConfig(hidden_size=64, num_layers=2, intermediate_size=128, initializer_range=0.02),
                    tmp / "tiny")
     cfg = load_config(SFTRunConfig, None, [
-        f"model.name_or_path={tmp / 'tiny'}", "data.builder=rft_helpers:rows", f"data.annotations={tmp / 'images'}",
+        *PRIOR_SFT, f"model.name_or_path={tmp / 'tiny'}", "data.builder=rft_helpers:rows", f"data.annotations={tmp / 'images'}",
         "data.max_samples=8", *SHORT, "train.per_device_batch_size=8", "train.lr=3e-3",
         "train.lr_scheduler=constant", "train.max_steps=60", "train.save_steps=1000", "train.logging_steps=10",
         "train.progress_bar=false", "lora.enabled=false", f"output_dir={tmp / 'sft'}",
@@ -51,7 +55,7 @@ def rft_cfg(model, tmp_path, *overrides):
     from laviplan.train.rft_config import RFTConfig
 
     base = [
-        f"model.name_or_path={model}", "data.builder=rft_helpers:rows", f"data.annotations={tmp_path / 'images'}",
+        *PRIOR_RFT, f"model.name_or_path={model}", "data.builder=rft_helpers:rows", f"data.annotations={tmp_path / 'images'}",
         # the SFT fixture trained on these same 8 rows: allowed here, refused by default (see below)
         "data.split=all", "data.max_samples=8", "data.allow_overlap=true", *SHORT,
         "rewards=[{name: format, params: {num_points: 4}}, {name: planning}]",
@@ -131,7 +135,8 @@ def test_prompts_the_sft_model_trained_on_are_refused(sft_model, tmp_path, monke
     assert not (tmp_path / "run").exists()
     config = tmp_path / "rft.yaml"
     config.write_text("rewards: [{name: format, params: {num_points: 4}}]\n")
-    args = [f"model.name_or_path={sft_model}", "data.builder=rft_helpers:rows",
+    args = [*(o for o in PRIOR_RFT if not o.startswith("rewards=")), f"model.name_or_path={sft_model}",
+            "data.builder=rft_helpers:rows",
             f"data.annotations={tmp_path / 'images'}", "data.max_samples=8", *SHORT, f"output_dir={tmp_path / 'run'}"]
     res = CliRunner().invoke(app, ["rft", "--config", str(config), *args])
     assert res.exit_code == 2 and "8 of the 8 prompt rows" in res.output, res.output
@@ -234,7 +239,8 @@ def test_cli_rft_config_error_exit_2(tmp_path):
     from laviplan.cli import app
 
     cfg = tmp_path / "x_rft.yaml"
-    cfg.write_text("model: {name_or_path: nowhere}\ndata: {annotations: a.json}\ngrpo: {group: 3}\n")
+    cfg.write_text(yaml.safe_dump(merged(PRIOR_RFT, {"model": {"name_or_path": "nowhere"}, "data": {"annotations": "a.json"},
+                                                     "grpo": {"group": 3}})))
     res = CliRunner().invoke(app, ["rft", "--config", str(cfg)])
     assert res.exit_code == 2 and "grpo.group" in res.output
 
@@ -281,7 +287,7 @@ def test_an_sft_adapter_is_merged_into_the_policy_init(sft_model, tmp_path):
     from laviplan.train.sft_config import SFTRunConfig
 
     adapter = run_sft(load_config(SFTRunConfig, None, [
-        f"model.name_or_path={sft_model}", "data.builder=rft_helpers:rows", f"data.annotations={tmp_path / 'images'}",
+        *PRIOR_SFT, f"model.name_or_path={sft_model}", "data.builder=rft_helpers:rows", f"data.annotations={tmp_path / 'images'}",
         "data.max_samples=8", *SHORT, "train.per_device_batch_size=8", "train.lr=1e-2", "train.max_steps=2",
         "train.save_steps=1000", "train.progress_bar=false", "lora.enabled=true", "lora.r=4",
         f"output_dir={tmp_path / 'sft_lora'}",

@@ -12,6 +12,8 @@ pytest.importorskip("trl")
 from laviplan.config import ConfigError, load_config  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
+from prior_defaults import SFT as PRIOR  # noqa: E402
+from prior_defaults import merged  # noqa: E402
 from sft_helpers import make_samples  # noqa: E402
 
 
@@ -25,8 +27,9 @@ def tiny_model(tmp_path_factory):
 
 
 def sft_cfg_overrides(model, tmp_path):
-    """The dotted overrides every test here starts from."""
+    """The dotted overrides every test here starts from (after the fields' prior defaults)."""
     return [
+        *PRIOR,
         f"model.name_or_path={model}",
         "data.builder=sft_helpers:rows",
         f"data.annotations={tmp_path / 'images'}",
@@ -155,7 +158,8 @@ def test_cli_sft_config_error_exit_2(tmp_path):
     from laviplan.cli import app
 
     cfg = tmp_path / "tiny_sft.yaml"
-    cfg.write_text(f"model:\n  name_or_path: {tmp_path / 'missing'}\ndata:\n  annotations: x.json\n")
+    cfg.write_text(yaml.safe_dump(merged(PRIOR, {"model": {"name_or_path": str(tmp_path / "missing")},
+                                                 "data": {"annotations": "x.json"}})))
     res = CliRunner().invoke(app, ["sft", "--config", str(cfg)])
     assert res.exit_code == 2 and "does not exist" in res.output
     res = CliRunner().invoke(app, ["sft", "--config", str(cfg), "train.lrr=1"])
@@ -176,7 +180,8 @@ def test_ctrl_c_leaves_a_loadable_checkpoint_then_resumes(tiny_model, tmp_path):
 
     recipe = tmp_path / "recipe.yaml"
     recipe.write_text("name: interrupted\n")
-    args = sft_cfg_overrides(tiny_model, tmp_path) + ["train.max_steps=500", "train.save_steps=2"]
+    args = [o for o in sft_cfg_overrides(tiny_model, tmp_path) if not o.startswith("name=")]  # the recipe's name
+    args += ["train.max_steps=500", "train.save_steps=2"]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]),
            "OMP_NUM_THREADS": "1"}
     # A shell's background job (``make test &``) starts with SIGINT ignored, and a child inherits

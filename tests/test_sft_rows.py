@@ -89,7 +89,7 @@ def test_scene_question_rows_answer_from_the_scene(tmp_path):
     from laviplan.train.sections import DataSection
 
     generate_road_dataset(tmp_path, SynthRoadConfig(n=12, seed=0, width=160, height=96), progress=False)
-    data = DataSection(builder="roadwork_questions", images_root=str(tmp_path), split="all",
+    data = DataSection(builder="roadwork_questions", images_root=str(tmp_path), split="all", val_annotations=None, options={},
                        annotations=str(tmp_path / "annotations" / "trajectories_train_equidistant.json"))
     main = roadwork_rows(data.model_copy(update={"builder": "roadwork"}), 0)
     rows = scene_question_rows(data, 0)

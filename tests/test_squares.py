@@ -13,7 +13,8 @@ RECIPE = Path(__file__).resolve().parents[1] / "configs" / "laviplan" / "tiny_sq
 
 
 def _data(**options):
-    return DataSection(builder="squares", annotations="squares", options=options)
+    return DataSection(builder="squares", annotations="squares", options=options, images_root=None, val_annotations=None,
+                       split="sft")
 
 
 def _square_box(image):
@@ -55,7 +56,8 @@ def test_bad_square_options_name_the_key():
     with pytest.raises(ConfigError, match="data.options.colour"):
         square_rows(_data(colour="red"), 0)
     with pytest.raises(ConfigError, match="data.images_root"):
-        square_rows(DataSection(builder="squares", annotations="squares", images_root="."), 0)
+        square_rows(DataSection(builder="squares", annotations="squares", images_root=".", val_annotations=None,
+                                split="sft", options={}), 0)
 
 
 def _check(tmp_path, family, task, steps, every):

@@ -132,7 +132,8 @@ def _square_examples():
     from laviplan.data.squares import square_rows
     from laviplan.train.sections import DataSection
 
-    rows = square_rows(DataSection(builder="squares", annotations="squares", options={"n": 2}), 0)
+    rows = square_rows(DataSection(builder="squares", annotations="squares", options={"n": 2}, images_root=None,
+                                   val_annotations=None, split="sft"), 0)
     rows[1]["completion"][0]["content"] = "<think>keep</think><answer>[[1, 2]]</answer>"
     return rows
 
