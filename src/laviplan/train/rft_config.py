@@ -153,7 +153,7 @@ class MonitorSection(StrictModel):
 class RFTTrainSection(TrainSection):
     """The ``train`` section of ``sft`` with GRPO defaults: a constant learning rate without warm-up,
     a log line every step, and ``per_device_batch_size`` counted in completions (a multiple of the
-    group). ``lr`` has no default (the tiny recipes set it per task); ``epochs`` defaults to 1."""
+    group). ``lr`` has no default, as the run's length and batch: the tiny recipes set them per task."""
 
     epochs: float = Field(1.0, gt=0, description="passes over the data (ignored when max_steps > 0)")
     lr: float = Field(..., gt=0, description="peak learning rate (GRPO: small; the policy starts from SFT)")

@@ -22,7 +22,7 @@ __all__ = ["RunSection", "ProcessorSection", "QuantizationSection", "ModelSectio
 class RunSection(StrictModel):
     """Fields of a run: where it is written and whether it continues an earlier one.
 
-    A command's config class derives from this and may give ``name`` its own default. The run
+    A command's config class derives from this and may give ``name`` its own default, or none. The run
     folder is ``<output_root>/<command>/<timestamp>_<name>/`` unless ``output_dir`` is set.
     """
 
