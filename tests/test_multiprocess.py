@@ -35,6 +35,7 @@ import yaml
 from laviplan.config import ConfigError, MetricsLogger, load_config
 
 sys.path.insert(0, str(Path(__file__).parent))
+from prior_defaults import RFT as PRIOR_RFT  # noqa: E402
 from prior_defaults import SFT as PRIOR_SFT  # noqa: E402
 from prior_defaults import merged  # noqa: E402
 
@@ -534,7 +535,10 @@ def test_deepspeed_launch_with_a_misspelt_key_exits_2_before_a_model_loads(tmp_p
     ds.write_text(json.dumps({"zero_optimization": {"stgae": 3}}))
     monkeypatch.setenv("ACCELERATE_CONFIG_DS_FIELDS", "deepspeed_config_file")
     monkeypatch.setenv("ACCELERATE_DEEPSPEED_CONFIG_FILE", str(ds))
-    res = CliRunner().invoke(app, ["rft", "--config", str(cfg)])
+    rft_cfg = tmp_path / "x_rft.yaml"
+    rft_cfg.write_text(yaml.safe_dump(merged(PRIOR_RFT, {"model": {"name_or_path": str(tmp_path / "missing")},
+                                                         "data": {"annotations": "a.json"}})))
+    res = CliRunner().invoke(app, ["rft", "--config", str(rft_cfg)])
     assert res.exit_code == 2 and "zero_optimization: unknown key 'stgae'" in res.output, res.output
     res = CliRunner().invoke(app, ["diffusion", "pretrain", "--config", str(ROOT / "configs/advice/tiny_dpretrain.yaml")])
     assert res.exit_code == 2 and "trains with plain DDP" in res.output, res.output  # the diffusion head: DDP only

@@ -84,3 +84,18 @@ def _differs(rel: str) -> list[str]:
 @pytest.mark.parametrize("rel", BASES)
 def test_python_defaults_equal_the_base_recipe(rel):
     assert _differs(rel) == [], f"{rel}: the Python defaults of these fields differ from the recipe"
+
+
+def test_a_data_section_saved_before_its_fields_were_required_still_reads(tmp_path):
+    """A laviplan_data.json written when builder, images_root, val_annotations, split and options
+    had defaults (and so may lack them) reads with those defaults: roadwork, null, null, sft, {}."""
+    import json
+
+    from laviplan.train.run_dir import DATA_CARD_FILE
+    from laviplan.train.trl_glue import read_data_section
+
+    (tmp_path / DATA_CARD_FILE).write_text(json.dumps({"annotations": "a.json", "prompt": {"num_points": 4}}))
+    data = read_data_section(tmp_path)
+    assert (data.builder, data.images_root, data.val_annotations, data.split, data.options) == (
+        "roadwork", None, None, "sft", {})
+    assert data.prompt.num_points == 4

@@ -190,12 +190,18 @@ def write_model_card(folder: Path, *, stage: str, base_model: str, data: DataSec
 
 
 
+#: Data fields without a default now, at the values a folder saved before they were recorded took.
+_SAVED_DATA_DEFAULTS = {"builder": "roadwork", "images_root": None, "val_annotations": None, "split": "sft",
+                        "options": {}}
+
+
 def read_data_section(model_dir: str | os.PathLike) -> DataSection | None:
     """The ``data`` section a saved model was trained with (its prompt config), if recorded in
-    the folder or, for a ``checkpoint-N`` folder, in its run directory."""
+    the folder or, for a ``checkpoint-N`` folder, in its run directory. A field the file lacks
+    (written before it existed) takes the value it then defaulted to."""
     for p in (Path(model_dir) / DATA_CARD_FILE, Path(model_dir).parent / DATA_CARD_FILE):
         if p.is_file():
-            return DataSection.model_validate(json.loads(p.read_text()))
+            return DataSection.model_validate({**_SAVED_DATA_DEFAULTS, **json.loads(p.read_text())})
     return None
 
 
