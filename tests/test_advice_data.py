@@ -192,7 +192,7 @@ def test_demo_advice_stage_end_to_end_and_rerunnable(tmp_path):
     summary = full["advice"]
     for key in ("sip", "dag_regex", "dag_bar"):
         assert 0.0 <= summary[key]["all_match"] <= 1.0 and summary[key]["n"] > 0
-    assert summary["diagnostics"]["dag_bar"]["steps"] == summary["setup"]["dag_steps"]
+    assert summary["diagnostics"]["dag_bar"]["steps"] == summary["budget"]["dag_steps"]
     assert (tmp_path / "advice" / "table.md").exists() and (tmp_path / "advice" / "confusion_dag_bar.png").exists()
     # the joint table: the advisor of the same scene set answers the planner's test scenes
     joint = full["joint"]
