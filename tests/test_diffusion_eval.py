@@ -193,6 +193,9 @@ def test_demo_planner_stage_and_honest_reuse(tmp_path, capsys):
 
     summary: dict = {}
     out = run_stage("planner", tmp_path, 0, summary)
+    from test_scenes import assert_cached_scenes_unchanged
+
+    assert_cached_scenes_unchanged()  # pretraining, three arms and the evaluations shared one parse
     joint = summary["joint"]
     assert set(joint) == {"none", "expert"}  # no advisor of this scene set: its row is left out, not faked
     for advice in joint:

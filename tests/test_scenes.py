@@ -23,6 +23,36 @@ def test_roundtrip_and_extras(tmp_path):
     assert s.agent_poses.shape == (1, 41, 3) and s.reference_array.shape == (8, 3)
 
 
+def test_read_scenes_parses_a_file_once_per_content(tmp_path):
+    """A second read of the same bytes returns the same validated scenes in a new list; changed
+    bytes (here of equal size, written in place) are parsed again; cache=False always parses."""
+    p = tmp_path / "s.jsonl"
+    d = example_scene_dict()
+    p.write_text(json.dumps(d) + "\n")
+    first, again = read_scenes(p), read_scenes(p)
+    assert first is not again and first[0] is again[0]
+    first.clear()  # the caller's list is its own
+    assert len(read_scenes(p)) == 1
+    assert read_scenes(p, cache=False)[0] is not again[0]
+    p.write_text(json.dumps(d).replace('"ego": {"velocity": [5.0', '"ego": {"velocity": [6.0') + "\n")
+    (changed,) = read_scenes(p)
+    assert changed.ego.velocity[0] == 6.0 and again[0].ego.velocity[0] == 5.0
+    p.unlink()
+    with pytest.raises(SceneError, match="scenes file not found"):
+        read_scenes(p)
+
+
+def assert_cached_scenes_unchanged():
+    """Every scene file this process has cached still equals a fresh parse of it: no stage
+    changed the shared Scene objects it was given."""
+    from laviplan.data import scenes as mod
+
+    assert mod._READ_CACHE, "nothing was read through the cache"
+    for (path, _), cached in mod._READ_CACHE.items():
+        fresh = read_scenes(path, cache=False)
+        assert [s.model_dump() for s in cached] == [s.model_dump() for s in fresh], path
+
+
 @pytest.mark.parametrize(
     "mutate, message",
     [

@@ -67,6 +67,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections import OrderedDict
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
@@ -544,8 +545,37 @@ def iter_scene_lines(path: str | os.PathLike):
     yield from iter_jsonl(path, error=SceneError, what="scenes file")
 
 
-def read_scenes(path: str | os.PathLike) -> list[Scene]:
-    """Read and validate a scenes JSONL file. Errors name the file, line and token."""
+#: Validated scene files of this process: (resolved path, content hash) -> scenes.
+#: A stage reads the same 66 MB synth-bev file many times (each trainer, each evaluation): the
+#: parse and the polygon checks cost about 10 CPU s a read, the cache holds ~0.5 GB a file.
+_READ_CACHE: OrderedDict[tuple, list[Scene]] = OrderedDict()
+READ_CACHE_FILES = 2
+
+
+def read_scenes(path: str | os.PathLike, cache: bool = True) -> list[Scene]:
+    """Read and validate a scenes JSONL file. Errors name the file, line and token.
+
+    With ``cache`` (the default) a file read before by this process, with the same bytes (a
+    content hash: hashing costs ~0.1 s for 66 MB, the parse ~10 s), is not parsed again: the
+    result is a new list of the *same* :class:`Scene` objects, so treat them as read-only
+    (``scene.model_copy(update=...)`` gives a changed one). The last ``READ_CACHE_FILES`` files
+    are kept."""
+    if not cache or not Path(path).is_file():
+        return _read_scenes(path)  # a missing file: the SceneError that names it
+    import hashlib
+
+    key = (str(Path(path).resolve()), hashlib.blake2b(Path(path).read_bytes(), digest_size=16).hexdigest())
+    if key in _READ_CACHE:
+        _READ_CACHE.move_to_end(key)
+        return list(_READ_CACHE[key])
+    scenes = _read_scenes(path)
+    _READ_CACHE[key] = scenes
+    while len(_READ_CACHE) > READ_CACHE_FILES:
+        _READ_CACHE.popitem(last=False)
+    return list(scenes)
+
+
+def _read_scenes(path: str | os.PathLike) -> list[Scene]:
     scenes: list[Scene] = []
     tokens: dict[str, int] = {}
     for no, obj in iter_scene_lines(path):

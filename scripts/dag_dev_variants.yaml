@@ -1,0 +1,12 @@
+# DAG-BAR variants for scripts/sweep_dag_dev.py: each is a set of dotted overrides of the
+# reproduce recipe's dag section (configs/advice/tiny_dag.yaml + configs/demo/advisor.yaml `dag`
+# + configs/reproduce.yaml `advisor.setup.dag`). `current` is the shipped recipe: lr 3e-4
+# constant, KL beta 0.04, group size 8, 24 steps of 2 prompts. Every variant starts from the same
+# per-seed SIP model and is scored on synth-bev's val split (development scenes), never test.
+current: {}
+lr_1e-4: {train.lr: 1.0e-4}
+lr_3e-5: {train.lr: 3.0e-5}
+lr_3e-4_warmup_cosine: {train.lr: 3.0e-4, train.lr_scheduler: cosine, train.warmup_ratio: 0.1}
+lr_1e-4_warmup_cosine: {train.lr: 1.0e-4, train.lr_scheduler: cosine, train.warmup_ratio: 0.1}
+beta_0.2: {grpo.beta: 0.2}
+lr_1e-4_48_steps: {train.lr: 1.0e-4, train.max_steps: 48}

@@ -1,0 +1,180 @@
+"""Choose the advisor's DAG recipe on development scenes: DAG-BAR variants from each seed's SIP model,
+scored by greedy all-match on synth-bev's ``val`` split (never the test split).
+
+    python scripts/sweep_dag_dev.py --runs <a laviplan reproduce out dir> --seeds 0,1,2 \
+        --variants scripts/dag_dev_variants.yaml --out outputs/sweep_dag_dev --jobs 2
+
+``--runs`` is a finished ``laviplan reproduce`` folder (its ``advisor/seed<K>/advice/sip/final`` models
+and ``data/synth_bev/scenes.jsonl``). Each variant is a set of dotted overrides of the shipped
+reproduce recipe's ``dag`` section (``configs/reproduce.yaml`` ``advisor.setup``), so every variant
+differs from the recipe in exactly the keys it names. Per seed and variant the sweep writes the DAG
+run and ``dev.json`` (per-scene matches, the training BAR reward by half, KL); a re-run reuses them.
+``summary.json`` holds, per variant: dev all-match per seed, the difference against SIP per seed,
+the difference against ``current`` with its seed-level interval (a crossed seed x scene t
+interval, df capped at k - 1), and the selection rule:
+
+- eligible: the training BAR reward rises (second half over first) in every seed, and dev
+  all-match is not below SIP's in any seed;
+- wins: eligible, and its interval against ``current`` excludes 0 on the better side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def _dev_rows(scenes: Path, n: int) -> list[dict[str, Any]]:
+    from laviplan.reproduce.systems import _advisor_rows
+
+    return _advisor_rows(scenes, "val")[:n]
+
+
+def _answer(model: Path, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    from laviplan.actions import parse_action
+    from laviplan.answers import read_action
+    from laviplan.eval.advice import advise_scenes
+    from laviplan.eval.generate import GenerationConfig
+
+    comps = advise_scenes(str(model), rows, GenerationConfig(batch_size=20, max_new_tokens=64))
+    pred = [read_action(c) for c in comps]
+    gold = [parse_action(r["primitive"]) for r in rows]
+    return {"ids": [r["id"] for r in rows], "match": [float(p == g) for p, g in zip(pred, gold)],
+            "parsed": [p is not None for p in pred]}
+
+
+def _bar_halves(run_dir: Path) -> dict[str, Any]:
+    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    rows = [r for r in rows if "train/loss" in r]
+    half = max(1, len(rows) // 2)
+
+    def mean(key: str, part: slice) -> float | None:
+        xs = [r[key] for r in rows[part] if r.get(key) is not None]
+        return sum(xs) / len(xs) if xs else None
+
+    key = "train/rewards/binary_alignment_reward/mean"
+    first, second = mean(key, slice(None, half)), mean(key, slice(half, None))
+    return {"steps": len(rows), "bar_first_half": first, "bar_second_half": second,
+            "bar_rise": None if first is None or second is None else second - first,
+            "kl_mean": mean("train/kl", slice(None)), "kl_last": rows[-1].get("train/kl") if rows else None,
+            "frac_reward_zero_std": mean("train/frac_reward_zero_std", slice(None))}
+
+
+def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Path, dev_scenes: int) -> None:
+    """Every variant of one seed (reusing what a previous run finished)."""
+    from laviplan.pipeline import advisor as stage
+    from laviplan.reproduce.config import ReproduceConfig, stage_config
+    from laviplan.train.rft import run_rft
+
+    scenes = runs / "data" / "synth_bev" / "scenes.jsonl"
+    sip = runs / "advisor" / f"seed{seed}" / "advice" / "sip" / "final"
+    if not sip.is_dir():
+        raise SystemExit(f"{sip}: no SIP model of seed {seed} in --runs")
+    rows = _dev_rows(scenes, dev_scenes)
+    folder = out / f"seed{seed}"
+    folder.mkdir(parents=True, exist_ok=True)
+    if not (folder / "sip_dev.json").is_file():
+        (folder / "sip_dev.json").write_text(json.dumps(_answer(sip, rows)))
+    setup = ReproduceConfig().advisor.setup
+    for name, over in variants.items():
+        done = folder / name / "dev.json"
+        if done.is_file():
+            continue
+        t0 = time.process_time()
+        cfg = stage_config("advisor", setup, {"dag": over})
+        dag = stage._dag_config(cfg, "dag_bar", sip, scenes, folder / name, seed)
+        run_rft(dag)
+        result = {"variant": name, "overrides": over, "seed": seed, **_bar_halves(folder / name),
+                  **_answer(folder / name / "final", rows), "cpu_seconds": round(time.process_time() - t0, 1),
+                  "lr": dag.train.lr, "lr_scheduler": dag.train.lr_scheduler, "beta": dag.grpo.beta,
+                  "num_generations": dag.grpo.num_generations, "max_steps": dag.train.max_steps}
+        done.write_text(json.dumps(result))
+        print(f"seed {seed} {name}: dev all-match {sum(result['match']) / len(result['match']):.3f}, "
+              f"BAR rise {result['bar_rise']}, {result['cpu_seconds']} CPU s", flush=True)
+
+
+def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any]:
+    import numpy as np
+
+    from laviplan.metrics.inference import crossed_interval
+
+    sip = {s: json.loads((out / f"seed{s}" / "sip_dev.json").read_text()) for s in seeds}
+    res = {v: {s: json.loads((out / f"seed{s}" / v / "dev.json").read_text()) for s in seeds} for v in variants}
+    table: dict[str, Any] = {}
+    for v in variants:
+        m = np.array([res[v][s]["match"] for s in seeds])
+        cur = np.array([res["current"][s]["match"] for s in seeds])
+        base = np.array([sip[s]["match"] for s in seeds])
+        vs_sip = [float((m[i] - base[i]).mean()) for i in range(len(seeds))]
+        rises = [res[v][s]["bar_rise"] for s in seeds]
+        eligible = all(r is not None and r > 0 for r in rises) and all(d >= 0 for d in vs_sip)
+        vs_cur = crossed_interval(m - cur) if v != "current" else None
+        wins = bool(eligible and vs_cur and vs_cur["ci95"][0] is not None and vs_cur["ci95"][0] > 0)
+        table[v] = {"overrides": res[v][seeds[0]]["overrides"],
+                    "dev_all_match": [round(float(x), 4) for x in m.mean(1)], "mean": round(float(m.mean()), 4),
+                    "vs_sip": [round(x, 4) for x in vs_sip], "bar_rise": [None if r is None else round(r, 4) for r in rises],
+                    "kl_mean": [res[v][s]["kl_mean"] for s in seeds],
+                    "frac_reward_zero_std": [res[v][s]["frac_reward_zero_std"] for s in seeds],
+                    "parse_rate": [round(float(np.mean(res[v][s]["parsed"])), 4) for s in seeds],
+                    "cpu_seconds": [res[v][s]["cpu_seconds"] for s in seeds],
+                    "vs_current": vs_cur, "eligible": eligible, "wins": wins}
+    summary = {"seeds": seeds, "dev_scenes": len(sip[seeds[0]]["match"]), "split": "val",
+               "sip_dev_all_match": [round(float(np.mean(sip[s]["match"])), 4) for s in seeds],
+               "variants": table,
+               "rule": "eligible: BAR training reward rises in every seed and dev all-match >= SIP's in every seed; "
+                       "wins: eligible and the crossed seed x scene 95 % interval against current excludes 0 above"}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main() -> None:
+    import yaml
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", required=True, type=Path, help="a finished `laviplan reproduce` folder")
+    ap.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (their SIP models must exist)")
+    ap.add_argument("--variants", type=Path, default=Path(__file__).with_name("dag_dev_variants.yaml"))
+    ap.add_argument("--out", required=True, type=Path)
+    ap.add_argument("--dev-scenes", type=int, default=300, help="the first N prompts of the val split")
+    ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel, one process and torch thread each")
+    args = ap.parse_args()
+    variants = yaml.safe_load(args.variants.read_text())
+    if "current" not in variants:
+        raise SystemExit(f"{args.variants}: needs a `current` variant (the shipped recipe) to compare against")
+    seeds = [int(s) for s in args.seeds.split(",")]
+    args.out.mkdir(parents=True, exist_ok=True)
+    if len(seeds) == 1 or args.jobs <= 1:
+        for s in seeds:
+            run_seed(args.runs, s, variants, args.out, args.dev_scenes)
+    else:
+        env = {**os.environ, "LAVIPLAN_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        pending, running = list(seeds), []
+        while pending or running:
+            while pending and len(running) < args.jobs:
+                s = pending.pop(0)
+                cmd = [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(s), "--variants",
+                       str(args.variants), "--out", str(args.out), "--dev-scenes", str(args.dev_scenes)]
+                log = open(args.out / f"seed{s}.log", "w")
+                running.append((s, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)))
+            time.sleep(5)
+            for s, p in list(running):
+                if p.poll() is not None:
+                    running.remove((s, p))
+                    if p.returncode:
+                        raise SystemExit(f"seed {s} failed (exit {p.returncode}); see {args.out / f'seed{s}.log'}")
+    if len(seeds) > 1:
+        summary = summarise(args.out, seeds, list(variants))
+        for v, row in summary["variants"].items():
+            ci = row["vs_current"]["ci95"] if row["vs_current"] else None
+            print(f"{v:26s} dev all-match {row['mean']:.3f} per seed {row['dev_all_match']} vs SIP {row['vs_sip']} "
+                  f"BAR rise {row['bar_rise']} vs current {ci} eligible {row['eligible']} wins {row['wins']}")
+
+
+if __name__ == "__main__":
+    main()
