@@ -8,12 +8,15 @@ scored by greedy all-match on synth-bev's ``val`` split (never the test split).
 and ``data/synth_bev/scenes.jsonl``). Each variant is a set of dotted overrides of the shipped
 reproduce recipe's ``dag`` section (``configs/reproduce.yaml`` ``advisor.setup``), so every variant
 differs from the recipe in exactly the keys it names. Per seed and variant the sweep writes the DAG
-run and ``dev.json`` (per-scene matches, the training BAR reward by half, KL); a re-run reuses them.
+run and ``dev.json`` (per-scene dev matches, the logged BAR reward by half, KL), and
+``fixed_<model>.json``: the sampled match of SIP and of each variant on the same fixed DAG-pool
+prompts (the training reward, measured on fixed prompts: the logged one is 6 readings of 16
+different samples per run); a re-run reuses them.
 ``summary.json`` holds, per variant: dev all-match per seed, the difference against SIP per seed,
 the difference against ``current`` with its seed-level interval (a crossed seed x scene t
 interval, df capped at k - 1), and the selection rule:
 
-- eligible: the training BAR reward rises (second half over first) in every seed, and dev
+- eligible: the training reward on the fixed prompts rises over SIP's in every seed, and dev
   all-match is not below SIP's in any seed;
 - wins: eligible, and its interval against ``current`` excludes 0 on the better side.
 """
@@ -49,6 +52,23 @@ def _answer(model: Path, rows: list[dict[str, Any]]) -> dict[str, Any]:
             "parsed": [p is not None for p in pred]}
 
 
+def _sampled_match(model: Path, rows: list[dict[str, Any]], generations: int, max_new_tokens: int,
+                   seed: int) -> dict[str, Any]:
+    """The policy's training reward on fixed prompts: the share of its samples (temperature 1, as
+    DAG samples) whose primitive is the logged one (BAR without the format term), per prompt."""
+    from laviplan.actions import parse_action
+    from laviplan.answers import read_action
+    from laviplan.eval.advice import advise_scenes
+    from laviplan.eval.generate import GenerationConfig
+
+    gen = GenerationConfig(batch_size=32, max_new_tokens=max_new_tokens, do_sample=True, temperature=1.0, seed=seed)
+    comps = advise_scenes(str(model), [r for r in rows for _ in range(generations)], gen)
+    gold = [parse_action(r["primitive"]) for r in rows]
+    per = [sum(read_action(c) == gold[i] for c in comps[i * generations : (i + 1) * generations]) / generations
+           for i in range(len(rows))]
+    return {"ids": [r["id"] for r in rows], "sampled_match": per, "generations": generations}
+
+
 def _bar_halves(run_dir: Path) -> dict[str, Any]:
     rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
     rows = [r for r in rows if "train/loss" in r]
@@ -66,8 +86,11 @@ def _bar_halves(run_dir: Path) -> dict[str, Any]:
             "frac_reward_zero_std": mean("train/frac_reward_zero_std", slice(None))}
 
 
-def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Path, dev_scenes: int) -> None:
-    """Every variant of one seed (reusing what a previous run finished)."""
+def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Path, dev_scenes: int,
+             fixed_prompts: int = 64) -> None:
+    """Every variant of one seed (reusing what a previous run finished), then the sampled match of
+    SIP and of every variant on the first ``fixed_prompts`` prompts of the DAG pool (DAG's own
+    training prompts; the same prompts, samples and seed for every model)."""
     from laviplan.pipeline import advisor as stage
     from laviplan.reproduce.config import ReproduceConfig, stage_config
     from laviplan.train.rft import run_rft
@@ -97,6 +120,20 @@ def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Pa
         done.write_text(json.dumps(result))
         print(f"seed {seed} {name}: dev all-match {sum(result['match']) / len(result['match']):.3f}, "
               f"BAR rise {result['bar_rise']}, {result['cpu_seconds']} CPU s", flush=True)
+    if not fixed_prompts:
+        return
+    from types import SimpleNamespace
+
+    from laviplan.data.advice import dag_prompt_rows, load_scene_split
+
+    pool = dag_prompt_rows(*load_scene_split(SimpleNamespace(annotations=str(scenes), images_root=None), "dag"))
+    pool = pool[:fixed_prompts]
+    dag = stage._dag_config(stage_config("advisor", setup), "dag_bar", sip, scenes, folder / "current", seed)
+    g, tokens = dag.grpo.num_generations, dag.grpo.max_completion_length
+    for name, model in [("sip", sip), *[(v, folder / v / "final") for v in variants]]:
+        done = folder / f"fixed_{name}.json"
+        if not done.is_file():
+            done.write_text(json.dumps(_sampled_match(model, pool, g, tokens, seed)))
 
 
 def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any]:
@@ -105,6 +142,11 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
     from laviplan.metrics.inference import crossed_interval
 
     sip = {s: json.loads((out / f"seed{s}" / "sip_dev.json").read_text()) for s in seeds}
+
+    def fixed(s: int, name: str) -> float | None:
+        p = out / f"seed{s}" / f"fixed_{name}.json"
+        return float(np.mean(json.loads(p.read_text())["sampled_match"])) if p.is_file() else None
+
     res = {v: {s: json.loads((out / f"seed{s}" / v / "dev.json").read_text()) for s in seeds} for v in variants}
     table: dict[str, Any] = {}
     for v in variants:
@@ -112,13 +154,16 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
         cur = np.array([res["current"][s]["match"] for s in seeds])
         base = np.array([sip[s]["match"] for s in seeds])
         vs_sip = [float((m[i] - base[i]).mean()) for i in range(len(seeds))]
-        rises = [res[v][s]["bar_rise"] for s in seeds]
+        rises = [None if fixed(s, v) is None else fixed(s, v) - fixed(s, "sip") for s in seeds]
         eligible = all(r is not None and r > 0 for r in rises) and all(d >= 0 for d in vs_sip)
         vs_cur = crossed_interval(m - cur) if v != "current" else None
         wins = bool(eligible and vs_cur and vs_cur["ci95"][0] is not None and vs_cur["ci95"][0] > 0)
         table[v] = {"overrides": res[v][seeds[0]]["overrides"],
                     "dev_all_match": [round(float(x), 4) for x in m.mean(1)], "mean": round(float(m.mean()), 4),
-                    "vs_sip": [round(x, 4) for x in vs_sip], "bar_rise": [None if r is None else round(r, 4) for r in rises],
+                    "vs_sip": [round(x, 4) for x in vs_sip],
+                    "fixed_prompt_reward": [None if fixed(s, v) is None else round(fixed(s, v), 4) for s in seeds],
+                    "fixed_prompt_rise": [None if r is None else round(r, 4) for r in rises],
+                    "logged_bar_rise": [None if (r := res[v][s]["bar_rise"]) is None else round(r, 4) for s in seeds],
                     "kl_mean": [res[v][s]["kl_mean"] for s in seeds],
                     "frac_reward_zero_std": [res[v][s]["frac_reward_zero_std"] for s in seeds],
                     "parse_rate": [round(float(np.mean(res[v][s]["parsed"])), 4) for s in seeds],
@@ -126,8 +171,10 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
                     "vs_current": vs_cur, "eligible": eligible, "wins": wins}
     summary = {"seeds": seeds, "dev_scenes": len(sip[seeds[0]]["match"]), "split": "val",
                "sip_dev_all_match": [round(float(np.mean(sip[s]["match"])), 4) for s in seeds],
+               "sip_fixed_prompt_reward": [fixed(s, "sip") for s in seeds],
                "variants": table,
-               "rule": "eligible: BAR training reward rises in every seed and dev all-match >= SIP's in every seed; "
+               "rule": "eligible: the training reward on fixed DAG-pool prompts (sampled match, temperature 1) rises "
+                       "over SIP's in every seed, and dev all-match >= SIP's in every seed; "
                        "wins: eligible and the crossed seed x scene 95 % interval against current excludes 0 above"}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
@@ -142,6 +189,8 @@ def main() -> None:
     ap.add_argument("--variants", type=Path, default=Path(__file__).with_name("dag_dev_variants.yaml"))
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--dev-scenes", type=int, default=300, help="the first N prompts of the val split")
+    ap.add_argument("--fixed-prompts", type=int, default=64,
+                    help="DAG-pool prompts on which each model's sampled training reward is measured (0: none)")
     ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel, one process and torch thread each")
     args = ap.parse_args()
     variants = yaml.safe_load(args.variants.read_text())
@@ -151,7 +200,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     if len(seeds) == 1 or args.jobs <= 1:
         for s in seeds:
-            run_seed(args.runs, s, variants, args.out, args.dev_scenes)
+            run_seed(args.runs, s, variants, args.out, args.dev_scenes, args.fixed_prompts)
     else:
         env = {**os.environ, "LAVIPLAN_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
         pending, running = list(seeds), []
@@ -159,7 +208,8 @@ def main() -> None:
             while pending and len(running) < args.jobs:
                 s = pending.pop(0)
                 cmd = [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(s), "--variants",
-                       str(args.variants), "--out", str(args.out), "--dev-scenes", str(args.dev_scenes)]
+                       str(args.variants), "--out", str(args.out), "--dev-scenes", str(args.dev_scenes),
+                       "--fixed-prompts", str(args.fixed_prompts)]
                 log = open(args.out / f"seed{s}.log", "w")
                 running.append((s, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)))
             time.sleep(5)
@@ -173,7 +223,7 @@ def main() -> None:
         for v, row in summary["variants"].items():
             ci = row["vs_current"]["ci95"] if row["vs_current"] else None
             print(f"{v:26s} dev all-match {row['mean']:.3f} per seed {row['dev_all_match']} vs SIP {row['vs_sip']} "
-                  f"BAR rise {row['bar_rise']} vs current {ci} eligible {row['eligible']} wins {row['wins']}")
+                  f"reward rise {row['fixed_prompt_rise']} vs current {ci} eligible {row['eligible']} wins {row['wins']}")
 
 
 if __name__ == "__main__":

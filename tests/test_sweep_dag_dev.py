@@ -1,0 +1,50 @@
+"""scripts/sweep_dag_dev.py's selection rule on hand-made per-seed results."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+
+def _script():
+    path = Path(__file__).resolve().parents[1] / "scripts" / "sweep_dag_dev.py"
+    spec = importlib.util.spec_from_file_location("sweep_dag_dev", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _write(folder: Path, name: str, match: list[float], fixed: float) -> None:
+    ids = [f"s{i}" for i in range(len(match))]
+    if name == "sip":
+        (folder / "sip_dev.json").write_text(json.dumps({"ids": ids, "match": match, "parsed": [True] * len(match)}))
+    else:
+        (folder / name).mkdir(parents=True)
+        (folder / name / "dev.json").write_text(json.dumps({
+            "overrides": {}, "ids": ids, "match": match, "parsed": [True] * len(match), "bar_rise": 0.0,
+            "kl_mean": 0.01, "frac_reward_zero_std": 0.1, "cpu_seconds": 1.0}))
+    (folder / f"fixed_{name}.json").write_text(json.dumps({"ids": ids, "sampled_match": [fixed] * len(match)}))
+
+
+def test_a_variant_that_lowers_the_training_reward_in_one_seed_is_not_eligible(tmp_path):
+    """SIP 0.25 on 4 dev scenes in every seed; current 0.5; x 0.75 / 1.0 / 0.5, so x - SIP is
+    0.5 / 0.75 / 0.25 and x - current +0.25 / +0.5 / 0 (mean 0.25). The fixed-prompt training
+    reward: SIP 0.5, current 0.6, x 0.7 / 0.7 / 0.4: x falls below SIP's in seed 2."""
+    x = {0: [1, 1, 1, 0], 1: [1, 1, 1, 1], 2: [1, 1, 0, 0]}
+    for s in range(3):
+        folder = tmp_path / f"seed{s}"
+        folder.mkdir()
+        _write(folder, "sip", [1, 0, 0, 0], 0.5)
+        _write(folder, "current", [1, 1, 0, 0], 0.6)
+        _write(folder, "x", x[s], 0.4 if s == 2 else 0.7)
+    summary = _script().summarise(tmp_path, [0, 1, 2], ["current", "x"])
+    cur, row = summary["variants"]["current"], summary["variants"]["x"]
+    assert summary["sip_dev_all_match"] == [0.25] * 3
+    assert cur["vs_sip"] == [0.25] * 3 and cur["fixed_prompt_rise"] == [pytest.approx(0.1)] * 3
+    assert cur["eligible"] and not cur["wins"] and cur["vs_current"] is None
+    assert row["dev_all_match"] == [0.75, 1.0, 0.5] and row["vs_sip"] == [0.5, 0.75, 0.25]
+    assert row["fixed_prompt_rise"] == [pytest.approx(0.2), pytest.approx(0.2), pytest.approx(-0.1)]
+    assert row["vs_current"]["mean"] == pytest.approx(0.25) and row["vs_current"]["k"] == 3
+    assert not row["eligible"] and not row["wins"]
+    assert json.loads((tmp_path / "summary.json").read_text())["variants"]["x"]["eligible"] is False
