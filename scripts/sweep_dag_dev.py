@@ -210,7 +210,7 @@ def main() -> None:
                 cmd = [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(s), "--variants",
                        str(args.variants), "--out", str(args.out), "--dev-scenes", str(args.dev_scenes),
                        "--fixed-prompts", str(args.fixed_prompts)]
-                log = open(args.out / f"seed{s}.log", "w")
+                log = open(args.out / f"seed{s}.log", "a")  # a re-run appends: the first run's lines stay
                 running.append((s, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)))
             time.sleep(5)
             for s, p in list(running):
