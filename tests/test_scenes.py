@@ -23,9 +23,10 @@ def test_roundtrip_and_extras(tmp_path):
     assert s.agent_poses.shape == (1, 41, 3) and s.reference_array.shape == (8, 3)
 
 
-def test_read_scenes_parses_a_file_once_per_content(tmp_path):
+def test_read_scenes_parses_a_file_once_per_content(tmp_path, monkeypatch):
     """A second read of the same bytes returns the same validated scenes in a new list; changed
-    bytes (here of equal size, written in place) are parsed again; cache=False always parses."""
+    bytes (here of equal size, written in place) are parsed again; cache=False, or a file over
+    the size cap, always parses."""
     p = tmp_path / "s.jsonl"
     d = example_scene_dict()
     p.write_text(json.dumps(d) + "\n")
@@ -37,6 +38,8 @@ def test_read_scenes_parses_a_file_once_per_content(tmp_path):
     p.write_text(json.dumps(d).replace('"ego": {"velocity": [5.0', '"ego": {"velocity": [6.0') + "\n")
     (changed,) = read_scenes(p)
     assert changed.ego.velocity[0] == 6.0 and again[0].ego.velocity[0] == 5.0
+    monkeypatch.setattr("laviplan.data.scenes.READ_CACHE_MAX_BYTES", p.stat().st_size - 1)
+    assert read_scenes(p)[0] is not read_scenes(p)[0]  # a file over the cap is parsed at every read
     p.unlink()
     with pytest.raises(SceneError, match="scenes file not found"):
         read_scenes(p)

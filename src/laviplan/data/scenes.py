@@ -550,6 +550,9 @@ def iter_scene_lines(path: str | os.PathLike):
 #: parse and the polygon checks cost about 10 CPU s a read, the cache holds ~0.5 GB a file.
 _READ_CACHE: OrderedDict[tuple, list[Scene]] = OrderedDict()
 READ_CACHE_FILES = 2
+#: A larger file is parsed at every read instead: its scenes (~10x the file in memory) are not
+#: kept alive after the caller lets them go.
+READ_CACHE_MAX_BYTES = 256 * 2**20
 
 
 def read_scenes(path: str | os.PathLike, cache: bool = True) -> list[Scene]:
@@ -559,8 +562,8 @@ def read_scenes(path: str | os.PathLike, cache: bool = True) -> list[Scene]:
     content hash: hashing costs ~0.1 s for 66 MB, the parse ~10 s), is not parsed again: the
     result is a new list of the *same* :class:`Scene` objects, so treat them as read-only
     (``scene.model_copy(update=...)`` gives a changed one). The last ``READ_CACHE_FILES`` files
-    are kept."""
-    if not cache or not Path(path).is_file():
+    of at most ``READ_CACHE_MAX_BYTES`` each are kept."""
+    if not cache or not Path(path).is_file() or Path(path).stat().st_size > READ_CACHE_MAX_BYTES:
         return _read_scenes(path)  # a missing file: the SceneError that names it
     import hashlib
 
