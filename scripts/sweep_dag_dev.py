@@ -69,21 +69,19 @@ def _sampled_match(model: Path, rows: list[dict[str, Any]], generations: int, ma
     return {"ids": [r["id"] for r in rows], "sampled_match": per, "generations": generations}
 
 
-def _bar_halves(run_dir: Path) -> dict[str, Any]:
+def _run_record(run_dir: Path) -> dict[str, Any]:
+    """What the DAG run did (:func:`laviplan.pipeline.advisor._diagnostics`: steps, KL, groups
+    without reward spread), and its logged BAR reward by half."""
+    from laviplan.pipeline.advisor import _diagnostics
+
+    d = _diagnostics(run_dir)
     rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
-    rows = [r for r in rows if "train/loss" in r]
-    half = max(1, len(rows) // 2)
-
-    def mean(key: str, part: slice) -> float | None:
-        xs = [r[key] for r in rows[part] if r.get(key) is not None]
-        return sum(xs) / len(xs) if xs else None
-
-    key = "train/rewards/binary_alignment_reward/mean"
-    first, second = mean(key, slice(None, half)), mean(key, slice(half, None))
-    return {"steps": len(rows), "bar_first_half": first, "bar_second_half": second,
-            "bar_rise": None if first is None or second is None else second - first,
-            "kl_mean": mean("train/kl", slice(None)), "kl_last": rows[-1].get("train/kl") if rows else None,
-            "frac_reward_zero_std": mean("train/frac_reward_zero_std", slice(None))}
+    bar = [r.get("train/rewards/binary_alignment_reward/mean") for r in rows if "train/loss" in r]
+    half = max(1, len(bar) // 2)
+    first, second = ([x for x in part if x is not None] for part in (bar[:half], bar[half:]))
+    rise = sum(second) / len(second) - sum(first) / len(first) if first and second else None
+    return {"steps": d["steps"], "bar_rise": rise, "kl_mean": d["kl_mean"],
+            "frac_reward_zero_std": d["frac_reward_zero_std_mean"]}
 
 
 def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Path, dev_scenes: int,
@@ -113,7 +111,7 @@ def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Pa
         cfg = stage_config("advisor", setup, {"dag": over})
         dag = stage._dag_config(cfg, "dag_bar", sip, scenes, folder / name, seed)
         run_rft(dag)
-        result = {"variant": name, "overrides": over, "seed": seed, **_bar_halves(folder / name),
+        result = {"variant": name, "overrides": over, "seed": seed, **_run_record(folder / name),
                   **_answer(folder / name / "final", rows), "cpu_seconds": round(time.process_time() - t0, 1),
                   "lr": dag.train.lr, "lr_scheduler": dag.train.lr_scheduler, "beta": dag.grpo.beta,
                   "num_generations": dag.grpo.num_generations, "max_steps": dag.train.max_steps}

@@ -563,11 +563,12 @@ def read_scenes(path: str | os.PathLike, cache: bool = True) -> list[Scene]:
     result is a new list of the *same* :class:`Scene` objects, so treat them as read-only
     (``scene.model_copy(update=...)`` gives a changed one). The last ``READ_CACHE_FILES`` files
     of at most ``READ_CACHE_MAX_BYTES`` each are kept."""
-    if not cache or not Path(path).is_file() or Path(path).stat().st_size > READ_CACHE_MAX_BYTES:
+    p = Path(path)
+    if not cache or not p.is_file() or p.stat().st_size > READ_CACHE_MAX_BYTES:
         return _read_scenes(path)  # a missing file: the SceneError that names it
     import hashlib
 
-    key = (str(Path(path).resolve()), hashlib.blake2b(Path(path).read_bytes(), digest_size=16).hexdigest())
+    key = (str(p.resolve()), hashlib.blake2b(p.read_bytes(), digest_size=16).hexdigest())
     if key in _READ_CACHE:
         _READ_CACHE.move_to_end(key)
         return list(_READ_CACHE[key])
