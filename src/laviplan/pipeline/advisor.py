@@ -192,6 +192,17 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
     }
 
 
+def label_sip_pool(scenes: Path, qa: Path, seed: int) -> None:
+    """The perceived teacher's QA (seeded by ``seed``) of the SIP pool's scenes, written to ``qa``:
+    the curriculum's and SIP's rows. DAG's prompts come from the other pool."""
+    from laviplan.data.advice import ego_status_text, select_scenes, template_qa
+    from laviplan.data.scenes import read_scenes
+    from laviplan.data.teacher import TeacherConfig, label_scenes
+
+    label_scenes(select_scenes(read_scenes(scenes), "sip"), TeacherConfig(kind="perceived", seed=seed), qa,
+                 lambda s: None, ego_status_text, template_qa=template_qa)
+
+
 def run(cfg: AdvisorStage, out: Path, seed: int, scenes: Path) -> dict[str, Any]:
     """The advisor stage of ``cfg`` on the synth-bev ``scenes``; see the module docstring."""
     from laviplan.data.advice import ego_status_text, select_scenes, template_qa
@@ -213,9 +224,7 @@ def run(cfg: AdvisorStage, out: Path, seed: int, scenes: Path) -> dict[str, Any]
     qa = root / "qa_template.jsonl"
     control = cfg.stage.sip_same_steps
     with stage("data"):
-        sip_scenes = select_scenes(read_scenes(scenes), "sip")  # SIP's pool; DAG prompts come from the other one
-        label_scenes(sip_scenes, TeacherConfig(kind="perceived", seed=seed), qa, lambda s: None, ego_status_text,
-                     template_qa=template_qa)
+        label_sip_pool(scenes, qa, seed)
         if control:  # the control's decision rows: the template teacher on the DAG pool
             qa_dag = root / "qa_template_dag.jsonl"
             label_scenes(select_scenes(read_scenes(scenes), "dag"), TeacherConfig(kind="template"), qa_dag,

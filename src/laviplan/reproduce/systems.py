@@ -26,7 +26,7 @@ from typing import Any
 from laviplan.pipeline import clock
 from laviplan.reproduce.config import ReproduceConfig, stage_config
 
-__all__ = ["run_laviplan", "run_advisor", "run_planner", "LAVIPLAN_ARMS", "ADVISOR_ARMS", "PLANNER_ARMS"]
+__all__ = ["run_laviplan", "run_advisor", "advisor_gate", "run_planner", "LAVIPLAN_ARMS", "ADVISOR_ARMS", "PLANNER_ARMS"]
 
 LAVIPLAN_ARMS = ("sft", "sft_same_samples", "rft")
 ADVISOR_ARMS = ("sip", "sip_same_steps", "dag_regex", "dag_bar")
@@ -216,13 +216,37 @@ def _advisor_sampling(model: str, rows: list[dict[str, Any]], generations: int, 
             "greedy_wrong_but_sampled_right": round(sum(any_ok[i] for i in wrong) / len(wrong), 4) if wrong else None}
 
 
+def advisor_gate(cfg: ReproduceConfig, models: dict[str, str], scenes_path: Path) -> dict[str, Any]:
+    """The advisor's gate on the first ``advisor.dev_scenes`` scenes of synth-bev's ``val`` split:
+    every arm of ``models`` (arm -> model folder; ``sip`` is the gated one) answers them greedily,
+    and the SIP model's own answers on the probe rows are scored with their own and with rolled
+    images (:func:`_dev_gate`)."""
+    from laviplan.actions import format_action, parse_action
+    from laviplan.answers import read_action
+    from laviplan.eval.advice import advise_scenes
+    from laviplan.eval.generate import GenerationConfig
+
+    def classes(completions: list[str]) -> list[str | None]:
+        return [format_action(a) if (a := read_action(c)) is not None else None for c in completions]
+
+    dev = _advisor_rows(scenes_path, "val")[: cfg.advisor.dev_scenes]
+    gen = GenerationConfig(batch_size=20, max_new_tokens=64)
+    own = {arm: advise_scenes(str(model), dev, gen) for arm, model in models.items()}
+    answered = {arm: classes(c) for arm, c in own.items()}
+    sip = str(models["sip"])
+    probe = dev[: cfg.gate.probe_rows]
+    images = _rolled([r["images"] for r in probe], cfg.gate.roll)
+    other = classes(advise_scenes(sip, [{**r, "images": im} for r, im in zip(probe, images)], gen))
+    changed = [x != a for x, a in zip(other, answered["sip"])]
+    truth = [format_action(parse_action(r["primitive"])) for r in dev]
+    return _dev_gate(cfg, sip, probe, own["sip"], changed, answered, truth, "sip")
+
+
 def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path) -> dict[str, Any]:
     """The advisor: SIP, SIP + same steps, DAG-regex, DAG-BAR; per-scene all-match on the test
     split; the gate of the SIP model on the val split (dev scenes)."""
     from laviplan.actions import format_action, parse_action
     from laviplan.answers import read_action
-    from laviplan.eval.advice import advise_scenes
-    from laviplan.eval.generate import GenerationConfig
     from laviplan.pipeline import advisor as stage
 
     t0 = time.perf_counter()
@@ -239,27 +263,14 @@ def run_advisor(cfg: ReproduceConfig, seed: int, folder: Path, scenes_path: Path
         scenes[arm] = [{"id": t, "match": float(pred[t] == gold[t]), "parsed": pred[t] is not None} for t in gold]
         distinct[arm] = len({format_action(a) for a in pred.values() if a is not None})
 
-    def classes(completions: list[str]) -> list[str | None]:
-        return [format_action(a) if (a := read_action(c)) is not None else None for c in completions]
-
     with clock.stage("gate"):
-        dev = _advisor_rows(scenes_path, "val")[: cfg.advisor.dev_scenes]
-        gen = GenerationConfig(batch_size=20, max_new_tokens=64)
-        own = {arm: advise_scenes(block["models"][arm], dev, gen) for arm in arms}
-        answered = {arm: classes(c) for arm, c in own.items()}
-        sip = block["models"]["sip"]
-        probe = dev[: cfg.gate.probe_rows]
-        images = _rolled([r["images"] for r in probe], cfg.gate.roll)
-        other = classes(advise_scenes(sip, [{**r, "images": im} for r, im in zip(probe, images)], gen))
-        changed = [x != a for x, a in zip(other, answered["sip"])]
-        truth = [format_action(parse_action(r["primitive"])) for r in dev]
-        gate = _dev_gate(cfg, sip, probe, own["sip"], changed, answered, truth, "sip")
+        gate = advisor_gate(cfg, {arm: block["models"][arm] for arm in arms}, scenes_path)
     diagnostics = {"dag": block["diagnostics"], "distinct_answers": distinct,  # on the test scenes
                    "parse_rate": {arm: block[arm]["parse_rate"] for arm in arms}}
     if cfg.advisor.sample_prompts:
         g = int(block["budget"]["num_generations"])
         with clock.stage("sampling_diagnostic"):
-            diagnostics["sip_sampling"] = _advisor_sampling(sip, rows[: cfg.advisor.sample_prompts], g, seed)
+            diagnostics["sip_sampling"] = _advisor_sampling(block["models"]["sip"], rows[: cfg.advisor.sample_prompts], g, seed)
     budgets = {**block["budget"], **(block.get("arms") or {})}
     return {"system": "advisor", "seed": seed, "scenes": scenes, "gate": gate, "diagnostics": diagnostics,
             "arms": budgets, "setup": block["setup"], "models": block["models"], "seconds": round(time.perf_counter() - t0, 1),

@@ -1,0 +1,19 @@
+# Curriculum / SIP variants for scripts/sweep_sip_dev.py: each is a set of dotted overrides, section by
+# section (stage, curriculum, sip), of the reproduce recipe (configs/demo/advisor.yaml +
+# configs/reproduce.yaml advisor.setup). `current` is the shipped recipe: the curriculum's stop rows
+# (batch 16, lr 2e-3 cosine over its 2,400-step cap, stopped at held-out NLL 0.10), then SIP 900 steps
+# of batch 16 over the SIP pool's decision, traffic_ahead and stop rows (a third each). Every variant
+# starts from the seed's own tiny model and labels and is scored on synth-bev's val split, never test.
+current: {}
+# the curriculum's cosine ends at 1,200 steps (the criterion still stops it earlier)
+cap1200:
+  curriculum: {train.max_steps: 1200}
+# + SIP on the decision rows only (its rationale keeps the traffic_ahead answer): 450 steps see 7,200
+# decision rows, 1.5 x what the shipped SIP sees, at about half its tokens
+cap1200_decisions_450:
+  curriculum: {train.max_steps: 1200}
+  sip: {data.options.qa_rows: false, train.max_steps: 450}
+# + SIP on the decision and stop rows (half each): 600 steps see as many decision rows as the shipped SIP
+cap1200_stop_600:
+  curriculum: {train.max_steps: 1200}
+  sip: {data.options.qa_questions: [stop], train.max_steps: 600}
