@@ -18,7 +18,8 @@ same ``stage`` and ``curriculum`` overrides share one curriculum run per seed (t
 no ``sip`` key). Work units, one process and torch thread each, ``--jobs`` at a time:
 
 - ``<out>/seed<K>/qa_template.jsonl`` and ``tiny/``: the perceived teacher's labels of the SIP pool
-  and the tiny model, as the advisor stage makes them for seed K;
+  and the tiny model, as the advisor stage makes them for seed K (``tiny-<key>/`` for a variant's
+  own ``stage.model`` sizes);
 - ``<out>/seed<K>/curriculum-<key>/``: the curriculum run and ``record.json`` (steps, CPU s);
 - ``<out>/seed<K>/<variant>/``: the SIP run and ``gate.json`` (the gate record, CPU s).
 
@@ -55,7 +56,7 @@ def _check(variants: dict[str, Any]) -> None:
     if "current" not in variants or variants["current"]:
         raise SystemExit("the variants need `current: {}` (the shipped recipe) to compare against")
     for name, over in variants.items():
-        if name == "tiny" or name.startswith(("curriculum-", "qa_template")) or not name.isidentifier():
+        if name.startswith(("tiny", "curriculum", "qa_template")) or not name.isidentifier():
             raise SystemExit(f"variant {name}: names a seed folder's own file, or is not an identifier")
         bad = sorted(set(over or {}) - set(SECTIONS))
         if bad:
@@ -72,8 +73,16 @@ def _current_job(runs: Path, seed: int) -> Path:
     return runs / "advisor" / f"seed{seed}" / "result.json"
 
 
-def prepare_seed(scenes: Path, seed: int, folder: Path) -> None:
-    """The seed's QA labels and tiny model, as the advisor stage makes them."""
+def _tiny(folder: Path, cfg) -> Path:
+    """The seed's tiny model of ``cfg.stage.model``: ``tiny/`` for the shipped sizes, else ``tiny-<key>/``."""
+    model = dict(cfg.stage.model)
+    if model == dict(_stage_cfg({}).stage.model):
+        return folder / "tiny"
+    return folder / f"tiny-{hashlib.blake2b(json.dumps(model, sort_keys=True).encode(), digest_size=4).hexdigest()}"
+
+
+def prepare_seed(scenes: Path, seed: int, folder: Path, variants: dict[str, Any]) -> None:
+    """The seed's QA labels and its tiny model of every variant's sizes, as the advisor stage makes them."""
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
     from laviplan.pipeline import advisor as stage
 
@@ -82,8 +91,11 @@ def prepare_seed(scenes: Path, seed: int, folder: Path) -> None:
         tmp = folder / "qa_template.jsonl.tmp"
         stage.label_sip_pool(scenes, tmp, seed)
         tmp.replace(folder / "qa_template.jsonl")
-    if not (folder / "tiny" / "config.json").is_file():
-        build_tiny_vlm(TinyVLMConfig(seed=seed, **_stage_cfg({}).stage.model), folder / "tiny")
+    for over in variants.values():
+        cfg = _stage_cfg(over)
+        tiny = _tiny(folder, cfg)
+        if not (tiny / "config.json").is_file():
+            build_tiny_vlm(TinyVLMConfig(seed=seed, **cfg.stage.model), tiny)
 
 
 def run_curriculum(scenes: Path, seed: int, over: dict[str, Any], folder: Path) -> None:
@@ -94,7 +106,7 @@ def run_curriculum(scenes: Path, seed: int, over: dict[str, Any], folder: Path) 
         return
     cfg = _stage_cfg(over, ("stage", "curriculum"))
     t0 = time.process_time()
-    _, record = stage._train_curriculum(cfg, folder / "tiny", scenes, folder / "qa_template.jsonl", run, seed)
+    _, record = stage._train_curriculum(cfg, _tiny(folder, cfg), scenes, folder / "qa_template.jsonl", run, seed)
     record = {k: v for k, v in record.items() if k != "heldout_scenes"}
     (run / "record.json").write_text(json.dumps({**record, "cpu_seconds": round(time.process_time() - t0, 1)}))
 
@@ -109,7 +121,7 @@ def run_sip(scenes: Path, seed: int, name: str, over: dict[str, Any], folder: Pa
         return
     cfg = _stage_cfg(over)
     curriculum = folder / f"curriculum-{_curriculum_key(over)}"
-    start = curriculum / "final" if cfg.stage.curriculum else folder / "tiny"
+    start = curriculum / "final" if cfg.stage.curriculum else _tiny(folder, cfg)
     t0 = time.process_time()
     sip = stage._train_sip(cfg, start, scenes, folder / "qa_template.jsonl", folder / name / "sip", seed)
     t1 = time.process_time()
@@ -231,7 +243,7 @@ def main() -> None:
         return
     args.out.mkdir(parents=True, exist_ok=True)
     for s in seeds:
-        prepare_seed(scenes, s, args.out / f"seed{s}")
+        prepare_seed(scenes, s, args.out / f"seed{s}", variants)
         if "current" in variants and args.current_from_runs and (cur := _current_from_runs(args.runs, s)):
             (args.out / f"seed{s}" / "current").mkdir(exist_ok=True)
             (args.out / f"seed{s}" / "current" / "gate.json").write_text(json.dumps(cur))

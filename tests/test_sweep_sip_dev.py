@@ -63,6 +63,10 @@ def test_the_variants_file_is_checked_and_curricula_are_shared(tmp_path):
     variants = {"current": {}, "a": {"curriculum": {"train.max_steps": 1200}},
                 "b": {"curriculum": {"train.max_steps": 1200}, "sip": {"train.max_steps": 450}}}
     m._check(variants)
+    merge1 = {"stage": {"model": {"spatial_merge_size": 1, "image_min_pixels": 12544, "image_max_pixels": 12544}}}
+    assert m._tiny(tmp_path, m._stage_cfg(variants["b"])) == tmp_path / "tiny"
+    assert m._tiny(tmp_path, m._stage_cfg(merge1)).name.startswith("tiny-")
+    assert m._curriculum_key(merge1) != m._curriculum_key({})
     assert m._curriculum_key(variants["a"]) == m._curriculum_key(variants["b"]) != m._curriculum_key({})
     units = dict(m._units([0], variants, tmp_path, from_runs=False))
     assert sorted(u for u in units if u.startswith("curriculum")) == ["curriculum:0:a", "curriculum:0:current"]

@@ -128,6 +128,37 @@ def test_image_min_pixels_upscales_small_images(family):
         build_tiny_vlm(TinyVLMConfig(**small, image_min_pixels=224 * 224))
 
 
+@pytest.mark.parametrize("family", ["qwen2_vl", "qwen2_5_vl"])
+def test_spatial_merge_size_1_gives_64_tokens_from_64_patches_of_a_112_px_picture(family):
+    """At merge 1 a 112 px picture is 8 x 8 patches of 14 px, each one LM token: 64 tokens, as at
+    merge 2 upscaled to 224 px (16 x 16 patches, 2 x 2 per token), with a quarter of the patches.
+    The model reads it: one forward pass of the chat row gives a logit per token, and another
+    picture changes them."""
+    import numpy as np
+    import torch
+    from PIL import Image
+
+    from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
+
+    small = dict(family=family, hidden_size=32, num_layers=1, intermediate_size=64)
+    model, proc = build_tiny_vlm(TinyVLMConfig(**small, spatial_merge_size=1))
+    up, proc_up = build_tiny_vlm(TinyVLMConfig(**small, image_min_pixels=224 * 224, image_max_pixels=224 * 224))
+    rng = np.random.default_rng(0)
+    images = [Image.fromarray(rng.integers(0, 255, (112, 112, 3), dtype=np.uint8)) for _ in range(2)]
+    grid = proc.image_processor(images=images[:1], return_tensors="pt")["image_grid_thw"][0].tolist()
+    grid_up = proc_up.image_processor(images=images[:1], return_tensors="pt")["image_grid_thw"][0].tolist()
+    assert grid == [1, 8, 8] and grid_up == [1, 16, 16]
+    msgs = [{"role": "user", "content": [{"type": "image"}, {"type": "text", "text": "Is the light red?"}]}]
+    text = proc.apply_chat_template(msgs, tokenize=False, add_generation_prompt=True)
+    logits = []
+    for im in images:
+        enc = proc(text=[text], images=[im], return_tensors="pt")
+        assert int((enc["input_ids"] == model.config.image_token_id).sum()) == 64
+        with torch.no_grad():
+            logits.append(model(**enc).logits)
+    assert logits[0].shape[1] == enc["input_ids"].shape[1] and not torch.allclose(logits[0], logits[1])
+
+
 def _square_examples():
     from laviplan.data.squares import square_rows
     from laviplan.train.sections import DataSection

@@ -123,6 +123,13 @@ class TinyVLMConfig(StrictModel):
     vision_layers: int = Field(2, gt=0, description="vision tower depth")
     vision_heads: int = Field(4, gt=0, description="vision attention heads")
     patch_size: int = Field(14, gt=0, description="vision patch size in pixels")
+    spatial_merge_size: int = Field(
+        2,
+        ge=1,
+        description="qwen families: patches merged per side into one LM image token (the real models: 2). At 1 "
+        "a 112 px picture is 8 x 8 patches of 14 px and 64 tokens, as at 2 when upscaled to 224 px, with a "
+        "quarter of the patches for the tower to encode",
+    )
     image_max_pixels: int = Field(
         224 * 140,
         gt=0,
@@ -343,7 +350,7 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
         num_heads=cfg.vision_heads,
         hidden_size=cfg.hidden_size if cfg.family == "qwen2_vl" else cfg.vision_hidden_size,
         patch_size=cfg.patch_size,
-        spatial_merge_size=2,
+        spatial_merge_size=cfg.spatial_merge_size,
         temporal_patch_size=2,
     )
     if cfg.family == "qwen2_vl":
@@ -353,7 +360,7 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
         vision.update(
             intermediate_size=2 * cfg.vision_hidden_size,
             out_hidden_size=cfg.hidden_size,
-            window_size=cfg.patch_size * 2 * 4,
+            window_size=cfg.patch_size * cfg.spatial_merge_size * 4,
             fullatt_block_indexes=[cfg.vision_layers - 1],
         )
         config_cls, model_cls = tf.Qwen2_5_VLConfig, tf.Qwen2_5_VLForConditionalGeneration
@@ -367,14 +374,14 @@ def _qwen_model_and_processor(cfg: TinyVLMConfig, tokenizer):
         tie_word_embeddings=True,
     )
     model = model_cls(config)
-    factor = cfg.patch_size * 2
+    factor = cfg.patch_size * cfg.spatial_merge_size
     min_pixels = max(factor * factor, cfg.image_min_pixels or 0)
     if min_pixels > cfg.image_max_pixels:
         raise ConfigError(f"image_min_pixels={cfg.image_min_pixels} is above image_max_pixels={cfg.image_max_pixels}")
     image_processor = Qwen2VLImageProcessorPil(
         size={"shortest_edge": min_pixels, "longest_edge": cfg.image_max_pixels},
         patch_size=cfg.patch_size,
-        merge_size=2,
+        merge_size=cfg.spatial_merge_size,
         temporal_patch_size=2,
     )
     procs = register_image_only_processors()
