@@ -18,6 +18,9 @@ cap1200_stop_600:
   curriculum: {train.max_steps: 1200}
   sip: {data.options.qa_questions: [stop], train.max_steps: 600}
 # the twin's tower at 112 px, 14 px patches, no 2 x 2 merge: 64 image tokens from 64 patches instead of
-# 256 (the 224 px upscale), the same pixels per token; the curriculum trains the tower, so it costs less
-merge1:
+# 256 (the 224 px upscale), the same pixels per token (the curriculum trains the tower: it costs less),
+# with the cheaper curriculum and SIP above
+merge1_cap1200_decisions_450:
   stage: {model: {spatial_merge_size: 1, image_min_pixels: 12544, image_max_pixels: 12544}}
+  curriculum: {train.max_steps: 1200}
+  sip: {data.options.qa_rows: false, train.max_steps: 450}

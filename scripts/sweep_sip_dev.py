@@ -224,10 +224,17 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1, help="units run in parallel, one process and torch thread each")
     ap.add_argument("--current-from-runs", action="store_true",
                     help="read `current` from the finished advisor jobs of --runs where they exist")
+    ap.add_argument("--only", help="comma-separated variants of the file to run (current is always one)")
     ap.add_argument("--unit", help=argparse.SUPPRESS)  # one work unit, in its own process
     args = ap.parse_args()
     variants = {k: v or {} for k, v in yaml.safe_load(args.variants.read_text()).items()}
     _check(variants)
+    if args.only:
+        names = ["current", *[n for n in args.only.split(",") if n != "current"]]
+        unknown = [n for n in names if n not in variants]
+        if unknown:
+            raise SystemExit(f"--only: {', '.join(unknown)} not in {args.variants}")
+        variants = {n: variants[n] for n in names}
     seeds = [int(s) for s in args.seeds.split(",")]
     scenes = args.runs / "data" / "synth_bev" / "scenes.jsonl"
     if not scenes.is_file():
@@ -257,7 +264,7 @@ def main() -> None:
             if not all(n in done for n in needs):
                 continue
             cmd = [sys.executable, __file__, "--runs", str(args.runs), "--seeds", args.seeds, "--variants",
-                   str(args.variants), "--out", str(args.out), "--unit", unit]
+                   str(args.variants), "--out", str(args.out), "--unit", unit]  # a unit reads the whole file
             log = args.out / (unit.replace(":", "_") + ".log")
             running[unit] = spawn_single_threaded(cmd, log)
             pending.remove((unit, needs))
