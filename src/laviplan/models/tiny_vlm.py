@@ -128,7 +128,8 @@ class TinyVLMConfig(StrictModel):
         ge=1,
         description="qwen families: patches merged per side into one LM image token (the real models: 2). At 1 "
         "a 112 px picture is 8 x 8 patches of 14 px and 64 tokens, as at 2 when upscaled to 224 px, with a "
-        "quarter of the patches for the tower to encode",
+        "quarter of the patches for the tower to encode; the advisor's twin then read synth-bev worse (one seed of "
+        "three blind: docs/notebook/2026-12-24_advisor_sip_dev_sweep.md)",
     )
     image_max_pixels: int = Field(
         224 * 140,
