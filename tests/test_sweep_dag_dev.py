@@ -1,18 +1,9 @@
 """scripts/sweep_dag_dev.py's selection rule on hand-made per-seed results."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
-
-
-def _script():
-    path = Path(__file__).resolve().parents[1] / "scripts" / "sweep_dag_dev.py"
-    spec = importlib.util.spec_from_file_location("sweep_dag_dev", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _write(folder: Path, name: str, match: list[float], fixed: float) -> None:
@@ -27,7 +18,7 @@ def _write(folder: Path, name: str, match: list[float], fixed: float) -> None:
     (folder / f"fixed_{name}.json").write_text(json.dumps({"ids": ids, "sampled_match": [fixed] * len(match)}))
 
 
-def test_a_variant_that_lowers_the_training_reward_in_one_seed_is_not_eligible(tmp_path):
+def test_a_variant_that_lowers_the_training_reward_in_one_seed_is_not_eligible(tmp_path, load_script):
     """SIP 0.25 on 4 dev scenes in every seed; current 0.5; x 0.75 / 1.0 / 0.5, so x - SIP is
     0.5 / 0.75 / 0.25 and x - current +0.25 / +0.5 / 0 (mean 0.25). The fixed-prompt training
     reward: SIP 0.5, current 0.6, x 0.7 / 0.7 / 0.4: x falls below SIP's in seed 2."""
@@ -38,7 +29,7 @@ def test_a_variant_that_lowers_the_training_reward_in_one_seed_is_not_eligible(t
         _write(folder, "sip", [1, 0, 0, 0], 0.5)
         _write(folder, "current", [1, 1, 0, 0], 0.6)
         _write(folder, "x", x[s], 0.4 if s == 2 else 0.7)
-    summary = _script().summarise(tmp_path, [0, 1, 2], ["current", "x"])
+    summary = load_script("sweep_dag_dev").summarise(tmp_path, [0, 1, 2], ["current", "x"])
     cur, row = summary["variants"]["current"], summary["variants"]["x"]
     assert summary["sip_dev_all_match"] == [0.25] * 3
     assert cur["vs_sip"] == [0.25] * 3 and cur["fixed_prompt_rise"] == [pytest.approx(0.1)] * 3

@@ -1,19 +1,10 @@
 """scripts/sweep_sip_dev.py: its selection rule on hand-made gate records, its work units, and
 reading the shipped recipe's record from a finished reproduce job."""
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
-
-
-def _script():
-    path = Path(__file__).resolve().parents[1] / "scripts" / "sweep_sip_dev.py"
-    spec = importlib.util.spec_from_file_location("sweep_sip_dev", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _gate(passed: bool, recall: dict[str, float], accuracy: float) -> dict:
@@ -30,11 +21,11 @@ def _write(out: Path, seed: int, name: str, gate: dict, curriculum: float, sip: 
         "gate": gate, "cpu_seconds": {"curriculum": curriculum, "sip": sip, "gate": 40.0}, "curriculum_steps": 1200}))
 
 
-def test_a_cheaper_variant_that_fails_one_seed_does_not_keep_the_gate(tmp_path):
+def test_a_cheaper_variant_that_fails_one_seed_does_not_keep_the_gate(tmp_path, load_script):
     """current: gate passes in seed 0, fails in seed 1 (recall 0.05); CPU 1,000 + 800 and 1,100 + 900
     (mean 1,900). x passes in both (lowest recall 0.2 / 0.3), CPU 500 + 400 and 600 + 400 (mean 950,
     0.5 of current). y passes in seed 0 only: it is cheaper but does not keep the gate."""
-    m = _script()
+    m = load_script("sweep_sip_dev")
     _write(tmp_path, 0, "current", _gate(True, {"a": 0.4, "b": 0.2}, 0.45), 1000, 800)
     _write(tmp_path, 1, "current", _gate(False, {"a": 0.05, "b": 0.5}, 0.41), 1100, 900)
     _write(tmp_path, 0, "x", _gate(True, {"a": 0.2, "b": 0.6}, 0.5), 500, 400)
@@ -52,8 +43,8 @@ def test_a_cheaper_variant_that_fails_one_seed_does_not_keep_the_gate(tmp_path):
     assert json.loads((tmp_path / "summary.json").read_text())["variants"]["x"]["keeps_gate"] is True
 
 
-def test_the_variants_file_is_checked_and_curricula_are_shared(tmp_path):
-    m = _script()
+def test_the_variants_file_is_checked_and_curricula_are_shared(tmp_path, load_script):
+    m = load_script("sweep_sip_dev")
     with pytest.raises(SystemExit, match="current"):
         m._check({"x": {}})
     with pytest.raises(SystemExit, match="unknown section"):
