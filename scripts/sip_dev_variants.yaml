@@ -24,3 +24,12 @@ merge1_cap1200_decisions_450:
   stage: {model: {spatial_merge_size: 1, image_min_pixels: 12544, image_max_pixels: 12544}}
   curriculum: {train.max_steps: 1200}
   sip: {data.options.qa_rows: false, train.max_steps: 450}
+# + the decision rows of rarer teacher primitives repeated round(sqrt(n_max / n_c)) times (lane changes
+# about 3 x): the same 450 steps see the classes the gate's recall floor fails on more often
+cap1200_decisions_450_bal05:
+  curriculum: {train.max_steps: 1200}
+  sip: {data.options.qa_rows: false, data.options.decision_balance: 0.5, train.max_steps: 450}
+# the same with every primitive about as often as the most common (at most 8 copies of a row)
+cap1200_decisions_450_bal1:
+  curriculum: {train.max_steps: 1200}
+  sip: {data.options.qa_rows: false, data.options.decision_balance: 1.0, train.max_steps: 450}

@@ -78,6 +78,31 @@ def test_sip_qa_rows_without_the_status_line(bev):
     assert decisions and all(a["prompt"] == b["prompt"] for a, b in decisions)
 
 
+def test_decision_balance_repeats_the_rarer_primitives(bev):
+    """decision_balance: each decision row appears round((n_max / n_c) ** balance) times (at most
+    decision_max_repeat), by its teacher primitive; the copies are the same row under new ids."""
+    from collections import Counter
+
+    from laviplan.actions import format_action
+
+    plain = sip_rows(data(bev, scene_split="train", qa_rows=False), seed=0)
+    labels = Counter(format_action(parse_action(r["completion"][0]["content"])) for r in plain)
+    assert len(labels) >= 3 and len(set(labels.values())) >= 2  # the fixture has rarer and commoner classes
+    top = max(labels.values())
+    balanced = sip_rows(data(bev, scene_split="train", qa_rows=False, decision_balance=1.0, decision_max_repeat=3), seed=0)
+    want = sum(n * min(3, max(1, round(top / n))) for n in labels.values())
+    assert len(balanced) == want > len(plain)
+    assert len({r["id"] for r in balanced}) == len(balanced)
+    by_id = {r["id"]: r for r in plain}
+    for r in balanced:
+        base = by_id[r["id"].split("#")[0]]
+        assert {k: v for k, v in r.items() if k != "id"} == {k: v for k, v in base.items() if k != "id"}
+    common = labels.most_common(1)[0][0]
+    assert all("#" not in r["id"] for r in balanced
+               if format_action(parse_action(r["completion"][0]["content"])) == common)
+    assert sip_rows(data(bev, scene_split="train", qa_rows=False, decision_balance=0.0), seed=0) == plain
+
+
 def test_dag_rows_carry_the_expert_primitive(bev):
     rows = dag_rows(data(bev, scene_split="train"), seed=0)
     scenes = {s.token: s for s in read_scenes(bev / "scenes.jsonl") if s.split == "train"}

@@ -27,7 +27,7 @@ against the SIP model's ``train_ids.json`` (scene tokens) and refuses an overlap
 
 from __future__ import annotations
 
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any, Literal
 
@@ -80,6 +80,14 @@ class AdviceDataOptions(StrictModel):
     )
     decision_rows: bool = Field(True, description="SIP: add one decision row per scene")
     qa_rows: bool = Field(True, description="SIP: add one row per QA line")
+    decision_balance: float = Field(
+        0.0, ge=0.0, le=1.0,
+        description="SIP: repeat the decision rows of rarer teacher primitives. A row whose primitive labels n_c "
+        "of the pool's decision rows appears round((n_max / n_c) ** decision_balance) times, at most "
+        "decision_max_repeat (0: every row once; 1: every primitive about as often as the most common, up to the "
+        "cap), so a fixed number of SIP steps sees the rare manoeuvres (lane changes) more often",
+    )
+    decision_max_repeat: int = Field(8, ge=1, description="SIP: the most copies decision_balance makes of one row")
     qa_questions: list[str] | None = Field(
         None, description="SIP: keep QA rows of these question ids only (None: every question)"
     )
@@ -223,6 +231,7 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
         if r.get("token") in by_token:
             answers[r["token"]][r["question_id"]] = r
     rows: list[dict[str, Any]] = []
+    decisions: list[tuple[dict[str, Any], str]] = []
     for token, scene in by_token.items():
         qa = answers.get(token, {})
         image = [str(root / scene.image)]
@@ -243,16 +252,42 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
             think = " ".join(qa[q]["answer"] for q in opts.rationale if q in qa) or "The scene is clear."
             from laviplan.actions import format_action
 
-            rows.append({
+            row = {
                 "id": f"{token}/decision",
                 "source_id": token,
                 "prompt": _user(dag_prompt_text(scene)),
                 "images": image,
                 "completion": [{"role": "assistant", "content": format_completion(think, format_action(action))}],
-            })
+            }
+            rows.append(row)
+            decisions.append((row, format_action(action)))
+    rows += _balance_copies(decisions, opts.decision_balance, opts.decision_max_repeat)
     if not rows:
         raise ConfigError(f"0 SIP rows: no QA line of {opts.qa} matches a scene of {data.annotations} ({split})")
     return rows
+
+
+def balance_repeats(labels: list[str], balance: float, max_repeat: int) -> dict[str, int]:
+    """Copies per class for ``data.options.decision_balance``: round((n_max / n_c) ** balance),
+    at most ``max_repeat``.
+
+    >>> balance_repeats(["a"] * 9 + ["b"] * 4 + ["c"], 0.5, 8)
+    {'a': 1, 'b': 2, 'c': 3}
+    >>> balance_repeats(["a"] * 9 + ["b"] * 4 + ["c"], 1.0, 4)
+    {'a': 1, 'b': 2, 'c': 4}
+    """
+    counts = Counter(labels)
+    top = max(counts.values(), default=0)
+    return {c: min(max_repeat, max(1, round((top / n) ** balance))) for c, n in counts.items()}
+
+
+def _balance_copies(decisions: list[tuple[dict[str, Any], str]], balance: float,
+                    max_repeat: int) -> list[dict[str, Any]]:
+    """The extra copies of the decision rows (ids ``<token>/decision#k``, k = 2, 3, ...)."""
+    if balance <= 0 or not decisions:
+        return []
+    repeats = balance_repeats([label for _, label in decisions], balance, max_repeat)
+    return [{**row, "id": f"{row['id']}#{k}"} for row, label in decisions for k in range(2, repeats[label] + 1)]
 
 
 def dag_prompt_rows(scenes: list[Any], root: Path) -> list[dict[str, Any]]:
