@@ -17,6 +17,7 @@ from laviplan.train.diffusion import (
     diffusion_grpo,
     epsilon_mse_pretrain,
     group_advantages,
+    read_bc_weight_replay,
     read_lr_replay,
 )
 from laviplan.train.diffusion_config import DiffusionPretrainConfig, DiffusionRFTConfig
@@ -245,6 +246,80 @@ def test_the_control_draws_the_grpo_arms_bc_noise_and_follows_its_lr(tmp_path, m
     (tmp_path / "bad.json").write_text('{"lr": [0.001, ')
     with pytest.raises(ConfigError, match="bad.json is not an lr file"):
         read_lr_replay(tmp_path / "bad.json", 1)
+
+
+def test_weighted_bc_by_hand_and_the_control_replays_the_per_scene_weights(tmp_path, monkeypatch):
+    """bc_weight_beaten: the epsilon-MSE with per-sample weights [1, 0.1] is (m0 + 0.1 m1) / 2 of
+    the two samples' own MSEs m0, m1. In a GRPO run with truncated advantages each BC batch is the
+    step's own 4 scenes, twice each (bc_batch_size 8), weighted 1 where no chain beat the scene's log
+    and 0.1 where one did; the control arm (no policy gradient, lr_replay) trains on the same scenes,
+    timesteps, noise and weights, read from the arm's lr.json. A checkpointed resume keeps them."""
+    data = synthetic_tensors(64)
+    epsilon_mse_pretrain(pretrain_cfg(tmp_path, "pre", steps=10), data, None, tmp_path / "pre")
+    ref_dir = tmp_path / "pre" / "model"
+    head = DiffusionPlanner.from_pretrained(ref_dir)
+    batch = data.batch([0, 1])
+    batch["t"], batch["noise"] = head.training_noise(2, torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        own = [float(head({k: v[i:i + 1] for k, v in batch.items()})[0]) for i in range(2)]
+        weighted = float(head({**batch, "weight": torch.tensor([1.0, 0.1])})[0])
+        assert weighted == pytest.approx((own[0] + 0.1 * own[1]) / 2, rel=1e-5)
+        assert float(head(batch)[0]) == pytest.approx(sum(own) / 2, rel=1e-5)
+
+    class Left:  # ends 1 m left: 1 else 0; the log scores 0.5, so a chain that ends left beats it
+        def __call__(self, idx, traj):
+            return lateral_reward(idx, traj)
+
+        def log_rewards(self, idx):
+            return np.full(len(idx), 0.5), {"left": np.full(len(idx), 0.5)}
+
+    seen: dict[str, list] = {"rft": [], "same": []}
+    arm = {"name": "rft"}
+    original = DiffusionPlanner.forward
+
+    def spy(self, batch, *a, **k):
+        if k.get("chain") is None and "weight" in batch:
+            seen[arm["name"]].append((batch["t"].clone(), batch["noise"].clone(), batch["weight"].clone(),
+                                      batch["trajectory"].clone()))
+        return original(self, batch, *a, **k)
+
+    monkeypatch.setattr(DiffusionPlanner, "forward", spy)
+    opts = dict(lr=1e-3, track_scenes=0, ppo_epochs=2, advantages="truncated", bc_weight_beaten=0.1, steps=6,
+                save_every=3)
+    res = diffusion_grpo(rft_cfg(tmp_path, ref_dir, "rft", **opts), data, Left(), tmp_path / "rft")
+    logged = json.loads((tmp_path / "rft" / "lr.json").read_text())["bc_weights"]
+    assert len(logged) == 6 and all(len(w) == 4 and set(w) <= {1.0, 0.1} for w in logged)
+    assert {v for w in logged for v in w} == {1.0, 0.1}  # some scenes beaten, some not
+    assert res["train/bc_weight"] == pytest.approx(float(np.mean(logged[-1])))
+    seen["rft"] = seen["rft"][1:]  # the first step's gradient-balance check measures BC once more
+    assert len(seen["rft"]) == 12 and all(w.shape == (8,) for _, _, w, _ in seen["rft"])
+    for (_, _, w, _), want in zip(seen["rft"][::2], logged):
+        assert w.tolist() == pytest.approx(np.repeat(want, 2).tolist())
+    arm["name"] = "same"
+    same = rft_cfg(tmp_path, ref_dir, "same", **{**opts, "policy_gradient": False, "lr_replay": str(tmp_path / "rft")})
+    diffusion_grpo(same, data, Left(), tmp_path / "same")
+    assert len(seen["same"]) == 12
+    assert all(all(torch.equal(x, y) for x, y in zip(a, b)) for a, b in zip(seen["rft"], seen["same"]))
+    # a resumed GRPO run (from its step-3 checkpoint) writes the same weights
+    import shutil
+
+    shutil.rmtree(tmp_path / "rft" / "model")
+    (tmp_path / "rft" / "lr.json").unlink()
+    assert (tmp_path / "rft" / "checkpoints" / "checkpoint-6").is_dir()
+    for ck in sorted((tmp_path / "rft" / "checkpoints").glob("checkpoint-6*")):
+        shutil.rmtree(ck)
+    diffusion_grpo(rft_cfg(tmp_path, ref_dir, "rft", **opts).model_copy(update={"resume": True}), data, Left(),
+                   tmp_path / "rft")
+    assert json.loads((tmp_path / "rft" / "lr.json").read_text())["bc_weights"] == logged
+    with pytest.raises(ConfigError, match="holds no per-scene BC weights"):
+        read_bc_weight_replay(tmp_path / "pre" / "model" / "config.json", 1, 4)
+    with pytest.raises(ConfigError, match="holds 6 steps of BC weights; train.steps needs 9 steps of 4"):
+        read_bc_weight_replay(tmp_path / "rft", 9, 4)
+    for bad, msg in (({"advantages": "total"}, "needs advantages: truncated"),
+                     ({"policy_gradient": False}, "replays the GRPO arm's per-scene weights"),
+                     ({"bc_coef": 0.0}, "bc_coef must be > 0")):
+        with pytest.raises(ValueError, match=msg):
+            rft_cfg(tmp_path, ref_dir, "x", **{**opts, **bad})
 
 
 def test_truncated_advantages_and_the_kept_chains_by_hand():

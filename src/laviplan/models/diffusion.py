@@ -381,7 +381,8 @@ class DiffusionPlanner(nn.Module):
         eta: float | None = None,
         sampler: SamplerConfig | None = None,
     ):
-        """Epsilon-MSE on ``batch["trajectory"]`` (B, H, 3, metres) -> ``(loss, {"loss": float})``.
+        """Epsilon-MSE on ``batch["trajectory"]`` (B, H, 3, metres) -> ``(loss, {"loss": float})``;
+        with ``batch["weight"]`` (B,) the mean of each sample's MSE times its weight.
 
         The timesteps and noise are ``batch["t"]`` / ``batch["noise"]`` when given (a data-parallel
         rank passes its slice of one global draw, see :meth:`training_noise`), else drawn from
@@ -400,7 +401,12 @@ class DiffusionPlanner(nn.Module):
         t, noise = t.to(x0.device), noise.to(x0.device)
         x_t = self.schedule.add_noise(x0, noise, t)
         ctx, cvec = self.encode(batch)
-        loss = F.mse_loss(self.denoise(x_t, t, ctx, cvec), noise)
+        pred = self.denoise(x_t, t, ctx, cvec)
+        if "weight" in batch:  # per-sample weights (n,): the mean of weight x each sample's MSE
+            per_sample = ((pred - noise) ** 2).mean(dim=tuple(range(1, pred.dim())))
+            loss = (per_sample * batch["weight"].to(per_sample)).mean()
+        else:
+            loss = F.mse_loss(pred, noise)
         return loss, {"loss": float(loss.detach())}
 
     def training_noise(self, n: int, generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -166,6 +166,14 @@ description="behaviour cloning: weight of the epsilon-MSE on expert trajectories
         "positive and the sample scores at least the scene's logged trajectory, -1 for a sample that collides or "
         "leaves the drivable area (DiffusionDriveV2)",
     )
+    bc_weight_beaten: float | None = Field(
+        None, ge=0.0, le=1.0,
+        description="per-scene BC weight (DiffusionDriveV2: 0.1): BC on the step's own scenes, each "
+        "max(1, bc_batch_size // scenes_per_step) times with its own timestep and noise, weight 1 where no chain "
+        "beats the scene's logged trajectory and this value where one does (needs advantages: truncated; the "
+        "control arm replays the GRPO arm's weights from its lr.json via lr_replay). null: BC on its own draw of "
+        "bc_batch_size scenes, weight 1",
+    )
     drop_constant_groups: bool = Field(
         False,
         description="average the policy-gradient loss over the groups whose rewards vary only (a group whose "
@@ -207,6 +215,15 @@ description="training scenes in that fixed set (0: no tracking); the slope's int
             raise ValueError("loss 'reinforce' is on-policy: set ppo_epochs to 1")
         if not self.policy_gradient and self.bc_coef <= 0:
             raise ValueError("policy_gradient false (the control arm) trains by BC alone: bc_coef must be > 0")
+        if self.bc_weight_beaten is not None:
+            if self.bc_coef <= 0:
+                raise ValueError("train.bc_weight_beaten weights the BC term: bc_coef must be > 0")
+            if self.policy_gradient and self.advantages != "truncated":
+                raise ValueError("train.bc_weight_beaten needs advantages: truncated (the logged trajectory's score "
+                                 "decides which scenes a chain beat)")
+            if not self.policy_gradient and self.lr_replay is None:
+                raise ValueError("train.bc_weight_beaten in the control arm (policy_gradient false) replays the GRPO "
+                                 "arm's per-scene weights: set train.lr_replay to that run")
         if any(not 0 < f <= 1 for f in self.track_t):
             raise ValueError(f"train.track_t: shares of N in (0, 1], got {self.track_t}")
         return self

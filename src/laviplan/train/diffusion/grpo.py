@@ -79,6 +79,26 @@ def read_lr_replay(path: str | os.PathLike, steps: int) -> list[float]:
     return [float(v) for v in lrs[:steps]]
 
 
+def read_bc_weight_replay(path: str | os.PathLike, steps: int, scenes: int) -> list[list[float]]:
+    """The first ``steps`` per-scene BC weights (``scenes`` a step, every process's) that a GRPO run
+    with ``train.bc_weight_beaten`` wrote to its ``lr.json``: what the control arm replays. A file
+    without them, or with too few or bad ones, is a ConfigError naming it."""
+    p = Path(path)
+    f = p / LR_FILE if p.is_dir() else p
+    try:
+        rows = json.loads(f.read_text())["bc_weights"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ConfigError(f"train.lr_replay: {f} holds no per-scene BC weights (the GRPO arm needs "
+                          f"train.bc_weight_beaten too; {exc!r})") from None
+    ok = len(rows) >= steps and all(
+        isinstance(r, list) and len(r) == scenes and all(isinstance(v, (int, float)) and 0 <= v <= 1 for v in r)
+        for r in rows[:steps])
+    if not ok:
+        raise ConfigError(f"train.lr_replay: {f} holds {len(rows)} steps of BC weights; train.steps needs {steps} "
+                          f"steps of {scenes} weights in [0, 1]")
+    return [[float(v) for v in r] for r in rows[:steps]]
+
+
 def group_advantages(rewards: np.ndarray, eps: float = 1e-4) -> np.ndarray:
     """``(r - mean) / (std + eps)`` within each group; ``rewards`` is (B, G) -> (B, G).
 
@@ -185,20 +205,22 @@ def _policy_terms(t, logp, old_logp, adv, means, ref_means, sig, step_w,
 
 
 def _step_advantages(t, rewards: np.ndarray, comps: dict[str, np.ndarray], component_weights: dict[str, float] | None,
-                     log_scorer: Callable | None, idx: np.ndarray) -> tuple[np.ndarray, dict[str, float]]:
-    """The (B, G) advantages of one step under ``train.advantages``, and what they add to the logs
-    (``train/beats_log``: the share of scenes where some sample beats the log, for truncated)."""
+                     log_scorer: Callable | None, idx: np.ndarray) -> tuple[np.ndarray, dict[str, float], np.ndarray | None]:
+    """The (B, G) advantages of one step under ``train.advantages``, what they add to the logs
+    (``train/beats_log``: the share of scenes where some sample beats the log, for truncated) and,
+    for truncated, which scenes (B,) some sample beat the log in (else None)."""
     if t.advantages == "per_component":
         weights = component_weights or {k: 1.0 for k in comps if k != "nonfinite"}
-        return component_advantages(comps, weights, t.adv_eps), {}
+        return component_advantages(comps, weights, t.adv_eps), {}, None
     if t.advantages == "truncated":
         log_total, _ = log_scorer(idx)
         failed = comps["safe"] < 0 if "safe" in comps else np.zeros_like(rewards, bool)
         if "pdms" in comps:  # a PDM score of 0: at fault in a collision or off the drivable area
             failed = failed | (comps["pdms"] <= 0)
-        beats = float((rewards > np.asarray(log_total)[:, None]).any(axis=1).mean())
-        return truncated_advantages(rewards, log_total, failed, t.adv_eps), {"train/beats_log": beats}
-    return group_advantages(rewards, t.adv_eps), {}
+        beaten = (rewards > np.asarray(log_total)[:, None]).any(axis=1)
+        return (truncated_advantages(rewards, log_total, failed, t.adv_eps), {"train/beats_log": float(beaten.mean())},
+                beaten)
+    return group_advantages(rewards, t.adv_eps), {}, None
 
 
 def _gradient_balance(core: DiffusionPlanner, t, s, cond, chain, timesteps, old_logp, adv, ref_means, step_w,
@@ -267,6 +289,7 @@ def diffusion_grpo(
     """
     t, s = cfg.train, cfg.sampler
     replay = read_lr_replay(t.lr_replay, t.steps) if t.lr_replay else None
+    step_bc = t.bc_weight_beaten is not None  # BC on the step's own scenes, weighted per scene
     log_scorer = getattr(reward_fn, "log_rewards", None)  # truncated advantages: the log's reward per scene
     if t.advantages == "truncated" and log_scorer is None:
         raise ConfigError("train.advantages: 'truncated' needs a reward that scores each scene's logged trajectory "
@@ -292,7 +315,11 @@ def diffusion_grpo(
     if B < 1:
         raise ConfigError(f"data.train_split: {len(train)} training scenes cannot be shared by {world} processes")
     n_bc = min(t.bc_batch_size, len(train) // world)
+    bc_repeat = max(1, t.bc_batch_size // B)  # with bc_weight_beaten: copies of each step scene in BC
+    if step_bc:
+        n_bc = B * bc_repeat
     scenes_mine, chains_mine, bc_mine = (_rank_rows(accelerator, n) for n in (B, B * G, n_bc))
+    bc_replay = read_bc_weight_replay(t.lr_replay, t.steps, world * B) if step_bc and not t.policy_gradient else None
     timesteps = core.schedule.ddim_timesteps(T, s.start, s.spacing)
     # Weight gamma^(T-1-i) of denoising step i, over the stochastic steps only (a deterministic last
     # step has log-prob 0 and no KL; see DiffusionPlanner.step_sigmas).
@@ -301,6 +328,7 @@ def diffusion_grpo(
     step_w = step_w / step_w.sum()
     lr_scale = float(state.get("lr_scale", 1.0))
     lrs: list[float] = list(state.get("lrs", []))[:start]  # the lr each step took (lr.json)
+    bc_weights: list[list[float]] = list(state.get("bc_weights", []))[:start]  # bc_weight_beaten's (lr.json)
     result: dict[str, Any] = {}
     eval_idx = np.arange(min(t.eval_scenes, len(val))) if val is not None else None
     tracker = FixedSceneTracker(core, train, reward_fn, t, s) if main and t.track_scenes else None
@@ -344,7 +372,7 @@ def diffusion_grpo(
         zero = torch.zeros((), device=device)
         first_check: dict[str, float] = {}
         rewards, comps, ratio, chain, cond, out, old_means = None, None, None, None, None, None, None
-        chain_keep, adv_stats = None, {}
+        chain_keep, adv_stats, beaten = None, {}, None
         kl_update, ratio_dev = zero, 0.0
         if pg_on:
             # 1. Sample G chains per scene with the current policy (eta > 0).
@@ -360,7 +388,7 @@ def diffusion_grpo(
                 health = report_reward_health({name: v.reshape(-1).tolist() for name, v in comps.items()}, G)
                 first_check = {f"train/reward_check/{n}/{k}": v for n, h in health.items()
                                for k, v in h.items() if not math.isnan(v)}
-            adv_np, adv_stats = _step_advantages(t, rewards, comps, component_weights, log_scorer, idx)
+            adv_np, adv_stats, beaten = _step_advantages(t, rewards, comps, component_weights, log_scorer, idx)
             adv = torch.tensor(adv_np.reshape(-1), dtype=torch.float32, device=device)
             if t.drop_constant_groups:
                 varying = varying_groups(rewards)
@@ -368,13 +396,27 @@ def diffusion_grpo(
                 adv_stats["train/varying_groups"] = float(varying.mean())
             with torch.no_grad():
                 ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
+        scene_w = None
+        if step_bc:  # weight 1 where no chain beat the log, bc_weight_beaten where one did (all ranks' scenes)
+            if bc_replay is not None:
+                scene_w = np.asarray(bc_replay[step])
+            else:
+                mine = torch.tensor(np.where(beaten, t.bc_weight_beaten, 1.0), dtype=torch.float64, device=device)
+                scene_w = accelerator.gather(mine).cpu().numpy()
+            bc_weights.append([float(v) for v in scene_w])
+            scene_w = scene_w[scenes_mine]
         # 3. Policy updates on the stored chains (the control arm: the same updates, BC only).
         objective.train()
         for epoch in range(t.ppo_epochs):
             bc_batch = None
             if t.bc_coef > 0:
-                bc_idx = bc_rng.choice(len(train), size=world * n_bc, replace=False)[bc_mine]
+                if step_bc:
+                    bc_idx = np.repeat(idx, bc_repeat)
+                else:
+                    bc_idx = bc_rng.choice(len(train), size=world * n_bc, replace=False)[bc_mine]
                 bc_batch = train.batch(bc_idx, device)
+                if step_bc:
+                    bc_batch["weight"] = torch.tensor(np.repeat(scene_w, bc_repeat), dtype=torch.float32, device=device)
                 bc_t, bc_noise = core.training_noise(world * n_bc, bc_gen)
                 bc_batch["t"], bc_batch["noise"] = bc_t[bc_mine], bc_noise[bc_mine]
                 if t.bc_advice_dropout > 0:  # as in pretraining, so "no advice" keeps its meaning
@@ -426,6 +468,8 @@ def diffusion_grpo(
                 local.update(adv_stats)
                 if "safe" in comps:
                     local["train/collision_share"] = float((comps["safe"] < 0).mean())
+            if scene_w is not None:
+                local["train/bc_weight"] = float(np.mean(scene_w))
             rec.update(_mean_over_ranks(accelerator, local))
             rec.update({"train/grad_norm": float(grad_norm), "train/lr": opt.param_groups[0]["lr"],
                         "time_s": round(time.perf_counter() - t0, 2)})
@@ -439,10 +483,11 @@ def diffusion_grpo(
         if rec and main:  # one line per step
             metrics.log({"step": done, **rec})
         if main and (done % t.save_every == 0 or done == t.steps):
-            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints, {"lr_scale": lr_scale, "lrs": lrs})
+            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints,
+                            {"lr_scale": lr_scale, "lrs": lrs, **({"bc_weights": bc_weights} if step_bc else {})})
     bar.close()
     if main:
-        write_json_atomic(run_dir / LR_FILE, {"lr": lrs})
+        write_json_atomic(run_dir / LR_FILE, {"lr": lrs, **({"bc_weights": bc_weights} if step_bc else {})})
         # The saved head samples deterministically (eta = 0) with the T (and grid) it was refined with.
         core.config.sampler = s.model_copy(update={"eta": 0.0})
         core.save_pretrained(run_dir / "model")
