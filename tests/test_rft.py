@@ -308,3 +308,22 @@ def test_an_sft_adapter_is_merged_into_the_policy_init(sft_model, tmp_path):
     with torch.no_grad():
         assert torch.allclose(merged(input_ids=ids).logits, with_adapter(input_ids=ids).logits, atol=1e-4)
         assert not torch.allclose(merged(input_ids=ids).logits, load_vlm(str(sft_model))(input_ids=ids).logits)
+
+
+def test_the_rft_diagnostics_split_the_reward_readings_not_the_step_rows(tmp_path):
+    """trl logs the reward once per generation batch: with a reading on steps 1, 5, 9, 13 of 16
+    (0.2, 0.4, 0.6, 0.8), the halves are (0.2 + 0.4) / 2 = 0.3 and (0.6 + 0.8) / 2 = 0.7; the step
+    rows (16) would have put every reading in the first half."""
+    from laviplan.pipeline.laviplan import _diagnostics
+
+    rows = []
+    for step in range(1, 17):
+        r = {"step": step, "train/loss": 0.1}
+        if step % 4 == 1:
+            r.update({"train/reward": 0.2 * (step // 4 + 1), "train/completions/well_formed": 1.0})
+        rows.append(r)
+    (tmp_path / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    d = _diagnostics(tmp_path)
+    assert d["steps"] == 16
+    assert (d["reward_first_half"], d["reward_second_half"]) == (pytest.approx(0.3), pytest.approx(0.7))
+    assert (d["well_formed_first_half"], d["well_formed_second_half"]) == (1.0, 1.0)

@@ -130,17 +130,24 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
     def mean(xs: list[float]) -> float | None:
         return round(sum(xs) / len(xs), 4) if xs else None
 
-    half = max(1, len(rows) // 2)
+    def halves(key: str) -> tuple[float | None, float | None]:
+        """The means of the first and second half of a key's readings: trl logs the rewards once
+        per generation batch (every grpo.steps_per_generation steps), not on every step's row."""
+        xs = series(key)
+        h = max(1, len(xs) // 2)
+        return mean(xs[:h]), mean(xs[h:])
+
+    reward, formed = halves("train/reward"), halves("train/completions/well_formed")
     return {
         "steps": len(rows),
-        "reward_first_half": mean(series("train/reward")[:half]),
-        "reward_second_half": mean(series("train/reward")[half:]),
+        "reward_first_half": reward[0],
+        "reward_second_half": reward[1],
         "reward_group_std_mean": mean(series("train/reward_group_std")),
         "frac_reward_zero_std_mean": mean(series("train/frac_reward_zero_std")),
         "kl_last": series("train/kl")[-1] if series("train/kl") else None,
         "kl_max": max(series("train/kl"), default=None),
-        "well_formed_first_half": mean(series("train/completions/well_formed")[:half]),
-        "well_formed_second_half": mean(series("train/completions/well_formed")[half:]),
+        "well_formed_first_half": formed[0],
+        "well_formed_second_half": formed[1],
         "completion_length_mean": mean(series("train/completions/mean_length")),
         "seconds_per_step": mean(series("train/time/step")),
         "time_split": {k: mean(series(f"train/time/{k}")) for k in ("generation", "reward", "optimisation")},
