@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -200,22 +198,12 @@ def main() -> None:
         for s in seeds:
             run_seed(args.runs, s, variants, args.out, args.dev_scenes, args.fixed_prompts)
     else:
-        env = {**os.environ, "LAVIPLAN_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        pending, running = list(seeds), []
-        while pending or running:
-            while pending and len(running) < args.jobs:
-                s = pending.pop(0)
-                cmd = [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(s), "--variants",
-                       str(args.variants), "--out", str(args.out), "--dev-scenes", str(args.dev_scenes),
-                       "--fixed-prompts", str(args.fixed_prompts)]
-                log = open(args.out / f"seed{s}.log", "a")  # a re-run appends: the first run's lines stay
-                running.append((s, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)))
-            time.sleep(5)
-            for s, p in list(running):
-                if p.poll() is not None:
-                    running.remove((s, p))
-                    if p.returncode:
-                        raise SystemExit(f"seed {s} failed (exit {p.returncode}); see {args.out / f'seed{s}.log'}")
+        from laviplan.pipeline.record import run_per_seed
+
+        run_per_seed(lambda seed: [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(seed),
+                                   "--variants", str(args.variants), "--out", str(args.out), "--dev-scenes",
+                                   str(args.dev_scenes), "--fixed-prompts", str(args.fixed_prompts)],
+                     seeds, args.jobs, args.out)
     if len(seeds) > 1:
         summary = summarise(args.out, seeds, list(variants))
         for v, row in summary["variants"].items():

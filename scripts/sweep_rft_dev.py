@@ -40,9 +40,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -363,23 +361,14 @@ def main() -> None:
         for s in seeds:
             run_seed(args.runs, s, variants, args.out, args.config)
     else:
-        env = {**os.environ, "LAVIPLAN_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        pending, running = list(seeds), []
-        while pending or running:
-            while pending and len(running) < args.jobs:
-                s = pending.pop(0)
-                cmd = [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(s), "--variants",
-                       str(args.variants), "--out", str(args.out)]
-                if args.config is not None:
-                    cmd += ["--config", str(args.config)]
-                log = open(args.out / f"seed{s}.log", "a")  # a re-run appends: the first run's lines stay
-                running.append((s, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)))
-            time.sleep(5)
-            for s, p in list(running):
-                if p.poll() is not None:
-                    running.remove((s, p))
-                    if p.returncode:
-                        raise SystemExit(f"seed {s} failed (exit {p.returncode}); see {args.out / f'seed{s}.log'}")
+        from laviplan.pipeline.record import run_per_seed
+
+        def command(seed: int) -> list[str]:
+            cmd = [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(seed), "--variants",
+                   str(args.variants), "--out", str(args.out)]
+            return cmd + (["--config", str(args.config)] if args.config is not None else [])
+
+        run_per_seed(command, seeds, args.jobs, args.out)
     if len(seeds) > 1:
         summary = summarise(args.out, seeds, list(variants))
         for v, row in summary["variants"].items():

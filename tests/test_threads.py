@@ -72,3 +72,22 @@ def test_child_env_tells_the_child_its_share():
     env = child_env(2, {"PATH": "/bin"})
     assert env == {"PATH": "/bin", threads.ENV: "2", "OMP_NUM_THREADS": "2", "MKL_NUM_THREADS": "2",
                    "TOKENIZERS_PARALLELISM": "false"}
+
+
+def test_run_per_seed_runs_every_seed_single_threaded_and_stops_on_a_failure(tmp_path):
+    """Each seed's process gets one thread and appends to its own log; a failing seed is a
+    SystemExit that names its log."""
+    import sys
+
+    import pytest
+
+    from laviplan.pipeline.record import run_per_seed
+
+    def command(seed: int) -> list[str]:
+        return [sys.executable, "-c", f"import os, sys; print('seed {seed}', os.environ['OMP_NUM_THREADS']); "
+                f"sys.exit({int(seed == 7)})"]
+
+    run_per_seed(command, [0, 1, 2], 2, tmp_path)
+    assert [(tmp_path / f"seed{s}.log").read_text().split() for s in (0, 1, 2)] == [["seed", str(s), "1"] for s in (0, 1, 2)]
+    with pytest.raises(SystemExit, match=r"seed 7 failed \(exit 1\); see .*seed7.log"):
+        run_per_seed(command, [7], 1, tmp_path)

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from laviplan.threads import child_env
 
-__all__ = ["run_record", "spawn_single_threaded"]
+__all__ = ["run_record", "spawn_single_threaded", "run_per_seed"]
 
 
 def run_record(command: str = "laviplan demo") -> dict[str, Any]:
@@ -41,3 +41,26 @@ def spawn_single_threaded(cmd: list[str], log: Path):
     import subprocess
 
     return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=child_env(1))
+
+
+def run_per_seed(command: Callable[[int], list[str]], seeds: list[int], jobs: int, out: Path) -> None:
+    """One single-threaded process per seed (``command(seed)``), at most ``jobs`` at a time, each
+    appending to ``out/seed<K>.log`` (a re-run keeps the first run's lines); a failed seed stops
+    the rest with a SystemExit naming its log. What the development sweeps run their seeds with."""
+    import subprocess
+    import time
+
+    pending, running = list(seeds), []
+    while pending or running:
+        while pending and len(running) < max(1, jobs):
+            s = pending.pop(0)
+            log = open(out / f"seed{s}.log", "a")
+            running.append((s, subprocess.Popen(command(s), stdout=log, stderr=subprocess.STDOUT, env=child_env(1))))
+        time.sleep(5)
+        for s, p in list(running):
+            if p.poll() is not None:
+                running.remove((s, p))
+                if p.returncode:
+                    for _, other in running:
+                        other.terminate()
+                    raise SystemExit(f"seed {s} failed (exit {p.returncode}); see {out / f'seed{s}.log'}")
