@@ -579,6 +579,7 @@ def test_reward_monitor_statistics_cover_every_process(monkeypatch):
     reward(completions=["a", "b"], log_metric=logged_metrics.__setitem__)
     assert calls == [[1.0, 1.0], [1.0, 1.0]]
     assert logged_metrics["reward_group_std"] == pytest.approx(float(np.std([1, 1, 3, 5], ddof=1)))
+    assert logged_metrics["reward_zero_spread_groups"] == 0.0  # one group of 4 over both ranks, and it varies
     assert logged_metrics["completions/well_formed"] == 0.5
 
 

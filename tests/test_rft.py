@@ -93,6 +93,8 @@ def test_rft_has_signal_and_logs_everything(rft_run, sft_model):
     assert [r["step"] for r in logs] == [1, 2, 3, 4]
     # rewards vary within groups, so the advantages and the gradient are not all zero
     assert max(r["train/reward_group_std"] for r in logs) > 0
+    # ... and so not every group is without spread (the share the monitor counts for every option alike)
+    assert min(r["train/reward_zero_spread_groups"] for r in logs if "train/reward_zero_spread_groups" in r) < 1
     assert max(abs(r["train/loss"]) for r in logs) > 0 and max(r["train/grad_norm"] for r in logs) > 0
     for r in logs:
         for key in ("rewards/format_reward/mean", "rewards/planning_reward/mean", "kl", "completions/mean_length",

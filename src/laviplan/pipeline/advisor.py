@@ -186,7 +186,8 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
         "reward_first_half": mean("train/reward", slice(None, half)),
         "reward_second_half": mean("train/reward", slice(half, None)),
         "reward_group_std_mean": mean("train/reward_group_std"),
-        "frac_reward_zero_std_mean": mean("train/frac_reward_zero_std"),
+        "frac_reward_zero_std_mean": mean("train/frac_reward_zero_std"),  # trl's
+        "zero_spread_groups_mean": mean("train/reward_zero_spread_groups"),  # ours: alike for every option
         "kl_mean": mean("train/kl"),
         "well_formed_second_half": mean("train/completions/well_formed", slice(half, None)),
     }

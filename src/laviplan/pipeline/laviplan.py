@@ -143,7 +143,8 @@ def _diagnostics(run_dir: Path) -> dict[str, Any]:
         "reward_first_half": reward[0],
         "reward_second_half": reward[1],
         "reward_group_std_mean": mean(series("train/reward_group_std")),
-        "frac_reward_zero_std_mean": mean(series("train/frac_reward_zero_std")),
+        "frac_reward_zero_std_mean": mean(series("train/frac_reward_zero_std")),  # trl's
+        "zero_spread_groups_mean": mean(series("train/reward_zero_spread_groups")),  # ours: alike for every option
         "kl_last": series("train/kl")[-1] if series("train/kl") else None,
         "kl_max": max(series("train/kl"), default=None),
         "well_formed_first_half": formed[0],

@@ -4,7 +4,8 @@
   and optimisation time (``time/generation``, ``time/reward``, ``time/optimisation``,
   ``time/step``).
 * :class:`RewardMonitor`: wraps the reward functions given to trl; logs the reward std *within*
-  groups (``reward_group_std``: 0 means no learning signal) and the share of well-formed
+  groups (``reward_group_std``: 0 means no learning signal), the share of groups without spread
+  (``reward_zero_spread_groups``) and the share of well-formed
   completions (``completions/well_formed``), both over the completions of *all* processes.
 
 Under ``accelerate launch``, trl (1.20) already reduces its own metrics over the processes: it
@@ -182,16 +183,33 @@ class RewardMonitor:
 
         return reward
 
-    def group_std(self, totals: Sequence[float]) -> float:
-        """Mean over groups of the (unbiased, like trl) std of the total reward within a group."""
+    def _group_stds(self, totals: Sequence[float]) -> list[tuple[float, float]]:
+        """``(mean, unbiased std)`` of the total reward in each group of ``num_generations``."""
         g = self.num_generations
-        stds = []
+        out = []
         for start in range(0, len(totals) - g + 1, g):
             vals = [v for v in totals[start : start + g] if not math.isnan(v)]
             if len(vals) >= 2:
                 mean = sum(vals) / len(vals)
-                stds.append(math.sqrt(sum((v - mean) ** 2 for v in vals) / (len(vals) - 1)))
+                out.append((mean, math.sqrt(sum((v - mean) ** 2 for v in vals) / (len(vals) - 1))))
+        return out
+
+    def group_std(self, totals: Sequence[float]) -> float:
+        """Mean over groups of the (unbiased, like trl) std of the total reward within a group."""
+        stds = [sd for _, sd in self._group_stds(totals)]
         return sum(stds) / len(stds) if stds else float("nan")
+
+    def zero_spread_share(self, totals: Sequence[float], tol: float = 1e-6) -> float:
+        """Share of groups whose total reward does not vary (std at most ``tol`` x max(1, |mean|)):
+        groups with no learning signal, counted alike whatever the group size or trl's
+        ``multi_objective_aggregation`` (trl's own ``frac_reward_zero_std`` is computed on the
+        aggregated advantages' inputs, which differ between the two, and in float32).
+
+        >>> RewardMonitor([], [], 2).zero_spread_share([1.0, 1.0, 0.0, 1.0])
+        0.5
+        """
+        groups = self._group_stds(totals)
+        return sum(sd <= tol * max(1.0, abs(m)) for m, sd in groups) / len(groups) if groups else float("nan")
 
     def _finish(self, kwargs: dict[str, Any]) -> None:
         if self.health is None:
@@ -208,7 +226,8 @@ class RewardMonitor:
         # Under a multi-process launch each rank scores its own completions: gather them (in rank
         # order, which is trl's layout, so a prompt's completions stay adjacent) and compute the
         # statistics over the whole generation batch, as trl does for its reward means.
-        stats = {"reward_group_std": self.group_std(_gather_across_ranks(totals))}
+        gathered = _gather_across_ranks(totals)
+        stats = {"reward_group_std": self.group_std(gathered), "reward_zero_spread_groups": self.zero_spread_share(gathered)}
         if self.well_formed is not None:
             flags = [1.0 if f is not None and f > 0 else 0.0 for f in self.well_formed(**kwargs)]
             flags = _gather_across_ranks(flags)
