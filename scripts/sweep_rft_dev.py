@@ -21,9 +21,9 @@ Per seed the sweep writes every run and ``dev_<run>.json`` (``sft``, ``<variant>
 ``<variant>_control``): each dev scene's subset (easy / hard), whether the greedy answer parsed, its
 ADE % / FDE % and the penalised values (an unparsed answer scored as the straight baseline path,
 :func:`laviplan.reproduce.systems._penalised`), the run's CPU seconds, and for an RFT run the share
-of groups without reward spread (trl's ``frac_reward_zero_std``; under ``normalize_then_sum`` trl
-takes it from the whole batch's spread, so the mean within-group std of the total, ``reward_group_std``,
-stands beside it) and the logged total reward's rise (its readings in the second half of the run
+of groups without reward spread (trl's ``frac_reward_zero_std``, which under ``normalize_then_sum``
+trl takes from the whole batch's spread; ``zero_spread_groups``, the monitor's count, alike for every
+option; and the mean within-group std of the total, ``reward_group_std``) and the logged total reward's rise (its readings in the second half of the run
 minus the first: :func:`_rft_record`); a re-run reuses every finished run.
 
 ``summary.json`` holds, per variant: dev ADE % per seed on the Hard scenes and on all (penalised,
@@ -159,21 +159,15 @@ def _sft(cfg, data: Path, folder: Path, seed: int) -> Path:
 def _rft_record(run_dir: Path) -> dict[str, Any]:
     """What the RFT run did (:func:`laviplan.pipeline.laviplan._diagnostics`: steps, groups without
     reward spread, KL) and the logged total reward's rise: the mean of its readings in the second
-    half of the run minus the first. The rise is taken over the readings, not over the step rows as
-    ``_diagnostics`` halves them: trl logs the reward once per generation batch, every
-    ``grpo.steps_per_generation`` steps (4 in the recipe), so the first half of the step rows holds
-    every reading and ``_diagnostics``' second half is empty."""
+    half of the run minus the first (trl logs it once per generation batch)."""
     from laviplan.pipeline.laviplan import _diagnostics
 
     d = _diagnostics(run_dir)
-    rows = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines() if x.strip()]
-    reward = [r["train/reward"] for r in rows if "train/loss" in r and r.get("train/reward") is not None]
-    half = max(1, len(reward) // 2)
-    first, second = reward[:half], reward[half:]
-    rise = sum(second) / len(second) - sum(first) / len(first) if first and second else None
+    first, second = d["reward_first_half"], d["reward_second_half"]
     return {"steps": d["steps"], "global_step": int(json.loads((run_dir / "metrics.json").read_text())["global_step"]),
             "frac_reward_zero_std": d["frac_reward_zero_std_mean"], "reward_group_std": d["reward_group_std_mean"],
-            "reward_readings": len(reward), "reward_rise": None if rise is None else round(rise, 4),
+            "zero_spread_groups": d["zero_spread_groups_mean"],
+            "reward_rise": None if first is None or second is None else round(second - first, 4),
             "kl_last": d["kl_last"], "diagnostics": d}
 
 
