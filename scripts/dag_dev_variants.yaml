@@ -10,3 +10,9 @@ lr_3e-4_warmup_cosine: {train.lr: 3.0e-4, train.lr_scheduler: cosine, train.warm
 lr_1e-4_warmup_cosine: {train.lr: 1.0e-4, train.lr_scheduler: cosine, train.warmup_ratio: 0.1}
 beta_0.2: {grpo.beta: 0.2}
 lr_1e-4_48_steps: {train.lr: 1.0e-4, train.max_steps: 48}
+# The RL budget a 90-minute `make reproduce` should have room for (4 x 24 steps), then at that budget:
+# GDPO (each reward, format and BAR, normalised within its group before the weighted sum) and group
+# size 4 at the same 16 completions per step (4 prompts x 4). Compared with steps96, not current.
+steps96: {train.max_steps: 96}
+steps96_gdpo: {train.max_steps: 96, grpo.multi_objective_aggregation: normalize_then_sum}
+steps96_group4: {train.max_steps: 96, grpo.num_generations: 4}
