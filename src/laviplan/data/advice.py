@@ -252,15 +252,16 @@ def sip_rows(data: Any, seed: int, with_completion: bool = True) -> list[dict[st
             think = " ".join(qa[q]["answer"] for q in opts.rationale if q in qa) or "The scene is clear."
             from laviplan.actions import format_action
 
+            label = format_action(action)
             row = {
                 "id": f"{token}/decision",
                 "source_id": token,
                 "prompt": _user(dag_prompt_text(scene)),
                 "images": image,
-                "completion": [{"role": "assistant", "content": format_completion(think, format_action(action))}],
+                "completion": [{"role": "assistant", "content": format_completion(think, label)}],
             }
             rows.append(row)
-            decisions.append((row, format_action(action)))
+            decisions.append((row, label))
     rows += _balance_copies(decisions, opts.decision_balance, opts.decision_max_repeat)
     if not rows:
         raise ConfigError(f"0 SIP rows: no QA line of {opts.qa} matches a scene of {data.annotations} ({split})")

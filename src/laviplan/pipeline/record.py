@@ -34,28 +34,27 @@ def run_record(command: str = "laviplan demo") -> dict[str, Any]:
             "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d"), "command": command}
 
 
-def spawn_single_threaded(cmd: list[str], log: Path):
-    """Start ``cmd`` with one OpenMP / MKL thread, its stdout and stderr to ``log`` (a Popen).
+def spawn_single_threaded(cmd: list[str], log: Path, mode: str = "w"):
+    """Start ``cmd`` with one OpenMP / MKL thread, its stdout and stderr to ``log`` (opened with
+    ``mode``; a Popen).
 
     Several such processes share the cores; threads beyond one per process oversubscribe them."""
     import subprocess
 
-    return subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=child_env(1))
+    return subprocess.Popen(cmd, stdout=open(log, mode), stderr=subprocess.STDOUT, env=child_env(1))
 
 
 def run_per_seed(command: Callable[[int], list[str]], seeds: list[int], jobs: int, out: Path) -> None:
     """One single-threaded process per seed (``command(seed)``), at most ``jobs`` at a time, each
     appending to ``out/seed<K>.log`` (a re-run keeps the first run's lines); a failed seed stops
     the rest with a SystemExit naming its log. What the development sweeps run their seeds with."""
-    import subprocess
     import time
 
     pending, running = list(seeds), []
     while pending or running:
         while pending and len(running) < max(1, jobs):
             s = pending.pop(0)
-            log = open(out / f"seed{s}.log", "a")
-            running.append((s, subprocess.Popen(command(s), stdout=log, stderr=subprocess.STDOUT, env=child_env(1))))
+            running.append((s, spawn_single_threaded(command(s), out / f"seed{s}.log", mode="a")))
         time.sleep(5)
         for s, p in list(running):
             if p.poll() is not None:

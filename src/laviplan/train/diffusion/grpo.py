@@ -66,8 +66,7 @@ LR_FILE = "lr.json"
 def read_lr_replay(path: str | os.PathLike, steps: int) -> list[float]:
     """The first ``steps`` per-step lrs of a GRPO run folder (its ``lr.json``) or of that file,
     for ``train.lr_replay``; a missing, truncated or short file is a ConfigError naming it."""
-    p = Path(path)
-    f = p / LR_FILE if p.is_dir() else p
+    f = _replay_file(path)
     if not f.is_file():
         raise ConfigError(f"train.lr_replay: {f} not found (a finished GRPO run folder writes {LR_FILE})")
     try:
@@ -79,12 +78,17 @@ def read_lr_replay(path: str | os.PathLike, steps: int) -> list[float]:
     return [float(v) for v in lrs[:steps]]
 
 
+def _replay_file(path: str | os.PathLike) -> Path:
+    """``train.lr_replay``'s file: a run folder's ``lr.json``, or the file itself."""
+    p = Path(path)
+    return p / LR_FILE if p.is_dir() else p
+
+
 def read_bc_weight_replay(path: str | os.PathLike, steps: int, scenes: int) -> list[list[float]]:
     """The first ``steps`` per-scene BC weights (``scenes`` a step, every process's) that a GRPO run
     with ``train.bc_weight_beaten`` wrote to its ``lr.json``: what the control arm replays. A file
     without them, or with too few or bad ones, is a ConfigError naming it."""
-    p = Path(path)
-    f = p / LR_FILE if p.is_dir() else p
+    f = _replay_file(path)
     try:
         rows = json.loads(f.read_text())["bc_weights"]
     except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
@@ -329,6 +333,7 @@ def diffusion_grpo(
     lr_scale = float(state.get("lr_scale", 1.0))
     lrs: list[float] = list(state.get("lrs", []))[:start]  # the lr each step took (lr.json)
     bc_weights: list[list[float]] = list(state.get("bc_weights", []))[:start]  # bc_weight_beaten's (lr.json)
+    bc_state = {"bc_weights": bc_weights} if step_bc else {}  # saved with the lrs (checkpoints, lr.json)
     result: dict[str, Any] = {}
     eval_idx = np.arange(min(t.eval_scenes, len(val))) if val is not None else None
     tracker = FixedSceneTracker(core, train, reward_fn, t, s) if main and t.track_scenes else None
@@ -396,7 +401,7 @@ def diffusion_grpo(
                 adv_stats["train/varying_groups"] = float(varying.mean())
             with torch.no_grad():
                 ref_means = reference.step_means(*reference.encode(cond), chain, out.timesteps, s.eta)
-        scene_w = None
+        scene_w = bc_weight = None
         if step_bc:  # weight 1 where no chain beat the log, bc_weight_beaten where one did (all ranks' scenes)
             if bc_replay is not None:
                 scene_w = np.asarray(bc_replay[step])
@@ -405,18 +410,16 @@ def diffusion_grpo(
                 scene_w = accelerator.gather(mine).cpu().numpy()
             bc_weights.append([float(v) for v in scene_w])
             scene_w = scene_w[scenes_mine]
+            bc_weight = torch.tensor(np.repeat(scene_w, bc_repeat), dtype=torch.float32, device=device)
         # 3. Policy updates on the stored chains (the control arm: the same updates, BC only).
         objective.train()
         for epoch in range(t.ppo_epochs):
             bc_batch = None
             if t.bc_coef > 0:
                 if step_bc:
-                    bc_idx = np.repeat(idx, bc_repeat)
+                    bc_batch = {**train.batch(np.repeat(idx, bc_repeat), device), "weight": bc_weight}
                 else:
-                    bc_idx = bc_rng.choice(len(train), size=world * n_bc, replace=False)[bc_mine]
-                bc_batch = train.batch(bc_idx, device)
-                if step_bc:
-                    bc_batch["weight"] = torch.tensor(np.repeat(scene_w, bc_repeat), dtype=torch.float32, device=device)
+                    bc_batch = train.batch(bc_rng.choice(len(train), size=world * n_bc, replace=False)[bc_mine], device)
                 bc_t, bc_noise = core.training_noise(world * n_bc, bc_gen)
                 bc_batch["t"], bc_batch["noise"] = bc_t[bc_mine], bc_noise[bc_mine]
                 if t.bc_advice_dropout > 0:  # as in pretraining, so "no advice" keeps its meaning
@@ -483,11 +486,10 @@ def diffusion_grpo(
         if rec and main:  # one line per step
             metrics.log({"step": done, **rec})
         if main and (done % t.save_every == 0 or done == t.steps):
-            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints,
-                            {"lr_scale": lr_scale, "lrs": lrs, **({"bc_weights": bc_weights} if step_bc else {})})
+            save_checkpoint(run_dir, done, core, opt, t.keep_checkpoints, {"lr_scale": lr_scale, "lrs": lrs, **bc_state})
     bar.close()
     if main:
-        write_json_atomic(run_dir / LR_FILE, {"lr": lrs, **({"bc_weights": bc_weights} if step_bc else {})})
+        write_json_atomic(run_dir / LR_FILE, {"lr": lrs, **bc_state})
         # The saved head samples deterministically (eta = 0) with the T (and grid) it was refined with.
         core.config.sampler = s.model_copy(update={"eta": 0.0})
         core.save_pretrained(run_dir / "model")
