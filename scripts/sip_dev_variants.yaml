@@ -33,3 +33,9 @@ cap1200_decisions_450_bal05:
 cap1200_decisions_450_bal1:
   curriculum: {train.max_steps: 1200}
   sip: {data.options.qa_rows: false, data.options.decision_balance: 1.0, train.max_steps: 450}
+# a milder balance: every rarer primitive's decision rows at most twice (round((n_max / n_c) ** 0.25),
+# capped at 2: lane changes 2 x, the four straight primitives once), so the common classes keep most
+# of their share of the rows
+cap1200_decisions_450_bal025:
+  curriculum: {train.max_steps: 1200}
+  sip: {data.options.qa_rows: false, data.options.decision_balance: 0.25, data.options.decision_max_repeat: 2, train.max_steps: 450}
