@@ -83,10 +83,12 @@ def _run_record(run_dir: Path) -> dict[str, Any]:
 
 
 def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Path, dev_scenes: int,
-             fixed_prompts: int = 64) -> None:
-    """Every variant of one seed (reusing what a previous run finished), then the sampled match of
-    SIP and of every variant on the first ``fixed_prompts`` prompts of the DAG pool (DAG's own
-    training prompts; the same prompts, samples and seed for every model)."""
+             fixed_prompts: int = 64, controls: tuple[str, ...] = ()) -> None:
+    """Every variant of one seed (reusing what a previous run finished), the equal-budget control
+    of each variant in ``controls`` (the SIP model trained on the decision rows of the DAG-pool
+    prompts that variant's run visited, for its steps, at its lr), then the sampled match of SIP
+    and of every variant on the first ``fixed_prompts`` prompts of the DAG pool (DAG's own training
+    prompts; the same prompts, samples and seed for every model)."""
     from laviplan.pipeline import advisor as stage
     from laviplan.reproduce.config import ReproduceConfig, stage_config
     from laviplan.train.rft import run_rft
@@ -116,6 +118,23 @@ def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Pa
         done.write_text(json.dumps(result))
         print(f"seed {seed} {name}: dev all-match {sum(result['match']) / len(result['match']):.3f}, "
               f"BAR rise {result['bar_rise']}, {result['cpu_seconds']} CPU s", flush=True)
+    for name in controls:
+        done = folder / f"control_{name}" / "dev.json"
+        if done.is_file():
+            continue
+        t0 = time.process_time()
+        cfg = stage_config("advisor", setup, {"dag": variants[name]})
+        qa_dag = folder / "qa_template_dag.jsonl"
+        if not qa_dag.is_file():
+            stage.label_dag_pool(scenes, qa_dag)
+        final = stage._train_same_steps(cfg, sip, scenes, qa_dag, folder / f"control_{name}", seed,
+                                        dag_dir=folder / name)
+        steps = int(json.loads((final.parent / "metrics.json").read_text())["train/steps"])
+        result = {"control_of": name, "seed": seed, "steps": steps, **_answer(final, rows),
+                  "cpu_seconds": round(time.process_time() - t0, 1)}
+        done.write_text(json.dumps(result))
+        print(f"seed {seed} control of {name}: {steps} steps, dev all-match "
+              f"{sum(result['match']) / len(result['match']):.3f}", flush=True)
     if not fixed_prompts:
         return
     from types import SimpleNamespace
@@ -154,6 +173,14 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
         eligible = all(r is not None and r > 0 for r in rises) and all(d >= 0 for d in vs_sip)
         vs_cur = crossed_interval(m - cur) if v != "current" else None
         wins = bool(eligible and vs_cur and vs_cur["ci95"][0] is not None and vs_cur["ci95"][0] > 0)
+        ctrl = [out / f"seed{s}" / f"control_{v}" / "dev.json" for s in seeds]
+        if all(p.is_file() for p in ctrl):
+            c = np.array([json.loads(p.read_text())["match"] for p in ctrl])
+            control = {"dev_all_match": [round(float(x), 4) for x in c.mean(1)],
+                       "steps": [json.loads(p.read_text())["steps"] for p in ctrl],
+                       "variant_vs_control": crossed_interval(m - c)}
+        else:
+            control = None
         table[v] = {"overrides": res[v][seeds[0]]["overrides"],
                     "dev_all_match": [round(float(x), 4) for x in m.mean(1)], "mean": round(float(m.mean()), 4),
                     "vs_sip": [round(x, 4) for x in vs_sip],
@@ -164,7 +191,7 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
                     "frac_reward_zero_std": [res[v][s]["frac_reward_zero_std"] for s in seeds],
                     "parse_rate": [round(float(np.mean(res[v][s]["parsed"])), 4) for s in seeds],
                     "cpu_seconds": [res[v][s]["cpu_seconds"] for s in seeds],
-                    "vs_current": vs_cur, "eligible": eligible, "wins": wins}
+                    "vs_current": vs_cur, "eligible": eligible, "wins": wins, "control": control}
     summary = {"seeds": seeds, "dev_scenes": len(sip[seeds[0]]["match"]), "split": "val",
                "sip_dev_all_match": [round(float(np.mean(sip[s]["match"])), 4) for s in seeds],
                "sip_fixed_prompt_reward": [fixed(s, "sip") for s in seeds],
@@ -187,29 +214,38 @@ def main() -> None:
     ap.add_argument("--dev-scenes", type=int, default=300, help="the first N prompts of the val split")
     ap.add_argument("--fixed-prompts", type=int, default=64,
                     help="DAG-pool prompts on which each model's sampled training reward is measured (0: none)")
+    ap.add_argument("--controls", default="",
+                    help="comma-separated variants whose equal-budget control (SIP + the same steps of decision "
+                         "rows of the prompts the variant visited) is trained and compared")
     ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel, one process and torch thread each")
     args = ap.parse_args()
     variants = yaml.safe_load(args.variants.read_text())
     if "current" not in variants:
         raise SystemExit(f"{args.variants}: needs a `current` variant (the shipped recipe) to compare against")
     seeds = [int(s) for s in args.seeds.split(",")]
+    controls = tuple(c for c in args.controls.split(",") if c)
+    if unknown := [c for c in controls if c not in variants]:
+        raise SystemExit(f"--controls: {', '.join(unknown)} not in {args.variants}")
     args.out.mkdir(parents=True, exist_ok=True)
     if len(seeds) == 1 or args.jobs <= 1:
         for s in seeds:
-            run_seed(args.runs, s, variants, args.out, args.dev_scenes, args.fixed_prompts)
+            run_seed(args.runs, s, variants, args.out, args.dev_scenes, args.fixed_prompts, controls)
     else:
         from laviplan.pipeline.record import run_per_seed
 
         run_per_seed(lambda seed: [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(seed),
                                    "--variants", str(args.variants), "--out", str(args.out), "--dev-scenes",
-                                   str(args.dev_scenes), "--fixed-prompts", str(args.fixed_prompts)],
+                                   str(args.dev_scenes), "--fixed-prompts", str(args.fixed_prompts),
+                                   "--controls", args.controls],
                      seeds, args.jobs, args.out)
     if len(seeds) > 1:
         summary = summarise(args.out, seeds, list(variants))
         for v, row in summary["variants"].items():
             ci = row["vs_current"]["ci95"] if row["vs_current"] else None
+            vs_ctrl = row["control"]["variant_vs_control"]["ci95"] if row["control"] else None
             print(f"{v:26s} dev all-match {row['mean']:.3f} per seed {row['dev_all_match']} vs SIP {row['vs_sip']} "
-                  f"reward rise {row['fixed_prompt_rise']} vs current {ci} eligible {row['eligible']} wins {row['wins']}")
+                  f"reward rise {row['fixed_prompt_rise']} vs current {ci} eligible {row['eligible']} wins {row['wins']}"
+                  + (f" vs its control {vs_ctrl}" if row["control"] else ""))
 
 
 if __name__ == "__main__":

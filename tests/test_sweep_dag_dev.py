@@ -39,3 +39,24 @@ def test_a_variant_that_lowers_the_training_reward_in_one_seed_is_not_eligible(t
     assert row["vs_current"]["mean"] == pytest.approx(0.25) and row["vs_current"]["k"] == 3
     assert not row["eligible"] and not row["wins"]
     assert json.loads((tmp_path / "summary.json").read_text())["variants"]["x"]["eligible"] is False
+
+
+def test_the_variant_is_compared_with_its_own_control_only_where_every_seed_has_one(tmp_path, load_script):
+    """x 0.75 / 1.0 on 4 dev scenes; its same-steps control 0.5 / 0.75, so x - control is +0.25 in
+    both seeds (mean 0.25, k 2). current has a control in seed 0 only: no comparison."""
+    x = {0: [1, 1, 1, 0], 1: [1, 1, 1, 1]}
+    ctrl = {0: [1, 1, 0, 0], 1: [1, 1, 1, 0]}
+    for s in range(2):
+        folder = tmp_path / f"seed{s}"
+        folder.mkdir()
+        _write(folder, "sip", [1, 0, 0, 0], 0.5)
+        _write(folder, "current", [1, 1, 0, 0], 0.6)
+        _write(folder, "x", x[s], 0.7)
+        for name in ("x", "current") if s == 0 else ("x",):
+            (folder / f"control_{name}").mkdir()
+            (folder / f"control_{name}" / "dev.json").write_text(json.dumps({"match": ctrl[s], "steps": 96}))
+    summary = load_script("sweep_dag_dev").summarise(tmp_path, [0, 1], ["current", "x"])
+    assert summary["variants"]["current"]["control"] is None
+    c = summary["variants"]["x"]["control"]
+    assert c["dev_all_match"] == [0.5, 0.75] and c["steps"] == [96, 96]
+    assert c["variant_vs_control"]["mean"] == pytest.approx(0.25) and c["variant_vs_control"]["k"] == 2

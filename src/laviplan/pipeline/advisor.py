@@ -106,15 +106,19 @@ def _dag_config(cfg: AdvisorStage, role: str, model: Path, scenes: Path, out: Pa
     return _recipe(cfg, role, model, scenes, out, seed, cfg.dag, _freeze(cfg))
 
 
-def _train_same_steps(cfg: AdvisorStage, sip: Path, scenes: Path, qa: Path, out: Path, seed: int) -> Path:
+def _train_same_steps(cfg: AdvisorStage, sip: Path, scenes: Path, qa: Path, out: Path, seed: int,
+                      dag_dir: Path | None = None) -> Path:
     """The equal-budget control of DAG: the SIP model trained on, instead of GRPO, the *decision
     rows* (the template rationale and the expert primitive) of exactly the DAG-pool prompts that
     DAG-BAR visited, in its order (``data.visits``), for the same optimiser steps, DAG's prompts
-    per step as rows per step, at DAG's lr (the ``control`` section: constant)."""
+    per step as rows per step, at DAG's lr (the ``control`` section: constant). ``dag_dir`` is the
+    DAG-BAR run it matches (default: ``dag_bar`` beside ``out``); ``qa`` holds the DAG pool's
+    template labels (:func:`label_dag_pool`)."""
     from laviplan.train.sft import run_sft
 
-    dag = _dag_config(cfg, "dag_bar", sip, scenes, out.parent / "dag_bar", seed)
-    same = (f"data.visits={out.parent / 'dag_bar'}",  # the prompts DAG-BAR visited, in its order
+    dag_dir = dag_dir or out.parent / "dag_bar"
+    dag = _dag_config(cfg, "dag_bar", sip, scenes, dag_dir, seed)
+    same = (f"data.visits={dag_dir}",  # the prompts DAG-BAR visited, in its order
             f"train.max_steps={dag.train.max_steps}", f"train.lr={dag.train.lr}",
             f"train.per_device_batch_size={dag.train.per_device_batch_size // dag.grpo.num_generations}")
     return run_sft(_sip_config(cfg, sip, scenes, qa, out, seed, cfg.control, _freeze(cfg), more=same)) / "final"
@@ -204,11 +208,19 @@ def label_sip_pool(scenes: Path, qa: Path, seed: int) -> None:
                  lambda s: None, ego_status_text, template_qa=template_qa)
 
 
-def run(cfg: AdvisorStage, out: Path, seed: int, scenes: Path) -> dict[str, Any]:
-    """The advisor stage of ``cfg`` on the synth-bev ``scenes``; see the module docstring."""
+def label_dag_pool(scenes: Path, qa: Path) -> None:
+    """The template teacher's QA of the DAG pool's scenes, written to ``qa``: the decision rows
+    (template rationale, expert primitive) of DAG's same-steps control."""
     from laviplan.data.advice import ego_status_text, select_scenes, template_qa
     from laviplan.data.scenes import read_scenes
     from laviplan.data.teacher import TeacherConfig, label_scenes
+
+    label_scenes(select_scenes(read_scenes(scenes), "dag"), TeacherConfig(kind="template"), qa,
+                 lambda s: None, ego_status_text, template_qa=template_qa)
+
+
+def run(cfg: AdvisorStage, out: Path, seed: int, scenes: Path) -> dict[str, Any]:
+    """The advisor stage of ``cfg`` on the synth-bev ``scenes``; see the module docstring."""
     from laviplan.models.tiny_vlm import TinyVLMConfig, build_tiny_vlm
     from laviplan.pipeline.clock import stage
     from laviplan.pipeline.reuse import reusable, write_stamp
@@ -228,8 +240,7 @@ def run(cfg: AdvisorStage, out: Path, seed: int, scenes: Path) -> dict[str, Any]
         label_sip_pool(scenes, qa, seed)
         if control:  # the control's decision rows: the template teacher on the DAG pool
             qa_dag = root / "qa_template_dag.jsonl"
-            label_scenes(select_scenes(read_scenes(scenes), "dag"), TeacherConfig(kind="template"), qa_dag,
-                         lambda s: None, ego_status_text, template_qa=template_qa)
+            label_dag_pool(scenes, qa_dag)
 
     tiny = root / "tiny"
     build_tiny_vlm(TinyVLMConfig(seed=seed, **cfg.stage.model), tiny)
