@@ -16,3 +16,7 @@ lr_1e-4_48_steps: {train.lr: 1.0e-4, train.max_steps: 48}
 steps96: {train.max_steps: 96}
 steps96_gdpo: {train.max_steps: 96, grpo.multi_objective_aggregation: normalize_then_sum}
 steps96_group4: {train.max_steps: 96, grpo.num_generations: 4}
+# GDPO at 96 steps fell 3.0 points below SIP in seed 4 (the only seed it fell in): the same with the
+# KL to the SIP model 5 x stronger, and with a third of the lr (steps that move the policy less)
+steps96_gdpo_beta0.2: {train.max_steps: 96, grpo.multi_objective_aggregation: normalize_then_sum, grpo.beta: 0.2}
+steps96_gdpo_lr1e-4: {train.max_steps: 96, grpo.multi_objective_aggregation: normalize_then_sum, train.lr: 1.0e-4}
