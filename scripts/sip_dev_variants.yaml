@@ -39,3 +39,7 @@ cap1200_decisions_450_bal1:
 cap1200_decisions_450_bal025:
   curriculum: {train.max_steps: 1200}
   sip: {data.options.qa_rows: false, data.options.decision_balance: 0.25, data.options.decision_max_repeat: 2, train.max_steps: 450}
+# the milder balance with a third more SIP steps (600: 9,600 decision rows, 2 x what the shipped SIP sees)
+cap1200_decisions_600_bal025:
+  curriculum: {train.max_steps: 1200}
+  sip: {data.options.qa_rows: false, data.options.decision_balance: 0.25, data.options.decision_max_repeat: 2, train.max_steps: 600}
