@@ -83,12 +83,13 @@ def _run_record(run_dir: Path) -> dict[str, Any]:
 
 
 def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Path, dev_scenes: int,
-             fixed_prompts: int = 64, controls: tuple[str, ...] = ()) -> None:
+             fixed_prompts: int = 64, controls: tuple[str, ...] = (), control_lr: float | None = None) -> None:
     """Every variant of one seed (reusing what a previous run finished), the equal-budget control
     of each variant in ``controls`` (the SIP model trained on the decision rows of the DAG-pool
     prompts that variant's run visited, for its steps, at its lr), then the sampled match of SIP
     and of every variant on the first ``fixed_prompts`` prompts of the DAG pool (DAG's own training
-    prompts; the same prompts, samples and seed for every model)."""
+    prompts; the same prompts, samples and seed for every model). ``control_lr`` trains the
+    controls at that lr instead of the variant's (folders ``control_<variant>@lr<lr>``)."""
     from laviplan.pipeline import advisor as stage
     from laviplan.reproduce.config import ReproduceConfig, stage_config
     from laviplan.train.rft import run_rft
@@ -119,7 +120,8 @@ def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Pa
         print(f"seed {seed} {name}: dev all-match {sum(result['match']) / len(result['match']):.3f}, "
               f"BAR rise {result['bar_rise']}, {result['cpu_seconds']} CPU s", flush=True)
     for name in controls:
-        done = folder / f"control_{name}" / "dev.json"
+        run = folder / (f"control_{name}" + ("" if control_lr is None else f"@lr{control_lr:g}"))
+        done = run / "dev.json"
         if done.is_file():
             continue
         t0 = time.process_time()
@@ -127,13 +129,12 @@ def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Pa
         qa_dag = folder / "qa_template_dag.jsonl"
         if not qa_dag.is_file():
             stage.label_dag_pool(scenes, qa_dag)
-        final = stage._train_same_steps(cfg, sip, scenes, qa_dag, folder / f"control_{name}", seed,
-                                        dag_dir=folder / name)
+        final = stage._train_same_steps(cfg, sip, scenes, qa_dag, run, seed, dag_dir=folder / name, lr=control_lr)
         steps = int(json.loads((final.parent / "metrics.json").read_text())["train/steps"])
-        result = {"control_of": name, "seed": seed, "steps": steps, **_answer(final, rows),
+        result = {"control_of": name, "seed": seed, "steps": steps, "lr": control_lr, **_answer(final, rows),
                   "cpu_seconds": round(time.process_time() - t0, 1)}
         done.write_text(json.dumps(result))
-        print(f"seed {seed} control of {name}: {steps} steps, dev all-match "
+        print(f"seed {seed} control of {name} ({run.name}): {steps} steps, dev all-match "
               f"{sum(result['match']) / len(result['match']):.3f}", flush=True)
     if not fixed_prompts:
         return
@@ -173,14 +174,21 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
         eligible = all(r is not None and r > 0 for r in rises) and all(d >= 0 for d in vs_sip)
         vs_cur = crossed_interval(m - cur) if v != "current" else None
         wins = bool(eligible and vs_cur and vs_cur["ci95"][0] is not None and vs_cur["ci95"][0] > 0)
-        ctrl = [out / f"seed{s}" / f"control_{v}" / "dev.json" for s in seeds]
-        if all(p.is_file() for p in ctrl):
+        control, probes = None, {}
+        names = {p.name for s in seeds for p in (out / f"seed{s}").glob(f"control_{v}@lr*")}
+        for name in [f"control_{v}", *sorted(names)]:
+            ctrl = [out / f"seed{s}" / name / "dev.json" for s in seeds]
+            if not all(p.is_file() for p in ctrl):
+                continue
             c = np.array([json.loads(p.read_text())["match"] for p in ctrl])
-            control = {"dev_all_match": [round(float(x), 4) for x in c.mean(1)],
-                       "steps": [json.loads(p.read_text())["steps"] for p in ctrl],
-                       "variant_vs_control": crossed_interval(m - c)}
-        else:
-            control = None
+            row = {"dev_all_match": [round(float(x), 4) for x in c.mean(1)],
+                   "vs_sip": [round(float((c[i] - base[i]).mean()), 4) for i in range(len(seeds))],
+                   "steps": [json.loads(p.read_text())["steps"] for p in ctrl],
+                   "variant_vs_control": crossed_interval(m - c)}
+            if name == f"control_{v}":
+                control = row
+            else:  # a probe of the control's own lr: not the equal-budget control
+                probes[name.split("@", 1)[1]] = row
         table[v] = {"overrides": res[v][seeds[0]]["overrides"],
                     "dev_all_match": [round(float(x), 4) for x in m.mean(1)], "mean": round(float(m.mean()), 4),
                     "vs_sip": [round(x, 4) for x in vs_sip],
@@ -191,7 +199,8 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
                     "frac_reward_zero_std": [res[v][s]["frac_reward_zero_std"] for s in seeds],
                     "parse_rate": [round(float(np.mean(res[v][s]["parsed"])), 4) for s in seeds],
                     "cpu_seconds": [res[v][s]["cpu_seconds"] for s in seeds],
-                    "vs_current": vs_cur, "eligible": eligible, "wins": wins, "control": control}
+                    "vs_current": vs_cur, "eligible": eligible, "wins": wins, "control": control,
+                    "control_lr_probes": probes}
     summary = {"seeds": seeds, "dev_scenes": len(sip[seeds[0]]["match"]), "split": "val",
                "sip_dev_all_match": [round(float(np.mean(sip[s]["match"])), 4) for s in seeds],
                "sip_fixed_prompt_reward": [fixed(s, "sip") for s in seeds],
@@ -217,6 +226,8 @@ def main() -> None:
     ap.add_argument("--controls", default="",
                     help="comma-separated variants whose equal-budget control (SIP + the same steps of decision "
                          "rows of the prompts the variant visited) is trained and compared")
+    ap.add_argument("--control-lr", type=float, default=None,
+                    help="train the --controls at this lr instead of the variant's (a probe: folders control_<v>@lr<x>)")
     ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel, one process and torch thread each")
     args = ap.parse_args()
     variants = yaml.safe_load(args.variants.read_text())
@@ -229,14 +240,15 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     if len(seeds) == 1 or args.jobs <= 1:
         for s in seeds:
-            run_seed(args.runs, s, variants, args.out, args.dev_scenes, args.fixed_prompts, controls)
+            run_seed(args.runs, s, variants, args.out, args.dev_scenes, args.fixed_prompts, controls, args.control_lr)
     else:
         from laviplan.pipeline.record import run_per_seed
 
         run_per_seed(lambda seed: [sys.executable, __file__, "--runs", str(args.runs), "--seeds", str(seed),
                                    "--variants", str(args.variants), "--out", str(args.out), "--dev-scenes",
                                    str(args.dev_scenes), "--fixed-prompts", str(args.fixed_prompts),
-                                   "--controls", args.controls],
+                                   "--controls", args.controls,
+                                   *(["--control-lr", str(args.control_lr)] if args.control_lr is not None else [])],
                      seeds, args.jobs, args.out)
     if len(seeds) > 1:
         summary = summarise(args.out, seeds, list(variants))

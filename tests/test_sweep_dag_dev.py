@@ -43,7 +43,9 @@ def test_a_variant_that_lowers_the_training_reward_in_one_seed_is_not_eligible(t
 
 def test_the_variant_is_compared_with_its_own_control_only_where_every_seed_has_one(tmp_path, load_script):
     """x 0.75 / 1.0 on 4 dev scenes; its same-steps control 0.5 / 0.75, so x - control is +0.25 in
-    both seeds (mean 0.25, k 2). current has a control in seed 0 only: no comparison."""
+    both seeds (mean 0.25, k 2). current has a control in seed 0 only: no comparison. A probe of
+    x's control at lr 1e-4 (all 4 scenes matched in both seeds) is reported apart: x - probe is
+    -0.25 / 0, vs SIP +0.75."""
     x = {0: [1, 1, 1, 0], 1: [1, 1, 1, 1]}
     ctrl = {0: [1, 1, 0, 0], 1: [1, 1, 1, 0]}
     for s in range(2):
@@ -55,8 +57,14 @@ def test_the_variant_is_compared_with_its_own_control_only_where_every_seed_has_
         for name in ("x", "current") if s == 0 else ("x",):
             (folder / f"control_{name}").mkdir()
             (folder / f"control_{name}" / "dev.json").write_text(json.dumps({"match": ctrl[s], "steps": 96}))
+        (folder / "control_x@lr0.0001").mkdir()
+        (folder / "control_x@lr0.0001" / "dev.json").write_text(json.dumps({"match": [1, 1, 1, 1], "steps": 96}))
     summary = load_script("sweep_dag_dev").summarise(tmp_path, [0, 1], ["current", "x"])
     assert summary["variants"]["current"]["control"] is None
     c = summary["variants"]["x"]["control"]
     assert c["dev_all_match"] == [0.5, 0.75] and c["steps"] == [96, 96]
     assert c["variant_vs_control"]["mean"] == pytest.approx(0.25) and c["variant_vs_control"]["k"] == 2
+    assert c["vs_sip"] == [0.25, 0.5]
+    probe = summary["variants"]["x"]["control_lr_probes"]["lr0.0001"]
+    assert probe["vs_sip"] == [0.75, 0.75] and probe["variant_vs_control"]["mean"] == pytest.approx(-0.125)
+    assert summary["variants"]["current"]["control_lr_probes"] == {}
