@@ -84,3 +84,18 @@ def test_a_typo_names_the_key_and_the_file(tmp_path, monkeypatch):
         sc.read_stage(sc.LaViPlanStage, "laviplan", {"rft": {"grpo.betta": 0.1}}, "mine")
     with pytest.raises(ConfigError, match=r"recipes must name exactly"):
         sc.read_stage(sc.PlannerStage, "planner", {"recipes": {"dwa": "advice/tiny_drft.yaml"}}, "mine")
+
+
+def test_the_advisor_control_takes_dags_lr_unless_its_own_is_set(monkeypatch):
+    """tiny_dag.yaml trains at lr 3e-4 (the demo keeps it): the control's lr is that unless
+    stage.control_lr names its own, and its budget record says both."""
+    from laviplan.pipeline import advisor
+
+    monkeypatch.delenv(sc.QUICK_ENV, raising=False)
+    cfg = sc.read_stage(sc.AdvisorStage, "advisor")
+    dag = advisor._dag_config(cfg, "dag_bar", Path("sip"), Path("s.jsonl"), Path("w") / "dag_bar", 0)
+    assert cfg.stage.control_lr is None and advisor._control_lr(cfg, dag) == dag.train.lr == 3e-4
+    own = cfg.model_copy(update={"stage": cfg.stage.model_copy(update={"control_lr": 3e-5})})
+    assert advisor._control_lr(own, dag) == 3e-5
+    with pytest.raises(ValueError, match="control_lr"):
+        sc.AdvisorSizes(**{**cfg.stage.model_dump(), "control_lr": 0})

@@ -10,6 +10,7 @@ stage:
   model: {}               # TinyVLMConfig fields of the advisor's tiny model
   eval_split: test
   sip_same_steps: false   # also train the equal-budget control of DAG (the control section)
+  control_lr: null        # the control's lr, chosen on dev scenes (null: DAG-BAR's lr)
   curriculum: false       # train the curriculum section before SIP
   # regexes of parameters frozen in SIP and in every stage after it (DAG and its control alike),
   # e.g. [visual]: keeps the tower the curriculum taught
@@ -38,7 +39,7 @@ sip:
 dag:                      # both DAG runs, from the same SIP model for the same steps
   train.lr: 3.0e-4
   train.save_steps: 100000
-control:                  # SIP + the DAG-pool decision rows DAG-BAR visited, in its order, at DAG's steps and lr
+control:                  # SIP + the DAG-pool decision rows DAG-BAR visited, in its order, at DAG's steps (lr: stage.control_lr)
   data.options.scene_split: dag
   data.options.qa_rows: false
   train.epochs: 1

@@ -111,18 +111,23 @@ def _train_same_steps(cfg: AdvisorStage, sip: Path, scenes: Path, qa: Path, out:
     """The equal-budget control of DAG: the SIP model trained on, instead of GRPO, the *decision
     rows* (the template rationale and the expert primitive) of exactly the DAG-pool prompts that
     DAG-BAR visited, in its order (``data.visits``), for the same optimiser steps, DAG's prompts
-    per step as rows per step, at DAG's lr (the ``control`` section: constant). ``dag_dir`` is the
-    DAG-BAR run it matches (default: ``dag_bar`` beside ``out``); ``qa`` holds the DAG pool's
-    template labels (:func:`label_dag_pool`); ``lr`` replaces DAG's lr (a dev probe of the
-    control's own lr; the reproduce control keeps DAG's)."""
+    per step as rows per step, at ``stage.control_lr`` (None: DAG's lr; the ``control`` section:
+    constant). ``dag_dir`` is the DAG-BAR run it matches (default: ``dag_bar`` beside ``out``);
+    ``qa`` holds the DAG pool's template labels (:func:`label_dag_pool`); ``lr`` replaces both (a
+    dev probe of the control's lr)."""
     from laviplan.train.sft import run_sft
 
     dag_dir = dag_dir or out.parent / "dag_bar"
     dag = _dag_config(cfg, "dag_bar", sip, scenes, dag_dir, seed)
     same = (f"data.visits={dag_dir}",  # the prompts DAG-BAR visited, in its order
-            f"train.max_steps={dag.train.max_steps}", f"train.lr={dag.train.lr if lr is None else lr}",
+            f"train.max_steps={dag.train.max_steps}", f"train.lr={_control_lr(cfg, dag) if lr is None else lr}",
             f"train.per_device_batch_size={dag.train.per_device_batch_size // dag.grpo.num_generations}")
     return run_sft(_sip_config(cfg, sip, scenes, qa, out, seed, cfg.control, _freeze(cfg), more=same)) / "final"
+
+
+def _control_lr(cfg: AdvisorStage, dag) -> float:
+    """The control's lr: ``stage.control_lr``, else DAG-BAR's."""
+    return dag.train.lr if cfg.stage.control_lr is None else cfg.stage.control_lr
 
 
 def _budget(cfg: AdvisorStage, root: Path, scenes: Path, seed: int) -> dict[str, Any]:
@@ -130,7 +135,7 @@ def _budget(cfg: AdvisorStage, root: Path, scenes: Path, seed: int) -> dict[str,
     dag = _dag_config(cfg, "dag_bar", root / "sip" / "final", scenes, root / "dag_bar", seed)
     g = dag.grpo.num_generations
     return {"dag_steps": dag.train.max_steps, "dag_prompts_per_step": dag.train.per_device_batch_size // g,
-            "num_generations": g}
+            "num_generations": g, "dag_lr": dag.train.lr, "control_lr": _control_lr(cfg, dag)}
 
 
 def _budgets(root: Path, budget: dict[str, Any]) -> dict[str, Any]:

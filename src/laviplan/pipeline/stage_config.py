@@ -204,6 +204,9 @@ class AdvisorSizes(StrictModel):
     model: dict[str, Any] = Field(description="TinyVLMConfig fields of the advisor's tiny model")
     eval_split: str = Field(description="the synth-bev split every model is evaluated on")
     sip_same_steps: bool = Field(description="also train the equal-budget control of DAG (the control section)")
+    control_lr: float | None = Field(
+        gt=0, description="the control's lr, chosen on dev scenes like DAG's own (None: DAG-BAR's lr); its steps, "
+        "rows per step and prompts stay DAG-BAR's")
     curriculum: bool = Field(description="train the curriculum section before SIP")
     freeze: list[str] = Field(description="regexes of parameters frozen in SIP, DAG and the control (not the curriculum)")
     curriculum_stop_loss: float | None = Field(
@@ -225,7 +228,7 @@ class AdvisorStage(StrictModel):
     sip: Section = Field(default_factory=dict, description="overrides of the SIP recipe")
     dag: Section = Field(default_factory=dict, description="overrides of both DAG recipes (BAR and regex)")
     control: Section = Field(default_factory=dict, description="overrides of the SIP recipe for the equal-budget "
-                             "control; its steps, rows per step and lr are DAG-BAR's")
+                             "control; its steps and rows per step are DAG-BAR's, its lr stage.control_lr")
 
     @model_validator(mode="after")
     def _check(self) -> AdvisorStage:
