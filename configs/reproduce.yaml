@@ -39,6 +39,8 @@ advisor:
       curriculum_stop_loss: 0.10  # between the held-out NLL of seeds that read and of a blind one (2026-12-24_recipe_comments.md)
       freeze: [visual]    # SIP, DAG and its control keep the tower the curriculum taught (SIP collapses it)
       sip_same_steps: true  # the equal-budget control: SIP + 24 steps x 2 DAG-pool decision rows
+      control_lr: 3.0e-5  # the control's own lr, chosen on dev like DAG's: at DAG's 3e-4 it fell below SIP by up to
+                          # 23 points (2026-12-25_dag_control_lr.md)
     curriculum:
       train.max_steps: 2400  # text-free stop-question rows first (batch 16), at most this many steps: the stage stops
                           # at the first check (every 100 steps) at which 200 stop rows of held-out SIP-pool scenes
