@@ -42,15 +42,17 @@ advisor:
       control_lr: 3.0e-5  # the control's own lr, chosen on dev like DAG's: at DAG's 3e-4 it fell below SIP by up to
                           # 23 points (2026-12-25_dag_control_lr.md)
     curriculum:
-      train.max_steps: 2400  # text-free stop-question rows first (batch 16), at most this many steps: the stage stops
-                          # at the first check (every 100 steps) at which 200 stop rows of held-out SIP-pool scenes
-                          # score a mean NLL under curriculum_stop_loss; a fixed count left a seed blind
-                          # (2026-12-21_reproduce_advisor_curriculum_first_run.md)
+      train.max_steps: 1200  # text-free stop-question rows first (batch 16), at most this many steps (the cosine's
+                          # length): the stage stops at the first check (every 100 steps) at which 200 stop rows of
+                          # held-out SIP-pool scenes score a mean NLL under curriculum_stop_loss; a fixed count left
+                          # a seed blind (2026-12-21_reproduce_advisor_curriculum_first_run.md)
       data.options.qa_questions: [stop]
     sip:
       train.epochs: 1
-      train.max_steps: 900  # batch 16: 14,400 rows of the SIP pool's QA and decision rows; fewer steps left supported
-                          # primitives under the gate's recall (2026-12-24_recipe_comments.md)
+      train.max_steps: 600  # batch 16 on the SIP pool's decision rows only, a rarer primitive's rows twice: the one
+      data.options.qa_rows: false  # recipe of 9 tried whose SIP model passes the gate in all 5 seeds, at 0.65 of the
+      data.options.decision_balance: 0.25  # CPU time of the one before (2,400 / 900 steps with the QA rows)
+      data.options.decision_max_repeat: 2  # (2026-12-25_advisor_sip_milder_balance.md)
     dag:
       train.max_steps: 24
       train.per_device_batch_size: 16  # completions: 2 prompts x 8

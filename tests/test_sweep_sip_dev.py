@@ -74,3 +74,16 @@ def test_the_variants_file_is_checked_and_curricula_are_shared(tmp_path, load_sc
     cur = m._current_from_runs(tmp_path, 0)
     assert cur["gate"] == gate and cur["curriculum_steps"] == 1900
     assert cur["cpu_seconds"] == {"curriculum": 900.0, "sip": 700.0, "gate": 50.0} and cur["source"] == str(job)
+
+
+def test_every_shipped_variant_builds_a_valid_stage_config(load_script):
+    """A misspelt key in scripts/sip_dev_variants.yaml fails here, not after a curriculum has run;
+    the variant the reproduce recipe ships is the recipe itself."""
+    import yaml
+
+    m = load_script("sweep_sip_dev")
+    variants = yaml.safe_load((Path(__file__).resolve().parents[1] / "scripts" / "sip_dev_variants.yaml").read_text())
+    m._check(variants)
+    cfgs = {name: m._stage_cfg(over or {}) for name, over in variants.items()}
+    assert cfgs["cap1200_decisions_600_bal025"].model_dump() == cfgs["current"].model_dump()
+    assert cfgs["sip900_mixed"].sip["train.max_steps"] == 900 and cfgs["sip900_mixed"].sip["data.options.qa_rows"]
