@@ -86,10 +86,10 @@ def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Pa
              fixed_prompts: int = 64, controls: tuple[str, ...] = (), control_lr: float | None = None) -> None:
     """Every variant of one seed (reusing what a previous run finished), the equal-budget control
     of each variant in ``controls`` (the SIP model trained on the decision rows of the DAG-pool
-    prompts that variant's run visited, for its steps, at its lr), then the sampled match of SIP
-    and of every variant on the first ``fixed_prompts`` prompts of the DAG pool (DAG's own training
-    prompts; the same prompts, samples and seed for every model). ``control_lr`` trains the
-    controls at that lr instead of the variant's (folders ``control_<variant>@lr<lr>``)."""
+    prompts that variant's run visited, for its steps, at the shipped ``stage.control_lr``), then
+    the sampled match of SIP and of every variant on the first ``fixed_prompts`` prompts of the
+    DAG pool (DAG's own training prompts; the same prompts, samples and seed for every model).
+    ``control_lr`` trains the controls at that lr instead (folders ``control_<variant>@lr<lr>``)."""
     from laviplan.pipeline import advisor as stage
     from laviplan.reproduce.config import ReproduceConfig, stage_config
     from laviplan.train.rft import run_rft
@@ -125,11 +125,12 @@ def run_seed(runs: Path, seed: int, variants: dict[str, dict[str, Any]], out: Pa
         if done.is_file():
             continue
         t0 = time.process_time()
-        cfg = stage_config("advisor", setup, {"dag": variants[name]})
+        lr = {} if control_lr is None else {"stage": {"control_lr": control_lr}}  # else the shipped control_lr
+        cfg = stage_config("advisor", setup, {"dag": variants[name], **lr})
         qa_dag = folder / "qa_template_dag.jsonl"
         if not qa_dag.is_file():
             stage.label_dag_pool(scenes, qa_dag)
-        final = stage._train_same_steps(cfg, sip, scenes, qa_dag, run, seed, dag_dir=folder / name, lr=control_lr)
+        final = stage._train_same_steps(cfg, sip, scenes, qa_dag, run, seed, dag_dir=folder / name)
         steps = int(json.loads((final.parent / "metrics.json").read_text())["train/steps"])
         result = {"control_of": name, "seed": seed, "steps": steps, "lr": control_lr, **_answer(final, rows),
                   "cpu_seconds": round(time.process_time() - t0, 1)}
@@ -180,10 +181,11 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
             ctrl = [out / f"seed{s}" / name / "dev.json" for s in seeds]
             if not all(p.is_file() for p in ctrl):
                 continue
-            c = np.array([json.loads(p.read_text())["match"] for p in ctrl])
+            recs = [json.loads(p.read_text()) for p in ctrl]
+            c = np.array([r["match"] for r in recs])
             row = {"dev_all_match": [round(float(x), 4) for x in c.mean(1)],
                    "vs_sip": [round(float((c[i] - base[i]).mean()), 4) for i in range(len(seeds))],
-                   "steps": [json.loads(p.read_text())["steps"] for p in ctrl],
+                   "steps": [r["steps"] for r in recs],
                    "variant_vs_control": crossed_interval(m - c)}
             if name == f"control_{v}":
                 control = row
@@ -227,7 +229,7 @@ def main() -> None:
                     help="comma-separated variants whose equal-budget control (SIP + the same steps of decision "
                          "rows of the prompts the variant visited) is trained and compared")
     ap.add_argument("--control-lr", type=float, default=None,
-                    help="train the --controls at this lr instead of the variant's (a probe: folders control_<v>@lr<x>)")
+                    help="train the --controls at this lr instead of the shipped control_lr (a probe: folders control_<v>@lr<x>)")
     ap.add_argument("--jobs", type=int, default=1, help="seeds run in parallel, one process and torch thread each")
     args = ap.parse_args()
     variants = yaml.safe_load(args.variants.read_text())

@@ -107,20 +107,19 @@ def _dag_config(cfg: AdvisorStage, role: str, model: Path, scenes: Path, out: Pa
 
 
 def _train_same_steps(cfg: AdvisorStage, sip: Path, scenes: Path, qa: Path, out: Path, seed: int,
-                      dag_dir: Path | None = None, lr: float | None = None) -> Path:
+                      dag_dir: Path | None = None) -> Path:
     """The equal-budget control of DAG: the SIP model trained on, instead of GRPO, the *decision
     rows* (the template rationale and the expert primitive) of exactly the DAG-pool prompts that
     DAG-BAR visited, in its order (``data.visits``), for the same optimiser steps, DAG's prompts
     per step as rows per step, at ``stage.control_lr`` (None: DAG's lr; the ``control`` section:
     constant). ``dag_dir`` is the DAG-BAR run it matches (default: ``dag_bar`` beside ``out``);
-    ``qa`` holds the DAG pool's template labels (:func:`label_dag_pool`); ``lr`` replaces both (a
-    dev probe of the control's lr)."""
+    ``qa`` holds the DAG pool's template labels (:func:`label_dag_pool`)."""
     from laviplan.train.sft import run_sft
 
     dag_dir = dag_dir or out.parent / "dag_bar"
     dag = _dag_config(cfg, "dag_bar", sip, scenes, dag_dir, seed)
     same = (f"data.visits={dag_dir}",  # the prompts DAG-BAR visited, in its order
-            f"train.max_steps={dag.train.max_steps}", f"train.lr={_control_lr(cfg, dag) if lr is None else lr}",
+            f"train.max_steps={dag.train.max_steps}", f"train.lr={_control_lr(cfg, dag)}",
             f"train.per_device_batch_size={dag.train.per_device_batch_size // dag.grpo.num_generations}")
     return run_sft(_sip_config(cfg, sip, scenes, qa, out, seed, cfg.control, _freeze(cfg), more=same)) / "final"
 
