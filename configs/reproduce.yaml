@@ -5,8 +5,10 @@
 # about the training procedure: a crossed seed x scene t interval (seed variance and the shared
 # test scenes); the gate runs on development scenes, disjoint from training and test.
 # Why each size, measured: docs/notebook/ (the entries this file's comments name).
-seeds: [0, 1, 2, 3, 4]
-data_seed: 0              # datasets and the 6:4 RFT set's draw
+seeds: [5, 6, 7, 8, 9]     # the confirmatory run: seeds and data never used for a recipe choice
+data_seed: 1              # datasets and the 6:4 RFT set's draw
+dev_seeds: [0, 1, 2, 3, 4]  # every recipe value was chosen on the dev scenes of these seeds and dev_data_seed;
+dev_data_seed: 0          # exploratory runs and the dev sweeps use them (laviplan reproduce seeds=[0,1,2,3,4] data_seed=0)
 jobs: 2
 n_boot: 10000
 bev_scenes: 3000          # synth-bev: 10 % test scenes (300, the claims), 10 % val (300, the gate)

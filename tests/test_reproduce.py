@@ -310,13 +310,42 @@ def test_config_errors_name_the_key(tmp_path):
     got = load_config(ReproduceConfig, None, ["laviplan.setup={stage: {data_dir: d}, sft: {train.epochs: 2}}"])
     assert got.laviplan.setup["sft"] == {"train.epochs": 2} and got.laviplan.setup["rft"]["train.max_steps"] == 40
     shipped = load_config(ReproduceConfig, Path(__file__).resolve().parents[1] / "configs" / "reproduce.yaml")
-    assert shipped.seeds == [0, 1, 2, 3, 4] and shipped.laviplan.test_scenes >= 300 and shipped.bev_scenes // 10 >= 300
+    assert shipped.seeds == [5, 6, 7, 8, 9] and shipped.laviplan.test_scenes >= 300 and shipped.bev_scenes // 10 >= 300
+    assert shipped.confirmatory() and shipped.dev_seeds == [0, 1, 2, 3, 4] and shipped.dev_data_seed == 0
+    assert not load_config(ReproduceConfig, None, ["seeds=[4,5]"]).confirmatory()  # seed 4 chose recipes
+    assert not load_config(ReproduceConfig, None, ["data_seed=0"]).confirmatory()
     assert shipped == ReproduceConfig()  # a key not given takes the shipped protocol's value
     # ... key by key, a setup's too: one planner size changes, the schedule stays the shipped one
     one = load_config(ReproduceConfig, None, ["seeds=[3]", "planner.setup={pretrain: {train.steps: 20}}"])
     assert one.planner.setup["pretrain"] == {"train.steps": 20, "train.lr_schedule": "plateau"} and one.jobs == 2
     with pytest.raises(ConfigError, match="primary"):
         load_config(ReproduceConfig, None, ["primary.advisor=laviplan.ade_easy"])
+
+
+def test_config_hash_covers_the_recipe_files(tmp_path, monkeypatch):
+    """The run's config_hash is the resolved protocol plus the bytes of every recipe file it reads:
+    one value changed in a recipe (not in reproduce.yaml) changes it; another system's file does not."""
+    import shutil
+
+    import laviplan.pipeline.stage_config as sc
+    import laviplan.reproduce.config as rc
+    from laviplan.reproduce.runner import _config_hash
+
+    cfg = ReproduceConfig()
+    h0, names = _config_hash(cfg)
+    assert {"demo/advisor.yaml", "advice/tiny_sip.yaml", "advice/tiny_dag.yaml", "advice/tiny_regex_dag.yaml",
+            "laviplan/tiny_sft.yaml", "laviplan/tiny_rft.yaml", "advice/tiny_dpretrain.yaml"} <= set(names)
+    copy = tmp_path / "configs"
+    shutil.copytree(sc.configs_dir(), copy)
+    for mod in (sc, rc):
+        monkeypatch.setattr(mod, "configs_dir", lambda: copy)
+    assert _config_hash(cfg) == (h0, names)  # the same bytes elsewhere: the same hash
+    dag = copy / "advice" / "tiny_dag.yaml"
+    dag.write_text(dag.read_text() + "\n# one more line\n")
+    h1, _ = _config_hash(cfg)
+    assert h1 != h0
+    only = cfg.model_copy(update={"systems": ["laviplan"]})
+    assert "advice/tiny_dag.yaml" not in _config_hash(only)[1]
 
 
 def test_cli_bad_seeds_and_empty_report_exit_2(tmp_path):
@@ -361,13 +390,13 @@ def test_schedule_datasets_first_and_dependencies():
     synth-bev, the planner synth-bev and its seed's advisor."""
     from laviplan.reproduce.runner import _needs, _schedule
 
-    cfg = ReproduceConfig(seeds=[0, 1])
+    cfg = ReproduceConfig(seeds=[0, 1], data_seed=0)
     order = _schedule(cfg)
     assert order[:2] == [("synth_road", 0), ("synth_bev", 0)] and order[-2:] == [("planner", 0), ("planner", 1)]
     assert _needs(("laviplan", 1), 0) == [("synth_road", 0)]
     assert _needs(("advisor", 0), 0) == [("synth_bev", 0)]
     assert _needs(("planner", 1), 0) == [("synth_bev", 0), ("advisor", 1)]
-    only = _schedule(ReproduceConfig(seeds=[3], systems=["laviplan"]))
+    only = _schedule(ReproduceConfig(seeds=[3], systems=["laviplan"], data_seed=0))
     assert only == [("synth_road", 0), ("laviplan", 3)]
 
 
@@ -409,7 +438,7 @@ def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path):
     assert result["gate"]["dev_scenes"] == 10 and set(result["gate"]["arms"]) == {"sft", "sft_same_samples", "rft"}
     assert 0 <= result["gate"]["image_use"]["answer_change_rate"] <= 1
     assert result["gate"]["image_use"]["placebo"]["n"] == 10
-    assert result["setup"]["stage"]["rft_set_seed"] == 0  # the data seed draws the RFT set
+    assert result["setup"]["stage"]["rft_set_seed"] == cfg.data_seed == 1  # the data seed draws the RFT set
     cpu = result["cpu_seconds"]  # every stage of the job, the gate's probes included, and the rest
     assert {"data", "sft", "rft", "sft_same_samples", "eval", "gate", "other"} <= set(cpu)  # no sampling here
     assert cpu["sft"] > 0 and cpu["gate"] > 0 and all(v >= 0 for v in cpu.values())

@@ -138,6 +138,19 @@ def _resolve_yaml(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> tupl
     return merged, origins
 
 
+def yaml_chain(path: str | os.PathLike) -> list[Path]:
+    """``path`` and the files of its ``extends`` chain, the file itself first."""
+    out = [Path(path)]
+    while True:
+        ref = _read_yaml(out[-1]).get(EXTENDS)
+        if not isinstance(ref, str) or not ref.strip():
+            return out
+        nxt = Path(os.path.normpath(out[-1].parent / ref))
+        if nxt.resolve() in {q.resolve() for q in out}:
+            raise ConfigError(f"extends cycle: {' -> '.join(str(q) for q in (*out, nxt))}")
+        out.append(nxt)
+
+
 def resolve_yaml(path: str | os.PathLike) -> dict[str, Any]:
     """The mapping ``path`` stands for once its ``extends`` chain is merged (not validated)."""
     return _resolve_yaml(path)[0]

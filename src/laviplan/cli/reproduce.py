@@ -28,7 +28,7 @@ def reproduce(
         DEFAULT_CONFIG, "--config",
         help="ReproduceConfig YAML; a key it does not give takes the shipped configs/reproduce.yaml's value",
     ),
-    seeds: str = typer.Option(None, "--seeds", help="comma-separated run seeds (default: the config's, 0,1,2,3,4)"),
+    seeds: str = typer.Option(None, "--seeds", help="comma-separated run seeds (default: the config's, 5,6,7,8,9: the confirmatory run)"),
     out: Path = typer.Option(Path("outputs/reproduce"), "--out", help="folder for jobs and the report"),
     jobs: int = typer.Option(None, "--jobs", help="jobs in parallel (default: the config's)"),
     report_only: bool = typer.Option(False, "--report-only", help="run no job: rebuild the report from <out>'s results"),

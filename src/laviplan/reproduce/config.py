@@ -15,7 +15,9 @@ from typing import Any, ClassVar
 
 from pydantic import Field, field_validator, model_validator
 
-from laviplan.config import ConfigError, StrictModel, resolve_yaml
+from pathlib import Path
+
+from laviplan.config import ConfigError, StrictModel, resolve_yaml, yaml_chain
 from laviplan.pipeline.stage_config import (
     AdvisorStage,
     LaViPlanStage,
@@ -44,6 +46,19 @@ def stage_config(system: str, setup: Setup, extra: Setup | None = None):
     ``configs/demo/quick.yaml`` under ``LAVIPLAN_DEMO_QUICK=1``), then ``setup``, then ``extra``."""
     model, name = STAGES[system]
     return read_stage(model, name, merge_sections(setup, extra), f"{system}.setup")
+
+
+def recipe_files(cfg: ReproduceConfig) -> list[Path]:
+    """Every YAML file a run of ``cfg`` reads besides the protocol itself: each system's
+    ``configs/demo/<stage>.yaml`` and the shipped recipes it names, with their ``extends`` chains
+    (sorted, no repeats). Their bytes go into the run's ``config_hash``."""
+    root = configs_dir()
+    files: set[Path] = set()
+    for system in cfg.systems:
+        files.update(yaml_chain(root / "demo" / f"{STAGES[system][1]}.yaml"))
+        for rel in stage_config(system, getattr(cfg, system).setup).recipes.values():
+            files.update(yaml_chain(root / rel))
+    return sorted({f.resolve() for f in files})
 
 
 def _check_setup(system: str, setup: Setup) -> Setup:
@@ -128,6 +143,10 @@ class ReproduceConfig(StrictModel):
 
     seeds: list[int] = Field(min_length=1, description="run seeds")
     data_seed: int = Field(description="seed of the generated datasets and of the RFT set's draw (shared by every run seed)")
+    dev_seeds: list[int] = Field(description="the run seeds of the exploratory runs and dev sweeps that chose the "
+                                 "recipes; a run is confirmatory only if it shares none of them and not dev_data_seed")
+    dev_data_seed: int = Field(description="the data_seed of the exploratory runs and dev sweeps that chose the recipes "
+                               "(the sweeps read only such runs)")
     bev_scenes: int = Field(gt=0, description="synth-bev scenes (10 % are test scenes)")
     bev_image_size: int = Field(gt=0, description="synth-bev raster size in pixels")
     jobs: int = Field(gt=0, description="jobs run in parallel (processes of one torch thread each)")
@@ -162,6 +181,10 @@ class ReproduceConfig(StrictModel):
                 mine = over
             out[system] = mine
         return out
+
+    def confirmatory(self) -> bool:
+        """True when neither the data nor any run seed was used for a recipe choice."""
+        return self.data_seed != self.dev_data_seed and not set(self.seeds) & set(self.dev_seeds)
 
     @field_validator("systems")
     @classmethod

@@ -234,6 +234,21 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
     return _report(cfg, out, done, failed, t0)
 
 
+def _config_hash(cfg: ReproduceConfig) -> tuple[str, list[str]]:
+    """sha256 (16 hex) of the fully resolved protocol and of the bytes of every recipe file it reads
+    (:func:`~laviplan.reproduce.config.recipe_files`, named relative to ``configs/``), and those names."""
+    from laviplan.pipeline.stage_config import configs_dir
+    from laviplan.reproduce.config import recipe_files
+
+    h = hashlib.sha256(json.dumps(cfg.model_dump(mode="json"), sort_keys=True).encode())
+    root, names = configs_dir().resolve(), []
+    for f in recipe_files(cfg):
+        name = f.relative_to(root).as_posix() if f.is_relative_to(root) else str(f)
+        h.update(b"\0" + name.encode() + b"\0" + f.read_bytes())
+        names.append(name)
+    return h.hexdigest()[:16], names
+
+
 def _baselines(cfg: ReproduceConfig, out: Path, results: dict[str, Any]) -> dict[str, Any]:
     """The advisor's baselines on the same test scenes (:mod:`laviplan.reproduce.baselines`): the
     text-only lookup and the image probe with true and shuffled images."""
@@ -271,13 +286,17 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
     diagnostics = {system: {str(seed): r["diagnostics"] for seed, r in per.items()} for system, per in results.items()}
     from laviplan.pipeline.record import run_record
 
-    resolved = json.dumps(cfg.model_dump(mode="json"), sort_keys=True)
+    config_hash, config_files = _config_hash(cfg)
     report = {
         "run": run_record("laviplan reproduce"),
         # the fully resolved configuration that produced the jobs (seeds, data_seed, sizes, primaries)
-        "config_hash": hashlib.sha256(resolved.encode()).hexdigest()[:16],
+        # and the recipe files it reads
+        "config_hash": config_hash,
+        "config_files": config_files,
         "data_seed": cfg.data_seed,
         "seeds": cfg.seeds,
+        # neither data_seed nor a seed was used for a recipe choice (dev_data_seed, dev_seeds)
+        "confirmatory": cfg.confirmatory(),
         "n_boot": cfg.n_boot,
         "primary": cfg.primary,
         "claims": claims,
