@@ -11,11 +11,10 @@ stage config's dotted key names) is merged section by section, key by key.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, ClassVar
 
 from pydantic import Field, field_validator, model_validator
-
-from pathlib import Path
 
 from laviplan.config import ConfigError, StrictModel, resolve_yaml, yaml_chain
 from laviplan.pipeline.stage_config import (
