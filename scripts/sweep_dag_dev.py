@@ -217,6 +217,8 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
 def main() -> None:
     import yaml
 
+    from laviplan.reproduce.config import check_dev_runs
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", required=True, type=Path, help="a finished `laviplan reproduce` folder")
     ap.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (their SIP models must exist)")
@@ -236,6 +238,7 @@ def main() -> None:
     if "current" not in variants:
         raise SystemExit(f"{args.variants}: needs a `current` variant (the shipped recipe) to compare against")
     seeds = [int(s) for s in args.seeds.split(",")]
+    check_dev_runs(args.runs, seeds)  # dev data and seeds only: a recipe choice never reads the confirmatory run
     controls = tuple(c for c in args.controls.split(",") if c)
     if unknown := [c for c in controls if c not in variants]:
         raise SystemExit(f"--controls: {', '.join(unknown)} not in {args.variants}")

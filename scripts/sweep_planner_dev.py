@@ -172,6 +172,8 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
 def main() -> None:
     import yaml
 
+    from laviplan.reproduce.config import check_dev_runs
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", required=True, type=Path, help="a `laviplan reproduce` folder")
     ap.add_argument("--seeds", default="0,1,2", help="comma-separated seeds")
@@ -183,6 +185,7 @@ def main() -> None:
     if "current" not in variants:
         raise SystemExit(f"{args.variants}: needs a `current` variant (the shipped recipe) to compare against")
     seeds = [int(s) for s in args.seeds.split(",")]
+    check_dev_runs(args.runs, seeds)  # dev data and seeds only: a recipe choice never reads the confirmatory run
     if not (args.runs / "data" / "synth_bev" / "scenes.jsonl").is_file():
         raise SystemExit(f"{args.runs}: no data/synth_bev/scenes.jsonl")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -57,11 +57,13 @@ RESERVED = ("tiny", "sft_questions", "sft")
 
 
 def _reproduce_config(path: Path | None):
-    """``ReproduceConfig()`` (the shipped protocol), or a ReproduceConfig YAML (``--config``: smoke tests)."""
+    """``ReproduceConfig()`` (the shipped protocol) on its ``dev_data_seed`` (the data every recipe
+    choice is made on), or a ReproduceConfig YAML (``--config``: smoke tests)."""
     from laviplan.reproduce.config import ReproduceConfig
 
     if path is None:
-        return ReproduceConfig()
+        cfg = ReproduceConfig()
+        return cfg.model_copy(update={"data_seed": cfg.dev_data_seed})
     from laviplan.config import load_config
 
     return load_config(ReproduceConfig, path)
@@ -331,6 +333,8 @@ def summarise(out: Path, seeds: list[int], variants: list[str]) -> dict[str, Any
 def main() -> None:
     import yaml
 
+    from laviplan.reproduce.config import check_dev_runs
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", required=True, type=Path, help="a `laviplan reproduce` folder (its data/synth_road)")
     ap.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds")
@@ -346,6 +350,7 @@ def main() -> None:
     if bad:
         raise SystemExit(f"{args.variants}: variant name(s) {bad} clash with a seed's own runs")
     seeds = [int(s) for s in args.seeds.split(",")]
+    check_dev_runs(args.runs, seeds)  # dev data and seeds only: a recipe choice never reads the confirmatory run
     cfg = _reproduce_config(args.config)
     data = prepare_road(cfg, args.runs)  # before any seed process: none of them generates it
     for over in variants.values():  # a misspelt key stops the sweep before any run

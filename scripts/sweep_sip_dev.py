@@ -216,6 +216,8 @@ def _units(seeds: list[int], variants: dict[str, Any], runs: Path, from_runs: bo
 def main() -> None:
     import yaml
 
+    from laviplan.reproduce.config import check_dev_runs
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", required=True, type=Path, help="a `laviplan reproduce` folder (its synth-bev scenes)")
     ap.add_argument("--seeds", default="0,1,2", help="comma-separated seeds")
@@ -236,6 +238,7 @@ def main() -> None:
             raise SystemExit(f"--only: {', '.join(unknown)} not in {args.variants}")
         variants = {n: variants[n] for n in names}
     seeds = [int(s) for s in args.seeds.split(",")]
+    check_dev_runs(args.runs, seeds)  # dev data and seeds only: a recipe choice never reads the confirmatory run
     scenes = args.runs / "data" / "synth_bev" / "scenes.jsonl"
     if not scenes.is_file():
         raise SystemExit(f"{scenes}: no synth-bev scene file in --runs")

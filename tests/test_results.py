@@ -138,6 +138,13 @@ def test_a_reproduce_json_becomes_the_headline():
     verdict = "holds" if bar["holds"] else "does not hold"
     assert "`advisor.bar_vs_sip_same_steps` +30.00 [" in blocks["advice"] and f"**{verdict}**" in blocks["advice"]
     assert "`laviplan.ade_hard` not computed" in blocks["laviplan"]
+    # the report says which kind of run it is: one on seeds the recipes were chosen on is exploratory
+    assert "**An exploratory run**" in text and "(an exploratory run)" in blocks["advice"]
+    report.update(confirmatory=True, seeds=[5, 6, 7], data_seed=1, config_hash="0123456789abcdef")
+    text = render_results_md(s, report)
+    assert "**The confirmatory run**: data_seed 1, seeds [5, 6, 7], config hash `0123456789abcdef`" in text
+    assert "Every earlier run is exploratory: [2026-12-21_reproduce_laviplan_300_dev_scenes.md]" in text
+    assert "Headline claim over seeds [5, 6, 7] (the confirmatory run)" in readme_blocks(s, report)["advice"]
     assert not any(DATE.search(b) for b in blocks.values()) and "not a claim" not in blocks["advice"]
 
 

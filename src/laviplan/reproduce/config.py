@@ -60,6 +60,23 @@ def recipe_files(cfg: ReproduceConfig) -> list[Path]:
     return sorted({f.resolve() for f in files})
 
 
+def check_dev_runs(runs: Path, seeds: list[int]) -> None:
+    """A dev sweep chooses recipe values, so it reads only exploratory data and seeds: ``seeds`` must
+    be among the shipped ``dev_seeds``, and the ``laviplan reproduce`` folder ``runs`` (its
+    ``config.yaml``, where it has one) made with ``dev_data_seed``. Raises :class:`ConfigError`
+    naming the seed or the file."""
+    shipped = ReproduceConfig()
+    if bad := [s for s in seeds if s not in shipped.dev_seeds]:
+        raise ConfigError(f"--seeds {bad}: not among dev_seeds {shipped.dev_seeds} (configs/reproduce.yaml); "
+                          "a recipe choice never reads the confirmatory seeds")
+    f = Path(runs) / "config.yaml"
+    data_seed = resolve_yaml(f).get("data_seed") if f.is_file() else None
+    if data_seed is not None and data_seed != shipped.dev_data_seed:
+        raise ConfigError(f"{f}: data_seed {data_seed}, not dev_data_seed {shipped.dev_data_seed} "
+                          "(configs/reproduce.yaml): a dev sweep reads an exploratory run, "
+                          f"`laviplan reproduce data_seed={shipped.dev_data_seed} seeds=[...]`")
+
+
 def _check_setup(system: str, setup: Setup) -> Setup:
     """A misspelt key of a stage's setup would otherwise be ignored without a word."""
     try:

@@ -248,6 +248,19 @@ def _primary_rows(report: dict[str, Any], system: str | None = None) -> list[lis
     return rows
 
 
+def _kind_line(report: dict[str, Any]) -> str:
+    """Whether the committed run is the confirmatory one, and the earlier runs it replaces as the headline."""
+    earlier = ", ".join(f"[{Path(p).name}]({p})" for p in EXPLORATORY.values())
+    head = (f"data_seed {report.get('data_seed')}, seeds {report.get('seeds')}, config hash "
+            f"`{report.get('config_hash')}` (the resolved `configs/reproduce.yaml` and the recipe files it reads)")
+    if report.get("confirmatory"):
+        return (f"**The confirmatory run**: {head}; neither its data nor any of its seeds was used for a recipe "
+                "choice, which were all made on the dev scenes of other seeds and data (`dev_seeds`, `dev_data_seed`). "
+                f"Every earlier run is exploratory: {earlier}, and the dev sweeps in docs/notebook/.")
+    return (f"**An exploratory run**: {head}; its data or a seed is one the recipes were chosen on, so no claim "
+            "below is confirmatory.")
+
+
 def _reproduce_section(report: dict[str, Any] | None) -> list[str]:
     lines = ["## The claims (`laviplan reproduce`: seeds, 95 % intervals about the training procedure)", ""]
     if report is None:
@@ -260,6 +273,7 @@ def _reproduce_section(report: dict[str, Any] | None) -> list[str]:
     from laviplan.reproduce.report import format_markdown
 
     run = report.get("run") or {}
+    lines += [_kind_line(report), ""]
     lines += [f"Seeds {report.get('seeds')}; {_run_line(run, dated=True)}; job code hashes: {_codes(report)}; "
               f"{(report.get('seconds') or {}).get('total', 0):,.0f} s"
               + (" (timing of the run that computed the jobs; this report was rebuilt with --report-only)"
@@ -301,7 +315,9 @@ def _headline(report: dict[str, Any] | None, block: str) -> str:
         scale = 100.0 if c.get("value") in ("match", "pdms") else 1.0
         parts.append(f"`{PRIMARY[s]}` {scale * c['diff']:+.2f} {_ci(c.get('ci95'), scale, 2)}: "
                      f"**{'holds' if c.get('holds') else 'does not hold'}**")
-    return "Headline claim over seeds: " + "; ".join(parts) + " ([RESULTS.md](RESULTS.md))."
+    kind = "the confirmatory run" if report.get("confirmatory") else "an exploratory run"
+    return (f"Headline claim over seeds {report.get('seeds')} ({kind}): " + "; ".join(parts)
+            + " ([RESULTS.md](RESULTS.md)).")
 
 
 def readme_blocks(summary: dict[str, Any], reproduce: dict[str, Any] | None) -> dict[str, str]:
