@@ -355,6 +355,8 @@ def format_markdown(report: dict[str, Any]) -> str:
 
 #: The RL stages of each system, whose share of the CPU time the report states.
 RL_STAGES = {"laviplan": ("rft",), "advisor": ("dag_regex", "dag_bar"), "planner": ("rft", "rft_pdms")}
+#: the equal-budget controls: their steps are their RL arm's, so they grow with the RL steps too
+RL_CONTROLS = {"laviplan": ("sft_same_samples",), "advisor": ("control",), "planner": ("reference_same_steps",)}
 
 
 def cpu_table(results: dict[str, dict[int, dict[str, Any]]]) -> dict[str, dict[str, float]]:
