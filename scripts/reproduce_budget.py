@@ -45,7 +45,8 @@ def budget(report: dict[str, Any], multiplier: float, limit_s: float) -> dict[st
     cpu = sum(p["cpu_s"] for p in per.values())
     scaling = sum(p["scaling_cpu_s"] for p in per.values())
     projected = wall + (multiplier - 1) * scaling / jobs
-    fits = 1 + (limit_s - wall) * jobs / scaling if scaling > 0 else float("inf")
+    # 0: the stages that do not scale already exceed the limit without any RL step
+    fits = max(0.0, 1 + (limit_s - wall) * jobs / scaling) if scaling > 0 else float("inf")
     return {
         "multiplier": multiplier, "limit_s": limit_s, "jobs": jobs,
         "measured_wall_s": round(wall, 1), "measured_cpu_s": round(cpu, 1),
@@ -55,6 +56,7 @@ def budget(report: dict[str, Any], multiplier: float, limit_s: float) -> dict[st
         "projected_wall_s": round(projected, 1),
         "fits": projected <= limit_s,
         "largest_multiplier_inside_limit": round(fits, 2),
+        "wall_s_without_rl": round(wall - scaling / jobs, 1),  # the stages that do not scale, same packing
         "cpu_s_to_cut_from_fixed_stages": round(max(0.0, projected - limit_s) * jobs, 1),
         "systems": per,
     }

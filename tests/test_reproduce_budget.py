@@ -32,6 +32,8 @@ def test_the_projection_by_hand(load_script):
     assert b["systems"]["advisor"]["scaling_stages"] == ["dag_bar", "dag_regex", "control"]
     assert b["systems"]["planner"]["cpu_s_at_multiplier"] == 700.0 + 3 * 300.0
     assert m.budget(_report(), 1.0, 1500.0)["projected_wall_s"] == 1000.0
+    tight = m.budget(_report(), 4.0, 600.0)  # the fixed stages alone take 1,000 - 500 / 2 = 750 s
+    assert tight["wall_s_without_rl"] == 750.0 and tight["largest_multiplier_inside_limit"] == 0.0
 
 
 def test_a_report_without_its_clocks_is_refused_by_name(tmp_path):
