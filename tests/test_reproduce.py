@@ -428,7 +428,7 @@ QUICK = [
 ]
 
 
-def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path):
+def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path, monkeypatch):
     """One LaViPlan seed at seconds-size: the job trains, scores every test scene per arm (also
     penalised), measures the gate on the dev scenes, and a second call reuses the stamped result
     instead of training again."""
@@ -470,9 +470,15 @@ def test_reproduce_laviplan_job_end_to_end_and_resume(tmp_path):
     assert (tmp_path / "laviplan" / "seed0" / "result.json").stat().st_mtime == mtime
     # a report-only rebuild keeps the claims and the seconds of the run that computed the jobs
     before = json.loads((tmp_path / "reproduce.json").read_text())  # written by the resumed run
+    import laviplan.reproduce.runner as runner
+
+    # ... and its config hash: a recipe file edited since then does not change what the run was
+    monkeypatch.setattr(runner, "_config_hash", lambda cfg: ("edited-since", []))
     rebuilt = run_reproduce(cfg, tmp_path, report_only=True)
     assert rebuilt["report_only"] and not before["report_only"] and rebuilt["seconds"] == before["seconds"]
     assert rebuilt["claims"]["laviplan.ade_easy"] == saved["claims"]["laviplan.ade_easy"]
+    assert (rebuilt["config_hash"], rebuilt["config_files"]) == (before["config_hash"], before["config_files"])
+    assert "laviplan/tiny_sft.yaml" in before["config_files"] and "advice/tiny_sip.yaml" not in before["config_files"]
 
 
 @pytest.mark.slow

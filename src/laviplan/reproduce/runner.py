@@ -196,8 +196,10 @@ def run_reproduce(cfg: ReproduceConfig, out: Path, report_only: bool = False) ->
         if not done:
             raise ConfigError(f"--report-only: no job result in {out}")
         old = out / "reproduce.json"
-        timing = json.loads(old.read_text()).get("seconds") if old.is_file() else None
-        return _report(cfg, out, done, {}, t0, timing=timing)
+        before = json.loads(old.read_text()) if old.is_file() else {}
+        # the run's own timing and config hash: the recipe files may have changed since it ran
+        frozen = (before["config_hash"], before["config_files"]) if "config_files" in before else None
+        return _report(cfg, out, done, {}, t0, timing=before.get("seconds"), frozen=frozen)
     check_sizes(cfg)
     write_text_atomic(out / "config.yaml", dump_config(cfg))
     pending, running, done, failed = _schedule(cfg), {}, {}, {}
@@ -265,9 +267,10 @@ def _name(job: tuple[str, int]) -> str:
 
 
 def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float,
-            timing: dict[str, Any] | None = None) -> dict[str, Any]:
+            timing: dict[str, Any] | None = None, frozen: tuple[str, list[str]] | None = None) -> dict[str, Any]:
     """Claims, context, gate and diagnostics of the finished jobs. ``timing``: the seconds of the
-    run that computed the jobs (a report-only rebuild keeps them and says so)."""
+    run that computed the jobs (a report-only rebuild keeps them and says so); ``frozen``: its
+    config hash and files (else computed now)."""
     from laviplan.reproduce.report import (
         build_claims,
         build_context,
@@ -286,7 +289,7 @@ def _report(cfg: ReproduceConfig, out: Path, done: dict, failed: dict, t0: float
     diagnostics = {system: {str(seed): r["diagnostics"] for seed, r in per.items()} for system, per in results.items()}
     from laviplan.pipeline.record import run_record
 
-    config_hash, config_files = _config_hash(cfg)
+    config_hash, config_files = frozen or _config_hash(cfg)
     report = {
         "run": run_record("laviplan reproduce"),
         # the fully resolved configuration that produced the jobs (seeds, data_seed, sizes, primaries)
