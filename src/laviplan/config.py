@@ -115,6 +115,18 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _base_of(p: Path, base_ref: Any) -> Path | None:
+    """The file ``p``'s ``extends`` value names (None: it names none); an error names ``p``."""
+    if base_ref is None:
+        return None
+    if not isinstance(base_ref, str) or not base_ref.strip():
+        raise ConfigError(f"{p}: {EXTENDS} must be the path of a base config, got {base_ref!r}")
+    base_path = Path(os.path.normpath(p.parent / base_ref))
+    if not base_path.is_file():
+        raise ConfigError(f"{p}: {EXTENDS}: config file not found: {base_path}")
+    return base_path
+
+
 def _resolve_yaml(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> tuple[dict[str, Any], Origins]:
     """``path`` with its ``extends`` chain merged in, and the file that set each value."""
     p = Path(path)
@@ -123,15 +135,10 @@ def _resolve_yaml(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> tupl
         names = [str(c) for c in chain[chain.index(here):]] + [str(here)]
         raise ConfigError(f"extends cycle: {' -> '.join(names)}")
     data = _read_yaml(p)
-    base_ref = data.pop(EXTENDS, None)
+    base_path = _base_of(p, data.pop(EXTENDS, None))
     own = {leaf: str(p) for leaf in _leaves(data)}
-    if base_ref is None:
+    if base_path is None:
         return data, own
-    if not isinstance(base_ref, str) or not base_ref.strip():
-        raise ConfigError(f"{p}: {EXTENDS} must be the path of a base config, got {base_ref!r}")
-    base_path = Path(os.path.normpath(p.parent / base_ref))
-    if not base_path.is_file():
-        raise ConfigError(f"{p}: {EXTENDS}: config file not found: {base_path}")
     base, base_origins = _resolve_yaml(base_path, (*chain, here))
     merged = _merge(base, data)
     origins = {leaf: own.get(leaf) or base_origins[leaf] for leaf in _leaves(merged)}
@@ -141,14 +148,11 @@ def _resolve_yaml(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> tupl
 def yaml_chain(path: str | os.PathLike) -> list[Path]:
     """``path`` and the files of its ``extends`` chain, the file itself first."""
     out = [Path(path)]
-    while True:
-        ref = _read_yaml(out[-1]).get(EXTENDS)
-        if not isinstance(ref, str) or not ref.strip():
-            return out
-        nxt = Path(os.path.normpath(out[-1].parent / ref))
+    while (nxt := _base_of(out[-1], _read_yaml(out[-1]).get(EXTENDS))) is not None:
         if nxt.resolve() in {q.resolve() for q in out}:
             raise ConfigError(f"extends cycle: {' -> '.join(str(q) for q in (*out, nxt))}")
         out.append(nxt)
+    return out
 
 
 def resolve_yaml(path: str | os.PathLike) -> dict[str, Any]:
